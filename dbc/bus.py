@@ -1,0 +1,90 @@
+"""Bus options shared by every command line: python-can's own, with the bench's defaults.
+
+:func:`add_bus_arguments` adds python-can's ``-c/--channel``, ``-i/--interface``,
+``-b/--bitrate``, ``--bus-kwargs`` ... (``can.cli.add_bus_arguments``). :func:`open_bus`
+resolves them like python-can does (command line, then ``CAN_INTERFACE``/``CAN_CHANNEL``,
+then the config file ``~/.canrc``/``can.ini``), falling back to the given default
+(``socketcan`` on ``vcan0`` for separate processes) and turns a failure into a
+:class:`BusOpenError` that says which interface and channel failed and what to do.
+"""
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+import can
+import can.cli
+import can.util
+
+__all__ = ["BusOpenError", "add_bus_arguments", "bus_config", "open_bus", "VCAN_HINT"]
+
+DEFAULT_INTERFACE = "socketcan"
+DEFAULT_CHANNEL = "vcan0"
+UDP_GROUP = "239.74.163.2"
+
+VCAN_HINT = f"""\
+  To create a virtual CAN device (as root; needs the vcan kernel module, 'modprobe vcan'):
+      ip link add dev vcan0 type vcan
+      ip link set up vcan0
+  or run every node over UDP multicast instead (no kernel CAN needed):
+      --interface udp_multicast --channel {UDP_GROUP}"""
+
+_KEYS = ("channel", "interface", "bitrate", "fd", "data_bitrate", "can_filters", "timing", "bus_kwargs")
+
+
+class BusOpenError(RuntimeError):
+    """The CAN bus could not be opened; the message says which and how to fix it."""
+
+
+def add_bus_arguments(parser: argparse.ArgumentParser, default_interface: str = DEFAULT_INTERFACE,
+                      default_channel: str = DEFAULT_CHANNEL) -> None:
+    """Add python-can's bus options to ``parser`` and state the defaults in its epilog."""
+    can.cli.add_bus_arguments(parser, filter_arg=False,
+                              group_title=f"bus arguments (python-can; default: -i {default_interface} "
+                                          f"-c {default_channel} unless set by CAN_INTERFACE/CAN_CHANNEL "
+                                          f"or a python-can config file)")
+
+
+def bus_config(namespace: argparse.Namespace, default_interface: str = DEFAULT_INTERFACE,
+               default_channel: str = DEFAULT_CHANNEL) -> dict[str, Any]:
+    """The keyword arguments for ``can.Bus`` that the options, environment and config file give."""
+    given: dict[str, Any] = {}
+    for key in _KEYS:
+        if key in namespace:
+            value = getattr(namespace, key)
+            if key == "bus_kwargs":
+                given.update(value)
+            else:
+                given[key] = value
+    try:
+        try:
+            cfg = dict(can.util.load_config(config=given))
+        except can.CanInterfaceNotImplementedError:
+            if given.get("interface"):
+                raise
+            # nothing names an interface: the bench's default
+            cfg = dict(can.util.load_config(config={**given, "interface": default_interface}))
+            if not cfg.get("channel"):
+                cfg["channel"] = default_channel
+    except Exception as exc:  # unknown interface name, bad port and the like
+        raise BusOpenError(f"invalid bus configuration {given}: {exc}") from None
+    if cfg["interface"] == "udp_multicast" and not cfg.get("channel"):
+        cfg["channel"] = UDP_GROUP
+    return cfg
+
+
+def open_bus(config: dict[str, Any], **kwargs: Any) -> can.BusABC:
+    """Open a bus from :func:`bus_config`'s result.
+
+    :raises BusOpenError: naming the interface and channel, with the commands that
+        create ``vcan0`` or switch to ``udp_multicast``.
+    """
+    cfg = {**config, **kwargs}
+    try:
+        return can.Bus(**cfg)
+    except Exception as exc:
+        iface, chan = cfg.get("interface"), cfg.get("channel")
+        msg = f"cannot open CAN interface {iface!r} channel {chan!r}: {exc}"
+        if iface == "socketcan":
+            msg += f"\n  (is {chan} missing? this kernel may have no CAN support)\n" + VCAN_HINT
+        raise BusOpenError(msg) from None

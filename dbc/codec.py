@@ -1,0 +1,226 @@
+"""Encode and check frames of the communication matrix, with AUTOSAR E2E profile 2.
+
+Everything here is driven by the DBC: ids, lengths, scaling, ranges, cycle times and
+the E2E data id (message attribute ``E2EDataID``). Protected messages carry the
+signals ``CRC`` (byte 0, CRC8H2F over bytes 1..7 then the data id, as
+``cantools.autosar.end_to_end`` profile 2 computes it) and ``AliveCounter``
+(low nibble of byte 1). A message without ``E2EDataID`` (``HIL_Sync``) is unprotected.
+
+* :class:`Transmitter` fills in the counter and the CRC last (opendbc's packer order).
+* :class:`Receiver` checks a received frame as a whole (DLC, CRC, counter, range) and
+  either returns all of its signals or nothing: a message is never half-updated.
+  Rejected frames are counted by kind in :class:`RxCounters`.
+"""
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import cantools
+from cantools.autosar.end_to_end import apply_profile2_crc, check_profile2_crc
+
+from . import DBC_PATH
+
+__all__ = [
+    "load_database", "MessageSpec", "Codec", "Transmitter", "Receiver", "RxCounters",
+    "E2E_SIGNALS", "MAX_COUNTER_DELTA",
+]
+
+E2E_SIGNALS = ("CRC", "AliveCounter")
+#: A counter step of 2..MAX_COUNTER_DELTA means frames were lost but this one is
+#: accepted (AUTOSAR profile 2 "MaxDeltaCounter"); a larger jump is rejected.
+MAX_COUNTER_DELTA = 3
+
+
+@functools.cache
+def load_database(path: str | None = None) -> cantools.database.can.Database:
+    """Load (once) the project's DBC, strictly: overlapping or oversized signals raise."""
+    return cantools.database.load_file(str(path or DBC_PATH), strict=True)
+
+
+@dataclass(frozen=True)
+class MessageSpec:
+    """What a node needs to know of one message, precomputed from the DBC."""
+
+    name: str
+    frame_id: int
+    length: int
+    sender: str
+    receivers: frozenset[str]
+    cycle_time_s: float
+    data_id: int | None
+    payload: tuple[str, ...]
+    limits: Mapping[str, tuple[float, float]]
+    resolution: Mapping[str, float]
+    message: Any = field(repr=False, compare=False)
+
+
+class Codec:
+    """The communication matrix as :class:`MessageSpec` by name and by id."""
+
+    def __init__(self, path: str | None = None) -> None:
+        self.db = load_database(path)
+        self.by_name: dict[str, MessageSpec] = {}
+        self.by_id: dict[int, MessageSpec] = {}
+        for m in self.db.messages:
+            attr = m.dbc.attributes.get("E2EDataID") if m.dbc else None
+            receivers = frozenset(r for s in m.signals for r in s.receivers)
+            spec = MessageSpec(
+                name=m.name,
+                frame_id=m.frame_id,
+                length=m.length,
+                sender=m.senders[0],
+                receivers=receivers,
+                cycle_time_s=(m.cycle_time or 0) / 1000.0,
+                data_id=None if attr is None else int(attr.value),
+                payload=tuple(s.name for s in m.signals if s.name not in E2E_SIGNALS),
+                limits={s.name: (float(s.minimum), float(s.maximum)) for s in m.signals},
+                resolution={s.name: float(s.scale) for s in m.signals},
+                message=m,
+            )
+            self.by_name[m.name] = spec
+            self.by_id[m.frame_id] = spec
+
+    def sent_by(self, node: str) -> list[MessageSpec]:
+        """The messages ``node`` transmits, in id order."""
+        return sorted((s for s in self.by_name.values() if s.sender == node), key=lambda s: s.frame_id)
+
+    def received_by(self, node: str) -> list[MessageSpec]:
+        """The messages that list ``node`` as a receiver, in id order."""
+        return sorted((s for s in self.by_name.values() if node in s.receivers), key=lambda s: s.frame_id)
+
+    def encode(self, name: str, values: Mapping[str, float], counter: int = 0, strict: bool = True) -> bytes:
+        """Encode ``values`` (the payload signals) with E2E counter and CRC.
+
+        :param strict: refuse a value outside its DBC range (cantools ``EncodeError``);
+            with ``strict=False`` values are clipped to their range first.
+        :raises KeyError: unknown message.
+        :raises cantools.database.EncodeError: a missing signal or, when strict, a value out of range.
+        """
+        spec = self.by_name[name]
+        data = dict(values)
+        if not strict:
+            for sig, (lo, hi) in spec.limits.items():
+                if sig in data:
+                    v = data[sig]
+                    data[sig] = lo if not v >= lo else hi if v > hi else v  # NaN -> lo
+        if spec.data_id is not None:
+            data["CRC"] = 0
+            data["AliveCounter"] = counter & 0xF
+        raw = spec.message.encode(data, scaling=True, strict=strict)
+        if spec.data_id is not None:
+            raw = bytes(apply_profile2_crc(raw, spec.data_id))
+        return raw
+
+    def decode(self, frame_id: int, data: bytes) -> dict[str, float]:
+        """Decode every signal of a frame to its scaled value (numbers, no choice names)."""
+        return self.by_id[frame_id].message.decode(data, decode_choices=False, scaling=True)
+
+
+class Transmitter:
+    """Encodes the messages one node sends, keeping one alive counter per message."""
+
+    def __init__(self, codec: Codec, names: Iterable[str]) -> None:
+        self.codec = codec
+        self.specs = {n: codec.by_name[n] for n in names}
+        self.counters = dict.fromkeys(self.specs, 0)
+
+    def encode(self, name: str, values: Mapping[str, float]) -> tuple[int, bytes]:
+        """Return ``(frame_id, data)`` for the next transmission of ``name``.
+
+        Values are clipped to their DBC range (a NaN goes to the range's low end) so a
+        node never fails to transmit; the counter advances by one and wraps at 16.
+        """
+        spec = self.specs[name]
+        counter = self.counters[name]
+        self.counters[name] = (counter + 1) & 0xF
+        return spec.frame_id, self.codec.encode(name, values, counter, strict=False)
+
+
+@dataclass
+class RxCounters:
+    """Frames a node received, by outcome. ``lost`` counts frames missing in a counter gap."""
+
+    ok: int = 0
+    lost: int = 0
+    crc: int = 0
+    counter: int = 0
+    dlc: int = 0
+    range: int = 0
+    unknown_id: int = 0
+
+    @property
+    def invalid(self) -> int:
+        """Frames dropped for any reason."""
+        return self.crc + self.counter + self.dlc + self.range + self.unknown_id
+
+    def as_dict(self) -> dict[str, int]:
+        return {k: getattr(self, k) for k in ("ok", "lost", "crc", "counter", "dlc", "range", "unknown_id")}
+
+
+class Receiver:
+    """Checks the frames one node receives: DLC, E2E CRC, alive counter, signal range.
+
+    :meth:`check` returns the decoded signals of a valid frame, or ``None`` for a frame
+    to drop; either way the outcome is counted in :attr:`counts` (and per message in
+    :attr:`per_message`). It never raises, whatever the id, DLC or payload.
+    """
+
+    def __init__(self, codec: Codec, names: Iterable[str], max_delta: int = MAX_COUNTER_DELTA) -> None:
+        self.codec = codec
+        self.specs = {codec.by_name[n].frame_id: codec.by_name[n] for n in names}
+        self.max_delta = max_delta
+        self.last_counter: dict[str, int] = {}
+        self.last_ok_t: dict[str, float] = {}
+        self.counts = RxCounters()
+        self.per_message = {s.name: RxCounters() for s in self.specs.values()}
+
+    def _reject(self, spec: MessageSpec, kind: str) -> None:
+        setattr(self.counts, kind, getattr(self.counts, kind) + 1)
+        c = self.per_message[spec.name]
+        setattr(c, kind, getattr(c, kind) + 1)
+
+    def check(self, frame_id: int, data: bytes, t: float = 0.0) -> tuple[str, dict[str, float]] | None:
+        """Check one frame; return ``(message name, signals)`` or ``None`` to drop it."""
+        spec = self.specs.get(frame_id)
+        if spec is None:
+            self.counts.unknown_id += 1
+            return None
+        if len(data) != spec.length:
+            self._reject(spec, "dlc")
+            return None
+        lost = 0
+        if spec.data_id is not None:
+            if not check_profile2_crc(bytes(data), spec.data_id):
+                self._reject(spec, "crc")
+                return None
+            counter = data[1] & 0xF
+            last = self.last_counter.get(spec.name)
+            self.last_counter[spec.name] = counter
+            if last is not None:
+                delta = (counter - last) & 0xF
+                if delta == 0 or delta > self.max_delta:
+                    self._reject(spec, "counter")
+                    return None
+                lost = delta - 1
+        try:
+            values = spec.message.decode(bytes(data), decode_choices=False, scaling=True)
+        except Exception:  # cantools raises several types on malformed data
+            self._reject(spec, "dlc")
+            return None
+        for sig, (lo, hi) in spec.limits.items():
+            v = values[sig]
+            tol = 0.5 * spec.resolution[sig]
+            if not (lo - tol <= v <= hi + tol) or not math.isfinite(v):
+                self._reject(spec, "range")
+                return None
+        self.counts.ok += 1
+        self.counts.lost += lost
+        pm = self.per_message[spec.name]
+        pm.ok += 1
+        pm.lost += lost
+        self.last_ok_t[spec.name] = t
+        return spec.name, values

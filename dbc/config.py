@@ -1,0 +1,119 @@
+"""Typed parameter files: TOML entries that carry a value, its unit and its source.
+
+Every physical parameter of the project lives in a TOML file as an inline table::
+
+    J_ef = { value = 0.20, unit = "kg*m^2", source = "[V:B] Glielmo-Vasca I_e = 0.2" }
+
+A frozen dataclass declares what a file must hold: each field carries, in its
+``metadata``, the expected ``unit`` and an optional physical range ``min``/``max``.
+:func:`load_section` checks a TOML table against such a dataclass and raises
+:class:`ConfigError` naming the file, the key and what was expected. Fields whose
+type is a ``tuple`` hold arrays (a curve); their elements are range-checked.
+Fields of type ``str`` hold plain TOML strings (no unit).
+
+This module is the one place that reads parameter files; ``tcu`` and
+``ecu_emulators`` both build on it and never parse TOML themselves.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, TypeVar, get_type_hints
+
+__all__ = ["ConfigError", "param", "text", "read_toml", "load_section"]
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A parameter or scenario file is missing, malformed or out of range.
+
+    The message names the file, the key and what was expected. Command-line
+    front ends turn it into exit status 2 without a traceback.
+    """
+
+
+def param(unit: str, min: float | None = None, max: float | None = None, doc: str = "") -> Any:
+    """Declare a dataclass field read from a ``{value, unit, source}`` entry."""
+    return dataclasses.field(metadata={"unit": unit, "min": min, "max": max, "doc": doc})
+
+
+def text(doc: str = "") -> Any:
+    """Declare a dataclass field read from a plain TOML string."""
+    return dataclasses.field(metadata={"unit": None, "doc": doc})
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """Read a TOML file, turning I/O and syntax errors into :class:`ConfigError`."""
+    path = Path(path)
+    try:
+        with path.open("rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: file not found") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+
+
+def _check_number(where: str, x: Any, meta: dict[str, Any]) -> float:
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        raise ConfigError(f"{where}: expected a number, got {x!r}")
+    x = float(x)
+    if not math.isfinite(x):
+        raise ConfigError(f"{where}: expected a finite number, got {x!r}")
+    lo, hi = meta.get("min"), meta.get("max")
+    if (lo is not None and x < lo) or (hi is not None and x > hi):
+        raise ConfigError(
+            f"{where}: {x:g} {meta['unit']} is outside the physical range "
+            f"[{'-inf' if lo is None else f'{lo:g}'}, {'inf' if hi is None else f'{hi:g}'}]"
+        )
+    return x
+
+
+def load_section(cls: type[T], table: Any, where: str) -> T:
+    """Build the frozen dataclass ``cls`` from a TOML table.
+
+    :param where: ``"<file>: [<section>]"``, used as the prefix of every error.
+    :raises ConfigError: on a missing or unknown key, a wrong unit, a value that
+        is not a finite number or lies outside the field's declared range.
+    """
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where}: expected a table, got {type(table).__name__}")
+    hints = get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(table) - set(fields))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key {unknown[0]!r} (expected one of {', '.join(fields)})")
+    values: dict[str, Any] = {}
+    for name, f in fields.items():
+        key = f"{where}.{name}"
+        meta = dict(f.metadata)
+        if name not in table:
+            if f.default is not dataclasses.MISSING:
+                continue
+            expect = f"a string" if meta.get("unit") is None else f"{{ value = ..., unit = \"{meta['unit']}\", source = \"...\" }}"
+            raise ConfigError(f"{key}: missing (expected {expect})")
+        entry = table[name]
+        if meta.get("unit") is None:
+            if not isinstance(entry, str):
+                raise ConfigError(f"{key}: expected a string, got {entry!r}")
+            values[name] = entry
+            continue
+        if not isinstance(entry, dict) or not {"value", "unit", "source"} <= set(entry):
+            raise ConfigError(f"{key}: expected {{ value = ..., unit = \"{meta['unit']}\", source = \"...\" }}, got {entry!r}")
+        if entry["unit"] != meta["unit"]:
+            raise ConfigError(f"{key}: unit {entry['unit']!r} where {meta['unit']!r} was expected")
+        if not isinstance(entry["source"], str) or not entry["source"].strip():
+            raise ConfigError(f"{key}: the source must be a non-empty string")
+        value = entry["value"]
+        if getattr(hints[name], "__origin__", None) is tuple or hints[name] is tuple:
+            if not isinstance(value, list) or not value:
+                raise ConfigError(f"{key}: expected a non-empty array, got {value!r}")
+            values[name] = tuple(_check_number(f"{key}[{i}]", v, meta) for i, v in enumerate(value))
+        else:
+            values[name] = _check_number(key, value, meta)
+    return cls(**values)

@@ -1,0 +1,20 @@
+"""Clutch actuator on the bus: ``TCU_ClutchRequest`` in, ``CLU_Status`` out."""
+from __future__ import annotations
+
+from ..emulator import EmulatorNode
+from .model import ClutchActuator
+
+
+class ClutchActuatorNode(EmulatorNode):
+    NODE = "CLUTCH_ACT"
+
+    def __init__(self, bus, codec, model: ClutchActuator) -> None:
+        super().__init__(bus, codec)
+        self.model = model
+
+    def step(self, dt: float) -> None:
+        # before the first request the actuator holds where it is
+        self.model.step(dt, self.signal("TCU_ClutchRequest", "ThrowoutPosRequest", self.model.x_to_mm))
+
+    def publish(self) -> None:
+        self.send("CLU_Status", {"ThrowoutPosActual": self.model.x_to_mm, "ActuatorFault": 0})

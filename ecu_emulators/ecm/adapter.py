@@ -1,0 +1,24 @@
+"""Engine ECU on the bus: pedal request and crank speed in, ``ECM_Status`` out."""
+from __future__ import annotations
+
+from ..emulator import EmulatorNode
+from .model import EngineEcu, EngineInputs
+
+
+class EcmNode(EmulatorNode):
+    NODE = "ECM"
+
+    def __init__(self, bus, codec, model: EngineEcu) -> None:
+        super().__init__(bus, codec)
+        self.model = model
+
+    def step(self, dt: float) -> None:
+        self.model.step(dt, EngineInputs(
+            pedal_pct=self.signal("TCU_EngineRequest", "AccelPedalRequest", 0.0),
+            omega_e=self.signal("HIL_EngineShaft", "CrankSpeed", 0.0),
+        ))
+
+    def publish(self) -> None:
+        out = self.model.out
+        self.send("ECM_Status", {"EngineSpeed": out.omega_e, "EngineTorqueActual": out.T_e,
+                                 "AccelPedalActual": out.pedal_pct})

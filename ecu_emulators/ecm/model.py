@@ -1,0 +1,100 @@
+"""Engine ECU model: static torque map, turbo torque build-up, idle-speed governor.
+
+Pure: no bus. The map and the turbo lag follow parameters.md §1.6 ([P19] section
+"Internal combustion engine model"): ``T_e = T_0(ω) + α_p (T_fl(ω) − T_0(ω))`` with the
+motoring curve ``T_0(ω) = −(c_0 + c_2 ω²)`` and the full-load curve ``T_fl`` tabulated;
+the part of the demanded torque above the naturally aspirated level follows a
+first-order boost lag ``τ_tb``.
+"""
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass
+
+from dbc.config import param
+
+
+@dataclass(frozen=True)
+class EngineParams:
+    """Section ``[engine]`` of the vehicle file."""
+
+    omega_map: tuple[float, ...] = param("rad/s", 0.0, 1000.0, "speed breakpoints of the full-load curve")
+    T_fl: tuple[float, ...] = param("N*m", 0.0, 1000.0, "full-load torque at omega_map")
+    c_0: float = param("N*m", 0.0, 100.0, "motoring curve constant: T_0 = -(c_0 + c_2 omega^2)")
+    c_2: float = param("N*m*s^2/rad^2", 0.0, 1e-2, "motoring curve quadratic coefficient")
+    T_min: float = param("N*m", -500.0, 0.0, "lowest engine torque, constraint (7)")
+    T_max: float = param("N*m", 0.0, 1000.0, "highest engine torque, constraint (7)")
+    T_NA: float = param("N*m", 0.0, 1000.0, "naturally aspirated torque level, available without boost")
+    tau_tb: float = param("s", 1e-3, 10.0, "turbo torque build-up time constant")
+    omega_idle: float = param("rad/s", 0.0, 300.0, "idle governor set point")
+    K_p_idle: float = param("1/(rad/s)", 0.0, 1.0, "idle governor proportional gain, pedal fraction per rad/s")
+    K_i_idle: float = param("1/rad", 0.0, 10.0, "idle governor integral gain, pedal fraction per rad")
+
+
+@dataclass(frozen=True)
+class EngineInputs:
+    """``pedal_pct``: accelerator pedal request, %; ``omega_e``: crank speed, rad/s."""
+
+    pedal_pct: float = 0.0
+    omega_e: float = 0.0
+
+
+@dataclass(frozen=True)
+class EngineOutputs:
+    """``T_e``: engine torque actual, N·m; ``pedal_pct``: effective pedal incl. the governor, %."""
+
+    T_e: float
+    omega_e: float
+    pedal_pct: float
+
+
+class EngineEcu:
+    """The engine and its ECU as one model: ``step(dt, inputs) -> outputs``."""
+
+    def __init__(self, p: EngineParams) -> None:
+        if len(p.omega_map) != len(p.T_fl) or list(p.omega_map) != sorted(p.omega_map):
+            raise ValueError("engine map: omega_map must be increasing and as long as T_fl")
+        self.p = p
+        self.z = 0.0          # boost state of the turbo lag, 0..1
+        self.i_idle = 0.0     # idle governor integrator, pedal fraction
+        self.out = EngineOutputs(0.0, 0.0, 0.0)
+
+    def T_fl(self, omega: float) -> float:
+        """Full-load torque at ``omega`` (linear interpolation, held beyond the ends), N·m."""
+        xs, ys = self.p.omega_map, self.p.T_fl
+        if omega <= xs[0]:
+            return ys[0]
+        if omega >= xs[-1]:
+            return ys[-1]
+        i = bisect.bisect_right(xs, omega)
+        x0, x1 = xs[i - 1], xs[i]
+        return ys[i - 1] + (ys[i] - ys[i - 1]) * (omega - x0) / (x1 - x0)
+
+    def T_0(self, omega: float) -> float:
+        """Motoring (zero-pedal) torque at ``omega``, N·m."""
+        return -(self.p.c_0 + self.p.c_2 * omega * omega)
+
+    def step(self, dt: float, u: EngineInputs) -> EngineOutputs:
+        p = self.p
+        omega = max(0.0, u.omega_e)
+        alpha_cmd = min(1.0, max(0.0, u.pedal_pct / 100.0)) if math.isfinite(u.pedal_pct) else 0.0
+        # idle governor: a floor on the pedal below the idle speed (anti-stall)
+        e = p.omega_idle - omega
+        if e > 0.0:
+            self.i_idle = min(1.0, self.i_idle + p.K_i_idle * e * dt)
+        else:
+            self.i_idle = max(0.0, self.i_idle + p.K_i_idle * e * dt)
+        alpha_gov = min(1.0, max(0.0, p.K_p_idle * e + self.i_idle))
+        alpha = max(alpha_cmd, alpha_gov)
+        t_fl, t_0 = self.T_fl(omega), self.T_0(omega)
+        T_cmd = t_0 + alpha * (t_fl - t_0)
+        # turbo torque build-up: the part above the naturally aspirated level lags
+        t_na = min(p.T_NA, t_fl)
+        span = t_fl - t_na
+        z_dem = min(1.0, max(0.0, (T_cmd - t_na) / span)) if span > 1e-9 else 0.0
+        self.z += (1.0 - math.exp(-dt / p.tau_tb)) * (z_dem - self.z)
+        T_e = min(T_cmd, t_na + self.z * span)
+        T_e = min(p.T_max, max(p.T_min, T_e))
+        self.out = EngineOutputs(T_e=T_e, omega_e=omega, pedal_pct=100.0 * alpha)
+        return self.out

@@ -1,0 +1,54 @@
+"""Launch scenarios: the road, the clutch's initial temperature and the driver's timing.
+
+Scenarios are data (``ecu_emulators/data/scenarios.toml``), one table per name, each
+value with its unit and source; :func:`load_scenarios` reads and checks them.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from dbc.config import ConfigError, load_section, param, read_toml, text
+
+DEFAULT_SCENARIOS = Path(__file__).with_name("data") / "scenarios.toml"
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One launch manoeuvre ([P19] section "Simulation Results")."""
+
+    description: str = text("what the scenario is, in one line")
+    slope_deg: float = param("deg", -30.0, 30.0, "road slope phi of eq (3)")
+    theta_0_C: float = param("degC", -40.0, 350.0, "initial temperature of all three clutch nodes of eq (5)")
+    theta_h_C: float = param("degC", -40.0, 150.0, "bell-housing ambient theta_h of eq (5)")
+    omega_e_0: float = param("rad/s", 0.0, 500.0, "initial (idle) engine speed")
+    launch_time_s: float = param("s", 0.0, 60.0, "sim time at which the driver raises LaunchRequest")
+    driver_pedal_pct: float = param("%", 0.0, 100.0, "driver's accelerator pedal after the launch request")
+    duration_s: float = param("s", 0.1, 600.0, "default length of a run")
+    name: str = ""
+
+
+def load_scenarios(path: str | Path = DEFAULT_SCENARIOS) -> dict[str, Scenario]:
+    """Read every scenario of a scenario file.
+
+    :raises ConfigError: naming the file, the scenario and the key at fault.
+    """
+    doc = read_toml(path)
+    if not doc:
+        raise ConfigError(f"{path}: no scenario defined")
+    out = {}
+    for name, table in doc.items():
+        sc = load_section(Scenario, table, f"{path}: [{name}]")
+        out[name] = Scenario(**{**sc.__dict__, "name": name})
+    return out
+
+
+def get_scenario(name: str, path: str | Path = DEFAULT_SCENARIOS) -> Scenario:
+    """Look up one scenario by name.
+
+    :raises ConfigError: when the file has no scenario of that name (the message lists those it has).
+    """
+    scenarios = load_scenarios(path)
+    if name not in scenarios:
+        raise ConfigError(f"{path}: unknown scenario {name!r} (expected one of {', '.join(scenarios)})")
+    return scenarios[name]

@@ -1,0 +1,97 @@
+"""The TCU's typed boundary: what it measures and what it commands, in SI units.
+
+The bus side (:mod:`tcu.bus_io`) turns frames into a :class:`TcuMeasurement` and a
+:class:`TcuCommand` back into frames; the controller (:mod:`tcu.control`) sees only
+these two types, never a frame.
+"""
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+
+class LaunchPhase(enum.IntEnum):
+    """Raw values of the DBC signal ``TCU_EngineRequest.LaunchPhase``."""
+
+    Standby = 0
+    Slipping = 1
+    Locked = 2
+    SafeState = 3
+
+
+class MpcStatus(enum.IntEnum):
+    """Raw values of the DBC signal ``TCU_Status.MpcStatus``."""
+
+    Inactive = 0
+    Solved = 1
+    SolvedInaccurate = 2
+    MaxIterReached = 3
+    Failed = 4
+
+
+@dataclass(frozen=True)
+class TcuMeasurement:
+    """One 10 ms sample of what a real TCU reads from the car's bus (never ``HIL_*``).
+
+    Attributes:
+        t: time of the plant's speed frame that triggered this step, s.
+        omega_e: engine speed (``ECM_Status.EngineSpeed``), rad/s.
+        omega_c: clutch / gearbox input shaft speed (``VEH_Speeds.ClutchSpeed``), rad/s.
+        omega_w: wheel speed (``VEH_Speeds.WheelSpeed``), rad/s.
+        T_w: road load torque at the wheels, eq (3) (``VEH_RoadLoad.RoadLoadTorque``), N·m.
+        slope_deg: road slope (``VEH_RoadLoad.RoadSlope``), degrees.
+        launch_request: the driver asks for a launch (``DRV_Request.LaunchRequest``).
+        T_e_actual: engine torque reported by the ECM, N·m.
+        x_to_actual_mm: throwout-bearing travel from rest reported by the actuator, mm.
+        T_m_actual: EM torque reported by the inverter, N·m.
+        valid: every input the controller needs is present and passed its E2E checks.
+    """
+
+    t: float
+    omega_e: float
+    omega_c: float
+    omega_w: float
+    T_w: float
+    slope_deg: float = 0.0
+    launch_request: bool = False
+    T_e_actual: float = 0.0
+    x_to_actual_mm: float = 9.5
+    T_m_actual: float = 0.0
+    valid: bool = True
+
+
+@dataclass(frozen=True)
+class TcuCommand:
+    """The TCU's output for one 10 ms step, plus the internals worth recording.
+
+    Attributes:
+        phase: launch state machine phase.
+        accel_pedal_pct: accelerator pedal request from the inverted engine map, %.
+        T_e_ref: engine torque reference (MPC input 1), N·m.
+        x_to_ref_mm: throwout-bearing position request from the inverted clutch model, mm.
+        T_fc_ref: clutch torque reference (MPC input 2), N·m.
+        T_m_ref: EM torque reference (MPC input 3), N·m.
+        motor_enable: the inverter may produce torque.
+        theta_cm_hat: thermal observer's clutch-material temperature estimate, °C.
+        em_assist_active: the W_u weight switch is on (estimate ≥ 200 °C, HEV mode).
+        mpc_status: solver outcome of this step.
+        mpc_solve_time_us: OSQP solve time of this step, µs.
+        omega_e_ref, omega_c_ref: set points of this step, rad/s.
+        omega_e_pred, omega_c_pred: the MPC's predicted outputs over its horizon, rad/s.
+    """
+
+    phase: LaunchPhase
+    accel_pedal_pct: float
+    T_e_ref: float
+    x_to_ref_mm: float
+    T_fc_ref: float
+    T_m_ref: float
+    motor_enable: bool
+    theta_cm_hat: float
+    em_assist_active: bool = False
+    mpc_status: MpcStatus = MpcStatus.Inactive
+    mpc_solve_time_us: float = 0.0
+    omega_e_ref: float = float("nan")
+    omega_c_ref: float = float("nan")
+    omega_e_pred: tuple[float, ...] = field(default=())
+    omega_c_pred: tuple[float, ...] = field(default=())

@@ -1,0 +1,107 @@
+"""E2E profile 2 on a receiving node: bad frames are rejected, counted, and never reach the model."""
+from __future__ import annotations
+
+import math
+
+import can
+import pytest
+from cantools.autosar.end_to_end import compute_profile2_crc
+
+from dbc.codec import Codec
+from ecu_emulators.clutch_actuator.adapter import ClutchActuatorNode
+from ecu_emulators.clutch_actuator.model import ClutchActuator
+from ecu_emulators.params import load_vehicle
+
+
+@pytest.fixture
+def rig(open_virtual):
+    codec = Codec()
+    node = ClutchActuatorNode(open_virtual(), codec, ClutchActuator(load_vehicle().clutch_actuator))
+    tester = open_virtual()
+    return codec, node, tester
+
+
+def frame(codec, x_mm, counter):
+    return codec.encode("TCU_ClutchRequest", {"ThrowoutPosRequest": x_mm, "ClutchTorqueRef": 0.0}, counter)
+
+
+def send(tester, data, fid=0x101):
+    tester.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+
+
+def sync(codec, tester, tick):
+    send(tester, codec.encode("HIL_Sync", {"SimTick": tick}), 0x010)
+
+
+def corrupt_crc(data):
+    return bytes([data[0] ^ 0x5A]) + data[1:]
+
+
+@pytest.mark.parametrize("kind, bad", [
+    ("crc", lambda codec: corrupt_crc(frame(codec, 1.0, 1))),
+    ("counter", lambda codec: frame(codec, 1.0, 0)),                 # repeated counter
+    ("counter", lambda codec: frame(codec, 1.0, 5)),                 # jump of 5 > max delta 3
+    ("dlc", lambda codec: frame(codec, 1.0, 1)[:6]),
+])
+def test_bad_frame_rejected_counted_and_kept_from_the_model(rig, kind, bad):
+    codec, node, tester = rig
+    send(tester, frame(codec, 6.0, 0))          # valid: request 6 mm
+    send(tester, bad(codec))                    # invalid: request 1 mm
+    sync(codec, tester, 1)
+    node.poll()
+    assert getattr(node.rx.counts, kind) == 1
+    assert node.rx.counts.ok == 2               # the first request and HIL_Sync
+    assert node.latest["TCU_ClutchRequest"]["ThrowoutPosRequest"] == pytest.approx(6.0)
+    # the actuator moved from 9.5 mm toward 6 mm, not toward 1 mm
+    assert 6.0 < node.model.x_to_mm < 9.5
+    x_expected = 9.5 + (6.0 - 9.5) * (1 - math.exp(-0.01 / 0.1))
+    assert node.model.x_to_mm == pytest.approx(x_expected, abs=1e-9)
+
+
+def test_counter_jump_within_delta_is_accepted_and_counted_lost(rig):
+    codec, node, tester = rig
+    send(tester, frame(codec, 6.0, 0))
+    send(tester, frame(codec, 4.0, 3))          # counters 1 and 2 were lost on the way
+    node.poll()
+    assert node.rx.counts.ok == 2 and node.rx.counts.lost == 2 and node.rx.counts.invalid == 0
+    assert node.latest["TCU_ClutchRequest"]["ThrowoutPosRequest"] == pytest.approx(4.0)
+
+
+def test_counter_wraps_at_16(rig):
+    codec, node, tester = rig
+    for i in range(40):
+        send(tester, frame(codec, 5.0, i % 16))
+    node.poll()
+    assert node.rx.counts.ok == 40 and node.rx.counts.invalid == 0
+
+
+def test_out_of_range_value_with_valid_crc_is_rejected(rig):
+    codec, node, tester = rig
+    send(tester, frame(codec, 6.0, 0))
+    raw = bytearray(codec.db.get_message_by_name("TCU_ClutchRequest").encode(
+        {"CRC": 0, "AliveCounter": 1, "ThrowoutPosRequest": 30.0, "ClutchTorqueRef": 0.0}, strict=False))
+    raw[0] = compute_profile2_crc(bytes(raw), codec.by_name["TCU_ClutchRequest"].data_id)
+    send(tester, bytes(raw))
+    node.poll()
+    assert node.rx.counts.range == 1
+    assert node.latest["TCU_ClutchRequest"]["ThrowoutPosRequest"] == pytest.approx(6.0)
+
+
+def test_unknown_id_counted_and_foreign_matrix_frames_ignored(rig):
+    codec, node, tester = rig
+    send(tester, bytes(8), 0x7FF)
+    send(tester, codec.encode("VEH_RoadLoad", {"RoadLoadTorque": 900.0, "RoadSlope": 10.0}), 0x301)
+    node.poll()
+    assert node.rx.counts.unknown_id == 1 and node.rx.counts.invalid == 1
+    assert node.ignored == 1
+
+
+def test_e2e_crc_matches_cantools_profile2_with_the_dbc_data_id():
+    codec = Codec()
+    for spec in codec.by_name.values():
+        if spec.data_id is None:
+            continue
+        values = {s: spec.limits[s][0] for s in spec.payload}
+        data = codec.encode(spec.name, values, counter=9)
+        assert data[1] & 0x0F == 9
+        assert data[0] == compute_profile2_crc(data, spec.data_id)
