@@ -1,0 +1,148 @@
+"""``python -m ecu_emulators``: the emulated engine ECU, clutch actuator, EM inverter and plant.
+
+Runs all four nodes, or a subset (``--nodes``) so that a real ECU can take the place of
+one, on any python-can bus (default socketcan ``vcan0``), in lockstep with the plant as
+time master or in real time.
+"""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+
+from dbc.bus import BusOpenError, add_bus_arguments, bus_config, open_bus
+from dbc.codec import Codec
+from dbc.config import ConfigError
+
+from .bench import NODE_NAMES, build_nodes, run_lockstep, run_realtime
+from .lockstep import LockstepError
+from .params import DEFAULT_VEHICLE, load_vehicle
+from .scenario import DEFAULT_SCENARIOS, load_scenarios
+
+EPILOG = f"""\
+nodes: plant = vehicle plant (driveline eqs 1-3, clutch torque eq 4, clutch thermal truth eq 5,
+road load, driver; time master in lockstep), ecm = engine ECU, clutch = clutch actuator,
+inverter = EM inverter. The TCU is a separate program: `tcu --channel vcan0`.
+
+examples:
+  python -m ecu_emulators --scenario paper-2 --lockstep          # all four on vcan0, waits for the TCU
+  python -m ecu_emulators --nodes plant,ecm,inverter --realtime  # a real clutch actuator on the bus
+  python -m ecu_emulators -i udp_multicast -c 239.74.163.2 --realtime --duration 30
+"""
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m ecu_emulators", description=__doc__.splitlines()[0] + "\n\n" + "\n".join(__doc__.splitlines()[2:]),
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--nodes", default=",".join(NODE_NAMES),
+                   help=f"comma-separated nodes to run here (default: all of {','.join(NODE_NAMES)})")
+    p.add_argument("--scenario", default="paper-2",
+                   help="launch scenario from the scenario file: paper-1 (clutch at 190 degC, 10 deg slope), "
+                        "paper-2 (210 degC, 10 deg), flat (40 degC, 0 deg); default paper-2")
+    p.add_argument("--scenarios", default=str(DEFAULT_SCENARIOS), metavar="FILE",
+                   help="scenario file (TOML, every value with unit and source); default: the shipped one")
+    p.add_argument("--params", default=str(DEFAULT_VEHICLE), metavar="FILE",
+                   help="vehicle parameter file (TOML, every value with unit and source); default: the shipped one")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
+                      help="deterministic: the plant advances a 10 ms tick only when every node (the TCU too) "
+                           "has answered; runs as fast as the slowest node (default)")
+    mode.add_argument("--realtime", dest="lockstep", action="store_false",
+                      help="10 ms tasks on wall-clock deadlines; the plant integrates with whatever it last received")
+    p.add_argument("--duration", type=float, default=None, metavar="SECONDS",
+                   help="simulated seconds to run (default: the scenario's duration; 'inf' runs until Ctrl-C)")
+    p.add_argument("--join-timeout", type=float, default=30.0, metavar="SECONDS",
+                   help="lockstep: how long the first tick waits for every node (the TCU too) to answer (default 30)")
+    add_bus_arguments(p)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    names = [n.strip() for n in args.nodes.split(",") if n.strip()]
+    bad = [n for n in names if n not in NODE_NAMES]
+    if bad or not names:
+        parser.error(f"--nodes: unknown node {bad[0]!r}; expected some of {','.join(NODE_NAMES)}" if bad
+                     else "--nodes: name at least one node")
+    try:
+        vehicle = load_vehicle(args.params)
+        scenarios = load_scenarios(args.scenarios)
+        if args.scenario not in scenarios:
+            raise ConfigError(f"{args.scenarios}: unknown scenario {args.scenario!r} "
+                              f"(expected one of {', '.join(scenarios)})")
+        scenario = scenarios[args.scenario]
+        cfg = bus_config(args)
+    except (ConfigError, BusOpenError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    duration = scenario.duration_s if args.duration is None else args.duration
+    if not duration > 0:
+        parser.error(f"--duration: expected a positive number of seconds, got {duration:g}")
+    signal.signal(signal.SIGTERM, _interrupt)
+    if cfg["interface"] == "virtual" and args.lockstep:
+        cfg.setdefault("preserve_timestamps", True)
+    nodes = {}
+    try:
+        nodes = build_nodes(names, vehicle, scenario, lambda _n: open_bus(cfg))
+        mode = "lockstep" if args.lockstep else "real time"
+        print(f"ecu_emulators: {','.join(nodes)} on {cfg['interface']} {cfg.get('channel')}, "
+              f"scenario {scenario.name}, {mode}, {duration:g} s", file=sys.stderr)
+        t0 = time.monotonic()
+        progress = _progress(nodes, duration)
+        if args.lockstep:
+            ticks = run_lockstep(nodes, duration, on_tick=progress, join_timeout_s=args.join_timeout)
+        else:
+            ticks = run_realtime(nodes, duration, on_tick=progress)
+        _summary(nodes, ticks, time.monotonic() - t0)
+        return 0
+    except BusOpenError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except LockstepError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        _summary(nodes, None, None)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        _summary(nodes, None, None)
+        return 130
+    finally:
+        for n in nodes.values():
+            n.bus.shutdown()
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def _progress(nodes, duration):
+    plant = nodes.get("plant")
+
+    def on_tick(k: int) -> None:
+        if plant is not None and (k + 1) % 100 == 0:
+            o = plant.model.outputs
+            print(f"  t={o.t:6.2f}/{duration:g} s  omega_e={o.omega_e:6.1f} omega_c={o.omega_c:6.1f} rad/s  "
+                  f"theta_cm={o.theta_cm:6.1f} degC  {'locked' if o.locked else 'slipping' if o.P_sl > 0 else ''}",
+                  file=sys.stderr)
+    return on_tick
+
+
+def _summary(nodes, ticks, wall) -> None:
+    if ticks is not None:
+        print(f"ran {ticks} ticks in {wall:.2f} s wall", file=sys.stderr)
+    for name, n in nodes.items():
+        c = n.rx.counts
+        print(f"  {name:9s} rx ok {c.ok}, lost {c.lost}, dropped: crc {c.crc}, counter {c.counter}, dlc {c.dlc}, "
+              f"range {c.range}, unknown id {c.unknown_id}", file=sys.stderr)
+    plant = nodes.get("plant")
+    if plant is not None:
+        o = plant.model.outputs
+        print(f"  plant: t={o.t:.2f} s, theta_cm={o.theta_cm:.2f} degC, E_slip={o.E_sl / 1000:.2f} kJ, "
+              f"{'locked' if o.locked else 'not locked'}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

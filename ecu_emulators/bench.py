@@ -1,0 +1,107 @@
+"""Build the emulated nodes of the bench and run them, in lockstep or in real time.
+
+Each node gets its own bus object (one ECU, one CAN controller), opened by the caller's
+``open_bus(node_name)``; the models are built from the vehicle file and the scenario.
+"""
+from __future__ import annotations
+
+import time
+from typing import Callable, Iterable, Sequence
+
+import can
+
+from dbc.codec import Codec
+from dbc.node import BusNode
+
+from .clutch_actuator.adapter import ClutchActuatorNode
+from .clutch_actuator.model import ClutchActuator
+from .ecm.adapter import EcmNode
+from .ecm.model import EngineEcu
+from .inverter.adapter import InverterNode
+from .inverter.model import Inverter
+from .lockstep import Lockstep, Pollable
+from .params import VehicleParams
+from .plant.adapter import PlantNode
+from .plant.model import VehiclePlant
+from .scenario import Scenario
+
+#: command-line node names, in lockstep polling order
+NODE_NAMES = ("plant", "ecm", "clutch", "inverter")
+
+
+def build_nodes(names: Iterable[str], vehicle: VehicleParams, scenario: Scenario,
+                open_bus: Callable[[str], can.BusABC], codec: Codec | None = None) -> dict[str, BusNode]:
+    """Create the requested emulated nodes, each on its own bus, keyed by command-line name."""
+    codec = codec or Codec()
+    wanted = list(names)
+    unknown = [n for n in wanted if n not in NODE_NAMES]
+    if unknown:
+        raise ValueError(f"unknown node {unknown[0]!r} (expected some of {', '.join(NODE_NAMES)})")
+    nodes: dict[str, BusNode] = {}
+    for name in NODE_NAMES:
+        if name not in wanted:
+            continue
+        bus = open_bus(name)
+        if name == "plant":
+            nodes[name] = PlantNode(bus, codec, VehiclePlant(vehicle.plant, scenario))
+        elif name == "ecm":
+            nodes[name] = EcmNode(bus, codec, EngineEcu(vehicle.engine))
+        elif name == "clutch":
+            nodes[name] = ClutchActuatorNode(bus, codec, ClutchActuator(vehicle.clutch_actuator))
+        else:
+            d = vehicle.plant.driveline
+            nodes[name] = InverterNode(bus, codec, Inverter(vehicle.inverter, d.r_2, d.r_d))
+    return nodes
+
+
+def run_lockstep(nodes: dict[str, BusNode], duration_s: float, extra: Sequence[Pollable] = (),
+                 on_tick: Callable[[int], None] | None = None, **lockstep_kw) -> int:
+    """Run ``duration_s`` of simulated time; return the number of ticks.
+
+    With the plant local, it is the time master (:class:`Lockstep`). Without it, the
+    local nodes just answer the remote plant's ticks until ``duration_s`` of sim time
+    has passed (or forever when ``duration_s`` is infinite).
+    """
+    others = [n for k, n in nodes.items() if k != "plant"] + list(extra)
+    plant = nodes.get("plant")
+    dt = 0.01
+    if plant is not None:
+        dt = plant.dt
+        ls = Lockstep(plant, others, **lockstep_kw)
+        k = 0
+        while k * dt < duration_s - dt / 2:
+            ls.tick()
+            if on_tick:
+                on_tick(k)
+            k += 1
+        return k
+    while True:
+        progressed = sum(n.poll() for n in others)
+        now = max((getattr(n, "now", 0.0) for n in others), default=0.0)
+        if now >= duration_s:
+            return int(round(now / dt))
+        if not progressed:
+            time.sleep(0.0005)
+
+
+def run_realtime(nodes: dict[str, BusNode], duration_s: float, dt: float = 0.01,
+                 on_tick: Callable[[int], None] | None = None) -> int:
+    """Run every local node's 10 ms task on absolute wall-clock deadlines (no drift).
+
+    Between deadlines the nodes' buses are polled, so each task sees the latest valid
+    inputs. Returns the number of ticks run.
+    """
+    order = list(nodes.values())
+    t0 = time.monotonic()
+    k = 0
+    while k * dt < duration_s - dt / 2:
+        deadline = t0 + (k + 1) * dt
+        while (now := time.monotonic()) < deadline:
+            if not sum(n.poll() for n in order):
+                time.sleep(min(0.0005, max(0.0, deadline - now)))
+        k += 1
+        for n in order:
+            n.task(dt, k * dt)
+        if on_tick:
+            on_tick(k)
+    return k

@@ -1,0 +1,98 @@
+"""Lockstep: the plant is the time master and advances only when every node has answered.
+
+One tick of 10 ms simulated time, in two phases on the one bus:
+
+1. the plant sends its harness frames and ``HIL_Sync(k)``; the engine ECU, the clutch
+   actuator and the inverter step their models and answer with their status frames;
+2. the plant sends ``VEH_Speeds``, ``VEH_RoadLoad`` and ``DRV_Request``; the TCU, triggered
+   by the speed frame exactly as in real time, answers with its three request frames;
+
+then the plant integrates the tick. Local nodes (same process) are polled in this fixed
+order; remote ones answer over the bus. CAN delivers frames in order, so each node sees
+the same sequence in every run: two runs of one scenario give identical results, in one
+process or across processes. A node that stays silent is named in a
+:class:`LockstepError`; while the first tick waits for late starters, its frames are
+sent again every ``resend_s``.
+"""
+from __future__ import annotations
+
+import time
+from typing import Protocol, Sequence
+
+from .plant.adapter import PlantNode
+
+PHASE_A = {"ECM_Status": "ECM", "CLU_Status": "CLUTCH_ACT", "INV_Status": "EM_INV"}
+PHASE_B = {"TCU_EngineRequest": "TCU", "TCU_ClutchRequest": "TCU", "TCU_MotorRequest": "TCU"}
+
+
+class LockstepError(RuntimeError):
+    """A node did not answer a lockstep tick in time."""
+
+
+class Pollable(Protocol):
+    def poll(self) -> int: ...
+
+
+class Lockstep:
+    """Drive ``plant`` and the local nodes ``others`` tick by tick.
+
+    :param timeout_s: how long a tick waits for a remote answer once every node has joined.
+    :param join_timeout_s: how long the first tick waits for all nodes to appear.
+    """
+
+    def __init__(self, plant: PlantNode, others: Sequence[Pollable] = (), timeout_s: float = 2.0,
+                 join_timeout_s: float = 30.0, resend_s: float = 0.25) -> None:
+        self.plant = plant
+        self.others = list(others)
+        self.timeout_s = timeout_s
+        self.join_timeout_s = join_timeout_s
+        self.resend_s = resend_s
+        codec = plant.codec
+        self._acks = [{codec.by_name[m].frame_id: (m, node) for m, node in phase.items()}
+                      for phase in (PHASE_A, PHASE_B)]
+
+    def tick(self) -> None:
+        """Run one full tick: both phases, then the plant's integration."""
+        p = self.plant
+        self._phase(0, lambda: (p.publish_harness(), p.publish_sync()))
+        self._phase(1, p.publish_car)
+        p.integrate()
+
+    def run(self, n_ticks: int) -> None:
+        for _ in range(n_ticks):
+            self.tick()
+
+    def _phase(self, phase: int, publish) -> None:
+        p = self.plant
+        acks = self._acks[phase]
+        p.seen.clear()
+        publish()
+        joining = p.tick == 0
+        start = last_send = time.monotonic()
+        limit = self.join_timeout_s if joining else self.timeout_s
+        while True:
+            progressed = 0
+            for n in self.others:
+                progressed += n.poll()
+            p.poll()
+            if acks.keys() <= p.seen:
+                return
+            if progressed:
+                continue
+            now = time.monotonic()
+            if now - start > limit:
+                missing: dict[str, list[str]] = {}
+                for fid, (m, node) in acks.items():
+                    if fid not in p.seen:
+                        missing.setdefault(node, []).append(m)
+                text = "; ".join(f"{node} sent no {', '.join(sorted(ms))}" for node, ms in sorted(missing.items()))
+                raise LockstepError(f"lockstep tick {p.tick}: {text} within {limit:g} s"
+                                    + (" (is that node running on this bus?)" if joining else ""))
+            if joining and now - last_send > self.resend_s:
+                publish()
+                last_send = now
+                continue
+            wait = 0.05 if joining or not self.others else 0.0005
+            msg = p.bus.recv(timeout=wait)
+            if msg is not None:
+                p.on_frame(msg)

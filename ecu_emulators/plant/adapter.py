@@ -1,0 +1,84 @@
+"""Vehicle plant on the bus: actuator actuals in, speeds, road load, driver and HIL truth out.
+
+The plant is the time master in lockstep. One tick is two phases (see
+:mod:`ecu_emulators.lockstep`): phase A sends the harness frames and ``HIL_Sync`` (the
+actuator ECUs step and answer), phase B sends the car frames the TCU is triggered by
+(``VEH_Speeds``, ``VEH_RoadLoad``, ``DRV_Request``); then the plant integrates one tick
+with the actuals it holds. In real time :meth:`task` integrates and sends all frames.
+"""
+from __future__ import annotations
+
+from typing import Mapping
+
+import can
+
+from dbc.codec import Codec
+from dbc.node import BusNode
+
+from .model import PlantInputs, VehiclePlant
+
+
+class PlantNode(BusNode):
+    NODE = "PLANT"
+
+    def __init__(self, bus: can.BusABC, codec: Codec, model: VehiclePlant) -> None:
+        super().__init__(self.NODE, bus, codec)
+        self.model = model
+        self.dt = codec.by_name["HIL_Sync"].cycle_time_s
+        self.tick = 0
+        self.latest: dict[str, Mapping[str, float]] = {}
+        #: frame ids seen since the last :meth:`clear_seen`, valid or not (lockstep answers)
+        self.seen: set[int] = set()
+
+    def on_frame(self, msg: can.Message) -> None:
+        self.seen.add(msg.arbitration_id)
+        super().on_frame(msg)
+
+    def on_message(self, name: str, values: Mapping[str, float], t: float) -> None:
+        self.latest[name] = values
+
+    def inputs(self) -> PlantInputs:
+        """The actuators' latest valid actuals (their power-up values before the first frame)."""
+        d = PlantInputs()
+        ecm, clu, inv = (self.latest.get(n) for n in ("ECM_Status", "CLU_Status", "INV_Status"))
+        return PlantInputs(
+            T_e=d.T_e if ecm is None else ecm["EngineTorqueActual"],
+            x_to_mm=d.x_to_mm if clu is None else clu["ThrowoutPosActual"],
+            T_m=d.T_m if inv is None else inv["MotorTorqueActual"],
+        )
+
+    # -- frames ------------------------------------------------------------------------------
+    def publish_harness(self) -> None:
+        """Phase A: the HIL frames (crank speed for the ECM, truth for the recording)."""
+        o = self.model.outputs
+        self.now = o.t
+        self.send("HIL_EngineShaft", {"CrankSpeed": o.omega_e})
+        self.send("HIL_ClutchThermal", {"ClutchMaterialTemp": o.theta_cm, "ClutchBodyTemp": o.theta_b,
+                                        "CushionSpringTemp": o.theta_fs})
+        self.send("HIL_ClutchTorque", {"ClutchTorqueTrue": o.T_fc, "SlipSpeed": o.omega_sl,
+                                       "SlipPower": o.P_sl / 1000.0})
+
+    def publish_sync(self) -> None:
+        """Phase A, last: the lockstep tick (unprotected)."""
+        self.send("HIL_Sync", {"SimTick": self.tick})
+
+    def publish_car(self) -> None:
+        """Phase B: the frames a real car's bus carries (the TCU's trigger is ``VEH_Speeds``)."""
+        o = self.model.outputs
+        self.now = o.t
+        self.send("VEH_Speeds", {"ClutchSpeed": o.omega_c, "WheelSpeed": o.omega_w, "VehicleSpeed": o.v_kmh})
+        self.send("VEH_RoadLoad", {"RoadLoadTorque": o.T_w, "RoadSlope": o.slope_deg})
+        self.send("DRV_Request", {"LaunchRequest": int(o.launch_request), "DriverPedal": o.driver_pedal_pct,
+                                  "BrakePedal": o.brake_pedal_pct})
+
+    def integrate(self) -> None:
+        """Advance the plant one tick with the actuals it holds."""
+        self.model.step(self.dt, self.inputs())
+        self.tick += 1
+
+    def task(self, dt: float, now: float) -> None:
+        """Real-time 10 ms task: integrate with the latest inputs, then send every frame."""
+        self.model.step(dt, self.inputs())
+        self.tick += 1
+        self.publish_harness()
+        self.publish_car()
