@@ -78,6 +78,9 @@ class TcuCommand:
         mpc_solve_time_us: OSQP solve time of this step, µs.
         omega_e_ref, omega_c_ref: set points of this step, rad/s.
         omega_e_pred, omega_c_pred: the MPC's predicted outputs over its horizon, rad/s.
+        mpc_iterations: OSQP iterations of this step.
+        mpc_slack: slack of the soft output constraints (10)-(11) in the MPC's prediction, rad/s
+            (0 when every predicted output is inside its limits).
     """
 
     phase: LaunchPhase
@@ -95,3 +98,5 @@ class TcuCommand:
     omega_c_ref: float = float("nan")
     omega_e_pred: tuple[float, ...] = field(default=())
     omega_c_pred: tuple[float, ...] = field(default=())
+    mpc_iterations: int = 0
+    mpc_slack: float = 0.0

@@ -57,7 +57,10 @@ class EngineEcu:
             raise ValueError("engine map: omega_map must be increasing and as long as T_fl")
         self.p = p
         self.z = 0.0          # boost state of the turbo lag, 0..1
-        self.i_idle = 0.0     # idle governor integrator, pedal fraction
+        # idle governor integrator, pedal fraction: the engine has been idling before the
+        # run starts [A], so it starts at the pedal that balances the motoring torque at idle
+        t_0, t_fl = self.T_0(p.omega_idle), self.T_fl(p.omega_idle)
+        self.i_idle = -t_0 / (t_fl - t_0)
         self.out = EngineOutputs(0.0, 0.0, 0.0)
 
     def T_fl(self, omega: float) -> float:

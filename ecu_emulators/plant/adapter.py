@@ -3,7 +3,7 @@
 The plant is the time master in lockstep. One tick is two phases (see
 :mod:`ecu_emulators.lockstep`): phase A sends the harness frames and ``HIL_Sync`` (the
 actuator ECUs step and answer), phase B sends the car frames the TCU is triggered by
-(``VEH_Speeds``, ``VEH_RoadLoad``, ``DRV_Request``); then the plant integrates one tick
+(``VEH_RoadLoad``, ``DRV_Request``, then ``VEH_Speeds`` last); then the plant integrates one tick
 with the actuals it holds. In real time :meth:`task` integrates and sends all frames.
 """
 from __future__ import annotations
@@ -66,10 +66,11 @@ class PlantNode(BusNode):
         """Phase B: the frames a real car's bus carries (the TCU's trigger is ``VEH_Speeds``)."""
         o = self.model.outputs
         self.now = o.t
-        self.send("VEH_Speeds", {"ClutchSpeed": o.omega_c, "WheelSpeed": o.omega_w, "VehicleSpeed": o.v_kmh})
         self.send("VEH_RoadLoad", {"RoadLoadTorque": o.T_w, "RoadSlope": o.slope_deg})
         self.send("DRV_Request", {"LaunchRequest": int(o.launch_request), "DriverPedal": o.driver_pedal_pct,
                                   "BrakePedal": o.brake_pedal_pct})
+        # last: the TCU's trigger, so the road load and driver request it uses are this tick's
+        self.send("VEH_Speeds", {"ClutchSpeed": o.omega_c, "WheelSpeed": o.omega_w, "VehicleSpeed": o.v_kmh})
 
     def integrate(self) -> None:
         """Advance the plant one tick with the actuals it holds."""

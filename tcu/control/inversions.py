@@ -1,0 +1,106 @@
+"""The TCU's static inversions ([P19] section "Control Unit", Fig. 3).
+
+* Engine: the MPC's engine torque reference and the measured ω_e give the accelerator pedal through
+  the inverted nominal engine map (parameters.md §1.6). The map is linear in the pedal,
+  ``T_e = T_0(ω) + α_p (T_fl(ω) − T_0(ω))``, so the inverse is closed form:
+  ``α_p = clip((T_e^ref − T_0)/(T_fl − T_0), 0, 1)``, returned in %.
+* Clutch: the MPC's clutch torque reference T_fc^ref gives the throwout-bearing position request
+  through the TCU's simplified clutch model (eq. (4) without thermal effects, μ = μ_nom,
+  parameters.md §1.4)::
+
+      F_ref  = T_fc^ref / (n μ_nom R_m)
+      δ      = (δ_max/κ) ln(1 + (F_ref/F_max)(e^κ − 1))          (cushion curve inverse, F_ref ≤ F_max)
+      x_to   = x_stroke − i_lev (g_0 + δ)                          mm
+
+  x_to = 0 mm is the rest position (fully engaged, normally closed clutch), x_stroke = 9.5 mm
+  fully released, x_to = x_stroke − i_lev g_0 = 5.0 mm the kiss point. T_fc^ref ≤ 0 gives the
+  kiss point (the clutch stays ready to transmit; the controller asks for x_stroke itself when it
+  wants the clutch open). F_ref ≥ F_max gives full cushion-spring compression
+  (x_to = x_stroke − i_lev (g_0 + δ_max) = 1.4 mm): past it the clamp load stays F_max.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from tcu.params import ClutchModelParams, EngineMapParams
+
+__all__ = ["EngineMapInverse", "ClutchModelInverse"]
+
+
+class EngineMapInverse:
+    """Nominal engine map and its closed-form inverse (parameters.md §1.6)."""
+
+    def __init__(self, prm: EngineMapParams):
+        self._w = np.asarray(prm.omega_fl, dtype=float)
+        self._t = np.asarray(prm.T_fl, dtype=float)
+        self._w_list, self._t_list = list(prm.omega_fl), list(prm.T_fl)
+        self._c0, self._c2 = prm.T0_c0, prm.T0_c2
+
+    def motoring(self, omega_e: float) -> float:
+        """Motoring (closed-throttle) torque T_0(ω_e) = −(c0 + c2 ω_e²), N·m."""
+        return -(self._c0 + self._c2 * omega_e * omega_e)
+
+    def full_load(self, omega_e: float) -> float:
+        """Full-load torque T_fl(ω_e), linear in the table, held constant outside it, N·m."""
+        w, t = self._w_list, self._t_list
+        if omega_e <= w[0]:
+            return t[0]
+        if omega_e >= w[-1]:
+            return t[-1]
+        i = int(np.searchsorted(self._w, omega_e)) - 1
+        return t[i] + (t[i + 1] - t[i]) * (omega_e - w[i]) / (w[i + 1] - w[i])
+
+    def torque(self, pedal_pct: float, omega_e: float) -> float:
+        """Forward map: engine torque at pedal % and speed rad/s, N·m."""
+        t0 = self.motoring(omega_e)
+        return t0 + min(max(pedal_pct, 0.0), 100.0) / 100.0 * (self.full_load(omega_e) - t0)
+
+    def pedal(self, T_e_ref: float, omega_e: float) -> float:
+        """Inverse map: pedal % (0..100) that gives ``T_e_ref`` (N·m) at the measured ``omega_e`` (rad/s).
+
+        Clipped to 0 % below the motoring curve and to 100 % above the full-load curve; a
+        non-finite input gives 0 %.
+        """
+        t0 = self.motoring(omega_e)
+        span = self.full_load(omega_e) - t0
+        a = (T_e_ref - t0) / span if span > 0.0 else 0.0
+        if not math.isfinite(a):
+            return 0.0
+        return 100.0 * min(max(a, 0.0), 1.0)
+
+
+class ClutchModelInverse:
+    """Simplified (nominal, thermally blind) clutch model and its inverse, parameters.md §1.4."""
+
+    def __init__(self, prm: ClutchModelParams):
+        self._gain = prm.n * prm.mu_nom * prm.R_m  # N·m per N of clamp load
+        self._F_max, self._k, self._d_max = prm.F_max, prm.kappa, prm.delta_max
+        self._ek1 = math.expm1(prm.kappa)
+        self._x_stroke, self._i_lev, self._g0 = prm.x_stroke, prm.i_lev, prm.g_0
+        self.x_open_mm = prm.x_stroke
+        self.x_kiss_mm = prm.x_stroke - prm.i_lev * prm.g_0
+        self.x_full_clamp_mm = prm.x_stroke - prm.i_lev * (prm.g_0 + prm.delta_max)
+        self.T_capacity = self._gain * prm.F_max
+
+    def position(self, T_fc_ref: float) -> float:
+        """Throwout-bearing position request (mm from rest) for a clutch torque reference (N·m).
+
+        T_fc_ref ≤ 0 (or non-finite) gives the kiss point; the result lies in
+        [x_full_clamp_mm, x_kiss_mm] ⊂ [0, x_stroke] and decreases monotonically with T_fc_ref.
+        """
+        if not T_fc_ref > 0.0:  # also catches NaN
+            return self.x_kiss_mm
+        f = min(T_fc_ref / self._gain, self._F_max) / self._F_max
+        delta = self._d_max / self._k * math.log1p(f * self._ek1)
+        return min(max(self._x_stroke - self._i_lev * (self._g0 + delta), 0.0), self._x_stroke)
+
+    def torque(self, x_to_mm: float) -> float:
+        """Forward nominal model: clutch torque capacity (N·m) at a throwout-bearing position (mm)."""
+        delta = (self._x_stroke - x_to_mm) / self._i_lev - self._g0
+        if delta <= 0.0:
+            return 0.0
+        if delta >= self._d_max:
+            return self.T_capacity
+        return self._gain * self._F_max * math.expm1(self._k * delta / self._d_max) / self._ek1

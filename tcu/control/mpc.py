@@ -1,0 +1,426 @@
+"""Launch MPC: eq. (6) of [P19] with actuator lags, constraints (7)-(11), solved by OSQP.
+
+Prediction model (continuous time, mode s = 1 HEV / s = 0 ICE), augmented state
+z = [ω_e, ω_w, T_fc,a, T_m,a] (rad/s, rad/s, N·m, N·m), inputs u = [T_e, T_fc, T_m] (N·m),
+disturbances w = [T_w, d_e, d_w] (N·m)::
+
+    J_ef dω_e/dt = T_e − b_e ω_e − T_fc,a + d_e                                 (1)
+    J_v  dω_w/dt = r₁r_d T_fc,a + s r₂r_d T_m,a − b_g (r₁r_d)² ω_w − T_w + d_w   (2)
+    τ_c dT_fc,a/dt = T_fc − T_fc,a,    τ_m dT_m,a/dt = T_m − T_m,a              (actuator delays)
+    y = [ω_e, ω_c] = [ω_e, r₁r_d ω_w]
+
+* **Actuator delays** u_{k−τ(k)} of eq. (6) are modelled as the two first-order lags of [P19]
+  (τ_c = 0.1 s clutch, τ_m = 0.05 s EM) augmenting the state, as parameters.md §1.8 says its check
+  used; the engine torque acts without delay (its turbo build-up is left to the disturbance
+  estimate). The lag states are not measured: the MPC propagates them from the inputs it is told
+  were applied (``u_prev``).
+* **ZOH** discretisation at T_s: [A_d B_d E_d; 0 I] = expm([A B E; 0 0] T_s).
+* **Offset-free tracking**: d_e, d_w are integrating input disturbances on the engine and wheel
+  shafts. Each step the one-step prediction error e of the measured speeds updates
+  d ← d + L e with L = g · diag(E_d[ω_e, d_e], E_d[ω_w, d_w])⁻¹, i.e. a fraction g (0.3 [A])
+  of the speed error is explained by a torque step. d is held constant over the horizon.
+* **Hill-holder** (eq. (3), T_brake): while |ω_w| ≤ ω_w,hold the brake reacts the road load, so the
+  prediction uses T_w,eff = min(T_w, r₁r_d T_fc,a + s r₂r_d T_m,a) and the wheel-side disturbance
+  is frozen (the held wheel carries no information about it). If the bus already reports T_w with
+  the brake reaction (eq. (3) with T_brake), this changes nothing.
+
+Cost ([P19], "Optimization problem and tuning"), over p steps with m moves (u blocked after m)::
+
+    J = Σ_{j=1..p} ||W_y (y_j − r_j)||² + Σ_{i=0..p−1} ||W_u (u_i − u_target)||²
+        + Σ_{i=0..m−1} ||W_Δu (u_i − u_{i−1})||² + ρ₁ ε + ρ₂ ε²
+
+W_y = diag(1, 1), W_Δu = diag(0.15, 0.10, 0.20), u_target = [0, 0, T_m,max]. **w_m**: [P19]
+prints W_u = diag(0, 0, 0) for both temperature ranges, a typo (with a zero weight the target
+term vanishes and T_m^ref = T_m,max could never follow, contrary to the text); we use
+W_u = diag(0, 0, w_m) with w_m = 0.02 [C], squared and summed over the p steps as MATLAB does for
+MV targets: parameters.md §5.4 calibrated it to reproduce [P19]'s −20 %/−45 % clutch-heating
+reductions (0.1 gave −33 % in scenario 1). Below θ_on (or in
+ICE mode) W_u = diag(0, 0, 0) and the EM upper bound is T_m,min = 0, so the EM stays off
+([P19] Fig. 6); at/above θ_on in HEV mode W_u = diag(0, 0, w_m) and T_m ≤ T_m,max. The switch
+turns off again only below θ_on − θ_hyst. Constraints (7)-(9) are hard bounds on the moves,
+(10)-(11) are softened with one slack ε ≥ 0 (rad/s) shared by all predicted outputs, so the QP is
+always feasible. The slack is penalised as MATLAB MPC's ECR slack, ρ₂ ε² with ρ₂ = 1e5 (the
+optional exact-penalty term ρ₁ ε is 0 by default: it made the cold-started ADMM 5-10x slower), so
+at the optimum ε is the largest predicted violation. The moves are clipped to (7)-(9) after the
+solve (OSQP meets bounds only to its tolerance).
+
+QP (OSQP form ½ xᵀPx + qᵀx, l ≤ Ax ≤ u), set up once. Decision vector layout::
+
+    x = [ T_e(0) T_fc(0) T_m(0)  ...  T_e(m−1) T_fc(m−1) T_m(m−1)  ε ]      (3m + 1)
+
+Constraint rows: 3m input bounds (7)-(9) | ε ≥ 0 | p rows ω_e,j + ε ≥ 80 | p rows ω_e,j − ε ≤ 500 |
+p rows ω_c,j + ε ≥ 0. A is constant; each step only q, l, u change. P changes only at the W_u
+switch: both P's are precomputed with the same (dense upper-triangle) pattern and swapped with
+``update(Px=...)``.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+from scipy.linalg import expm
+
+from dbc.config import ConfigError
+from tcu.interface import MpcStatus
+from tcu.params import TcuParams
+
+__all__ = ["LaunchMpc", "MpcResult", "check_horizons"]
+
+_STATUS = {
+    osqp.SolverStatus.OSQP_SOLVED: MpcStatus.Solved,
+    osqp.SolverStatus.OSQP_SOLVED_INACCURATE: MpcStatus.SolvedInaccurate,
+    osqp.SolverStatus.OSQP_MAX_ITER_REACHED: MpcStatus.MaxIterReached,
+}
+_INF = float(osqp.constant("OSQP_INFTY"))
+
+
+@dataclass(slots=True)
+class MpcResult:
+    """Outcome of one :meth:`LaunchMpc.solve`.
+
+    Attributes:
+        u: [T_e, T_fc, T_m] to apply now, N·m, inside (7)-(9).
+        status: solver outcome (``Solved``/``SolvedInaccurate`` use the solution; ``MaxIterReached``
+            and ``Failed`` hold the previous input, clipped).
+        iterations: OSQP iterations.
+        solve_time_us: OSQP solve time (``info.solve_time``), µs.
+        slack: soft-constraint slack ε of (10)-(11), rad/s: the solver's ε when ``Solved`` (at the
+            optimum the largest predicted violation), else the largest violation of ``y_pred``.
+        y_pred: (p, 2) predicted [ω_e, ω_c] at k+1..k+p for the applied moves, rad/s.
+        u_raw: first move as returned by the solver, before the final clip to the box, N·m.
+        em_assist: the W_u switch was on (θ̂_cm ≥ θ_on, HEV).
+        disturbance: (d_e, d_w) estimate used in the prediction, N·m.
+    """
+
+    u: np.ndarray
+    status: MpcStatus
+    iterations: int
+    solve_time_us: float
+    slack: float
+    y_pred: np.ndarray
+    u_raw: np.ndarray
+    em_assist: bool
+    disturbance: tuple[float, float]
+
+
+def check_horizons(p: int, m: int, tau_c: float, tau_m: float, Ts: float) -> None:
+    """Eq. (12) of [P19]: p − m > max(τ_c, τ_m)/T_s.
+
+    :raises ConfigError: (a ValueError) naming eq. (12) when the horizons are too short, or when
+        m < 1 or m > p.
+    """
+    if m < 1 or p < m:
+        raise ConfigError(f"MPC horizons: expected 1 <= m <= p, got p = {p}, m = {m}")
+    bound = max(tau_c, tau_m) / Ts
+    if not p - m > bound:
+        raise ConfigError(
+            f"MPC horizons violate eq. (12) of [P19]: p - m = {p - m} must exceed "
+            f"max(tau_c, tau_m)/Ts = {bound:g} (p = {p}, m = {m})")
+
+
+class LaunchMpc:
+    """The MPC of eq. (6) of [P19].
+
+    :param params: TCU parameters.
+    :param mode: ``'hev'`` (s = 1) or ``'ice'`` (s = 0: EM never used, T_m ≡ 0, its B column zero).
+    :param p: prediction horizon (default from the parameters, [P19] 25).
+    :param m: control horizon (default from the parameters, [P19] 1).
+    :raises ConfigError: on an unknown mode, horizons violating eq. (12), a non-positive time constant.
+    """
+
+    def __init__(self, params: TcuParams, mode: str = "hev", p: int | None = None, m: int | None = None):
+        if mode not in ("hev", "ice"):
+            raise ConfigError(f"MPC mode: expected 'hev' or 'ice', got {mode!r}")
+        mdl, lim, mp = params.model, params.limits, params.mpc
+        self.p = int(mp.p if p is None else p)
+        self.m = int(mp.m if m is None else m)
+        self.Ts = mp.Ts
+        check_horizons(self.p, self.m, mdl.tau_c, mdl.tau_m, self.Ts)
+        if mdl.tau_c <= 0.0 or mdl.tau_m <= 0.0:
+            raise ConfigError("MPC: tau_c and tau_m must be > 0 (first-order actuator lags)")
+        self.mode, self.s = mode, 1 if mode == "hev" else 0
+        self._params = params
+        self._r1rd = mdl.r_1 * mdl.r_d
+        self._r2rd = mdl.r_2 * mdl.r_d * self.s
+        self._build_model()
+        self._build_qp()
+        self.reset()
+
+    # ------------------------------------------------------------------ model
+    def _build_model(self) -> None:
+        mdl, s = self._params.model, self.s
+        J_ef, J_v = mdl.J_ef, mdl.J_v(s)
+        Ac = np.array([
+            [-mdl.b_e / J_ef, 0.0, -1.0 / J_ef, 0.0],
+            [0.0, -mdl.b_g * self._r1rd**2 / J_v, self._r1rd / J_v, self._r2rd / J_v],
+            [0.0, 0.0, -1.0 / mdl.tau_c, 0.0],
+            [0.0, 0.0, 0.0, -1.0 / mdl.tau_m],
+        ])
+        Bc = np.array([[1.0 / J_ef, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 1.0 / mdl.tau_c, 0.0], [0.0, 0.0, 1.0 / mdl.tau_m]])
+        Ec = np.array([[0.0, 1.0 / J_ef, 0.0], [-1.0 / J_v, 0.0, 1.0 / J_v], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+        M = np.zeros((10, 10))
+        M[:4, :4], M[:4, 4:7], M[:4, 7:] = Ac, Bc, Ec
+        Md = expm(M * self.Ts)
+        self.Ad, self.Bd, self.Ed = Md[:4, :4].copy(), Md[:4, 4:7].copy(), Md[:4, 7:].copy()
+        if not self.s:  # s = 0: the EM is decoupled, keep the column exactly zero
+            self.Ad[:2, 3] = 0.0
+        self.C = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, self._r1rd, 0.0, 0.0]])
+        p, m = self.p, self.m
+        Psi = np.zeros((2 * p, 4))
+        Gam = np.zeros((2 * p, 3 * m))
+        The = np.zeros((2 * p, 3))
+        Apow = np.eye(4)
+        # z_j = A^j z0 + sum_{i<j} A^{j-1-i} (B u_min(i,m-1) + E w)
+        CAB = [self.C @ np.linalg.matrix_power(self.Ad, k) @ self.Bd for k in range(p)]
+        CAE = [self.C @ np.linalg.matrix_power(self.Ad, k) @ self.Ed for k in range(p)]
+        for j in range(1, p + 1):
+            Apow = self.Ad @ Apow
+            rows = slice(2 * (j - 1), 2 * j)
+            Psi[rows] = self.C @ Apow
+            for i in range(j):
+                blk = min(i, m - 1)
+                Gam[rows, 3 * blk:3 * blk + 3] += CAB[j - 1 - i]
+                The[rows] += CAE[j - 1 - i]
+        if not self.s:
+            Gam[:, 2::3] = 0.0
+        self.Psi, self.Gamma, self.Theta = Psi, Gam, The
+        # disturbance observer gain: speed error -> torque, per shaft
+        self._L = self._params.mpc.dist_gain / np.array([self.Ed[0, 1], self.Ed[1, 2]])
+        lim, r1rd = self._params.limits, self._r1rd
+        self._d_max = np.array([lim.T_e_max - lim.T_e_min, r1rd * lim.T_fc_max + abs(self._r2rd) * lim.T_m_max])
+
+    def predict(self, z0: np.ndarray, U: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Condensed prediction: (p, 2) outputs [ω_e, ω_c] at k+1..k+p.
+
+        :param z0: augmented state [ω_e, ω_w, T_fc,a, T_m,a].
+        :param U: (m, 3) moves [T_e, T_fc, T_m] (held after the m-th).
+        :param w: [T_w, d_e, d_w].
+        """
+        Y = self.Psi @ np.asarray(z0, float) + self.Gamma @ np.asarray(U, float).ravel() + self.Theta @ np.asarray(w, float)
+        return Y.reshape(self.p, 2)
+
+    # ------------------------------------------------------------------ QP
+    def _build_qp(self) -> None:
+        mp, lim = self._params.mpc, self._params.limits
+        p, m = self.p, self.m
+        nu = 3 * m
+        ns = 1  # one slack for all soft output constraints (as MATLAB's ECR slack)
+        n = nu + ns
+        Q = np.tile([mp.W_y_e**2, mp.W_y_c**2], p)  # diagonal of blockdiag(W_y²)
+        GtQ = self.Gamma.T * Q
+        H = GtQ @ self.Gamma
+        D = np.eye(nu) - np.eye(nu, k=-3)  # u_i − u_{i−1} (u_{−1} = u_prev enters q)
+        wdu2 = np.tile([mp.W_du_e**2, mp.W_du_fc**2, mp.W_du_m**2], m)
+        H += D.T @ (wdu2[:, None] * D)
+        reps = np.ones(m)
+        reps[-1] = p - m + 1  # W_u is summed over the p steps, u blocked after m
+        wu_on = np.zeros(nu)
+        wu_on[2::3] = reps * mp.w_m**2 if self.s else 0.0
+        P_off = np.zeros((n, n))
+        P_off[:nu, :nu] = 2.0 * H
+        P_off[nu:, nu:] = 2.0 * mp.slack_quad * np.eye(ns)
+        P_on = P_off.copy()
+        P_on[:nu, :nu] += 2.0 * np.diag(wu_on)
+        iu = np.triu_indices(n)
+        order = np.lexsort((iu[0], iu[1]))  # column-major upper triangle
+        rows, cols = iu[0][order], iu[1][order]
+        self._Px_off = np.ascontiguousarray(P_off[rows, cols])
+        self._Px_on = np.ascontiguousarray(P_on[rows, cols])
+        indptr = np.concatenate(([0], np.cumsum(np.bincount(cols, minlength=n))))
+        P = sp.csc_matrix((self._Px_off.copy(), rows, indptr), shape=(n, n))
+        # one matrix gives q (nu rows) and the free response F = Psi z0 + Theta w (2p rows) from
+        # v = [z0 (4), w (3), u_prev (3), R (2p, interleaved r_e, r_c)]; q[nu] = ρ₁ is constant
+        KR = 2.0 * GtQ
+        Mq = np.hstack([KR @ self.Psi, KR @ self.Theta, np.zeros((nu, 3)), -KR])
+        Mq[:3, 7:10] = -2.0 * np.diag(wdu2[:3])  # Δu of the first move against u_prev
+        MF = np.hstack([self.Psi, self.Theta, np.zeros((2 * p, 3 + 2 * p))])
+        self._M = np.ascontiguousarray(np.vstack([Mq, MF]))
+        self._v = np.zeros(10 + 2 * p)
+        self._v_prev = np.zeros(10)
+        self._nan_out = np.full(nu + 2 * p, np.nan)
+        self._G1 = np.ascontiguousarray(np.hstack([self.Ad, self.Ed, self.Bd]))  # z_k = G1 @ [z, w, u]_{k-1}
+        u_t = np.array([0.0, 0.0, lim.T_m_max])
+        self._q_on = -2.0 * wu_on * np.tile(u_t, m)
+        self._q = np.zeros(n)
+        self._q[nu:] = mp.slack_lin
+        Ge, Gc = self.Gamma[0::2], self.Gamma[1::2]
+        S = np.concatenate([np.ones(p), -np.ones(p), np.ones(p)])[:, None]  # ε column of the soft rows
+        A = np.vstack([
+            np.hstack([np.eye(nu), np.zeros((nu, ns))]),
+            np.hstack([np.zeros((ns, nu)), np.eye(ns)]),
+            np.hstack([np.vstack([Ge, Ge, Gc]), S]),
+        ])
+        A[np.abs(A) < 1e-14] = 0.0
+        self._A_dense = A
+        self._u_lo = np.array([lim.T_e_min, lim.T_fc_min, lim.T_m_min])
+        self._u_hi_on = np.array([lim.T_e_max, lim.T_fc_max, lim.T_m_max if self.s else lim.T_m_min])
+        self._u_hi_off = np.array([lim.T_e_max, lim.T_fc_max, lim.T_m_min])
+        nrow = A.shape[0]
+        self._l = np.empty(nrow)
+        self._u = np.empty(nrow)
+        self._l[:nu] = np.tile(self._u_lo, m)
+        self._u[:nu] = np.tile(self._u_hi_off, m)
+        self._l[nu:nu + ns], self._u[nu:nu + ns] = 0.0, _INF
+        o = nu + ns
+        self._rows_elo, self._rows_ehi, self._rows_clo = slice(o, o + p), slice(o + p, o + 2 * p), slice(o + 2 * p, o + 3 * p)
+        self._l[o:], self._u[o:] = 0.0, _INF  # the finite sides are rewritten every step
+        self._l[self._rows_ehi] = -_INF
+        self._lim = (lim.omega_e_min, lim.omega_e_max, lim.omega_c_min)
+        self._n, self._nu = n, nu
+        self._prob = osqp.OSQP()
+        self._prob.setup(P, self._q.copy(), sp.csc_matrix(A), self._l.copy(), self._u.copy(),
+                         eps_abs=mp.eps_abs, eps_rel=mp.eps_rel, max_iter=mp.max_iter,
+                         check_termination=mp.check_termination,
+                         polishing=bool(mp.polish), warm_starting=True, verbose=False)
+        self._P_is_on = False
+        # osqp 1.1.3 fast path: the wrapper's update()/solve() add ~15 µs of Python per step
+        # (argument clamping, derivative cache, a SimpleNamespace of info); call the extension
+        # object directly when it has the expected methods, else use the public API
+        slv = getattr(self._prob, "_solver", None)
+        self._fast = all(hasattr(slv, a) for a in ("update_data_vec", "solve", "info", "solution"))
+        self._lo_tiled = np.tile(self._u_lo, m)
+        self._hi_tiled_on = np.tile(self._u_hi_on, m)
+        self._hi_tiled_off = np.tile(self._u_hi_off, m)
+        self._x0 = np.zeros(n)
+        self._y0 = np.zeros(nrow)
+        self._y0[nu:nu + ns] = -mp.slack_lin
+
+    # ------------------------------------------------------------------ runtime
+    def reset(self, T_fc_act: float = 0.0, T_m_act: float = 0.0) -> None:
+        """Start a new slipping phase: actuator-lag states, disturbance estimate, warm start."""
+        self._lag0 = (float(T_fc_act), float(T_m_act) if self.s else 0.0)
+        self._lag = self._lag0
+        self._d = (0.0, 0.0)
+        self._have_prev = False
+        self._em_on = False
+        self._reset_warm_start(np.zeros(3))
+
+    def _reset_warm_start(self, u: np.ndarray) -> None:
+        """Warm start from the given input with ε = 0 and the ε ≥ 0 multiplier at −ρ₁ (the value it
+        has when no soft constraint is active); starting that dual from 0 costs ADMM hundreds of
+        iterations."""
+        self._x0[:self._nu] = np.tile(u, self.m)
+        self._prob.warm_start(x=self._x0, y=self._y0)
+
+    @property
+    def actuator_state(self) -> tuple[float, float]:
+        """Modelled actuator outputs (T_fc,a, T_m,a), N·m, at the last solve."""
+        return self._lag
+
+    @property
+    def disturbance(self) -> tuple[float, float]:
+        """Input-disturbance estimate (d_e, d_w): engine shaft and wheel shaft, N·m."""
+        return self._d
+
+    def em_switch(self, theta_cm_hat: float) -> bool:
+        """W_u switch with hysteresis: on at θ̂_cm ≥ θ_on (HEV only), off below θ_on − θ_hyst."""
+        mp = self._params.mpc
+        if not self.s:
+            return False
+        if not math.isfinite(theta_cm_hat):
+            return self._em_on
+        thr = mp.theta_on - mp.theta_hyst if self._em_on else mp.theta_on
+        return theta_cm_hat >= thr
+
+    def solve(self, x_meas, u_prev, T_w: float, r_e, r_c, theta_cm_hat: float) -> MpcResult:
+        """One MPC step. Never raises on numerical trouble (falls back instead).
+
+        :param x_meas: measured state [ω_e, ω_w], rad/s.
+        :param u_prev: input applied over the previous sample [T_e, T_fc, T_m], N·m.
+        :param T_w: measured road load at the wheels (eq. (3)), N·m, held over the horizon.
+        :param r_e: ω_e set points at k+1..k+p (length p), rad/s.
+        :param r_c: ω_c set points at k+1..k+p (length p), rad/s.
+        :param theta_cm_hat: thermal observer estimate, °C (selects W_u and the EM bound).
+        """
+        t0 = time.perf_counter()
+        we, ww, T_w = float(x_meas[0]), float(x_meas[1]), float(T_w)
+        up0, up1, up2 = float(u_prev[0]), float(u_prev[1]), float(u_prev[2])
+        if not (math.isfinite(up0) and math.isfinite(up1) and math.isfinite(up2)):
+            up0 = up1 = up2 = 0.0
+        held = abs(ww) <= self._params.mpc.omega_w_hold
+        # --- actuator lags and disturbance observer from the one-step prediction error
+        d_e, d_w = self._d
+        lag_c, lag_m = self._lag
+        if self._have_prev:
+            vp = self._v_prev
+            vp[7], vp[8], vp[9] = up0, up1, up2
+            zp = self._G1 @ vp
+            lag_c, lag_m = float(zp[2]), float(zp[3])
+            e_e, e_w = we - float(zp[0]), (0.0 if held else ww - float(zp[1]))
+            if math.isfinite(e_e) and math.isfinite(e_w):
+                L, dm = self._L, self._d_max
+                d_e = min(max(d_e + L[0] * e_e, -dm[0]), dm[0])
+                d_w = min(max(d_w + L[1] * e_w, -dm[1]), dm[1])
+        if held:  # hill-holder: the brake reacts what the drive does not carry
+            T_w = min(T_w, self._r1rd * lag_c + self._r2rd * lag_m)
+        v = self._v
+        v[0], v[1], v[2], v[3], v[4], v[5], v[6] = we, ww, lag_c, lag_m, T_w, d_e, d_w
+        v[7], v[8], v[9] = up0, up1, up2
+        v[10::2], v[11::2] = r_e, r_c
+        # --- weight switch (P changes only here)
+        on = self.em_switch(theta_cm_hat)
+        self._em_on = on
+        if on != self._P_is_on:
+            self._prob.update(Px=self._Px_on if on else self._Px_off)
+            self._P_is_on = on
+            # the previous iterate (EM bound active at 0 with a large multiplier) is a poor start for
+            # the switched problem: 250-400 iterations; a fresh start from u_prev takes ~50
+            self._reset_warm_start(np.array((up0, up1, up2)))
+        # --- q, l, u
+        nu = self._nu
+        finite = math.isfinite(float(v.sum()))
+        out = self._M @ v if finite else self._nan_out
+        q = self._q
+        q[:nu] = out[:nu]
+        if on:
+            q[:nu] += self._q_on
+        F = out[nu:]
+        Fe, Fc = F[0::2], F[1::2]
+        l, u = self._l, self._u
+        hi = self._u_hi_on if on else self._u_hi_off
+        u[:nu] = self._hi_tiled_on if on else self._hi_tiled_off
+        we_min, we_max, wc_min = self._lim
+        np.subtract(we_min, Fe, out=l[self._rows_elo])
+        np.subtract(we_max, Fe, out=u[self._rows_ehi])
+        np.subtract(wc_min, Fc, out=l[self._rows_clo])
+        if finite:  # commit the observer state only for a finite step
+            self._d, self._lag, self._have_prev = (d_e, d_w), (lag_c, lag_m), True
+            self._v_prev[:] = v[:10]
+        status, iters, solve_us, x = MpcStatus.Failed, 0, 0.0, None
+        if finite:
+            if self._fast:
+                slv = self._prob._solver
+                slv.update_data_vec(q=q, l=l, u=u)
+                slv.solve()
+                info, x = slv.info, slv.solution.x
+            else:
+                self._prob.update(q=q, l=l, u=u)
+                res = self._prob.solve(raise_error=False)
+                info, x = res.info, res.x
+            status = _STATUS.get(info.status_val, MpcStatus.Failed)
+            iters, solve_us = int(info.iter), info.solve_time * 1e6
+            if status <= MpcStatus.SolvedInaccurate and not math.isfinite(float(x.sum())):
+                status = MpcStatus.Failed
+        if status is MpcStatus.Solved or status is MpcStatus.SolvedInaccurate:
+            u_raw = x[:3]
+            U = np.minimum(np.maximum(x[:nu], self._lo_tiled), u[:nu])
+            slack = max(float(x[nu]), 0.0) if status is MpcStatus.Solved else -1.0
+        else:  # fallback: hold the previous input, clipped; fresh warm start next time
+            U = np.tile(np.minimum(np.maximum((up0, up1, up2), self._u_lo), hi), self.m)
+            u_raw = U[:3]
+            slack = -1.0
+            self._reset_warm_start(U[:3])
+        Y = F + self.Gamma @ U
+        Y = Y.reshape(self.p, 2)
+        if slack < 0.0:  # inaccurate or fallback: report the largest violation of the prediction
+            slack = max(0.0, float(np.max(we_min - Y[:, 0])), float(np.max(Y[:, 0] - we_max)),
+                        float(np.max(wc_min - Y[:, 1])))
+            if not math.isfinite(slack):
+                slack = 0.0
+        if solve_us == 0.0:
+            solve_us = (time.perf_counter() - t0) * 1e6
+        return MpcResult(U[:3], status, iters, solve_us, slack, Y, u_raw, on, (d_e, d_w))

@@ -1,0 +1,249 @@
+"""The TCU's nominal parameters, read from ``tcu/data/tcu.toml``.
+
+The TCU owns its models: the prediction model of the MPC (eq. (6) of [P19]), the limits
+(7)-(11), the MPC tuning, the thermal observer of eq. (5), the engine map and the simplified
+clutch model it inverts, the launch set points and the launch logic. These are *nominal*
+values, read from the TCU's own file and never from the emulators' data, so the TCU runs
+unchanged against real ECUs and the plant/model mismatch stays part of the test.
+
+Every entry is ``{ value, unit, source }`` (see :mod:`dbc.config`); :func:`load_tcu_params`
+checks units, ranges, integer and cross-field conditions and raises :class:`ConfigError`
+naming the file, the key and what was expected.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from dbc.config import ConfigError, load_section, param, read_toml
+
+__all__ = [
+    "DEFAULT_TCU_PARAMS", "ConfigError", "TcuParams", "ModelParams", "LimitParams", "MpcParams",
+    "ThermalParams", "EngineMapParams", "ClutchModelParams", "SetpointParams", "LaunchParams",
+    "load_tcu_params",
+]
+
+DEFAULT_TCU_PARAMS = Path(__file__).with_name("data") / "tcu.toml"
+
+_KGM2, _NM, _RADS = "kg*m^2", "N*m", "rad/s"
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """Prediction model of eq. (6) of [P19] (eqs. (1)-(2), first gear, slipping)."""
+
+    J_e: float = param(_KGM2, 0.0, 10.0, "engine inertia")
+    J_f: float = param(_KGM2, 0.0, 10.0, "flywheel inertia")
+    J_w: float = param(_KGM2, 0.0, 1e4, "wheels incl. the vehicle's m R_w^2")
+    J_d: float = param(_KGM2, 0.0, 10.0, "differential")
+    J_g1: float = param(_KGM2, 0.0, 10.0, "gearbox primary shaft")
+    J_g2: float = param(_KGM2, 0.0, 10.0, "gearbox secondary shaft")
+    J_g3: float = param(_KGM2, 0.0, 10.0, "EM-side gear")
+    J_c: float = param(_KGM2, 0.0, 10.0, "clutch disc")
+    J_m: float = param(_KGM2, 0.0, 10.0, "EM rotor")
+    b_e: float = param("N*m*s/rad", 0.0, 10.0, "engine viscous damping")
+    b_g: float = param("N*m*s/rad", 0.0, 10.0, "gearbox damping, primary-shaft referred")
+    r_1: float = param("-", 0.1, 20.0, "1st-gear reduction ratio")
+    r_2: float = param("-", 0.1, 20.0, "EM-side reduction ratio")
+    r_d: float = param("-", 0.1, 20.0, "final drive ratio")
+    tau_c: float = param("s", 0.0, 1.0, "clutch actuator time constant")
+    tau_m: float = param("s", 0.0, 1.0, "EM time constant")
+
+    @property
+    def J_ef(self) -> float:
+        """J_ef = J_e + J_f, kg·m²."""
+        return self.J_e + self.J_f
+
+    def J_v(self, s: int) -> float:
+        """J_v of eq. (2) at the wheels for mode s (0 ICE, 1 HEV), kg·m²."""
+        return (self.J_w + self.J_d + self.J_g2 * self.r_d**2 + (self.J_g1 + self.J_c) * (self.r_1 * self.r_d) ** 2
+                + (self.J_g3 + s * self.J_m) * (self.r_2 * self.r_d) ** 2)
+
+
+@dataclass(frozen=True)
+class LimitParams:
+    """Hard input limits (7)-(9) and soft output limits (10)-(11) of [P19]."""
+
+    T_e_min: float = param(_NM, -1000.0, 1000.0, "eq (7) lower")
+    T_e_max: float = param(_NM, -1000.0, 1000.0, "eq (7) upper")
+    T_fc_min: float = param(_NM, 0.0, 2000.0, "eq (8) lower")
+    T_fc_max: float = param(_NM, 0.0, 2000.0, "eq (8) upper")
+    T_m_min: float = param(_NM, 0.0, 1000.0, "eq (9) lower")
+    T_m_max: float = param(_NM, 0.0, 1000.0, "eq (9) upper, also the EM target")
+    omega_e_min: float = param(_RADS, 0.0, 1000.0, "eq (10) lower (no-kill)")
+    omega_e_max: float = param(_RADS, 0.0, 1000.0, "eq (10) upper")
+    omega_c_min: float = param(_RADS, -100.0, 1000.0, "eq (11)")
+
+
+@dataclass(frozen=True)
+class MpcParams:
+    """MPC tuning of [P19] section "Optimization problem and tuning", plus solver settings.
+
+    ``w_m`` is the EM weight of W_u above θ_on: [P19] prints W_u = diag(0, 0, 0) for both cases,
+    a typo, since a zero weight removes the pull of T_m towards T_m,max that the text describes;
+    0.02 [C] is parameters.md's calibration that reproduces the paper's −20 %/−45 % reductions.
+    """
+
+    Ts: float = param("s", 1e-4, 1.0, "sampling time")
+    p: int = param("-", 1, 500, "prediction horizon")
+    m: int = param("-", 1, 100, "control horizon")
+    W_y_e: float = param("-", 0.0, 1e4)
+    W_y_c: float = param("-", 0.0, 1e4)
+    W_du_e: float = param("-", 0.0, 1e4)
+    W_du_fc: float = param("-", 0.0, 1e4)
+    W_du_m: float = param("-", 0.0, 1e4)
+    w_m: float = param("-", 0.0, 1e4, "W_u = diag(0, 0, w_m) at/above theta_on; [P19]'s printed "
+                       "diag(0,0,0) is a typo (no pull to T_m,max); 0.02 [C] per parameters.md 5.4")
+    theta_on: float = param("degC", -40.0, 600.0, "EM activation threshold")
+    theta_hyst: float = param("K", 0.0, 100.0, "switch-off hysteresis")
+    slack_lin: float = param("-", 0.0, 1e8)
+    slack_quad: float = param("-", 1e-6, 1e8)
+    dist_gain: float = param("-", 0.0, 1.0, "disturbance observer gain per sample")
+    omega_w_hold: float = param(_RADS, 0.0, 10.0, "hill-holder detection speed")
+    eps_abs: float = param("-", 1e-9, 1e-2)
+    eps_rel: float = param("-", 1e-9, 1e-2)
+    max_iter: int = param("-", 10, 100000)
+    check_termination: int = param("-", 1, 1000)
+    polish: int = param("-", 0, 1)
+
+
+@dataclass(frozen=True)
+class ThermalParams:
+    """Eq. (5) of [P19], reconstructed in parameters.md §1.5."""
+
+    alpha_1: float = param("1/s", 0.0, 10.0)
+    alpha_2: float = param("1/s", 0.0, 10.0)
+    alpha_3: float = param("K/J", 0.0, 1.0)
+    alpha_4: float = param("1/s", 0.0, 10.0)
+    alpha_5: float = param("1/s", 0.0, 10.0)
+    alpha_6: float = param("1/s", 0.0, 10.0)
+    alpha_7: float = param("K/J", 0.0, 1.0)
+    alpha_8: float = param("1/s", 0.0, 10.0)
+    alpha_9: float = param("1/s", 0.0, 10.0)
+    theta_h: float = param("degC", -40.0, 200.0, "ambient")
+
+
+@dataclass(frozen=True)
+class EngineMapParams:
+    """Nominal engine map T_e = T_0(ω) + α_p (T_fl(ω) − T_0(ω)), parameters.md §1.6."""
+
+    omega_fl: tuple[float, ...] = param(_RADS, 0.0, 1000.0, "full-load breakpoints")
+    T_fl: tuple[float, ...] = param(_NM, 0.0, 2000.0, "full-load torque")
+    T0_c0: float = param(_NM, 0.0, 500.0, "motoring constant")
+    T0_c2: float = param("N*m*s^2/rad^2", 0.0, 1.0, "motoring quadratic coefficient")
+
+
+@dataclass(frozen=True)
+class ClutchModelParams:
+    """TCU simplified clutch model (no thermal effects), parameters.md §1.4."""
+
+    mu_nom: float = param("-", 0.01, 1.0)
+    n: float = param("-", 1.0, 20.0)
+    R_m: float = param("m", 0.01, 1.0)
+    F_max: float = param("N", 1.0, 1e5)
+    delta_max: float = param("mm", 0.01, 10.0)
+    kappa: float = param("-", 1e-6, 20.0)
+    g_0: float = param("mm", 0.0, 10.0)
+    i_lev: float = param("-", 0.1, 20.0)
+    x_stroke: float = param("mm", 0.1, 50.0)
+
+
+@dataclass(frozen=True)
+class SetpointParams:
+    """Launch set points of parameters.md §3."""
+
+    omega_idle: float = param(_RADS, 0.0, 1000.0)
+    omega_lock: float = param(_RADS, 0.0, 1000.0)
+    t_lock: float = param("s", 0.05, 60.0)
+    A_s: float = param(_RADS, 0.0, 1e4)
+
+
+@dataclass(frozen=True)
+class LaunchParams:
+    """Launch state machine and locked-phase hand-back."""
+
+    eps_lock: float = param(_RADS, 0.0, 100.0, "lock-up detection threshold")
+    em_rampout_rate: float = param("N*m/s", 1e-3, 1e5, "EM ramp-out after lock")
+    K_hold: float = param("N*m*s/rad", 0.0, 100.0, "locked-phase speed-hold gain")
+
+
+@dataclass(frozen=True)
+class TcuParams:
+    """All TCU parameters, one field per TOML section."""
+
+    model: ModelParams
+    limits: LimitParams
+    mpc: MpcParams
+    observer: ThermalParams
+    engine_map: EngineMapParams
+    clutch_model: ClutchModelParams
+    setpoints: SetpointParams
+    launch: LaunchParams
+    path: str = ""
+
+
+_SECTIONS = {
+    "model": ModelParams, "limits": LimitParams, "mpc": MpcParams, "observer": ThermalParams,
+    "engine_map": EngineMapParams, "clutch_model": ClutchModelParams, "setpoints": SetpointParams,
+    "launch": LaunchParams,
+}
+_INTEGERS = {"mpc": ("p", "m", "max_iter", "check_termination", "polish")}
+
+
+def _check(cond: bool, where: str, expectation: str) -> None:
+    if not cond:
+        raise ConfigError(f"{where}: expected {expectation}")
+
+
+def load_tcu_params(path: str | Path = DEFAULT_TCU_PARAMS) -> TcuParams:
+    """Read and check the TCU parameter file.
+
+    :param path: a TOML file with the sections ``model, limits, mpc, observer, engine_map,
+        clutch_model, setpoints, launch``.
+    :raises ConfigError: on a missing/unknown section or key, a wrong unit, a value out of its
+        range, a non-integer horizon, a lower limit above its upper limit, a full-load table that
+        is not strictly increasing in speed or whose arrays differ in length, or horizons that
+        violate eq. (12) of [P19]; the message names the file and the key.
+    """
+    path = Path(path)
+    doc = read_toml(path)
+    unknown = sorted(set(doc) - set(_SECTIONS))
+    if unknown:
+        raise ConfigError(f"{path}: unknown section [{unknown[0]}] (expected {', '.join(_SECTIONS)})")
+    sections = {}
+    for name, cls in _SECTIONS.items():
+        if name not in doc:
+            raise ConfigError(f"{path}: missing section [{name}]")
+        sec = load_section(cls, doc[name], f"{path}: [{name}]")
+        ints = {}
+        for key in _INTEGERS.get(name, ()):
+            v = getattr(sec, key)
+            _check(float(v).is_integer(), f"{path}: [{name}].{key}", f"an integer, got {v!r}")
+            ints[key] = int(v)
+        if ints:
+            sec = cls(**{**sec.__dict__, **ints})
+        sections[name] = sec
+    lim: LimitParams = sections["limits"]
+    where = f"{path}: [limits]"
+    for lo, hi in (("T_e_min", "T_e_max"), ("T_fc_min", "T_fc_max"), ("T_m_min", "T_m_max"),
+                   ("omega_e_min", "omega_e_max")):
+        _check(getattr(lim, lo) < getattr(lim, hi), f"{where}.{lo}", f"{lo} < {hi}")
+    eng: EngineMapParams = sections["engine_map"]
+    where = f"{path}: [engine_map]"
+    _check(len(eng.omega_fl) == len(eng.T_fl) >= 2, f"{where}.T_fl",
+           f"as many entries as omega_fl (>= 2), got {len(eng.T_fl)} and {len(eng.omega_fl)}")
+    _check(all(b > a for a, b in zip(eng.omega_fl, eng.omega_fl[1:])), f"{where}.omega_fl",
+           "strictly increasing speeds")
+    mpc: MpcParams = sections["mpc"]
+    mdl: ModelParams = sections["model"]
+    _check(mpc.m <= mpc.p, f"{path}: [mpc].m", f"m <= p = {mpc.p}")
+    bound = max(mdl.tau_c, mdl.tau_m) / mpc.Ts
+    _check(mpc.p - mpc.m > bound, f"{path}: [mpc].p",
+           f"p - m > max(tau_c, tau_m)/Ts = {bound:g} (eq. (12) of [P19]), got p - m = {mpc.p - mpc.m}")
+    cl: ClutchModelParams = sections["clutch_model"]
+    _check(cl.i_lev * (cl.g_0 + cl.delta_max) <= cl.x_stroke, f"{path}: [clutch_model].x_stroke",
+           "x_stroke >= i_lev (g_0 + delta_max) (full clamp reachable within the stroke)")
+    _check(math.isfinite(mdl.J_v(1)) and mdl.J_ef > 0 and mdl.J_v(0) > 0, f"{path}: [model].J_e",
+           "positive J_ef and J_v")
+    return TcuParams(**sections, path=str(path))

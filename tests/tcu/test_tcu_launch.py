@@ -1,0 +1,62 @@
+"""Launch state machine: every phase × trigger (pure transition function)."""
+from __future__ import annotations
+
+import itertools
+
+import pytest
+
+from tcu.control.launch import LaunchInputs, next_phase
+from tcu.interface import LaunchPhase as P
+
+ALL = list(itertools.product(P, [False, True], [False, True], [False, True]))
+
+
+# the specification, one line per transition
+SPEC = {
+    # (phase, valid, launch_request, slip_locked) -> next
+    (P.Standby, True, False, False): P.Standby,
+    (P.Standby, True, False, True): P.Standby,
+    (P.Standby, True, True, False): P.Slipping,   # launch request
+    (P.Standby, True, True, True): P.Slipping,    # slip is checked from Slipping on
+    (P.Slipping, True, True, False): P.Slipping,
+    (P.Slipping, True, True, True): P.Locked,     # slip below eps_lock
+    (P.Slipping, True, False, False): P.Standby,  # aborted launch
+    (P.Slipping, True, False, True): P.Standby,
+    (P.Locked, True, True, False): P.Locked,      # stays locked even if the slip reading grows
+    (P.Locked, True, True, True): P.Locked,
+    (P.Locked, True, False, False): P.Standby,    # request dropped
+    (P.Locked, True, False, True): P.Standby,
+    (P.SafeState, True, False, False): P.Standby,  # valid again and no request
+    (P.SafeState, True, False, True): P.Standby,
+    (P.SafeState, True, True, False): P.SafeState,  # request still held: no restart
+    (P.SafeState, True, True, True): P.SafeState,
+}
+
+
+@pytest.mark.parametrize("phase,valid,launch,locked", ALL)
+def test_every_phase_and_trigger(phase, valid, launch, locked):
+    nxt = next_phase(phase, LaunchInputs(valid=valid, launch_request=launch, slip_locked=locked))
+    if not valid:
+        assert nxt is P.SafeState  # from any phase
+    else:
+        assert nxt is SPEC[(phase, valid, launch, locked)]
+
+
+def test_a_whole_launch_sequence():
+    seq = [(True, False, False), (True, True, False), (True, True, False), (True, True, True),
+           (True, True, False), (True, False, False), (False, False, False), (True, True, False),
+           (True, False, False), (True, True, False)]
+    expect = [P.Standby, P.Slipping, P.Slipping, P.Locked, P.Locked, P.Standby, P.SafeState,
+              P.SafeState, P.Standby, P.Slipping]
+    phase, got = P.Standby, []
+    for v, r, l in seq:
+        phase = next_phase(phase, LaunchInputs(v, r, l))
+        got.append(phase)
+    assert got == expect
+
+
+def test_pure_and_frozen():
+    inp = LaunchInputs(True, True, False)
+    assert next_phase(P.Standby, inp) is next_phase(P.Standby, inp)
+    with pytest.raises(AttributeError):
+        inp.valid = False  # type: ignore[misc]

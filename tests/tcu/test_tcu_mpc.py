@@ -1,0 +1,283 @@
+"""The launch MPC alone: constraints (7)-(11), prediction model with actuator lags, weight switch,
+eq. (12), disturbance observer, run-time fallbacks."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dbc.config import ConfigError
+from tcu.control.mpc import LaunchMpc, check_horizons
+from tcu.control.setpoints import setpoints
+from tcu.interface import MpcStatus
+from tcu.params import load_tcu_params
+
+PRM = load_tcu_params()
+LIM, MDL, MP = PRM.limits, PRM.model, PRM.mpc
+R1RD = MDL.r_1 * MDL.r_d
+MPCS = {mode: LaunchMpc(PRM, mode) for mode in ("hev", "ice")}
+LO = np.array([LIM.T_e_min, LIM.T_fc_min, LIM.T_m_min])
+BOUND = max(abs(LIM.T_e_min), LIM.T_e_max, LIM.T_fc_max, LIM.T_m_max)
+TOL_U = 10 * (MP.eps_abs + MP.eps_rel * BOUND)  # OSQP's primal tolerance on the input rows, with margin
+TOL_Y = 0.05  # rad/s: predicted outputs vs slack (solver tolerance on 1e2-rad/s rows)
+
+
+def _hi(em_on: bool) -> np.ndarray:
+    return np.array([LIM.T_e_max, LIM.T_fc_max, LIM.T_m_max if em_on else LIM.T_m_min])
+
+
+def _refs(ts: float, p: int = MP.p):
+    return setpoints(ts + np.arange(1, p + 1) * MP.Ts, PRM.setpoints)
+
+
+def _violation(Y: np.ndarray) -> float:
+    return max(0.0, float(np.max(LIM.omega_e_min - Y[:, 0])), float(np.max(Y[:, 0] - LIM.omega_e_max)),
+               float(np.max(LIM.omega_c_min - Y[:, 1])))
+
+
+# ---------------------------------------------------------------- (7)-(11) on random problems
+@settings(max_examples=300, deadline=None)
+@given(mode=st.sampled_from(["hev", "ice"]), we=st.floats(40.0, 600.0), wc_frac=st.floats(-0.1, 1.0),
+       T_w=st.floats(-300.0, 1500.0), ts=st.floats(0.0, 3.5), theta=st.floats(100.0, 300.0),
+       up=st.tuples(st.floats(-82.0, 334.0), st.floats(0.0, 400.0), st.floats(0.0, 140.0)),
+       ref_shift=st.floats(-30.0, 30.0))
+def test_constraints_hold_or_slack_says_by_how_much(mode, we, wc_frac, T_w, ts, theta, up, ref_shift):
+    mpc = MPCS[mode]
+    mpc.reset()
+    r_e, r_c = _refs(ts)
+    wc = wc_frac * we
+    res = mpc.solve([we, wc / R1RD], up, T_w, r_e + ref_shift, np.maximum(r_c + ref_shift, 0.0), theta)
+    em_expected = mode == "hev" and theta >= MP.theta_on
+    assert res.em_assist is em_expected
+    hi = _hi(em_expected)
+    # (7)-(9): the applied move is inside the box exactly, the raw solver output to its tolerance
+    assert np.all(res.u >= LO) and np.all(res.u <= hi)
+    assert res.status in (MpcStatus.Solved, MpcStatus.SolvedInaccurate, MpcStatus.MaxIterReached)
+    if res.status is MpcStatus.Solved:
+        assert np.all(res.u_raw >= LO - TOL_U) and np.all(res.u_raw <= hi + TOL_U)
+    # y_pred is the model's prediction for the applied move (first solve after reset: lags 0, d = 0)
+    ww = wc / R1RD
+    T_w_eff = min(T_w, 0.0) if abs(ww) <= MP.omega_w_hold else T_w
+    expected = mpc.predict([we, ww, 0.0, 0.0], np.tile(res.u, (mpc.m, 1)), [T_w_eff, 0.0, 0.0])
+    np.testing.assert_allclose(res.y_pred, expected, rtol=0, atol=1e-9)
+    assert res.y_pred.shape == (MP.p, 2)
+    # (10)-(11) soft: any violation of the prediction is covered by the slack, and the slack is tight
+    viol = _violation(res.y_pred)
+    if res.status is MpcStatus.Solved:  # the solver's slack is the largest predicted violation
+        assert abs(res.slack - viol) <= TOL_Y
+    else:  # inaccurate or fallback: the slack reports the violation of the returned prediction
+        assert res.slack == pytest.approx(viol, abs=1e-9)
+
+
+@settings(max_examples=200, deadline=None)
+@given(mode=st.sampled_from(["hev", "ice"]), ts=st.floats(0.3, 2.5), de=st.floats(-10.0, 10.0),
+       dc=st.floats(-5.0, 5.0), T_w=st.floats(300.0, 1000.0), T_fc=st.floats(40.0, 200.0),
+       dTe=st.floats(-20.0, 60.0), T_m=st.floats(0.0, 140.0), theta=st.floats(150.0, 250.0))
+def test_typical_cases_are_solved_within_the_iteration_limit(mode, ts, de, dc, T_w, T_fc, dTe, T_m, theta):
+    """A moving vehicle near its set points, torques near a launch's: cold-started, solved."""
+    mpc = MPCS[mode]
+    mpc.reset()
+    r_e, r_c = _refs(ts)
+    res = mpc.solve([r_e[0] + de, (r_c[0] + dc) / R1RD], [T_fc + dTe, T_fc, T_m], T_w, r_e, r_c, theta)
+    assert res.status is MpcStatus.Solved
+    assert res.iterations < MP.max_iter
+    assert res.slack < 1e-2
+
+
+# ---------------------------------------------------------------- prediction model with lags
+def _lagged_model_rhs(s: int):
+    """Continuous-time eqs (1)-(2) with first-order actuator lags, written independently."""
+    J_ef, J_v = MDL.J_e + MDL.J_f, MDL.J_v(s)
+    r2rd = MDL.r_2 * MDL.r_d
+
+    def f(z, u, w):
+        we, ww, Tfc, Tm = z
+        Te, Tfc_cmd, Tm_cmd = u
+        Tw, de, dw = w
+        return np.array([
+            (Te - MDL.b_e * we - Tfc + de) / J_ef,
+            (R1RD * Tfc + s * r2rd * Tm - MDL.b_g * R1RD**2 * ww - Tw + dw) / J_v,
+            (Tfc_cmd - Tfc) / MDL.tau_c,
+            (Tm_cmd - Tm) / MDL.tau_m,
+        ])
+    return f
+
+
+def _simulate(s, z0, U, w, p, n_sub=200):
+    """RK4 at Ts/n_sub with each move held over its sample (ZOH), blocked after the last move."""
+    f = _lagged_model_rhs(s)
+    h = MP.Ts / n_sub
+    z = np.array(z0, float)
+    out = []
+    for j in range(p):
+        u = U[min(j, len(U) - 1)]
+        for _ in range(n_sub):
+            k1 = f(z, u, w)
+            k2 = f(z + h / 2 * k1, u, w)
+            k3 = f(z + h / 2 * k2, u, w)
+            k4 = f(z + h * k3, u, w)
+            z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        out.append([z[0], R1RD * z[1]])
+    return np.array(out)
+
+
+@pytest.mark.parametrize("mode", ["hev", "ice"])
+@pytest.mark.parametrize("m", [1, 3])
+def test_delay_augmented_prediction_equals_step_by_step_simulation(mode, m):
+    mpc = LaunchMpc(PRM, mode, p=25, m=m)
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        z0 = [rng.uniform(80, 300), rng.uniform(0, 15), rng.uniform(0, 300), rng.uniform(0, 140)]
+        U = np.column_stack([rng.uniform(-82, 334, m), rng.uniform(0, 400, m), rng.uniform(0, 140, m)])
+        w = [rng.uniform(0, 1500), rng.uniform(-50, 50), rng.uniform(-500, 500)]
+        Y = mpc.predict(z0, U, w)
+        Y_sim = _simulate(1 if mode == "hev" else 0, z0, U, w, mpc.p)
+        np.testing.assert_allclose(Y, Y_sim, rtol=1e-7, atol=1e-7)
+
+
+def test_ice_mode_has_no_em_column_and_the_lags_delay_the_clutch_torque():
+    ice, hev = MPCS["ice"], MPCS["hev"]
+    assert np.all(ice.Gamma[:, 2::3] == 0.0) and np.any(hev.Gamma[1::2, 2] > 0.0)
+    z0, w = [150.0, 5.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+    dY = hev.predict(z0, [[0.0, 100.0, 0.0]], w) - hev.predict(z0, [[0.0, 0.0, 0.0]], w)
+    # engine deceleration from a T_fc step builds up with the lag: much smaller at k+1 than a direct input
+    direct = 100.0 * MP.Ts / MDL.J_ef
+    assert 0.0 < -dY[0, 0] < 0.1 * direct
+    assert np.all(np.diff(-dY[:, 0]) > 0)
+
+
+# ---------------------------------------------------------------- weight switch at theta_on
+def _constant_reference_run(mode: str, theta: float, steps: int = 60):
+    """Closed loop of the MPC on the independent lagged model, constant set points."""
+    mpc = LaunchMpc(PRM, mode)
+    s = 1 if mode == "hev" else 0
+    f = _lagged_model_rhs(s)
+    we, wc, T_w = 150.0, 60.0, 902.0
+    T_fc = (T_w + MDL.b_g * R1RD**2 * wc / R1RD) / R1RD
+    u = np.array([T_fc + MDL.b_e * we, T_fc, 0.0])
+    z = np.array([we, wc / R1RD, T_fc, 0.0])
+    mpc.reset(T_fc, 0.0)
+    r_e, r_c = np.full(MP.p, we), np.full(MP.p, wc)
+    log = []
+    h = MP.Ts / 20
+    for _ in range(steps):
+        res = mpc.solve(z[:2], u, T_w, r_e, r_c, theta)
+        u = res.u
+        for _ in range(20):
+            k1 = f(z, u, (T_w, 0, 0)); k2 = f(z + h / 2 * k1, u, (T_w, 0, 0))
+            k3 = f(z + h / 2 * k2, u, (T_w, 0, 0)); k4 = f(z + h * k3, u, (T_w, 0, 0))
+            z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        log.append((res.u.copy(), res.em_assist, z[0], R1RD * z[1]))
+    return log
+
+
+def test_em_rises_toward_its_maximum_above_theta_on_in_hev_mode():
+    """Constant set points: the target term W_u (T_m − T_m,max) pulls the EM up while the clutch
+    hands its torque over. With w_m = 0.02 the jump is fast (a few steps) and the rest creeps up,
+    because at constant speeds only the small target gradient pays for the moves (in a launch,
+    where the wheel torque has to grow anyway, T_m reaches T_m,max in ~0.1 s: closed-loop test)."""
+    log = _constant_reference_run("hev", 210.0, steps=150)
+    T_m = np.array([u[2] for u, *_ in log])
+    T_fc = np.array([u[1] for u, *_ in log])
+    assert all(on for _, on, *_ in log)
+    assert T_m[4] > 0.2 * LIM.T_m_max  # strong rise within 5 steps
+    assert np.all(np.diff(T_m[10:]) > 0)  # and then on toward T_m,max
+    assert T_m[-1] > 0.6 * LIM.T_m_max
+    assert T_fc[-1] < 0.6 * T_fc[0]  # the clutch hands its torque over to the EM
+    assert abs(log[-1][2] - 150.0) < 2.0 and abs(log[-1][3] - 60.0) < 1.0  # speeds kept on set point
+
+
+@pytest.mark.parametrize("mode,theta", [("hev", 190.0), ("hev", 199.9), ("ice", 210.0), ("ice", 260.0)])
+def test_em_stays_off_below_theta_on_and_in_ice_mode(mode, theta):
+    log = _constant_reference_run(mode, theta, steps=30)
+    assert all(u[2] == 0.0 for u, *_ in log)
+    assert not any(on for _, on, *_ in log)
+
+
+def test_weight_switch_hysteresis_and_P_swap():
+    mpc = LaunchMpc(PRM, "hev")
+    assert mpc.em_switch(MP.theta_on) and not mpc.em_switch(MP.theta_on - 0.1)
+    r_e, r_c = _refs(1.0)
+    args = ([150.0, 4.0], [100.0, 80.0, 50.0], 902.0, r_e, r_c)
+    on = mpc.solve(*args, MP.theta_on + 5)
+    assert on.em_assist
+    held = mpc.solve(*args, MP.theta_on - MP.theta_hyst / 2)  # inside the hysteresis band: stays on
+    assert held.em_assist
+    off = mpc.solve(*args, MP.theta_on - MP.theta_hyst - 0.1)
+    assert not off.em_assist and off.u[2] == 0.0
+    # after switching on and off again the QP is exactly the cold "off" one (P swapped back)
+    mpc.reset()
+    ref = LaunchMpc(PRM, "hev")
+    a, b = mpc.solve(*args, 150.0), ref.solve(*args, 150.0)
+    np.testing.assert_allclose(a.u, b.u, rtol=1e-3, atol=0.05)
+    mpc.reset()
+    ref2 = LaunchMpc(PRM, "hev")
+    a, b = mpc.solve(*args, 250.0), ref2.solve(*args, 250.0)
+    np.testing.assert_allclose(a.u, b.u, rtol=1e-3, atol=0.05)
+
+
+# ---------------------------------------------------------------- eq (12)
+def test_eq12_rejects_short_horizons():
+    with pytest.raises(ConfigError, match=r"\(12\)"):
+        LaunchMpc(PRM, "hev", p=10, m=1)
+    with pytest.raises(ValueError, match=r"\(12\)"):
+        check_horizons(11, 1, MDL.tau_c, MDL.tau_m, MP.Ts)  # p - m = 10 is not > 10
+    check_horizons(12, 1, MDL.tau_c, MDL.tau_m, MP.Ts)
+    LaunchMpc(PRM, "hev", p=25, m=1)
+    with pytest.raises(ConfigError, match="mode"):
+        LaunchMpc(PRM, "phev")
+
+
+# ---------------------------------------------------------------- offset-free tracking
+@pytest.mark.parametrize("gain,offset_expected", [(MP.dist_gain, False), (0.0, True)])
+def test_disturbance_observer_removes_the_offset_of_an_unmodelled_torque(gain, offset_expected):
+    prm = dataclasses.replace(PRM, mpc=dataclasses.replace(PRM.mpc, dist_gain=gain))
+    mpc = LaunchMpc(prm, "ice")
+    f = _lagged_model_rhs(0)
+    we, wc, T_w, d_true = 150.0, 60.0, 902.0, (-40.0, -300.0)  # turbo-lag-like loss, heavier road
+    T_fc = (T_w + MDL.b_g * R1RD * wc) / R1RD
+    u = np.array([T_fc + MDL.b_e * we, T_fc, 0.0])
+    z = np.array([we, wc / R1RD, T_fc, 0.0])
+    mpc.reset(T_fc, 0.0)
+    r_e, r_c = np.full(MP.p, we), np.full(MP.p, wc)
+    h = MP.Ts / 20
+    w = (T_w, *d_true)
+    for _ in range(300):
+        u = mpc.solve(z[:2], u, T_w, r_e, r_c, 150.0).u
+        for _ in range(20):
+            k1 = f(z, u, w); k2 = f(z + h / 2 * k1, u, w); k3 = f(z + h / 2 * k2, u, w); k4 = f(z + h * k3, u, w)
+            z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    err = max(abs(z[0] - we), abs(R1RD * z[1] - wc))
+    if offset_expected:
+        assert err > 2.0
+    else:
+        assert err < 0.2
+        np.testing.assert_allclose(mpc.disturbance, d_true, rtol=0.05)
+
+
+# ---------------------------------------------------------------- never raise at run time
+def test_non_finite_inputs_fall_back_to_the_held_input_then_recover():
+    mpc = LaunchMpc(PRM, "hev")
+    r_e, r_c = _refs(1.0)
+    up = [500.0, 80.0, 60.0]  # T_e outside (7): the fallback clips it
+    for bad in ([np.nan, 4.0], [150.0, np.inf]):
+        res = mpc.solve(bad, up, 902.0, r_e, r_c, 210.0)
+        assert res.status is MpcStatus.Failed
+        np.testing.assert_array_equal(res.u, [LIM.T_e_max, 80.0, 60.0])
+    res = mpc.solve([150.0, 4.0], up, np.nan, r_e, r_c, 210.0)
+    assert res.status is MpcStatus.Failed
+    res = mpc.solve([150.0, 4.0], [100.0, 80.0, 60.0], 902.0, r_e, r_c, np.nan)
+    assert res.status is MpcStatus.Solved and np.all(np.isfinite(res.u))
+
+
+def test_max_iter_falls_back_to_the_clipped_previous_input():
+    prm = dataclasses.replace(PRM, mpc=dataclasses.replace(PRM.mpc, max_iter=10, check_termination=5))
+    mpc = LaunchMpc(prm, "hev")
+    r_e, r_c = _refs(0.05)
+    res = mpc.solve([100.0, 0.1], [320.0, 380.0, 130.0], 1400.0, r_e, r_c, 190.0)
+    assert res.status is MpcStatus.MaxIterReached
+    np.testing.assert_array_equal(res.u, [320.0, 380.0, 0.0])  # EM bound 0 below theta_on
+    assert res.slack >= 0.0 and np.all(np.isfinite(res.y_pred))
