@@ -1,6 +1,7 @@
 """The pure actuator ECU models: lags, limits, engine map, turbo build-up, idle governor."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -62,8 +63,8 @@ def test_inverter_step_reaches_63_percent_at_its_time_constant_and_respects_limi
     (80, 0.0, -18), (183, 1.0, 334), (262, 0.4, 113), (500, 0.0, -82), (130, 0.6, 154), (419, 0.8, 184),
 ])
 def test_engine_map_steady_state(omega, pedal, expected):
-    ecm = EngineEcu(V.engine)
-    ecm.p = ecm.p.__class__(**{**ecm.p.__dict__, "K_p_idle": 0.0, "K_i_idle": 0.0})  # governor off
+    ecm = EngineEcu(dataclasses.replace(V.engine, K_p_idle=0.0, K_i_idle=0.0))
+    ecm.i_idle = 0.0  # governor off
     for _ in range(1000):  # 10 s: boost fully built
         out = ecm.step(DT, EngineInputs(pedal_pct=100 * pedal, omega_e=omega))
     assert out.T_e == pytest.approx(expected, abs=1.0)
@@ -97,3 +98,9 @@ def test_idle_governor_holds_idle_when_the_pedal_is_released():
         omega += DT * (out.T_e - 10.0) / J
     assert omega == pytest.approx(V.engine.omega_idle, abs=1.0)
     assert out.pedal_pct > 0.0
+
+
+def test_engine_starts_at_steady_idle():
+    ecm = EngineEcu(V.engine)
+    out = ecm.step(DT, EngineInputs(pedal_pct=0.0, omega_e=V.engine.omega_idle))
+    assert out.T_e == pytest.approx(0.0, abs=0.5)
