@@ -88,3 +88,22 @@ def open_bus(config: dict[str, Any], **kwargs: Any) -> can.BusABC:
         if iface == "socketcan":
             msg += f"\n  (is {chan} missing? this kernel may have no CAN support)\n" + VCAN_HINT
         raise BusOpenError(msg) from None
+
+
+def check_log_path(path: str) -> None:
+    """Refuse, before anything runs, a CAN trace file name python-can cannot write.
+
+    :raises BusOpenError: naming the file and the formats python-can's ``can.Logger`` knows.
+    """
+    from pathlib import Path
+
+    from can.io.logger import MESSAGE_WRITERS
+
+    p = Path(path)
+    suffixes = [s.lower() for s in p.suffixes]
+    suffix = suffixes[-2] if len(suffixes) >= 2 and suffixes[-1] == ".gz" else (suffixes[-1] if suffixes else "")
+    if suffix not in MESSAGE_WRITERS:
+        raise BusOpenError(f"{path}: unknown CAN trace format {suffix or '(no extension)'!r}; "
+                           f"expected one of {', '.join(sorted(MESSAGE_WRITERS))}")
+    if not p.parent.exists():
+        raise BusOpenError(f"{path}: directory {p.parent} does not exist")

@@ -98,15 +98,16 @@ class TcuNode(BusNode):
         self.steps += 1
         cmd = self.controller.step(meas)
         self.last_measurement, self.last_command = meas, cmd
-        self.send_command(cmd)
+        self.send_command(cmd, meas.t)
         return cmd
 
-    def send_command(self, cmd: TcuCommand) -> None:
-        self.now = self.steps * self.period_s
+    def send_command(self, cmd: TcuCommand, t: float) -> None:
+        """Send the four frames of ``cmd``, stamped with the TCU's time ``t`` (s)."""
+        self.now = t
         for name, values in command_frames(cmd):
             self.send(name, values)
 
     def leave_safe(self) -> None:
         """Put the safe command on the bus (EM torque 0) before the TCU goes away."""
         theta = self.last_command.theta_cm_hat if self.last_command else SAFE_COMMAND.theta_cm_hat
-        self.send_command(TcuCommand(**{**SAFE_COMMAND.__dict__, "theta_cm_hat": theta}))
+        self.send_command(TcuCommand(**{**SAFE_COMMAND.__dict__, "theta_cm_hat": theta}), self.steps * self.period_s)

@@ -7,7 +7,6 @@ import os
 import can
 import pytest
 
-os.environ.setdefault("RERUN", "off")
 os.environ.setdefault("RERUN_TELEMETRY_ENABLED", "false")
 
 _ids = itertools.count()

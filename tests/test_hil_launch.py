@@ -1,0 +1,129 @@
+"""``hil-launch`` end to end: summary JSON, the Rerun recording read back, determinism, the CAN trace."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import can
+import pyarrow as pa
+import pytest
+from rerun.chunk import RrdReader
+
+from dbc.codec import Codec
+from ecu_emulators.hil_launch import LaunchRun
+from ecu_emulators.params import load_vehicle
+from ecu_emulators.scenario import get_scenario
+from tcu.params import load_tcu_params
+
+RUN_KEYS = {"scenario", "mode", "theta_cm_initial_C", "theta_cm_peak_C", "theta_cm_rise_C", "em_on_time_s",
+            "lockup_time_s", "slip_energy_kJ", "omega_e_min_rad_s", "constraint_violations"}
+
+
+def read_scalars(rrd, entity):
+    """(sim_time s, value) pairs of one scalar entity of a .rrd file, via Rerun's own reader."""
+    out = []
+    for chunk in RrdReader(rrd).stream():
+        if chunk.entity_path != entity or chunk.is_static or "sim_time" not in chunk.timeline_names:
+            continue
+        rb = chunk.to_record_batch()
+        times_ns = rb.column("sim_time").cast(pa.int64()).to_pylist()
+        values = rb.column("Scalars:scalars").to_pylist()
+        out += [(t * 1e-9, v[0]) for t, v in zip(times_ns, values)]
+    return sorted(out)
+
+
+@pytest.fixture(scope="module")
+def cli_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("hil")
+    env = {**os.environ, "RERUN_TELEMETRY_ENABLED": "false"}
+    r = subprocess.run([sys.executable, "-m", "ecu_emulators.hil_launch", "--scenario", "paper-2", "--json",
+                        str(d / "out.json"), "--save", str(d / "out.rrd"), "--log", str(d / "trace.asc")],
+                       capture_output=True, text=True, timeout=300, env=env, cwd=d)
+    assert r.returncode == 0, r.stderr
+    return d, r, json.loads((d / "out.json").read_text())
+
+
+def test_summary_json_has_every_key_and_reproduces_the_paper(cli_run):
+    _, r, doc = cli_run
+    assert [(x["scenario"], x["mode"]) for x in doc["runs"]] == [("paper-2", "ice"), ("paper-2", "hev")]
+    for run in doc["runs"]:
+        assert set(run) == RUN_KEYS
+        assert run["lockup_time_s"] is not None
+        assert run["omega_e_min_rad_s"] >= 80.0
+        assert run["constraint_violations"] == 0
+    ice, hev = doc["runs"]
+    assert ice["em_on_time_s"] is None and hev["em_on_time_s"] is not None
+    (cmp,) = doc["comparisons"]
+    assert set(cmp) == {"scenario", "rise_reduction_pct", "peak_reduction_C"}
+    assert cmp["rise_reduction_pct"] >= 40.0
+    assert cmp["rise_reduction_pct"] == pytest.approx(
+        100 * (ice["theta_cm_rise_C"] - hev["theta_cm_rise_C"]) / ice["theta_cm_rise_C"], abs=0.06)
+    # progress lines and the table
+    assert "[1/2] paper-2 ice" in r.stderr and "[2/2] paper-2 hev" in r.stderr
+    assert "rise_reduction" not in r.stdout and "paper-2   hev" in r.stdout
+
+
+def test_recording_holds_bus_plant_and_tcu_entities_matching_the_json(cli_run):
+    d, _, doc = cli_run
+    rrd = str(d / "out.rrd")
+    for run in doc["runs"]:
+        pre = f"/paper-2/{run['mode']}"
+        speed = read_scalars(rrd, f"{pre}/bus/ECM_Status/EngineSpeed")
+        assert len(speed) >= 390 and min(v for _, v in speed) == pytest.approx(run["omega_e_min_rad_s"], abs=0.02)
+        truth_bus = read_scalars(rrd, f"{pre}/bus/HIL_ClutchThermal/ClutchMaterialTemp")
+        truth = read_scalars(rrd, f"{pre}/plant/theta_cm")
+        est = read_scalars(rrd, f"{pre}/tcu/theta_cm_hat")
+        assert len(truth) >= 390 and len(est) >= 390
+        assert max(v for _, v in truth_bus) == pytest.approx(run["theta_cm_peak_C"], abs=0.01)
+        assert max(v for _, v in truth) == pytest.approx(run["theta_cm_peak_C"], abs=0.01)
+        assert max(v for _, v in est) > run["theta_cm_initial_C"]
+        assert truth[-1][0] == pytest.approx(4.0, abs=0.02)
+    assert RrdReader(rrd).blueprints(), "no blueprint in the recording"
+
+
+def test_can_trace_reads_back_and_every_frame_decodes(cli_run):
+    d, _, _ = cli_run
+    codec = Codec()
+    for mode in ("ice", "hev"):
+        names = set()
+        n = 0
+        for msg in can.LogReader(str(d / f"trace-paper-2-{mode}.asc")):
+            spec = codec.by_id[msg.arbitration_id]
+            codec.decode(msg.arbitration_id, bytes(msg.data))
+            names.add(spec.name)
+            n += 1
+        assert names == set(codec.by_name)
+        assert n >= 14 * 400
+
+
+def test_two_runs_of_one_scenario_give_identical_summaries():
+    vehicle, tcu = load_vehicle(), load_tcu_params()
+    a = LaunchRun(get_scenario("paper-1"), "hev", vehicle, tcu).run()
+    b = LaunchRun(get_scenario("paper-1"), "hev", vehicle, tcu).run()
+    assert a == b
+
+
+def test_paper1_em_switch_on_and_lower_peak():
+    vehicle, tcu = load_vehicle(), load_tcu_params()
+    ice = LaunchRun(get_scenario("paper-1"), "ice", vehicle, tcu).run()
+    hev = LaunchRun(get_scenario("paper-1"), "hev", vehicle, tcu).run()
+    assert ice["em_on_time_s"] is None
+    assert 0.3 <= hev["em_on_time_s"] <= 1.5
+    assert ice["theta_cm_peak_C"] - hev["theta_cm_peak_C"] >= 4.0
+    for run in (ice, hev):
+        assert run["omega_e_min_rad_s"] >= 80.0 and run["lockup_time_s"] is not None
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--modes", "ice,turbo"], "--modes"),
+    (["--scenario", "moon"], "unknown scenario 'moon'"),
+    (["--log", "trace.xyz"], "unknown CAN trace format '.xyz'"),
+    (["--tcu-params", "/nonexistent.toml"], "/nonexistent.toml: file not found"),
+])
+def test_usage_errors_exit_2(tmp_path, args, needle):
+    r = subprocess.run([sys.executable, "-m", "ecu_emulators.hil_launch", *args], capture_output=True, text=True,
+                       timeout=60, cwd=tmp_path)
+    assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "launch.rrd").exists()
