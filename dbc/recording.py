@@ -11,6 +11,8 @@ call :meth:`ColumnRecorder.flush` now and then so a stopped run loses little.
 """
 from __future__ import annotations
 
+import sys
+from concurrent.futures import ThreadPoolExecutor
 from typing import Mapping
 
 import numpy as np
@@ -34,12 +36,14 @@ class ColumnRecorder:
         keep the data in memory only (tests, benchmarks with logging off).
     """
 
-    def __init__(self, rec: rr.RecordingStream | None, prefix: str = "") -> None:
+    def __init__(self, rec: rr.RecordingStream | None, prefix: str = "", background: bool = False) -> None:
         self.rec = rec
         self.prefix = prefix.rstrip("/")
         self._t: dict[str, list[float]] = {}
         self._v: dict[str, list[float]] = {}
         self.sent = 0
+        # real time: hand the buffers to one worker thread (order kept) instead of sending in the task
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rerun-flush") if background else None
 
     def scalar(self, path: str, t: float, value: float) -> None:
         """Record ``value`` at sim time ``t`` (s) under ``prefix + path``."""
@@ -56,16 +60,68 @@ class ColumnRecorder:
             self.scalar(f"/bus/{message}/{sig}", t, v)
 
     def flush(self) -> None:
-        """Send what is buffered, one ``send_columns`` per entity, and clear the buffer."""
-        if self.rec is not None:
-            for path, ts in self._t.items():
-                if ts:
-                    self.rec.send_columns(
-                        self.prefix + path,
-                        indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(ts, dtype=np.float64))],
-                        columns=rr.Scalars.columns(scalars=np.asarray(self._v[path], dtype=np.float64)),
-                    )
-                    self.sent += len(ts)
-        for path in self._t:
-            self._t[path] = []
-            self._v[path] = []
+        """Send what is buffered, one ``send_columns`` per entity (about 60-120 µs a call, so
+        flush every hundred samples or so), and clear the buffer."""
+        batch = [(p, ts, self._v[p]) for p, ts in self._t.items() if ts]
+        self._t = {p: [] for p in self._t}
+        self._v = {p: [] for p in self._v}
+        if self.rec is None or not batch:
+            return
+        if self._pool is not None:
+            self._pool.submit(self._send, batch)
+        else:
+            self._send(batch)
+
+    def close(self) -> None:
+        """Flush and wait until everything buffered has been handed to the recording stream."""
+        self.flush()
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+
+    def _send(self, batch: list[tuple[str, list[float], list[float]]]) -> None:
+        for path, ts, vs in batch:
+            self.rec.send_columns(
+                self.prefix + path,
+                indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(ts, dtype=np.float64))],
+                columns=rr.Scalars.columns(scalars=np.asarray(vs, dtype=np.float64)),
+            )
+            self.sent += len(ts)
+
+
+#: recording id shared by default by every process of one bench run, so their streams and
+#: their ``.rrd`` files merge into one recording in the viewer
+DEFAULT_RECORDING_ID = "mhev-launch-hil-bench"
+DEFAULT_VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
+
+
+def add_recording_arguments(parser, save_default: str | None = None) -> None:
+    """``--save``, ``--connect``/``--spawn`` and ``--recording-id``, the same in every program."""
+    g = parser.add_argument_group("recording (Rerun)")
+    g.add_argument("--save", default=save_default, metavar="FILE.rrd",
+                   help="write a Rerun recording" + (f" (default {save_default})" if save_default else ""))
+    view = g.add_mutually_exclusive_group()
+    view.add_argument("--connect", metavar="URL", nargs="?", const=DEFAULT_VIEWER_URL,
+                      help=f"stream live to a running Rerun viewer (default URL {DEFAULT_VIEWER_URL})")
+    view.add_argument("--spawn", action="store_true", help="start a Rerun viewer and stream to it")
+    g.add_argument("--recording-id", default=None, metavar="ID",
+                   help="Rerun recording id; processes that share it stream into, and their .rrd files open as, "
+                        f"one recording (default {DEFAULT_RECORDING_ID!r} for separate processes)")
+
+
+def open_recording(args, recording_id: str, blueprint=None) -> rr.RecordingStream | None:
+    """The run's own recording stream with the sinks the options ask for, or ``None`` for none."""
+    sinks: list = []
+    if args.save:
+        sinks.append(rr.FileSink(args.save))
+    if getattr(args, "spawn", False):
+        rr.spawn(connect=False)
+        sinks.append(rr.GrpcSink())
+    elif getattr(args, "connect", None):
+        sinks.append(rr.GrpcSink(args.connect))
+    if not sinks:
+        return None
+    rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
+    rec.set_sinks(*sinks, default_blueprint=blueprint)
+    # the first thing logged pays Rerun's lazy start-up (~0.2 s): pay it here, not in a 10 ms task
+    rec.log("/info", rr.TextDocument(f"{APP_ID}: {' '.join(sys.argv)}"), static=True)
+    return rec

@@ -7,20 +7,28 @@ time master or in real time.
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
 import time
+from pathlib import Path
 
-from dbc.bus import BusOpenError, add_bus_arguments, bus_config, open_bus
+import can
+
+from dbc.bus import BusOpenError, add_bus_arguments, bus_config, check_log_path, open_bus
 from dbc.codec import Codec
 from dbc.config import ConfigError
+from dbc.realtime import RtStats
+from dbc.recording import DEFAULT_RECORDING_ID, ColumnRecorder, add_recording_arguments, open_recording
 
 from .bench import NODE_NAMES, build_nodes, run_lockstep, run_realtime
 from .lockstep import LockstepError
+from .monitor import BusMonitor, record_plant
 from .params import DEFAULT_VEHICLE, load_vehicle
 from .scenario import DEFAULT_SCENARIOS, load_scenarios
+from .summary import summarize
 
-EPILOG = f"""\
+EPILOG = """\
 nodes: plant = vehicle plant (driveline eqs 1-3, clutch torque eq 4, clutch thermal truth eq 5,
 road load, driver; time master in lockstep), ecm = engine ECU, clutch = clutch actuator,
 inverter = EM inverter. The TCU is a separate program: `tcu --channel vcan0`.
@@ -28,14 +36,14 @@ inverter = EM inverter. The TCU is a separate program: `tcu --channel vcan0`.
 examples:
   python -m ecu_emulators --scenario paper-2 --lockstep          # all four on vcan0, waits for the TCU
   python -m ecu_emulators --nodes plant,ecm,inverter --realtime  # a real clutch actuator on the bus
-  python -m ecu_emulators -i udp_multicast -c 239.74.163.2 --realtime --duration 30
+  python -m ecu_emulators -i udp_multicast -c 239.74.163.2 --realtime --duration 30 --log bench.blf
 """
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="python -m ecu_emulators", description=__doc__.splitlines()[0] + "\n\n" + "\n".join(__doc__.splitlines()[2:]),
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    doc = __doc__.splitlines()
+    p = argparse.ArgumentParser(prog="python -m ecu_emulators", description="\n".join(doc),
+                                epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--nodes", default=",".join(NODE_NAMES),
                    help=f"comma-separated nodes to run here (default: all of {','.join(NODE_NAMES)})")
     p.add_argument("--scenario", default="paper-2",
@@ -55,8 +63,17 @@ def _parser() -> argparse.ArgumentParser:
                    help="simulated seconds to run (default: the scenario's duration; 'inf' runs until Ctrl-C)")
     p.add_argument("--join-timeout", type=float, default=30.0, metavar="SECONDS",
                    help="lockstep: how long the first tick waits for every node (the TCU too) to answer (default 30)")
+    p.add_argument("--log", metavar="FILE", help="CAN trace of everything on the bus by python-can's loggers, format "
+                   "from the extension (.blf, .asc, .log, .mf4, .csv, .trc)")
+    p.add_argument("--json", metavar="FILE", help="write the launch summary, from the frames as they crossed the bus "
+                   "(needs the plant here)")
+    add_recording_arguments(p)
     add_bus_arguments(p)
     return p
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -67,6 +84,8 @@ def main(argv: list[str] | None = None) -> int:
     if bad or not names:
         parser.error(f"--nodes: unknown node {bad[0]!r}; expected some of {','.join(NODE_NAMES)}" if bad
                      else "--nodes: name at least one node")
+    if args.json and "plant" not in names:
+        parser.error("--json needs the plant in --nodes (the summary comes from its truth frames)")
     try:
         vehicle = load_vehicle(args.params)
         scenarios = load_scenarios(args.scenarios)
@@ -75,6 +94,8 @@ def main(argv: list[str] | None = None) -> int:
                               f"(expected one of {', '.join(scenarios)})")
         scenario = scenarios[args.scenario]
         cfg = bus_config(args)
+        if args.log:
+            check_log_path(args.log)
     except (ConfigError, BusOpenError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -84,38 +105,73 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _interrupt)
     if cfg["interface"] == "virtual" and args.lockstep:
         cfg.setdefault("preserve_timestamps", True)
-    nodes = {}
+
+    codec = Codec()
+    nodes: dict = {}
+    extra_buses: list[can.BusABC] = []
+    trace = rec = monitor = None
+    stats: dict[str, RtStats] = {}
+    ticks = None
+    status = 0
+    t0 = time.monotonic()
     try:
-        nodes = build_nodes(names, vehicle, scenario, lambda _n: open_bus(cfg))
+        nodes = build_nodes(names, vehicle, scenario, lambda _n: open_bus(cfg), codec)
+        rec = open_recording(args, args.recording_id or DEFAULT_RECORDING_ID)
+        recorder = ColumnRecorder(rec, background=True) if rec is not None else None
+        plant = nodes.get("plant")
+        if args.log or args.json or recorder is not None:
+            extra_buses.append(open_bus(cfg))
+            trace = can.Logger(args.log) if args.log else None
+            clock = (lambda: plant.tick * plant.dt) if plant is not None else (lambda: max(n.now for n in nodes.values()))
+            monitor = BusMonitor(extra_buses[-1], codec, clock, recorder, trace, keep=bool(args.json))
         mode = "lockstep" if args.lockstep else "real time"
         print(f"ecu_emulators: {','.join(nodes)} on {cfg['interface']} {cfg.get('channel')}, "
               f"scenario {scenario.name}, {mode}, {duration:g} s", file=sys.stderr)
-        t0 = time.monotonic()
         progress = _progress(nodes, duration)
+
+        def on_tick(k: int) -> None:
+            if recorder is not None:
+                if plant is not None:
+                    record_plant(recorder, plant)
+                for name, st in stats.items():
+                    if st.jitter:
+                        recorder.scalar(f"/rt/{name}/period_jitter_us", (k + 1) * 0.01, st.jitter[-1] * 1e6)
+                        recorder.scalar(f"/rt/{name}/exec_us", (k + 1) * 0.01, st.exec_time[-1] * 1e6)
+                if k % 100 == 99:
+                    recorder.flush()
+            progress(k)
+
+        extra = [monitor] if monitor is not None else []
         if args.lockstep:
-            ticks = run_lockstep(nodes, duration, on_tick=progress, join_timeout_s=args.join_timeout)
+            ticks = run_lockstep(nodes, duration, extra=extra, on_tick=on_tick, join_timeout_s=args.join_timeout)
         else:
-            ticks = run_realtime(nodes, duration, on_tick=progress)
-        _summary(nodes, ticks, time.monotonic() - t0)
-        return 0
+            ticks = run_realtime(nodes, duration, extra=extra, on_tick=on_tick, stats=stats)
     except BusOpenError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 2
+        status = 2
     except LockstepError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        _summary(nodes, None, None)
-        return 1
+        status = 1
     except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        _summary(nodes, None, None)
-        return 130
+        print("interrupted: stopping cleanly", file=sys.stderr)
+        status = 130
     finally:
-        for n in nodes.values():
-            n.bus.shutdown()
-
-
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
+        if monitor is not None:
+            monitor.poll()
+        _summary(nodes, ticks, time.monotonic() - t0, stats)
+        if args.json and monitor is not None and monitor.frames:
+            doc = {"runs": [summarize(monitor.frames, scenario.name, None)], "rt": [s.report() for s in stats.values()]}
+            Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
+        if trace is not None:
+            trace.stop()
+        if rec is not None:
+            if recorder is not None:
+                recorder.close()
+            rec.flush()
+            rec.disconnect()
+        for b in [n.bus for n in nodes.values()] + extra_buses:
+            b.shutdown()
+    return status
 
 
 def _progress(nodes, duration):
@@ -130,13 +186,15 @@ def _progress(nodes, duration):
     return on_tick
 
 
-def _summary(nodes, ticks, wall) -> None:
+def _summary(nodes, ticks, wall, stats) -> None:
     if ticks is not None:
         print(f"ran {ticks} ticks in {wall:.2f} s wall", file=sys.stderr)
     for name, n in nodes.items():
         c = n.rx.counts
         print(f"  {name:9s} rx ok {c.ok}, lost {c.lost}, dropped: crc {c.crc}, counter {c.counter}, dlc {c.dlc}, "
               f"range {c.range}, unknown id {c.unknown_id}", file=sys.stderr)
+    for st in stats.values():
+        print(f"  {st.report_line()}", file=sys.stderr)
     plant = nodes.get("plant")
     if plant is not None:
         o = plant.model.outputs

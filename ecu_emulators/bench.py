@@ -12,6 +12,7 @@ import can
 
 from dbc.codec import Codec
 from dbc.node import BusNode
+from dbc.realtime import RealtimeGc, RtStats, sleep_until
 
 from .clutch_actuator.adapter import ClutchActuatorNode
 from .clutch_actuator.model import ClutchActuator
@@ -84,24 +85,37 @@ def run_lockstep(nodes: dict[str, BusNode], duration_s: float, extra: Sequence[P
             time.sleep(0.0005)
 
 
-def run_realtime(nodes: dict[str, BusNode], duration_s: float, dt: float = 0.01,
-                 on_tick: Callable[[int], None] | None = None) -> int:
+def run_realtime(nodes: dict[str, BusNode], duration_s: float, dt: float = 0.01, extra: Sequence[Pollable] = (),
+                 on_tick: Callable[[int], None] | None = None, stats: dict[str, RtStats] | None = None) -> int:
     """Run every local node's 10 ms task on absolute wall-clock deadlines (no drift).
 
-    Between deadlines the nodes' buses are polled, so each task sees the latest valid
-    inputs. Returns the number of ticks run.
+    At each deadline every node first reads what arrived on its bus since the last task
+    (a real ECU's mailbox), then runs its task; the plant integrates with the latest
+    inputs and never waits. ``stats`` (filled per node) gets each task's timing.
+    Returns the number of ticks run.
     """
-    order = list(nodes.values())
-    t0 = time.monotonic()
+    order = list(nodes.items())
+    if stats is not None:
+        for name, _ in order:
+            stats.setdefault(name, RtStats(name, dt))
     k = 0
-    while k * dt < duration_s - dt / 2:
-        deadline = t0 + (k + 1) * dt
-        while (now := time.monotonic()) < deadline:
-            if not sum(n.poll() for n in order):
-                time.sleep(min(0.0005, max(0.0, deadline - now)))
-        k += 1
-        for n in order:
-            n.task(dt, k * dt)
-        if on_tick:
-            on_tick(k)
+    with RealtimeGc() as gc_rt:
+        t0 = time.monotonic()
+        while k * dt < duration_s - dt / 2:
+            deadline = t0 + (k + 1) * dt
+            sleep_until(deadline)
+            for name, n in order:
+                st = stats[name] if stats is not None else None
+                if st is not None:
+                    st.start(time.monotonic(), deadline)
+                n.poll()
+                n.task(dt, (k + 1) * dt)
+                if st is not None:
+                    st.end(time.monotonic())
+            for x in extra:
+                x.poll()
+            k += 1
+            if on_tick:
+                on_tick(k - 1)
+            gc_rt.after_task()
     return k

@@ -14,21 +14,22 @@ import time
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import can
-import rerun as rr
 
 from dbc.bus import BusOpenError, add_bus_arguments, bus_config, check_log_path, open_bus
-from dbc.codec import Codec, Receiver
+from dbc.codec import Codec
 from dbc.config import ConfigError
-from dbc.recording import APP_ID, ColumnRecorder
+from dbc.recording import ColumnRecorder, add_recording_arguments, open_recording
 from tcu.bus_io import TcuNode, rx_filters
 from tcu.control import TcuController
 from tcu.params import DEFAULT_TCU_PARAMS, TcuParams, load_tcu_params
+from tcu.recording import record_command
 
 from .bench import build_nodes, run_lockstep
 from .blueprint import launch_blueprint, series_styles
+from .monitor import BusMonitor, record_plant
 from .params import DEFAULT_VEHICLE, VehicleParams, load_vehicle
 from .scenario import DEFAULT_SCENARIOS, Scenario, load_scenarios
 from .summary import compare, summarize
@@ -38,36 +39,6 @@ MODES = ("ice", "hev")
 #: [P19]'s figures, for the table (rise in K; EM switch-on s; peak reduction K; rise reduction %)
 PAPER = {"paper-1": "EM on at ~0.7 s, peak ~7 K lower, ~20 % less rise",
          "paper-2": "rise 33 K ICE / 18 K HEV, ~45 % less"}
-
-
-class BusMonitor:
-    """A listen-only node: every frame, decoded with the DBC, to the recording and the summary.
-
-    :param clock: the current sim time (the plant's), s; frames are filed under it, so the
-        recording is the same on any interface.
-    """
-
-    def __init__(self, bus: can.BusABC, codec: Codec, clock: Callable[[], float],
-                 recorder: ColumnRecorder, trace: can.Listener | None = None) -> None:
-        self.bus = bus
-        self.rx = Receiver(codec, codec.by_name)
-        self.clock = clock
-        self.recorder = recorder
-        self.trace = trace
-        self.frames: list[tuple[float, str, Mapping[str, float]]] = []
-
-    def poll(self) -> int:
-        n = 0
-        while (msg := self.bus.recv(0.0)) is not None:
-            n += 1
-            if self.trace is not None:
-                self.trace.on_message_received(msg)
-            checked = self.rx.check(msg.arbitration_id, msg.data) if not msg.is_extended_id else None
-            if checked is not None:
-                t = self.clock()
-                self.frames.append((t, checked[0], checked[1]))
-                self.recorder.signals(t, checked[0], checked[1])
-        return n
 
 
 @dataclass
@@ -110,35 +81,12 @@ class LaunchRun:
             tcu = TcuNode(new_bus(can_filters=rx_filters(codec)), codec,
                           TcuController(self.tcu_params, self.mode, self.scenario.theta_0_C))
             monitor = BusMonitor(new_bus(), codec, lambda: plant.tick * plant.dt, self.recorder, trace)
-            r_21 = self.vehicle.plant.driveline.r_2 / self.vehicle.plant.driveline.r_1
             rec = self.recorder
 
             def on_tick(k: int) -> None:
-                c = tcu.last_command
-                self.commands.append(c)
-                t = k * plant.dt
-                for name in ("omega_e_ref", "omega_c_ref", "theta_cm_hat", "T_e_ref", "T_fc_ref", "T_m_ref",
-                             "accel_pedal_pct", "x_to_ref_mm"):
-                    rec.scalar(f"/tcu/{name}", t, getattr(c, name))
-                rec.scalar("/tcu/phase", t, int(c.phase))
-                rec.scalar("/tcu/em_assist_active", t, float(c.em_assist_active))
-                rec.scalar("/tcu/mpc/solve_time_us", t, c.mpc_solve_time_us)
-                rec.scalar("/tcu/mpc/iterations", t, c.mpc_iterations)
-                rec.scalar("/tcu/mpc/slack", t, c.mpc_slack)
-                for q, pred in (("omega_e", c.omega_e_pred), ("omega_c", c.omega_c_pred)):
-                    # the prediction made now for 10 steps (the clutch delay) and for the horizon's end
-                    for j in (10, len(pred)):
-                        if len(pred) >= j > 0:
-                            rec.scalar(f"/tcu/mpc/{q}_pred_{j}", t + j * plant.dt, pred[j - 1])
-                o, u = plant.model.outputs, plant.inputs()
-                for name in ("omega_e", "omega_c", "omega_w", "T_fc", "theta_cm", "theta_b", "theta_fs", "P_sl",
-                             "T_w", "v_kmh"):
-                    rec.scalar(f"/plant/{name}", o.t, getattr(o, name))
-                rec.scalar("/plant/T_e", o.t, u.T_e)
-                rec.scalar("/plant/T_m", o.t, u.T_m)
-                rec.scalar("/plant/T_m_engine_shaft", o.t, u.T_m * r_21)
-                rec.scalar("/plant/x_to_mm", o.t, u.x_to_mm)
-                rec.scalar("/plant/locked", o.t, float(o.locked))
+                self.commands.append(tcu.last_command)
+                record_command(rec, k * plant.dt, tcu.last_command, plant.dt)
+                record_plant(rec, plant)
                 if k % 100 == 99:
                     rec.flush()
 
@@ -189,11 +137,6 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default="all", metavar="NAME|all",
                    help="scenario from the scenario file, or 'all' for the paper's (paper-1, paper-2); default all")
     p.add_argument("--modes", default="ice,hev", help="comma-separated: ice (s = 0, no EM), hev (s = 1); default both")
-    p.add_argument("--save", default="launch.rrd", metavar="FILE.rrd", help="Rerun recording to write (default launch.rrd)")
-    view = p.add_mutually_exclusive_group()
-    view.add_argument("--connect", metavar="URL", nargs="?", const="rerun+http://127.0.0.1:9876/proxy",
-                      help="also stream live to a running Rerun viewer (default URL rerun+http://127.0.0.1:9876/proxy)")
-    view.add_argument("--spawn", action="store_true", help="also start a Rerun viewer and stream to it")
     p.add_argument("--json", metavar="FILE", help="write the summary as JSON")
     p.add_argument("--log", metavar="FILE", help="CAN trace of every frame by python-can's loggers, format from the "
                    "extension (.blf, .asc, .log, .mf4, .csv, .trc); with several runs, one file per run named "
@@ -202,6 +145,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--params", default=str(DEFAULT_VEHICLE), metavar="FILE", help="vehicle parameter file of the emulators")
     p.add_argument("--tcu-params", default=str(DEFAULT_TCU_PARAMS), metavar="FILE", help="TCU parameter file")
     p.add_argument("--scenarios", default=str(DEFAULT_SCENARIOS), metavar="FILE", help="scenario file")
+    add_recording_arguments(p, save_default="launch.rrd")
     add_bus_arguments(p, default_interface="virtual", default_channel="(a new one per run)")
     return p
 
@@ -236,21 +180,14 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     plan = [(s, m) for s in names for m in modes]
-    rec = rr.RecordingStream(APP_ID, recording_id=f"hil-launch-{uuid.uuid4().hex[:8]}")
-    sinks: list = [rr.FileSink(args.save)]
-    if args.spawn:
-        rr.spawn(connect=False)
-        sinks.append(rr.GrpcSink())
-    elif args.connect:
-        sinks.append(rr.GrpcSink(args.connect))
-    rec.set_sinks(*sinks, default_blueprint=launch_blueprint(plan))
+    rec = open_recording(args, args.recording_id or f"hil-launch-{uuid.uuid4().hex[:8]}", launch_blueprint(plan))
 
     runs: list[dict] = []
     status = 0
     try:
         for i, (s, m) in enumerate(plan, 1):
             prefix = f"/{s}/{m}"
-            for path, style in series_styles(prefix, m):
+            for path, style in series_styles(prefix, m) if rec is not None else ():
                 rec.log(path, style, static=True)
             print(f"[{i}/{len(plan)}] {s} {m}: running ...", end="", file=sys.stderr, flush=True)
             t0 = time.monotonic()
@@ -267,14 +204,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\nhil-launch: error: {exc}", file=sys.stderr)
         status = 2
     finally:
-        rec.flush()
-        rec.disconnect()
+        if rec is not None:
+            rec.flush()
+            rec.disconnect()
     comparisons = compare(runs)
     if runs:
         print(format_table(runs, comparisons))
     if args.json:
         Path(args.json).write_text(json.dumps({"runs": runs, "comparisons": comparisons}, indent=2) + "\n")
-    print(f"recording: {args.save} (open it with: rerun {args.save})", file=sys.stderr)
+    if args.save:
+        print(f"recording: {args.save} (open it with: rerun {args.save})", file=sys.stderr)
     return status
 
 

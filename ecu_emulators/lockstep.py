@@ -11,8 +11,9 @@ then the plant integrates the tick. Local nodes (same process) are polled in thi
 order; remote ones answer over the bus. CAN delivers frames in order, so each node sees
 the same sequence in every run: two runs of one scenario give identical results, in one
 process or across processes. A node that stays silent is named in a
-:class:`LockstepError`; while the first tick waits for late starters, its frames are
-sent again every ``resend_s``.
+:class:`LockstepError`. While the first tick waits for late starters its frames are sent
+again every ``resend_s``, and later every ``rejoin_resend_s``, so that a node that
+restarts mid-run gets its trigger again and rejoins.
 """
 from __future__ import annotations
 
@@ -40,13 +41,14 @@ class Lockstep:
     :param join_timeout_s: how long the first tick waits for all nodes to appear.
     """
 
-    def __init__(self, plant: PlantNode, others: Sequence[Pollable] = (), timeout_s: float = 2.0,
-                 join_timeout_s: float = 30.0, resend_s: float = 0.25) -> None:
+    def __init__(self, plant: PlantNode, others: Sequence[Pollable] = (), timeout_s: float = 5.0,
+                 join_timeout_s: float = 30.0, resend_s: float = 0.25, rejoin_resend_s: float = 0.5) -> None:
         self.plant = plant
         self.others = list(others)
         self.timeout_s = timeout_s
         self.join_timeout_s = join_timeout_s
         self.resend_s = resend_s
+        self.rejoin_resend_s = rejoin_resend_s
         codec = plant.codec
         self._acks = [{codec.by_name[m].frame_id: (m, node) for m, node in phase.items()}
                       for phase in (PHASE_A, PHASE_B)]
@@ -88,7 +90,8 @@ class Lockstep:
                 text = "; ".join(f"{node} sent no {', '.join(sorted(ms))}" for node, ms in sorted(missing.items()))
                 raise LockstepError(f"lockstep tick {p.tick}: {text} within {limit:g} s"
                                     + (" (is that node running on this bus?)" if joining else ""))
-            if joining and now - last_send > self.resend_s:
+            if now - last_send > (self.resend_s if joining else self.rejoin_resend_s):
+                # a late starter (first tick) or a node that restarted missed this phase's frames
                 publish()
                 last_send = now
                 continue

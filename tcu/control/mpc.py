@@ -68,7 +68,7 @@ from dbc.config import ConfigError
 from tcu.interface import MpcStatus
 from tcu.params import TcuParams
 
-__all__ = ["LaunchMpc", "MpcResult", "check_horizons"]
+__all__ = ["LaunchMpc", "MpcResult", "QpSnapshot", "check_horizons"]
 
 _STATUS = {
     osqp.SolverStatus.OSQP_SOLVED: MpcStatus.Solved,
@@ -105,6 +105,41 @@ class MpcResult:
     u_raw: np.ndarray
     em_assist: bool
     disturbance: tuple[float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class QpSnapshot:
+    """The condensed QP of one :meth:`LaunchMpc.solve` and the data it was built from (copies).
+
+    For benchmarks and cross-checks against other solvers: the QP is ``min ½ xᵀPx + qᵀx`` subject
+    to ``l ≤ A x ≤ u`` with the decision vector ``x = [T_e(0) T_fc(0) T_m(0) ... T_m(m−1) ε]``.
+
+    Attributes:
+        P: (n, n) dense, symmetric (OSQP holds its upper triangle).
+        q: (n,) linear cost.
+        A: (n_rows, n) dense constraint matrix (constant).
+        l, u: (n_rows,) bounds, ±``OSQP_INFTY`` (1e30) where a side is open.
+        z0: augmented initial state [ω_e, ω_w, T_fc,a, T_m,a] of the prediction.
+        w: disturbances [T_w (after the hill-holder limit), d_e, d_w], held over the horizon, N·m.
+        u_prev: input the Δu term is measured against [T_e, T_fc, T_m], N·m.
+        r_e, r_c: (p,) set points at k+1..k+p, rad/s.
+        em_assist: the W_u switch was on (W_u = diag(0, 0, w_m), T_m ≤ T_m,max).
+        u_lo, u_hi: bounds (7)-(9) of one move in this step, N·m.
+    """
+
+    P: np.ndarray
+    q: np.ndarray
+    A: np.ndarray
+    l: np.ndarray
+    u: np.ndarray
+    z0: np.ndarray
+    w: np.ndarray
+    u_prev: np.ndarray
+    r_e: np.ndarray
+    r_c: np.ndarray
+    em_assist: bool
+    u_lo: np.ndarray
+    u_hi: np.ndarray
 
 
 def check_horizons(p: int, m: int, tau_c: float, tau_m: float, Ts: float) -> None:
@@ -228,6 +263,7 @@ class LaunchMpc:
         iu = np.triu_indices(n)
         order = np.lexsort((iu[0], iu[1]))  # column-major upper triangle
         rows, cols = iu[0][order], iu[1][order]
+        self._P_dense = (P_off, P_on)  # for qp_matrices() only
         self._Px_off = np.ascontiguousarray(P_off[rows, cols])
         self._Px_on = np.ascontiguousarray(P_on[rows, cols])
         indptr = np.concatenate(([0], np.cumsum(np.bincount(cols, minlength=n))))
@@ -325,6 +361,21 @@ class LaunchMpc:
             return self._em_on
         thr = mp.theta_on - mp.theta_hyst if self._em_on else mp.theta_on
         return theta_cm_hat >= thr
+
+    def qp_matrices(self) -> QpSnapshot:
+        """The condensed QP (P, q, A, l, u) of the last :meth:`solve`, after its vector update, with
+        the state, disturbances, previous input and set points it was built from.
+
+        Read-only: returns copies and changes no state (the solver's warm start included). Before
+        the first solve the vectors are the set-up placeholders; after a non-finite step they hold
+        NaN.
+        """
+        v, p, on = self._v, self.p, self._P_is_on
+        return QpSnapshot(
+            P=self._P_dense[1 if on else 0].copy(), q=self._q.copy(), A=self._A_dense.copy(),
+            l=self._l.copy(), u=self._u.copy(), z0=v[0:4].copy(), w=v[4:7].copy(), u_prev=v[7:10].copy(),
+            r_e=v[10:10 + 2 * p:2].copy(), r_c=v[11:10 + 2 * p:2].copy(), em_assist=bool(on),
+            u_lo=self._u_lo.copy(), u_hi=(self._u_hi_on if on else self._u_hi_off).copy())
 
     def solve(self, x_meas, u_prev, T_w: float, r_e, r_c, theta_cm_hat: float) -> MpcResult:
         """One MPC step. Never raises on numerical trouble (falls back instead).

@@ -1,0 +1,599 @@
+"""bench_mpc: the TCU's 10 ms step against peer MPC implementations on the same problem.
+
+1. Records one closed-loop ``paper-2`` HEV launch (``hil-launch``'s lockstep, virtual bus) and keeps
+   every measurement the TCU saw.
+2. **ours**: replays it into a fresh :class:`TcuController` per cycle (the steps before the launch
+   untimed, then every Slipping-phase step timed), cycling until ``--warmup`` + ``--steps`` MPC steps
+   have run; the replay is open loop but exact (the controller is deterministic: the JSON reports
+   the largest difference from the recorded commands). Timed: the whole ``TcuController.step``
+   (observer, set points, MPC vector update and OSQP solve, inversions, NaN guard), OSQP iterations,
+   OSQP's own ``info.solve_time``.
+3. **QP alone**: the same OSQP problem (same setup data, settings, vector updates and warm-start
+   resets as ours, from :meth:`LaunchMpc.qp_matrices`) solved by a second OSQP instance, timing only
+   the ``solve()`` call; its iteration count must equal ours at every step.
+4. **peers**, on the QP of each timed step (``LaunchMpc.qp_matrices()``: same model, horizon p, one
+   move m = 1, constraints, cost, state, disturbances, previous input and set points):
+
+   * ``daqp``, ``quadprog``: dense active-set solvers on our condensed QP (P, q, A, l, u), cold start,
+     timing only the solver call.
+   * ``cvxpy-osqp``, ``cvxpy-clarabel``: the MPC as a cvxpy user writes it from the model (state
+     trajectory as variables, dynamics as equality constraints, DPP parameters for the state,
+     disturbances, previous input, set points and the W_u switch), timing ``problem.solve()``.
+   * ``do-mpc``: its MPC (CasADi, IPOPT/MUMPS) on a discrete ``LinearModel`` of the same lagged
+     model, n_horizon = p, timing ``make_step()``. do-mpc has no move blocking and its soft
+     constraints have one linearly penalised slack per constraint, so both are written explicitly:
+     the shared slack ε is a fourth input, four hold states carry the previous stage's input, and
+     ``tvp`` flag b_k (0 at k = 0, 1 after) enforces b_k·(u_k − h_k) = 0 as two ``set_nl_cons``
+     inequalities: one move, held over the horizon, and one ε for all stages. Stage k's cost and
+     output constraints are written on y_{k+1} = C(A z_k + B u_k + E w), so the stage sum covers
+     y_1..y_p exactly as ours (do-mpc's lterm would otherwise see y_0..y_{p−1}).
+
+   For each: median, p99 and max of the timed call (µs), the ratio to ours, and the largest
+   |u0_peer − u0_ours| over the steps (the applied first move [T_e, T_fc, T_m], N·m, after the
+   clip to (7)-(9)), checked against ``U0_TOL_NM``.
+
+Run: ``python benchmarks/bench_mpc.py [--steps N] [--warmup N] [--peers LIST] [--table]``; prints one
+JSON object on stdout (the table, with ``--table``, on stderr).
+"""
+from __future__ import annotations
+
+import argparse
+import gc
+import math
+import random
+import sys
+import time
+import warnings
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from _common import RecordedLaunch, emit, format_table, machine, record_launch, summary, version
+from tcu.control import TcuController
+from tcu.control.mpc import LaunchMpc, QpSnapshot
+from tcu.interface import LaunchPhase, MpcStatus
+from tcu.params import TcuParams, load_tcu_params
+
+#: Agreement of the first move with ours, N·m. Our OSQP stops at eps_abs = eps_rel = 1e-4 on the
+#: residuals, i.e. at a dual residual up to ~1e-4 × ||q|| (||q|| ~ 1e3-1e4 here); against the exact
+#: active-set solutions (daqp, quadprog) the applied first move of our solver differs by at most
+#: ~0.03 N·m on this launch. 0.5 N·m (0.125 % of the 400 N·m clutch range, 25-50 CAN LSBs of the
+#: torque signals) leaves a margin of more than 10x and still catches a wrong model, bound or weight
+#: (those move u0 by tens of N·m).
+U0_TOL_NM = 0.5
+PEERS = ("do-mpc", "cvxpy-osqp", "cvxpy-clarabel", "daqp", "quadprog")
+_INF = 1e30  # OSQP_INFTY: an open side in l, u
+
+
+# --------------------------------------------------------------------------- ours
+@dataclass
+class OursRun:
+    step_us: list[float] = field(default_factory=list)
+    osqp_solve_us: list[float] = field(default_factory=list)
+    iterations: list[int] = field(default_factory=list)
+    status: list[int] = field(default_factory=list)
+    snaps: list[QpSnapshot] = field(default_factory=list)  # warm-up steps included
+    u0: list[np.ndarray] = field(default_factory=list)  # applied first move, warm-up included
+    first_of_cycle: list[bool] = field(default_factory=list)
+    cycles: int = 0
+    replay_max_diff: float = 0.0
+
+
+def run_ours(rec: RecordedLaunch, params: TcuParams, total: int, warmup: int) -> OursRun:
+    """Replay the launch, cycling, until ``total`` Slipping steps ran; time the last ``total − warmup``."""
+    slip = rec.slipping
+    if not slip:
+        raise SystemExit("bench_mpc: the recorded launch has no Slipping step")
+    first, last = slip[0], slip[-1]
+    out = OursRun()
+    clock = time.perf_counter_ns
+    gc.collect()
+    k = 0
+    while k < total:
+        ctl = TcuController(params, rec.mode, rec.theta_0_C)
+        out.cycles += 1
+        for meas, cmd in rec.steps[:first]:
+            c = ctl.step(meas)
+            if out.cycles == 1:
+                out.replay_max_diff = max(out.replay_max_diff, _cmd_diff(c, cmd))
+        for i in range(first, last + 1):
+            meas, cmd = rec.steps[i]
+            t0 = clock()
+            c = ctl.step(meas)
+            t1 = clock()
+            if out.cycles == 1:
+                out.replay_max_diff = max(out.replay_max_diff, _cmd_diff(c, cmd))
+            if c.phase is not LaunchPhase.Slipping:
+                break
+            if k >= warmup:
+                out.step_us.append((t1 - t0) / 1e3)
+                out.osqp_solve_us.append(c.mpc_solve_time_us)
+                out.iterations.append(c.mpc_iterations)
+            out.status.append(int(c.mpc_status))
+            out.snaps.append(ctl.mpc.qp_matrices())
+            out.u0.append(ctl.last_mpc.u.copy())
+            out.first_of_cycle.append(i == first)
+            k += 1
+            if k >= total:
+                break
+    return out
+
+
+def _cmd_diff(a, b) -> float:
+    return max(abs(a.T_e_ref - b.T_e_ref), abs(a.T_fc_ref - b.T_fc_ref), abs(a.T_m_ref - b.T_m_ref),
+               abs(a.x_to_ref_mm - b.x_to_ref_mm), abs(a.accel_pedal_pct - b.accel_pedal_pct))
+
+
+def run_qp_alone(ours: OursRun, params: TcuParams, mode: str, warmup: int) -> dict:
+    """Our QP on a second OSQP instance that mirrors ours: the setup of a fresh :class:`LaunchMpc`,
+    the same settings, per step the same q, l, u (and P at the W_u switch) and the same warm-start
+    resets (slipping start, switch, fallback). Times ``solve()`` alone."""
+    mp = params.mpc
+    fresh = LaunchMpc(params, mode).qp_matrices()  # the set-up data, before any solve (P off)
+    n = fresh.P.shape[0]
+    nu = n - 1
+    rows, cols = np.triu_indices(n)
+    order = np.lexsort((rows, cols))
+    rows, cols = rows[order], cols[order]
+    indptr = np.concatenate(([0], np.cumsum(np.bincount(cols, minlength=n))))
+    y_reset = np.zeros(fresh.A.shape[0])
+    y_reset[nu] = -mp.slack_lin
+    wall, info_us, iters, match = [], [], [], True
+    prob = None
+    p_on = False
+    clock = time.perf_counter_ns
+    gc.collect()
+    for j, s in enumerate(ours.snaps):
+        if ours.first_of_cycle[j]:  # a new TcuController: fresh setup, reset() warm start
+            prob = osqp.OSQP()
+            prob.setup(sp.csc_matrix((fresh.P[rows, cols], rows, indptr), shape=(n, n)), fresh.q, sp.csc_matrix(fresh.A),
+                       fresh.l, fresh.u, eps_abs=mp.eps_abs, eps_rel=mp.eps_rel, max_iter=mp.max_iter,
+                       check_termination=mp.check_termination, polishing=bool(mp.polish), warm_starting=True,
+                       verbose=False)
+            prob.warm_start(x=np.zeros(n), y=y_reset)
+            p_on = False
+        if s.em_assist != p_on:
+            prob.update(Px=s.P[rows, cols])
+            p_on = s.em_assist
+            prob.warm_start(x=np.concatenate([np.tile(s.u_prev, nu // 3), [0.0]]), y=y_reset)
+        prob.update(q=s.q, l=s.l, u=s.u)
+        t0 = clock()
+        res = prob.solve(raise_error=False)
+        t1 = clock()
+        st = ours.status[j]
+        if st not in (MpcStatus.Solved, MpcStatus.SolvedInaccurate):  # ours fell back: fresh warm start
+            u_hold = np.minimum(np.maximum(s.u_prev, s.u_lo), s.u_hi)
+            prob.warm_start(x=np.concatenate([np.tile(u_hold, nu // 3), [0.0]]), y=y_reset)
+        if j < warmup:
+            continue
+        k = j - warmup
+        wall.append((t1 - t0) / 1e3)
+        info_us.append(res.info.solve_time * 1e6)
+        iters.append(res.info.iter)
+        match = match and res.info.iter == ours.iterations[k]
+    return {"osqp_solve_wall_us": summary(wall), "osqp_info_solve_time_us": summary(info_us),
+            "iterations": summary(iters, 0), "iterations_equal_ours_every_step": bool(match),
+            "note": "a second OSQP instance mirroring ours step for step (same setup, settings, vectors, "
+                    "warm-start resets); wall = the solve() call alone, through osqp's Python wrapper"}
+
+
+# --------------------------------------------------------------------------- peers
+class Peer:
+    """One peer: ``solve(snapshot) -> first move [T_e, T_fc, T_m]`` (clipped to the step's bounds)."""
+
+    name = ""
+    formulation = ""
+
+    def __init__(self, mpc: LaunchMpc, params: TcuParams) -> None:
+        self.mpc, self.params = mpc, params
+
+    def versions(self) -> dict:
+        return {}
+
+    def solve(self, s: QpSnapshot) -> np.ndarray:
+        raise NotImplementedError
+
+    def solver_time_us(self) -> float | None:
+        """The solver's own time of the last solve, where it reports one."""
+        return None
+
+
+class Daqp(Peer):
+    name = "daqp"
+    formulation = "our condensed QP (P, q, A, l, u), dense; the input and slack rows as simple bounds; cold start"
+
+    def __init__(self, mpc, params):
+        super().__init__(mpc, params)
+        import daqp
+        self._daqp = daqp
+        self._t = None
+
+    def versions(self):
+        return {"daqp": version("daqp")}
+
+    def solve(self, s):
+        n = s.P.shape[0]
+        # rows 0..n-1 of A are the identity (3 input bounds, ε ≥ 0): daqp's simple bounds
+        x, _f, flag, info = self._daqp.solve(s.P, s.q, s.A[n:], s.u, s.l)
+        if flag < 1:
+            raise RuntimeError(f"daqp exitflag {flag}")
+        self._t = info["solve_time"] * 1e6
+        return x[:3]
+
+    def solver_time_us(self):
+        return self._t
+
+
+class Quadprog(Peer):
+    name = "quadprog"
+    formulation = "our condensed QP, dense; finite sides of l <= Ax <= u as C^T x >= b (Goldfarb-Idnani); cold start"
+
+    def __init__(self, mpc, params):
+        super().__init__(mpc, params)
+        from quadprog import solve_qp
+        self._solve_qp = solve_qp
+        self._key = None
+
+    def versions(self):
+        return {"quadprog": version("quadprog")}
+
+    def prepare(self, s: QpSnapshot) -> tuple:
+        lo, hi = s.l > -_INF / 2, s.u < _INF / 2
+        key = (lo.tobytes(), hi.tobytes())
+        if key != self._key:  # the finite pattern is constant; C is built once
+            self._key, self._lo, self._hi = key, lo, hi
+            self._C = np.ascontiguousarray(np.vstack([s.A[lo], -s.A[hi]]).T)
+        return s.P, -s.q, self._C, np.concatenate([s.l[self._lo], -s.u[self._hi]])
+
+    def solve(self, s, prepared=None):
+        G, a, C, b = prepared if prepared is not None else self.prepare(s)
+        return self._solve_qp(G, a, C, b, 0)[0][:3]
+
+
+class CvxpyMpc(Peer):
+    formulation = ("the MPC written in cvxpy from the model: z_0..z_p and u, ε as variables, z_{j+1} = A z_j + "
+                   "B u + E w as constraints, DPP parameters (z0, w, u_prev, set points, W_u switch, T_m bound); "
+                   "warm_start=True")
+
+    def __init__(self, mpc, params, solver: str):
+        super().__init__(mpc, params)
+        import cvxpy as cp
+        self.cp, self.solver = cp, solver
+        self.name = f"cvxpy-{solver.lower()}"
+        mp, lim = params.mpc, params.limits
+        p = mpc.p
+        if mpc.m != 1:
+            raise ValueError("the peers are written for m = 1")
+        Z = cp.Variable((4, p + 1))
+        u = cp.Variable(3)
+        eps = cp.Variable(nonneg=True)
+        self.z0, self.w, self.up = cp.Parameter(4), cp.Parameter(3), cp.Parameter(3)
+        self.R = cp.Parameter((2, p))
+        self.wu = cp.Parameter(nonneg=True)  # p·w_m² when the W_u switch is on, else 0
+        self.tm_hi = cp.Parameter()
+        Y = mpc.C @ Z[:, 1:]
+        drive = cp.reshape(mpc.Bd @ u + mpc.Ed @ self.w, (4, 1), order="F") @ np.ones((1, p))
+        wy = np.array([[mp.W_y_e], [mp.W_y_c]])
+        wdu = np.array([mp.W_du_e, mp.W_du_fc, mp.W_du_m])
+        cost = (cp.sum_squares(cp.multiply(wy, Y - self.R)) + self.wu * cp.square(u[2] - lim.T_m_max)
+                + cp.sum_squares(cp.multiply(wdu, u - self.up)) + mp.slack_quad * cp.square(eps) + mp.slack_lin * eps)
+        cons = [Z[:, 0] == self.z0, Z[:, 1:] == mpc.Ad @ Z[:, :-1] + drive,
+                u >= np.array([lim.T_e_min, lim.T_fc_min, lim.T_m_min]),
+                u[0] <= lim.T_e_max, u[1] <= lim.T_fc_max, u[2] <= self.tm_hi,
+                Y[0] + eps >= lim.omega_e_min, Y[0] - eps <= lim.omega_e_max, Y[1] + eps >= lim.omega_c_min]
+        self.prob = cp.Problem(cp.Minimize(cost), cons)
+        if not self.prob.is_dpp():
+            raise RuntimeError("cvxpy problem is not DPP")
+        self.u = u
+        self._wu_on = mpc.p * mp.w_m**2
+        self.opts = {"warm_start": True}
+        if solver == "OSQP":  # cvxpy's defaults (eps 1e-5, polishing on), as a user gets them
+            self.opts.update(max_iter=20000)
+
+    def versions(self):
+        return {"cvxpy": version("cvxpy"), self.solver.lower(): version(self.solver.lower())}
+
+    def solve(self, s):
+        self.z0.value, self.w.value, self.up.value = s.z0, s.w, s.u_prev
+        self.R.value = np.vstack([s.r_e, s.r_c])
+        self.wu.value = self._wu_on if s.em_assist else 0.0
+        self.tm_hi.value = float(s.u_hi[2])
+        self.prob.solve(solver=self.solver, **self.opts)
+        if self.prob.status not in ("optimal", "optimal_inaccurate"):
+            raise RuntimeError(f"cvxpy status {self.prob.status}")
+        return np.asarray(self.u.value, float)
+
+    def solver_time_us(self):
+        t = self.prob.solver_stats.solve_time
+        return None if t is None else t * 1e6
+
+
+class DoMpc(Peer):
+    name = "do-mpc"
+    formulation = ("do_mpc.controller.MPC on a discrete LinearModel of the same lagged model (IPOPT/MUMPS, "
+                   "do-mpc's defaults, tol 1e-8), n_horizon = p; m = 1 as a held move: slack ε as a 4th input, "
+                   "4 hold states h_{k+1} = u_k and b_k (u_k - h_k) = 0 (b_0 = 0, else 1) as two set_nl_cons "
+                   "inequalities; stage k's cost and soft output rows on y_{k+1} = C(A z_k + B u_k + E w); "
+                   "W_u and the T_m bound switched by tvp; set_rterm = W_du^2 against u_prev")
+
+    def __init__(self, mpc, params):
+        super().__init__(mpc, params)
+        import casadi as ca
+        import do_mpc
+        self._ca = ca
+        mp, lim = params.mpc, params.limits
+        p = mpc.p
+        if mpc.m != 1:
+            raise ValueError("the peers are written for m = 1")
+        model = do_mpc.model.LinearModel("discrete")
+        z = model.set_variable("_x", "z", (4, 1))
+        h = model.set_variable("_x", "h", (4, 1))  # the previous stage's [T_e, T_fc, T_m, ε]
+        uu = model.set_variable("_u", "u", (3, 1))
+        eps = model.set_variable("_u", "eps")
+        w = model.set_variable("_tvp", "w", (3, 1))
+        r = model.set_variable("_tvp", "r", (2, 1))  # set point at k+1 for stage k
+        blk = model.set_variable("_tvp", "blk")
+        wu = model.set_variable("_tvp", "wu")
+        tm_hi = model.set_variable("_tvp", "tm_hi")
+        Ad, Bd, Ed, C = (ca.DM(a) for a in (mpc.Ad, mpc.Bd, mpc.Ed, mpc.C))
+        model.set_rhs("z", Ad @ z + Bd @ uu + Ed @ w)
+        model.set_rhs("h", ca.vertcat(uu, eps))
+        model.setup()
+        # the MPC's expressions must use the set-up model's symbols
+        z, h, uu, eps = model.x["z"], model.x["h"], model.u["u"], model.u["eps"]
+        w, r, blk, wu, tm_hi = (model.tvp[k] for k in ("w", "r", "blk", "wu", "tm_hi"))
+        z_next = Ad @ z + Bd @ uu + Ed @ w
+        ctl = do_mpc.controller.MPC(model)
+        ctl.settings.n_horizon = p
+        ctl.settings.t_step = mpc.Ts
+        ctl.settings.store_full_solution = False
+        ctl.settings.supress_ipopt_output()
+        y = C @ z_next
+        Q = ca.DM([mp.W_y_e**2, mp.W_y_c**2])
+        lterm = (ca.sum1(Q * (y - r) ** 2) + wu * (uu[2] - lim.T_m_max) ** 2
+                 + (mp.slack_quad * eps**2 + mp.slack_lin * eps) / p)
+        ctl.set_objective(lterm=lterm, mterm=ca.DM(0))
+        ctl.set_rterm(u=np.array([mp.W_du_e**2, mp.W_du_fc**2, mp.W_du_m**2]), eps=0.0)
+        ctl.bounds["lower", "_u", "u"] = np.array([lim.T_e_min, lim.T_fc_min, lim.T_m_min])
+        ctl.bounds["upper", "_u", "u"] = np.array([lim.T_e_max, lim.T_fc_max, lim.T_m_max])
+        ctl.bounds["lower", "_u", "eps"] = 0.0
+        ctl.set_nl_cons("tm_hi", uu[2] - tm_hi, ub=0.0)
+        ctl.set_nl_cons("we_lo", lim.omega_e_min - y[0] - eps, ub=0.0)
+        ctl.set_nl_cons("we_hi", y[0] - eps - lim.omega_e_max, ub=0.0)
+        ctl.set_nl_cons("wc_lo", lim.omega_c_min - y[1] - eps, ub=0.0)
+        held = ca.vertcat(uu, eps) - h
+        ctl.set_nl_cons("hold_pos", blk * held, ub=np.zeros((4, 1)))
+        ctl.set_nl_cons("hold_neg", -blk * held, ub=np.zeros((4, 1)))
+        self._tvp = ctl.get_tvp_template()
+        self._cur: QpSnapshot | None = None
+        self._wu_on = mp.w_m**2
+        ctl.set_tvp_fun(self._tvp_fun)
+        ctl.setup()
+        self.ctl = ctl
+        self._guessed = False
+
+    def versions(self):
+        return {"do-mpc": version("do-mpc"), "casadi": version("casadi")}
+
+    def _tvp_fun(self, _t: float):
+        s, tvp = self._cur, self._tvp
+        if s is None:  # do-mpc's check at set_tvp_fun(): the template as it is
+            return tvp
+        p = self.mpc.p
+        wu = self._wu_on if s.em_assist else 0.0
+        for k in range(p + 1):
+            j = min(k, p - 1)
+            tvp["_tvp", k, "w"] = s.w
+            tvp["_tvp", k, "r"] = np.array([s.r_e[j], s.r_c[j]])
+            tvp["_tvp", k, "blk"] = 0.0 if k == 0 else 1.0
+            tvp["_tvp", k, "wu"] = wu
+            tvp["_tvp", k, "tm_hi"] = float(s.u_hi[2])
+        return tvp
+
+    def solve(self, s):
+        self._cur = s
+        x0 = np.concatenate([s.z0, s.u_prev, [0.0]])
+        self.ctl.u0 = np.concatenate([s.u_prev, [0.0]])
+        if not self._guessed:
+            self.ctl.x0 = x0
+            self.ctl.set_initial_guess()
+            self._guessed = True
+        u = self.ctl.make_step(x0).ravel()
+        if not self.ctl.solver_stats.get("success", True):
+            raise RuntimeError(f"IPOPT: {self.ctl.solver_stats.get('return_status')}")
+        return u[:3]
+
+    def solver_time_us(self):
+        t = self.ctl.solver_stats.get("t_wall_total")
+        return None if t is None else t * 1e6
+
+
+def make_peer(name: str, mpc: LaunchMpc, params: TcuParams) -> Peer:
+    if name == "daqp":
+        return Daqp(mpc, params)
+    if name == "quadprog":
+        return Quadprog(mpc, params)
+    if name == "cvxpy-osqp":
+        return CvxpyMpc(mpc, params, "OSQP")
+    if name == "cvxpy-clarabel":
+        return CvxpyMpc(mpc, params, "CLARABEL")
+    if name == "do-mpc":
+        return DoMpc(mpc, params)
+    raise ValueError(name)
+
+
+def run_peer(name: str, ours: OursRun, params: TcuParams, mode: str, warmup: int, ref: dict) -> dict:
+    """Solve every recorded QP with one peer; times, ratios, first-move agreement."""
+    mpc = LaunchMpc(params, mode)  # model, horizon and prediction matrices (same as the controller's)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            peer = make_peer(name, mpc, params)
+    except ImportError as exc:
+        return {"skipped": f"not installed ({exc.name or exc}); pip install -e '.[bench]'"}
+    wall, solver_t, diffs, failures = [], [], [], 0
+    clock = time.perf_counter_ns
+    gc.collect()
+    for j, s in enumerate(ours.snaps):
+        prepared = peer.prepare(s) if isinstance(peer, Quadprog) else None
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                if prepared is not None:
+                    t0 = clock()
+                    u = peer.solve(s, prepared)
+                    t1 = clock()
+                else:
+                    t0 = clock()
+                    u = peer.solve(s)
+                    t1 = clock()
+        except Exception as exc:  # a peer's failure is a result, not a crash of the benchmark
+            failures += 1
+            last_error = f"{type(exc).__name__}: {exc}"
+            continue
+        if j < warmup:
+            continue
+        wall.append((t1 - t0) / 1e3)
+        if (st := peer.solver_time_us()) is not None:
+            solver_t.append(st)
+        u_applied = np.minimum(np.maximum(np.asarray(u, float), s.u_lo), s.u_hi)
+        diffs.append(float(np.max(np.abs(u_applied - ours.u0[j]))))
+    out: dict = {"formulation": peer.formulation, "versions": peer.versions()}
+    w = summary(wall)
+    out["median_us"], out["p99_us"], out["max_us"] = w.get("median"), w.get("p99"), w.get("max")
+    if solver_t:
+        out["solver_reported_us"] = summary(solver_t)
+    comp = ref["step_median_us"] if name in ("do-mpc", "cvxpy-osqp", "cvxpy-clarabel") else ref["qp_median_us"]
+    out["compared_with"] = ("our whole TCU step" if comp is ref["step_median_us"] else
+                            "our QP alone (OSQP solve() wall)")
+    out["ratio_peer_over_ours"] = _ratio(w.get("median"), comp)
+    out["ratio_vs_tcu_step"] = _ratio(w.get("median"), ref["step_median_us"])
+    out["ratio_vs_qp_alone"] = _ratio(w.get("median"), ref["qp_median_us"])
+    out["u0_max_abs_diff_Nm"] = round(max(diffs), 5) if diffs else None
+    out["u0_agree"] = bool(diffs) and max(diffs) <= U0_TOL_NM and failures == 0
+    out["steps"] = len(wall)
+    out["failures"] = failures
+    if failures:
+        out["last_error"] = last_error
+    return out
+
+
+def _ratio(a, b):
+    return None if a is None or not b else round(a / b, 2)
+
+
+# --------------------------------------------------------------------------- main
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="bench_mpc", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--steps", type=int, default=2000, help="timed MPC steps (default 2000)")
+    p.add_argument("--warmup", type=int, default=200, help="untimed MPC steps before them (default 200)")
+    p.add_argument("--peers", default="all", metavar="LIST",
+                   help=f"comma-separated subset of {','.join(PEERS)}, 'all' (default: all installed) or 'none'")
+    p.add_argument("--seed", type=int, default=0, help="seeds Python's and NumPy's global RNGs (the benchmark "
+                   "itself draws nothing: the launch and the replay are deterministic); default 0")
+    p.add_argument("--scenario", default="paper-2", help="launch scenario (default paper-2)")
+    p.add_argument("--table", action="store_true", help="also print a readable table (on stderr)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.steps < 1 or args.warmup < 0:
+        parser.error("--steps must be >= 1 and --warmup >= 0")
+    if args.peers == "all":
+        peers = list(PEERS)
+    elif args.peers == "none":
+        peers = []
+    else:
+        peers = [x.strip() for x in args.peers.split(",") if x.strip()]
+        bad = [x for x in peers if x not in PEERS]
+        if bad:
+            parser.error(f"--peers: unknown {bad[0]!r} (expected some of {', '.join(PEERS)})")
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    mode = "hev"
+    log = lambda msg: print(f"bench_mpc: {msg}", file=sys.stderr, flush=True)
+
+    params = load_tcu_params()
+    log(f"recording the {args.scenario} {mode} launch ...")
+    rec = record_launch(args.scenario, mode)
+    log(f"ours: {args.warmup} + {args.steps} MPC steps ...")
+    ours = run_ours(rec, params, args.warmup + args.steps, args.warmup)
+    qp = run_qp_alone(ours, params, mode, args.warmup)
+    st = summary(ours.step_us)
+    ref = {"step_median_us": st["median"], "qp_median_us": qp["osqp_solve_wall_us"]["median"]}
+    mpc = LaunchMpc(params, mode)
+    s0 = ours.snaps[0]
+    status_counts = {MpcStatus(v).name: ours.status[args.warmup:].count(v) for v in sorted(set(ours.status))}
+    result: dict = {
+        "benchmark": "bench_mpc",
+        "machine": machine(),
+        "config": {"scenario": rec.scenario, "mode": mode, "steps": args.steps, "warmup": args.warmup,
+                   "seed": args.seed, "p": mpc.p, "m": mpc.m, "Ts_s": mpc.Ts, "qp_variables": s0.P.shape[0],
+                   "qp_constraint_rows": s0.A.shape[0], "osqp_eps_abs": params.mpc.eps_abs,
+                   "osqp_eps_rel": params.mpc.eps_rel, "gc": "enabled, collected before each timed phase",
+                   "timer": "time.perf_counter_ns"},
+        "recording": {"tcu_steps": len(rec.steps), "slipping_steps": len(rec.slipping),
+                      "em_assist_steps": sum(c.em_assist_active for _, c in rec.steps),
+                      "cycles_replayed": ours.cycles, "replay_max_abs_diff_vs_recording": ours.replay_max_diff},
+        "tcu_step_us": {k: st[k] for k in ("median", "p99", "max", "mean", "n")},
+        "tcu_iterations": summary(ours.iterations, 0),
+        "tcu_osqp_info_solve_time_us": summary(ours.osqp_solve_us),
+        "tcu_mpc_status": status_counts,
+        "qp_alone": qp,
+        "u0_tolerance_Nm": U0_TOL_NM,
+        "u0_tolerance_note": ("applied first move [T_e, T_fc, T_m] after the clip to (7)-(9); OSQP eps 1e-4 "
+                              "(abs and rel) gives <= ~0.03 N m from the exact QP optimum here; see U0_TOL_NM"),
+        "peers": {},
+    }
+    for name in peers:
+        log(f"peer {name} ...")
+        result["peers"][name] = run_peer(name, ours, params, mode, args.warmup, ref)
+    result["targets"] = _targets(result)
+    emit(result, _table(result) if args.table else None)
+    return 0
+
+
+def _targets(r: dict) -> dict:
+    st, peers = r["tcu_step_us"], r["peers"]
+    t = {"tcu_step_median_le_150us": {"value_us": st["median"], "met": st["median"] <= 150.0},
+         "tcu_step_p99_le_500us": {"value_us": st["p99"], "met": st["p99"] <= 500.0}}
+    d = peers.get("do-mpc", {})
+    if "ratio_vs_tcu_step" in d:
+        t["ge_20x_faster_than_do_mpc"] = {"ratio": d["ratio_vs_tcu_step"], "met": (d["ratio_vs_tcu_step"] or 0) >= 20}
+    slower = [n for n, v in peers.items() if "ratio_peer_over_ours" in v and (v["ratio_peer_over_ours"] or 0) < 1.0]
+    t["faster_than_every_peer"] = {"met": not slower, "slower_than": slower,
+                                   "basis": "model-based peers (do-mpc, cvxpy) against our whole TCU step; "
+                                            "condensed-QP peers (daqp, quadprog) against our QP alone"}
+    t["all_peers_agree_on_u0"] = all(v.get("u0_agree", True) for v in peers.values())
+    return t
+
+
+def _table(r: dict) -> str:
+    st, qp = r["tcu_step_us"], r["qp_alone"]
+    rows = [["ours: TcuController.step", st["median"], st["p99"], st["max"], 1.0, None, "-"],
+            ["ours: OSQP solve() alone", qp["osqp_solve_wall_us"]["median"], qp["osqp_solve_wall_us"]["p99"],
+             qp["osqp_solve_wall_us"]["max"], None, None, "-"],
+            ["ours: OSQP info.solve_time", r["tcu_osqp_info_solve_time_us"]["median"],
+             r["tcu_osqp_info_solve_time_us"]["p99"], r["tcu_osqp_info_solve_time_us"]["max"], None, None, "-"]]
+    for name, v in r["peers"].items():
+        if "skipped" in v:
+            rows.append([name, None, None, None, None, None, "skipped: " + v["skipped"]])
+            continue
+        rows.append([name, v["median_us"], v["p99_us"], v["max_us"], v["ratio_peer_over_ours"],
+                     v["u0_max_abs_diff_Nm"], "yes" if v["u0_agree"] else "NO"])
+    it = r["tcu_iterations"]
+    head = ["solver", "median us", "p99 us", "max us", "peer/ours", "max|du0| Nm", "agrees"]
+    notes = [f"OSQP iterations: median {it['median']:.0f}, p99 {it['p99']:.0f}, max {it['max']:.0f}; "
+             f"{r['config']['steps']} steps after {r['config']['warmup']} warm-up; u0 tolerance {r['u0_tolerance_Nm']} N m",
+             "peer/ours: do-mpc and cvxpy against our whole TCU step, daqp and quadprog against our OSQP solve() alone"]
+    return format_table(head, rows) + "\n" + "\n".join(notes)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,34 @@
+"""Run shell scripts inside a private network namespace, where udp_multicast cannot leave the host.
+
+DESIGN.md section 7: ``unshare -n`` gives a namespace with only a loopback device; the
+multicast route goes to it, so no frame ever reaches a real interface.
+"""
+from __future__ import annotations
+
+import functools
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+GROUP = "239.74.163.2"
+SETUP = "set -e; ip link set lo up; ip route add 224.0.0.0/4 dev lo; export RERUN_TELEMETRY_ENABLED=false; "
+
+
+@functools.cache
+def netns_available() -> str | None:
+    """``None`` when a private namespace can be made here, else why not."""
+    if not shutil.which("unshare") or not shutil.which("ip"):
+        return "unshare/ip not installed"
+    r = subprocess.run(["unshare", "-n", "sh", "-c", "ip link set lo up"], capture_output=True, text=True)
+    return None if r.returncode == 0 else f"cannot create a network namespace: {r.stderr.strip()}"
+
+
+def run_in_netns(script: str, cwd, timeout: float = 240.0) -> subprocess.CompletedProcess:
+    """Run ``script`` (bash) in a fresh private network namespace; ``$PY`` is this Python."""
+    reason = netns_available()
+    if reason:
+        pytest.skip(reason)
+    return subprocess.run(["unshare", "-n", "bash", "-c", SETUP + f"PY={sys.executable}; BUS='-i udp_multicast -c {GROUP}'; "
+                           + script], capture_output=True, text=True, timeout=timeout, cwd=cwd)

@@ -1,0 +1,105 @@
+"""The bench as separate processes over udp_multicast, inside a private network namespace."""
+from __future__ import annotations
+
+import json
+import re
+
+import can
+import pytest
+
+from dbc.codec import Codec
+from ecu_emulators.hil_launch import LaunchRun
+from ecu_emulators.params import load_vehicle
+from ecu_emulators.scenario import get_scenario
+from tcu.params import load_tcu_params
+
+from netns import run_in_netns
+from test_hil_launch import read_scalars
+
+TCU = "$PY -m tcu $BUS --mode hev --theta-0 210"
+EMU = "$PY -m ecu_emulators $BUS --scenario paper-2"
+
+
+def figures(pattern: str, text: str) -> tuple[float, float, float]:
+    m = re.search(pattern + r" p50/p99/max (\d+)/(\d+)/(\d+) us", text)
+    assert m, text
+    return tuple(float(x) for x in m.groups())
+
+
+def test_real_time_separate_processes_lock_up_and_the_trace_decodes(tmp_path):
+    r = run_in_netns(f"""
+        {TCU} --save tcu.rrd 2> tcu.err & T=$!
+        sleep 1
+        {EMU} --realtime --duration 4 --log trace.blf --json emu.json 2> emu.err
+        kill -TERM $T; wait $T
+        cat emu.err tcu.err >&2
+    """, tmp_path)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / "emu.json").read_text())
+    (run,) = doc["runs"]
+    assert run["lockup_time_s"] is not None and run["lockup_time_s"] < 3.0
+    assert run["omega_e_min_rad_s"] >= 80.0
+    assert run["theta_cm_rise_C"] < 30.0  # the EM assisted: 18-19 K in lockstep
+    lat = figures("latency", r.stderr)
+    overruns = {m.group(1): int(m.group(2)) for m in re.finditer(r"(\w+): \d+ ticks, (\d+) overruns", r.stderr)}
+    assert set(overruns) == {"plant", "ecm", "clutch", "inverter", "tcu"}
+    print(f"\nreal time, separate processes: TCU latency p50/p99/max {lat} us, overruns {overruns}")
+    codec = Codec()
+    names = set()
+    n = 0
+    for msg in can.LogReader(str(tmp_path / "trace.blf")):
+        codec.decode(msg.arbitration_id, bytes(msg.data))
+        names.add(codec.by_id[msg.arbitration_id].name)
+        n += 1
+    assert names == set(codec.by_name) - {"HIL_Sync"}  # no sync frame in real time
+    assert n > 13 * 350
+
+
+def test_lockstep_across_processes_gives_the_in_process_summary(tmp_path):
+    r = run_in_netns(f"""
+        {TCU} 2> tcu.err & T=$!
+        {EMU} --lockstep --json emu.json 2> emu.err
+        kill -TERM $T; wait $T
+        cat emu.err tcu.err >&2
+    """, tmp_path)
+    assert r.returncode == 0, r.stderr
+    (across,) = json.loads((tmp_path / "emu.json").read_text())["runs"]
+    inproc = LaunchRun(get_scenario("paper-2"), "hev", load_vehicle(), load_tcu_params()).run()
+    assert across["mode"] is None  # the emulators do not know the TCU's mode
+    assert {k: v for k, v in across.items() if k != "mode"} == {k: v for k, v in inproc.items() if k != "mode"}
+
+
+def test_sigterm_mid_launch_leaves_a_complete_recording_and_trace(tmp_path):
+    r = run_in_netns(f"""
+        {TCU} --save tcu.rrd 2> tcu.err & T=$!
+        sleep 1
+        {EMU} --realtime --duration 30 --save emu.rrd --log trace.blf 2> emu.err & E=$!
+        sleep 2.5
+        kill -TERM $T; wait $T
+        sleep 0.3
+        kill -TERM $E; wait $E || true
+        cat emu.err tcu.err >&2
+    """, tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "interrupted: stopping cleanly" in r.stderr
+    theta = read_scalars(str(tmp_path / "emu.rrd"), "/plant/theta_cm")
+    assert len(theta) > 100 and 1.0 < theta[-1][0] < 30.0
+    est = read_scalars(str(tmp_path / "tcu.rrd"), "/tcu/theta_cm_hat")
+    assert len(est) > 100
+    frames = list(can.LogReader(str(tmp_path / "trace.blf")))
+    assert frames and frames[-1].timestamp - frames[0].timestamp > 1.5
+    codec = Codec()
+    motor = [codec.decode(m.arbitration_id, bytes(m.data)) for m in frames if m.arbitration_id == 0x102]
+    # the TCU's last word before it went: EM torque 0, EM disabled
+    assert motor[-1]["MotorTorqueRequest"] == 0.0 and motor[-1]["MotorEnable"] == 0
+    assert max(m["MotorTorqueRequest"] for m in motor) > 100.0  # it was assisting before
+
+
+def test_tcu_without_vcan0_exits_2_and_says_how_to_create_it():
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-m", "tcu"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert "'socketcan' channel 'vcan0'" in r.stderr and "ip link add dev vcan0 type vcan" in r.stderr
+    assert "ip link set up vcan0" in r.stderr and "--interface udp_multicast" in r.stderr
+    assert "Traceback" not in r.stderr
