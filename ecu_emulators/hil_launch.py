@@ -22,7 +22,7 @@ from dbc.bus import BusOpenError, add_bus_arguments, bus_config, check_log_path,
 from dbc.codec import Codec
 from dbc.config import ConfigError
 from dbc.recording import ColumnRecorder, add_recording_arguments, open_recording
-from tcu.bus_io import TcuNode, rx_filters
+from tcu.bus_io import TcuNode, bus_filter_kwargs
 from tcu.control import TcuController
 from tcu.params import DEFAULT_TCU_PARAMS, TcuParams, load_tcu_params
 from tcu.recording import record_command
@@ -78,7 +78,7 @@ class LaunchRun:
             if self.suppress:
                 send = plant.send
                 plant.send = lambda name, values: None if name in self.suppress else send(name, values)
-            tcu = TcuNode(new_bus(can_filters=rx_filters(codec)), codec,
+            tcu = TcuNode(new_bus(**bus_filter_kwargs(cfg["interface"], codec)), codec,
                           TcuController(self.tcu_params, self.mode, self.scenario.theta_0_C))
             monitor = BusMonitor(new_bus(), codec, lambda: plant.tick * plant.dt, self.recorder, trace)
             rec = self.recorder

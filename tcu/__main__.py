@@ -18,7 +18,7 @@ from dbc.config import ConfigError
 from dbc.realtime import RealtimeGc, RtStats
 from dbc.recording import DEFAULT_RECORDING_ID, ColumnRecorder, add_recording_arguments, open_recording
 
-from .bus_io import TcuNode, rx_filters
+from .bus_io import TcuNode, bus_filter_kwargs
 from .control.controller import TcuController
 from .params import DEFAULT_TCU_PARAMS, load_tcu_params
 from .recording import record_command
@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     theta_0 = params.observer.theta_h if args.theta_0 is None else args.theta_0
     codec = Codec()
     try:
-        bus = open_bus(cfg, can_filters=rx_filters(codec))
+        bus = open_bus(cfg, **bus_filter_kwargs(cfg["interface"], codec))
     except BusOpenError as exc:
         print(f"tcu: error: {exc}", file=sys.stderr)
         return 2

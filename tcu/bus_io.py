@@ -34,6 +34,19 @@ def rx_filters(codec: Codec) -> list[dict]:
     return [{"can_id": codec.by_name[n].frame_id, "can_mask": 0x7FF, "extended": False} for n in RX_MESSAGES]
 
 
+#: interfaces on which python-can filters in software, inside ``recv``: there a bus filter
+#: buys nothing over :class:`TcuNode`'s own id check, and it makes ``recv(0)`` return
+#: ``None`` at the first filtered frame although more are queued
+SOFTWARE_FILTERED = frozenset({"virtual", "udp_multicast"})
+
+
+def bus_filter_kwargs(interface: str, codec: Codec) -> dict:
+    """The acceptance filter for :func:`dbc.bus.open_bus`: in the CAN controller or kernel
+    where the interface has one (socketcan and the vendor interfaces), else none — the node
+    drops every id outside :data:`RX_MESSAGES` (``HIL_*`` included) before decoding it."""
+    return {} if interface in SOFTWARE_FILTERED else {"can_filters": rx_filters(codec)}
+
+
 def measurement(latest: Mapping[str, Mapping[str, float]], t: float) -> TcuMeasurement:
     """Build the typed measurement from the latest valid signals of each message."""
     def sig(msg: str, name: str, default: float) -> float:

@@ -82,6 +82,14 @@ def test_tcu_bus_filter_passes_exactly_its_inputs(open_virtual):
     assert not any(n.startswith("HIL_") for n in seen)
 
 
+def test_tcu_node_drops_every_hil_frame_before_decoding(paper2):
+    tcu = paper2["hev"].tcu
+    assert set(tcu.latest) == set(RX_MESSAGES)
+    assert set(tcu.rx.per_message) == set(RX_MESSAGES)
+    # the four HIL_* frames of every tick reached the node and were dropped unread
+    assert tcu.ignored == 4 * len(paper2["hev"].commands)
+
+
 def test_commands_identical_without_the_plant_truth_frames(paper2):
     """The TCU never needs HIL_*: suppressing the truth frames changes no command."""
     blind = launch("paper-2", "hev", suppress=frozenset({"HIL_ClutchThermal", "HIL_ClutchTorque"}))
