@@ -51,6 +51,9 @@ class MessageSpec:
     sender: str
     receivers: frozenset[str]
     cycle_time_s: float
+    #: a receiver counts the message lost after this long without a valid frame, s
+    #: (``RxTimeoutCycles`` cycles, default 3, of ``GenMsgCycleTime``)
+    timeout_s: float
     data_id: int | None
     payload: tuple[str, ...]
     limits: Mapping[str, tuple[float, float]]
@@ -65,8 +68,12 @@ class Codec:
         self.db = load_database(path)
         self.by_name: dict[str, MessageSpec] = {}
         self.by_id: dict[int, MessageSpec] = {}
+        defaults = self.db.dbc.attribute_definitions if self.db.dbc else {}
+        default_cycles = int(defaults["RxTimeoutCycles"].default_value) if "RxTimeoutCycles" in defaults else 3
         for m in self.db.messages:
             attr = m.dbc.attributes.get("E2EDataID") if m.dbc else None
+            cycles_attr = m.dbc.attributes.get("RxTimeoutCycles") if m.dbc else None
+            cycles = int(cycles_attr.value) if cycles_attr is not None else default_cycles
             receivers = frozenset(r for s in m.signals for r in s.receivers)
             spec = MessageSpec(
                 name=m.name,
@@ -75,6 +82,7 @@ class Codec:
                 sender=m.senders[0],
                 receivers=receivers,
                 cycle_time_s=(m.cycle_time or 0) / 1000.0,
+                timeout_s=cycles * (m.cycle_time or 0) / 1000.0,
                 data_id=None if attr is None else int(attr.value),
                 payload=tuple(s.name for s in m.signals if s.name not in E2E_SIGNALS),
                 limits={s.name: (float(s.minimum), float(s.maximum)) for s in m.signals},
@@ -172,13 +180,26 @@ class Receiver:
     def __init__(self, codec: Codec, names: Iterable[str], max_delta: int = MAX_COUNTER_DELTA) -> None:
         self.codec = codec
         self.specs = {codec.by_name[n].frame_id: codec.by_name[n] for n in names}
+        self.specs_by_name = {s.name: s for s in self.specs.values()}
         self.max_delta = max_delta
         self.last_counter: dict[str, int] = {}
         self.last_ok_t: dict[str, float] = {}
+        #: rejected frames of each message since its last valid one
+        self.consecutive_bad: dict[str, int] = {s.name: 0 for s in self.specs.values()}
         self.counts = RxCounters()
         self.per_message = {s.name: RxCounters() for s in self.specs.values()}
 
+    def timed_out(self, name: str, now: float) -> bool:
+        """No valid ``name`` yet, or none for longer than its timeout (``now`` on the node's clock, s)."""
+        last = self.last_ok_t.get(name)
+        return last is None or now - last > self.specs_by_name[name].timeout_s + 1e-9
+
+    def healthy(self, name: str, now: float, max_bad: int = 3) -> bool:
+        """``name`` is fresh and fewer than ``max_bad`` frames in a row failed their checks."""
+        return not self.timed_out(name, now) and self.consecutive_bad[name] < max_bad
+
     def _reject(self, spec: MessageSpec, kind: str) -> None:
+        self.consecutive_bad[spec.name] += 1
         setattr(self.counts, kind, getattr(self.counts, kind) + 1)
         c = self.per_message[spec.name]
         setattr(c, kind, getattr(c, kind) + 1)
@@ -223,4 +244,5 @@ class Receiver:
         pm.ok += 1
         pm.lost += lost
         self.last_ok_t[spec.name] = t
+        self.consecutive_bad[spec.name] = 0
         return spec.name, values

@@ -36,10 +36,14 @@ class BusNode:
         self.tx = Transmitter(codec, tx)
         self._own_ids = {codec.by_name[n].frame_id for n in tx}
         self._matrix_ids = set(codec.by_id)
-        #: frames of the matrix addressed to other nodes, and error/remote frames: not errors
+        #: frames dropped unread that are not errors: the matrix's frames for other nodes, our
+        #: own ids (echoes), error and remote frames
         self.ignored = 0
-        #: simulation or wall time stamped on transmitted frames (lockstep sets sim time)
+        #: the node's clock, s: stamped on transmitted frames and the time base of receive
+        #: timeouts (sim time in lockstep, task time in real time)
         self.now = 0.0
+        #: optional transmit-side fault injector: ``frames(tx, name, values, now) -> [(id, data)]``
+        self.faults = None
 
     # -- receive -----------------------------------------------------------------------------
     def on_message(self, name: str, values: Mapping[str, float], t: float) -> None:
@@ -55,14 +59,15 @@ class BusNode:
             self.rx.counts.unknown_id += 1
             return
         if fid in self._own_ids:
-            return  # our own echo
+            self.ignored += 1  # our own echo (udp_multicast hears itself) or a spoof of our id
+            return
         if fid not in self.rx.specs:
             if fid in self._matrix_ids:
                 self.ignored += 1
             else:
                 self.rx.counts.unknown_id += 1
             return
-        checked = self.rx.check(fid, msg.data, msg.timestamp)
+        checked = self.rx.check(fid, msg.data, self.now)
         if checked is not None:
             self.on_message(checked[0], checked[1], msg.timestamp)
 
@@ -77,6 +82,14 @@ class BusNode:
 
     # -- transmit ----------------------------------------------------------------------------
     def send(self, name: str, values: Mapping[str, float]) -> None:
-        """Encode ``name`` (counter, CRC, values clipped to range) and put it on the bus."""
-        fid, data = self.tx.encode(name, values)
-        self.bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False, timestamp=self.now))
+        """Encode ``name`` (counter, CRC, values clipped to range) and put it on the bus.
+
+        With a fault injector attached (:attr:`faults`, the emulators' test harness), the
+        injector decides what actually goes out: nothing, a corrupted or a delayed frame.
+        """
+        if self.faults is None:
+            frames = (self.tx.encode(name, values),)
+        else:
+            frames = self.faults.frames(self.tx, name, values, self.now)
+        for fid, data in frames:
+            self.bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False, timestamp=self.now))

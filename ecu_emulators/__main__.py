@@ -22,6 +22,9 @@ from dbc.realtime import RtStats
 from dbc.recording import DEFAULT_RECORDING_ID, ColumnRecorder, add_recording_arguments, open_recording
 
 from .bench import NODE_NAMES, build_nodes, run_lockstep, run_realtime
+from .faults import __doc__ as _FAULTS_DOC, parse_faults
+
+FAULT_HELP = "faults:\n" + _FAULTS_DOC.split("\n\n", 1)[1]
 from .lockstep import LockstepError
 from .monitor import BusMonitor, record_plant
 from .params import DEFAULT_VEHICLE, load_vehicle
@@ -37,7 +40,9 @@ examples:
   python -m ecu_emulators --scenario paper-2 --lockstep          # all four on vcan0, waits for the TCU
   python -m ecu_emulators --nodes plant,ecm,inverter --realtime  # a real clutch actuator on the bus
   python -m ecu_emulators -i udp_multicast -c 239.74.163.2 --realtime --duration 30 --log bench.blf
-"""
+  python -m ecu_emulators --fault drop:VEH_Speeds@1.0+0.2 --fault noise:ECM_Status.EngineSpeed@0.5,sigma=5
+
+""" + FAULT_HELP
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -67,6 +72,12 @@ def _parser() -> argparse.ArgumentParser:
                    "from the extension (.blf, .asc, .log, .mf4, .csv, .trc)")
     p.add_argument("--json", metavar="FILE", help="write the launch summary, from the frames as they crossed the bus "
                    "(needs the plant here)")
+    p.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                   help="inject a fault, repeatable: KIND:TARGET[@START[+DURATION]][,KEY=VALUE...], kinds "
+                        "drop, freeze-counter, corrupt-crc, flip-bits (MESSAGE); stuck, noise (MESSAGE.SIGNAL); "
+                        "delay (MESSAGE, delay=s); babble (CAN id, rate=frames/s); die (NODE). Times in s of "
+                        "sim time. E.g. drop:VEH_Speeds@1.0+0.2  stuck:VEH_Speeds.WheelSpeed@0.8,value=0  "
+                        "babble:0x001@1+2,rate=2000  die:ecm@1.5+0.5")
     add_recording_arguments(p)
     add_bus_arguments(p)
     return p
@@ -93,6 +104,9 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError(f"{args.scenarios}: unknown scenario {args.scenario!r} "
                               f"(expected one of {', '.join(scenarios)})")
         scenario = scenarios[args.scenario]
+        codec = Codec()
+        faults = parse_faults(args.fault, codec)
+        parse_faults(scenario.faults, codec, f"{args.scenarios}: [{scenario.name}].faults:")
         cfg = bus_config(args)
         if args.log:
             check_log_path(args.log)
@@ -106,7 +120,6 @@ def main(argv: list[str] | None = None) -> int:
     if cfg["interface"] == "virtual" and args.lockstep:
         cfg.setdefault("preserve_timestamps", True)
 
-    codec = Codec()
     nodes: dict = {}
     extra_buses: list[can.BusABC] = []
     trace = rec = monitor = None
@@ -115,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     status = 0
     t0 = time.monotonic()
     try:
-        nodes = build_nodes(names, vehicle, scenario, lambda _n: open_bus(cfg), codec)
+        nodes = build_nodes(names, vehicle, scenario, lambda _n: open_bus(cfg), codec, faults)
         rec = open_recording(args, args.recording_id or DEFAULT_RECORDING_ID)
         recorder = ColumnRecorder(rec, background=True) if rec is not None else None
         plant = nodes.get("plant")

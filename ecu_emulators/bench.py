@@ -17,6 +17,7 @@ from dbc.realtime import RealtimeGc, RtStats, sleep_until
 from .clutch_actuator.adapter import ClutchActuatorNode
 from .clutch_actuator.model import ClutchActuator
 from .ecm.adapter import EcmNode
+from .faults import Babbler, Fault, FaultInjector, parse_faults
 from .ecm.model import EngineEcu
 from .inverter.adapter import InverterNode
 from .inverter.model import Inverter
@@ -31,9 +32,15 @@ NODE_NAMES = ("plant", "ecm", "clutch", "inverter")
 
 
 def build_nodes(names: Iterable[str], vehicle: VehicleParams, scenario: Scenario,
-                open_bus: Callable[[str], can.BusABC], codec: Codec | None = None) -> dict[str, BusNode]:
-    """Create the requested emulated nodes, each on its own bus, keyed by command-line name."""
+                open_bus: Callable[[str], can.BusABC], codec: Codec | None = None,
+                faults: Sequence[Fault] = ()) -> dict[str, BusNode]:
+    """Create the requested emulated nodes, each on its own bus, keyed by command-line name.
+
+    ``faults`` (and the scenario's own) are attached to the nodes that send the faulty
+    messages; a ``babble`` fault adds a babbling node ``"babbler"`` with a bus of its own.
+    """
     codec = codec or Codec()
+    faults = [*parse_faults(scenario.faults, codec, f"scenario {scenario.name}: fault"), *faults]
     wanted = list(names)
     unknown = [n for n in wanted if n not in NODE_NAMES]
     if unknown:
@@ -52,7 +59,20 @@ def build_nodes(names: Iterable[str], vehicle: VehicleParams, scenario: Scenario
         else:
             d = vehicle.plant.driveline
             nodes[name] = InverterNode(bus, codec, Inverter(vehicle.inverter, d.r_2, d.r_d))
+    for node in nodes.values():
+        injector = FaultInjector(node.name, faults, codec)
+        node.faults = injector if injector.faults else None
+    if any(f.kind == "babble" for f in faults):
+        plant = nodes.get("plant")
+        clock = (lambda: plant.model.outputs.t) if plant is not None else (lambda: max(n.now for n in nodes.values()))
+        nodes["babbler"] = Babbler(open_bus("babbler"), codec, faults, clock)
     return nodes
+
+
+def silencer(nodes: dict[str, BusNode]) -> Callable[[str, float], bool]:
+    """``silenced(message, t)``: an injected fault keeps ``message`` off the bus at sim time ``t``."""
+    injectors = [n.faults for n in nodes.values() if getattr(n, "faults", None) is not None]
+    return lambda message, t: any(i.silenced(message, t) for i in injectors)
 
 
 def run_lockstep(nodes: dict[str, BusNode], duration_s: float, extra: Sequence[Pollable] = (),
@@ -68,7 +88,7 @@ def run_lockstep(nodes: dict[str, BusNode], duration_s: float, extra: Sequence[P
     dt = 0.01
     if plant is not None:
         dt = plant.dt
-        ls = Lockstep(plant, others, **lockstep_kw)
+        ls = Lockstep(plant, others, silenced=silencer(nodes), **lockstep_kw)
         k = 0
         while k * dt < duration_s - dt / 2:
             ls.tick()

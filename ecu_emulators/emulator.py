@@ -31,12 +31,18 @@ class EmulatorNode(BusNode):
         if name == "HIL_Sync":
             tick = int(values["SimTick"])
             self.now = tick * self.dt
+            if self.faults is not None and self.faults.dead(self.now):
+                return  # a dead ECU neither computes nor answers
             if tick != self.last_tick:
                 self.last_tick = tick
                 self.step(self.dt)
             self.publish()
         else:
             self.latest[name] = values
+
+    def fresh(self, message: str) -> bool:
+        """A valid ``message`` arrived within its timeout (3 cycles) on this node's clock."""
+        return not self.rx.timed_out(message, self.now)
 
     def signal(self, message: str, signal: str, default: float) -> float:
         """The latest valid value of ``message.signal``, or ``default`` before the first one."""
@@ -46,6 +52,8 @@ class EmulatorNode(BusNode):
     def task(self, dt: float, now: float) -> None:
         """The real-time 10 ms task: step the model with the latest inputs and transmit."""
         self.now = now
+        if self.faults is not None and self.faults.dead(now):
+            return
         self.step(dt)
         self.publish()
 

@@ -29,6 +29,7 @@ from tcu.recording import record_command
 
 from .bench import build_nodes, run_lockstep
 from .blueprint import launch_blueprint, series_styles
+from .faults import parse_faults
 from .monitor import BusMonitor, record_plant
 from .params import DEFAULT_VEHICLE, VehicleParams, load_vehicle
 from .scenario import DEFAULT_SCENARIOS, Scenario, load_scenarios
@@ -57,6 +58,7 @@ class LaunchRun:
     bus: dict[str, Any] | None = None
     trace_path: str | Path | None = None
     suppress: frozenset[str] = frozenset()
+    faults: tuple = ()
     duration_s: float | None = None
     summary: dict | None = None
     commands: list = field(default_factory=list)
@@ -73,7 +75,7 @@ class LaunchRun:
         trace = can.Logger(str(self.trace_path)) if self.trace_path else None
         try:
             nodes = build_nodes(("plant", "ecm", "clutch", "inverter"), self.vehicle, self.scenario,
-                                lambda _n: new_bus(), codec)
+                                lambda _n: new_bus(), codec, self.faults)
             plant = nodes["plant"]
             if self.suppress:
                 send = plant.send
@@ -142,6 +144,8 @@ def _parser() -> argparse.ArgumentParser:
                    "extension (.blf, .asc, .log, .mf4, .csv, .trc); with several runs, one file per run named "
                    "FILE-<scenario>-<mode>.<ext>")
     p.add_argument("--duration", type=float, metavar="SECONDS", help="simulated seconds per run (default: the scenario's)")
+    p.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                   help="inject a fault in the emulators, repeatable (syntax: python -m ecu_emulators --help)")
     p.add_argument("--params", default=str(DEFAULT_VEHICLE), metavar="FILE", help="vehicle parameter file of the emulators")
     p.add_argument("--tcu-params", default=str(DEFAULT_TCU_PARAMS), metavar="FILE", help="TCU parameter file")
     p.add_argument("--scenarios", default=str(DEFAULT_SCENARIOS), metavar="FILE", help="scenario file")
@@ -167,6 +171,9 @@ def main(argv: list[str] | None = None) -> int:
             if n not in scenarios:
                 raise ConfigError(f"{args.scenarios}: unknown scenario {n!r} (expected one of "
                                   f"{', '.join(scenarios)} or all)")
+        faults = tuple(parse_faults(args.fault, Codec()))
+        for n in names:
+            parse_faults(scenarios[n].faults, Codec(), f"{args.scenarios}: [{n}].faults:")
         bus = None
         if "interface" in args:  # another bus than the embedded virtual one
             bus = bus_config(args)
@@ -191,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
                 rec.log(path, style, static=True)
             print(f"[{i}/{len(plan)}] {s} {m}: running ...", end="", file=sys.stderr, flush=True)
             t0 = time.monotonic()
-            run = LaunchRun(scenarios[s], m, vehicle, tcu_params, ColumnRecorder(rec, prefix), bus=bus,
+            run = LaunchRun(scenarios[s], m, vehicle, tcu_params, ColumnRecorder(rec, prefix), bus=bus, faults=faults,
                             trace_path=_run_paths(args.log, s, m, len(plan) > 1), duration_s=args.duration)
             summary = run.run()
             runs.append(summary)

@@ -42,13 +42,17 @@ class Lockstep:
     """
 
     def __init__(self, plant: PlantNode, others: Sequence[Pollable] = (), timeout_s: float = 5.0,
-                 join_timeout_s: float = 30.0, resend_s: float = 0.25, rejoin_resend_s: float = 0.5) -> None:
+                 join_timeout_s: float = 30.0, resend_s: float = 0.25, rejoin_resend_s: float = 0.5,
+                 silenced=None) -> None:
         self.plant = plant
         self.others = list(others)
         self.timeout_s = timeout_s
         self.join_timeout_s = join_timeout_s
         self.resend_s = resend_s
         self.rejoin_resend_s = rejoin_resend_s
+        #: ``silenced(message, t)``: an injected fault keeps the message off the bus, so no
+        #: answer is waited for (without a speed frame the TCU has no trigger either)
+        self.silenced = silenced
         codec = plant.codec
         self._acks = [{codec.by_name[m].frame_id: (m, node) for m, node in phase.items()}
                       for phase in (PHASE_A, PHASE_B)]
@@ -67,6 +71,12 @@ class Lockstep:
     def _phase(self, phase: int, publish) -> None:
         p = self.plant
         acks = self._acks[phase]
+        if self.silenced is not None:
+            t = p.model.outputs.t
+            if phase == 1 and self.silenced("VEH_Speeds", t):
+                acks = {}
+            else:
+                acks = {fid: a for fid, a in acks.items() if not self.silenced(a[0], t)}
         p.seen.clear()
         publish()
         joining = p.tick == 0

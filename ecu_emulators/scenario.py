@@ -26,6 +26,8 @@ class Scenario:
     driver_pedal_pct: float = param("%", 0.0, 100.0, "driver's accelerator pedal after the launch request")
     duration_s: float = param("s", 0.1, 600.0, "default length of a run")
     name: str = ""
+    #: fault specs (:mod:`ecu_emulators.faults`) injected in every run of the scenario
+    faults: tuple[str, ...] = ()
 
 
 def load_scenarios(path: str | Path = DEFAULT_SCENARIOS) -> dict[str, Scenario]:
@@ -38,8 +40,13 @@ def load_scenarios(path: str | Path = DEFAULT_SCENARIOS) -> dict[str, Scenario]:
         raise ConfigError(f"{path}: no scenario defined")
     out = {}
     for name, table in doc.items():
-        sc = load_section(Scenario, table, f"{path}: [{name}]")
-        out[name] = Scenario(**{**sc.__dict__, "name": name})
+        where = f"{path}: [{name}]"
+        table = dict(table) if isinstance(table, dict) else table
+        faults = table.pop("faults", []) if isinstance(table, dict) else []
+        if not isinstance(faults, list) or not all(isinstance(f, str) for f in faults):
+            raise ConfigError(f"{where}.faults: expected a list of fault specs (strings), got {faults!r}")
+        sc = load_section(Scenario, table, where)
+        out[name] = Scenario(**{**sc.__dict__, "name": name, "faults": tuple(faults)})
     return out
 
 

@@ -13,8 +13,11 @@ class ClutchActuatorNode(EmulatorNode):
         self.model = model
 
     def step(self, dt: float) -> None:
-        # before the first request the actuator holds where it is
-        self.model.step(dt, self.signal("TCU_ClutchRequest", "ThrowoutPosRequest", self.model.x_to_mm))
+        # before the first request, and when the request is lost, the actuator holds where it is
+        if self.fresh("TCU_ClutchRequest"):
+            self.model.step(dt, self.signal("TCU_ClutchRequest", "ThrowoutPosRequest", self.model.x_to_mm))
+        else:
+            self.model.step(dt, self.model.x_to_mm)
 
     def publish(self) -> None:
         self.send("CLU_Status", {"ThrowoutPosActual": self.model.x_to_mm, "ActuatorFault": 0})

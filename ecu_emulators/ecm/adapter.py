@@ -13,8 +13,10 @@ class EcmNode(EmulatorNode):
         self.model = model
 
     def step(self, dt: float) -> None:
+        # a lost request falls back to idle: pedal 0, the idle governor holds the engine
+        pedal = self.signal("TCU_EngineRequest", "AccelPedalRequest", 0.0) if self.fresh("TCU_EngineRequest") else 0.0
         self.model.step(dt, EngineInputs(
-            pedal_pct=self.signal("TCU_EngineRequest", "AccelPedalRequest", 0.0),
+            pedal_pct=pedal,
             omega_e=self.signal("HIL_EngineShaft", "CrankSpeed", 0.0),
         ))
 

@@ -13,8 +13,11 @@ class InverterNode(EmulatorNode):
         self.model = model
 
     def step(self, dt: float) -> None:
-        self.model.step(dt, self.signal("TCU_MotorRequest", "MotorTorqueRequest", 0.0),
-                        self.signal("TCU_MotorRequest", "MotorEnable", 0.0) >= 0.5)
+        if self.fresh("TCU_MotorRequest"):
+            self.model.step(dt, self.signal("TCU_MotorRequest", "MotorTorqueRequest", 0.0),
+                            self.signal("TCU_MotorRequest", "MotorEnable", 0.0) >= 0.5)
+        else:
+            self.model.ramp_out(dt)  # request lost: torque ramps to 0
 
     def publish(self) -> None:
         omega_w = self.signal("VEH_Speeds", "WheelSpeed", 0.0)

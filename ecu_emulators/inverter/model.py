@@ -21,6 +21,7 @@ class InverterParams:
     tau_m: float = param("s", 1e-3, 10.0, "EM torque time constant")
     T_m_min: float = param("N*m", 0.0, 0.0, "lowest EM torque, constraint (9): no regeneration")
     T_m_max: float = param("N*m", 0.0, 1000.0, "highest EM torque, constraint (9)")
+    ramp_out_rate: float = param("N*m/s", 1.0, 1e5, "torque ramp to 0 when the torque request is lost")
 
 
 class Inverter:
@@ -37,6 +38,11 @@ class Inverter:
             T_m_ref = 0.0
         ref = min(p.T_m_max, max(p.T_m_min, T_m_ref))
         self.T_m = first_order_lag(self.T_m, ref, dt, p.tau_m)
+        return self.T_m
+
+    def ramp_out(self, dt: float) -> float:
+        """The request is lost: ramp the torque to 0 at ``ramp_out_rate``."""
+        self.T_m = max(0.0, self.T_m - self.p.ramp_out_rate * dt)
         return self.T_m
 
     def motor_speed(self, omega_w: float) -> float:

@@ -1,0 +1,252 @@
+"""Fault injection in the emulators: what real buses and real ECUs do to a TCU.
+
+A fault is given on the command line (``--fault SPEC``, repeatable) or in a scenario
+(``faults = ["SPEC", ...]``). ``SPEC`` is ``KIND:TARGET[@START[+DURATION]][,KEY=VALUE...]``
+with times in seconds of simulated time (``START`` default 0, ``DURATION`` default: to the
+end). Kinds:
+
+===============  ===================  ===========================================================
+kind             target               effect while active
+===============  ===================  ===========================================================
+drop             MESSAGE              the message is not sent
+freeze-counter   MESSAGE              the alive counter stays at its value at the fault's start
+corrupt-crc      MESSAGE              the E2E CRC byte is wrong (XOR ``mask``, default 0xFF)
+flip-bits        MESSAGE              ``bits`` (default 1) random payload bits flip, CRC kept
+                                      (``seed`` for the random choice)
+stuck            MESSAGE.SIGNAL       the signal is sent at ``value`` (default: its value at
+                                      the fault's start)
+noise            MESSAGE.SIGNAL       Gaussian noise of std ``sigma`` (signal units) is added
+                                      (``seed``)
+delay            MESSAGE              every frame goes out ``delay`` s late (default 0.03)
+babble           ID (e.g. 0x001)      a babbling node floods the bus with that id at ``rate``
+                                      frames/s (default 2000) and random payloads
+die              NODE                 the node (plant, ecm, clutch, inverter) sends nothing
+                                      (the plant keeps the lockstep clock ``HIL_Sync``)
+===============  ===================  ===========================================================
+
+Examples: ``drop:VEH_Speeds@1.0+0.2``, ``stuck:VEH_Speeds.WheelSpeed@0.8,value=0``,
+``noise:ECM_Status.EngineSpeed@0.5+1,sigma=5,seed=1``, ``babble:0x001@1+2,rate=2000``,
+``die:ecm@1.5+0.5`` (the ECM comes back after 0.5 s).
+"""
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass, field
+from typing import Iterable, Mapping
+
+import can
+
+from dbc.codec import Codec, Transmitter
+from dbc.config import ConfigError
+from dbc.node import BusNode
+
+KINDS = ("drop", "freeze-counter", "corrupt-crc", "flip-bits", "stuck", "noise", "delay", "babble", "die")
+NODE_OF = {"plant": "PLANT", "ecm": "ECM", "clutch": "CLUTCH_ACT", "inverter": "EM_INV"}
+_PARAMS = {"corrupt-crc": {"mask"}, "flip-bits": {"bits", "seed"}, "stuck": {"value"}, "noise": {"sigma", "seed"},
+           "delay": {"delay"}, "babble": {"rate"}}
+
+
+@dataclass(frozen=True, eq=False)
+class Fault:
+    """One fault, parsed and checked against the DBC (compared and hashed by identity)."""
+
+    kind: str
+    target: str
+    start_s: float = 0.0
+    duration_s: float = math.inf
+    params: Mapping[str, float] = field(default_factory=dict)
+    spec: str = ""
+
+    @property
+    def message(self) -> str:
+        return self.target.split(".")[0]
+
+    @property
+    def signal(self) -> str | None:
+        return self.target.split(".")[1] if "." in self.target else None
+
+    def active(self, t: float) -> bool:
+        """Active over [start, start + duration) of sim time ``t``, s (with a half-tick margin)."""
+        return self.start_s - 1e-9 <= t < self.start_s + self.duration_s - 1e-9
+
+
+def parse_fault(spec: str, codec: Codec, where: str = "--fault") -> Fault:
+    """Parse ``KIND:TARGET[@START[+DURATION]][,KEY=VALUE...]``.
+
+    :raises ConfigError: naming the spec and what was expected.
+    """
+    def bad(why: str) -> ConfigError:
+        return ConfigError(f"{where} {spec!r}: {why} (syntax KIND:TARGET[@START[+DURATION]][,KEY=VALUE...], "
+                           f"kinds {', '.join(KINDS)}; see --help)")
+
+    head, *opts = spec.strip().split(",")
+    kind, sep, rest = head.partition(":")
+    if kind not in KINDS:
+        raise bad(f"unknown fault kind {kind!r}")
+    if not sep or not rest:
+        raise bad("missing target")
+    target, _, when = rest.partition("@")
+    start, duration = 0.0, math.inf
+    try:
+        if when:
+            s, plus, d = when.partition("+")
+            start = float(s)
+            duration = float(d) if plus else math.inf
+    except ValueError:
+        raise bad(f"time {when!r} is not START or START+DURATION in seconds") from None
+    if not (math.isfinite(start) and start >= 0 and duration > 0):
+        raise bad("START must be >= 0 s and DURATION > 0 s")
+    params: dict[str, float] = {}
+    for opt in opts:
+        key, eq, value = opt.partition("=")
+        if not eq or key not in _PARAMS.get(kind, set()):
+            raise bad(f"unknown option {opt!r} for {kind} (expected {', '.join(sorted(_PARAMS.get(kind, ()))) or 'none'})")
+        try:
+            params[key] = float(int(value, 0)) if key in ("mask", "bits", "seed") else float(value)
+        except ValueError:
+            raise bad(f"option {key} needs a number, got {value!r}") from None
+    if kind == "die":
+        if target not in NODE_OF:
+            raise bad(f"unknown node {target!r} (expected one of {', '.join(NODE_OF)})")
+    elif kind == "babble":
+        try:
+            fid = int(target, 0)
+        except ValueError:
+            raise bad(f"babble needs a CAN id like 0x001, got {target!r}") from None
+        if not 0 <= fid <= 0x7FF:
+            raise bad("babble id must be an 11-bit id (0x000..0x7FF)")
+        if not 0 < params.get("rate", 2000.0) <= 20000:
+            raise bad("babble rate must be in (0, 20000] frames/s")
+    else:
+        msg, _, sig = target.partition(".")
+        spec_ = codec.by_name.get(msg)
+        if spec_ is None:
+            raise bad(f"unknown message {msg!r}")
+        if spec_.sender not in NODE_OF.values():
+            raise bad(f"{msg} is sent by {spec_.sender}, not by an emulator (faults are injected in the emulators)")
+        if kind in ("stuck", "noise"):
+            if sig not in spec_.payload:
+                raise bad(f"{kind} needs MESSAGE.SIGNAL with a payload signal of {msg} ({', '.join(spec_.payload)})")
+        elif sig:
+            raise bad(f"{kind} takes a message, not a signal")
+        if kind in ("freeze-counter", "corrupt-crc", "flip-bits") and spec_.data_id is None:
+            raise bad(f"{msg} has no E2E protection")
+    return Fault(kind, target, start, duration, params, spec)
+
+
+def parse_faults(specs: Iterable[str], codec: Codec, where: str = "--fault") -> list[Fault]:
+    return [parse_fault(s, codec, where) for s in specs]
+
+
+class FaultInjector:
+    """The faults acting on one emulated node's transmissions (:meth:`BusNode.send` calls it)."""
+
+    def __init__(self, node_name: str, faults: Iterable[Fault], codec: Codec) -> None:
+        self.node_name = node_name
+        self.codec = codec
+        self.faults = [f for f in faults if (f.kind == "die" and NODE_OF[f.target] == node_name)
+                       or (f.kind not in ("die", "babble") and codec.by_name[f.message].sender == node_name)]
+        self._by_message: dict[str, list[Fault]] = {}
+        for f in self.faults:
+            if f.kind != "die":
+                self._by_message.setdefault(f.message, []).append(f)
+        self._dies = [f for f in self.faults if f.kind == "die"]
+        self._frozen: dict[Fault, int] = {}
+        self._stuck: dict[Fault, float] = {}
+        self._rng = {f: random.Random(int(f.params.get("seed", 0))) for f in self.faults}
+        self._delayed: list[tuple[float, int, bytes]] = []
+        self.injected = 0
+
+    def dead(self, t: float) -> bool:
+        return any(f.active(t) for f in self._dies)
+
+    def silenced(self, message: str, t: float) -> bool:
+        """The message will not arrive in this tick (dropped, delayed or its sender dead)."""
+        return self.dead(t) or any(f.active(t) and f.kind in ("drop", "delay") for f in self._by_message.get(message, ()))
+
+    def frames(self, tx: Transmitter, name: str, values: Mapping[str, float], t: float) -> list[tuple[int, bytes]]:
+        """What goes on the bus for one transmission of ``name`` at sim time ``t``: 0, 1 or more frames."""
+        out = self._release(t)
+        if self.dead(t):
+            self.injected += 1
+            return out
+        active = [f for f in self._by_message.get(name, ()) if f.active(t)]
+        if not active:
+            for f in self._by_message.get(name, ()):
+                self._frozen.pop(f, None)
+                self._stuck.pop(f, None)
+            out.append(tx.encode(name, values))
+            return out
+        self.injected += 1
+        values = dict(values)
+        for f in active:
+            if f.kind == "stuck":
+                values[f.signal] = self._stuck.setdefault(f, f.params.get("value", values[f.signal]))
+            elif f.kind == "noise":
+                values[f.signal] = values[f.signal] + self._rng[f].gauss(0.0, f.params.get("sigma", 1.0))
+        if any(f.kind == "drop" for f in active):
+            tx.encode(name, values)  # the counter still advances: a lost frame, not a paused sender
+            return out
+        fid, data = tx.encode(name, values)
+        for f in active:
+            if f.kind == "freeze-counter":
+                counter = self._frozen.setdefault(f, (data[1] & 0xF))
+                data = self.codec.encode(name, values, counter, strict=False)
+            elif f.kind == "corrupt-crc":
+                data = bytes([data[0] ^ (int(f.params.get("mask", 0xFF)) & 0xFF)]) + data[1:]
+            elif f.kind == "flip-bits":
+                b = bytearray(data)
+                for _ in range(int(f.params.get("bits", 1))):
+                    bit = self._rng[f].randrange(8, 8 * len(b))  # payload and counter, not the CRC byte
+                    b[bit // 8] ^= 1 << (bit % 8)
+                data = bytes(b)
+        delay = max((f.params.get("delay", 0.03) for f in active if f.kind == "delay"), default=0.0)
+        if delay > 0:
+            self._delayed.append((t + delay, fid, data))
+            return out
+        out.append((fid, data))
+        return out
+
+    def _release(self, t: float) -> list[tuple[int, bytes]]:
+        due = [(fid, d) for (td, fid, d) in self._delayed if td <= t + 1e-9]
+        if due:
+            self._delayed = [x for x in self._delayed if x[0] > t + 1e-9]
+        return due
+
+
+class Babbler(BusNode):
+    """A babbling node: floods the bus with one high-priority id while its faults are active."""
+
+    def __init__(self, bus: can.BusABC, codec: Codec, faults: Iterable[Fault], clock, dt: float = 0.01) -> None:
+        super().__init__("BABBLER", bus, codec, rx_names=(), tx_names=())
+        self.babble = [f for f in faults if f.kind == "babble"]
+        self.clock = clock
+        self.dt = dt
+        self.sent = 0
+        self._carry = {f: 0.0 for f in self.babble}
+        self._rng = random.Random(0)
+        self._last_t: float | None = None
+
+    def poll(self) -> int:  # lockstep: polled between the nodes; sends each tick's share once
+        t = self.clock()
+        if t != self._last_t:
+            self._last_t = self.now = t
+            self._burst(t)
+        return 0
+
+    def task(self, dt: float, now: float) -> None:  # real time
+        self.now = now
+        self._burst(now)
+
+    def _burst(self, t: float) -> None:
+        for f in self.babble:
+            if not f.active(t):
+                continue
+            self._carry[f] += f.params.get("rate", 2000.0) * self.dt
+            n, self._carry[f] = int(self._carry[f]), self._carry[f] % 1.0
+            fid = int(f.target, 0)
+            for _ in range(n):
+                self.bus.send(can.Message(arbitration_id=fid, data=self._rng.randbytes(8), is_extended_id=False,
+                                          timestamp=t))
+                self.sent += 1
