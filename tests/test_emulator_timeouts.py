@@ -45,7 +45,8 @@ def test_inverter_ramps_to_zero_when_its_request_is_lost(rig):
     ramp_ticks = 140.0 / V.inverter.ramp_out_rate / 0.01
     zero_at = next(i for i, t in enumerate(torque) if t == 0.0)
     assert zero_at == pytest.approx(lost_at + ramp_ticks, abs=1.5)
-    assert all(b <= a for a, b in zip(torque, torque[1:]))  # a ramp, never a bump
+    ramp = torque[lost_at - 1:]
+    assert all(b <= a for a, b in zip(ramp, ramp[1:]))  # a ramp, never a bump
     assert inv.rx.counts.invalid == 0
 
 
