@@ -110,10 +110,13 @@ def machine() -> dict:
             "numpy": version("numpy"), "scipy": version("scipy"), "osqp": version("osqp")}
 
 
-def format_table(head: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
-    """Plain fixed-width table; floats with 1 decimal, None as '-'."""
-    cell = lambda v: "-" if v is None else (f"{v:.1f}" if isinstance(v, float) else str(v))
-    cells = [[cell(v) for v in r] for r in rows]
+def format_table(head: Sequence[str], rows: Sequence[Sequence[object]], decimals: Sequence[int] = ()) -> str:
+    """Plain fixed-width table; floats with ``decimals[column]`` decimals (default 1), None as '-'."""
+    def cell(v: object, i: int) -> str:
+        if v is None:
+            return "-"
+        return f"{v:.{decimals[i] if i < len(decimals) else 1}f}" if isinstance(v, float) else str(v)
+    cells = [[cell(v, i) for i, v in enumerate(r)] for r in rows]
     widths = [max(len(h), *(len(r[i]) for r in cells)) if cells else len(h) for i, h in enumerate(head)]
     line = lambda r: "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths)))
     return "\n".join([line(head), line(["-" * w for w in widths]), *(line(r) for r in cells)])

@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import argparse
 import gc
-import math
+import os
 import random
 import sys
 import time
@@ -72,6 +72,7 @@ _INF = 1e30  # OSQP_INFTY: an open side in l, u
 @dataclass
 class OursRun:
     step_us: list[float] = field(default_factory=list)
+    step_cpu_us: list[float] = field(default_factory=list)  # thread CPU time: blind to preemption
     osqp_solve_us: list[float] = field(default_factory=list)
     iterations: list[int] = field(default_factory=list)
     status: list[int] = field(default_factory=list)
@@ -89,7 +90,7 @@ def run_ours(rec: RecordedLaunch, params: TcuParams, total: int, warmup: int) ->
         raise SystemExit("bench_mpc: the recorded launch has no Slipping step")
     first, last = slip[0], slip[-1]
     out = OursRun()
-    clock = time.perf_counter_ns
+    clock, cpu = time.perf_counter_ns, time.thread_time_ns
     gc.collect()
     k = 0
     while k < total:
@@ -101,15 +102,18 @@ def run_ours(rec: RecordedLaunch, params: TcuParams, total: int, warmup: int) ->
                 out.replay_max_diff = max(out.replay_max_diff, _cmd_diff(c, cmd))
         for i in range(first, last + 1):
             meas, cmd = rec.steps[i]
+            c0 = cpu()
             t0 = clock()
             c = ctl.step(meas)
             t1 = clock()
+            c1 = cpu()
             if out.cycles == 1:
                 out.replay_max_diff = max(out.replay_max_diff, _cmd_diff(c, cmd))
             if c.phase is not LaunchPhase.Slipping:
                 break
             if k >= warmup:
                 out.step_us.append((t1 - t0) / 1e3)
+                out.step_cpu_us.append((c1 - c0) / 1e3)
                 out.osqp_solve_us.append(c.mpc_solve_time_us)
                 out.iterations.append(c.mpc_iterations)
             out.status.append(int(c.mpc_status))
@@ -196,6 +200,10 @@ class Peer:
     def solve(self, s: QpSnapshot) -> np.ndarray:
         raise NotImplementedError
 
+    #: the last solve's solver status and iteration count, where the solver reports them
+    status: str | None = None
+    iterations: int | None = None
+
     def solver_time_us(self) -> float | None:
         """The solver's own time of the last solve, where it reports one."""
         return None
@@ -221,6 +229,7 @@ class Daqp(Peer):
         if flag < 1:
             raise RuntimeError(f"daqp exitflag {flag}")
         self._t = info["solve_time"] * 1e6
+        self.status, self.iterations = f"exitflag {flag}", int(info["iterations"])
         return x[:3]
 
     def solver_time_us(self):
@@ -250,7 +259,9 @@ class Quadprog(Peer):
 
     def solve(self, s, prepared=None):
         G, a, C, b = prepared if prepared is not None else self.prepare(s)
-        return self._solve_qp(G, a, C, b, 0)[0][:3]
+        x, _f, _xu, iters, _lag, _act = self._solve_qp(G, a, C, b, 0)
+        self.status, self.iterations = "solved", int(iters[0])
+        return x[:3]
 
 
 class CvxpyMpc(Peer):
@@ -304,6 +315,7 @@ class CvxpyMpc(Peer):
         self.prob.solve(solver=self.solver, **self.opts)
         if self.prob.status not in ("optimal", "optimal_inaccurate"):
             raise RuntimeError(f"cvxpy status {self.prob.status}")
+        self.status, self.iterations = self.prob.status, self.prob.solver_stats.num_iters
         return np.asarray(self.u.value, float)
 
     def solver_time_us(self):
@@ -351,6 +363,9 @@ class DoMpc(Peer):
         ctl.settings.t_step = mpc.Ts
         ctl.settings.store_full_solution = False
         ctl.settings.supress_ipopt_output()
+        # IPOPT now and then tries a trial point where MUMPS' step overflows (NaN in the constraints) and
+        # backtracks; CasADi would print a warning for each: the return status is what counts (counted)
+        ctl.settings.nlpsol_opts["show_eval_warnings"] = False
         y = C @ z_next
         Q = ca.DM([mp.W_y_e**2, mp.W_y_c**2])
         lterm = (ca.sum1(Q * (y - r) ** 2) + wu * (uu[2] - lim.T_m_max) ** 2
@@ -402,8 +417,10 @@ class DoMpc(Peer):
             self.ctl.set_initial_guess()
             self._guessed = True
         u = self.ctl.make_step(x0).ravel()
-        if not self.ctl.solver_stats.get("success", True):
-            raise RuntimeError(f"IPOPT: {self.ctl.solver_stats.get('return_status')}")
+        stats = self.ctl.solver_stats
+        self.status, self.iterations = stats.get("return_status"), stats.get("iter_count")
+        if not stats.get("success", True):
+            raise RuntimeError(f"IPOPT: {self.status}")
         return u[:3]
 
     def solver_time_us(self):
@@ -425,16 +442,20 @@ def make_peer(name: str, mpc: LaunchMpc, params: TcuParams) -> Peer:
     raise ValueError(name)
 
 
-def run_peer(name: str, ours: OursRun, params: TcuParams, mode: str, warmup: int, ref: dict) -> dict:
-    """Solve every recorded QP with one peer; times, ratios, first-move agreement."""
+def run_peer(name: str, ours: OursRun, params: TcuParams, mode: str, warmup: int, ref: dict
+             ) -> tuple[dict, dict[int, np.ndarray]]:
+    """Solve every recorded QP with one peer: (times, ratios and first-move agreement; the applied first
+    move of each timed step it solved, by step index)."""
     mpc = LaunchMpc(params, mode)  # model, horizon and prediction matrices (same as the controller's)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             peer = make_peer(name, mpc, params)
     except ImportError as exc:
-        return {"skipped": f"not installed ({exc.name or exc}); pip install -e '.[bench]'"}
-    wall, solver_t, diffs, failures = [], [], [], 0
+        return {"skipped": f"not installed ({exc.name or exc}); pip install -e '.[bench]'"}, {}
+    wall, solver_t, diffs, failures, moves = [], [], [], 0, {}
+    statuses: dict[str, int] = {}
+    iters: list[int] = []
     clock = time.perf_counter_ns
     gc.collect()
     for j, s in enumerate(ours.snaps):
@@ -459,13 +480,22 @@ def run_peer(name: str, ours: OursRun, params: TcuParams, mode: str, warmup: int
         wall.append((t1 - t0) / 1e3)
         if (st := peer.solver_time_us()) is not None:
             solver_t.append(st)
+        if peer.status is not None:
+            statuses[peer.status] = statuses.get(peer.status, 0) + 1
+        if peer.iterations is not None:
+            iters.append(peer.iterations)
         u_applied = np.minimum(np.maximum(np.asarray(u, float), s.u_lo), s.u_hi)
         diffs.append(float(np.max(np.abs(u_applied - ours.u0[j]))))
+        moves[j] = u_applied
     out: dict = {"formulation": peer.formulation, "versions": peer.versions()}
     w = summary(wall)
     out["median_us"], out["p99_us"], out["max_us"] = w.get("median"), w.get("p99"), w.get("max")
     if solver_t:
         out["solver_reported_us"] = summary(solver_t)
+    if statuses:
+        out["solver_status_counts"] = statuses
+    if iters:
+        out["solver_iterations"] = summary(iters, 0)
     comp = ref["step_median_us"] if name in ("do-mpc", "cvxpy-osqp", "cvxpy-clarabel") else ref["qp_median_us"]
     out["compared_with"] = ("our whole TCU step" if comp is ref["step_median_us"] else
                             "our QP alone (OSQP solve() wall)")
@@ -478,7 +508,15 @@ def run_peer(name: str, ours: OursRun, params: TcuParams, mode: str, warmup: int
     out["failures"] = failures
     if failures:
         out["last_error"] = last_error
-    return out
+    return out, moves
+
+
+def _loadavg() -> float | None:
+    """1-minute load average (other processes on the machine inflate p99 and max)."""
+    try:
+        return round(os.getloadavg()[0], 2)
+    except OSError:
+        return None
 
 
 def _ratio(a, b):
@@ -514,6 +552,7 @@ def main(argv: list[str] | None = None) -> int:
         bad = [x for x in peers if x not in PEERS]
         if bad:
             parser.error(f"--peers: unknown {bad[0]!r} (expected some of {', '.join(PEERS)})")
+    load_before = _loadavg()
     random.seed(args.seed)
     np.random.seed(args.seed)
     mode = "hev"
@@ -542,6 +581,7 @@ def main(argv: list[str] | None = None) -> int:
                       "em_assist_steps": sum(c.em_assist_active for _, c in rec.steps),
                       "cycles_replayed": ours.cycles, "replay_max_abs_diff_vs_recording": ours.replay_max_diff},
         "tcu_step_us": {k: st[k] for k in ("median", "p99", "max", "mean", "n")},
+        "tcu_step_thread_cpu_us": summary(ours.step_cpu_us),
         "tcu_iterations": summary(ours.iterations, 0),
         "tcu_osqp_info_solve_time_us": summary(ours.osqp_solve_us),
         "tcu_mpc_status": status_counts,
@@ -551,9 +591,19 @@ def main(argv: list[str] | None = None) -> int:
                               "(abs and rel) gives <= ~0.03 N m from the exact QP optimum here; see U0_TOL_NM"),
         "peers": {},
     }
+    moves: dict[str, dict[int, np.ndarray]] = {}
     for name in peers:
         log(f"peer {name} ...")
-        result["peers"][name] = run_peer(name, ours, params, mode, args.warmup, ref)
+        result["peers"][name], moves[name] = run_peer(name, ours, params, mode, args.warmup, ref)
+    # the peers against an exact solution of our condensed QP: a check of the condensation itself
+    exact = next((n for n in ("quadprog", "daqp") if moves.get(n)), None)
+    if exact:
+        for name, mv in moves.items():
+            common = [j for j in mv if j in moves[exact]]
+            if name != exact and common:
+                result["peers"][name][f"u0_max_abs_diff_vs_{exact}_Nm"] = round(
+                    max(float(np.max(np.abs(mv[j] - moves[exact][j]))) for j in common), 6)
+    result["machine"]["loadavg_1min_before_after"] = [load_before, _loadavg()]
     result["targets"] = _targets(result)
     emit(result, _table(result) if args.table else None)
     return 0
@@ -566,8 +616,9 @@ def _targets(r: dict) -> dict:
     d = peers.get("do-mpc", {})
     if "ratio_vs_tcu_step" in d:
         t["ge_20x_faster_than_do_mpc"] = {"ratio": d["ratio_vs_tcu_step"], "met": (d["ratio_vs_tcu_step"] or 0) >= 20}
-    slower = [n for n, v in peers.items() if "ratio_peer_over_ours" in v and (v["ratio_peer_over_ours"] or 0) < 1.0]
-    t["faster_than_every_peer"] = {"met": not slower, "slower_than": slower,
+    ran = [n for n, v in peers.items() if v.get("ratio_peer_over_ours") is not None]
+    slower = [n for n in ran if peers[n]["ratio_peer_over_ours"] < 1.0]
+    t["faster_than_every_peer"] = {"met": (not slower) if ran else None, "peers_measured": ran, "slower_than": slower,
                                    "basis": "model-based peers (do-mpc, cvxpy) against our whole TCU step; "
                                             "condensed-QP peers (daqp, quadprog) against our QP alone"}
     t["all_peers_agree_on_u0"] = all(v.get("u0_agree", True) for v in peers.values())
@@ -576,7 +627,9 @@ def _targets(r: dict) -> dict:
 
 def _table(r: dict) -> str:
     st, qp = r["tcu_step_us"], r["qp_alone"]
+    cpu = r["tcu_step_thread_cpu_us"]
     rows = [["ours: TcuController.step", st["median"], st["p99"], st["max"], 1.0, None, "-"],
+            ["ours: step, thread CPU time", cpu["median"], cpu["p99"], cpu["max"], None, None, "-"],
             ["ours: OSQP solve() alone", qp["osqp_solve_wall_us"]["median"], qp["osqp_solve_wall_us"]["p99"],
              qp["osqp_solve_wall_us"]["max"], None, None, "-"],
             ["ours: OSQP info.solve_time", r["tcu_osqp_info_solve_time_us"]["median"],
@@ -591,8 +644,9 @@ def _table(r: dict) -> str:
     head = ["solver", "median us", "p99 us", "max us", "peer/ours", "max|du0| Nm", "agrees"]
     notes = [f"OSQP iterations: median {it['median']:.0f}, p99 {it['p99']:.0f}, max {it['max']:.0f}; "
              f"{r['config']['steps']} steps after {r['config']['warmup']} warm-up; u0 tolerance {r['u0_tolerance_Nm']} N m",
-             "peer/ours: do-mpc and cvxpy against our whole TCU step, daqp and quadprog against our OSQP solve() alone"]
-    return format_table(head, rows) + "\n" + "\n".join(notes)
+             "peer/ours: do-mpc and cvxpy against our whole TCU step, daqp and quadprog against our OSQP solve() alone",
+             f"load average (1 min) before/after: {r['machine']['loadavg_1min_before_after']}"]
+    return format_table(head, rows, decimals=(1, 1, 1, 1, 2, 3)) + "\n" + "\n".join(notes)
 
 
 if __name__ == "__main__":
