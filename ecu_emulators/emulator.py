@@ -21,8 +21,10 @@ class EmulatorNode(BusNode):
 
     NODE = ""
 
-    def __init__(self, bus: can.BusABC, codec: Codec) -> None:
+    def __init__(self, bus: can.BusABC, codec: Codec, model) -> None:
         super().__init__(self.NODE, bus, codec)
+        #: the pure model this adapter drives
+        self.model = model
         self.latest: dict[str, Mapping[str, float]] = {}
         self.dt = codec.by_name["HIL_Sync"].cycle_time_s
         self.last_tick: int | None = None

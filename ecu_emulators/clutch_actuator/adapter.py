@@ -6,11 +6,8 @@ from .model import ClutchActuator
 
 
 class ClutchActuatorNode(EmulatorNode):
+    model: ClutchActuator
     NODE = "CLUTCH_ACT"
-
-    def __init__(self, bus, codec, model: ClutchActuator) -> None:
-        super().__init__(bus, codec)
-        self.model = model
 
     def step(self, dt: float) -> None:
         # before the first request, and when the request is lost, the actuator holds where it is

@@ -6,11 +6,8 @@ from .model import EngineEcu, EngineInputs
 
 
 class EcmNode(EmulatorNode):
+    model: EngineEcu
     NODE = "ECM"
-
-    def __init__(self, bus, codec, model: EngineEcu) -> None:
-        super().__init__(bus, codec)
-        self.model = model
 
     def step(self, dt: float) -> None:
         # a lost request falls back to idle: pedal 0, the idle governor holds the engine

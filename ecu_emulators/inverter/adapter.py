@@ -6,11 +6,8 @@ from .model import Inverter
 
 
 class InverterNode(EmulatorNode):
+    model: Inverter
     NODE = "EM_INV"
-
-    def __init__(self, bus, codec, model: Inverter) -> None:
-        super().__init__(bus, codec)
-        self.model = model
 
     def step(self, dt: float) -> None:
         if self.fresh("TCU_MotorRequest"):
