@@ -1,0 +1,484 @@
+"""bench_loop: the in-process lockstep loop of ``hil-launch`` against real time, and its cost per tick by node.
+
+One ``paper-2`` HEV launch of ``duration_s`` simulated seconds (default 5 s, 500 ticks of 10 ms) is
+:class:`ecu_emulators.hil_launch.LaunchRun`: the plant, the engine ECU, the clutch actuator, the
+inverter and the TCU in lockstep on python-can's ``virtual`` bus (each node its own bus object,
+every frame DBC-encoded with E2E counter and CRC and checked and decoded by every receiver), plus
+the bus monitor that decodes every frame into the recording.
+
+1. **Real-time factor** (simulated seconds per wall second), ``--runs`` runs of each, alternated:
+
+   * logging **on**: the recording goes through a real ``rerun.RecordingStream`` to a temporary
+     ``.rrd`` file (``dbc.recording.open_recording`` with ``--save``, the blueprint and the series
+     styles ``hil-launch`` logs, the run's :class:`ColumnRecorder` under ``/<scenario>/<mode>``);
+   * logging **off**: ``ColumnRecorder(None)`` (the samples are buffered, never sent).
+
+   ``rtf`` is ``duration_s`` over the wall time of ``LaunchRun.run()`` (bus set-up, the five nodes'
+   construction including the TCU's OSQP set-up, the loop, the summary); ``rtf_loop`` over the loop
+   alone (``run_lockstep``); ``rtf_with_rrd_flush`` adds the wait until the Rerun sink has written
+   everything (``RecordingStream.flush``). Median over the runs; a warm-up run of each comes first.
+   Every tick is also time-stamped (one wrapper on ``Lockstep.tick``): ``tick_us`` (median, p99,
+   max of the tick-to-tick wall time, all runs pooled) and ``rtf_from_median_tick`` (10 ms over the
+   median tick) are blind to this VM's stalls (its vCPU is descheduled for 40-140 ms now and then,
+   a few % of the wall time) and to the recording's flush every 100 ticks; ``ticks_over_20ms``
+   counts the stalled ticks.
+2. **Cost per tick by node** (instrumented runs of each, ``SPLIT_RUNS`` = 3, or ``--runs`` if
+   fewer; the one with the median total is reported, so one preempted run does not skew the
+   split): the benchmark wraps the nodes' methods (class attributes, restored afterwards; no
+   project code changes) with ``time.perf_counter`` timers that account *exclusive* time (a wrapped
+   call inside another is subtracted from its parent), so the parts add up to the loop's wall time:
+
+   * ``plant``: ``tx`` (``publish_harness``/``publish_sync``/``publish_car``: encode, E2E, send),
+     ``model`` (``integrate``: one step of the vehicle model), ``rx`` (``poll``/``on_frame``);
+   * ``ecm``, ``clutch``, ``inverter``: ``rx`` (``poll``: receive, E2E check, decode, dispatch),
+     ``model`` (``step``), ``tx`` (``publish``);
+   * ``tcu``: ``rx`` (``poll``), ``io`` (``control_step`` itself: input validity, measurement),
+     ``control`` (``TcuController.step``: observer, MPC, inversions), ``tx`` (``send_command``);
+   * ``monitor``: ``rx`` (``BusMonitor.poll``: receive, check, decode every frame), ``record_bus``
+     (``ColumnRecorder.signals``), ``record_tcu``/``record_plant`` (``record_command``,
+     ``record_plant`` of the tick callback), ``flush`` (``ColumnRecorder.flush``: ``send_columns``);
+   * ``scheduler``: ``lockstep`` (``Lockstep.tick``'s own time: phases, acknowledgement checks,
+     polling loop) and ``loop`` (``run_lockstep``'s own time: the loop, the tick callback's rest).
+
+   In µs per tick: ``mean`` is the part's whole time in the loop over the ticks (the parts add up
+   to the loop's wall time); ``mean_calm`` and ``share_pct`` the same over the ticks without a
+   stall (a tick longer than the median + ``STALL_S`` = 20 ms; also additive); median, p99 and max
+   are over the complete ticks (a tick and its callback).
+
+   As many more instrumented runs split the same time by **layer** instead: ``dbc.encode``
+   (``Codec.encode``: cantools + E2E CRC), ``dbc.check`` (``Receiver.check``: CRC, counter, cantools
+   decode, range), ``bus.send`` (``VirtualBus.send``: a ``deepcopy`` of the message per receiving
+   bus, queue put), ``bus.recv`` (``VirtualBus.recv``), ``tcu.control``, ``models`` (the four
+   emulator models' steps), ``record.buffer`` (the ``ColumnRecorder`` calls), ``record.flush`` and
+   ``other`` (the glue: node dispatch, message construction, scheduler). The timers cost about
+   0.5 µs per wrapped call; ``instrumentation_overhead_us_per_tick`` is the instrumented median
+   tick minus the uninstrumented one.
+
+Run: ``python benchmarks/bench_loop.py [--runs N] [--duration S] [--no-split] [--table]``; prints one
+JSON object on stdout (the table, with ``--table``, on stderr). Target (reported, not asserted):
+``rtf`` >= 20 with logging on.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import gc
+import os
+import statistics
+import sys
+import tempfile
+import time
+import uuid
+from collections import defaultdict
+from pathlib import Path
+from typing import Callable, Iterator
+
+import can.interfaces.virtual as can_virtual
+import numpy as np
+
+from _common import emit, format_table, machine, version
+
+import ecu_emulators.hil_launch as hil_launch
+from dbc.codec import Codec, Receiver
+from dbc.recording import ColumnRecorder, open_recording
+from ecu_emulators.blueprint import launch_blueprint, series_styles
+from ecu_emulators.clutch_actuator.adapter import ClutchActuatorNode
+from ecu_emulators.ecm.adapter import EcmNode
+from ecu_emulators.hil_launch import LaunchRun
+from ecu_emulators.inverter.adapter import InverterNode
+from ecu_emulators.lockstep import Lockstep
+from ecu_emulators.monitor import BusMonitor
+from ecu_emulators.params import load_vehicle
+from ecu_emulators.plant.adapter import PlantNode
+from ecu_emulators.scenario import get_scenario
+from tcu.bus_io import TcuNode
+from tcu.control import TcuController
+from tcu.params import load_tcu_params
+
+RTF_TARGET = 20.0
+#: instrumented runs of each kind (by node, by layer) and logging state; the median-total one is reported
+SPLIT_RUNS = 3
+#: a tick this much longer than the median tick was stalled (the VM's vCPU descheduled: 40-140 ms; a
+#: flush of the recording every 100 ticks costs ~10 ms and stays in), s
+STALL_S = 0.02
+#: node groups of the per-node split: group -> its exclusive-time keys
+NODE_GROUPS = {
+    "plant": ("plant.tx", "plant.model", "plant.rx"),
+    "ecm": ("ecm.rx", "ecm.model", "ecm.tx"),
+    "clutch": ("clutch.rx", "clutch.model", "clutch.tx"),
+    "inverter": ("inverter.rx", "inverter.model", "inverter.tx"),
+    "tcu": ("tcu.rx", "tcu.io", "tcu.control", "tcu.tx"),
+    "monitor_recording": ("monitor.rx", "monitor.record_bus", "monitor.record_tcu", "monitor.record_plant",
+                          "monitor.flush"),
+    "scheduler": ("scheduler.lockstep", "scheduler.loop"),
+}
+LAYERS = ("dbc.encode", "dbc.check", "bus.send", "bus.recv", "tcu.control", "models", "record.buffer",
+          "record.flush", "other")
+
+
+# --------------------------------------------------------------------------- instrumentation
+class Profiler:
+    """Exclusive wall time per key, from wrapped callables; per-tick snapshots at each ``Lockstep.tick``."""
+
+    def __init__(self, outer_key: str) -> None:
+        #: the key of the outermost wrapped call (``run_lockstep``), still open while the ticks run
+        self.outer_key = outer_key
+        self.acc: dict[str, float] = defaultdict(float)
+        self.calls: dict[str, int] = defaultdict(int)
+        self._stack = [0.0]  # child time of the open wrapped calls; [0] is the outermost sentinel
+        self.marks: list[tuple[float, dict[str, float]]] = []
+
+    def wrap(self, fn: Callable, key: str, mark: bool = False) -> Callable:
+        acc, calls, stack, pc = self.acc, self.calls, self._stack, time.perf_counter
+        marks = self.marks
+
+        def timed(*a, **kw):
+            if mark:  # a tick starts: snapshot what the previous tick (and its callback) cost
+                marks.append((pc(), dict(acc)))
+            stack.append(0.0)
+            t0 = pc()
+            try:
+                return fn(*a, **kw)
+            finally:
+                el = pc() - t0
+                child = stack.pop()
+                acc[key] += el - child
+                stack[-1] += el
+                calls[key] += 1
+        return timed
+
+    def per_tick(self) -> list[dict[str, float]]:
+        """The cost of each complete tick (from tick k's ``Lockstep.tick`` to tick k+1's: the tick and
+        its callback), per key, s. The outer call's own time in it is the rest of the interval."""
+        out = []
+        keys = set(self.acc) | {self.outer_key}
+        for (ta, a), (tb, b) in zip(self.marks, self.marks[1:]):
+            d = {k: b.get(k, 0.0) - a.get(k, 0.0) for k in keys}
+            d[self.outer_key] += (tb - ta) - sum(d.values())
+            out.append(d)
+        return out
+
+
+@contextlib.contextmanager
+def patched(patches: list[tuple[object, str, Callable[[Callable], Callable]]]) -> Iterator[None]:
+    """Replace ``owner.attr`` by ``make(original)`` for the block; restore in any case.
+
+    ``owner`` is a class (an inherited method is shadowed on that class and the shadow removed
+    afterwards) or a module."""
+    saved = []
+    try:
+        for owner, attr, make in patches:
+            own = attr in vars(owner)
+            original = vars(owner)[attr] if own else getattr(owner, attr)
+            saved.append((owner, attr, own, original))
+            setattr(owner, attr, make(getattr(owner, attr)))
+        yield
+    finally:
+        for owner, attr, own, original in reversed(saved):
+            if own:
+                setattr(owner, attr, original)
+            else:
+                delattr(owner, attr)
+
+
+def node_patches(prof: Profiler) -> list:
+    w = lambda key, mark=False: (lambda fn: prof.wrap(fn, key, mark))
+    p = [(PlantNode, m, w("plant.tx")) for m in ("publish_harness", "publish_sync", "publish_car")]
+    p += [(PlantNode, "integrate", w("plant.model")), (PlantNode, "poll", w("plant.rx")),
+          (PlantNode, "on_frame", w("plant.rx"))]
+    for cls, name in ((EcmNode, "ecm"), (ClutchActuatorNode, "clutch"), (InverterNode, "inverter")):
+        p += [(cls, "poll", w(f"{name}.rx")), (cls, "step", w(f"{name}.model")), (cls, "publish", w(f"{name}.tx"))]
+    p += [(TcuNode, "poll", w("tcu.rx")), (TcuNode, "control_step", w("tcu.io")),
+          (TcuController, "step", w("tcu.control")), (TcuNode, "send_command", w("tcu.tx"))]
+    p += [(BusMonitor, "poll", w("monitor.rx")), (ColumnRecorder, "signals", w("monitor.record_bus")),
+          (hil_launch, "record_command", w("monitor.record_tcu")),
+          (hil_launch, "record_plant", w("monitor.record_plant")), (ColumnRecorder, "flush", w("monitor.flush"))]
+    p += [(Lockstep, "tick", w("scheduler.lockstep", mark=True)), (hil_launch, "run_lockstep", w("scheduler.loop"))]
+    return p
+
+
+def layer_patches(prof: Profiler) -> list:
+    w = lambda key, mark=False: (lambda fn: prof.wrap(fn, key, mark))
+    vb = can_virtual.VirtualBus
+    p = [(Codec, "encode", w("dbc.encode")), (Receiver, "check", w("dbc.check")),
+         (vb, "send", w("bus.send")), (vb, "recv", w("bus.recv")), (TcuController, "step", w("tcu.control")),
+         (PlantNode, "integrate", w("models"))]
+    p += [(cls, "step", w("models")) for cls in (EcmNode, ClutchActuatorNode, InverterNode)]
+    p += [(ColumnRecorder, "signals", w("record.buffer")), (hil_launch, "record_command", w("record.buffer")),
+          (hil_launch, "record_plant", w("record.buffer")), (ColumnRecorder, "flush", w("record.flush"))]
+    p += [(Lockstep, "tick", w("other", mark=True)), (hil_launch, "run_lockstep", w("other"))]
+    return p
+
+
+# --------------------------------------------------------------------------- one launch
+class Bench:
+    def __init__(self, scenario: str, mode: str, duration_s: float, tmp: Path) -> None:
+        self.scenario = get_scenario(scenario)
+        self.mode, self.duration_s, self.tmp = mode, duration_s, tmp
+        self.vehicle, self.tcu_params = load_vehicle(), load_tcu_params()
+        self.n = 0
+
+    def run(self, logging: bool, patches: list = ()) -> dict:
+        """One launch; wall times in s. With ``logging``, through a Rerun stream to a fresh .rrd."""
+        self.n += 1
+        rec = None
+        out: dict = {"logging": logging}
+        prefix = f"/{self.scenario.name}/{self.mode}"
+        if logging:
+            path = self.tmp / f"run{self.n}.rrd"
+            t0 = time.perf_counter()
+            rec = open_recording(argparse.Namespace(save=str(path)), f"bench-loop-{uuid.uuid4().hex[:8]}",
+                                 launch_blueprint([(self.scenario.name, self.mode)]))
+            for p, style in series_styles(prefix, self.mode):
+                rec.log(p, style, static=True)
+            out["rrd_open_s"] = time.perf_counter() - t0
+        recorder = ColumnRecorder(rec, prefix)
+        run = LaunchRun(self.scenario, self.mode, self.vehicle, self.tcu_params, recorder, duration_s=self.duration_s)
+        loop_s = []
+
+        def timed_loop(fn):
+            def run_lockstep(*a, **kw):
+                t = time.perf_counter()
+                try:
+                    return fn(*a, **kw)
+                finally:
+                    loop_s.append(time.perf_counter() - t)
+            return run_lockstep
+
+        starts: list[float] = []
+
+        def stamped_tick(fn):  # one time stamp per tick: the wall time of every tick (and its callback)
+            pc = time.perf_counter
+
+            def tick(self):
+                starts.append(pc())
+                return fn(self)
+            return tick
+
+        gc.collect()
+        # the loop timer and the tick stamps sit outside any instrumentation (patched last: they wrap the wrappers)
+        with patched([*patches, (hil_launch, "run_lockstep", timed_loop), (Lockstep, "tick", stamped_tick)]):
+            t0 = time.perf_counter()
+            summary = run.run()
+            t1 = time.perf_counter()
+        out.update(run_s=t1 - t0, loop_s=loop_s[0], ticks=len(run.commands), summary=summary,
+                   tick_s=[b - a for a, b in zip(starts, starts[1:])])
+        if rec is not None:
+            t2 = time.perf_counter()
+            rec.flush(timeout_sec=60.0)
+            out["rrd_flush_s"] = time.perf_counter() - t2
+            rec.disconnect()
+            out["rrd_bytes"] = path.stat().st_size
+            out["scalars_sent"] = recorder.sent
+            path.unlink()
+        return out
+
+
+# --------------------------------------------------------------------------- figures
+def _stats(xs_s: list[float], digits: int = 1) -> dict:
+    a = np.asarray(xs_s, float) * 1e6
+    if a.size == 0:
+        return {"n": 0}
+    r = lambda x: round(float(x), digits)
+    return {"mean": r(a.mean()), "median": r(np.median(a)), "p99": r(np.percentile(a, 99)), "max": r(a.max()),
+            "n": int(a.size)}
+
+
+def rtf_figures(runs: list[dict], duration_s: float) -> dict:
+    med = lambda xs: round(statistics.median(xs), 2)
+    rtf = [duration_s / r["run_s"] for r in runs]
+    out = {"runs": len(runs), "rtf": med(rtf), "rtf_min": round(min(rtf), 2), "rtf_max": round(max(rtf), 2),
+           "rtf_loop": med([duration_s / r["loop_s"] for r in runs]),
+           "run_wall_s": med([r["run_s"] for r in runs]), "loop_wall_s": med([r["loop_s"] for r in runs]),
+           "ticks": runs[0]["ticks"],
+           "us_per_tick_loop": round(statistics.median(r["loop_s"] / r["ticks"] for r in runs) * 1e6, 1),
+           "rtf_each_run": [round(x, 2) for x in rtf]}
+    # per tick, all runs pooled: the median is blind to the VM's stalls (40-140 ms, a few % of the wall time)
+    # and to the flush every 100 ticks; rtf_from_median_tick is the real-time factor without either
+    tick = _stats([x for r in runs for x in r["tick_s"]])
+    out["tick_us"] = tick
+    out["rtf_from_median_tick"] = round(1e4 / tick["median"], 2)
+    out["ticks_over_20ms"] = sum(x > 0.02 for r in runs for x in r["tick_s"])
+    if "rrd_flush_s" in runs[0]:
+        out["rtf_with_rrd_flush"] = med([duration_s / (r["run_s"] + r["rrd_flush_s"]) for r in runs])
+        out["rrd_flush_wall_s"] = round(statistics.median(r["rrd_flush_s"] for r in runs), 4)
+        out["rrd_open_wall_s"] = round(statistics.median(r["rrd_open_s"] for r in runs), 4)
+        out["rrd_bytes"] = runs[0]["rrd_bytes"]
+        out["scalars_sent"] = runs[0]["scalars_sent"]
+    return out
+
+
+def split_figures(prof: Profiler, run: dict, groups: dict[str, tuple[str, ...]] | None, keys: tuple[str, ...],
+                  uninstrumented: dict) -> dict:
+    ticks = prof.per_tick()
+    total_s = sum(prof.acc.values())
+    n = run["ticks"]
+    parts: dict = {}
+    med = float(np.median([sum(t.values()) for t in ticks])) if ticks else 0.0
+    calm = [t for t in ticks if sum(t.values()) <= med + STALL_S]  # ticks the VM did not stall
+    calm_s = sum(sum(t.values()) for t in calm)
+
+    def entry(ks: tuple[str, ...]) -> dict:
+        # mean: the whole loop's time (set-up, every tick, every flush) over the ticks, so the parts add up
+        # to the loop's wall time; mean_calm: the same over the ticks without a stall (also additive);
+        # median, p99, max: over the complete ticks (tick + its callback)
+        e = {"mean": round(sum(prof.acc.get(k, 0.0) for k in ks) / n * 1e6, 1),
+             "mean_calm": round(sum(t.get(k, 0.0) for t in calm for k in ks) / max(1, len(calm)) * 1e6, 1)}
+        e.update({k: v for k, v in _stats([sum(t.get(k, 0.0) for k in ks) for t in ticks]).items() if k != "mean"})
+        e["share_pct"] = round(100 * sum(t.get(k, 0.0) for t in calm for k in ks) / calm_s, 1) if calm_s else None
+        e["calls_per_tick"] = round(sum(prof.calls.get(k, 0) for k in ks) / n, 2)
+        return e
+
+    if groups:
+        for g, ks in groups.items():
+            parts[g] = entry(ks)
+            parts[g]["parts"] = {k.split(".", 1)[1]: entry((k,)) for k in ks}
+    else:
+        for k in keys:
+            parts[k] = entry((k,))
+    total = {"mean": round(total_s / n * 1e6, 1),
+             "mean_calm": round(sum(sum(t.values()) for t in calm) / max(1, len(calm)) * 1e6, 1)}
+    total.update({k: v for k, v in _stats([sum(t.values()) for t in ticks]).items() if k != "mean"})
+    return {"us_per_tick": parts, "total_us_per_tick": total, "stalled_ticks": len(ticks) - len(calm),
+            "stalled_tick_rule": f"a tick longer than the median tick + {STALL_S * 1e3:g} ms",
+            "uninstrumented_tick_median_us": uninstrumented["median"],
+            # the timers' own cost: the instrumented median tick against the uninstrumented one (all runs)
+            "instrumentation_overhead_us_per_tick": round(total["median"] - uninstrumented["median"], 1),
+            "wrapped_calls_per_tick": round(sum(prof.calls.values()) / n, 1)}
+
+
+def _loadavg() -> list[float] | None:
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        return None
+
+
+# --------------------------------------------------------------------------- main
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="bench_loop", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--runs", type=int, default=5, help="timed runs of each (logging on, off), alternated; median "
+                   "(default 5)")
+    p.add_argument("--duration", type=float, default=5.0, metavar="S", help="simulated seconds per launch (default 5)")
+    p.add_argument("--scenario", default="paper-2", help="launch scenario (default paper-2)")
+    p.add_argument("--mode", choices=("hev", "ice"), default="hev", help="TCU mode (default hev)")
+    p.add_argument("--no-warmup", action="store_true", help="skip the untimed warm-up run of each")
+    p.add_argument("--no-split", action="store_true", help="skip the instrumented runs (cost per tick by node, layer)")
+    p.add_argument("--table", action="store_true", help="also print a readable table (on stderr)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.runs < 1 or not args.duration > 0:
+        parser.error("--runs must be >= 1 and --duration > 0")
+    os.environ.setdefault("RERUN_TELEMETRY_ENABLED", "false")
+    log = lambda msg: print(f"bench_loop: {msg}", file=sys.stderr, flush=True)
+    load_before = _loadavg()
+    result: dict = {"benchmark": "bench_loop", "machine": {**machine(), "python_can": version("python-can"),
+                                                            "cantools": version("cantools"),
+                                                            "rerun_sdk": version("rerun-sdk")}}
+    with tempfile.TemporaryDirectory(prefix="bench_loop-") as tmp:
+        b = Bench(args.scenario, args.mode, args.duration, Path(tmp))
+        result["config"] = {"scenario": b.scenario.name, "mode": args.mode, "duration_s": args.duration,
+                            "ticks_expected": int(round(args.duration / 0.01)), "runs": args.runs,
+                            "warmup": not args.no_warmup, "bus": "python-can virtual, one bus object per node",
+                            "logging_on": "rerun RecordingStream + FileSink to a temporary .rrd (open_recording)",
+                            "logging_off": "ColumnRecorder(None)", "timer": "time.perf_counter",
+                            "gc": "Python's default (enabled), collected before each run"}
+        if not args.no_warmup:
+            log("warm-up ...")
+            b.run(False)
+            b.run(True)
+        on, off = [], []
+        for i in range(args.runs):
+            log(f"run {i + 1}/{args.runs}: logging off, on ...")
+            off.append(b.run(False))
+            on.append(b.run(True))
+        result["logging_on"] = rtf_figures(on, args.duration)
+        result["logging_off"] = rtf_figures(off, args.duration)
+        result["logging_cost_us_per_tick"] = round(result["logging_on"]["us_per_tick_loop"]
+                                                   - result["logging_off"]["us_per_tick_loop"], 1)
+        if not args.no_split:
+            result["split_by_node"], result["split_by_layer"] = {}, {}
+            n_split = min(SPLIT_RUNS, args.runs)
+            for logging, name in ((True, "logging_on"), (False, "logging_off")):
+                log(f"instrumented runs, {name.replace('_', ' ')}: {n_split} by node, {n_split} by layer ...")
+                ref = result[name]["tick_us"]
+                kinds = (("split_by_node", "scheduler.loop", node_patches, NODE_GROUPS, ()),
+                         ("split_by_layer", "other", layer_patches, None, LAYERS))
+                for key, outer, make, groups, keys in kinds:
+                    done = []
+                    for _ in range(n_split):
+                        prof = Profiler(outer)
+                        r = b.run(logging, make(prof))
+                        done.append((sum(prof.acc.values()), prof, r))
+                        on.append(r) if logging else off.append(r)  # for the summary check only
+                    done.sort(key=lambda x: x[0])
+                    _, prof, r = done[len(done) // 2]  # the run with the median total: additive, and robust to a stall
+                    result[key][name] = split_figures(prof, r, groups, keys, ref)
+                    result[key][name]["instrumented_runs"] = n_split
+                    result[key][name]["reported_run"] = "the one with the median total"
+        summaries = [r["summary"] for r in on + off]  # timed and instrumented runs alike
+        result["launch"] = {**summaries[0], "summary_identical_in_every_run": all(s == summaries[0] for s in summaries)}
+    result["machine"]["loadavg_before_after"] = [load_before, _loadavg()]
+    v = result["logging_on"]["rtf"]
+    result["targets"] = {"rtf_ge_20_logging_on": {"value": v, "met": v >= RTF_TARGET},
+                         "rtf_needed_us_per_tick": round(1e4 / RTF_TARGET, 1)}
+    emit(result, _table(result) if args.table else None)
+    return 0
+
+
+def _table(r: dict) -> str:
+    head = ["", "logging on", "logging off"]
+    on, off = r["logging_on"], r["logging_off"]
+    rng = lambda f: f"{f['rtf_min']:.2f} .. {f['rtf_max']:.2f}"
+    rows = [["real-time factor (LaunchRun.run), median", on["rtf"], off["rtf"]],
+            ["  min .. max", rng(on), rng(off)],
+            ["real-time factor, loop only", on["rtf_loop"], off["rtf_loop"]],
+            ["real-time factor, incl. .rrd flush", on.get("rtf_with_rrd_flush"), None],
+            ["real-time factor from the median tick", on["rtf_from_median_tick"], off["rtf_from_median_tick"]],
+            ["loop us per tick (wall / ticks), median", on["us_per_tick_loop"], off["us_per_tick_loop"]],
+            ["us per tick: median of all ticks", on["tick_us"]["median"], off["tick_us"]["median"]],
+            ["us per tick: p99 of all ticks", on["tick_us"]["p99"], off["tick_us"]["p99"]],
+            ["ticks over 20 ms (stalls)", on["ticks_over_20ms"], off["ticks_over_20ms"]]]
+    out = [format_table(head, rows, decimals=(2, 2, 2)),
+           f"{r['config']['runs']} runs of {r['config']['duration_s']:g} s ({on['ticks']} ticks) each; target rtf >= "
+           f"{RTF_TARGET:g} with logging on ({r['targets']['rtf_needed_us_per_tick']} us per tick): "
+           f"{'met' if r['targets']['rtf_ge_20_logging_on']['met'] else 'NOT met'}; .rrd {on.get('rrd_bytes')} bytes"]
+    if "split_by_node" in r:
+        s_on, s_off = r["split_by_node"]["logging_on"], r["split_by_node"]["logging_off"]
+        rows = []
+        for g, e in s_on["us_per_tick"].items():
+            f = s_off["us_per_tick"][g]
+            rows.append([g, e["mean_calm"], e["median"], e["p99"], e["share_pct"], f["mean_calm"], f["median"],
+                         f["p99"]])
+            for k, pe in e["parts"].items():
+                pf = f["parts"][k]
+                rows.append([f"  {k}", pe["mean_calm"], pe["median"], pe["p99"], pe["share_pct"], pf["mean_calm"],
+                             pf["median"], pf["p99"]])
+        t_on, t_off = s_on["total_us_per_tick"], s_off["total_us_per_tick"]
+        rows.append(["total (instrumented)", t_on["mean_calm"], t_on["median"], t_on["p99"], 100.0, t_off["mean_calm"],
+                     t_off["median"], t_off["p99"]])
+        head = ["us per tick, by node", "on mean", "on p50", "on p99", "on %", "off mean", "off p50", "off p99"]
+        out += ["", format_table(head, rows, decimals=(1, 1, 1, 1, 1, 1, 1, 1)),
+                f"mean and %: over the ticks without a stall ({s_on['stalled_tick_rule']}; left out: "
+                f"{s_on['stalled_ticks']} on, {s_off['stalled_ticks']} off); instrumentation overhead (median tick): "
+                f"{s_on['instrumentation_overhead_us_per_tick']:+} us on, "
+                f"{s_off['instrumentation_overhead_us_per_tick']:+} off, {s_on['wrapped_calls_per_tick']} wrapped "
+                "calls per tick"]
+        l_on, l_off = r["split_by_layer"]["logging_on"], r["split_by_layer"]["logging_off"]
+        rows = [[k, e["mean_calm"], e["share_pct"], e["calls_per_tick"], l_off["us_per_tick"][k]["mean_calm"],
+                 l_off["us_per_tick"][k]["share_pct"]] for k, e in l_on["us_per_tick"].items()]
+        rows.append(["total (instrumented)", l_on["total_us_per_tick"]["mean_calm"], 100.0, None,
+                     l_off["total_us_per_tick"]["mean_calm"], 100.0])
+        head = ["us per tick, by layer", "on mean", "on %", "calls/tick", "off mean", "off %"]
+        out += ["", format_table(head, rows, decimals=(1, 1, 1, 1, 1, 1))]
+    out.append(f"load average (1, 5, 15 min) before/after: {r['machine']['loadavg_before_after']}")
+    return "\n".join(out)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,113 @@
+"""Smoke tests of benchmarks/bench_loop.py and benchmarks/bench_realtime.py: they run, their JSON has
+the keys, the figures are consistent with each other. No timed assertions."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from netns import netns_available
+
+BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
+NODES = ("plant", "ecm", "clutch", "inverter", "tcu")
+GROUPS = ("plant", "ecm", "clutch", "inverter", "tcu", "monitor_recording", "scheduler")
+LAYERS = ("dbc.encode", "dbc.check", "bus.send", "bus.recv", "tcu.control", "models", "record.buffer",
+          "record.flush", "other")
+
+
+def _run(script: str, *args: str, timeout: float) -> tuple[dict, str]:
+    proc = subprocess.run([sys.executable, str(BENCH / script), *args, "--table"], capture_output=True, text=True,
+                          timeout=timeout)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout), proc.stderr
+
+
+@pytest.fixture(scope="module")
+def loop() -> tuple[dict, str]:
+    return _run("bench_loop.py", "--runs", "1", "--duration", "0.5", "--no-warmup", timeout=600)
+
+
+def test_loop_json_keys(loop):
+    r, err = loop
+    assert "real-time factor" in err and "us per tick, by node" in err  # the table on stderr
+    for key in ("benchmark", "machine", "config", "logging_on", "logging_off", "logging_cost_us_per_tick", "launch",
+                "split_by_node", "split_by_layer", "targets"):
+        assert key in r, key
+    assert r["benchmark"] == "bench_loop"
+    assert r["config"]["duration_s"] == 0.5 and r["config"]["runs"] == 1
+    assert "loadavg_before_after" in r["machine"]
+    for mode in ("logging_on", "logging_off"):
+        f = r[mode]
+        assert f["ticks"] == 50 == r["config"]["ticks_expected"]
+        for key in ("rtf", "rtf_loop", "us_per_tick_loop", "run_wall_s", "loop_wall_s", "rtf_from_median_tick"):
+            assert f[key] > 0.0, (mode, key)
+        assert f["tick_us"]["n"] == 49 and f["ticks_over_20ms"] >= 0  # tick-to-tick intervals of the one run
+    on = r["logging_on"]
+    assert on["rrd_bytes"] > 0 and on["scalars_sent"] > 0  # the recording really went through Rerun to a file
+    assert "rtf_with_rrd_flush" in on and "rrd_bytes" not in r["logging_off"]
+    assert r["launch"]["summary_identical_in_every_run"] is True  # instrumentation and logging change nothing
+    assert set(r["targets"]["rtf_ge_20_logging_on"]) == {"value", "met"}
+
+
+def test_loop_split_adds_up(loop):
+    r, _ = loop
+    for mode in ("logging_on", "logging_off"):
+        node, layer = r["split_by_node"][mode], r["split_by_layer"][mode]
+        assert tuple(node["us_per_tick"]) == GROUPS and tuple(layer["us_per_tick"]) == LAYERS
+        for split in (node, layer):
+            parts = split["us_per_tick"]
+            total = split["total_us_per_tick"]["mean"]
+            assert total > 0.0
+            # exclusive times: the parts add up to the instrumented loop time (rounding only), also over
+            # the ticks without a stall
+            assert sum(e["mean"] for e in parts.values()) == pytest.approx(total, abs=0.1 * len(parts))
+            calm = split["total_us_per_tick"]["mean_calm"]
+            assert sum(e["mean_calm"] for e in parts.values()) == pytest.approx(calm, abs=0.1 * len(parts))
+            assert sum(e["share_pct"] for e in parts.values()) == pytest.approx(100.0, abs=0.1 * len(parts))
+            assert split["stalled_ticks"] >= 0 and "instrumentation_overhead_us_per_tick" in split
+            for e in parts.values():
+                for key in ("mean", "mean_calm", "median", "p99", "max", "share_pct", "calls_per_tick"):
+                    assert key in e
+        for g in GROUPS:
+            e = node["us_per_tick"][g]
+            assert sum(p["mean"] for p in e["parts"].values()) == pytest.approx(e["mean"], abs=0.1 * len(e["parts"]))
+        assert node["us_per_tick"]["tcu"]["parts"]["control"]["calls_per_tick"] == pytest.approx(1.0, abs=0.05)
+        assert layer["us_per_tick"]["bus.send"]["calls_per_tick"] >= 13  # every frame of the matrix, every tick
+
+
+@pytest.fixture(scope="module")
+def realtime() -> tuple[dict, str]:
+    reason = netns_available()
+    if reason:
+        pytest.skip(f"bench_realtime needs a private network namespace (unshare -n): {reason}")
+    return _run("bench_realtime.py", "--duration", "2", timeout=300)
+
+
+def test_realtime_json_keys(realtime):
+    r, err = realtime
+    assert "jit p99" in err
+    for key in ("benchmark", "machine", "config", "exit_codes", "process", "nodes", "rx", "frames", "baseline",
+                "launch", "targets"):
+        assert key in r, key
+    assert r["benchmark"] == "bench_realtime" and r["config"]["duration_s"] == 2.0
+    assert r["exit_codes"] == {"emu": 0, "baseline": 0, "tcu": 0}, r.get("stderr_tail")
+    assert set(r["nodes"]) == {*NODES, "baseline"}
+    for name, v in r["nodes"].items():
+        assert v["ticks"] > 0, name
+        assert isinstance(v["overruns"], int), name
+        assert set(v["period_jitter_us"]) == {"p50", "p99", "max"}, name
+    assert set(r["nodes"]["tcu"]["latency_us"]) == {"p50", "p99", "max"}
+    assert r["nodes"]["plant"]["ticks"] == r["nodes"]["baseline"]["ticks"] == 200
+    assert set(r["rx"]) == set(NODES)
+    for c in r["rx"].values():
+        assert set(c) == {"ok", "lost", "crc", "counter", "dlc", "range", "unknown_id", "invalid"} and c["ok"] > 0
+    assert r["frames"]["plant_ticks"] == 200 and r["frames"]["tcu_control_steps"] > 0
+    for key in ("stall_events", "late_starts", "stalls_over_2ms", "stalls_over_2ms_n"):
+        assert key in r["baseline"]
+    assert set(r["baseline"]["stall_events"]) == {"n", "total_ms", "max_ms", "by_size_ms"}
+    assert "tcu_ticks_without_step" in r["frames"] and "cpu_steal_s_during_run" in r
+    assert set(r["targets"]) == {"jitter_p99_le_1ms", "no_overruns", "no_lost_frames"}
+    assert r["launch"]["scenario"] == "paper-2"
