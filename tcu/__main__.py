@@ -2,8 +2,10 @@
 
 It reads engine, clutch and wheel speeds and the road load from the bus (never the
 bench's ``HIL_*`` frames), runs the 10 ms control task on each ``VEH_Speeds`` frame and
-sends engine-torque/pedal, throwout-bearing and EM-torque requests. It runs until
-interrupted (Ctrl-C, SIGTERM) and leaves a safe command (EM torque 0) on the bus.
+sends engine-torque/pedal, throwout-bearing and EM-torque requests. An input lost or failing
+its E2E checks puts it in SafeState (EM off, engine idle, clutch held or opened); if the plant
+falls silent for more than 3 periods, a watchdog runs the task every period anyway. It runs
+until interrupted (Ctrl-C, SIGTERM) and leaves a safe command (EM torque 0) on the bus.
 """
 from __future__ import annotations
 
@@ -11,6 +13,9 @@ import argparse
 import signal
 import sys
 import time
+from typing import Callable
+
+import can
 
 from dbc.bus import BusOpenError, add_bus_arguments, bus_config, open_bus
 from dbc.codec import Codec
@@ -20,8 +25,80 @@ from dbc.recording import DEFAULT_RECORDING_ID, ColumnRecorder, add_recording_ar
 
 from .bus_io import TcuNode, bus_filter_kwargs
 from .control.controller import TcuController
+from .interface import LaunchPhase
 from .params import DEFAULT_TCU_PARAMS, load_tcu_params
 from .recording import record_command
+
+#: the watchdog runs a step when no step ran for this many periods of wall time
+WATCHDOG_PERIODS = 3
+#: longest single wait in ``recv``, s (how soon a stop request is seen)
+_POLL_S = 0.1
+
+
+def serve(node: TcuNode, bus: can.BusABC, should_stop: Callable[[], bool],
+          on_step: Callable[[can.Message | None, float], None] | None = None,
+          clock: Callable[[], float] = time.monotonic, max_steps: int | None = None) -> int:
+    """The TCU's real-time loop: every received frame to ``node`` (which steps on its
+    triggers), plus a watchdog; returns the number of watchdog steps.
+
+    Watchdog: when no step ran for more than :data:`WATCHDOG_PERIODS` periods of wall time
+    (``clock``), the task runs anyway (the plant died or its trigger frames are lost: the step
+    sees the inputs time out and goes to SafeState), and again every period while the trigger
+    stays silent; a step on a frame re-arms it. The TCU clock stays ``steps × period``.
+
+    The watchdog keeps that clock from falling behind *real time*, so it fires only when the
+    clock is also more than :data:`WATCHDOG_PERIODS` periods behind the wall time elapsed since
+    the first step. In real time the plant's ticks follow the wall clock and this is the same
+    condition. In lockstep the plant is the time master and runs faster than real time: the TCU
+    clock is ahead of the wall clock, and a pause of the master (a slow node, a restart, a
+    garbage collection) is not a missed deadline; a step there would break the determinism of
+    lockstep (an extra TCU step shifts the set points); a lockstep master that really died is
+    seen once the wall clock has caught up with the TCU clock. At a due deadline the frames
+    already queued are handled first: a gap in this loop's own scheduling is not the plant's
+    silence. Before the first step the TCU waits for the bus (the watchdog is not armed:
+    nothing was lost yet).
+
+    :param on_step: called after every step with the frame that triggered it (``None``
+        for a watchdog step) and the clock at which the step started.
+    """
+    period = node.period_s
+    t0: float | None = None  # wall time of the first step: the TCU clock's origin
+    deadline = 0.0  # the watchdog's next step, once armed
+    watchdog = 0
+
+    def handle(msg: can.Message) -> bool:
+        """One received frame to the node; True if it ran a step (which re-arms the watchdog)."""
+        nonlocal t0, deadline
+        t_rx, steps = clock(), node.steps
+        node.on_frame(msg)
+        if node.steps == steps:
+            return False
+        if on_step is not None:
+            on_step(msg, t_rx)
+        if t0 is None:
+            t0 = t_rx - steps * period
+        # more than WATCHDOG_PERIODS after this step, and the clock as far behind the wall
+        deadline = max(t_rx, t0 + (node.steps - 1) * period) + WATCHDOG_PERIODS * period
+        return True
+
+    while not should_stop() and (max_steps is None or node.steps < max_steps):
+        now = clock()
+        if t0 is not None and now >= deadline:
+            # the plant's silence is judged by what has arrived, not by this loop's own delays:
+            # frames that queued up while the TCU itself was not scheduled are handled first
+            if any(handle(m) for m in iter(lambda: bus.recv(timeout=0.0), None)):
+                continue
+            node.control_step()
+            watchdog += 1
+            if on_step is not None:
+                on_step(None, now)
+            # every period while silent (never a burst: from now, not from the missed deadline)
+            deadline = max(now + period, t0 + (node.steps + WATCHDOG_PERIODS - 1) * period)
+            continue
+        msg = bus.recv(timeout=_POLL_S if t0 is None else min(_POLL_S, deadline - now))
+        if msg is not None:
+            handle(msg)
+    return watchdog
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -73,37 +150,53 @@ def main(argv: list[str] | None = None) -> int:
     print(f"tcu: {args.mode} mode on {cfg['interface']} {cfg.get('channel')}, theta_0 = {theta_0:g} degC",
           file=sys.stderr)
     gc_rt = RealtimeGc().__enter__()
-    try:
-        while not stop and (args.max_steps is None or node.steps < args.max_steps):
-            msg = bus.recv(timeout=0.1)
-            if msg is None:
-                continue
-            t_rx, steps = time.monotonic(), node.steps
-            wall_rx = time.time()
-            node.on_frame(msg)
-            if node.steps == steps:
-                continue
-            # a control step ran: from the speed frame's arrival to the command frames sent
-            t_done = time.monotonic()
-            stats.start(t_rx)
-            stats.end(t_done)
+
+    last_phase = [LaunchPhase.Standby]
+
+    def _on_step(msg: can.Message | None, t_start: float) -> None:
+        # a control step ran: from the speed frame's arrival (or the watchdog) to the command frames sent
+        t_done = time.monotonic()
+        phase = node.last_command.phase
+        if phase is LaunchPhase.SafeState and last_phase[0] is not LaunchPhase.SafeState:
+            meas = node.last_measurement
+            why = ", ".join([f"lost {n}" for n in meas.lost_inputs] + [f"E2E-bad {n}" for n in meas.bad_inputs]
+                            + [f"awaited {n}" for n in meas.awaiting_inputs]) or "invalid measurement"
+            print(f"tcu: SafeState at t={meas.t:.2f} s ({'watchdog' if msg is None else 'frame'} step): {why}",
+                  file=sys.stderr)
+        last_phase[0] = phase
+        stats.start(t_start)
+        stats.end(t_done)
+        if msg is not None:
+            wall_rx = time.time() - (t_done - t_start)
             queued = wall_rx - msg.timestamp if abs(wall_rx - msg.timestamp) < 1.0 else 0.0
-            stats.add_latency(max(0.0, queued) + (t_done - t_rx))
-            if recorder is not None:
-                t = (node.steps - 1) * node.period_s
-                record_command(recorder, t, node.last_command, node.period_s)
+            stats.add_latency(max(0.0, queued) + (t_done - t_start))
+        if recorder is not None:
+            t = (node.steps - 1) * node.period_s
+            record_command(recorder, t, node.last_command, node.period_s)
+            if stats.latency and msg is not None:
                 recorder.scalar("/rt/tcu/latency_us", t, stats.latency[-1] * 1e6)
-                if stats.jitter:
-                    recorder.scalar("/rt/tcu/period_jitter_us", t, stats.jitter[-1] * 1e6)
-                if node.steps % 100 == 0:
-                    recorder.flush()
-            gc_rt.after_task()
+            if stats.jitter:
+                recorder.scalar("/rt/tcu/period_jitter_us", t, stats.jitter[-1] * 1e6)
+            recorder.scalar("/rt/tcu/watchdog_step", t, float(msg is None))
+            meas = node.last_measurement
+            for name in node.required:  # why SafeState: 0 ok, 1 awaited, 2 lost, 3 E2E bad
+                code = (3 if name in meas.bad_inputs else 2 if name in meas.lost_inputs
+                        else 1 if name in meas.awaiting_inputs else 0)
+                recorder.scalar(f"/tcu/inputs/{name}", t, float(code))
+            if node.steps % 100 == 0:
+                recorder.flush()
+        gc_rt.after_task()
+
+    watchdog_steps = 0
+    try:
+        watchdog_steps = serve(node, bus, lambda: stop, _on_step, max_steps=args.max_steps)
     finally:
         gc_rt.__exit__()
         node.leave_safe()
         c = node.rx.counts
-        print(f"tcu: {node.steps} control steps; rx ok {c.ok}, lost {c.lost}, dropped: crc {c.crc}, "
-              f"counter {c.counter}, dlc {c.dlc}, range {c.range}, unknown id {c.unknown_id}", file=sys.stderr)
+        print(f"tcu: {node.steps} control steps ({node.fallback_steps} on DRV_Request, {watchdog_steps} by the "
+              f"watchdog); rx ok {c.ok}, lost {c.lost}, dropped: crc {c.crc}, counter {c.counter}, dlc {c.dlc}, "
+              f"range {c.range}, unknown id {c.unknown_id}", file=sys.stderr)
         print(stats.report_line(), file=sys.stderr)
         if recorder is not None:
             recorder.close()

@@ -34,7 +34,8 @@ class TcuMeasurement:
     """One 10 ms sample of what a real TCU reads from the car's bus (never ``HIL_*``).
 
     Attributes:
-        t: time of the plant's speed frame that triggered this step, s.
+        t: the TCU clock at this step (steps × 10 ms: the step triggered by the plant's speed frame,
+            by ``DRV_Request`` when that frame was missed, or by the real-time watchdog), s.
         omega_e: engine speed (``ECM_Status.EngineSpeed``), rad/s.
         omega_c: clutch / gearbox input shaft speed (``VEH_Speeds.ClutchSpeed``), rad/s.
         omega_w: wheel speed (``VEH_Speeds.WheelSpeed``), rad/s.
@@ -45,6 +46,15 @@ class TcuMeasurement:
         x_to_actual_mm: throwout-bearing travel from rest reported by the actuator, mm.
         T_m_actual: EM torque reported by the inverter, N·m.
         valid: every input the controller needs is present and passed its E2E checks.
+        lost_inputs: required messages received before but without a valid frame for longer than
+            their DBC timeout (3 cycles, on the TCU clock); their signals here are stale.
+        bad_inputs: required messages whose last ``max_bad`` (3) frames in a row failed E2E
+            (CRC, alive counter, DLC, range); their signals here are those of the last valid frame.
+        awaiting_inputs: required messages never received since power-up (AUTOSAR E2E "NoData");
+            their signals here are power-up defaults. Not a fault during the start-up window.
+
+    ``valid`` is False whenever one of the three tuples is non-empty (the bus side guarantees it;
+    a measurement built by hand may set ``valid=False`` alone).
     """
 
     t: float
@@ -58,6 +68,14 @@ class TcuMeasurement:
     x_to_actual_mm: float = 9.5
     T_m_actual: float = 0.0
     valid: bool = True
+    lost_inputs: tuple[str, ...] = ()
+    bad_inputs: tuple[str, ...] = ()
+    awaiting_inputs: tuple[str, ...] = ()
+
+    @property
+    def invalid_inputs(self) -> tuple[str, ...]:
+        """Every required message that is lost, bad or awaited, each once, in that order."""
+        return tuple(dict.fromkeys(self.lost_inputs + self.bad_inputs + self.awaiting_inputs))
 
 
 @dataclass(frozen=True)
@@ -81,6 +99,10 @@ class TcuCommand:
         mpc_iterations: OSQP iterations of this step.
         mpc_slack: slack of the soft output constraints (10)-(11) in the MPC's prediction, rad/s
             (0 when every predicted output is inside its limits).
+        clutch_held: SafeState holds the clutch at its last commanded position (slope, slipping,
+            slow) instead of opening it.
+        invalid_inputs: the measurement's invalid inputs at this step (why SafeState), see
+            :attr:`TcuMeasurement.invalid_inputs`.
     """
 
     phase: LaunchPhase
@@ -100,3 +122,5 @@ class TcuCommand:
     omega_c_pred: tuple[float, ...] = field(default=())
     mpc_iterations: int = 0
     mpc_slack: float = 0.0
+    clutch_held: bool = False
+    invalid_inputs: tuple[str, ...] = ()

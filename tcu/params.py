@@ -21,7 +21,7 @@ from dbc.config import ConfigError, load_section, param, read_toml
 __all__ = [
     "DEFAULT_TCU_PARAMS", "ConfigError", "TcuParams", "ModelParams", "LimitParams", "MpcParams",
     "ThermalParams", "EngineMapParams", "ClutchModelParams", "SetpointParams", "LaunchParams",
-    "load_tcu_params",
+    "SafeStateParams", "load_tcu_params",
 ]
 
 DEFAULT_TCU_PARAMS = Path(__file__).with_name("data") / "tcu.toml"
@@ -169,6 +169,19 @@ class LaunchParams:
 
 
 @dataclass(frozen=True)
+class SafeStateParams:
+    """Input monitoring, SafeState reaction and recovery (issue 6; see :mod:`tcu.control.controller`)."""
+
+    max_bad: int = param("-", 1, 100, "E2E-failed frames of one input in a row that make it invalid")
+    t_startup: float = param("s", 0.0, 60.0, "power-up window in which a never-received input is awaited, "
+                             "not a fault")
+    slope_hold: float = param("deg", 0.0, 30.0, "|slope| at/above which SafeState may hold the clutch")
+    omega_c_safe: float = param(_RADS, 0.0, 1000.0, "clutch speed below which SafeState holds a slipping "
+                                "clutch on a slope")
+    t_settle: float = param("s", 0.0, 60.0, "inputs valid this long before SafeState may recover")
+
+
+@dataclass(frozen=True)
 class TcuParams:
     """All TCU parameters, one field per TOML section."""
 
@@ -180,15 +193,16 @@ class TcuParams:
     clutch_model: ClutchModelParams
     setpoints: SetpointParams
     launch: LaunchParams
+    safe_state: SafeStateParams
     path: str = ""
 
 
 _SECTIONS = {
     "model": ModelParams, "limits": LimitParams, "mpc": MpcParams, "observer": ThermalParams,
     "engine_map": EngineMapParams, "clutch_model": ClutchModelParams, "setpoints": SetpointParams,
-    "launch": LaunchParams,
+    "launch": LaunchParams, "safe_state": SafeStateParams,
 }
-_INTEGERS = {"mpc": ("p", "m", "max_iter", "check_termination", "polish")}
+_INTEGERS = {"mpc": ("p", "m", "max_iter", "check_termination", "polish"), "safe_state": ("max_bad",)}
 
 
 def _check(cond: bool, where: str, expectation: str) -> None:
@@ -200,7 +214,7 @@ def load_tcu_params(path: str | Path = DEFAULT_TCU_PARAMS) -> TcuParams:
     """Read and check the TCU parameter file.
 
     :param path: a TOML file with the sections ``model, limits, mpc, observer, engine_map,
-        clutch_model, setpoints, launch``.
+        clutch_model, setpoints, launch, safe_state``.
     :raises ConfigError: on a missing/unknown section or key, a wrong unit, a value out of its
         range, a non-integer horizon, a lower limit above its upper limit, a full-load table that
         is not strictly increasing in speed or whose arrays differ in length, or horizons that

@@ -26,15 +26,41 @@ def figures(pattern: str, text: str) -> tuple[float, float, float]:
     return tuple(float(x) for x in m.groups())
 
 
+#: This machine is a VM whose vCPUs are sometimes descheduled for 40-140 ms (benchmarks/
+#: bench_realtime.py measures it with a sleep-only baseline). A stall of the emulators' process
+#: longer than 3 cycles is, to the TCU, a lost plant: it rightly goes to SafeState and the launch
+#: is over. A real-time test run that shows exactly that (the TCU says which inputs it lost) is
+#: repeated, up to ATTEMPTS times; any other failure fails at once.
+ATTEMPTS = 3
+
+
+def real_time(tmp_path, script: str, check, run_end_s: float) -> None:
+    for attempt in range(1, ATTEMPTS + 1):
+        d = tmp_path / f"attempt{attempt}"
+        d.mkdir()
+        r = run_in_netns(script, d)
+        assert r.returncode == 0, r.stderr
+        # SafeState while the plant still ran (after its end the TCU rightly sees it gone)
+        cut = [l for l in r.stderr.splitlines()
+               if (m := re.match(r"tcu: SafeState at t=([\d.]+) s", l)) and float(m.group(1)) < run_end_s]
+        if not cut:
+            check(d, r)
+            return
+        print(f"\nattempt {attempt}: the TCU went to SafeState on a platform stall: {cut[0]}")
+    pytest.fail(f"every one of {ATTEMPTS} real-time runs was cut by a SafeState")
+
+
 def test_real_time_separate_processes_lock_up_and_the_trace_decodes(tmp_path):
-    r = run_in_netns(f"""
+    real_time(tmp_path, f"""
         {TCU} --save tcu.rrd 2> tcu.err & T=$!
         sleep 1
         {EMU} --realtime --duration 4 --log trace.blf --json emu.json 2> emu.err
         kill -TERM $T; wait $T
         cat emu.err tcu.err >&2
-    """, tmp_path)
-    assert r.returncode == 0, r.stderr
+    """, check_real_time_run, run_end_s=4.0)
+
+
+def check_real_time_run(tmp_path, r):
     doc = json.loads((tmp_path / "emu.json").read_text())
     (run,) = doc["runs"]
     assert run["lockup_time_s"] is not None and run["lockup_time_s"] < 3.0
@@ -70,7 +96,7 @@ def test_lockstep_across_processes_gives_the_in_process_summary(tmp_path):
 
 
 def test_sigterm_mid_launch_leaves_a_complete_recording_and_trace(tmp_path):
-    r = run_in_netns(f"""
+    real_time(tmp_path, f"""
         {TCU} --save tcu.rrd 2> tcu.err & T=$!
         sleep 1
         {EMU} --realtime --duration 30 --save emu.rrd --log trace.blf 2> emu.err & E=$!
@@ -79,8 +105,10 @@ def test_sigterm_mid_launch_leaves_a_complete_recording_and_trace(tmp_path):
         sleep 0.3
         kill -TERM $E; wait $E || true
         cat emu.err tcu.err >&2
-    """, tmp_path)
-    assert r.returncode == 0, r.stderr
+    """, check_sigterm_run, run_end_s=30.0)
+
+
+def check_sigterm_run(tmp_path, r):
     assert "interrupted: stopping cleanly" in r.stderr
     theta = read_scalars(str(tmp_path / "emu.rrd"), "/plant/theta_cm")
     assert len(theta) > 100 and 1.0 < theta[-1][0] < 30.0

@@ -9,8 +9,18 @@ Phases (:class:`tcu.interface.LaunchPhase`):
 * ``Locked``: actuator driven to its rest position (0 mm, fully engaged), MPC off, EM torque
   ramped out; → ``Standby`` when the launch request drops.
 * ``SafeState``: entered from any phase when the measurement is invalid; → ``Standby`` once the
-  measurement is valid again *and* no launch is requested (a request still held after a fault
-  does not restart a launch; the driver has to release and press again).
+  inputs have been valid again for the settle interval (``[safe_state].t_settle``, 0.5 s: an
+  intermittent fault must not toggle SafeState and Standby). A request still held through the
+  fault never resumes or restarts a launch: after a SafeState the launch request is *disarmed*
+  until the driver releases it, so from Standby only a new press starts a new launch (from its
+  start). A fresh TCU (power-up) is armed.
+
+One exception to "invalid → SafeState", power-up: while the TCU is still in its power-up Standby,
+an input that has never been received yet is *awaited*, not lost (AUTOSAR E2E "NoData"; the nodes
+of a bench do not all send in the same microsecond). For at most ``[safe_state].t_startup`` the
+TCU then stays in Standby, whose outputs are safe (clutch open, EM off, engine idling) and which
+refuses a launch (that needs a valid measurement). An input lost or bad after having been received,
+or still missing after the window, is a fault: SafeState.
 
 Priority: invalid measurement first, then the phase's own transitions.
 """
@@ -31,21 +41,30 @@ class LaunchInputs:
         valid: the measurement is complete, finite and passed its bus checks.
         launch_request: the driver asks for a launch.
         slip_locked: |ω_e − ω_c| < ε_lock (the controller compares with the configured ε_lock).
+        settled: the measurement has been valid for the settle interval (SafeState recovery).
+        starting: power-up: no complete valid measurement yet, the only invalid inputs are ones
+            never received, and the start-up window is still open.
+        armed: the launch request has been released since the last SafeState (or there was none).
     """
 
     valid: bool
     launch_request: bool
     slip_locked: bool
+    settled: bool = True
+    starting: bool = False
+    armed: bool = True
 
 
 def next_phase(phase: LaunchPhase, inputs: LaunchInputs) -> LaunchPhase:
     """Return the phase after one step; pure (no state, no time, no I/O)."""
     if not inputs.valid:
+        if phase is LaunchPhase.Standby and inputs.starting:
+            return LaunchPhase.Standby  # power-up: inputs awaited, Standby is already safe
         return LaunchPhase.SafeState
     if phase is LaunchPhase.SafeState:
-        return LaunchPhase.SafeState if inputs.launch_request else LaunchPhase.Standby
+        return LaunchPhase.Standby if inputs.settled else LaunchPhase.SafeState
     if phase is LaunchPhase.Standby:
-        return LaunchPhase.Slipping if inputs.launch_request else LaunchPhase.Standby
+        return LaunchPhase.Slipping if inputs.launch_request and inputs.armed else LaunchPhase.Standby
     if phase is LaunchPhase.Slipping:
         if not inputs.launch_request:
             return LaunchPhase.Standby

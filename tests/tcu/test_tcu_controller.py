@@ -121,7 +121,9 @@ def test_standby_and_safe_state_outputs_and_recovery():
     cmd = c.step(_meas(0.03, launch_request=True, omega_e=float("nan")))  # non-finite = invalid
     assert cmd.phase is LaunchPhase.SafeState
     assert c.step(_meas(0.04, launch_request=True)).phase is LaunchPhase.SafeState  # request still held
-    assert c.step(_meas(0.05)).phase is LaunchPhase.Standby
+    for k in range(5, 53):  # valid, released: SafeState until t_settle (0.5 s) after the last invalid sample
+        assert c.step(_meas(k * 0.01)).phase is LaunchPhase.SafeState
+    assert c.step(_meas(0.53)).phase is LaunchPhase.Standby
     assert all(math.isfinite(x) for x in (cmd.theta_cm_hat, cmd.omega_e_ref, cmd.omega_c_ref))
 
 

@@ -28,9 +28,19 @@ SPEC = {
     (P.Locked, True, False, True): P.Standby,
     (P.SafeState, True, False, False): P.Standby,  # valid again and no request
     (P.SafeState, True, False, True): P.Standby,
-    (P.SafeState, True, True, False): P.SafeState,  # request still held: no restart
-    (P.SafeState, True, True, True): P.SafeState,
+    (P.SafeState, True, True, False): P.Standby,   # recovered; the held request is disarmed (below)
+    (P.SafeState, True, True, True): P.Standby,
 }
+
+
+@pytest.mark.parametrize("locked", [False, True])
+def test_a_request_held_through_a_safe_state_does_not_launch(locked):
+    held = LaunchInputs(valid=True, launch_request=True, slip_locked=locked, armed=False)
+    assert next_phase(P.Standby, held) is P.Standby
+    assert next_phase(P.Standby, LaunchInputs(True, True, locked, armed=True)) is P.Slipping
+    # not yet settled: stays in SafeState whatever the request
+    assert next_phase(P.SafeState, LaunchInputs(True, True, locked, settled=False)) is P.SafeState
+    assert next_phase(P.SafeState, LaunchInputs(True, False, locked, settled=False)) is P.SafeState
 
 
 @pytest.mark.parametrize("phase,valid,launch,locked", ALL)
@@ -43,14 +53,16 @@ def test_every_phase_and_trigger(phase, valid, launch, locked):
 
 
 def test_a_whole_launch_sequence():
-    seq = [(True, False, False), (True, True, False), (True, True, False), (True, True, True),
-           (True, True, False), (True, False, False), (False, False, False), (True, True, False),
-           (True, False, False), (True, True, False)]
+    # (valid, launch request, slip locked, armed)
+    seq = [(True, False, False, True), (True, True, False, True), (True, True, False, True), (True, True, True, True),
+           (True, True, False, True), (True, False, False, True), (False, False, False, True),
+           (True, True, False, False), (True, True, False, False), (True, False, False, True),
+           (True, True, False, True)]
     expect = [P.Standby, P.Slipping, P.Slipping, P.Locked, P.Locked, P.Standby, P.SafeState,
-              P.SafeState, P.Standby, P.Slipping]
+              P.Standby, P.Standby, P.Standby, P.Slipping]
     phase, got = P.Standby, []
-    for v, r, l in seq:
-        phase = next_phase(phase, LaunchInputs(v, r, l))
+    for v, r, l, a in seq:
+        phase = next_phase(phase, LaunchInputs(v, r, l, armed=a))
         got.append(phase)
     assert got == expect
 

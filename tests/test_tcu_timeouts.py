@@ -1,0 +1,437 @@
+"""The TCU under lost and corrupted inputs, at bus level, on python-can ``virtual`` buses.
+
+The test plays the plant and the three actuator ECUs itself (frames encoded with
+:class:`dbc.codec.Transmitter`, nothing from ``ecu_emulators``) and drives a real
+:class:`tcu.bus_io.TcuNode` with the real controller, one 10 ms tick at a time in the plant's
+order: ECM_Status, CLU_Status, INV_Status, VEH_RoadLoad, DRV_Request, then VEH_Speeds (the
+trigger). Reaction times are counted in ticks from the last valid frame of the faulty input.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections import defaultdict
+
+import can
+import pytest
+
+from dbc.codec import Codec, Transmitter
+from tcu.__main__ import WATCHDOG_PERIODS, serve
+from tcu.bus_io import REQUIRED, RX_MESSAGES, TcuNode, required_inputs
+from tcu.control import TcuController
+from tcu.interface import LaunchPhase as P
+from tcu.params import load_tcu_params
+
+PRM = load_tcu_params()
+CODEC = Codec()
+ORDER = ("ECM_Status", "CLU_Status", "INV_Status", "VEH_RoadLoad", "DRV_Request", "VEH_Speeds")
+TX_NAMES = ("TCU_EngineRequest", "TCU_ClutchRequest", "TCU_MotorRequest", "TCU_Status")
+SETTLE_TICKS = round(PRM.safe_state.t_settle / 0.01)
+#: a launch starting uphill: engine at idle speed, car at standstill, 10 deg, clutch slipping
+VALUES = {
+    "ECM_Status": {"EngineSpeed": 85.0, "EngineTorqueActual": 20.0, "AccelPedalActual": 0.0},
+    "CLU_Status": {"ThrowoutPosActual": 9.5, "ActuatorFault": 0},
+    "INV_Status": {"MotorTorqueActual": 0.0, "MotorSpeed": 0.0, "InverterFault": 0},
+    "VEH_RoadLoad": {"RoadLoadTorque": 902.0, "RoadSlope": 10.0},
+    "DRV_Request": {"LaunchRequest": 1, "DriverPedal": 40.0, "BrakePedal": 0.0},
+    "VEH_Speeds": {"ClutchSpeed": 0.0, "WheelSpeed": 0.0, "VehicleSpeed": 0.0},
+}
+
+
+def corrupt_crc(data: bytes) -> bytes:
+    return bytes([data[0] ^ 0x5A]) + data[1:]
+
+
+class Bench:
+    """The plant and the actuators (one bus) around a TcuNode (its own bus)."""
+
+    def __init__(self, open_virtual, mode: str = "hev", **node_kw) -> None:
+        self.bus = open_virtual()
+        self.tcu = TcuNode(open_virtual(), CODEC, TcuController(PRM, mode, 210.0), **node_kw)
+        self.tx = Transmitter(CODEC, ORDER)
+        self.values = {k: dict(v) for k, v in VALUES.items()}
+        self.k = 0
+        self.log: list[dict[str, dict]] = []  # per tick: the TCU frames it answered with (last of each)
+        self.counts: list[dict[str, int]] = []  # per tick: how many of each TCU frame
+
+    def send(self, name: str, data_fn=None) -> None:
+        fid, data = self.tx.encode(name, self.values[name])
+        if data_fn is not None:
+            data = data_fn(data)
+        self.bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False, timestamp=self.k * 0.01))
+
+    def tick(self, drop=(), mangle=None, only=None) -> dict[str, dict]:
+        """One plant tick: the frames in ORDER (minus ``drop``; ``mangle`` maps a name to a
+        function of the encoded bytes), then the TCU handles them; returns its answer."""
+        mangle = mangle or {}
+        for name in ORDER if only is None else only:
+            if name not in drop:
+                self.send(name, mangle.get(name))
+        self.tcu.poll()
+        got, n = {}, defaultdict(int)
+        while (msg := self.bus.recv(0)) is not None:
+            spec = CODEC.by_id[msg.arbitration_id]
+            got[spec.name] = CODEC.decode(msg.arbitration_id, bytes(msg.data))
+            n[spec.name] += 1
+        self.log.append(got)
+        self.counts.append(dict(n))
+        self.k += 1
+        return got
+
+    def run(self, n: int, **kw) -> None:
+        for _ in range(n):
+            self.tick(**kw)
+
+    def phase(self, k: int) -> P | None:
+        f = self.log[k].get("TCU_EngineRequest")
+        return None if f is None else P(int(f["LaunchPhase"]))
+
+    def first(self, phase: P, since: int) -> int:
+        return next(k for k in range(since, len(self.log)) if self.phase(k) is phase)
+
+
+def launched(open_virtual, n: int = 20, **kw) -> Bench:
+    b = Bench(open_virtual, **kw)
+    b.run(n)
+    assert all(b.phase(k) is not P.SafeState for k in range(n))
+    assert b.phase(n - 1) is P.Slipping
+    return b
+
+
+# ------------------------------------------------------------------------------- lost inputs
+@pytest.mark.parametrize("name", ["ECM_Status", "CLU_Status", "INV_Status", "VEH_RoadLoad", "DRV_Request"])
+def test_a_lost_input_gives_safe_state_within_3_cycles_of_its_timeout_and_em_off(open_virtual, name):
+    b = launched(open_virtual)
+    last = b.k - 1  # the last tick with a valid frame of `name`
+    assert float(b.log[last]["TCU_MotorRequest"]["MotorTorqueRequest"]) > 50.0  # the EM was assisting
+    b.run(10, drop=(name,))
+    s = b.first(P.SafeState, last)
+    react = s - last
+    print(f"\n{name} lost: SafeState {react} cycles after its last frame (timeout: 3 cycles)")
+    assert 3 <= react <= 6  # not before its 3-cycle timeout, within 3 cycles after it
+    assert all(b.phase(k) is P.Slipping for k in range(last, s))
+    for k in range(s, b.k):  # every tick answered, SafeState, EM 0, pedal 0
+        assert b.phase(k) is P.SafeState
+        assert b.log[k]["TCU_MotorRequest"]["MotorTorqueRequest"] == 0.0
+        assert b.log[k]["TCU_MotorRequest"]["MotorEnable"] == 0
+        assert b.log[k]["TCU_EngineRequest"]["AccelPedalRequest"] == 0.0
+    assert b.tcu.last_measurement.lost_inputs == (name,) and not b.tcu.last_measurement.valid
+    assert b.tcu.last_command.invalid_inputs == (name,)
+
+
+def test_the_required_inputs_and_inv_status_only_in_hev_mode(open_virtual):
+    assert set(required_inputs("hev")) == set(RX_MESSAGES)
+    assert set(required_inputs("ice")) == set(RX_MESSAGES) - {"INV_Status"} == set(REQUIRED)
+    b = launched(open_virtual, mode="ice")
+    b.run(30, drop=("INV_Status",))  # the EM is never requested in ICE mode: its status does not matter
+    assert all(b.phase(k) is P.Slipping for k in range(b.k))
+
+
+def test_safe_state_holds_the_clutch_uphill_and_opens_it_on_the_flat(open_virtual):
+    b = launched(open_virtual, n=25)
+    last = b.k - 1
+    b.run(8, drop=("ECM_Status",))
+    s = b.first(P.SafeState, last)
+    x_last = b.log[s - 1]["TCU_ClutchRequest"]["ThrowoutPosRequest"]  # the last command before SafeState
+    assert x_last < 4.5  # engaging, well past the kiss point (5 mm)
+    for k in range(s, b.k):
+        assert b.log[k]["TCU_ClutchRequest"]["ThrowoutPosRequest"] == x_last
+    flat = Bench(open_virtual)
+    flat.values["VEH_RoadLoad"]["RoadSlope"] = 0.0
+    flat.run(25)
+    flat.run(6, drop=("ECM_Status",))
+    assert flat.phase(flat.k - 1) is P.SafeState
+    assert flat.log[-1]["TCU_ClutchRequest"]["ThrowoutPosRequest"] == 9.5
+
+
+# ------------------------------------------------------------------------------- E2E failures
+BAD = {
+    "crc": corrupt_crc,
+    "dlc": lambda d: d[:7],
+}
+
+
+@pytest.mark.parametrize("kind", sorted(BAD))
+@pytest.mark.parametrize("name", ["ECM_Status", "VEH_RoadLoad"])
+def test_three_bad_frames_in_a_row_give_safe_state(open_virtual, name, kind):
+    b = launched(open_virtual)
+    last = b.k - 1
+    b.run(3, mangle={name: BAD[kind]})
+    assert b.phase(b.k - 1) is P.SafeState and b.phase(b.k - 2) is P.Slipping
+    assert b.tcu.last_measurement.bad_inputs == (name,)
+    assert b.log[-1]["TCU_MotorRequest"]["MotorTorqueRequest"] == 0.0
+    print(f"\n{name} {kind} x3: SafeState {b.k - 1 - last} cycles after the last valid frame")
+
+
+def test_a_frozen_alive_counter_three_times_gives_safe_state(open_virtual):
+    b = launched(open_virtual)
+    for _ in range(3):
+        b.tx.counters["ECM_Status"] = (b.tx.counters["ECM_Status"] - 1) & 0xF  # repeat the last counter
+        b.tick()
+    assert b.phase(b.k - 1) is P.SafeState and b.tcu.last_measurement.bad_inputs == ("ECM_Status",)
+    assert b.tcu.rx.per_message["ECM_Status"].counter == 3
+
+
+def test_two_bad_frames_are_tolerated(open_virtual):
+    b = launched(open_virtual)
+    b.run(2, mangle={"ECM_Status": corrupt_crc})
+    b.run(20)
+    assert all(b.phase(k) is P.Slipping for k in range(b.k))
+    assert b.tcu.rx.per_message["ECM_Status"].crc == 2
+
+
+def test_e2e_detection_does_not_wait_for_the_timeout(open_virtual):
+    # with max_bad = 1 the first corrupted frame alone is a fault, well before any timeout
+    b = launched(open_virtual, max_bad=1)
+    b.tick(mangle={"VEH_RoadLoad": corrupt_crc})
+    assert b.phase(b.k - 1) is P.SafeState and b.tcu.last_measurement.lost_inputs == ()
+    assert b.tcu.last_measurement.bad_inputs == ("VEH_RoadLoad",)
+
+
+# ------------------------------------------------------------------------------- recovery
+def test_resumed_inputs_recover_to_standby_after_the_settle_interval(open_virtual):
+    b = launched(open_virtual)
+    b.run(3, mangle={"ECM_Status": corrupt_crc})
+    assert b.phase(b.k - 1) is P.SafeState
+    b.values["DRV_Request"]["LaunchRequest"] = 0  # the driver lets go
+    resume = b.k
+    b.run(SETTLE_TICKS + 10)
+    standby = b.first(P.Standby, resume)
+    print(f"\nrecovery: Standby {standby - resume + 1} valid cycles after the inputs resumed")
+    assert SETTLE_TICKS - 1 <= standby - resume <= SETTLE_TICKS + 1  # 0.5 s, not before
+    assert all(b.phase(k) is P.SafeState for k in range(resume, standby))
+    assert all(b.phase(k) is P.Standby for k in range(standby, b.k))
+
+
+def test_a_request_held_through_the_fault_waits_for_release_then_a_new_launch(open_virtual):
+    b = launched(open_virtual)
+    b.run(5, drop=("DRV_Request",))
+    assert b.phase(b.k - 1) is P.SafeState
+    b.run(2 * SETTLE_TICKS)  # valid again and settled: recovered, but the held request launches nothing
+    assert b.phase(b.k - 1) is P.Standby
+    b.values["DRV_Request"]["LaunchRequest"] = 0
+    b.tick()
+    assert b.phase(b.k - 1) is P.Standby
+    b.values["DRV_Request"]["LaunchRequest"] = 1
+    b.tick()
+    assert b.phase(b.k - 1) is P.Slipping
+
+
+# ------------------------------------------------------------------------------- the trigger
+def test_without_speed_frames_the_tcu_steps_on_drv_request_and_goes_to_safe_state(open_virtual):
+    b = launched(open_virtual)
+    last = b.k - 1
+    steps0 = b.tcu.steps
+    b.run(20, drop=("VEH_Speeds",))
+    # the tick whose speed frame is missing is detected at the next DRV_Request: from then on one
+    # answer per tick, on DRV_Request
+    assert b.counts[last + 1] == {}
+    assert all(b.counts[k] == {n: 1 for n in TX_NAMES} for k in range(last + 2, b.k))
+    assert b.tcu.fallback_steps == b.tcu.steps - steps0 == 19
+    s = b.first(P.SafeState, last)
+    print(f"\nVEH_Speeds lost: SafeState {s - last} cycles after its last frame")
+    assert 3 <= s - last <= 6
+    assert all(b.phase(k) is P.SafeState for k in range(s, b.k))
+    assert b.tcu.last_measurement.lost_inputs == ("VEH_Speeds",)
+    assert b.log[-1]["TCU_MotorRequest"]["MotorTorqueRequest"] == 0.0
+    b.run(5)  # speed frames back: exactly one step per tick again, no double step
+    assert all(b.counts[k] == {n: 1 for n in TX_NAMES} for k in range(b.k - 5, b.k))
+    assert b.tcu.fallback_steps == 20
+
+
+def test_one_missed_speed_frame_costs_one_step_and_no_double_step(open_virtual):
+    b = launched(open_virtual)
+    steps0 = b.tcu.steps
+    b.tick(drop=("VEH_Speeds",))
+    b.run(10)
+    assert b.counts[-11] == {} and all(c == {n: 1 for n in TX_NAMES} for c in b.counts[-10:])
+    assert b.tcu.steps - steps0 == 10 and b.tcu.fallback_steps == 1
+    assert all(b.phase(k) is P.Slipping for k in range(b.k - 10, b.k))  # one stale speed: no fault
+
+
+def test_corrupted_speed_frames_also_fall_back_to_drv_request(open_virtual):
+    b = launched(open_virtual)
+    b.run(4, mangle={"VEH_Speeds": corrupt_crc})
+    assert all(c == {n: 1 for n in TX_NAMES} for c in b.counts[-3:])
+    assert b.phase(b.k - 1) is P.SafeState
+    assert set(b.tcu.last_measurement.bad_inputs) == {"VEH_Speeds"}
+
+
+# ------------------------------------------------------------------------------- power-up
+def test_actuators_joining_a_tick_late_are_awaited_not_a_fault(open_virtual):
+    b = Bench(open_virtual)
+    b.values["DRV_Request"]["LaunchRequest"] = 0
+    b.tick(only=("VEH_RoadLoad", "DRV_Request", "VEH_Speeds"))  # the plant first, as in real time
+    assert b.phase(0) is P.Standby
+    assert set(b.tcu.last_measurement.awaiting_inputs) == {"ECM_Status", "CLU_Status", "INV_Status"}
+    b.run(5)
+    b.values["DRV_Request"]["LaunchRequest"] = 1
+    b.run(3)
+    assert [b.phase(k) for k in range(b.k)] == [P.Standby] * 6 + [P.Slipping] * 3
+
+
+def test_an_ecu_that_never_comes_up_is_a_fault_after_the_start_up_window(open_virtual):
+    b = Bench(open_virtual)
+    n = round(PRM.safe_state.t_startup / 0.01)
+    b.run(n + 3, drop=("INV_Status",))
+    phases = [b.phase(k) for k in range(b.k)]
+    assert phases[:n + 1] == [P.Standby] * (n + 1)  # waiting, launch refused
+    assert phases[n + 1:] == [P.SafeState] * 2
+    assert b.tcu.last_measurement.awaiting_inputs == ("INV_Status",)
+
+
+# ------------------------------------------------------------------------------- watchdog
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+class ScriptedBus:
+    """``recv`` on a fake clock: the scripted frames at their times, else the timeout passes."""
+
+    def __init__(self, clock: FakeClock, frames: list[tuple[float, can.Message]]) -> None:
+        self.clock, self.frames = clock, frames
+        self.calls = 0
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        self.calls += 1
+        assert timeout is not None and timeout >= 0.0, timeout  # 0: a non-blocking poll
+        if self.frames and self.frames[0][0] <= self.clock.t + timeout:
+            t, msg = self.frames.pop(0)
+            self.clock.t = max(self.clock.t, t)
+            return msg
+        self.clock.t += timeout
+        return None
+
+
+def plant_frames(ticks, t0: float = 0.0, dt: float = 0.01, tx: Transmitter | None = None
+                 ) -> list[tuple[float, can.Message]]:
+    """Every plant and actuator frame of ``ticks``, tick k at ``t0 + k dt`` (wall)."""
+    tx = tx or Transmitter(CODEC, ORDER)
+    out = []
+    for k in ticks:
+        for name in ORDER:
+            fid, data = tx.encode(name, VALUES[name])
+            out.append((t0 + k * dt + 1e-4, can.Message(arbitration_id=fid, data=data, is_extended_id=False)))
+    return out
+
+
+def test_watchdog_steps_every_period_when_the_plant_dies_and_goes_to_safe_state(open_virtual):
+    period = 0.01
+    clock = FakeClock()
+    node = TcuNode(open_virtual(), CODEC, TcuController(PRM, "hev", 210.0))
+    # silence first (the watchdog is not armed before the first step), 30 ticks, the plant dies,
+    # 0.3 s later it comes back for 10 ticks
+    alive, back = range(30, 60), range(90, 100)
+    frames = plant_frames(alive) + plant_frames(back)
+    steps: list[tuple[float, bool, P, float]] = []
+
+    def on_step(msg, t):
+        c = node.last_command
+        steps.append((t, msg is None, c.phase, c.T_m_ref))
+
+    bus = ScriptedBus(clock, frames)
+    n_wd = serve(node, bus, lambda: clock.t > 1.1 or bus.calls > 10_000, on_step, clock=clock)
+    t_first = alive[0] * period
+    assert steps[0][0] >= t_first and not steps[0][1]  # nothing ran in the initial silence
+    trig = [s for s in steps if not s[1]]
+    wd = [s for s in steps if s[1]]
+    assert len(trig) == len(alive) + len(back) and n_wd == len(wd)
+    t_dead = (alive[-1]) * period + 1e-4  # the last trigger frame
+    t_back = back[0] * period + 1e-4
+    wd_dead = [s for s in wd if t_dead < s[0] < t_back]
+    # first watchdog step WATCHDOG_PERIODS after the last step, then one per period while silent
+    assert wd_dead[0][0] == pytest.approx(t_dead + WATCHDOG_PERIODS * period, abs=1e-6)
+    gaps = [b[0] - a[0] for a, b in zip(wd_dead, wd_dead[1:])]
+    assert all(g == pytest.approx(period, abs=1e-6) for g in gaps)
+    assert len(wd_dead) == round((t_back - t_dead) / period) - WATCHDOG_PERIODS
+    safe = next(s for s in steps if s[2] is P.SafeState)
+    react = (safe[0] - t_dead) / period
+    print(f"\nplant died: SafeState {react:.1f} periods (wall) after its last frame, by the watchdog")
+    assert safe[1] and react <= 6.0 + 1e-6 and safe[3] == 0.0
+    assert all(s[2] is P.SafeState for s in wd_dead[wd_dead.index(safe):])
+    t_end = back[-1] * period + 1e-4
+    assert not any(s[1] for s in steps if t_back <= s[0] <= t_end)  # back: triggered steps only
+    assert sum(s[1] for s in steps if s[0] > t_end) >= 5  # and after it dies again, the watchdog again
+    # the TCU clock is steps x period
+    assert node.last_measurement.t == pytest.approx((node.steps - 1) * period)
+
+
+def test_no_watchdog_step_while_the_plant_runs_ahead_of_real_time_as_in_lockstep(open_virtual):
+    """Lockstep: 100 ticks in 0.2 s of wall time (5x real time), then the time master pauses for
+    0.3 s (a slow node, a restart): the TCU's clock (1 s) is still ahead of the wall clock, nothing
+    was missed, no step. Only a pause longer than that lead plus 3 periods is a dead plant."""
+    clock, tx = FakeClock(), Transmitter(CODEC, ORDER)
+    node = TcuNode(open_virtual(), CODEC, TcuController(PRM, "hev", 210.0))
+    frames = plant_frames(range(100), dt=0.002, tx=tx) + plant_frames(range(100), t0=0.5, dt=0.002, tx=tx)
+    wd_times = []
+    bus = ScriptedBus(clock, frames)
+    serve(node, bus, lambda: clock.t > 3.0 or bus.calls > 10_000,
+          lambda m, t: wd_times.append(t) if m is None else None, clock=clock)
+    assert node.steps - len(wd_times) == 200
+    # the first watchdog step: when the wall clock (origin: the first frame at 0.1 ms) is more than
+    # 3 periods past the last step's TCU time (199 x 10 ms), 1.3 s after the last frame
+    assert wd_times and min(wd_times) == pytest.approx(1e-4 + (199 + WATCHDOG_PERIODS) * 0.01, abs=1e-6)
+    assert node.last_command.phase is P.SafeState  # and then it is a dead plant
+
+
+def test_the_tcus_own_scheduling_gap_is_not_a_dead_plant(open_virtual):
+    """The TCU process itself is not scheduled for 50 ms while the plant keeps sending: at the
+    overdue deadline the frames queued meanwhile are handled first, no watchdog step."""
+    clock = FakeClock()
+    node = TcuNode(open_virtual(), CODEC, TcuController(PRM, "hev", 210.0))
+
+    class PausingBus(ScriptedBus):
+        paused = False
+
+        def recv(self, timeout=None):
+            msg = super().recv(timeout)
+            if msg is not None and not self.paused and self.clock.t > 0.2:
+                self.paused = True
+                self.clock.t += 0.05  # descheduled right after this frame
+            return msg
+
+    bus = PausingBus(clock, plant_frames(range(40)))
+    wd = []
+    serve(node, bus, lambda: clock.t > 0.395 or bus.calls > 10_000,
+          lambda m, t: wd.append(t) if m is None else None, clock=clock)
+    assert bus.paused and wd == [] and node.steps == 40
+    assert node.last_command.phase is not P.SafeState
+
+
+def test_watchdog_in_real_time_on_a_virtual_bus(open_virtual):
+    """The real loop in a thread, wall clock: the plant sends 20 ticks and dies; the TCU keeps
+    answering about every 10 ms and ends in SafeState with the EM off."""
+    plant = open_virtual()
+    tcu_bus = open_virtual()
+    node = TcuNode(tcu_bus, CODEC, TcuController(PRM, "hev", 210.0))
+    stop = threading.Event()
+    times: list[tuple[float, bool]] = []
+    th = threading.Thread(target=serve, args=(node, tcu_bus, stop.is_set, lambda m, t: times.append((t, m is None))))
+    th.start()
+    try:
+        tx = Transmitter(CODEC, ORDER)
+        t0 = time.monotonic()
+        for k in range(20):
+            for name in ORDER:
+                fid, data = tx.encode(name, VALUES[name])
+                plant.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+            t_dead = time.monotonic()  # after the last frame
+            while time.monotonic() < t0 + (k + 1) * 0.01:
+                time.sleep(0.001)
+        time.sleep(0.3)
+    finally:
+        stop.set()
+        th.join(5)
+    wd = [t for t, w in times if w and t > t_dead]
+    assert len(wd) >= 15  # ~27 expected in 0.3 s; loose for a loaded machine
+    assert wd[0] - t_dead >= WATCHDOG_PERIODS * 0.01 - 0.005
+    assert node.last_command.phase is P.SafeState and node.last_command.T_m_ref == 0.0
+    last = {}
+    while (msg := plant.recv(0)) is not None:
+        last[msg.arbitration_id] = CODEC.decode(msg.arbitration_id, bytes(msg.data))
+    assert last[CODEC.by_name["TCU_EngineRequest"].frame_id]["LaunchPhase"] == int(P.SafeState)
+    assert last[CODEC.by_name["TCU_MotorRequest"].frame_id]["MotorTorqueRequest"] == 0.0
