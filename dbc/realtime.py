@@ -39,7 +39,12 @@ class RtStats:
         self.exec_time: list[float] = []
         self.latency: list[float] = []
         self.overruns = 0
+        #: tasks whose own CPU time exceeded the period: what the node's code costs, without the
+        #: platform's stalls (a descheduled vCPU stretches wall time, not CPU time)
+        self.cpu_overruns = 0
+        self.cpu_time: list[float] = []
         self.ticks = 0
+        self._cpu_start = 0.0
         self._last_start: float | None = None
         self._start = 0.0
         self._deadline: float | None = None
@@ -53,11 +58,16 @@ class RtStats:
         self._last_start = t
         self._start = t
         self._deadline = deadline
+        self._cpu_start = time.thread_time()
 
     def end(self, t: float) -> None:
         """The task ends at ``t``; past the next deadline (or one period after its start) it overran."""
         self.ticks += 1
         self.exec_time.append(t - self._start)
+        cpu = time.thread_time() - self._cpu_start
+        self.cpu_time.append(cpu)
+        if cpu > self.period_s:
+            self.cpu_overruns += 1
         limit = (self._deadline if self._deadline is not None else self._start) + self.period_s
         if t > limit:
             self.overruns += 1
@@ -75,14 +85,16 @@ class RtStats:
 
     def report(self) -> dict:
         """Percentiles in µs, overrun and tick counts."""
-        return {"node": self.name, "ticks": self.ticks, "overruns": self.overruns,
+        return {"node": self.name, "ticks": self.ticks, "overruns": self.overruns, "cpu_overruns": self.cpu_overruns,
+                "task_cpu_us": self._pct(self.cpu_time),
                 "period_jitter_us": self._pct(self.jitter), "lateness_us": self._pct(self.lateness),
                 "exec_us": self._pct(self.exec_time), "latency_us": self._pct(self.latency)}
 
     def report_line(self) -> str:
         r = self.report()
-        parts = [f"{self.name}: {r['ticks']} ticks, {r['overruns']} overruns"]
-        for key, label in (("period_jitter_us", "period jitter"), ("latency_us", "latency"), ("exec_us", "task")):
+        parts = [f"{self.name}: {r['ticks']} ticks, {r['overruns']} overruns ({r['cpu_overruns']} in CPU time)"]
+        for key, label in (("period_jitter_us", "period jitter"), ("latency_us", "latency"), ("exec_us", "task"),
+                           ("task_cpu_us", "task CPU")):
             p = r[key]
             if p:
                 parts.append(f"{label} p50/p99/max {p['p50']:.0f}/{p['p99']:.0f}/{p['max']:.0f} us")

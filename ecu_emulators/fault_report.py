@@ -39,13 +39,13 @@ class FaultCase:
 
 
 CASES = (
-    FaultCase(f"drop:VEH_Speeds@{FAULT_AT_S}+0.2", "lost input: SafeState, EM 0, recovery", True),
-    FaultCase(f"drop:ECM_Status@{FAULT_AT_S}+0.2", "lost input: SafeState, EM 0, recovery", True),
-    FaultCase(f"drop:VEH_RoadLoad@{FAULT_AT_S}+0.2", "lost input: SafeState, EM 0, recovery", True),
-    FaultCase(f"freeze-counter:ECM_Status@{FAULT_AT_S}+0.2", "E2E counter errors: SafeState, EM 0", True),
-    FaultCase(f"corrupt-crc:VEH_Speeds@{FAULT_AT_S}+0.2", "E2E CRC errors: SafeState, EM 0", True),
-    FaultCase(f"flip-bits:DRV_Request@{FAULT_AT_S}+0.2,bits=1,seed=1", "E2E CRC errors: SafeState, EM 0", True),
-    FaultCase(f"die:ecm@{FAULT_AT_S}+0.3", "ECM silent: SafeState, EM 0, recovery", True),
+    FaultCase(f"drop:VEH_Speeds@{FAULT_AT_S}+0.2", "lost input: SafeState, EM 0; Standby after 0.5 s settled", True),
+    FaultCase(f"drop:ECM_Status@{FAULT_AT_S}+0.2", "lost input: SafeState, EM 0; Standby after 0.5 s settled", True),
+    FaultCase(f"drop:VEH_RoadLoad@{FAULT_AT_S}+0.2", "lost input: SafeState, EM 0; Standby after 0.5 s settled", True),
+    FaultCase(f"freeze-counter:ECM_Status@{FAULT_AT_S}+0.2", "3 counter errors in a row: SafeState, EM 0; Standby", True),
+    FaultCase(f"corrupt-crc:VEH_Speeds@{FAULT_AT_S}+0.2", "3 CRC errors in a row: SafeState, EM 0; Standby", True),
+    FaultCase(f"flip-bits:DRV_Request@{FAULT_AT_S}+0.2,bits=1,seed=1", "3 CRC errors in a row: SafeState, EM 0; Standby", True),
+    FaultCase(f"die:ecm@{FAULT_AT_S}+0.3", "ECM silent: SafeState, EM 0; Standby when it is back", True),
     FaultCase(f"delay:ECM_Status@{FAULT_AT_S}+0.5,delay=0.02", "20 ms late: within the timeout, tolerated", False),
     FaultCase(f"delay:ECM_Status@{FAULT_AT_S}+0.5,delay=0.05", "50 ms late: a gap past the timeout, SafeState", True),
     FaultCase(f"noise:ECM_Status.EngineSpeed@{FAULT_AT_S}+1,sigma=3,seed=1", "noisy speed: tolerated by the MPC", False),
@@ -78,7 +78,7 @@ def run_case(case: FaultCase, vehicle=None, tcu_params=None) -> dict:
         "theta_cm_rise_C": summary["theta_cm_rise_C"],
         "omega_e_min_rad_s": summary["omega_e_min_rad_s"],
         "tcu_rx_dropped": run.tcu.rx.counts.invalid,
-        "tcu_ignored": run.tcu.ignored,
+        "tcu_unknown_id": run.tcu.rx.counts.unknown_id,
     }
 
 

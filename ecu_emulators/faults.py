@@ -229,15 +229,17 @@ class Babbler(BusNode):
         self._last_t: float | None = None
 
     def poll(self) -> int:  # lockstep: polled between the nodes; sends each tick's share once
-        t = self.clock()
+        t = round(self.clock(), 9)
         if t != self._last_t:
             self._last_t = self.now = t
             self._burst(t)
         return 0
 
-    def task(self, dt: float, now: float) -> None:  # real time
-        self.now = now
-        self._burst(now)
+    def task(self, dt: float, now: float) -> None:  # real time: once per tick, whether polled or not
+        now = round(now, 9)
+        if now != self._last_t:
+            self._last_t = self.now = now
+            self._burst(now)
 
     def _burst(self, t: float) -> None:
         for f in self.babble:

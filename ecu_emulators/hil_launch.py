@@ -59,6 +59,8 @@ class LaunchRun:
     trace_path: str | Path | None = None
     suppress: frozenset[str] = frozenset()
     faults: tuple = ()
+    #: more nodes on the run's bus (tests: a rogue sender): factories given a bus of their own
+    extra_nodes: tuple = ()
     duration_s: float | None = None
     summary: dict | None = None
     commands: list = field(default_factory=list)
@@ -93,7 +95,8 @@ class LaunchRun:
                     rec.flush()
 
             duration = self.scenario.duration_s if self.duration_s is None else self.duration_s
-            run_lockstep(nodes, duration, extra=[tcu, monitor], on_tick=on_tick)
+            extra = [tcu, monitor, *(make(new_bus()) for make in self.extra_nodes)]
+            run_lockstep(nodes, duration, extra=extra, on_tick=on_tick)
             monitor.poll()
             rec.flush()
             self.summary = summarize(monitor.frames, self.scenario.name, self.mode)

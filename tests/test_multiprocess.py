@@ -34,7 +34,7 @@ def figures(pattern: str, text: str) -> tuple[float, float, float]:
 ATTEMPTS = 3
 
 
-def real_time(tmp_path, script: str, check, run_end_s: float) -> None:
+def real_time(tmp_path, script: str, check, run_end_s: float, safe_state_matters: bool = True) -> None:
     for attempt in range(1, ATTEMPTS + 1):
         d = tmp_path / f"attempt{attempt}"
         d.mkdir()
@@ -42,8 +42,8 @@ def real_time(tmp_path, script: str, check, run_end_s: float) -> None:
         assert r.returncode == 0, r.stderr
         # SafeState while the plant still ran (after its end the TCU rightly sees it gone)
         cut = [l for l in r.stderr.splitlines()
-               if (m := re.match(r"tcu: SafeState at t=([\d.]+) s", l)) and float(m.group(1)) < run_end_s]
-        if not cut:
+               if (m := re.match(r"tcu: SafeState at t=([\d.]+) s", l)) and float(m.group(1)) < run_end_s - 0.1]
+        if not cut or not safe_state_matters:
             check(d, r)
             return
         print(f"\nattempt {attempt}: the TCU went to SafeState on a platform stall: {cut[0]}")
@@ -131,3 +131,26 @@ def test_tcu_without_vcan0_exits_2_and_says_how_to_create_it():
     assert "'socketcan' channel 'vcan0'" in r.stderr and "ip link add dev vcan0 type vcan" in r.stderr
     assert "ip link set up vcan0" in r.stderr and "--interface udp_multicast" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_flood_of_2000_foreign_frames_per_second_costs_the_tcu_no_overrun(tmp_path):
+    real_time(tmp_path, f"""
+        {TCU} 2> tcu.err & T=$!
+        sleep 1
+        {EMU} --realtime --duration 10 --fault babble:0x001@0+10,rate=2000 2> emu.err
+        kill -TERM $T; wait $T
+        cat emu.err tcu.err >&2
+    """, check_flood_run, run_end_s=10.0, safe_state_matters=False)
+
+
+def check_flood_run(tmp_path, r):
+    """No overrun of the TCU's own making: its task's CPU time never exceeds the 10 ms period (wall-time
+    overruns, printed too, also count the VM's stalls; bench_realtime.py sets them against a baseline)."""
+    m = re.search(r"tcu: (\d+) ticks, (\d+) overruns \((\d+) in CPU time\)", r.stderr)
+    assert m, r.stderr
+    unknown = int(re.search(r"tcu: \d+ control steps.*unknown id (\d+)", r.stderr).group(1))
+    assert 19000 <= unknown <= 20100  # the flood, 2000 frames/s for 10 s, reached the TCU and was dropped unread
+    steps, wall_overruns, cpu_overruns = (int(g) for g in m.groups())
+    assert steps >= 990 and cpu_overruns == 0, r.stderr
+    print(f"\nflood: TCU {steps} steps, {cpu_overruns} overruns in CPU time ({wall_overruns} in wall time), "
+          f"{unknown} foreign frames dropped; latency p50/p99/max {figures('latency', r.stderr)} us")

@@ -1,0 +1,96 @@
+"""Every fault kind against the TCU in lockstep: the documented reaction within its bound, and recovery."""
+from __future__ import annotations
+
+import can
+import pytest
+from cantools.autosar.end_to_end import compute_profile2_crc
+
+from dbc.codec import Codec
+from ecu_emulators.fault_report import CASES, run_case
+from ecu_emulators.faults import parse_fault
+from ecu_emulators.hil_launch import LaunchRun
+from ecu_emulators.params import load_vehicle
+from ecu_emulators.scenario import get_scenario
+from tcu.params import load_tcu_params
+
+VEHICLE, TCU = load_vehicle(), load_tcu_params()
+CYCLE_MS = 10.0
+#: 3 missed cycles make the timeout (or 3 bad frames in a row), then the TCU has 3 cycles more
+SAFE_STATE_BOUND_MS = 6 * CYCLE_MS
+#: EM request 0 at SafeState, then the inverter's 0.05 s lag from 140 N*m to under 0.5 N*m
+EM_ZERO_BOUND_MS = SAFE_STATE_BOUND_MS + 1000 * 0.05 * 6.0
+#: inputs valid again for the settle interval, plus a cycle for the counter to resynchronise
+RECOVERY_BOUND_MS = 1000 * TCU.safe_state.t_settle + 5 * CYCLE_MS
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.spec.split("@")[0] + ("-" + c.spec.split(",")[-1] if "," in c.spec else "")
+                                             for c in CASES])
+def test_fault_reaction(case):
+    r = run_case(case, VEHICLE, TCU)
+    if case.detected:
+        assert r["detected"], r
+        assert r["safe_state_after_ms"] <= SAFE_STATE_BOUND_MS, r
+        assert r["em_zero_after_ms"] is not None and r["em_zero_after_ms"] <= EM_ZERO_BOUND_MS, r
+        assert r["recovered_after_fault_end_ms"] is not None, r
+        assert r["recovered_after_fault_end_ms"] <= RECOVERY_BOUND_MS, r
+        assert r["omega_e_min_rad_s"] > 0.0  # the engine idles on, never stalls
+    else:
+        assert not r["detected"], r
+        assert r["lockup_time_s"] is not None and r["lockup_time_s"] < 3.0, r
+    if case.spec.startswith("babble"):
+        assert r["tcu_unknown_id"] >= 2000 - 50  # every foreign frame reached the TCU and was dropped unread
+
+
+def _spoofer(kind: str, codec: Codec):
+    """A rogue node: after each real TCU_MotorRequest, a copy asking for 140 N*m, with a wrong CRC
+    or with the real frame's (now stale) counter and a correct CRC."""
+    spec = codec.by_name["TCU_MotorRequest"]
+
+    class Spoofer:
+        bus: can.BusABC
+        sent = 0
+
+        def poll(self):
+            n = 0
+            while (msg := self.bus.recv(0.0)) is not None:
+                n += 1
+                if msg.arbitration_id != spec.frame_id:
+                    continue
+                counter = msg.data[1] & 0xF
+                raw = bytearray(codec.encode("TCU_MotorRequest", {"MotorTorqueRequest": 140.0, "MotorEnable": 1},
+                                             counter))
+                if kind == "crc":
+                    raw[0] ^= 0xA5
+                else:
+                    raw[0] = compute_profile2_crc(bytes(raw), spec.data_id)
+                self.bus.send(can.Message(arbitration_id=spec.frame_id, data=bytes(raw), is_extended_id=False))
+                self.sent += 1
+            return n
+
+    return Spoofer()
+
+
+@pytest.mark.parametrize("kind", ["crc", "stale-counter"])
+def test_spoofed_motor_request_never_moves_the_em_in_ice_mode(kind):
+    spoofer = _spoofer(kind, Codec())
+
+    def attach(bus):
+        spoofer.bus = bus
+        return spoofer
+
+    run = LaunchRun(get_scenario("paper-2"), "ice", VEHICLE, TCU, extra_nodes=(attach,))
+    summary = run.run()
+    assert spoofer.sent >= 390
+    motor = [v["MotorTorqueActual"] for _, n, v in run.frames if n == "INV_Status"]
+    assert max(motor) == 0.0
+    inv = run.nodes["inverter"].rx.per_message["TCU_MotorRequest"]
+    assert (inv.crc if kind == "crc" else inv.counter) >= spoofer.sent - 2
+    assert summary["lockup_time_s"] is not None  # the launch itself is not disturbed
+
+
+def test_flood_of_foreign_frames_keeps_every_tcu_deadline_in_lockstep():
+    run = LaunchRun(get_scenario("paper-2"), "hev", VEHICLE, TCU, faults=(parse_fault("babble:0x001@0+4", Codec()),))
+    summary = run.run()
+    assert run.tcu.steps == 400  # one control step every 10 ms tick, none skipped
+    assert run.tcu.rx.counts.unknown_id >= 8000 - 50  # 2000 foreign frames per second, dropped unread
+    assert summary["lockup_time_s"] is not None and summary["theta_cm_rise_C"] < 25.0
