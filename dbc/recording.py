@@ -125,3 +125,9 @@ def open_recording(args, recording_id: str, blueprint=None) -> rr.RecordingStrea
     # the first thing logged pays Rerun's lazy start-up (~0.2 s): pay it here, not in a 10 ms task
     rec.log("/info", rr.TextDocument(f"{APP_ID}: {' '.join(sys.argv)}"), static=True)
     return rec
+
+
+def record_rx_counts(rec: ColumnRecorder, t: float, node: str, counts) -> None:
+    """The frames one node has received so far, by outcome, under ``/rx/<node>/<kind>``."""
+    for kind, n in counts.as_dict().items():
+        rec.scalar(f"/rx/{node}/{kind}", t, float(n))

@@ -19,7 +19,8 @@ from dbc.bus import BusOpenError, add_bus_arguments, bus_config, check_log_path,
 from dbc.codec import Codec
 from dbc.config import ConfigError
 from dbc.realtime import RtStats
-from dbc.recording import DEFAULT_RECORDING_ID, ColumnRecorder, add_recording_arguments, open_recording
+from dbc.recording import (DEFAULT_RECORDING_ID, ColumnRecorder, add_recording_arguments, open_recording,
+                            record_rx_counts)
 
 from .bench import NODE_NAMES, build_nodes, run_lockstep, run_realtime
 from .faults import __doc__ as _FAULTS_DOC, parse_faults
@@ -150,6 +151,9 @@ def main(argv: list[str] | None = None) -> int:
                     if st.jitter:
                         recorder.scalar(f"/rt/{name}/period_jitter_us", (k + 1) * 0.01, st.jitter[-1] * 1e6)
                         recorder.scalar(f"/rt/{name}/exec_us", (k + 1) * 0.01, st.exec_time[-1] * 1e6)
+                if k % 10 == 9:
+                    for name, n in nodes.items():
+                        record_rx_counts(recorder, (k + 1) * 0.01, name, n.rx.counts)
                 if k % 100 == 99:
                     recorder.flush()
             progress(k)

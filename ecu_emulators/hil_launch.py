@@ -21,7 +21,7 @@ import can
 from dbc.bus import BusOpenError, add_bus_arguments, bus_config, check_log_path, open_bus
 from dbc.codec import Codec
 from dbc.config import ConfigError
-from dbc.recording import ColumnRecorder, add_recording_arguments, open_recording
+from dbc.recording import ColumnRecorder, add_recording_arguments, open_recording, record_rx_counts
 from tcu.bus_io import TcuNode, bus_filter_kwargs
 from tcu.control import TcuController
 from tcu.params import DEFAULT_TCU_PARAMS, TcuParams, load_tcu_params
@@ -91,6 +91,9 @@ class LaunchRun:
                 self.commands.append(tcu.last_command)
                 record_command(rec, k * plant.dt, tcu.last_command, plant.dt)
                 record_plant(rec, plant)
+                if k % 10 == 9:
+                    for name, n in (*nodes.items(), ("tcu", tcu)):
+                        record_rx_counts(rec, k * plant.dt, name, n.rx.counts)
                 if k % 100 == 99:
                     rec.flush()
 

@@ -21,7 +21,8 @@ from dbc.bus import BusOpenError, add_bus_arguments, bus_config, open_bus
 from dbc.codec import Codec
 from dbc.config import ConfigError
 from dbc.realtime import RealtimeGc, RtStats
-from dbc.recording import DEFAULT_RECORDING_ID, ColumnRecorder, add_recording_arguments, open_recording
+from dbc.recording import (DEFAULT_RECORDING_ID, ColumnRecorder, add_recording_arguments, open_recording,
+                            record_rx_counts)
 
 from .bus_io import TcuNode, bus_filter_kwargs
 from .control.controller import TcuController
@@ -183,6 +184,8 @@ def main(argv: list[str] | None = None) -> int:
                 code = (3 if name in meas.bad_inputs else 2 if name in meas.lost_inputs
                         else 1 if name in meas.awaiting_inputs else 0)
                 recorder.scalar(f"/tcu/inputs/{name}", t, float(code))
+            if node.steps % 10 == 0:
+                record_rx_counts(recorder, t, "tcu", node.rx.counts)
             if node.steps % 100 == 0:
                 recorder.flush()
         gc_rt.after_task()

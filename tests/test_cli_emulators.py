@@ -61,3 +61,34 @@ def test_lockstep_without_a_tcu_names_the_silent_node():
     r = run("-i", "virtual", "--duration", "0.1", "--join-timeout", "1")
     assert r.returncode == 1
     assert "TCU sent no TCU_ClutchRequest, TCU_EngineRequest, TCU_MotorRequest" in r.stderr
+
+
+@pytest.mark.parametrize("spec, needle", [
+    ("explode:ECM_Status", "unknown fault kind 'explode'"),
+    ("drop:TCU_MotorRequest", "sent by TCU, not by an emulator"),
+    ("noise:ECM_Status.Bogus,sigma=1", "needs MESSAGE.SIGNAL"),
+    ("drop:ECM_Status@soon", "is not START or START+DURATION"),
+    ("babble:0x001,rate=1e9", "babble rate"),
+])
+def test_unknown_fault_spec_is_refused_before_anything_starts(spec, needle):
+    r = run("-i", "virtual", "--fault", spec)
+    assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr
+
+
+def test_scenario_file_faults_are_checked_and_injected(tmp_path):
+    from ecu_emulators.scenario import DEFAULT_SCENARIOS
+    text = DEFAULT_SCENARIOS.read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace('[flat]\n', '[flat]\nfaults = ["drop:Nothing@1"]\n'))
+    r = run("-i", "virtual", "--scenarios", str(bad), "--scenario", "flat")
+    assert r.returncode == 2 and "[flat].faults" in r.stderr and "unknown message 'Nothing'" in r.stderr
+    from ecu_emulators.hil_launch import LaunchRun
+    from ecu_emulators.params import load_vehicle
+    from ecu_emulators.scenario import load_scenarios
+    from tcu.params import load_tcu_params
+    good = tmp_path / "good.toml"
+    good.write_text(text.replace('[paper-2]\n', '[paper-2]\nfaults = ["die:ecm@1.0+0.2"]\n'))
+    run_ = LaunchRun(load_scenarios(good)["paper-2"], "hev", load_vehicle(), load_tcu_params())
+    run_.run()
+    ecm_times = [t for t, n, _ in run_.frames if n == "ECM_Status"]
+    assert not any(1.0 <= t < 1.2 - 1e-9 for t in ecm_times) and any(t >= 1.2 for t in ecm_times)

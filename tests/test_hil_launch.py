@@ -81,6 +81,11 @@ def test_recording_holds_bus_plant_and_tcu_entities_matching_the_json(cli_run):
         assert max(v for _, v in est) > run["theta_cm_initial_C"]
         assert truth[-1][0] == pytest.approx(4.0, abs=0.02)
     assert RrdReader(rrd).blueprints(), "no blueprint in the recording"
+    # the receive counters of every node, by kind: all frames valid in a fault-free run
+    for node in ("plant", "ecm", "clutch", "inverter", "tcu"):
+        ok = read_scalars(rrd, f"/paper-2/hev/rx/{node}/ok")
+        crc = read_scalars(rrd, f"/paper-2/hev/rx/{node}/crc")
+        assert ok and ok[-1][1] > 300 and crc and crc[-1][1] == 0
 
 
 def test_can_trace_reads_back_and_every_frame_decodes(cli_run):

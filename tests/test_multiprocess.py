@@ -154,3 +154,22 @@ def check_flood_run(tmp_path, r):
     assert steps >= 990 and cpu_overruns == 0, r.stderr
     print(f"\nflood: TCU {steps} steps, {cpu_overruns} overruns in CPU time ({wall_overruns} in wall time), "
           f"{unknown} foreign frames dropped; latency p50/p99/max {figures('latency', r.stderr)} us")
+
+
+def test_lockstep_waits_for_a_late_tcu_and_a_restarted_one_rejoins(tmp_path):
+    r = run_in_netns(f"""
+        {EMU} --lockstep --json emu.json 2> emu.err & E=$!
+        sleep 2                                  # the plant waits at tick 0 for the TCU
+        {TCU} --max-steps 150 2> tcu1.err        # the TCU goes away mid-launch ...
+        sleep 1.5
+        {TCU} 2> tcu2.err & T=$!                 # ... and a new one takes its place
+        wait $E
+        kill -TERM $T; wait $T
+        cat emu.err tcu1.err tcu2.err >&2
+    """, tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "ran 400 ticks" in r.stderr
+    (run,) = json.loads((tmp_path / "emu.json").read_text())["runs"]
+    steps = [int(x) for x in re.findall(r"tcu: (\d+) control steps", r.stderr)]
+    assert steps[0] == 150 and 240 <= steps[1] <= 260, steps  # the second TCU ran the rest of the ticks
+    assert run["constraint_violations"] == 0
