@@ -37,12 +37,11 @@ class BusOpenError(RuntimeError):
 
 
 def add_bus_arguments(parser: argparse.ArgumentParser, default_interface: str = DEFAULT_INTERFACE,
-                      default_channel: str = DEFAULT_CHANNEL) -> None:
-    """Add python-can's bus options to ``parser`` and state the defaults in its epilog."""
-    can.cli.add_bus_arguments(parser, filter_arg=False,
-                              group_title=f"bus arguments (python-can; default: -i {default_interface} "
-                                          f"-c {default_channel} unless set by CAN_INTERFACE/CAN_CHANNEL "
-                                          f"or a python-can config file)")
+                      default_channel: str = DEFAULT_CHANNEL, title: str | None = None) -> None:
+    """Add python-can's bus options to ``parser``, their group titled with the defaults."""
+    can.cli.add_bus_arguments(parser, filter_arg=False, group_title=title or (
+        f"bus arguments (python-can; default: -i {default_interface} -c {default_channel} unless set by "
+        f"CAN_INTERFACE/CAN_CHANNEL or a python-can config file)"))
 
 
 def bus_config(namespace: argparse.Namespace, default_interface: str = DEFAULT_INTERFACE,

@@ -72,7 +72,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--log", metavar="FILE", help="CAN trace of everything on the bus by python-can's loggers, format "
                    "from the extension (.blf, .asc, .log, .mf4, .csv, .trc)")
     p.add_argument("--json", metavar="FILE", help="write the launch summary, from the frames as they crossed the bus "
-                   "(needs the plant here)")
+                   "(needs the plant here; its mode is null: the emulators do not know the TCU's), and the "
+                   "real-time figures of every node")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help="inject a fault, repeatable: KIND:TARGET[@START[+DURATION]][,KEY=VALUE...], kinds "
                         "drop, freeze-counter, corrupt-crc, flip-bits (MESSAGE); stuck, noise (MESSAGE.SIGNAL); "

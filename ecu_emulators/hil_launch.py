@@ -156,7 +156,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--tcu-params", default=str(DEFAULT_TCU_PARAMS), metavar="FILE", help="TCU parameter file")
     p.add_argument("--scenarios", default=str(DEFAULT_SCENARIOS), metavar="FILE", help="scenario file")
     add_recording_arguments(p, save_default="launch.rrd")
-    add_bus_arguments(p, default_interface="virtual", default_channel="(a new one per run)")
+    add_bus_arguments(p, title="bus arguments (python-can; default: python-can's virtual interface, a new channel "
+                               "per run; with -i the same job runs on that bus, other options also from "
+                               "CAN_CHANNEL/CAN_BITRATE or a python-can config file)")
     return p
 
 
