@@ -59,6 +59,8 @@ class MessageSpec:
     limits: Mapping[str, tuple[float, float]]
     resolution: Mapping[str, float]
     message: Any = field(repr=False, compare=False)
+    #: (signal, low, high) with half a resolution step of tolerance: the receive range check
+    accept: tuple[tuple[str, float, float], ...] = field(default=(), repr=False, compare=False)
 
 
 class Codec:
@@ -88,6 +90,8 @@ class Codec:
                 limits={s.name: (float(s.minimum), float(s.maximum)) for s in m.signals},
                 resolution={s.name: float(s.scale) for s in m.signals},
                 message=m,
+                accept=tuple((s.name, float(s.minimum) - 0.5 * float(s.scale), float(s.maximum) + 0.5 * float(s.scale))
+                             for s in m.signals),
             )
             self.by_name[m.name] = spec
             self.by_id[m.frame_id] = spec
@@ -232,10 +236,8 @@ class Receiver:
         except Exception:  # cantools raises several types on malformed data
             self._reject(spec, "dlc")
             return None
-        for sig, (lo, hi) in spec.limits.items():
-            v = values[sig]
-            tol = 0.5 * spec.resolution[sig]
-            if not (lo - tol <= v <= hi + tol) or not math.isfinite(v):
+        for sig, lo, hi in spec.accept:
+            if not lo <= values[sig] <= hi:  # also False for NaN; an infinity is out of any range
                 self._reject(spec, "range")
                 return None
         self.counts.ok += 1

@@ -36,6 +36,9 @@ from .scenario import DEFAULT_SCENARIOS, Scenario, load_scenarios
 from .summary import compare, summarize
 
 PAPER_SCENARIOS = ("paper-1", "paper-2")
+#: ticks between two hand-overs of the buffered signals to Rerun: each costs one send_columns
+#: per entity (~10 ms in all), so rarely; an interrupted run loses at most this much
+FLUSH_TICKS = 500
 MODES = ("ice", "hev")
 #: [P19]'s figures, for the table (rise in K; EM switch-on s; peak reduction K; rise reduction %)
 PAPER = {"paper-1": "EM on at ~0.7 s, peak ~7 K lower, ~20 % less rise",
@@ -94,7 +97,7 @@ class LaunchRun:
                 if k % 10 == 9:
                     for name, n in (*nodes.items(), ("tcu", tcu)):
                         record_rx_counts(rec, k * plant.dt, name, n.rx.counts)
-                if k % 100 == 99:
+                if k % FLUSH_TICKS == FLUSH_TICKS - 1:
                     rec.flush()
 
             duration = self.scenario.duration_s if self.duration_s is None else self.duration_s
