@@ -132,3 +132,16 @@ def test_usage_errors_exit_2(tmp_path, args, needle):
                        timeout=60, cwd=tmp_path)
     assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "launch.rrd").exists()
+
+
+def test_recording_verifies_with_rerun_own_checker(cli_run):
+    """``rerun rrd verify`` (the viewer's own schema check) accepts the recording and its blueprint."""
+    import shutil
+    from pathlib import Path
+    d, _, _ = cli_run
+    exe = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
+    assert exe, "the rerun CLI ships with rerun-sdk"
+    r = subprocess.run([exe, "rrd", "verify", str(d / "out.rrd")], capture_output=True, text=True, timeout=120,
+                       env={**os.environ, "RERUN_TELEMETRY_ENABLED": "false"})
+    assert r.returncode == 0, r.stderr
+    assert "verified without error" in (r.stdout + r.stderr)
