@@ -10,11 +10,13 @@ then the config file ``~/.canrc``/``can.ini``), falling back to the given defaul
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 import can
 import can.cli
 import can.util
+from can.io.logger import MESSAGE_WRITERS
 
 __all__ = ["BusOpenError", "add_bus_arguments", "bus_config", "open_bus", "VCAN_HINT"]
 
@@ -94,10 +96,6 @@ def check_log_path(path: str) -> None:
 
     :raises BusOpenError: naming the file and the formats python-can's ``can.Logger`` knows.
     """
-    from pathlib import Path
-
-    from can.io.logger import MESSAGE_WRITERS
-
     p = Path(path)
     suffixes = [s.lower() for s in p.suffixes]
     suffix = suffixes[-2] if len(suffixes) >= 2 and suffixes[-1] == ".gz" else (suffixes[-1] if suffixes else "")

@@ -14,7 +14,6 @@ signals ``CRC`` (byte 0, CRC8H2F over bytes 1..7 then the data id, as
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping
@@ -197,10 +196,6 @@ class Receiver:
         """No valid ``name`` yet, or none for longer than its timeout (``now`` on the node's clock, s)."""
         last = self.last_ok_t.get(name)
         return last is None or now - last > self.specs_by_name[name].timeout_s + 1e-9
-
-    def healthy(self, name: str, now: float, max_bad: int = 3) -> bool:
-        """``name`` is fresh and fewer than ``max_bad`` frames in a row failed their checks."""
-        return not self.timed_out(name, now) and self.consecutive_bad[name] < max_bad
 
     def _reject(self, spec: MessageSpec, kind: str) -> None:
         self.consecutive_bad[spec.name] += 1

@@ -47,7 +47,7 @@ class BusNode:
 
     # -- receive -----------------------------------------------------------------------------
     def on_message(self, name: str, values: Mapping[str, float], t: float) -> None:
-        """Called with every valid received message; override in the adapter."""
+        """Called with every valid received message, ``t`` on the node's clock; override in the adapter."""
 
     def on_frame(self, msg: can.Message) -> None:
         """Check one received frame and dispatch it; never raises on bad content."""
@@ -69,7 +69,7 @@ class BusNode:
             return
         checked = self.rx.check(fid, msg.data, self.now)
         if checked is not None:
-            self.on_message(checked[0], checked[1], msg.timestamp)
+            self.on_message(checked[0], checked[1], self.now)
 
     def poll(self) -> int:
         """Handle every frame already waiting on the bus; return how many there were."""

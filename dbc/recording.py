@@ -57,7 +57,7 @@ class ColumnRecorder:
     def signals(self, t: float, message: str, values: Mapping[str, float]) -> None:
         """Record every signal of one decoded frame under ``/bus/<Message>/<Signal>``."""
         for sig, v in values.items():
-            self.scalar(f"/bus/{message}/{sig}", t, v)
+            self.scalar(bus_path(message, sig), t, v)
 
     def flush(self) -> None:
         """Send what is buffered, one ``send_columns`` per entity (about 60-120 µs a call, so

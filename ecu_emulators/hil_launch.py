@@ -182,9 +182,10 @@ def main(argv: list[str] | None = None) -> int:
             if n not in scenarios:
                 raise ConfigError(f"{args.scenarios}: unknown scenario {n!r} (expected one of "
                                   f"{', '.join(scenarios)} or all)")
-        faults = tuple(parse_faults(args.fault, Codec()))
+        codec = Codec()
+        faults = tuple(parse_faults(args.fault, codec))
         for n in names:
-            parse_faults(scenarios[n].faults, Codec(), f"{args.scenarios}: [{n}].faults:")
+            parse_faults(scenarios[n].faults, codec, f"{args.scenarios}: [{n}].faults:")
         bus = None
         if "interface" in args:  # another bus than the embedded virtual one
             bus = bus_config(args)

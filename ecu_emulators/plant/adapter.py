@@ -72,14 +72,13 @@ class PlantNode(BusNode):
         # last: the TCU's trigger, so the road load and driver request it uses are this tick's
         self.send("VEH_Speeds", {"ClutchSpeed": o.omega_c, "WheelSpeed": o.omega_w, "VehicleSpeed": o.v_kmh})
 
-    def integrate(self) -> None:
-        """Advance the plant one tick with the actuals it holds."""
-        self.model.step(self.dt, self.inputs())
+    def integrate(self, dt: float | None = None) -> None:
+        """Advance the plant one tick (``dt``, default the lockstep tick) with the actuals it holds."""
+        self.model.step(self.dt if dt is None else dt, self.inputs())
         self.tick += 1
 
     def task(self, dt: float, now: float) -> None:
         """Real-time 10 ms task: integrate with the latest inputs, then send every frame."""
-        self.model.step(dt, self.inputs())
-        self.tick += 1
+        self.integrate(dt)
         self.publish_harness()
         self.publish_car()
