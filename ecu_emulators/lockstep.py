@@ -64,10 +64,6 @@ class Lockstep:
         self._phase(1, p.publish_car)
         p.integrate()
 
-    def run(self, n_ticks: int) -> None:
-        for _ in range(n_ticks):
-            self.tick()
-
     def _phase(self, phase: int, publish) -> None:
         p = self.plant
         acks = self._acks[phase]

@@ -1,7 +1,7 @@
 """The bench's listen-only logger node and the plant's truth for the recording."""
 from __future__ import annotations
 
-from typing import Callable, Mapping
+from typing import Callable
 
 import can
 
@@ -9,8 +9,8 @@ from dbc.codec import Codec, Receiver
 from dbc.recording import ColumnRecorder
 
 from .plant.adapter import PlantNode
+from .summary import Frame
 
-Frame = tuple[float, str, Mapping[str, float]]
 
 
 class BusMonitor:
