@@ -6,8 +6,10 @@ import math
 import can
 import pytest
 from cantools.autosar.end_to_end import compute_profile2_crc
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from dbc.codec import Codec
+from dbc.codec import Codec, profile2_crc
 from ecu_emulators.clutch_actuator.adapter import ClutchActuatorNode
 from ecu_emulators.clutch_actuator.model import ClutchActuator
 from ecu_emulators.params import load_vehicle
@@ -105,3 +107,10 @@ def test_e2e_crc_matches_cantools_profile2_with_the_dbc_data_id():
         data = codec.encode(spec.name, values, counter=9)
         assert data[1] & 0x0F == 9
         assert data[0] == compute_profile2_crc(data, spec.data_id)
+
+
+@settings(max_examples=500, deadline=None)
+@given(payload=st.binary(min_size=2, max_size=8), data_id=st.integers(0, 255))
+def test_table_crc_equals_cantools_profile2_crc(payload, data_id):
+    # the codec's table CRC must be cantools' profile 2 CRC for any frame and data id
+    assert profile2_crc(payload, data_id) == compute_profile2_crc(payload, data_id)
