@@ -73,6 +73,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Callable, Iterator
 
+import can
 import can.interfaces.virtual as can_virtual
 import numpy as np
 
@@ -80,6 +81,7 @@ from _common import emit, format_table, machine, version
 
 import ecu_emulators.hil_launch as hil_launch
 from dbc.codec import Codec, Receiver
+from dbc.inproc import InProcessBus
 from dbc.recording import ColumnRecorder, open_recording
 from ecu_emulators.blueprint import launch_blueprint, series_styles
 from ecu_emulators.clutch_actuator.adapter import ClutchActuatorNode
@@ -96,6 +98,8 @@ from tcu.control import TcuController
 from tcu.params import load_tcu_params
 
 RTF_TARGET = 20.0
+#: the python-can interfaces the loop can run on, and their bus classes (the ``bus.send`` layer)
+INTERFACES = {"virtual": can_virtual.VirtualBus, "inproc": InProcessBus}
 #: instrumented runs of each kind (by node, by layer) and logging state; the median-total one is reported
 SPLIT_RUNS = 3
 #: a tick this much longer than the median tick was stalled (the VM's vCPU descheduled: 40-140 ms; a
@@ -197,11 +201,11 @@ def node_patches(prof: Profiler) -> list:
     return p
 
 
-def layer_patches(prof: Profiler) -> list:
+def layer_patches(prof: Profiler, interface: str) -> list:
     w = lambda key, mark=False: (lambda fn: prof.wrap(fn, key, mark))
-    vb = can_virtual.VirtualBus
+    bus_cls = INTERFACES[interface]
     p = [(Codec, "encode", w("dbc.encode")), (Receiver, "check", w("dbc.check")),
-         (vb, "send", w("bus.send")), (vb, "recv", w("bus.recv")), (TcuController, "step", w("tcu.control")),
+         (bus_cls, "send", w("bus.send")), (bus_cls, "recv", w("bus.recv")), (TcuController, "step", w("tcu.control")),
          (PlantNode, "integrate", w("models"))]
     p += [(cls, "step", w("models")) for cls in (EcmNode, ClutchActuatorNode, InverterNode)]
     p += [(ColumnRecorder, "signals", w("record.buffer")), (hil_launch, "record_command", w("record.buffer")),
@@ -212,11 +216,12 @@ def layer_patches(prof: Profiler) -> list:
 
 # --------------------------------------------------------------------------- one launch
 class Bench:
-    def __init__(self, scenario: str, mode: str, duration_s: float, tmp: Path) -> None:
+    def __init__(self, scenario: str, mode: str, duration_s: float, tmp: Path, interface: str = "virtual") -> None:
         self.scenario = get_scenario(scenario)
         self.mode, self.duration_s, self.tmp = mode, duration_s, tmp
         self.vehicle, self.tcu_params = load_vehicle(), load_tcu_params()
         self.n = 0
+        self.interface = interface
 
     def run(self, logging: bool, patches: list = ()) -> dict:
         """One launch; wall times in s. With ``logging``, through a Rerun stream to a fresh .rrd."""
@@ -233,7 +238,9 @@ class Bench:
                 rec.log(p, style, static=True)
             out["rrd_open_s"] = time.perf_counter() - t0
         recorder = ColumnRecorder(rec, prefix)
-        run = LaunchRun(self.scenario, self.mode, self.vehicle, self.tcu_params, recorder, duration_s=self.duration_s)
+        run = LaunchRun(self.scenario, self.mode, self.vehicle, self.tcu_params, recorder, duration_s=self.duration_s,
+                        bus={"interface": self.interface, "channel": f"bench-{uuid.uuid4().hex}",
+                             "preserve_timestamps": True})
         loop_s = []
 
         def timed_loop(fn):
@@ -365,8 +372,20 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--mode", choices=("hev", "ice"), default="hev", help="TCU mode (default hev)")
     p.add_argument("--no-warmup", action="store_true", help="skip the untimed warm-up run of each")
     p.add_argument("--no-split", action="store_true", help="skip the instrumented runs (cost per tick by node, layer)")
+    p.add_argument("--interface", "-i", type=_interfaces, default=list(INTERFACES), metavar="LIST",
+                   help=f"python-can interfaces to run the nodes on, comma-separated, of {', '.join(INTERFACES)} "
+                   f"(default: {','.join(INTERFACES)})")
     p.add_argument("--table", action="store_true", help="also print a readable table (on stderr)")
     return p
+
+
+def _interfaces(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    bad = [n for n in names if n not in INTERFACES]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"unknown interface {', '.join(bad) or '(none)'}; expected a comma-separated "
+                                         f"list of {', '.join(INTERFACES)}")
+    return names
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -380,60 +399,76 @@ def main(argv: list[str] | None = None) -> int:
     result: dict = {"benchmark": "bench_loop", "machine": {**machine(), "python_can": version("python-can"),
                                                             "cantools": version("cantools"),
                                                             "rerun_sdk": version("rerun-sdk")}}
+    summaries: list[dict] = []
+    result["config"] = {"scenario": args.scenario, "mode": args.mode, "duration_s": args.duration,
+                        "ticks_expected": int(round(args.duration / 0.01)), "runs": args.runs,
+                        "warmup": not args.no_warmup, "interfaces": args.interface,
+                        "bus": "one python-can bus object per node on one channel, preserve_timestamps",
+                        "logging_on": "rerun RecordingStream + FileSink to a temporary .rrd (open_recording)",
+                        "logging_off": "ColumnRecorder(None)", "timer": "time.perf_counter",
+                        "gc": "Python's default (enabled), collected before each run"}
+    result["by_interface"] = {}
     with tempfile.TemporaryDirectory(prefix="bench_loop-") as tmp:
-        b = Bench(args.scenario, args.mode, args.duration, Path(tmp))
-        result["config"] = {"scenario": b.scenario.name, "mode": args.mode, "duration_s": args.duration,
-                            "ticks_expected": int(round(args.duration / 0.01)), "runs": args.runs,
-                            "warmup": not args.no_warmup, "bus": "python-can virtual, one bus object per node",
-                            "logging_on": "rerun RecordingStream + FileSink to a temporary .rrd (open_recording)",
-                            "logging_off": "ColumnRecorder(None)", "timer": "time.perf_counter",
-                            "gc": "Python's default (enabled), collected before each run"}
-        if not args.no_warmup:
-            log("warm-up ...")
-            b.run(False)
-            b.run(True)
-        on, off = [], []
-        for i in range(args.runs):
-            log(f"run {i + 1}/{args.runs}: logging off, on ...")
-            off.append(b.run(False))
-            on.append(b.run(True))
-        result["logging_on"] = rtf_figures(on, args.duration)
-        result["logging_off"] = rtf_figures(off, args.duration)
-        result["logging_cost_us_per_tick"] = round(result["logging_on"]["us_per_tick_loop"]
-                                                   - result["logging_off"]["us_per_tick_loop"], 1)
-        if not args.no_split:
-            result["split_by_node"], result["split_by_layer"] = {}, {}
-            n_split = min(SPLIT_RUNS, args.runs)
-            for logging, name in ((True, "logging_on"), (False, "logging_off")):
-                log(f"instrumented runs, {name.replace('_', ' ')}: {n_split} by node, {n_split} by layer ...")
-                ref = result[name]["tick_us"]
-                kinds = (("split_by_node", "scheduler.loop", node_patches, NODE_GROUPS, ()),
-                         ("split_by_layer", "other", layer_patches, None, LAYERS))
-                for key, outer, make, groups, keys in kinds:
-                    done = []
-                    for _ in range(n_split):
-                        prof = Profiler(outer)
-                        r = b.run(logging, make(prof))
-                        done.append((sum(prof.acc.values()), prof, r))
-                        on.append(r) if logging else off.append(r)  # for the summary check only
-                    done.sort(key=lambda x: x[0])
-                    _, prof, r = done[len(done) // 2]  # the run with the median total: additive, and robust to a stall
-                    result[key][name] = split_figures(prof, r, groups, keys, ref)
-                    result[key][name]["instrumented_runs"] = n_split
-                    result[key][name]["reported_run"] = "the one with the median total"
-        summaries = [r["summary"] for r in on + off]  # timed and instrumented runs alike
-        result["launch"] = {**summaries[0], "summary_identical_in_every_run": all(s == summaries[0] for s in summaries)}
+        for iface in args.interface:
+            res: dict = {}
+            result["by_interface"][iface] = res
+            b = Bench(args.scenario, args.mode, args.duration, Path(tmp), iface)
+            if not args.no_warmup:
+                log(f"-i {iface}: warm-up ...")
+                b.run(False)
+                b.run(True)
+            on, off = [], []
+            for i in range(args.runs):
+                log(f"-i {iface}: run {i + 1}/{args.runs}: logging off, on ...")
+                off.append(b.run(False))
+                on.append(b.run(True))
+            res["logging_on"] = rtf_figures(on, args.duration)
+            res["logging_off"] = rtf_figures(off, args.duration)
+            res["logging_cost_us_per_tick"] = round(res["logging_on"]["us_per_tick_loop"]
+                                                    - res["logging_off"]["us_per_tick_loop"], 1)
+            if not args.no_split:
+                res["split_by_node"], res["split_by_layer"] = {}, {}
+                n_split = min(SPLIT_RUNS, args.runs)
+                for logging, name in ((True, "logging_on"), (False, "logging_off")):
+                    log(f"-i {iface}: instrumented runs, {name.replace('_', ' ')}: {n_split} by node, "
+                        f"{n_split} by layer ...")
+                    ref = res[name]["tick_us"]
+                    kinds = (("split_by_node", "scheduler.loop", node_patches, NODE_GROUPS, ()),
+                             ("split_by_layer", "other", lambda prof: layer_patches(prof, iface), None, LAYERS))
+                    for key, outer, make, groups, keys in kinds:
+                        done = []
+                        for _ in range(n_split):
+                            prof = Profiler(outer)
+                            r = b.run(logging, make(prof))
+                            done.append((sum(prof.acc.values()), prof, r))
+                            summaries.append(r["summary"])  # for the summary check only
+                        done.sort(key=lambda x: x[0])
+                        _, prof, r = done[len(done) // 2]  # the run with the median total: additive, robust to a stall
+                        res[key][name] = split_figures(prof, r, groups, keys, ref)
+                        res[key][name]["instrumented_runs"] = n_split
+                        res[key][name]["reported_run"] = "the one with the median total"
+            summaries += [r["summary"] for r in on + off]
+    # timed and instrumented runs alike, on every interface: the same launch to the last digit
+    result["launch"] = {**summaries[0], "summary_identical_in_every_run": all(s == summaries[0] for s in summaries)}
     result["machine"]["loadavg_before_after"] = [load_before, _loadavg()]
-    v = result["logging_on"]["rtf"]
-    result["targets"] = {"rtf_ge_20_logging_on": {"value": v, "met": v >= RTF_TARGET},
-                         "rtf_needed_us_per_tick": round(1e4 / RTF_TARGET, 1)}
+    result["targets"] = {"rtf_ge_20_logging_on": {
+        iface: {"value": res["logging_on"]["rtf"], "met": res["logging_on"]["rtf"] >= RTF_TARGET}
+        for iface, res in result["by_interface"].items()},
+        "rtf_needed_us_per_tick": round(1e4 / RTF_TARGET, 1)}
     emit(result, _table(result) if args.table else None)
     return 0
 
 
 def _table(r: dict) -> str:
-    head = ["", "logging on", "logging off"]
-    on, off = r["logging_on"], r["logging_off"]
+    out = [_interface_table(r, iface, res) for iface, res in r["by_interface"].items()]
+    out.append(f"launch summary identical in every run: {r['launch']['summary_identical_in_every_run']}; "
+               f"load average (1, 5, 15 min) before/after: {r['machine']['loadavg_before_after']}")
+    return "\n\n".join(out)
+
+
+def _interface_table(r: dict, iface: str, res: dict) -> str:
+    head = [f"-i {iface}", "logging on", "logging off"]
+    on, off = res["logging_on"], res["logging_off"]
     rng = lambda f: f"{f['rtf_min']:.2f} .. {f['rtf_max']:.2f}"
     rows = [["real-time factor (LaunchRun.run), median", on["rtf"], off["rtf"]],
             ["  min .. max", rng(on), rng(off)],
@@ -447,9 +482,9 @@ def _table(r: dict) -> str:
     out = [format_table(head, rows, decimals=(2, 2, 2)),
            f"{r['config']['runs']} runs of {r['config']['duration_s']:g} s ({on['ticks']} ticks) each; target rtf >= "
            f"{RTF_TARGET:g} with logging on ({r['targets']['rtf_needed_us_per_tick']} us per tick): "
-           f"{'met' if r['targets']['rtf_ge_20_logging_on']['met'] else 'NOT met'}; .rrd {on.get('rrd_bytes')} bytes"]
-    if "split_by_node" in r:
-        s_on, s_off = r["split_by_node"]["logging_on"], r["split_by_node"]["logging_off"]
+           f"{'met' if r['targets']['rtf_ge_20_logging_on'][iface]['met'] else 'NOT met'}; .rrd {on.get('rrd_bytes')} bytes"]
+    if "split_by_node" in res:
+        s_on, s_off = res["split_by_node"]["logging_on"], res["split_by_node"]["logging_off"]
         rows = []
         for g, e in s_on["us_per_tick"].items():
             f = s_off["us_per_tick"][g]
@@ -469,14 +504,13 @@ def _table(r: dict) -> str:
                 f"{s_on['instrumentation_overhead_us_per_tick']:+} us on, "
                 f"{s_off['instrumentation_overhead_us_per_tick']:+} off, {s_on['wrapped_calls_per_tick']} wrapped "
                 "calls per tick"]
-        l_on, l_off = r["split_by_layer"]["logging_on"], r["split_by_layer"]["logging_off"]
+        l_on, l_off = res["split_by_layer"]["logging_on"], res["split_by_layer"]["logging_off"]
         rows = [[k, e["mean_calm"], e["share_pct"], e["calls_per_tick"], l_off["us_per_tick"][k]["mean_calm"],
                  l_off["us_per_tick"][k]["share_pct"]] for k, e in l_on["us_per_tick"].items()]
         rows.append(["total (instrumented)", l_on["total_us_per_tick"]["mean_calm"], 100.0, None,
                      l_off["total_us_per_tick"]["mean_calm"], 100.0])
         head = ["us per tick, by layer", "on mean", "on %", "calls/tick", "off mean", "off %"]
         out += ["", format_table(head, rows, decimals=(1, 1, 1, 1, 1, 1))]
-    out.append(f"load average (1, 5, 15 min) before/after: {r['machine']['loadavg_before_after']}")
     return "\n".join(out)
 
 

@@ -133,12 +133,14 @@ class Codec:
         :raises cantools.database.EncodeError: a missing signal or, when strict, a value out of range.
         """
         spec = self.by_name[name]
-        data = dict(values)
-        if not strict:
-            for sig, (lo, hi) in spec.limits.items():
-                if sig in data:
-                    v = data[sig]
-                    data[sig] = lo if not v >= lo else hi if v > hi else v  # NaN -> lo
+        if strict:
+            data = dict(values)
+        else:
+            limits = spec.limits
+            data = {}
+            for sig, v in values.items():
+                lim = limits.get(sig)
+                data[sig] = v if lim is None else lim[0] if not v >= lim[0] else lim[1] if v > lim[1] else v  # NaN -> low
         if spec.data_id is not None:
             data["CRC"] = 0
             data["AliveCounter"] = counter & 0xF
@@ -233,14 +235,15 @@ class Receiver:
         if len(data) != spec.length:
             self._reject(spec, "dlc")
             return None
+        name = spec.name
         lost = 0
         if spec.data_id is not None:
             if data[0] != profile2_crc(data, spec.data_id):
                 self._reject(spec, "crc")
                 return None
             counter = data[1] & 0xF
-            last = self.last_counter.get(spec.name)
-            self.last_counter[spec.name] = counter
+            last = self.last_counter.get(name)
+            self.last_counter[name] = counter
             if last is not None:
                 delta = (counter - last) & 0xF
                 if delta == 0 or delta > self.max_delta:
@@ -248,7 +251,7 @@ class Receiver:
                     return None
                 lost = delta - 1
         try:
-            values = spec.message.decode(bytes(data), decode_choices=False, scaling=True)
+            values = spec.message.decode_simple(bytes(data), decode_choices=False, scaling=True)
         except Exception:  # cantools raises several types on malformed data
             self._reject(spec, "dlc")
             return None
@@ -256,11 +259,13 @@ class Receiver:
             if not lo <= values[sig] <= hi:  # also False for NaN; an infinity is out of any range
                 self._reject(spec, "range")
                 return None
-        self.counts.ok += 1
-        self.counts.lost += lost
-        pm = self.per_message[spec.name]
+        counts = self.counts
+        counts.ok += 1
+        pm = self.per_message[name]
         pm.ok += 1
-        pm.lost += lost
-        self.last_ok_t[spec.name] = t
-        self.consecutive_bad[spec.name] = 0
-        return spec.name, values
+        if lost:
+            counts.lost += lost
+            pm.lost += lost
+        self.last_ok_t[name] = t
+        self.consecutive_bad[name] = 0
+        return name, values

@@ -41,6 +41,8 @@ class ColumnRecorder:
         self.prefix = prefix.rstrip("/")
         self._t: dict[str, list[float]] = {}
         self._v: dict[str, list[float]] = {}
+        #: message -> signal -> its (times, values) buffers, so a frame's signals skip the path lookup
+        self._by_message: dict[str, dict[str, tuple[list[float], list[float]]]] = {}
         self.sent = 0
         # real time: hand the buffers to one worker thread (order kept) instead of sending in the task
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rerun-flush") if background else None
@@ -56,8 +58,18 @@ class ColumnRecorder:
 
     def signals(self, t: float, message: str, values: Mapping[str, float]) -> None:
         """Record every signal of one decoded frame under ``/bus/<Message>/<Signal>``."""
+        buffers = self._by_message.get(message)
+        if buffers is None:  # the buffers of this message's signals, found once per flush
+            buffers = self._by_message[message] = {}
         for sig, v in values.items():
-            self.scalar(bus_path(message, sig), t, v)
+            b = buffers.get(sig)
+            if b is None:
+                path = bus_path(message, sig)
+                self.scalar(path, t, v)
+                buffers[sig] = (self._t[path], self._v[path])
+            else:
+                b[0].append(t)
+                b[1].append(v)
 
     def flush(self) -> None:
         """Send what is buffered, one ``send_columns`` per entity (about 60-120 µs a call, so
@@ -65,6 +77,7 @@ class ColumnRecorder:
         batch = [(p, ts, self._v[p]) for p, ts in self._t.items() if ts]
         self._t = {p: [] for p in self._t}
         self._v = {p: [] for p in self._v}
+        self._by_message = {}
         if self.rec is None or not batch:
             return
         if self._pool is not None:

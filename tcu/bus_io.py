@@ -84,7 +84,7 @@ def rx_filters(codec: Codec) -> list[dict]:
 #: interfaces on which python-can filters in software, inside ``recv``: there a bus filter
 #: buys nothing over :class:`TcuNode`'s own id check, and it makes ``recv(0)`` return
 #: ``None`` at the first filtered frame although more are queued
-SOFTWARE_FILTERED = frozenset({"virtual", "udp_multicast"})
+SOFTWARE_FILTERED = frozenset({"virtual", "udp_multicast"})  # not inproc: it filters on delivery
 
 
 def bus_filter_kwargs(interface: str, codec: Codec) -> dict:

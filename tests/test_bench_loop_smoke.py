@@ -33,29 +33,36 @@ def loop() -> tuple[dict, str]:
 def test_loop_json_keys(loop):
     r, err = loop
     assert "real-time factor" in err and "us per tick, by node" in err  # the table on stderr
-    for key in ("benchmark", "machine", "config", "logging_on", "logging_off", "logging_cost_us_per_tick", "launch",
-                "split_by_node", "split_by_layer", "targets"):
+    assert "-i virtual" in err and "-i inproc" in err
+    for key in ("benchmark", "machine", "config", "by_interface", "launch", "targets"):
         assert key in r, key
     assert r["benchmark"] == "bench_loop"
     assert r["config"]["duration_s"] == 0.5 and r["config"]["runs"] == 1
+    assert r["config"]["interfaces"] == ["virtual", "inproc"] == list(r["by_interface"])
     assert "loadavg_before_after" in r["machine"]
-    for mode in ("logging_on", "logging_off"):
-        f = r[mode]
-        assert f["ticks"] == 50 == r["config"]["ticks_expected"]
-        for key in ("rtf", "rtf_loop", "us_per_tick_loop", "run_wall_s", "loop_wall_s", "rtf_from_median_tick"):
-            assert f[key] > 0.0, (mode, key)
-        assert f["tick_us"]["n"] == 49 and f["ticks_over_20ms"] >= 0  # tick-to-tick intervals of the one run
-    on = r["logging_on"]
-    assert on["rrd_bytes"] > 0 and on["scalars_sent"] > 0  # the recording really went through Rerun to a file
-    assert "rtf_with_rrd_flush" in on and "rrd_bytes" not in r["logging_off"]
-    assert r["launch"]["summary_identical_in_every_run"] is True  # instrumentation and logging change nothing
-    assert set(r["targets"]["rtf_ge_20_logging_on"]) == {"value", "met"}
+    for iface, res in r["by_interface"].items():
+        for key in ("logging_on", "logging_off", "logging_cost_us_per_tick", "split_by_node", "split_by_layer"):
+            assert key in res, (iface, key)
+        for mode in ("logging_on", "logging_off"):
+            f = res[mode]
+            assert f["ticks"] == 50 == r["config"]["ticks_expected"]
+            for key in ("rtf", "rtf_loop", "us_per_tick_loop", "run_wall_s", "loop_wall_s", "rtf_from_median_tick"):
+                assert f[key] > 0.0, (iface, mode, key)
+            assert f["tick_us"]["n"] == 49 and f["ticks_over_20ms"] >= 0  # tick-to-tick intervals of the one run
+        on = res["logging_on"]
+        assert on["rrd_bytes"] > 0 and on["scalars_sent"] > 0  # the recording really went through Rerun to a file
+        assert "rtf_with_rrd_flush" in on and "rrd_bytes" not in res["logging_off"]
+        assert set(r["targets"]["rtf_ge_20_logging_on"][iface]) == {"value", "met"}
+    # instrumentation, logging and the interface change nothing in the launch
+    assert r["launch"]["summary_identical_in_every_run"] is True
 
 
-def test_loop_split_adds_up(loop):
+@pytest.mark.parametrize("iface", ["virtual", "inproc"])
+def test_loop_split_adds_up(loop, iface):
     r, _ = loop
+    res = r["by_interface"][iface]
     for mode in ("logging_on", "logging_off"):
-        node, layer = r["split_by_node"][mode], r["split_by_layer"][mode]
+        node, layer = res["split_by_node"][mode], res["split_by_layer"][mode]
         assert tuple(node["us_per_tick"]) == GROUPS and tuple(layer["us_per_tick"]) == LAYERS
         for split in (node, layer):
             parts = split["us_per_tick"]

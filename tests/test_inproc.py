@@ -1,0 +1,147 @@
+"""The ``inproc`` python-can interface: virtual's delivery without its copies, and the same launch on it."""
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+import uuid
+
+import can
+import pytest
+
+from dbc.inproc import InProcessBus
+from ecu_emulators.hil_launch import LaunchRun
+from ecu_emulators.params import load_vehicle
+from ecu_emulators.scenario import get_scenario
+from tcu.params import load_tcu_params
+
+
+@pytest.fixture
+def buses():
+    opened: list[can.BusABC] = []
+    channel = f"test-{uuid.uuid4().hex}"
+
+    def open_(**kw) -> can.BusABC:
+        opened.append(can.Bus(interface="inproc", channel=kw.pop("channel", channel), **kw))
+        return opened[-1]
+
+    yield open_
+    for b in opened:
+        b.shutdown()
+
+
+def _msg(fid: int, *data: int, t: float = 0.0) -> can.Message:
+    return can.Message(arbitration_id=fid, data=bytes(data), is_extended_id=False, timestamp=t)
+
+
+def test_python_can_finds_the_interface_by_name(buses):
+    assert isinstance(buses(), InProcessBus)  # the entry point "can.interface" of pyproject.toml
+
+
+def test_every_other_bus_on_the_channel_gets_each_frame_in_order(buses):
+    a, b, c = buses(), buses(), buses()
+    elsewhere = buses(channel="another channel")
+    for k in range(5):
+        a.send(_msg(0x100 + k, k))
+    for rx in (b, c):
+        got = [rx.recv(0) for _ in range(5)]
+        assert [m.arbitration_id for m in got] == [0x100 + k for k in range(5)]
+        assert [bytes(m.data) for m in got] == [bytes([k]) for k in range(5)]
+        assert all(m.is_rx and m.channel == a.channel_id for m in got)
+        assert rx.recv(0) is None
+    assert a.recv(0) is None  # not its own frames
+    assert elsewhere.recv(0) is None
+
+
+def test_receive_own_messages_on_request(buses):
+    a = buses(receive_own_messages=True)
+    a.send(_msg(0x123, 1))
+    assert a.recv(0).arbitration_id == 0x123
+
+
+def test_the_sender_may_reuse_its_message(buses):
+    a, b = buses(), buses()
+    m = _msg(0x200, 1, 2, 3)
+    a.send(m)
+    m.data[0] = 99
+    m.arbitration_id = 0x201
+    got = b.recv(0)
+    assert got.arbitration_id == 0x200 and bytes(got.data) == b"\x01\x02\x03"
+
+
+def test_timestamps_are_send_time_unless_preserved(buses):
+    a, b = buses(), buses()
+    keep = buses(preserve_timestamps=True)
+    t0 = time.time()
+    a.send(_msg(0x10, t=12.5))
+    assert t0 <= b.recv(0).timestamp <= time.time()
+    keep.send(_msg(0x11, t=12.5))
+    assert b.recv(0).timestamp == 12.5
+
+
+def test_acceptance_filter_drops_other_ids_and_recv0_goes_on_to_the_next(buses):
+    a = buses()
+    f = buses(can_filters=[{"can_id": 0x300, "can_mask": 0x7FF, "extended": False}])
+    for fid in (0x400, 0x401, 0x300, 0x402, 0x300):
+        a.send(_msg(fid))
+    # python-can's software filter on virtual returns None at the first filtered frame; here the
+    # filter acts on delivery, as a CAN controller's, and recv(0) returns every passing frame
+    assert [f.recv(0).arbitration_id for _ in range(2)] == [0x300, 0x300]
+    assert f.recv(0) is None
+
+
+def test_a_blocked_recv_and_a_notifier_are_woken_by_a_frame(buses):
+    a, b, c = buses(), buses(), buses()
+    got: list[can.Message] = []
+    th = threading.Thread(target=lambda: got.append(b.recv(timeout=5.0)))
+    th.start()
+    time.sleep(0.05)
+    reader = can.BufferedReader()
+    notifier = can.Notifier(c, [reader])
+    try:
+        a.send(_msg(0x55, 5))
+        th.join(timeout=2.0)
+        assert got and got[0].arbitration_id == 0x55
+        m = reader.get_message(timeout=2.0)
+        assert m is not None and m.arbitration_id == 0x55
+    finally:
+        notifier.stop()
+    t = time.monotonic()
+    assert b.recv(timeout=0.05) is None and time.monotonic() - t >= 0.04  # nothing sent: the timeout runs out
+
+
+def test_a_closed_bus_refuses_and_leaves_the_channel(buses):
+    a, b = buses(), buses()
+    b.shutdown()
+    a.send(_msg(0x1))  # nobody left to receive: no error
+    with pytest.raises(can.CanOperationError):
+        b.send(_msg(0x2))
+    with pytest.raises(can.CanOperationError):
+        b.recv(0)
+
+
+def _deterministic(frame):
+    t, name, values = frame
+    if name == "TCU_Status":  # MpcSolveTime is wall time (and so is the CRC over it)
+        values = {k: x for k, x in values.items() if k not in ("MpcSolveTime", "CRC")}
+    return t, name, values
+
+
+def test_the_launch_on_inproc_is_the_launch_on_virtual_frame_for_frame():
+    scenario, vehicle, tcu_params = get_scenario("paper-2"), load_vehicle(), load_tcu_params()
+    runs = {}
+    for iface in ("virtual", "inproc"):
+        run = LaunchRun(scenario, "hev", vehicle, tcu_params, duration_s=1.5,
+                        bus={"interface": iface, "channel": f"t-{uuid.uuid4().hex}", "preserve_timestamps": True})
+        run.run()
+        runs[iface] = run
+    v, i = runs["virtual"], runs["inproc"]
+    assert len(i.frames) == len(v.frames) > 14 * 100
+    # every frame the monitor saw: same order, same content, but for the MPC's measured solve time
+    assert [_deterministic(f) for f in i.frames] == [_deterministic(f) for f in v.frames]
+    assert i.summary == v.summary
+    untimed = lambda cmds: [dataclasses.replace(c, mpc_solve_time_us=0.0) for c in cmds]
+    assert untimed(i.commands) == untimed(v.commands)
+    # the TCU's acceptance filter keeps HIL_* out of its queue on inproc; on virtual it drops them itself
+    assert i.tcu.ignored == 0 < v.tcu.ignored
+    assert i.tcu.rx.counts == v.tcu.rx.counts
