@@ -90,6 +90,8 @@ class Codec:
         self.db = load_database(path)
         self.by_name: dict[str, MessageSpec] = {}
         self.by_id: dict[int, MessageSpec] = {}
+        #: frame id -> (payload, decoded signals, within range) of the last frame a Receiver decoded
+        self.decoded: dict[int, tuple[bytes, dict[str, float], bool]] = {}
         defaults = self.db.dbc.attribute_definitions if self.db.dbc else {}
         default_cycles = int(defaults["RxTimeoutCycles"].default_value) if "RxTimeoutCycles" in defaults else 3
         for m in self.db.messages:
@@ -214,6 +216,9 @@ class Receiver:
         self.consecutive_bad: dict[str, int] = {s.name: 0 for s in self.specs.values()}
         self.counts = RxCounters()
         self.per_message = {s.name: RxCounters() for s in self.specs.values()}
+        #: the last decoded payload of each id, shared by the receivers of one codec: in one process a
+        #: frame reaches several nodes, and decoding is a pure function of (id, payload)
+        self._decoded = codec.decoded
 
     def timed_out(self, name: str, now: float) -> bool:
         """No valid ``name`` yet, or none for longer than its timeout (``now`` on the node's clock, s)."""
@@ -250,15 +255,26 @@ class Receiver:
                     self._reject(spec, "counter")
                     return None
                 lost = delta - 1
-        try:
-            values = spec.message.decode_simple(bytes(data), decode_choices=False, scaling=True)
-        except Exception:  # cantools raises several types on malformed data
-            self._reject(spec, "dlc")
-            return None
-        for sig, lo, hi in spec.accept:
-            if not lo <= values[sig] <= hi:  # also False for NaN; an infinity is out of any range
-                self._reject(spec, "range")
+        raw = bytes(data)
+        memo = self._decoded.get(frame_id)
+        if memo is not None and memo[0] == raw:  # another receiver in this process decoded this very frame
+            decoded, in_range = memo[1], memo[2]
+        else:
+            try:
+                decoded = spec.message.decode_simple(raw, decode_choices=False, scaling=True)
+            except Exception:  # cantools raises several types on malformed data
+                self._reject(spec, "dlc")
                 return None
+            in_range = True
+            for sig, lo, hi in spec.accept:
+                if not lo <= decoded[sig] <= hi:  # also False for NaN; an infinity is out of any range
+                    in_range = False
+                    break
+            self._decoded[frame_id] = (raw, decoded, in_range)
+        if not in_range:
+            self._reject(spec, "range")
+            return None
+        values = dict(decoded)  # each receiver its own dict
         counts = self.counts
         counts.ok += 1
         pm = self.per_message[name]

@@ -104,7 +104,7 @@ class LaunchRun:
             extra = [tcu, monitor, *(make(new_bus()) for make in self.extra_nodes)]
             run_lockstep(nodes, duration, extra=extra, on_tick=on_tick)
             monitor.poll()
-            rec.flush()
+            rec.close()  # everything handed to Rerun (and a background flush finished) before the summary
             self.summary = summarize(monitor.frames, self.scenario.name, self.mode)
             self.frames = monitor.frames
             self.tcu = tcu

@@ -9,7 +9,7 @@ from cantools.autosar.end_to_end import compute_profile2_crc
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dbc.codec import Codec, profile2_crc
+from dbc.codec import Codec, Receiver, Transmitter, profile2_crc
 from ecu_emulators.clutch_actuator.adapter import ClutchActuatorNode
 from ecu_emulators.clutch_actuator.model import ClutchActuator
 from ecu_emulators.params import load_vehicle
@@ -114,3 +114,26 @@ def test_e2e_crc_matches_cantools_profile2_with_the_dbc_data_id():
 def test_table_crc_equals_cantools_profile2_crc(payload, data_id):
     # the codec's table CRC must be cantools' profile 2 CRC for any frame and data id
     assert profile2_crc(payload, data_id) == compute_profile2_crc(payload, data_id)
+
+
+def test_receivers_sharing_a_codec_get_the_same_signals_and_each_their_own_dict():
+    codec = Codec()
+    spec = codec.by_name["VEH_Speeds"]
+    a, b = Receiver(codec, ["VEH_Speeds"]), Receiver(codec, ["VEH_Speeds"])
+    tx = Transmitter(codec, ["VEH_Speeds"])
+    for wheel in (10.0, 10.0, 55.5):  # the same payload twice but a new counter, then a new value
+        fid, data = tx.encode("VEH_Speeds", {"ClutchSpeed": 30.0, "WheelSpeed": wheel, "VehicleSpeed": 5.0})
+        name_a, va = a.check(fid, data)
+        name_b, vb = b.check(fid, data)
+        assert name_a == name_b == "VEH_Speeds" and va == vb and va is not vb
+        assert va == pytest.approx(codec.decode(fid, data)) and va["WheelSpeed"] == pytest.approx(wheel, abs=0.01)
+        va["WheelSpeed"] = -1.0  # one node's dict is its own
+    # out of range: both reject it (the second from the first one's decoding), and it never reaches a node
+    raw = bytearray(codec.encode("VEH_Speeds", {"ClutchSpeed": 30.0, "WheelSpeed": 0.0, "VehicleSpeed": 5.0},
+                                 counter=(data[1] + 1) & 0xF))
+    sig = spec.message.get_signal_by_name("WheelSpeed")
+    assert sig.start == 32 and sig.length == 16 and sig.byte_order == "little_endian" and sig.is_signed
+    raw[4:6] = (0x7FFF).to_bytes(2, "little")  # 163.835 rad/s, past the DBC maximum of 160
+    raw[0] = profile2_crc(raw, spec.data_id)
+    assert a.check(fid, bytes(raw)) is None and b.check(fid, bytes(raw)) is None
+    assert a.counts.range == b.counts.range == 1
