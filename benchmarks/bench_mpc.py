@@ -146,6 +146,7 @@ def run_qp_alone(ours: OursRun, params: TcuParams, mode: str, warmup: int) -> di
     y_reset = np.zeros(fresh.A.shape[0])
     y_reset[nu] = -mp.slack_lin
     wall, info_us, iters, match = [], [], [], True
+    fast = LaunchMpc(params, mode)._fast
     prob = None
     p_on = False
     clock = time.perf_counter_ns
@@ -155,18 +156,26 @@ def run_qp_alone(ours: OursRun, params: TcuParams, mode: str, warmup: int) -> di
             prob = osqp.OSQP()
             prob.setup(sp.csc_matrix((fresh.P[rows, cols], rows, indptr), shape=(n, n)), fresh.q, sp.csc_matrix(fresh.A),
                        fresh.l, fresh.u, eps_abs=mp.eps_abs, eps_rel=mp.eps_rel, max_iter=mp.max_iter,
-                       check_termination=mp.check_termination, polishing=bool(mp.polish), warm_starting=True,
-                       verbose=False)
+                       check_termination=mp.check_termination, scaling=mp.scaling, polishing=bool(mp.polish),
+                       warm_starting=True, verbose=False)
             prob.warm_start(x=np.zeros(n), y=y_reset)
             p_on = False
         if s.em_assist != p_on:
             prob.update(Px=s.P[rows, cols])
             p_on = s.em_assist
             prob.warm_start(x=np.concatenate([np.tile(s.u_prev, nu // 3), [0.0]]), y=y_reset)
-        prob.update(q=s.q, l=s.l, u=s.u)
-        t0 = clock()
-        res = prob.solve(raise_error=False)
-        t1 = clock()
+        slv = getattr(prob, "_solver", None)
+        if fast and slv is not None:  # the call the TCU makes (LaunchMpc's fast path), timed alone
+            slv.update_data_vec(q=s.q, l=s.l, u=s.u)
+            t0 = clock()
+            slv.solve()
+            t1 = clock()
+            res = slv
+        else:
+            prob.update(q=s.q, l=s.l, u=s.u)
+            t0 = clock()
+            res = prob.solve(raise_error=False)
+            t1 = clock()
         st = ours.status[j]
         if st not in (MpcStatus.Solved, MpcStatus.SolvedInaccurate):  # ours fell back: fresh warm start
             u_hold = np.minimum(np.maximum(s.u_prev, s.u_lo), s.u_hi)
@@ -180,8 +189,9 @@ def run_qp_alone(ours: OursRun, params: TcuParams, mode: str, warmup: int) -> di
         match = match and res.info.iter == ours.iterations[k]
     return {"osqp_solve_wall_us": summary(wall), "osqp_info_solve_time_us": summary(info_us),
             "iterations": summary(iters, 0), "iterations_equal_ours_every_step": bool(match),
+            "call": "the osqp extension's solve(), as LaunchMpc calls it" if fast else "osqp.OSQP.solve()",
             "note": "a second OSQP instance mirroring ours step for step (same setup, settings, vectors, "
-                    "warm-start resets); wall = the solve() call alone, through osqp's Python wrapper"}
+                    "warm-start resets); wall = the solve() call alone"}
 
 
 # --------------------------------------------------------------------------- peers

@@ -205,8 +205,8 @@ def run_inside(args) -> int:
                     "machine": {**machine(), "python_can": version("python-can"), "rerun_sdk": version("rerun-sdk")},
                     "config": {"duration_s": args.duration, "scenario": sc.name, "mode": args.mode,
                                "bus": f"udp_multicast {GROUP} in a private network namespace (unshare -n, lo only)",
-                               "tcu_cmd": " ".join(["python", *tcu_cmd[1:]]),
-                               "emulators_cmd": " ".join(["python", *emu_cmd[1:]]),
+                               "tcu_cmd": _shown(tcu_cmd, py),
+                               "emulators_cmd": _shown(emu_cmd, py),
                                "baseline": "python: sleep_until 10 ms absolute deadlines, RtStats, RealtimeGc",
                                "sched_fifo_priority": args.sched_fifo}}
     with tempfile.TemporaryDirectory(prefix="bench_realtime-") as tmp:
@@ -290,6 +290,11 @@ def run_inside(args) -> int:
     result["targets"] = _targets(result)
     emit(result, _table(result) if args.table else None)
     return 0
+
+
+def _shown(cmd: list[str], py: str) -> str:
+    """The command as a user would type it: ``python`` for this interpreter, ``chrt`` by name."""
+    return " ".join("python" if c == py else Path(c).name if c == shutil.which("chrt") else c for c in cmd)
 
 
 def _targets(r: dict) -> dict:

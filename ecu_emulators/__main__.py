@@ -119,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     if not duration > 0:
         parser.error(f"--duration: expected a positive number of seconds, got {duration:g}")
     signal.signal(signal.SIGTERM, _interrupt)
-    if cfg["interface"] == "virtual" and args.lockstep:
+    if cfg["interface"] in ("virtual", "inproc") and args.lockstep:
         cfg.setdefault("preserve_timestamps", True)
 
     nodes: dict = {}

@@ -1,7 +1,8 @@
 """``hil-launch``: the paper's launches, ICE against HEV, on a CAN bus in one process, recorded in Rerun.
 
 The four emulators and the TCU run as separate bus nodes (each its own python-can bus
-object) in lockstep on python-can's ``virtual`` bus, so it needs no vcan and no root.
+object) in lockstep on python-can's ``virtual`` bus, so it needs no vcan and no root
+(``-i inproc``: the same on :mod:`dbc.inproc`, frame for frame, about twice as fast).
 Each chosen scenario runs in each chosen mode; a bus logger node sees every frame, and
 every figure of the summary comes from the plant's truth frames as they crossed the bus.
 """
@@ -161,7 +162,9 @@ def _parser() -> argparse.ArgumentParser:
     add_recording_arguments(p, save_default="launch.rrd")
     add_bus_arguments(p, title="bus arguments (python-can; default: python-can's virtual interface, a new channel "
                                "per run; with -i the same job runs on that bus, other options also from "
-                               "CAN_CHANNEL/CAN_BITRATE or a python-can config file)")
+                               "CAN_CHANNEL/CAN_BITRATE or a python-can config file; -i inproc, this project's "
+                               "in-process interface that shares frames instead of copying them, runs the same "
+                               "launch twice as fast)")
     return p
 
 

@@ -106,6 +106,7 @@ class MpcParams:
     max_iter: int = param("-", 10, 100000)
     check_termination: int = param("-", 1, 1000)
     polish: int = param("-", 0, 1)
+    scaling: int = param("-", 0, 100)
 
 
 @dataclass(frozen=True)
@@ -202,7 +203,7 @@ _SECTIONS = {
     "engine_map": EngineMapParams, "clutch_model": ClutchModelParams, "setpoints": SetpointParams,
     "launch": LaunchParams, "safe_state": SafeStateParams,
 }
-_INTEGERS = {"mpc": ("p", "m", "max_iter", "check_termination", "polish"), "safe_state": ("max_bad",)}
+_INTEGERS = {"mpc": ("p", "m", "max_iter", "check_termination", "polish", "scaling"), "safe_state": ("max_bad",)}
 
 
 def _check(cond: bool, where: str, expectation: str) -> None:

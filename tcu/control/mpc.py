@@ -310,7 +310,7 @@ class LaunchMpc:
         self._prob = osqp.OSQP()
         self._prob.setup(P, self._q.copy(), sp.csc_matrix(A), self._l.copy(), self._u.copy(),
                          eps_abs=mp.eps_abs, eps_rel=mp.eps_rel, max_iter=mp.max_iter,
-                         check_termination=mp.check_termination,
+                         check_termination=mp.check_termination, scaling=mp.scaling,
                          polishing=bool(mp.polish), warm_starting=True, verbose=False)
         self._P_is_on = False
         # osqp 1.1.3 fast path: the wrapper's update()/solve() add ~15 µs of Python per step
