@@ -60,9 +60,9 @@ from tcu.params import TcuParams, load_tcu_params
 #: Agreement of the first move with ours, N·m. Our OSQP stops at eps_abs = eps_rel = 1e-4 on the
 #: residuals, i.e. at a dual residual up to ~1e-4 × ||q|| (||q|| ~ 1e3-1e4 here); against the exact
 #: active-set solutions (daqp, quadprog) the applied first move of our solver differs by at most
-#: ~0.03 N·m on this launch. 0.5 N·m (0.125 % of the 400 N·m clutch range, 25-50 CAN LSBs of the
-#: torque signals) leaves a margin of more than 10x and still catches a wrong model, bound or weight
-#: (those move u0 by tens of N·m).
+#: ~0.012 N·m on this launch (~0.03 with OSQP's Ruiz scaling on). 0.5 N·m (0.125 % of the 400 N·m
+#: clutch range, 25-50 CAN LSBs of the torque signals) leaves a margin of more than 10x and still
+#: catches a wrong model, bound or weight (those move u0 by tens of N·m).
 U0_TOL_NM = 0.5
 PEERS = ("do-mpc", "cvxpy-osqp", "cvxpy-clarabel", "daqp", "quadprog")
 _INF = 1e30  # OSQP_INFTY: an open side in l, u
@@ -598,7 +598,7 @@ def main(argv: list[str] | None = None) -> int:
         "qp_alone": qp,
         "u0_tolerance_Nm": U0_TOL_NM,
         "u0_tolerance_note": ("applied first move [T_e, T_fc, T_m] after the clip to (7)-(9); OSQP eps 1e-4 "
-                              "(abs and rel) gives <= ~0.03 N m from the exact QP optimum here; see U0_TOL_NM"),
+                              "(abs and rel) gives <= ~0.012 N m from the exact QP optimum here; see U0_TOL_NM"),
         "peers": {},
     }
     moves: dict[str, dict[int, np.ndarray]] = {}
@@ -635,6 +635,16 @@ def _targets(r: dict) -> dict:
     return t
 
 
+def _agrees(v: dict) -> str:
+    """'yes', or why not: the first moves differ, or the peer failed on some steps (its error)."""
+    if v["u0_agree"]:
+        return "yes"
+    close = v["u0_max_abs_diff_Nm"] is not None and v["u0_max_abs_diff_Nm"] <= U0_TOL_NM
+    if v["failures"] and close:
+        return f"within tol where solved; failed {v['failures']}x ({v['last_error']})"
+    return "NO" + (f"; failed {v['failures']}x" if v["failures"] else "")
+
+
 def _table(r: dict) -> str:
     st, qp = r["tcu_step_us"], r["qp_alone"]
     cpu = r["tcu_step_thread_cpu_us"]
@@ -649,7 +659,7 @@ def _table(r: dict) -> str:
             rows.append([name, None, None, None, None, None, "skipped: " + v["skipped"]])
             continue
         rows.append([name, v["median_us"], v["p99_us"], v["max_us"], v["ratio_peer_over_ours"],
-                     v["u0_max_abs_diff_Nm"], "yes" if v["u0_agree"] else "NO"])
+                     v["u0_max_abs_diff_Nm"], _agrees(v)])
     it = r["tcu_iterations"]
     head = ["solver", "median us", "p99 us", "max us", "peer/ours", "max|du0| Nm", "agrees"]
     notes = [f"OSQP iterations: median {it['median']:.0f}, p99 {it['p99']:.0f}, max {it['max']:.0f}; "
