@@ -142,7 +142,8 @@ class Codec:
             data = {}
             for sig, v in values.items():
                 lim = limits.get(sig)
-                data[sig] = v if lim is None else lim[0] if not v >= lim[0] else lim[1] if v > lim[1] else v  # NaN -> low
+                # NaN -> the low end
+                data[sig] = v if lim is None else lim[0] if not v >= lim[0] else lim[1] if v > lim[1] else v
         if spec.data_id is not None:
             data["CRC"] = 0
             data["AliveCounter"] = counter & 0xF

@@ -10,11 +10,12 @@ receiver on the channel holds the same object (the nodes of this project only re
 
 Otherwise it behaves like ``virtual``: buses opened with the same ``channel`` in one process see
 each other's frames in send order, never their own (unless ``receive_own_messages``); the frame's
-``timestamp`` is the send time (``time.time()``) unless ``preserve_timestamps``; python-can's
-acceptance filters (``can_filters``, applied as a CAN controller does: a frame that does not
-pass never reaches the receiver's queue, so ``recv(0)`` does not stop at it as with ``virtual``), ``recv(timeout)`` and ``can.Notifier``
-threads work (a blocked ``recv`` is woken by the next frame). It is registered as python-can's interface ``inproc`` (entry point
-``can.interface``), so every command line takes ``-i inproc`` and config files ``interface = inproc``.
+``timestamp`` is the send time (``time.time()``) unless ``preserve_timestamps``. python-can's
+acceptance filters (``can_filters``) are applied as a CAN controller does: a frame that does not
+pass never reaches the receiver's queue, so ``recv(0)`` does not stop at it as with ``virtual``.
+``recv(timeout)`` and ``can.Notifier`` threads work (a blocked ``recv`` is woken by the next frame).
+It is registered as python-can's interface ``inproc`` (entry point ``can.interface`` in
+``pyproject.toml``), so every command line takes ``-i inproc`` and config files ``interface = inproc``.
 """
 from __future__ import annotations
 
