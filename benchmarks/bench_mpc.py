@@ -636,13 +636,18 @@ def _targets(r: dict) -> dict:
 
 
 def _agrees(v: dict) -> str:
-    """'yes', or why not: the first moves differ, or the peer failed on some steps (its error)."""
+    """'yes', or why not: the first moves differ, or the peer failed on some steps (see :func:`_failures`)."""
     if v["u0_agree"]:
         return "yes"
-    close = v["u0_max_abs_diff_Nm"] is not None and v["u0_max_abs_diff_Nm"] <= U0_TOL_NM
-    if v["failures"] and close:
-        return f"within tol where solved; failed {v['failures']}x ({v['last_error']})"
-    return "NO" + (f"; failed {v['failures']}x" if v["failures"] else "")
+    return ("NO" if v["u0_max_abs_diff_Nm"] is None or v["u0_max_abs_diff_Nm"] > U0_TOL_NM else "no*") + \
+        (f", {v['failures']} failed" if v["failures"] else "")
+
+
+def _failures(peers: dict) -> list[str]:
+    """One line per peer that failed on some steps: how often, its last error, how close it was elsewhere."""
+    return [f"* {name}: failed on {v['failures']} step(s), last: {v['last_error']}; on the {v['steps']} others "
+            f"its first move is within {v['u0_max_abs_diff_Nm']} N m of ours"
+            for name, v in peers.items() if v.get("failures")]
 
 
 def _table(r: dict) -> str:
@@ -665,6 +670,7 @@ def _table(r: dict) -> str:
     notes = [f"OSQP iterations: median {it['median']:.0f}, p99 {it['p99']:.0f}, max {it['max']:.0f}; "
              f"{r['config']['steps']} steps after {r['config']['warmup']} warm-up; u0 tolerance {r['u0_tolerance_Nm']} N m",
              "peer/ours: do-mpc and cvxpy against our whole TCU step, daqp and quadprog against our OSQP solve() alone",
+             *_failures(r["peers"]),
              f"load average (1 min) before/after: {r['machine']['loadavg_1min_before_after']}"]
     return format_table(head, rows, decimals=(1, 1, 1, 1, 2, 3)) + "\n" + "\n".join(notes)
 
