@@ -16,7 +16,7 @@ import numpy as np
 __all__ = ["sleep_until", "RtStats", "RealtimeGc"]
 
 #: below this much time left, :func:`sleep_until` spins instead of sleeping, s
-SPIN_S = 0.0008
+SPIN_S = 0.00025
 
 
 def sleep_until(deadline: float) -> None:

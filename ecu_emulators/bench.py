@@ -29,6 +29,14 @@ from .scenario import Scenario
 
 #: command-line node names, in lockstep polling order
 NODE_NAMES = ("plant", "ecm", "clutch", "inverter")
+#: real time: each node's task offset in the 10 ms period, s. The actuators run first, 1 ms apart
+#: (their tasks take 0.2-0.6 ms), the plant last: so each task starts on its own deadline, and the
+#: plant integrates with the status the actuators sent in this period from the TCU's requests of the
+#: last, as the lockstep tick orders it (actuators, then the car frames and the TCU, then the
+#: integration); the TCU answers the plant's frames within the period (~0.6 ms)
+TASK_OFFSETS_S = {"ecm": 0.0, "clutch": 0.001, "inverter": 0.002, "plant": 0.003}
+#: other local nodes (the babbler of a fault) after the plant
+DEFAULT_OFFSET_S = 0.004
 
 
 def build_nodes(names: Iterable[str], vehicle: VehicleParams, scenario: Scenario,
@@ -109,12 +117,14 @@ def run_realtime(nodes: dict[str, BusNode], duration_s: float, dt: float = 0.01,
                  on_tick: Callable[[int], None] | None = None, stats: dict[str, RtStats] | None = None) -> int:
     """Run every local node's 10 ms task on absolute wall-clock deadlines (no drift).
 
-    At each deadline every node first reads what arrived on its bus since the last task
-    (a real ECU's mailbox), then runs its task; the plant integrates with the latest
-    inputs and never waits. ``stats`` (filled per node) gets each task's timing.
-    Returns the number of ticks run.
+    Each node has its own deadline in the period, :data:`TASK_OFFSETS_S` after the period's start:
+    at it the node first reads what arrived on its bus since its last task (a real ECU's mailbox),
+    then runs its task; the plant integrates with the latest inputs and never waits. One thread
+    runs them all, so a task that starts on its own deadline does not start when the one before
+    it happens to end. ``stats`` (filled per node) gets each task's timing. Returns the number of
+    periods run.
     """
-    order = list(nodes.items())
+    order = sorted(nodes.items(), key=lambda item: TASK_OFFSETS_S.get(item[0], DEFAULT_OFFSET_S))
     if stats is not None:
         for name, _ in order:
             stats.setdefault(name, RtStats(name, dt))
@@ -122,9 +132,10 @@ def run_realtime(nodes: dict[str, BusNode], duration_s: float, dt: float = 0.01,
     with RealtimeGc() as gc_rt:
         t0 = time.monotonic()
         while k * dt < duration_s - dt / 2:
-            deadline = t0 + (k + 1) * dt
-            sleep_until(deadline)
+            start = t0 + (k + 1) * dt
             for name, n in order:
+                deadline = start + TASK_OFFSETS_S.get(name, DEFAULT_OFFSET_S)
+                sleep_until(deadline)
                 st = stats[name] if stats is not None else None
                 if st is not None:
                     st.start(time.monotonic(), deadline)
