@@ -1,0 +1,52 @@
+"""The real-time loop: every emulator task on its own deadline in the period, the actuators before the plant."""
+from __future__ import annotations
+
+import pytest
+
+from dbc.realtime import RtStats
+from ecu_emulators.bench import TASK_OFFSETS_S, run_realtime
+
+
+class _Node:
+    """Stands in for a node: records the order its task ran in and the clock it was given."""
+
+    def __init__(self, name: str, log: list) -> None:
+        self.name, self.log = name, log
+
+    def poll(self) -> int:
+        return 0
+
+    def task(self, dt: float, now: float) -> None:
+        self.log.append((self.name, now))
+
+
+class _Stats(RtStats):
+    """RtStats that also keeps each task's absolute deadline."""
+
+    def __init__(self, name: str, period_s: float) -> None:
+        super().__init__(name, period_s)
+        self.deadlines: list[float] = []
+
+    def start(self, t: float, deadline: float | None = None) -> None:
+        super().start(t, deadline)
+        self.deadlines.append(deadline)
+
+
+def test_each_task_starts_on_its_own_deadline_actuators_first():
+    log: list = []
+    names = ("plant", "ecm", "clutch", "inverter")
+    nodes = {n: _Node(n, log) for n in names}
+    stats = {n: _Stats(n, 0.01) for n in names}
+    periods = run_realtime(nodes, 0.05, stats=stats)
+    assert periods == 5 and len(log) == 20
+    for k in range(periods):
+        # the actuators run on the TCU's requests of the last period, then the plant integrates with their status
+        assert [name for name, _ in log[4 * k:4 * k + 4]] == ["ecm", "clutch", "inverter", "plant"]
+        assert all(now == pytest.approx((k + 1) * 0.01) for _, now in log[4 * k:4 * k + 4])  # the node clock
+        start = stats["ecm"].deadlines[k] - TASK_OFFSETS_S["ecm"]
+        for n in names:  # each its own deadline: the period's start plus its offset, drift-free
+            assert stats[n].deadlines[k] == pytest.approx(start + TASK_OFFSETS_S[n], abs=1e-9), (k, n)
+            assert stats[n].deadlines[k] == pytest.approx(stats[n].deadlines[0] + k * 0.01, abs=1e-9), (k, n)
+    for n, st in stats.items():
+        assert st.ticks == periods and min(st.lateness) >= 0.0, n  # never started before its deadline
+    assert TASK_OFFSETS_S["ecm"] < TASK_OFFSETS_S["clutch"] < TASK_OFFSETS_S["inverter"] < TASK_OFFSETS_S["plant"]
