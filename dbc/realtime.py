@@ -15,7 +15,9 @@ import numpy as np
 
 __all__ = ["sleep_until", "RtStats", "RealtimeGc"]
 
-#: below this much time left, :func:`sleep_until` spins instead of sleeping, s
+#: below this much time left, :func:`sleep_until` spins instead of sleeping, s. ``time.sleep``
+#: overshoots by 0.09 ms at the median here (p90 0.12, p99 0.38 ms): 0.25 ms catches all but a few %
+#: of the wake-ups, and the emulators' four deadlines a period spin 1 ms of it, not 3.
 SPIN_S = 0.00025
 
 
