@@ -2,9 +2,11 @@
 
 One ``paper-2`` HEV launch of ``duration_s`` simulated seconds (default 5 s, 500 ticks of 10 ms) is
 :class:`ecu_emulators.hil_launch.LaunchRun`: the plant, the engine ECU, the clutch actuator, the
-inverter and the TCU in lockstep on python-can's ``virtual`` bus (each node its own bus object,
-every frame DBC-encoded with E2E counter and CRC and checked and decoded by every receiver), plus
-the bus monitor that decodes every frame into the recording.
+inverter and the TCU in lockstep (each node its own bus object, every frame DBC-encoded with E2E
+counter and CRC and checked and decoded by every receiver), plus the bus monitor that decodes every
+frame into the recording. Everything below is measured on each ``--interface`` in turn and reported
+under ``by_interface.<name>``: python-can's ``virtual`` (``hil-launch``'s default) and this
+project's ``inproc`` (:mod:`dbc.inproc`: one copy a frame instead of one per receiver).
 
 1. **Real-time factor** (simulated seconds per wall second), ``--runs`` runs of each, alternated:
 
