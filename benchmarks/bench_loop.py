@@ -75,7 +75,6 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Callable, Iterator
 
-import can
 import can.interfaces.virtual as can_virtual
 import numpy as np
 

@@ -136,7 +136,9 @@ def run_qp_alone(ours: OursRun, params: TcuParams, mode: str, warmup: int) -> di
     the same settings, per step the same q, l, u (and P at the W_u switch) and the same warm-start
     resets (slipping start, switch, fallback). Times ``solve()`` alone."""
     mp = params.mpc
-    fresh = LaunchMpc(params, mode).qp_matrices()  # the set-up data, before any solve (P off)
+    mpc = LaunchMpc(params, mode)
+    fresh = mpc.qp_matrices()  # the set-up data, before any solve (P off)
+    fast = mpc._fast  # does the TCU call the osqp extension directly (its fast path)?
     n = fresh.P.shape[0]
     nu = n - 1
     rows, cols = np.triu_indices(n)
@@ -146,7 +148,6 @@ def run_qp_alone(ours: OursRun, params: TcuParams, mode: str, warmup: int) -> di
     y_reset = np.zeros(fresh.A.shape[0])
     y_reset[nu] = -mp.slack_lin
     wall, info_us, iters, match = [], [], [], True
-    fast = LaunchMpc(params, mode)._fast
     prob = None
     p_on = False
     clock = time.perf_counter_ns
@@ -164,13 +165,12 @@ def run_qp_alone(ours: OursRun, params: TcuParams, mode: str, warmup: int) -> di
             prob.update(Px=s.P[rows, cols])
             p_on = s.em_assist
             prob.warm_start(x=np.concatenate([np.tile(s.u_prev, nu // 3), [0.0]]), y=y_reset)
-        slv = getattr(prob, "_solver", None)
-        if fast and slv is not None:  # the call the TCU makes (LaunchMpc's fast path), timed alone
-            slv.update_data_vec(q=s.q, l=s.l, u=s.u)
+        if fast:  # the call the TCU makes (LaunchMpc's fast path), timed alone
+            res = prob._solver
+            res.update_data_vec(q=s.q, l=s.l, u=s.u)
             t0 = clock()
-            slv.solve()
+            res.solve()
             t1 = clock()
-            res = slv
         else:
             prob.update(q=s.q, l=s.l, u=s.u)
             t0 = clock()

@@ -124,17 +124,17 @@ def run_realtime(nodes: dict[str, BusNode], duration_s: float, dt: float = 0.01,
     it happens to end. ``stats`` (filled per node) gets each task's timing. Returns the number of
     periods run.
     """
-    order = sorted(nodes.items(), key=lambda item: TASK_OFFSETS_S.get(item[0], DEFAULT_OFFSET_S))
+    order = sorted((TASK_OFFSETS_S.get(name, DEFAULT_OFFSET_S), name, n) for name, n in nodes.items())
     if stats is not None:
-        for name, _ in order:
+        for _, name, _ in order:
             stats.setdefault(name, RtStats(name, dt))
     k = 0
     with RealtimeGc() as gc_rt:
         t0 = time.monotonic()
         while k * dt < duration_s - dt / 2:
             start = t0 + (k + 1) * dt
-            for name, n in order:
-                deadline = start + TASK_OFFSETS_S.get(name, DEFAULT_OFFSET_S)
+            for offset, name, n in order:
+                deadline = start + offset
                 sleep_until(deadline)
                 st = stats[name] if stats is not None else None
                 if st is not None:
