@@ -64,9 +64,9 @@ def _recording_steps(out: list) -> Iterator[None]:
 
 
 def record_launch(scenario: str = "paper-2", mode: str = "hev") -> RecordedLaunch:
-    """Run ``hil-launch``'s closed loop (:class:`ecu_emulators.hil_launch.LaunchRun`, four emulators and
+    """Run ``hil-launch``'s closed loop (:class:`hil_bench.launch.LaunchRun`, four emulators and
     the TCU in lockstep on python-can's virtual bus, no Rerun sink) and keep every TCU step."""
-    from ecu_emulators.hil_launch import LaunchRun
+    from hil_bench.launch import LaunchRun
     from ecu_emulators.params import load_vehicle
     from ecu_emulators.scenario import get_scenario
     from tcu.params import load_tcu_params

@@ -1,7 +1,7 @@
 """bench_loop: the in-process lockstep loop of ``hil-launch`` against real time, and its cost per tick by node.
 
 One ``paper-2`` HEV launch of ``duration_s`` simulated seconds (default 5 s, 500 ticks of 10 ms) is
-:class:`ecu_emulators.hil_launch.LaunchRun`: the plant, the engine ECU, the clutch actuator, the
+:class:`hil_bench.launch.LaunchRun`: the plant, the engine ECU, the clutch actuator, the
 inverter and the TCU in lockstep (each node its own bus object, every frame DBC-encoded with E2E
 counter and CRC and checked and decoded by every receiver), plus the bus monitor that decodes every
 frame into the recording. Everything below is measured on each ``--interface`` in turn and reported
@@ -80,17 +80,17 @@ import numpy as np
 
 from _common import emit, format_table, machine, version
 
-import ecu_emulators.hil_launch as hil_launch
+import hil_bench.launch as hil_launch
 from dbc.codec import Codec, Receiver
 from dbc.inproc import InProcessBus
 from dbc.recording import ColumnRecorder, open_recording
-from ecu_emulators.blueprint import launch_blueprint, series_styles
+from hil_bench.blueprint import launch_blueprint, series_styles
 from ecu_emulators.clutch_actuator.adapter import ClutchActuatorNode
 from ecu_emulators.ecm.adapter import EcmNode
-from ecu_emulators.hil_launch import LaunchRun
+from hil_bench.launch import LaunchRun
 from ecu_emulators.inverter.adapter import InverterNode
 from ecu_emulators.lockstep import Lockstep
-from ecu_emulators.monitor import BusMonitor
+from dbc.monitor import BusMonitor
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.plant.adapter import PlantNode
 from ecu_emulators.scenario import get_scenario

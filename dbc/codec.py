@@ -122,6 +122,18 @@ class Codec:
         """The messages ``node`` transmits, in id order."""
         return sorted((s for s in self.by_name.values() if s.sender == node), key=lambda s: s.frame_id)
 
+    def period_s(self, node: str) -> float:
+        """The task period of ``node``: the one cycle time (``GenMsgCycleTime``) of the periodic
+        messages it sends, s.
+
+        :raises ValueError: when ``node`` sends no periodic message or its messages' cycle times differ.
+        """
+        cycles = {s.cycle_time_s for s in self.sent_by(node) if s.cycle_time_s > 0}
+        if len(cycles) != 1:
+            raise ValueError(f"{node}: expected one GenMsgCycleTime over the messages it sends, got "
+                             f"{sorted(c * 1000 for c in cycles)} ms")
+        return cycles.pop()
+
     def received_by(self, node: str) -> list[MessageSpec]:
         """The messages that list ``node`` as a receiver, in id order."""
         return sorted((s for s in self.by_name.values() if node in s.receivers), key=lambda s: s.frame_id)

@@ -18,24 +18,24 @@ import can
 from dbc.bus import BusOpenError, add_bus_arguments, bus_config, check_log_path, open_bus
 from dbc.codec import Codec
 from dbc.config import ConfigError
+from dbc.monitor import BusMonitor
 from dbc.realtime import RtStats
 from dbc.recording import (DEFAULT_RECORDING_ID, ColumnRecorder, add_recording_arguments, open_recording,
                             record_rx_counts)
+from dbc.summary import paper_constraints, summarize
 
-from .bench import NODE_NAMES, build_nodes, run_lockstep, run_realtime
 from .faults import __doc__ as _FAULTS_DOC, parse_faults
+from .lockstep import LockstepError
+from .params import DEFAULT_VEHICLE, VehicleParams, load_vehicle
+from .recording import record_plant
+from .registry import NODE_NAMES, NODES
+from .runner import build_nodes, run_lockstep, run_realtime
+from .scenario import DEFAULT_SCENARIOS, load_scenarios
 
 FAULT_HELP = "faults:\n" + _FAULTS_DOC.split("\n\n", 1)[1]
-from .lockstep import LockstepError
-from .monitor import BusMonitor, record_plant
-from .params import DEFAULT_VEHICLE, load_vehicle
-from .scenario import DEFAULT_SCENARIOS, load_scenarios
-from .summary import summarize
 
-EPILOG = """\
-nodes: plant = vehicle plant (driveline eqs 1-3, clutch torque eq 4, clutch thermal truth eq 5,
-road load, driver; time master in lockstep), ecm = engine ECU, clutch = clutch actuator,
-inverter = EM inverter. The TCU is a separate program: `tcu --channel vcan0`.
+EPILOG = "nodes:\n" + "".join(f"  {n.name:9s} {n.description}\n" for n in NODES) + """\
+The TCU is a separate program: `tcu --channel vcan0`.
 
 examples:
   python -m ecu_emulators --scenario paper-2 --lockstep          # all four on vcan0, waits for the TCU
@@ -178,7 +178,8 @@ def main(argv: list[str] | None = None) -> int:
             monitor.poll()
         _summary(nodes, ticks, time.monotonic() - t0, stats)
         if args.json and monitor is not None and monitor.frames:
-            doc = {"runs": [summarize(monitor.frames, scenario.name, None)], "rt": [s.report() for s in stats.values()]}
+            doc = {"runs": [summarize(monitor.frames, scenario.name, None, emulator_constraints(vehicle, codec))],
+                   "rt": [s.report() for s in stats.values()]}
             Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
         if trace is not None:
             trace.stop()
@@ -190,6 +191,15 @@ def main(argv: list[str] | None = None) -> int:
         for b in [n.bus for n in nodes.values()] + extra_buses:
             b.shutdown()
     return status
+
+
+def emulator_constraints(vehicle: VehicleParams, codec: Codec):
+    """Constraints (7)-(11) of [P19] as the emulators know them: the engine's and the EM's torque
+    range and the engine's speed range from the vehicle file, the clutch torque request's range
+    from the DBC (the clutch actuator takes a position; its torque limit is the matrix's)."""
+    e, inv = vehicle.engine, vehicle.inverter
+    T_fc = codec.by_name["TCU_ClutchRequest"].limits["ClutchTorqueRef"]
+    return paper_constraints((e.T_min, e.T_max), T_fc, (inv.T_m_min, inv.T_m_max), (e.omega_min, e.omega_max), 0.0)
 
 
 def _progress(nodes, duration):

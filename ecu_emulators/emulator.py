@@ -26,7 +26,7 @@ class EmulatorNode(BusNode):
         #: the pure model this adapter drives
         self.model = model
         self.latest: dict[str, Mapping[str, float]] = {}
-        self.dt = codec.by_name["HIL_Sync"].cycle_time_s
+        self.dt = codec.period_s(self.NODE)
         self.last_tick: int | None = None
 
     def on_message(self, name: str, values: Mapping[str, float], t: float) -> None:

@@ -41,8 +41,11 @@ from dbc.codec import Codec, Transmitter
 from dbc.config import ConfigError
 from dbc.node import BusNode
 
+from .registry import NODES
+
 KINDS = ("drop", "freeze-counter", "corrupt-crc", "flip-bits", "stuck", "noise", "delay", "babble", "die")
-NODE_OF = {"plant": "PLANT", "ecm": "ECM", "clutch": "CLUTCH_ACT", "inverter": "EM_INV"}
+#: command-line node name -> its DBC node, the targets of ``die``
+NODE_OF = {n.name: n.dbc_node for n in NODES}
 _PARAMS = {"corrupt-crc": {"mask"}, "flip-bits": {"bits", "seed"}, "stuck": {"value"}, "noise": {"sigma", "seed"},
            "delay": {"delay"}, "babble": {"rate"}}
 

@@ -20,10 +20,27 @@ from __future__ import annotations
 import time
 from typing import Protocol, Sequence
 
+from dbc.codec import Codec
+
 from .plant.adapter import PlantNode
 
-PHASE_A = {"ECM_Status": "ECM", "CLU_Status": "CLUTCH_ACT", "INV_Status": "EM_INV"}
-PHASE_B = {"TCU_EngineRequest": "TCU", "TCU_ClutchRequest": "TCU", "TCU_MotorRequest": "TCU"}
+#: the lockstep tick of the time master; its receivers in the DBC are the nodes that step on it
+SYNC = "HIL_Sync"
+
+
+def phase_answers(codec: Codec) -> tuple[dict[str, str], dict[str, str]]:
+    """The frames that complete each phase of a tick, ``{message: sender}``, from the DBC.
+
+    Phase A: every message sent by a receiver of ``HIL_Sync`` (the actuator ECUs step on the sync
+    and answer with their status). Phase B: every message those ECUs receive from a node other
+    than the time master (the TCU's requests, its answer to the car frames).
+    """
+    master = codec.by_name[SYNC].sender
+    stepping = codec.by_name[SYNC].receivers
+    a = {s.name: s.sender for s in codec.by_name.values() if s.sender in stepping}
+    b = {s.name: s.sender for s in codec.by_name.values()
+         if s.receivers & stepping and s.sender != master and s.sender not in stepping}
+    return a, b
 
 
 class LockstepError(RuntimeError):
@@ -55,7 +72,7 @@ class Lockstep:
         self.silenced = silenced
         codec = plant.codec
         self._acks = [{codec.by_name[m].frame_id: (m, node) for m, node in phase.items()}
-                      for phase in (PHASE_A, PHASE_B)]
+                      for phase in phase_answers(codec)]
 
     def tick(self) -> None:
         """Run one full tick: both phases, then the plant's integration."""
@@ -69,7 +86,7 @@ class Lockstep:
         acks = self._acks[phase]
         if self.silenced is not None:
             t = p.model.outputs.t
-            if phase == 1 and self.silenced("VEH_Speeds", t):
+            if phase == 1 and self.silenced(p.CAR_FRAMES[-1], t):
                 acks = {}
             else:
                 acks = {fid: a for fid, a in acks.items() if not self.silenced(a[0], t)}

@@ -1,25 +1,29 @@
 """The vehicle file: every emulator's parameters in one TOML file with units and sources.
 
-Sections: ``[driveline]``, ``[road]``, ``[clutch]``, ``[thermal]`` (the plant,
-:mod:`ecu_emulators.plant.params`), ``[engine]``, ``[clutch_actuator]``, ``[inverter]``.
+Its sections are those the nodes of :data:`ecu_emulators.registry.NODES` declare: ``[driveline]``,
+``[road]``, ``[clutch]``, ``[thermal]`` (the plant, :mod:`ecu_emulators.plant.params`),
+``[engine]``, ``[clutch_actuator]``, ``[inverter]``.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
 
-from dbc.config import ConfigError, load_section, read_toml
+from dbc.config import ConfigError, read_toml
 
 from .clutch_actuator.model import ClutchActuatorParams
 from .ecm.model import EngineParams
 from .inverter.model import InverterParams
-from .plant.params import DEFAULT_VEHICLE, PLANT_SECTIONS, PlantParams, load_plant_params
+from .plant.params import DEFAULT_VEHICLE, PlantParams
+from .registry import NODES
 
-ECU_SECTIONS = {"engine": EngineParams, "clutch_actuator": ClutchActuatorParams, "inverter": InverterParams}
+__all__ = ["DEFAULT_VEHICLE", "VehicleParams", "load_vehicle"]
 
 
 @dataclass(frozen=True)
 class VehicleParams:
+    """Every emulator's parameters, one field per node (``NodeSpec.params_field``)."""
+
     plant: PlantParams
     engine: EngineParams
     clutch_actuator: ClutchActuatorParams
@@ -32,13 +36,8 @@ def load_vehicle(path: str | Path = DEFAULT_VEHICLE) -> VehicleParams:
     :raises ConfigError: naming the file, the section and key, and what was expected.
     """
     doc = read_toml(path)
-    unknown = sorted(set(doc) - set(PLANT_SECTIONS) - set(ECU_SECTIONS))
+    known = [s for n in NODES for s in n.sections]
+    unknown = sorted(set(doc) - set(known))
     if unknown:
-        raise ConfigError(f"{path}: unknown section [{unknown[0]}] (expected "
-                          f"{', '.join(f'[{s}]' for s in (*PLANT_SECTIONS, *ECU_SECTIONS))})")
-    ecus = {}
-    for section, cls in ECU_SECTIONS.items():
-        if section not in doc:
-            raise ConfigError(f"{path}: missing section [{section}]")
-        ecus[section] = load_section(cls, doc[section], f"{path}: [{section}]")
-    return VehicleParams(plant=load_plant_params(path), **ecus)
+        raise ConfigError(f"{path}: unknown section [{unknown[0]}] (expected {', '.join(f'[{s}]' for s in known)})")
+    return VehicleParams(**{node.params_field: node.load_params(doc, str(path)) for node in NODES})

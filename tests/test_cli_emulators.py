@@ -82,7 +82,7 @@ def test_scenario_file_faults_are_checked_and_injected(tmp_path):
     bad.write_text(text.replace('[flat]\n', '[flat]\nfaults = ["drop:Nothing@1"]\n'))
     r = run("-i", "virtual", "--scenarios", str(bad), "--scenario", "flat")
     assert r.returncode == 2 and "[flat].faults" in r.stderr and "unknown message 'Nothing'" in r.stderr
-    from ecu_emulators.hil_launch import LaunchRun
+    from hil_bench.launch import LaunchRun
     from ecu_emulators.params import load_vehicle
     from ecu_emulators.scenario import load_scenarios
     from tcu.params import load_tcu_params

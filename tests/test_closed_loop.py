@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from dbc.codec import Codec
-from ecu_emulators.hil_launch import LaunchRun
+from hil_bench.launch import LaunchRun
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
 from tcu.bus_io import RX_MESSAGES, rx_filters

@@ -5,7 +5,7 @@ import can
 import pytest
 
 from dbc.codec import Codec, Transmitter
-from ecu_emulators.bench import build_nodes
+from ecu_emulators.runner import build_nodes
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
 

@@ -6,9 +6,9 @@ import pytest
 from cantools.autosar.end_to_end import compute_profile2_crc
 
 from dbc.codec import Codec
-from ecu_emulators.fault_report import CASES, run_case
+from hil_bench.fault_report import CASES, run_case
 from ecu_emulators.faults import parse_fault
-from ecu_emulators.hil_launch import LaunchRun
+from hil_bench.launch import LaunchRun
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
 from tcu.params import load_tcu_params

@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from dbc.codec import Codec
-from ecu_emulators.bench import build_nodes
+from ecu_emulators.runner import build_nodes
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
 from tcu.bus_io import TcuNode

@@ -12,7 +12,7 @@ import pytest
 from rerun.chunk import RrdReader
 
 from dbc.codec import Codec
-from ecu_emulators.hil_launch import LaunchRun
+from hil_bench.launch import LaunchRun
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
 from tcu.params import load_tcu_params
@@ -38,7 +38,7 @@ def read_scalars(rrd, entity):
 def cli_run(tmp_path_factory):
     d = tmp_path_factory.mktemp("hil")
     env = {**os.environ, "RERUN_TELEMETRY_ENABLED": "false"}
-    r = subprocess.run([sys.executable, "-m", "ecu_emulators.hil_launch", "--scenario", "paper-2", "--json",
+    r = subprocess.run([sys.executable, "-m", "hil_bench.hil_launch", "--scenario", "paper-2", "--json",
                         str(d / "out.json"), "--save", str(d / "out.rrd"), "--log", str(d / "trace.asc")],
                        capture_output=True, text=True, timeout=300, env=env, cwd=d)
     assert r.returncode == 0, r.stderr
@@ -128,7 +128,7 @@ def test_paper1_em_switch_on_and_lower_peak():
     (["--tcu-params", "/nonexistent.toml"], "/nonexistent.toml: file not found"),
 ])
 def test_usage_errors_exit_2(tmp_path, args, needle):
-    r = subprocess.run([sys.executable, "-m", "ecu_emulators.hil_launch", *args], capture_output=True, text=True,
+    r = subprocess.run([sys.executable, "-m", "hil_bench.hil_launch", *args], capture_output=True, text=True,
                        timeout=60, cwd=tmp_path)
     assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "launch.rrd").exists()

@@ -10,7 +10,7 @@ import can
 import pytest
 
 from dbc.inproc import InProcessBus
-from ecu_emulators.hil_launch import LaunchRun
+from hil_bench.launch import LaunchRun
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
 from tcu.params import load_tcu_params

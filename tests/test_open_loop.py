@@ -11,7 +11,7 @@ import can
 import pytest
 
 from dbc.codec import Codec, Receiver, Transmitter
-from ecu_emulators.bench import build_nodes, run_lockstep
+from ecu_emulators.runner import build_nodes, run_lockstep
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
 

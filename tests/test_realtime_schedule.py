@@ -4,7 +4,8 @@ from __future__ import annotations
 import pytest
 
 from dbc.realtime import RtStats
-from ecu_emulators.bench import TASK_OFFSETS_S, run_realtime
+from ecu_emulators.registry import task_offset
+from ecu_emulators.runner import run_realtime
 
 
 class _Node:
@@ -37,16 +38,16 @@ def test_each_task_starts_on_its_own_deadline_actuators_first():
     names = ("plant", "ecm", "clutch", "inverter")
     nodes = {n: _Node(n, log) for n in names}
     stats = {n: _Stats(n, 0.01) for n in names}
-    periods = run_realtime(nodes, 0.05, stats=stats)
+    periods = run_realtime(nodes, 0.05, dt=0.01, stats=stats)
     assert periods == 5 and len(log) == 20
     for k in range(periods):
         # the actuators run on the TCU's requests of the last period, then the plant integrates with their status
         assert [name for name, _ in log[4 * k:4 * k + 4]] == ["ecm", "clutch", "inverter", "plant"]
         assert all(now == pytest.approx((k + 1) * 0.01) for _, now in log[4 * k:4 * k + 4])  # the node clock
-        start = stats["ecm"].deadlines[k] - TASK_OFFSETS_S["ecm"]
+        start = stats["ecm"].deadlines[k] - task_offset("ecm")
         for n in names:  # each its own deadline: the period's start plus its offset, drift-free
-            assert stats[n].deadlines[k] == pytest.approx(start + TASK_OFFSETS_S[n], abs=1e-9), (k, n)
+            assert stats[n].deadlines[k] == pytest.approx(start + task_offset(n), abs=1e-9), (k, n)
             assert stats[n].deadlines[k] == pytest.approx(stats[n].deadlines[0] + k * 0.01, abs=1e-9), (k, n)
     for n, st in stats.items():
         assert st.ticks == periods and min(st.lateness) >= 0.0, n  # never started before its deadline
-    assert TASK_OFFSETS_S["ecm"] < TASK_OFFSETS_S["clutch"] < TASK_OFFSETS_S["inverter"] < TASK_OFFSETS_S["plant"]
+    assert task_offset("ecm") < task_offset("clutch") < task_offset("inverter") < task_offset("plant")

@@ -25,6 +25,8 @@ class EngineParams:
     c_2: float = param("N*m*s^2/rad^2", 0.0, 1e-2, "motoring curve quadratic coefficient")
     T_min: float = param("N*m", -500.0, 0.0, "lowest engine torque, constraint (7)")
     T_max: float = param("N*m", 0.0, 1000.0, "highest engine torque, constraint (7)")
+    omega_min: float = param("rad/s", 0.0, 1000.0, "no-kill speed, lower limit of constraint (10)")
+    omega_max: float = param("rad/s", 0.0, 2000.0, "highest speed before critical conditions, upper limit of (10)")
     T_NA: float = param("N*m", 0.0, 1000.0, "naturally aspirated torque level, available without boost")
     tau_tb: float = param("s", 1e-3, 10.0, "turbo torque build-up time constant")
     omega_idle: float = param("rad/s", 0.0, 300.0, "idle governor set point")

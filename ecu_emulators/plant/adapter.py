@@ -20,11 +20,13 @@ from .model import PlantInputs, VehiclePlant
 
 class PlantNode(BusNode):
     NODE = "PLANT"
+    #: phase B, in the order sent: the TCU's trigger (``VEH_Speeds``) last
+    CAR_FRAMES = ("VEH_RoadLoad", "DRV_Request", "VEH_Speeds")
 
     def __init__(self, bus: can.BusABC, codec: Codec, model: VehiclePlant) -> None:
         super().__init__(self.NODE, bus, codec)
         self.model = model
-        self.dt = codec.by_name["HIL_Sync"].cycle_time_s
+        self.dt = codec.period_s(self.NODE)
         self.tick = 0
         self.latest: dict[str, Mapping[str, float]] = {}
         #: frame ids seen since the last :meth:`clear_seen`, valid or not (lockstep answers)

@@ -25,6 +25,7 @@ __all__ = [
     "ThermalParams",
     "PlantParams",
     "load_plant_params",
+    "plant_params",
 ]
 
 DEFAULT_VEHICLE = Path(__file__).resolve().parent.parent / "data" / "vehicle.toml"
@@ -170,7 +171,11 @@ def load_plant_params(path: str | Path = DEFAULT_VEHICLE) -> PlantParams:
         missing or unknown, a unit is wrong or a value is outside its physical range, or when
         the clutch radii are inconsistent (R_i >= R_o).
     """
-    doc = read_toml(path)
+    return plant_params(read_toml(path), path)
+
+
+def plant_params(doc: dict, path: str | Path) -> PlantParams:
+    """The plant's sections of an already read vehicle file ``doc`` (see :func:`load_plant_params`)."""
     sections = {}
     for name, cls in PLANT_SECTIONS.items():
         if name not in doc:

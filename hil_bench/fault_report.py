@@ -1,4 +1,4 @@
-"""``python -m ecu_emulators.fault_report``: every fault kind against the TCU, and what it did.
+"""``python -m hil_bench.fault_report``: every fault kind against the TCU, and what it did.
 
 Each case runs the ``paper-2`` launch in HEV mode in lockstep with one fault injected
 mid-launch (1.0 s, while the clutch slips and the EM assists), and measures from the
@@ -16,15 +16,14 @@ import sys
 from dataclasses import dataclass
 
 from dbc.codec import Codec
+from ecu_emulators.faults import parse_fault
+from ecu_emulators.params import load_vehicle
+from ecu_emulators.scenario import get_scenario
+from tcu.params import load_tcu_params
 
-from .faults import parse_fault
-from .hil_launch import LaunchRun, load_tcu_params
-from .params import load_vehicle
-from .scenario import get_scenario
+from .launch import LaunchRun
 
 FAULT_AT_S = 1.0
-CYCLE_S = 0.01
-TIMEOUT_CYCLES = 3
 
 
 @dataclass(frozen=True)
@@ -94,7 +93,7 @@ def markdown(rows: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m ecu_emulators.fault_report", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m hil_bench.fault_report", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--markdown", action="store_true", help="print the README's Markdown table instead of JSON")
     args = p.parse_args(argv)

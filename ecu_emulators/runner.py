@@ -1,4 +1,4 @@
-"""Build the emulated nodes of the bench and run them, in lockstep or in real time.
+"""Build the emulated nodes (from :data:`ecu_emulators.registry.NODES`) and run them, in lockstep or in real time.
 
 Each node gets its own bus object (one ECU, one CAN controller), opened by the caller's
 ``open_bus(node_name)``; the models are built from the vehicle file and the scenario.
@@ -14,29 +14,11 @@ from dbc.codec import Codec
 from dbc.node import BusNode
 from dbc.realtime import RealtimeGc, RtStats, sleep_until
 
-from .clutch_actuator.adapter import ClutchActuatorNode
-from .clutch_actuator.model import ClutchActuator
-from .ecm.adapter import EcmNode
 from .faults import Babbler, Fault, FaultInjector, parse_faults
-from .ecm.model import EngineEcu
-from .inverter.adapter import InverterNode
-from .inverter.model import Inverter
 from .lockstep import Lockstep, Pollable
 from .params import VehicleParams
-from .plant.adapter import PlantNode
-from .plant.model import VehiclePlant
+from .registry import NODE_NAMES, NODES, task_offset
 from .scenario import Scenario
-
-#: command-line node names, in lockstep polling order
-NODE_NAMES = ("plant", "ecm", "clutch", "inverter")
-#: real time: each node's task offset in the 10 ms period, s. The actuators run first, 1 ms apart
-#: (their tasks take 0.2-0.6 ms), the plant last: so each task starts on its own deadline, and the
-#: plant integrates with the status the actuators sent in this period from the TCU's requests of the
-#: last, as the lockstep tick orders it (actuators, then the car frames and the TCU, then the
-#: integration); the TCU answers the plant's frames within the period (~0.6 ms)
-TASK_OFFSETS_S = {"ecm": 0.0, "clutch": 0.001, "inverter": 0.002, "plant": 0.003}
-#: other local nodes (the babbler of a fault) after the plant
-DEFAULT_OFFSET_S = 0.004
 
 
 def build_nodes(names: Iterable[str], vehicle: VehicleParams, scenario: Scenario,
@@ -54,19 +36,9 @@ def build_nodes(names: Iterable[str], vehicle: VehicleParams, scenario: Scenario
     if unknown:
         raise ValueError(f"unknown node {unknown[0]!r} (expected some of {', '.join(NODE_NAMES)})")
     nodes: dict[str, BusNode] = {}
-    for name in NODE_NAMES:
-        if name not in wanted:
-            continue
-        bus = open_bus(name)
-        if name == "plant":
-            nodes[name] = PlantNode(bus, codec, VehiclePlant(vehicle.plant, scenario))
-        elif name == "ecm":
-            nodes[name] = EcmNode(bus, codec, EngineEcu(vehicle.engine))
-        elif name == "clutch":
-            nodes[name] = ClutchActuatorNode(bus, codec, ClutchActuator(vehicle.clutch_actuator))
-        else:
-            d = vehicle.plant.driveline
-            nodes[name] = InverterNode(bus, codec, Inverter(vehicle.inverter, d.r_2, d.r_d))
+    for node in NODES:
+        if node.name in wanted:
+            nodes[node.name] = node.build(open_bus(node.name), codec, vehicle, scenario)
     for node in nodes.values():
         injector = FaultInjector(node.name, faults, codec)
         node.faults = injector if injector.faults else None
@@ -93,9 +65,8 @@ def run_lockstep(nodes: dict[str, BusNode], duration_s: float, extra: Sequence[P
     """
     others = [n for k, n in nodes.items() if k != "plant"] + list(extra)
     plant = nodes.get("plant")
-    dt = 0.01
+    dt = next(iter(nodes.values())).dt
     if plant is not None:
-        dt = plant.dt
         ls = Lockstep(plant, others, silenced=silencer(nodes), **lockstep_kw)
         k = 0
         while k * dt < duration_s - dt / 2:
@@ -113,18 +84,19 @@ def run_lockstep(nodes: dict[str, BusNode], duration_s: float, extra: Sequence[P
             time.sleep(0.0005)
 
 
-def run_realtime(nodes: dict[str, BusNode], duration_s: float, dt: float = 0.01, extra: Sequence[Pollable] = (),
+def run_realtime(nodes: dict[str, BusNode], duration_s: float, dt: float | None = None, extra: Sequence[Pollable] = (),
                  on_tick: Callable[[int], None] | None = None, stats: dict[str, RtStats] | None = None) -> int:
     """Run every local node's 10 ms task on absolute wall-clock deadlines (no drift).
 
-    Each node has its own deadline in the period, :data:`TASK_OFFSETS_S` after the period's start:
+    Each node has its own deadline in the period, its registry ``task_offset_s`` after the period's start:
     at it the node first reads what arrived on its bus since its last task (a real ECU's mailbox),
     then runs its task; the plant integrates with the latest inputs and never waits. One thread
     runs them all, so a task that starts on its own deadline does not start when the one before
     it happens to end. ``stats`` (filled per node) gets each task's timing. Returns the number of
     periods run.
     """
-    order = sorted((TASK_OFFSETS_S.get(name, DEFAULT_OFFSET_S), name, n) for name, n in nodes.items())
+    dt = dt or next(iter(nodes.values())).dt  # the nodes' period, the DBC's cycle time
+    order = sorted((task_offset(name), name, n) for name, n in nodes.items())
     if stats is not None:
         for _, name, _ in order:
             stats.setdefault(name, RtStats(name, dt))

@@ -1,17 +1,19 @@
-"""The bench's listen-only logger node and the plant's truth for the recording."""
+"""A listen-only logger node: every frame to a CAN trace, decoded with the DBC to the recording.
+
+Used by the in-process bench (``hil-launch``) and by ``python -m ecu_emulators --log/--json``:
+it is a node of the matrix like any other, only it sends nothing.
+"""
 from __future__ import annotations
 
 from typing import Callable
 
 import can
 
-from dbc.codec import Codec, Receiver
-from dbc.recording import ColumnRecorder
-
-from .plant.adapter import PlantNode
+from .codec import Codec, Receiver
+from .recording import ColumnRecorder
 from .summary import Frame
 
-
+__all__ = ["BusMonitor"]
 
 class BusMonitor:
     """Listen-only: every frame to the CAN trace, decoded with the DBC to the recording and the summary.
@@ -50,16 +52,3 @@ class BusMonitor:
             self.on_frame(msg)
             n += 1
         return n
-
-
-def record_plant(rec: ColumnRecorder, plant: PlantNode) -> None:
-    """Record the plant's truth and the actuals it integrates with under ``/plant/``."""
-    o, u = plant.model.outputs, plant.inputs()
-    d = plant.model.params.driveline
-    for name in ("omega_e", "omega_c", "omega_w", "T_fc", "theta_cm", "theta_b", "theta_fs", "P_sl", "T_w", "v_kmh"):
-        rec.scalar(f"/plant/{name}", o.t, getattr(o, name))
-    rec.scalar("/plant/T_e", o.t, u.T_e)
-    rec.scalar("/plant/T_m", o.t, u.T_m)
-    rec.scalar("/plant/T_m_engine_shaft", o.t, u.T_m * d.r_2 / d.r_1)  # [P19] Figs. 5, 8
-    rec.scalar("/plant/x_to_mm", o.t, u.x_to_mm)
-    rec.scalar("/plant/locked", o.t, float(o.locked))

@@ -1,23 +1,48 @@
-"""The launch summary, computed from the frames as they crossed the bus.
+"""The launch summary, computed from the frames of the matrix as they crossed the bus.
 
 Every figure comes from what a bus logger saw: the plant's truth frames
 (``HIL_ClutchThermal``, ``HIL_ClutchTorque``, ``HIL_EngineShaft``), the car frames
 (``VEH_Speeds``, ``DRV_Request``, ``INV_Status``) and the TCU's requests. Times are
 seconds after the driver's ``LaunchRequest`` rose.
+
+It sits on the ground floor because it knows nothing but the matrix's names: the in-process
+bench (``hil-launch``) and the emulators' ``--json`` both compute it, each with the constraint
+limits it owns (:func:`paper_constraints`: the TCU's limit file for the bench, the vehicle file
+and the DBC's ranges for the emulators).
 """
 from __future__ import annotations
 
 import math
-from typing import Iterable, Mapping
+from typing import Iterable, Mapping, NamedTuple
 
-#: (7)-(9) on the TCU's requests, (10)-(11) on the plant's speeds: (message, signal, low, high)
-CONSTRAINTS = (
-    ("TCU_EngineRequest", "EngineTorqueRef", -82.0, 334.0),     # (7)
-    ("TCU_ClutchRequest", "ClutchTorqueRef", 0.0, 400.0),       # (8)
-    ("TCU_MotorRequest", "MotorTorqueRequest", 0.0, 140.0),     # (9)
-    ("HIL_EngineShaft", "CrankSpeed", 80.0, 500.0),             # (10)
-    ("VEH_Speeds", "ClutchSpeed", 0.0, math.inf),               # (11)
-)
+
+class Constraint(NamedTuple):
+    """A limit of [P19] checked on one signal of one message, in its DBC unit."""
+
+    message: str
+    signal: str
+    low: float
+    high: float
+    #: tolerance beyond the limit before a sample counts as a violation (the signal's resolution)
+    tol: float = 0.0
+
+
+def paper_constraints(T_e: tuple[float, float], T_fc: tuple[float, float], T_m: tuple[float, float],
+                      omega_e: tuple[float, float], omega_c_min: float) -> tuple[Constraint, ...]:
+    """Constraints (7)-(9) of [P19] on the TCU's requests, (10)-(11) on the plant's speeds.
+
+    :param T_e, T_fc, T_m: (low, high) of the engine, clutch and EM torque requests, N·m.
+    :param omega_e: (low, high) of the crank speed, rad/s (the no-kill limit and the over-speed).
+    :param omega_c_min: lowest clutch speed, rad/s.
+    """
+    return (
+        Constraint("TCU_EngineRequest", "EngineTorqueRef", *T_e, 0.02),     # (7)
+        Constraint("TCU_ClutchRequest", "ClutchTorqueRef", *T_fc, 0.02),    # (8)
+        Constraint("TCU_MotorRequest", "MotorTorqueRequest", *T_m, 0.02),   # (9)
+        Constraint("HIL_EngineShaft", "CrankSpeed", *omega_e),              # (10)
+        Constraint("VEH_Speeds", "ClutchSpeed", omega_c_min, math.inf, 0.02),  # (11)
+    )
+
 #: EM counted as running above this torque, N·m
 EM_ON_NM = 1.0
 #: slip counted as zero (lock-up) below this, rad/s: one resolution step of SlipSpeed
@@ -26,8 +51,12 @@ LOCK_SLIP_RAD_S = 0.02
 Frame = tuple[float, str, Mapping[str, float]]
 
 
-def summarize(frames: Iterable[Frame], scenario: str, mode: str, em_on_nm: float = EM_ON_NM) -> dict:
-    """One run's row of the summary (keys as in the JSON's ``runs``)."""
+def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constraints: Iterable[Constraint],
+              em_on_nm: float = EM_ON_NM) -> dict:
+    """One run's row of the summary (keys as in the JSON's ``runs``).
+
+    :param constraints: the limits whose violations are counted (:func:`paper_constraints`).
+    """
     t_launch = None
     theta = []
     slip_energy_kJ = 0.0
@@ -35,9 +64,9 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str, em_on_nm: float
     em_on = None
     lockup = None
     violations = 0
-    limits = {}
-    for msg, sig, lo, hi in CONSTRAINTS:
-        limits.setdefault(msg, []).append((sig, lo, hi))
+    limits: dict[str, list[Constraint]] = {}
+    for c in constraints:
+        limits.setdefault(c.message, []).append(c)
     for t, name, v in frames:
         if name == "DRV_Request" and t_launch is None and v["LaunchRequest"] >= 0.5:
             t_launch = t
@@ -51,9 +80,9 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str, em_on_nm: float
             omega_e_min = min(omega_e_min, v["CrankSpeed"])
         elif name == "INV_Status" and em_on is None and t_launch is not None and v["MotorTorqueActual"] > em_on_nm:
             em_on = t - t_launch
-        for sig, lo, hi in limits.get(name, ()):
-            tol = 1e-6 + (0.02 if sig != "CrankSpeed" else 0.0)
-            if not (lo - tol <= v[sig] <= hi + tol):
+        for c in limits.get(name, ()):
+            tol = 1e-6 + c.tol
+            if not (c.low - tol <= v[c.signal] <= c.high + tol):
                 violations += 1
     return {
         "scenario": scenario,

@@ -13,109 +13,26 @@ import json
 import sys
 import time
 import uuid
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
-import can
-
-from dbc.bus import BusOpenError, add_bus_arguments, bus_config, check_log_path, open_bus
+from dbc.bus import BusOpenError, add_bus_arguments, bus_config, check_log_path
 from dbc.codec import Codec
 from dbc.config import ConfigError
-from dbc.recording import ColumnRecorder, add_recording_arguments, open_recording, record_rx_counts
-from tcu.bus_io import TcuNode, bus_filter_kwargs
-from tcu.control import TcuController
-from tcu.params import DEFAULT_TCU_PARAMS, TcuParams, load_tcu_params
-from tcu.recording import record_command
+from dbc.recording import ColumnRecorder, add_recording_arguments, open_recording
+from dbc.summary import compare
+from ecu_emulators.faults import parse_faults
+from ecu_emulators.params import DEFAULT_VEHICLE, load_vehicle
+from ecu_emulators.scenario import DEFAULT_SCENARIOS, load_scenarios
+from tcu.params import DEFAULT_TCU_PARAMS, load_tcu_params
 
-from .bench import build_nodes, run_lockstep
 from .blueprint import launch_blueprint, series_styles
-from .faults import parse_faults
-from .monitor import BusMonitor, record_plant
-from .params import DEFAULT_VEHICLE, VehicleParams, load_vehicle
-from .scenario import DEFAULT_SCENARIOS, Scenario, load_scenarios
-from .summary import compare, summarize
+from .launch import LaunchRun
 
 PAPER_SCENARIOS = ("paper-1", "paper-2")
-#: ticks between two hand-overs of the buffered signals to Rerun: each costs one send_columns
-#: per entity (~10 ms in all), so rarely; an interrupted run loses at most this much
-FLUSH_TICKS = 500
 MODES = ("ice", "hev")
 #: [P19]'s figures, for the table (rise in K; EM switch-on s; peak reduction K; rise reduction %)
 PAPER = {"paper-1": "EM on at ~0.7 s, peak ~7 K lower, ~20 % less rise",
          "paper-2": "rise 33 K ICE / 18 K HEV, ~45 % less"}
-
-
-@dataclass
-class LaunchRun:
-    """One scenario in one mode: a self-contained run with its own buses and recorder.
-
-    :param bus: ``can.Bus`` keyword arguments; default: a virtual channel of its own.
-    :param suppress: plant frames not to send (e.g. the HIL truth frames), for tests.
-    """
-
-    scenario: Scenario
-    mode: str
-    vehicle: VehicleParams
-    tcu_params: TcuParams
-    recorder: ColumnRecorder = field(default_factory=lambda: ColumnRecorder(None))
-    bus: dict[str, Any] | None = None
-    trace_path: str | Path | None = None
-    suppress: frozenset[str] = frozenset()
-    faults: tuple = ()
-    #: more nodes on the run's bus (tests: a rogue sender): factories given a bus of their own
-    extra_nodes: tuple = ()
-    duration_s: float | None = None
-    summary: dict | None = None
-    commands: list = field(default_factory=list)
-
-    def run(self) -> dict:
-        cfg = self.bus or {"interface": "virtual", "channel": f"hil-{uuid.uuid4().hex}", "preserve_timestamps": True}
-        codec = Codec()
-        buses: list[can.BusABC] = []
-
-        def new_bus(**kw) -> can.BusABC:
-            buses.append(open_bus(cfg, **kw))
-            return buses[-1]
-
-        trace = can.Logger(str(self.trace_path)) if self.trace_path else None
-        try:
-            nodes = build_nodes(("plant", "ecm", "clutch", "inverter"), self.vehicle, self.scenario,
-                                lambda _n: new_bus(), codec, self.faults)
-            plant = nodes["plant"]
-            if self.suppress:
-                send = plant.send
-                plant.send = lambda name, values: None if name in self.suppress else send(name, values)
-            tcu = TcuNode(new_bus(**bus_filter_kwargs(cfg["interface"], codec)), codec,
-                          TcuController(self.tcu_params, self.mode, self.scenario.theta_0_C))
-            monitor = BusMonitor(new_bus(), codec, lambda: plant.tick * plant.dt, self.recorder, trace)
-            rec = self.recorder
-
-            def on_tick(k: int) -> None:
-                self.commands.append(tcu.last_command)
-                record_command(rec, k * plant.dt, tcu.last_command, plant.dt)
-                record_plant(rec, plant)
-                if k % 10 == 9:
-                    for name, n in (*nodes.items(), ("tcu", tcu)):
-                        record_rx_counts(rec, k * plant.dt, name, n.rx.counts)
-                if k % FLUSH_TICKS == FLUSH_TICKS - 1:
-                    rec.flush()
-
-            duration = self.scenario.duration_s if self.duration_s is None else self.duration_s
-            extra = [tcu, monitor, *(make(new_bus()) for make in self.extra_nodes)]
-            run_lockstep(nodes, duration, extra=extra, on_tick=on_tick)
-            monitor.poll()
-            rec.close()  # everything handed to Rerun (and a background flush finished) before the summary
-            self.summary = summarize(monitor.frames, self.scenario.name, self.mode)
-            self.frames = monitor.frames
-            self.tcu = tcu
-            self.nodes = nodes
-            return self.summary
-        finally:
-            if trace is not None:
-                trace.stop()
-            for b in buses:
-                b.shutdown()
 
 
 def _run_paths(path: str | None, scenario: str, mode: str, several: bool) -> str | None:

@@ -1,0 +1,115 @@
+"""One launch on a CAN bus in one process: the four emulators and the TCU in lockstep.
+
+:class:`LaunchRun` is self-contained (its own virtual bus channel, recorder and parameters, no
+module-level state), so runs go in parallel in worker processes unchanged.
+"""
+from __future__ import annotations
+
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+
+from dbc.bus import open_bus
+from dbc.codec import Codec
+from dbc.monitor import BusMonitor
+from dbc.recording import ColumnRecorder, record_rx_counts
+from dbc.summary import paper_constraints, summarize
+from ecu_emulators.params import VehicleParams
+from ecu_emulators.recording import record_plant
+from ecu_emulators.registry import NODE_NAMES
+from ecu_emulators.runner import build_nodes, run_lockstep
+from ecu_emulators.scenario import Scenario
+from tcu.bus_io import TcuNode, bus_filter_kwargs
+from tcu.control import TcuController
+from tcu.params import TcuParams
+from tcu.recording import record_command
+
+__all__ = ["LaunchRun", "tcu_constraints", "FLUSH_TICKS"]
+
+#: ticks between two hand-overs of the buffered signals to Rerun: each costs one send_columns
+#: per entity (~10 ms in all), so rarely; an interrupted run loses at most this much
+FLUSH_TICKS = 500
+
+
+def tcu_constraints(tcu_params: TcuParams):
+    """Constraints (7)-(11) of [P19] with the limits of the TCU's parameter file."""
+    lim = tcu_params.limits
+    return paper_constraints((lim.T_e_min, lim.T_e_max), (lim.T_fc_min, lim.T_fc_max), (lim.T_m_min, lim.T_m_max),
+                             (lim.omega_e_min, lim.omega_e_max), lim.omega_c_min)
+
+
+@dataclass
+class LaunchRun:
+    """One scenario in one mode: a self-contained run with its own buses and recorder.
+
+    :param bus: ``can.Bus`` keyword arguments; default: a virtual channel of its own.
+    :param suppress: plant frames not to send (e.g. the HIL truth frames), for tests.
+    """
+
+    scenario: Scenario
+    mode: str
+    vehicle: VehicleParams
+    tcu_params: TcuParams
+    recorder: ColumnRecorder = field(default_factory=lambda: ColumnRecorder(None))
+    bus: dict[str, Any] | None = None
+    trace_path: str | Path | None = None
+    suppress: frozenset[str] = frozenset()
+    faults: tuple = ()
+    #: more nodes on the run's bus (tests: a rogue sender): factories given a bus of their own
+    extra_nodes: tuple = ()
+    duration_s: float | None = None
+    summary: dict | None = None
+    commands: list = field(default_factory=list)
+
+    def run(self) -> dict:
+        cfg = self.bus or {"interface": "virtual", "channel": f"hil-{uuid.uuid4().hex}", "preserve_timestamps": True}
+        codec = Codec()
+        buses: list[can.BusABC] = []
+
+        def new_bus(**kw) -> can.BusABC:
+            buses.append(open_bus(cfg, **kw))
+            return buses[-1]
+
+        trace = can.Logger(str(self.trace_path)) if self.trace_path else None
+        try:
+            nodes = build_nodes(NODE_NAMES, self.vehicle, self.scenario,
+                                lambda _n: new_bus(), codec, self.faults)
+            plant = nodes["plant"]
+            if self.suppress:
+                send = plant.send
+                plant.send = lambda name, values: None if name in self.suppress else send(name, values)
+            tcu = TcuNode(new_bus(**bus_filter_kwargs(cfg["interface"], codec)), codec,
+                          TcuController(self.tcu_params, self.mode, self.scenario.theta_0_C))
+            monitor = BusMonitor(new_bus(), codec, lambda: plant.tick * plant.dt, self.recorder, trace)
+            rec = self.recorder
+
+            def on_tick(k: int) -> None:
+                self.commands.append(tcu.last_command)
+                record_command(rec, k * plant.dt, tcu.last_command, plant.dt)
+                record_plant(rec, plant)
+                if k % 10 == 9:
+                    for name, n in (*nodes.items(), ("tcu", tcu)):
+                        record_rx_counts(rec, k * plant.dt, name, n.rx.counts)
+                if k % FLUSH_TICKS == FLUSH_TICKS - 1:
+                    rec.flush()
+
+            duration = self.scenario.duration_s if self.duration_s is None else self.duration_s
+            extra = [tcu, monitor, *(make(new_bus()) for make in self.extra_nodes)]
+            run_lockstep(nodes, duration, extra=extra, on_tick=on_tick)
+            monitor.poll()
+            rec.close()  # everything handed to Rerun (and a background flush finished) before the summary
+            self.summary = summarize(monitor.frames, self.scenario.name, self.mode, tcu_constraints(self.tcu_params))
+            self.frames = monitor.frames
+            self.tcu = tcu
+            self.nodes = nodes
+            return self.summary
+        finally:
+            if trace is not None:
+                trace.stop()
+            for b in buses:
+                b.shutdown()
+
+
