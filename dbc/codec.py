@@ -164,10 +164,6 @@ class Codec:
             raw = bytes((profile2_crc(raw, spec.data_id),)) + raw[1:]
         return raw
 
-    def decode(self, frame_id: int, data: bytes) -> dict[str, float]:
-        """Decode every signal of a frame to its scaled value (numbers, no choice names)."""
-        return self.by_id[frame_id].message.decode(data, decode_choices=False, scaling=True)
-
 
 class Transmitter:
     """Encodes the messages one node sends, keeping one alive counter per message."""

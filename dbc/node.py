@@ -44,6 +44,17 @@ class BusNode:
         self.now = 0.0
         #: optional transmit-side fault injector: ``frames(tx, name, values, now) -> [(id, data)]``
         self.faults = None
+        #: the latest valid signals of each received message (stale once it times out)
+        self.latest: dict[str, Mapping[str, float]] = {}
+
+    def signal(self, message: str, signal: str, default: float) -> float:
+        """The latest valid value of ``message.signal``, or ``default`` before the first one."""
+        values = self.latest.get(message)
+        return default if values is None else values[signal]
+
+    def fresh(self, message: str) -> bool:
+        """A valid ``message`` arrived within its timeout (``RxTimeoutCycles`` cycles) on this node's clock."""
+        return not self.rx.timed_out(message, self.now)
 
     # -- receive -----------------------------------------------------------------------------
     def on_message(self, name: str, values: Mapping[str, float], t: float) -> None:

@@ -25,7 +25,6 @@ class EmulatorNode(BusNode):
         super().__init__(self.NODE, bus, codec)
         #: the pure model this adapter drives
         self.model = model
-        self.latest: dict[str, Mapping[str, float]] = {}
         self.dt = codec.period_s(self.NODE)
         self.last_tick: int | None = None
 
@@ -41,15 +40,6 @@ class EmulatorNode(BusNode):
             self.publish()
         else:
             self.latest[name] = values
-
-    def fresh(self, message: str) -> bool:
-        """A valid ``message`` arrived within its timeout (3 cycles) on this node's clock."""
-        return not self.rx.timed_out(message, self.now)
-
-    def signal(self, message: str, signal: str, default: float) -> float:
-        """The latest valid value of ``message.signal``, or ``default`` before the first one."""
-        values = self.latest.get(message)
-        return default if values is None else values[signal]
 
     def task(self, dt: float, now: float) -> None:
         """The real-time 10 ms task: step the model with the latest inputs and transmit."""

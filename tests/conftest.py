@@ -6,8 +6,17 @@ import os
 
 import can
 import pytest
+from hypothesis import HealthCheck, settings
 
 os.environ.setdefault("RERUN_TELEMETRY_ENABLED", "false")
+
+# Hypothesis: random seeds locally (each run explores new examples); in CI (HYPOTHESIS_PROFILE=ci,
+# set by .ci/run) derandomized, so a red CI is a bug that reproduces, never an unlucky draw. A
+# failure found either way is kept in the test as an explicit @example.
+settings.register_profile("ci", derandomize=True, database=None, print_blob=True,
+                          suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile("dev", print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "dev"))
 
 _ids = itertools.count()
 

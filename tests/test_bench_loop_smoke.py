@@ -48,7 +48,9 @@ def test_loop_json_keys(loop):
             assert f["ticks"] == 50 == r["config"]["ticks_expected"]
             for key in ("rtf", "rtf_loop", "us_per_tick_loop", "run_wall_s", "loop_wall_s", "rtf_from_median_tick"):
                 assert f[key] > 0.0, (iface, mode, key)
-            assert f["tick_us"]["n"] == 49 and f["ticks_over_20ms"] >= 0  # tick-to-tick intervals of the one run
+            assert f["tick_us"]["n"] == 49  # tick-to-tick intervals of the one run
+            assert 0 <= f["ticks_over_20ms"] <= f["tick_us"]["n"]
+            assert (f["ticks_over_20ms"] > 0) == (f["tick_us"]["max"] > 20000.0)
         on = res["logging_on"]
         assert on["rrd_bytes"] > 0 and on["scalars_sent"] > 0  # the recording really went through Rerun to a file
         assert "rtf_with_rrd_flush" in on and "rrd_bytes" not in res["logging_off"]
@@ -74,7 +76,7 @@ def test_loop_split_adds_up(loop, iface):
             calm = split["total_us_per_tick"]["mean_calm"]
             assert sum(e["mean_calm"] for e in parts.values()) == pytest.approx(calm, abs=0.1 * len(parts))
             assert sum(e["share_pct"] for e in parts.values()) == pytest.approx(100.0, abs=0.1 * len(parts))
-            assert split["stalled_ticks"] >= 0 and "instrumentation_overhead_us_per_tick" in split
+            assert 0 <= split["stalled_ticks"] <= res[mode]["ticks"] and "instrumentation_overhead_us_per_tick" in split
             for e in parts.values():
                 for key in ("mean", "mean_calm", "median", "p99", "max", "share_pct", "calls_per_tick"):
                     assert key in e

@@ -84,7 +84,7 @@ def test_every_message_round_trips_within_one_step(name):
             v = lo + frac * (hi - lo)
             values[sig] = round(v) if spec.resolution[sig] == 1 else v
         data = codec.encode(name, values, counter=7)
-        back = codec.decode(spec.frame_id, data)
+        back = codec.db.decode_message(spec.frame_id, decode_choices=False, data=data)
         for sig, v in values.items():
             assert abs(back[sig] - v) <= spec.resolution[sig] + 1e-9, (name, sig, v, back[sig])
 

@@ -58,11 +58,22 @@ def test_summary_json_has_every_key_and_reproduces_the_paper(cli_run):
     (cmp,) = doc["comparisons"]
     assert set(cmp) == {"scenario", "rise_reduction_pct", "peak_reduction_C"}
     assert cmp["rise_reduction_pct"] >= 40.0
-    assert cmp["rise_reduction_pct"] == pytest.approx(
-        100 * (ice["theta_cm_rise_C"] - hev["theta_cm_rise_C"]) / ice["theta_cm_rise_C"], abs=0.06)
     # progress lines and the table
     assert "[1/2] paper-2 ice" in r.stderr and "[2/2] paper-2 hev" in r.stderr
     assert "rise_reduction" not in r.stdout and "paper-2   hev" in r.stdout
+
+
+def test_reduction_matches_the_plant_truth_recorded_apart_from_the_bus(cli_run):
+    """The summary's figures come from the truth frames on the bus; the recording's /plant/theta_cm is
+    logged from the plant model directly: the two paths must tell the same rise and reduction."""
+    d, _, doc = cli_run
+    rise = {}
+    for mode in ("ice", "hev"):
+        truth = [v for _, v in read_scalars(str(d / "out.rrd"), f"/paper-2/{mode}/plant/theta_cm")]
+        rise[mode] = max(truth) - truth[0]
+    (cmp,) = doc["comparisons"]
+    assert cmp["rise_reduction_pct"] == pytest.approx(100 * (rise["ice"] - rise["hev"]) / rise["ice"], abs=0.15)
+    assert cmp["peak_reduction_C"] == pytest.approx(rise["ice"] - rise["hev"], abs=0.05)
 
 
 def test_recording_holds_bus_plant_and_tcu_entities_matching_the_json(cli_run):
@@ -96,7 +107,7 @@ def test_can_trace_reads_back_and_every_frame_decodes(cli_run):
         n = 0
         for msg in can.LogReader(str(d / f"trace-paper-2-{mode}.asc")):
             spec = codec.by_id[msg.arbitration_id]
-            codec.decode(msg.arbitration_id, bytes(msg.data))
+            codec.db.decode_message(msg.arbitration_id, decode_choices=False, data=bytes(msg.data))
             names.add(spec.name)
             n += 1
         assert names == set(codec.by_name)

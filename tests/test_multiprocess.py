@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import re
+import warnings
 
 import can
 import pytest
@@ -34,6 +35,10 @@ def figures(pattern: str, text: str) -> tuple[float, float, float]:
 ATTEMPTS = 3
 
 
+class RetriedOnPlatformStall(UserWarning):
+    """A real-time run was cut by a stall of the VM and repeated."""
+
+
 def real_time(tmp_path, script: str, check, run_end_s: float, safe_state_matters: bool = True) -> None:
     for attempt in range(1, ATTEMPTS + 1):
         d = tmp_path / f"attempt{attempt}"
@@ -46,7 +51,9 @@ def real_time(tmp_path, script: str, check, run_end_s: float, safe_state_matters
         if not cut or not safe_state_matters:
             check(d, r)
             return
-        print(f"\nattempt {attempt}: the TCU went to SafeState on a platform stall: {cut[0]}")
+        # said in the test report's warnings summary, not only in captured output: a retry is news
+        warnings.warn(f"real-time attempt {attempt} of {ATTEMPTS} repeated: the TCU went to SafeState on a "
+                      f"platform stall: {cut[0]}", RetriedOnPlatformStall)
     pytest.fail(f"every one of {ATTEMPTS} real-time runs was cut by a SafeState")
 
 
@@ -74,7 +81,7 @@ def check_real_time_run(tmp_path, r):
     names = set()
     n = 0
     for msg in can.LogReader(str(tmp_path / "trace.blf")):
-        codec.decode(msg.arbitration_id, bytes(msg.data))
+        codec.db.decode_message(msg.arbitration_id, decode_choices=False, data=bytes(msg.data))
         names.add(codec.by_id[msg.arbitration_id].name)
         n += 1
     assert names == set(codec.by_name) - {"HIL_Sync"}  # no sync frame in real time
@@ -117,7 +124,7 @@ def check_sigterm_run(tmp_path, r):
     frames = list(can.LogReader(str(tmp_path / "trace.blf")))
     assert frames and frames[-1].timestamp - frames[0].timestamp > 1.5
     codec = Codec()
-    motor = [codec.decode(m.arbitration_id, bytes(m.data)) for m in frames if m.arbitration_id == 0x102]
+    motor = [codec.db.decode_message(m.arbitration_id, decode_choices=False, data=bytes(m.data)) for m in frames if m.arbitration_id == 0x102]
     # the TCU's last word before it went: EM torque 0, EM disabled
     assert motor[-1]["MotorTorqueRequest"] == 0.0 and motor[-1]["MotorEnable"] == 0
     assert max(m["MotorTorqueRequest"] for m in motor) > 100.0  # it was assisting before

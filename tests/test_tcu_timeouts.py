@@ -71,7 +71,7 @@ class Bench:
         got, n = {}, defaultdict(int)
         while (msg := self.bus.recv(0)) is not None:
             spec = CODEC.by_id[msg.arbitration_id]
-            got[spec.name] = CODEC.decode(msg.arbitration_id, bytes(msg.data))
+            got[spec.name] = CODEC.db.decode_message(msg.arbitration_id, decode_choices=False, data=bytes(msg.data))
             n[spec.name] += 1
         self.log.append(got)
         self.counts.append(dict(n))
@@ -432,6 +432,6 @@ def test_watchdog_in_real_time_on_a_virtual_bus(open_virtual):
     assert node.last_command.phase is P.SafeState and node.last_command.T_m_ref == 0.0
     last = {}
     while (msg := plant.recv(0)) is not None:
-        last[msg.arbitration_id] = CODEC.decode(msg.arbitration_id, bytes(msg.data))
+        last[msg.arbitration_id] = CODEC.db.decode_message(msg.arbitration_id, decode_choices=False, data=bytes(msg.data))
     assert last[CODEC.by_name["TCU_EngineRequest"].frame_id]["LaunchPhase"] == int(P.SafeState)
     assert last[CODEC.by_name["TCU_MotorRequest"].frame_id]["MotorTorqueRequest"] == 0.0

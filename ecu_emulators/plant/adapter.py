@@ -28,7 +28,6 @@ class PlantNode(BusNode):
         self.model = model
         self.dt = codec.period_s(self.NODE)
         self.tick = 0
-        self.latest: dict[str, Mapping[str, float]] = {}
         #: frame ids seen since the last :meth:`clear_seen`, valid or not (lockstep answers)
         self.seen: set[int] = set()
 
@@ -42,11 +41,10 @@ class PlantNode(BusNode):
     def inputs(self) -> PlantInputs:
         """The actuators' latest valid actuals (their power-up values before the first frame)."""
         d = PlantInputs()
-        ecm, clu, inv = (self.latest.get(n) for n in ("ECM_Status", "CLU_Status", "INV_Status"))
         return PlantInputs(
-            T_e=d.T_e if ecm is None else ecm["EngineTorqueActual"],
-            x_to_mm=d.x_to_mm if clu is None else clu["ThrowoutPosActual"],
-            T_m=d.T_m if inv is None else inv["MotorTorqueActual"],
+            T_e=self.signal("ECM_Status", "EngineTorqueActual", d.T_e),
+            x_to_mm=self.signal("CLU_Status", "ThrowoutPosActual", d.x_to_mm),
+            T_m=self.signal("INV_Status", "MotorTorqueActual", d.T_m),
         )
 
     # -- frames ------------------------------------------------------------------------------

@@ -25,9 +25,8 @@ __all__ = [
     "cushion_deflection",
     "clamp_force",
     "contact_pressure",
+    "torque_base",
     "torque_capacity",
-    "static_torque_capacity",
-    "kiss_point_mm",
 ]
 
 
@@ -115,27 +114,25 @@ def contact_pressure(F_fc: float, cp: ClutchParams) -> float:
     return F_fc / cp.A_f * 1e-6
 
 
+def torque_base(x_to_mm: float, theta_cm: float, theta_fs: float, cp: ClutchParams) -> tuple[float, float]:
+    """Eq (4) of [P19] without the sliding-speed factor of mu: ``(F_fc, n mu(v_s -> inf, p, theta_cm) R_m F_fc)``.
+
+    The plant holds this over an integration substep and multiplies it by :func:`speed_factor` at
+    each stage (the speed factor is 1 at v_s -> inf). Forces in N, torque in N*m.
+    """
+    F = clamp_force(x_to_mm, theta_fs, cp)
+    if F <= 0.0:
+        return 0.0, 0.0
+    return F, cp.n * friction_coefficient(math.inf, contact_pressure(F, cp), theta_cm, cp) * cp.R_m * F
+
+
 def torque_capacity(omega_sl: float, x_to_mm: float, theta_cm: float, theta_fs: float, cp: ClutchParams) -> float:
     """Transmissible (kinetic) clutch torque T_fc = n mu(v_s, p, theta_cm) R_m F_fc, eq (4) of [P19], N*m.
 
-    :param omega_sl: slip speed omega_e - omega_c, rad/s (v_s = R_m |omega_sl|).
+    :param omega_sl: slip speed omega_e - omega_c, rad/s (v_s = R_m |omega_sl|; 0 gives the static capacity).
     :param x_to_mm: throwout-bearing travel from rest, mm.
     :param theta_cm: clutch-material temperature, degC.
     :param theta_fs: cushion-spring temperature, degC.
     :returns: the magnitude (>= 0); the torque acts with sign(omega_sl).
     """
-    F = clamp_force(x_to_mm, theta_fs, cp)
-    if F <= 0.0:
-        return 0.0
-    R_m = cp.R_m
-    return cp.n * friction_coefficient(R_m * omega_sl, contact_pressure(F, cp), theta_cm, cp) * R_m * F
-
-
-def static_torque_capacity(x_to_mm: float, theta_cm: float, theta_fs: float, cp: ClutchParams) -> float:
-    """Static capacity n mu_s R_m F_fc with mu_s = mu(0, p, theta_cm), N*m (lock-up test of parameters.md §1.2)."""
-    return torque_capacity(0.0, x_to_mm, theta_cm, theta_fs, cp)
-
-
-def kiss_point_mm(theta_fs: float, cp: ClutchParams) -> float:
-    """Bearing travel x_to at which the facings first touch (delta_f = 0), mm; 5.0 mm at 20 degC."""
-    return cp.x_stroke - cp.i_lev * (cp.g_0 - cp.k_th * (theta_fs - cp.theta_ref))
+    return torque_base(x_to_mm, theta_cm, theta_fs, cp)[1] * speed_factor(cp.R_m * omega_sl, cp)

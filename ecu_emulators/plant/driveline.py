@@ -20,7 +20,6 @@ __all__ = [
     "DrivelineConstants",
     "driveline_constants",
     "grade_rolling_torque",
-    "aero_torque",
     "hill_holder",
     "slipping_rates",
     "locked_rates",
@@ -49,13 +48,6 @@ def grade_rolling_torque(slope_deg: float, params: PlantParams) -> float:
     rp = params.road
     phi = math.radians(slope_deg)
     return rp.m * rp.g * rp.R_w * (math.sin(phi) + rp.f * math.cos(phi))
-
-
-def aero_torque(omega_w: float, params: PlantParams) -> float:
-    """Drag part of eq (3) of [P19], 1/2 rho A C_x v^2 R_w with v = R_w omega_w, N*m at the wheels."""
-    rp = params.road
-    v = rp.R_w * omega_w
-    return 0.5 * rp.rho * rp.A * rp.C_x * v * v * rp.R_w
 
 
 def driveline_constants(params: PlantParams, slope_deg: float) -> DrivelineConstants:

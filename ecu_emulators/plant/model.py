@@ -19,7 +19,7 @@ import math
 from dataclasses import dataclass
 
 from ecu_emulators.scenario import Scenario
-from .clutch import clamp_force, f_theta, pressure_factor, speed_factor
+from .clutch import speed_factor, torque_base, torque_capacity
 from .driveline import driveline_constants, locked_rates, merge_speeds, slipping_rates
 from .params import PlantParams
 from .thermal import thermal_derivatives
@@ -156,12 +156,8 @@ class VehiclePlant:
             events = 0
             while left > 0.0:
                 # clutch state: clamp force (eq 4 chain) and mu without its speed factor, held over the substep
-                F = clamp_force(x_to, x[4], cp)
-                if F > 0.0:
-                    beta = 1.0
-                    base = cp.n * cp.R_m * F * cp.mu_0 * pressure_factor(F / cp.A_f * 1e-6, cp) * f_theta(x[3], cp)
-                else:
-                    beta = base = 0.0
+                F, base = torque_base(x_to, x[3], x[4], cp)
+                beta = 1.0 if F > 0.0 else 0.0
                 T_static = base * speed_factor(0.0, cp)
                 if locked:
                     T_need = locked_rates(x[1], T_e, T_m, brake_hold, c)[2]
@@ -259,17 +255,11 @@ class VehiclePlant:
         launch, pedal, brake = self.driver(self.t)
         u = self._inputs
         we, ww = self.omega_e, self.omega_w
-        F = clamp_force(u.x_to_mm, self.theta_fs, cp)
-        base = 0.0
-        if F > 0.0:
-            base = cp.n * cp.R_m * F * cp.mu_0 * pressure_factor(F / cp.A_f * 1e-6, cp) * f_theta(self.theta_cm, cp)
+        sl = 0.0 if self.locked else we - c.r1rd * ww
+        cap = torque_capacity(sl, u.x_to_mm, self.theta_cm, self.theta_fs, cp)
         if self.locked:
-            sl = 0.0
             _, T_brake, T_fc = locked_rates(ww, u.T_e, u.T_m, brake > 0.0, c)
-            cap = base * speed_factor(0.0, cp)
         else:
-            sl = we - c.r1rd * ww
-            cap = base * speed_factor(cp.R_m * sl, cp)
             T_fc = (1.0 if sl > 0.0 else -1.0 if sl < 0.0 else self._dir) * cap
             T_brake = slipping_rates(we, ww, u.T_e, T_fc, u.T_m, brake > 0.0, c)[2]
         T_w = c.T_grade_roll + c.k_aero * ww * ww + T_brake

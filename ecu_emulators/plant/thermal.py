@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from .params import ThermalParams
 
-__all__ = ["thermal_derivatives", "thermal_step", "stored_heat"]
+__all__ = ["thermal_derivatives"]
 
 
 def thermal_derivatives(
@@ -47,39 +47,3 @@ def thermal_derivatives(
     )
     d_fs = tp.alpha_8 * d_cf - tp.alpha_9 * open_ * (theta_fs - theta_h)
     return d_b, d_cm, d_fs
-
-
-def thermal_step(
-    theta: tuple[float, float, float],
-    P_sl: float,
-    beta: float,
-    theta_h: float,
-    dt: float,
-    tp: ThermalParams,
-    P_sl_end: float | None = None,
-) -> tuple[float, float, float]:
-    """One Heun (explicit trapezoidal) step of eq (5) of [P19] over dt seconds.
-
-    :param theta: (theta_b, theta_cm, theta_fs) at the start, degC.
-    :param P_sl: slip power at the start of the step, W.
-    :param P_sl_end: slip power at the end of the step, W (defaults to P_sl, i.e. held constant).
-    :returns: (theta_b, theta_cm, theta_fs) at the end, degC.
-    """
-    tb, tc, tf = theta
-    P2 = P_sl if P_sl_end is None else P_sl_end
-    k1 = thermal_derivatives(tb, tc, tf, P_sl, beta, theta_h, tp)
-    k2 = thermal_derivatives(tb + dt * k1[0], tc + dt * k1[1], tf + dt * k1[2], P2, beta, theta_h, tp)
-    h = 0.5 * dt
-    return tb + h * (k1[0] + k2[0]), tc + h * (k1[1] + k2[1]), tf + h * (k1[2] + k2[2])
-
-
-def stored_heat(
-    theta: tuple[float, float, float], theta_ref: tuple[float, float, float], tp: ThermalParams
-) -> float:
-    """Heat stored in the whole clutch relative to theta_ref, 2 (C_b dtheta_b + C_cm dtheta_cm + C_fs dtheta_fs), J.
-
-    The factor 2 counts both halves (the capacities are per half-clutch).
-    """
-    return 2.0 * (
-        tp.C_b * (theta[0] - theta_ref[0]) + tp.C_cm * (theta[1] - theta_ref[1]) + tp.C_fs * (theta[2] - theta_ref[2])
-    )

@@ -15,8 +15,14 @@ def x_to_at_gap(gap_mm: float) -> float:
     return CP.x_stroke - CP.i_lev * (CP.g_0 + gap_mm)
 
 
+def kiss_point_mm(theta_fs: float) -> float:
+    """parameters.md 1.4 by hand: x_to = x_stroke - i_lev (g_0 - k_th (theta_fs - 20)), 9.5 - 4.5 x 1.0 at 20 degC."""
+    return 9.5 - 4.5 * (1.0 - 2e-4 * (theta_fs - 20.0))
+
+
 def test_kiss_point_near_5mm_at_20C():
-    assert cl.kiss_point_mm(20.0, CP) == pytest.approx(5.0, abs=1e-12)
+    assert kiss_point_mm(20.0) == pytest.approx(5.0, abs=1e-12)
+    assert cl.clamp_force(5.0 + 1e-9, 20.0, CP) == 0.0 and cl.clamp_force(5.0 - 1e-3, 20.0, CP) > 0.0
     for omega_sl in (0.0, 10.0, 100.0):
         assert cl.torque_capacity(omega_sl, 5.01, 20.0, 20.0, CP) == 0.0
         assert cl.torque_capacity(omega_sl, 6.0, 20.0, 20.0, CP) == 0.0
@@ -31,7 +37,7 @@ def test_capacity_monotone_in_engagement():
         caps = [cl.torque_capacity(10.0, x, theta, theta, CP) for x in xs]
         assert all(b >= a for a, b in zip(caps, caps[1:]))
         # strictly increasing between the kiss point and full cushion compression (x_to ~ 1.4 mm)
-        active = [c for x, c in zip(xs, caps) if 1.5 < x < cl.kiss_point_mm(theta, CP) - 0.05]
+        active = [c for x, c in zip(xs, caps) if 1.5 < x < kiss_point_mm(theta) - 0.05]
         assert len(active) > 30 and all(b > a for a, b in zip(active, active[1:]))
 
 
@@ -69,7 +75,9 @@ def test_hot_cushion_spring_contacts_earlier():
     assert cl.clamp_force(x_kiss20, 20.0, CP) == 0.0
     assert cl.clamp_force(x_kiss20, 190.0, CP) == pytest.approx(40.0, abs=1.0)
     # kiss point moves ~0.034 mm at the plate, ~0.15 mm at the bearing, towards larger x_to
-    assert cl.kiss_point_mm(190.0, CP) - 5.0 == pytest.approx(0.153, abs=0.002)
+    assert kiss_point_mm(190.0) - 5.0 == pytest.approx(0.153, abs=0.002)
+    x_kiss190 = kiss_point_mm(190.0)
+    assert cl.clamp_force(x_kiss190 + 1e-6, 190.0, CP) == 0.0 < cl.clamp_force(x_kiss190 - 1e-3, 190.0, CP)
     assert cl.torque_capacity(10.0, 5.1, 190.0, 190.0, CP) > 0.0
     assert cl.torque_capacity(10.0, 5.1, 20.0, 20.0, CP) == 0.0
 
@@ -97,10 +105,13 @@ def test_mu_pressure_effect_and_symmetry():
     assert cl.friction_coefficient(-3.0, 0.1, 150.0, CP) == cl.friction_coefficient(3.0, 0.1, 150.0, CP)
 
 
-def test_capacity_is_eq4_product():
-    x_to, th_cm, th_fs, w = 3.3, 215.0, 205.0, 42.0
-    F = cl.clamp_force(x_to, th_fs, CP)
-    p = F / (math.pi * (0.12**2 - 0.08**2)) / 1e6
-    expected = 2 * cl.friction_coefficient(R_M * w, p, th_cm, CP) * R_M * F
-    assert cl.torque_capacity(w, x_to, th_cm, th_fs, CP) == pytest.approx(expected, rel=1e-12)
-    assert cl.static_torque_capacity(x_to, th_cm, th_fs, CP) < cl.torque_capacity(w, x_to, th_cm, th_fs, CP)
+def test_capacity_is_eq4_by_hand_from_the_parameters_md_tables():
+    """Eq (4) at one point, computed by hand from parameters.md section 1.4's tables and formulas:
+    at theta_fs = 190 degC and x_pp - g_0 = 0.6 mm (x_to = 9.5 - 4.5 x 1.6 = 2.3 mm) the table gives
+    F_fc = 2860 N; p = 2860 N / pi (0.12^2 - 0.08^2) m^2 = 0.1138 MPa; at v_s = 10 m/s, theta_cm = 190:
+    mu = 0.36 (1 - 0.15 e^-10)(1 - 0.3 (0.1138 - 0.15))(1 - 5e-4 x 90 - 0.35/(1 + e^5.5)) = 0.3470,
+    T_fc = n mu R_m F = 2 x 0.3470 x 0.1 x 2860 = 198.5 N m."""
+    assert cl.clamp_force(2.3, 190.0, CP) == pytest.approx(2860.0, abs=1.0)
+    assert cl.torque_capacity(10.0 / R_M, 2.3, 190.0, 190.0, CP) == pytest.approx(198.5, abs=0.2)
+    # static (v_s = 0): mu drops by the factor (1 - a_v) = 0.85
+    assert cl.torque_capacity(0.0, 2.3, 190.0, 190.0, CP) == pytest.approx(198.5 * 0.85, abs=0.2)

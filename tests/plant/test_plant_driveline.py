@@ -6,7 +6,7 @@ import pytest
 
 from ecu_emulators.plant import PlantInputs, VehiclePlant, load_plant_params
 from ecu_emulators.plant import clutch as cl
-from ecu_emulators.plant.driveline import aero_torque, driveline_constants, merge_speeds, slipping_rates
+from ecu_emulators.plant.driveline import driveline_constants, merge_speeds, slipping_rates
 from ecu_emulators.scenario import get_scenario
 
 P = load_plant_params()
@@ -51,7 +51,9 @@ def test_road_load_at_speed_on_10deg():
     assert o.T_brake == 0.0
     assert o.T_w == pytest.approx(eq3(10.0, v), rel=1e-9)
     assert o.T_w - eq3(10.0, 0.0) > 8.0  # the drag term is really there
-    assert aero_torque(100.0 / 3.6 / R_W, P) == pytest.approx(0.5 * RHO * A * C_X * (100 / 3.6) ** 2 * R_W)
+    c = driveline_constants(P, 10.0)
+    w = 100.0 / 3.6 / R_W
+    assert c.k_aero * w * w == pytest.approx(0.5 * RHO * A * C_X * (100 / 3.6) ** 2 * R_W)
 
 
 # ----------------------------------------------------------------------------- hill holder
@@ -92,7 +94,7 @@ def test_lock_up_when_slip_reaches_zero_with_capacity_and_no_slip_power_when_loc
     assert before.omega_sl > 0.0 and not before.locked
     assert at.omega_e == at.omega_c and at.omega_sl == 0.0 and at.P_sl == 0.0
     assert abs(at.T_fc) <= at.T_fc_capacity
-    assert at.T_fc_capacity == pytest.approx(cl.static_torque_capacity(3.8, at.theta_cm, at.theta_fs, P.clutch))
+    assert at.T_fc_capacity == pytest.approx(cl.torque_capacity(0.0, 3.8, at.theta_cm, at.theta_fs, P.clutch))
     # close the clutch and hold a steady speed in the locked phase
     c = driveline_constants(P, 0.0)
     w = at.omega_w
@@ -114,7 +116,7 @@ def test_break_away_when_capacity_drops_below_needed_torque():
         o = plant.step(0.01, PlantInputs(T_e=140.0, x_to_mm=0.0))
     assert o.locked and o.T_fc > 100.0
     x_weak = 4.6  # near the kiss point: static capacity well below the ~135 N m needed
-    assert cl.static_torque_capacity(x_weak, o.theta_cm, o.theta_fs, P.clutch) < 0.5 * o.T_fc
+    assert cl.torque_capacity(0.0, x_weak, o.theta_cm, o.theta_fs, P.clutch) < 0.5 * o.T_fc
     o = plant.step(0.01, PlantInputs(T_e=140.0, x_to_mm=x_weak))
     assert not o.locked and o.omega_sl > 0.0  # the engine flares
     assert o.T_fc == pytest.approx(o.T_fc_capacity) and o.P_sl > 0.0

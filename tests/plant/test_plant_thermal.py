@@ -4,11 +4,48 @@ import dataclasses
 import pytest
 
 from ecu_emulators.plant import PlantInputs, VehiclePlant, load_plant_params
-from ecu_emulators.plant.thermal import stored_heat, thermal_derivatives, thermal_step
+from ecu_emulators.plant.thermal import thermal_derivatives
 from ecu_emulators.scenario import get_scenario
 
 P = load_plant_params()
 TP = P.thermal
+
+
+# the test's own integrator of eq (5) and heat account, independent of the plant's inline Heun steps
+def thermal_step(
+    theta: tuple[float, float, float],
+    P_sl: float,
+    beta: float,
+    theta_h: float,
+    dt: float,
+    tp,
+    P_sl_end: float | None = None,
+) -> tuple[float, float, float]:
+    """One Heun (explicit trapezoidal) step of eq (5) of [P19] over dt seconds.
+
+    :param theta: (theta_b, theta_cm, theta_fs) at the start, degC.
+    :param P_sl: slip power at the start of the step, W.
+    :param P_sl_end: slip power at the end of the step, W (defaults to P_sl, i.e. held constant).
+    :returns: (theta_b, theta_cm, theta_fs) at the end, degC.
+    """
+    tb, tc, tf = theta
+    P2 = P_sl if P_sl_end is None else P_sl_end
+    k1 = thermal_derivatives(tb, tc, tf, P_sl, beta, theta_h, tp)
+    k2 = thermal_derivatives(tb + dt * k1[0], tc + dt * k1[1], tf + dt * k1[2], P2, beta, theta_h, tp)
+    h = 0.5 * dt
+    return tb + h * (k1[0] + k2[0]), tc + h * (k1[1] + k2[1]), tf + h * (k1[2] + k2[2])
+
+
+def stored_heat(
+    theta: tuple[float, float, float], theta_ref: tuple[float, float, float], tp
+) -> float:
+    """Heat stored in the whole clutch relative to theta_ref, 2 (C_b dtheta_b + C_cm dtheta_cm + C_fs dtheta_fs), J.
+
+    The factor 2 counts both halves (the capacities are per half-clutch).
+    """
+    return 2.0 * (
+        tp.C_b * (theta[0] - theta_ref[0]) + tp.C_cm * (theta[1] - theta_ref[1]) + tp.C_fs * (theta[2] - theta_ref[2])
+    )
 
 
 def test_alpha_ordering_as_in_the_paper():
