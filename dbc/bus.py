@@ -10,6 +10,7 @@ then the config file ``~/.canrc``/``can.ini``), falling back to the given defaul
 from __future__ import annotations
 
 import argparse
+import importlib.util
 from pathlib import Path
 from typing import Any
 
@@ -71,6 +72,8 @@ def bus_config(namespace: argparse.Namespace, default_interface: str = DEFAULT_I
         raise BusOpenError(f"invalid bus configuration {given}: {exc}") from None
     if cfg["interface"] == "udp_multicast" and not cfg.get("channel"):
         cfg["channel"] = UDP_GROUP
+    elif cfg["interface"] == "socketcan" and not cfg.get("channel"):
+        cfg["channel"] = default_channel  # python-can would try channel None
     return cfg
 
 
@@ -102,5 +105,9 @@ def check_log_path(path: str) -> None:
     if suffix not in MESSAGE_WRITERS:
         raise BusOpenError(f"{path}: unknown CAN trace format {suffix or '(no extension)'!r}; "
                            f"expected one of {', '.join(sorted(MESSAGE_WRITERS))}")
+    if suffix == ".mf4" and importlib.util.find_spec("asammdf") is None:
+        raise BusOpenError(f"{path}: python-can writes MF4 with asammdf, which is not installed; install it with "
+                           "pip install -e '.[mf4]' (or pip install 'python-can[mf4]'), or choose .blf, .asc, "
+                           ".log, .csv or .trc")
     if not p.parent.exists():
         raise BusOpenError(f"{path}: directory {p.parent} does not exist")

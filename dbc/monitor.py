@@ -13,7 +13,53 @@ from .codec import Codec, Receiver
 from .recording import ColumnRecorder
 from .summary import Frame
 
-__all__ = ["BusMonitor"]
+__all__ = ["BusMonitor", "CanTrace", "TRACE_CHANNEL"]
+
+#: the channel every frame of a trace is written on: python-can's writers take the number from the
+#: name's trailing digits (``can0`` -> channel 1 in .blf/.asc/.trc, ``can0`` in .log), so a trace's
+#: channel never depends on the bus it was heard on (a virtual channel's random name, a multicast group)
+TRACE_CHANNEL = "can0"
+
+
+class CanTrace:
+    """A CAN trace by python-can's own writer for the file's extension (``can.Logger``).
+
+    :param epoch: ``None`` keeps each frame's own timestamp (real time: when it arrived); a number
+        stamps each frame ``epoch + t`` with ``t`` the simulated time it was heard at (lockstep and
+        in-process runs, on any interface), so replaying the trace takes the simulated time and the
+        file's start time (MF4's header, BLF's) is the run's wall-clock start.
+    """
+
+    def __init__(self, path: str, epoch: float | None = None) -> None:
+        self.writer = can.Logger(path)
+        self.path = path
+        self.epoch = epoch
+
+    def write(self, msg: can.Message, t: float) -> None:
+        """Write one frame heard at simulated time ``t`` (s); ``msg`` is not changed (it may be shared)."""
+        self.writer.on_message_received(can.Message(
+            timestamp=msg.timestamp if self.epoch is None else self.epoch + t,
+            arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
+            is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame, channel=TRACE_CHANNEL,
+            dlc=msg.dlc, data=msg.data, is_fd=msg.is_fd, is_rx=msg.is_rx, bitrate_switch=msg.bitrate_switch,
+            error_state_indicator=msg.error_state_indicator, check=False))
+
+    def flush(self) -> None:
+        """Put what is written so far into the file, so a killed process leaves a readable trace up to
+        here. BLF keeps frames in a container buffer (python-can's ``BLFWriter`` writes it in its
+        private ``_flush``; no public call does); MF4 is only written at :meth:`stop` (asammdf)."""
+        w = self.writer
+        if isinstance(w, can.MF4Writer):
+            return
+        if isinstance(w, can.BLFWriter):
+            w._flush()
+        f = getattr(w, "file", None)
+        if f is not None and not f.closed:
+            f.flush()
+
+    def stop(self) -> None:
+        """Close the file (the format's end block, MF4's whole content)."""
+        self.writer.stop()
 
 class BusMonitor:
     """Listen-only: every frame to the CAN trace, decoded with the DBC to the recording and the summary.
@@ -24,7 +70,7 @@ class BusMonitor:
     """
 
     def __init__(self, bus: can.BusABC, codec: Codec, clock: Callable[[], float],
-                 recorder: ColumnRecorder | None = None, trace: can.Listener | None = None, keep: bool = True) -> None:
+                 recorder: ColumnRecorder | None = None, trace: CanTrace | None = None, keep: bool = True) -> None:
         self.bus = bus
         self.rx = Receiver(codec, codec.by_name)
         self.clock = clock
@@ -34,13 +80,13 @@ class BusMonitor:
         self.frames: list[Frame] = []
 
     def on_frame(self, msg: can.Message) -> None:
+        t = self.clock()
         if self.trace is not None:
-            self.trace.on_message_received(msg)
+            self.trace.write(msg, t)
         if msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
             return
         checked = self.rx.check(msg.arbitration_id, msg.data)
         if checked is not None:
-            t = self.clock()
             if self.keep:
                 self.frames.append((t, checked[0], checked[1]))
             if self.recorder is not None:

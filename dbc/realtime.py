@@ -37,6 +37,8 @@ class RtStats:
         self.name = name
         self.period_s = period_s
         self.jitter: list[float] = []
+        #: intervals between task starts, s
+        self.intervals: list[float] = []
         self.lateness: list[float] = []
         self.exec_time: list[float] = []
         self.latency: list[float] = []
@@ -54,6 +56,7 @@ class RtStats:
     def start(self, t: float, deadline: float | None = None) -> None:
         """The task starts at ``t`` (its absolute deadline was ``deadline``, if it has one)."""
         if self._last_start is not None:
+            self.intervals.append(t - self._last_start)
             self.jitter.append(abs((t - self._last_start) - self.period_s))
         if deadline is not None:
             self.lateness.append(t - deadline)
@@ -92,8 +95,20 @@ class RtStats:
                 "period_jitter_us": self._pct(self.jitter), "lateness_us": self._pct(self.lateness),
                 "exec_us": self._pct(self.exec_time), "latency_us": self._pct(self.latency)}
 
+    def paced(self) -> bool:
+        """The task started about once a period of wall time (median interval 0.5-1.5 periods): real
+        time. A node triggered by a lockstep master runs as fast as the master ticks, and its jitter
+        and overruns against the period mean nothing."""
+        if not self.intervals:
+            return True
+        return 0.5 * self.period_s <= float(np.median(self.intervals)) <= 1.5 * self.period_s
+
     def report_line(self) -> str:
         r = self.report()
+        if not self.paced():
+            median_ms = float(np.median(self.intervals)) * 1e3
+            return (f"{self.name}: {r['ticks']} ticks, not paced by the wall clock (a median {median_ms:.2f} ms "
+                    f"apart for a {self.period_s * 1e3:g} ms period: lockstep), so no real-time figures")
         parts = [f"{self.name}: {r['ticks']} ticks, {r['overruns']} overruns ({r['cpu_overruns']} in CPU time)"]
         for key, label in (("period_jitter_us", "period jitter"), ("latency_us", "latency"), ("exec_us", "task"),
                            ("task_cpu_us", "task CPU")):

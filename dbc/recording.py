@@ -11,14 +11,18 @@ call :meth:`ColumnRecorder.flush` now and then so a stopped run loses little.
 """
 from __future__ import annotations
 
+import os
+import socket
 import sys
+import urllib.parse
 from concurrent.futures import ThreadPoolExecutor
 from typing import Mapping
 
 import numpy as np
 import rerun as rr
 
-__all__ = ["APP_ID", "TIMELINE", "bus_path", "ColumnRecorder"]
+__all__ = ["APP_ID", "TIMELINE", "bus_path", "ColumnRecorder", "RecordingError", "open_recording", "close_recording",
+           "add_recording_arguments", "record_rx_counts", "viewer_address"]
 
 APP_ID = "mhev_launch_hil"
 TIMELINE = "sim_time"
@@ -121,23 +125,85 @@ def add_recording_arguments(parser, save_default: str | None = None) -> None:
                         f"one recording (default {DEFAULT_RECORDING_ID!r} for separate processes)")
 
 
-def open_recording(args, recording_id: str, blueprint=None) -> rr.RecordingStream | None:
-    """The run's own recording stream with the sinks the options ask for, or ``None`` for none."""
+class RecordingError(ValueError):
+    """A recording option that cannot work (a viewer URL that is not one); exit status 2."""
+
+
+def viewer_address(url: str) -> tuple[str, int]:
+    """``(host, port)`` of a Rerun viewer's gRPC URL such as ``rerun+http://127.0.0.1:9876/proxy``.
+
+    :raises RecordingError: naming the URL and the form that was expected.
+    """
+    u = urllib.parse.urlsplit(url)
+    try:
+        port = u.port
+    except ValueError:
+        port = None
+    if u.scheme not in ("rerun+http", "rerun+https", "rerun") or not u.hostname or port is None:
+        raise RecordingError(f"--connect {url!r}: expected a Rerun viewer URL like {DEFAULT_VIEWER_URL}")
+    return u.hostname, port
+
+
+def _reachable(host: str, port: int, timeout_s: float = 1.0) -> bool:
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            return True
+    except OSError:
+        return False
+
+
+def open_recording(args, recording_id: str, blueprint=None, prog: str = APP_ID) -> rr.RecordingStream | None:
+    """The run's own recording stream with the sinks the options ask for, or ``None`` for none.
+
+    A live viewer that is not there (``--connect`` to a closed port, ``--spawn`` without a display or
+    a viewer that does not start) is said on stderr and left out; the job goes on with the other
+    sinks (``--save``), so it never hangs on a viewer at its end.
+
+    :raises RecordingError: for a ``--connect`` URL that is not a viewer URL.
+    """
+    url = getattr(args, "connect", None)
+    if not (args.save or url or getattr(args, "spawn", False)):
+        return None
+    address = viewer_address(url) if url else None  # a bad URL is refused before any file is made
     sinks: list = []
     if args.save:
         sinks.append(rr.FileSink(args.save))
-    if getattr(args, "spawn", False):
-        rr.spawn(connect=False)
-        sinks.append(rr.GrpcSink())
-    elif getattr(args, "connect", None):
-        sinks.append(rr.GrpcSink(args.connect))
+    rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
+    if address is not None:
+        if _reachable(*address):
+            sinks.append(rr.GrpcSink(url))
+        else:
+            print(f"{prog}: no Rerun viewer at {url} (start one with `rerun`, or `rerun --serve-grpc` without a "
+                  f"display); going on without the live stream" + (f", recording to {args.save}" if args.save else ""),
+                  file=sys.stderr)
+    elif getattr(args, "spawn", False):
+        if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            print(f"{prog}: --spawn: no display (DISPLAY/WAYLAND_DISPLAY unset), so no viewer can start here; going "
+                  f"on without it" + (f"; open {args.save} with `rerun {args.save}` elsewhere" if args.save else ""),
+                  file=sys.stderr)
+        else:
+            # the stream's own spawn: rerun-sdk ignores the global rr.spawn() before a global recording exists
+            rec.spawn(connect=False)
+            if _reachable("127.0.0.1", 9876, timeout_s=2.0):
+                sinks.append(rr.GrpcSink(DEFAULT_VIEWER_URL))
+            else:
+                print(f"{prog}: --spawn: the Rerun viewer did not start (is `rerun` on PATH?); going on without it",
+                      file=sys.stderr)
     if not sinks:
         return None
-    rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
     rec.set_sinks(*sinks, default_blueprint=blueprint)
     # the first thing logged pays Rerun's lazy start-up (~0.2 s): pay it here, not in a 10 ms task
     rec.log("/info", rr.TextDocument(f"{APP_ID}: {' '.join(sys.argv)}"), static=True)
     return rec
+
+
+def close_recording(rec: rr.RecordingStream | None, timeout_s: float = 10.0) -> None:
+    """Flush the stream to its sinks (bounded: a viewer that went away must not hang the program) and
+    close them, which writes the ``.rrd`` file's footer."""
+    if rec is None:
+        return
+    rec.flush(timeout_sec=timeout_s)
+    rec.disconnect()
 
 
 def record_rx_counts(rec: ColumnRecorder, t: float, node: str, counts) -> None:

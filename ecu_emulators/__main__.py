@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import time
@@ -16,21 +17,27 @@ from pathlib import Path
 import can
 
 from dbc.bus import BusOpenError, add_bus_arguments, bus_config, check_log_path, open_bus
+from dbc.cli import EXIT_FAILED, EXIT_USAGE, add_version, exit_status, plain, positive_seconds, stop_on_signals
 from dbc.codec import Codec
 from dbc.config import ConfigError
-from dbc.monitor import BusMonitor
+from dbc.monitor import BusMonitor, CanTrace
 from dbc.realtime import RtStats
-from dbc.recording import (DEFAULT_RECORDING_ID, ColumnRecorder, add_recording_arguments, open_recording,
-                            record_rx_counts)
+from dbc.recording import (DEFAULT_RECORDING_ID, ColumnRecorder, RecordingError, add_recording_arguments,
+                            close_recording, open_recording, record_rx_counts, viewer_address)
 from dbc.summary import paper_constraints, summarize
 
-from .faults import __doc__ as _FAULTS_DOC, parse_faults
+from .faults import __doc__ as _FAULTS_DOC, check_within_run, parse_faults
 from .lockstep import LockstepError
 from .params import DEFAULT_VEHICLE, VehicleParams, load_vehicle
 from .recording import record_plant
 from .registry import NODE_NAMES, NODES
 from .runner import build_nodes, run_lockstep, run_realtime
 from .scenario import DEFAULT_SCENARIOS, load_scenarios
+
+#: ticks between flushes of the recording and the trace: 0.2 s of simulated time
+FLUSH_TICKS = 20
+#: ticks between two writes of the --json summary so far: 1 s of simulated time
+JSON_TICKS = 100
 
 FAULT_HELP = "faults:\n" + _FAULTS_DOC.split("\n\n", 1)[1]
 
@@ -43,13 +50,16 @@ examples:
   python -m ecu_emulators -i udp_multicast -c 239.74.163.2 --realtime --duration 30 --log bench.blf
   python -m ecu_emulators --fault drop:VEH_Speeds@1.0+0.2 --fault noise:ECM_Status.EngineSpeed@0.5,sigma=5
 
+exit status: 0 done, 1 a node stayed silent in lockstep, 2 usage error, 130/143 stopped by SIGINT/SIGTERM
+(the recording, the trace and the --json summary are complete up to the stop)
+
 """ + FAULT_HELP
 
 
 def _parser() -> argparse.ArgumentParser:
-    doc = __doc__.splitlines()
-    p = argparse.ArgumentParser(prog="python -m ecu_emulators", description="\n".join(doc),
-                                epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog="python -m ecu_emulators", description=plain(__doc__),
+                                epilog=plain(EPILOG), formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(p)
     p.add_argument("--nodes", default=",".join(NODE_NAMES),
                    help=f"comma-separated nodes to run here (default: all of {','.join(NODE_NAMES)})")
     p.add_argument("--scenario", default="paper-2",
@@ -65,9 +75,9 @@ def _parser() -> argparse.ArgumentParser:
                            "has answered; runs as fast as the slowest node (default)")
     mode.add_argument("--realtime", dest="lockstep", action="store_false",
                       help="10 ms tasks on wall-clock deadlines; the plant integrates with whatever it last received")
-    p.add_argument("--duration", type=float, default=None, metavar="SECONDS",
-                   help="simulated seconds to run (default: the scenario's duration; 'inf' runs until Ctrl-C)")
-    p.add_argument("--join-timeout", type=float, default=30.0, metavar="SECONDS",
+    p.add_argument("--duration", type=positive_seconds, default=None, metavar="SECONDS",
+                   help="simulated seconds to run, finite and > 0 (default: the scenario's duration)")
+    p.add_argument("--join-timeout", type=positive_seconds, default=30.0, metavar="SECONDS",
                    help="lockstep: how long the first tick waits for every node (the TCU too) to answer (default 30)")
     p.add_argument("--log", metavar="FILE", help="CAN trace of everything on the bus by python-can's loggers, format "
                    "from the extension (.blf, .asc, .log, .mf4, .csv, .trc)")
@@ -83,10 +93,6 @@ def _parser() -> argparse.ArgumentParser:
     add_recording_arguments(p)
     add_bus_arguments(p)
     return p
-
-
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -112,51 +118,72 @@ def main(argv: list[str] | None = None) -> int:
         cfg = bus_config(args)
         if args.log:
             check_log_path(args.log)
-    except (ConfigError, BusOpenError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    duration = scenario.duration_s if args.duration is None else args.duration
-    if not duration > 0:
-        parser.error(f"--duration: expected a positive number of seconds, got {duration:g}")
-    signal.signal(signal.SIGTERM, _interrupt)
+        if args.connect:
+            viewer_address(args.connect)
+        duration = scenario.duration_s if args.duration is None else args.duration
+        check_within_run(faults, duration, scenario.name)
+    except (ConfigError, BusOpenError, RecordingError) as exc:
+        print(f"ecu_emulators: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    stop_on_signals()
     if cfg["interface"] in ("virtual", "inproc") and args.lockstep:
         cfg.setdefault("preserve_timestamps", True)
 
     nodes: dict = {}
     extra_buses: list[can.BusABC] = []
-    trace = rec = monitor = None
+    trace = rec = monitor = recorder = None
     stats: dict[str, RtStats] = {}
     ticks = None
     status = 0
     t0 = time.monotonic()
+    constraints = emulator_constraints(vehicle, codec)
+
+    def write_json(complete: bool) -> None:
+        """The summary so far (every second of simulated time, so a killed run leaves one) and at the end."""
+        if not (args.json and monitor is not None and monitor.frames):
+            return
+        doc = {"complete": complete, "runs": [summarize(monitor.frames, scenario.name, None, constraints)],
+               "rt": [s.report() for s in stats.values()]}
+        tmp = Path(args.json).with_name(Path(args.json).name + ".tmp")
+        tmp.write_text(json.dumps(doc, indent=2) + "\n")
+        os.replace(tmp, args.json)
+
     try:
         nodes = build_nodes(names, vehicle, scenario, lambda _n: open_bus(cfg), codec, faults)
-        rec = open_recording(args, args.recording_id or DEFAULT_RECORDING_ID)
+        rec = open_recording(args, args.recording_id or DEFAULT_RECORDING_ID, prog="ecu_emulators")
         recorder = ColumnRecorder(rec, background=True) if rec is not None else None
         plant = nodes.get("plant")
         if args.log or args.json or recorder is not None:
             extra_buses.append(open_bus(cfg))
-            trace = can.Logger(args.log) if args.log else None
+            # lockstep: frames on the simulated time (from the run's wall-clock start); real time: as they came
+            trace = CanTrace(args.log, epoch=time.time() if args.lockstep else None) if args.log else None
             clock = (lambda: plant.tick * plant.dt) if plant is not None else (lambda: max(n.now for n in nodes.values()))
             monitor = BusMonitor(extra_buses[-1], codec, clock, recorder, trace, keep=bool(args.json))
         mode = "lockstep" if args.lockstep else "real time"
         print(f"ecu_emulators: {','.join(nodes)} on {cfg['interface']} {cfg.get('channel')}, "
               f"scenario {scenario.name}, {mode}, {duration:g} s", file=sys.stderr)
         progress = _progress(nodes, duration)
+        dt = next(iter(nodes.values())).dt
 
         def on_tick(k: int) -> None:
+            t = (k + 1) * dt
             if recorder is not None:
                 if plant is not None:
                     record_plant(recorder, plant)
                 for name, st in stats.items():
                     if st.jitter:
-                        recorder.scalar(f"/rt/{name}/period_jitter_us", (k + 1) * 0.01, st.jitter[-1] * 1e6)
-                        recorder.scalar(f"/rt/{name}/exec_us", (k + 1) * 0.01, st.exec_time[-1] * 1e6)
+                        recorder.scalar(f"/rt/{name}/period_jitter_us", t, st.jitter[-1] * 1e6)
+                        recorder.scalar(f"/rt/{name}/exec_us", t, st.exec_time[-1] * 1e6)
                 if k % 10 == 9:
                     for name, n in nodes.items():
-                        record_rx_counts(recorder, (k + 1) * 0.01, name, n.rx.counts)
-                if k % 100 == 99:
+                        record_rx_counts(recorder, t, name, n.rx.counts)
+            if k % FLUSH_TICKS == FLUSH_TICKS - 1:  # a killed process loses at most 0.2 s
+                if recorder is not None:
                     recorder.flush()
+                if trace is not None:
+                    trace.flush()
+            if k % JSON_TICKS == JSON_TICKS - 1:
+                write_json(complete=False)
             progress(k)
 
         extra = [monitor] if monitor is not None else []
@@ -165,29 +192,26 @@ def main(argv: list[str] | None = None) -> int:
         else:
             ticks = run_realtime(nodes, duration, extra=extra, on_tick=on_tick, stats=stats)
     except BusOpenError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        status = 2
+        print(f"ecu_emulators: error: {exc}", file=sys.stderr)
+        status = EXIT_USAGE
     except LockstepError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        status = 1
-    except KeyboardInterrupt:
-        print("interrupted: stopping cleanly", file=sys.stderr)
-        status = 130
+        print(f"ecu_emulators: error: {exc}", file=sys.stderr)
+        status = EXIT_FAILED
+    except KeyboardInterrupt as exc:
+        print(f"interrupted ({exc}): stopping cleanly", file=sys.stderr)
+        status = exit_status(exc)
     finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
         if monitor is not None:
             monitor.poll()
         _summary(nodes, ticks, time.monotonic() - t0, stats)
-        if args.json and monitor is not None and monitor.frames:
-            doc = {"runs": [summarize(monitor.frames, scenario.name, None, emulator_constraints(vehicle, codec))],
-                   "rt": [s.report() for s in stats.values()]}
-            Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
+        write_json(complete=status == 0)
         if trace is not None:
             trace.stop()
-        if rec is not None:
-            if recorder is not None:
-                recorder.close()
-            rec.flush()
-            rec.disconnect()
+        if recorder is not None:
+            recorder.close()
+        close_recording(rec)
         for b in [n.bus for n in nodes.values()] + extra_buses:
             b.shutdown()
     return status

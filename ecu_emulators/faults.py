@@ -46,6 +46,15 @@ from .registry import NODES
 KINDS = ("drop", "freeze-counter", "corrupt-crc", "flip-bits", "stuck", "noise", "delay", "babble", "die")
 #: command-line node name -> its DBC node, the targets of ``die``
 NODE_OF = {n.name: n.dbc_node for n in NODES}
+#: what each option's value must satisfy (beyond being a finite number)
+_OPTION_RANGES = {
+    "mask": (lambda x: 1 <= x <= 0xFF, "a byte mask 1..0xFF"),
+    "bits": (lambda x: 1 <= x <= 56, "a number of payload bits 1..56"),
+    "seed": (lambda x: x >= 0, "a seed >= 0"),
+    "sigma": (lambda x: x > 0, "a standard deviation > 0 in the signal's unit"),
+    "delay": (lambda x: 0 < x <= 10, "a delay in (0, 10] s"),
+    "rate": (lambda x: 0 < x <= 20000, "a rate in (0, 20000] frames/s"),
+}
 _PARAMS = {"corrupt-crc": {"mask"}, "flip-bits": {"bits", "seed"}, "stuck": {"value"}, "noise": {"sigma", "seed"},
            "delay": {"delay"}, "babble": {"rate"}}
 
@@ -109,6 +118,9 @@ def parse_fault(spec: str, codec: Codec, where: str = "--fault") -> Fault:
             params[key] = float(int(value, 0)) if key in ("mask", "bits", "seed") else float(value)
         except ValueError:
             raise bad(f"option {key} needs a number, got {value!r}") from None
+        ok, expected = _OPTION_RANGES.get(key, (math.isfinite, "a finite number"))
+        if not (math.isfinite(params[key]) and ok(params[key])):
+            raise bad(f"option {key}={value}: expected {expected}")
     if kind == "die":
         if target not in NODE_OF:
             raise bad(f"unknown node {target!r} (expected one of {', '.join(NODE_OF)})")
@@ -140,6 +152,17 @@ def parse_fault(spec: str, codec: Codec, where: str = "--fault") -> Fault:
 
 def parse_faults(specs: Iterable[str], codec: Codec, where: str = "--fault") -> list[Fault]:
     return [parse_fault(s, codec, where) for s in specs]
+
+
+def check_within_run(faults: Iterable[Fault], duration_s: float, run: str) -> None:
+    """Refuse a fault that starts at or after the end of a run: it would never act.
+
+    :raises ConfigError: naming the fault and the run's length.
+    """
+    for f in faults:
+        if f.start_s >= duration_s:
+            raise ConfigError(f"--fault {f.spec!r}: starts at {f.start_s:g} s, at or after the end of the {run} run "
+                              f"({duration_s:g} s): it would never act")
 
 
 class FaultInjector:

@@ -78,6 +78,7 @@ def run_case(case: FaultCase, vehicle=None, tcu_params=None) -> dict:
         "omega_e_min_rad_s": summary["omega_e_min_rad_s"],
         "tcu_rx_dropped": run.tcu.rx.counts.invalid,
         "tcu_unknown_id": run.tcu.rx.counts.unknown_id,
+        "bus_unknown_id": run.monitor.rx.counts.unknown_id,
     }
 
 

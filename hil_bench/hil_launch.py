@@ -1,26 +1,30 @@
 """``hil-launch``: the paper's launches, ICE against HEV, on a CAN bus in one process, recorded in Rerun.
 
 The four emulators and the TCU run as separate bus nodes (each its own python-can bus
-object) in lockstep on python-can's ``virtual`` bus, so it needs no vcan and no root
-(``-i inproc``: the same on :mod:`dbc.inproc`, frame for frame, about twice as fast).
-Each chosen scenario runs in each chosen mode; a bus logger node sees every frame, and
-every figure of the summary comes from the plant's truth frames as they crossed the bus.
+object) in lockstep on this project's in-process interface ``inproc`` (:mod:`dbc.inproc`), so it
+needs no vcan and no root; ``-i virtual`` runs the same launch frame for frame on python-can's
+own virtual bus, about half as fast. Each chosen scenario runs in each chosen mode; a bus logger
+node sees every frame, and every figure of the summary comes from the plant's truth frames as
+they crossed the bus.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import time
 import uuid
 from pathlib import Path
 
-from dbc.bus import BusOpenError, add_bus_arguments, bus_config, check_log_path
+from dbc.bus import BusOpenError, add_bus_arguments, bus_config, check_log_path, open_bus
+from dbc.cli import (EXIT_FAILED, EXIT_USAGE, add_version, exit_status, plain, positive_seconds,
+                     stop_on_signals)
 from dbc.codec import Codec
 from dbc.config import ConfigError
-from dbc.recording import ColumnRecorder, add_recording_arguments, open_recording
+from dbc.recording import ColumnRecorder, RecordingError, add_recording_arguments, close_recording, open_recording
 from dbc.summary import compare
-from ecu_emulators.faults import parse_faults
+from ecu_emulators.faults import check_within_run, parse_faults
 from ecu_emulators.params import DEFAULT_VEHICLE, load_vehicle
 from ecu_emulators.scenario import DEFAULT_SCENARIOS, load_scenarios
 from tcu.params import DEFAULT_TCU_PARAMS, load_tcu_params
@@ -61,8 +65,11 @@ def format_table(runs: list[dict], comparisons: list[dict]) -> str:
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="hil-launch", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="example: hil-launch --scenario paper-2 --json out.json --save out.rrd && rerun out.rrd")
+        prog="hil-launch", description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="example: hil-launch --scenario paper-2 --json out.json --save out.rrd && rerun out.rrd\n\n"
+               "exit status: 0 done, 1 a run failed, 2 usage error, 130/143 stopped by SIGINT/SIGTERM (the "
+               "finished runs' table, JSON and recording are complete)")
+    add_version(p)
     p.add_argument("--scenario", default="all", metavar="NAME|all",
                    help="scenario from the scenario file, or 'all' for the paper's (paper-1, paper-2); default all")
     p.add_argument("--modes", default="ice,hev", help="comma-separated: ice (s = 0, no EM), hev (s = 1); default both")
@@ -70,18 +77,19 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--log", metavar="FILE", help="CAN trace of every frame by python-can's loggers, format from the "
                    "extension (.blf, .asc, .log, .mf4, .csv, .trc); with several runs, one file per run named "
                    "FILE-<scenario>-<mode>.<ext>")
-    p.add_argument("--duration", type=float, metavar="SECONDS", help="simulated seconds per run (default: the scenario's)")
+    p.add_argument("--duration", type=positive_seconds, metavar="SECONDS",
+                   help="simulated seconds per run, finite and > 0 (default: the scenario's)")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help="inject a fault in the emulators, repeatable (syntax: python -m ecu_emulators --help)")
     p.add_argument("--params", default=str(DEFAULT_VEHICLE), metavar="FILE", help="vehicle parameter file of the emulators")
     p.add_argument("--tcu-params", default=str(DEFAULT_TCU_PARAMS), metavar="FILE", help="TCU parameter file")
     p.add_argument("--scenarios", default=str(DEFAULT_SCENARIOS), metavar="FILE", help="scenario file")
     add_recording_arguments(p, save_default="launch.rrd")
-    add_bus_arguments(p, title="bus arguments (python-can; default: python-can's virtual interface, a new channel "
-                               "per run; with -i the same job runs on that bus, other options also from "
-                               "CAN_CHANNEL/CAN_BITRATE or a python-can config file; -i inproc, this project's "
-                               "in-process interface that shares frames instead of copying them, runs the same "
-                               "launch twice as fast)")
+    add_bus_arguments(p, title="bus arguments (python-can; default: this project's in-process interface inproc, "
+                               "a new channel per run, whatever CAN_INTERFACE or a python-can config file say; "
+                               "with -i the same job runs on that bus, its other options also from CAN_CHANNEL/"
+                               "CAN_BITRATE or the config file; -i virtual: python-can's own in-process bus, the "
+                               "same launch frame for frame, about half as fast)")
     return p
 
 
@@ -91,8 +99,6 @@ def main(argv: list[str] | None = None) -> int:
     modes = [m.strip() for m in args.modes.split(",") if m.strip()]
     if not modes or any(m not in MODES for m in modes):
         parser.error(f"--modes: expected a comma-separated list of {', '.join(MODES)}, got {args.modes!r}")
-    if args.duration is not None and not args.duration > 0:
-        parser.error("--duration: expected a positive number of seconds")
     try:
         vehicle = load_vehicle(args.params)
         tcu_params = load_tcu_params(args.tcu_params)
@@ -106,21 +112,24 @@ def main(argv: list[str] | None = None) -> int:
         faults = tuple(parse_faults(args.fault, codec))
         for n in names:
             parse_faults(scenarios[n].faults, codec, f"{args.scenarios}: [{n}].faults:")
+            check_within_run(faults, scenarios[n].duration_s if args.duration is None else args.duration, n)
         bus = None
-        if "interface" in args:  # another bus than the embedded virtual one
+        if "interface" in args:  # another bus than the embedded in-process one
             bus = bus_config(args)
+            open_bus(bus).shutdown()  # fails here, before a recording file exists, if it cannot open
         if args.log:
             check_log_path(args.log)
         for out in (args.save, args.json):
             if out and not Path(out).parent.exists():
                 raise ConfigError(f"{out}: directory {Path(out).parent} does not exist")
-    except (ConfigError, BusOpenError) as exc:
+        plan = [(s, m) for s in names for m in modes]
+        rec = open_recording(args, args.recording_id or f"hil-launch-{uuid.uuid4().hex[:8]}", launch_blueprint(plan),
+                             prog="hil-launch")
+    except (ConfigError, BusOpenError, RecordingError) as exc:
         print(f"hil-launch: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
 
-    plan = [(s, m) for s in names for m in modes]
-    rec = open_recording(args, args.recording_id or f"hil-launch-{uuid.uuid4().hex[:8]}", launch_blueprint(plan))
-
+    stop_on_signals()
     runs: list[dict] = []
     status = 0
     try:
@@ -136,16 +145,19 @@ def main(argv: list[str] | None = None) -> int:
             runs.append(summary)
             print(f" done in {time.monotonic() - t0:.1f} s: rise {summary['theta_cm_rise_C']:.1f} K, "
                   f"lock-up {summary['lockup_time_s']} s", file=sys.stderr)
-    except KeyboardInterrupt:
-        print(" interrupted", file=sys.stderr)
-        status = 130
+    except KeyboardInterrupt as exc:
+        print(f" interrupted ({exc}): keeping the {len(runs)} finished run(s)", file=sys.stderr)
+        status = exit_status(exc)
     except BusOpenError as exc:
         print(f"\nhil-launch: error: {exc}", file=sys.stderr)
-        status = 2
+        status = EXIT_USAGE
+    except Exception as exc:  # a run that raised: say what, keep what finished
+        print(f"\nhil-launch: error: run failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+        status = EXIT_FAILED
     finally:
-        if rec is not None:
-            rec.flush()
-            rec.disconnect()
+        signal.signal(signal.SIGINT, signal.default_int_handler)  # a second Ctrl-C while closing still stops
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        close_recording(rec)
     comparisons = compare(runs)
     if runs:
         print(format_table(runs, comparisons))

@@ -5,6 +5,7 @@ module-level state), so runs go in parallel in worker processes unchanged.
 """
 from __future__ import annotations
 
+import time
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,7 +15,7 @@ import can
 
 from dbc.bus import open_bus
 from dbc.codec import Codec
-from dbc.monitor import BusMonitor
+from dbc.monitor import BusMonitor, CanTrace
 from dbc.recording import ColumnRecorder, record_rx_counts
 from dbc.summary import paper_constraints, summarize
 from ecu_emulators.params import VehicleParams
@@ -32,6 +33,8 @@ __all__ = ["LaunchRun", "tcu_constraints", "FLUSH_TICKS"]
 #: ticks between two hand-overs of the buffered signals to Rerun: each costs one send_columns
 #: per entity (~10 ms in all), so rarely; an interrupted run loses at most this much
 FLUSH_TICKS = 500
+#: ticks between two flushes of the CAN trace to its file (0.2 s of simulated time)
+TRACE_FLUSH_TICKS = 20
 
 
 def tcu_constraints(tcu_params: TcuParams):
@@ -45,7 +48,9 @@ def tcu_constraints(tcu_params: TcuParams):
 class LaunchRun:
     """One scenario in one mode: a self-contained run with its own buses and recorder.
 
-    :param bus: ``can.Bus`` keyword arguments; default: a virtual channel of its own.
+    :param bus: ``can.Bus`` keyword arguments; default: a channel of its own on this project's
+        ``inproc`` interface (the same launch frame for frame as python-can's ``virtual``, about
+        twice as fast: it shares each frame among the receivers instead of deep-copying it).
     :param suppress: plant frames not to send (e.g. the HIL truth frames), for tests.
     """
 
@@ -65,7 +70,7 @@ class LaunchRun:
     commands: list = field(default_factory=list)
 
     def run(self) -> dict:
-        cfg = self.bus or {"interface": "virtual", "channel": f"hil-{uuid.uuid4().hex}", "preserve_timestamps": True}
+        cfg = self.bus or {"interface": "inproc", "channel": f"hil-{uuid.uuid4().hex}", "preserve_timestamps": True}
         codec = Codec()
         buses: list[can.BusABC] = []
 
@@ -73,7 +78,8 @@ class LaunchRun:
             buses.append(open_bus(cfg, **kw))
             return buses[-1]
 
-        trace = can.Logger(str(self.trace_path)) if self.trace_path else None
+        # simulated time on a wall-clock base from the run's start, whatever the interface stamps
+        trace = CanTrace(str(self.trace_path), epoch=time.time()) if self.trace_path else None
         try:
             nodes = build_nodes(NODE_NAMES, self.vehicle, self.scenario,
                                 lambda _n: new_bus(), codec, self.faults)
@@ -95,18 +101,22 @@ class LaunchRun:
                         record_rx_counts(rec, k * plant.dt, name, n.rx.counts)
                 if k % FLUSH_TICKS == FLUSH_TICKS - 1:
                     rec.flush()
+                if trace is not None and k % TRACE_FLUSH_TICKS == TRACE_FLUSH_TICKS - 1:
+                    trace.flush()
 
             duration = self.scenario.duration_s if self.duration_s is None else self.duration_s
             extra = [tcu, monitor, *(make(new_bus()) for make in self.extra_nodes)]
             run_lockstep(nodes, duration, extra=extra, on_tick=on_tick)
             monitor.poll()
-            rec.close()  # everything handed to Rerun (and a background flush finished) before the summary
             self.summary = summarize(monitor.frames, self.scenario.name, self.mode, tcu_constraints(self.tcu_params))
             self.frames = monitor.frames
             self.tcu = tcu
             self.nodes = nodes
+            self.monitor = monitor
             return self.summary
         finally:
+            # also when interrupted: what was recorded so far reaches Rerun, the trace gets its end
+            self.recorder.close()
             if trace is not None:
                 trace.stop()
             for b in buses:

@@ -18,22 +18,26 @@ from typing import Callable
 import can
 
 from dbc.bus import BusOpenError, add_bus_arguments, bus_config, open_bus
+from dbc.cli import EXIT_OK, EXIT_USAGE, add_version, bounded, plain
 from dbc.codec import Codec
 from dbc.config import ConfigError
 from dbc.realtime import RealtimeGc, RtStats
-from dbc.recording import (DEFAULT_RECORDING_ID, ColumnRecorder, add_recording_arguments, open_recording,
-                            record_rx_counts)
+from dbc.recording import (DEFAULT_RECORDING_ID, ColumnRecorder, RecordingError, add_recording_arguments,
+                            close_recording, open_recording, record_rx_counts, viewer_address)
 
 from .bus_io import TcuNode, bus_filter_kwargs
 from .control.controller import TcuController
 from .interface import LaunchPhase
 from .params import DEFAULT_TCU_PARAMS, load_tcu_params
 from .recording import record_command
+from .state import cooled, load_state, save_state
 
 #: the watchdog runs a step when no step ran for this many periods of wall time
 WATCHDOG_PERIODS = 3
 #: longest single wait in ``recv``, s (how soon a stop request is seen)
 _POLL_S = 0.1
+#: steps between two flushes of the recording (0.2 s) and two saves of the --state file (1 s)
+FLUSH_STEPS, STATE_STEPS = 20, 100
 
 
 def serve(node: TcuNode, bus: can.BusABC, should_stop: Callable[[], bool],
@@ -103,22 +107,52 @@ def serve(node: TcuNode, bus: can.BusABC, should_stop: Callable[[], bool],
 
 
 def _parser() -> argparse.ArgumentParser:
-    lines = __doc__.splitlines()
-    p = argparse.ArgumentParser(prog="tcu", description="\n".join(lines),
-                                formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog="example: python -m ecu_emulators --lockstep & tcu --channel vcan0 --mode hev")
+    p = argparse.ArgumentParser(
+        prog="tcu", description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="example (paper-2, the clutch at 210 degC):\n"
+               "  python -m ecu_emulators --scenario paper-2 --lockstep &\n"
+               "  tcu --channel vcan0 --mode hev --theta-0 210\n"
+               "or let the TCU carry its estimate from one run to the next: tcu ... --state tcu-state.json\n\n"
+               "initial clutch estimate: --theta-0 if given, else the --state file's (cooled over the time the TCU "
+               "was off), else the parameter file's ambient; the TCU says at start-up which it took.\n"
+               "exit status: 0 (never: it runs until stopped), 2 usage error, 130/143 stopped by SIGINT/SIGTERM "
+               "after leaving a safe command on the bus")
+    add_version(p)
     p.add_argument("--mode", choices=("hev", "ice"), default="hev",
                    help="hev: the EM assists when the clutch estimate reaches 200 degC (s = 1, default); "
                         "ice: the EM is never used (s = 0)")
     p.add_argument("--params", default=str(DEFAULT_TCU_PARAMS), metavar="FILE",
                    help="TCU parameter file (TOML, every value with unit and source); default: the shipped one")
-    p.add_argument("--theta-0", type=float, default=None, metavar="DEGC",
-                   help="initial clutch-temperature estimate of the thermal observer, degC (a real TCU carries "
-                        "it over from the previous engagement); default: the parameter file's ambient")
+    p.add_argument("--theta-0", type=bounded(-40.0, 400.0, "degC"), default=None, metavar="DEGC",
+                   help="initial clutch-temperature estimate of the thermal observer, degC, in the range of "
+                        "TCU_Status.ClutchTempEstimate (-40..400); overrides --state")
+    p.add_argument("--state", metavar="FILE",
+                   help="carry the clutch estimate across runs as a real TCU does across key cycles: read at "
+                        "start (cooled for the time since it was saved, clutch open, by the observer's own "
+                        "eq. (5)), written every second and at the end")
     p.add_argument("--max-steps", type=int, default=None, help=argparse.SUPPRESS)
     add_recording_arguments(p)
     add_bus_arguments(p)
     return p
+
+
+def initial_estimate(args, params) -> tuple[float | tuple[float, float, float], str]:
+    """The observer's initial estimate and where it came from: ``--theta-0``, the ``--state`` file
+    (cooled for the time the TCU was off) or the parameter file's ambient.
+
+    :raises ConfigError: for a state file that exists but cannot be read.
+    """
+    if args.theta_0 is not None:
+        return args.theta_0, f"{args.theta_0:g} degC from --theta-0"
+    saved = load_state(args.state) if args.state else None
+    if saved is not None:
+        now = time.time()
+        theta = cooled(saved, now, params.observer)
+        return theta, (f"{theta[1]:.1f} degC from {args.state} (saved {now - saved.saved_at:.0f} s ago at "
+                       f"{saved.theta[1]:.1f} degC, cooled by the observer's eq. (5) with the clutch open)")
+    theta_h = params.observer.theta_h
+    first = f"{args.state} does not exist yet, so " if args.state else ""
+    return theta_h, f"{theta_h:g} degC, {first}the ambient theta_h of {params.path} (no --theta-0, no saved state)"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -126,33 +160,39 @@ def main(argv: list[str] | None = None) -> int:
     try:
         params = load_tcu_params(args.params)
         cfg = bus_config(args)
-    except (ConfigError, BusOpenError) as exc:
+        theta_0, origin = initial_estimate(args, params)
+        if args.connect:
+            viewer_address(args.connect)
+    except (ConfigError, BusOpenError, RecordingError) as exc:
         print(f"tcu: error: {exc}", file=sys.stderr)
-        return 2
-    theta_0 = params.observer.theta_h if args.theta_0 is None else args.theta_0
+        return EXIT_USAGE
     codec = Codec()
     try:
         bus = open_bus(cfg, **bus_filter_kwargs(cfg["interface"], codec))
     except BusOpenError as exc:
         print(f"tcu: error: {exc}", file=sys.stderr)
-        return 2
-    node = TcuNode(bus, codec, TcuController(params, args.mode, theta_0))
-    stop = False
+        return EXIT_USAGE
+    controller = TcuController(params, args.mode, theta_0)
+    node = TcuNode(bus, codec, controller)
+    stopped: list[int] = []
 
     def _stop(signum, frame):
-        nonlocal stop
-        stop = True
+        stopped.append(signum)
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
-    rec = open_recording(args, args.recording_id or DEFAULT_RECORDING_ID)
+    rec = open_recording(args, args.recording_id or DEFAULT_RECORDING_ID, prog="tcu")
     recorder = ColumnRecorder(rec, background=True) if rec is not None else None
     stats = RtStats("tcu", node.period_s)
-    print(f"tcu: {args.mode} mode on {cfg['interface']} {cfg.get('channel')}, theta_0 = {theta_0:g} degC",
+    print(f"tcu: {args.mode} mode on {cfg['interface']} {cfg.get('channel')}; initial clutch estimate {origin}",
           file=sys.stderr)
     gc_rt = RealtimeGc().__enter__()
 
     last_phase = [LaunchPhase.Standby]
+
+    def keep_state() -> None:
+        if args.state:
+            save_state(args.state, controller.observer.state, time.time())
 
     def _on_step(msg: can.Message | None, t_start: float) -> None:
         # a control step ran: from the speed frame's arrival (or the watchdog) to the command frames sent
@@ -186,16 +226,19 @@ def main(argv: list[str] | None = None) -> int:
                 recorder.scalar(f"/tcu/inputs/{name}", t, float(code))
             if node.steps % 10 == 0:
                 record_rx_counts(recorder, t, "tcu", node.rx.counts)
-            if node.steps % 100 == 0:
+            if node.steps % FLUSH_STEPS == 0:
                 recorder.flush()
+        if node.steps % STATE_STEPS == 0:
+            keep_state()
         gc_rt.after_task()
 
     watchdog_steps = 0
     try:
-        watchdog_steps = serve(node, bus, lambda: stop, _on_step, max_steps=args.max_steps)
+        watchdog_steps = serve(node, bus, lambda: bool(stopped), _on_step, max_steps=args.max_steps)
     finally:
         gc_rt.__exit__()
         node.leave_safe()
+        keep_state()
         c = node.rx.counts
         print(f"tcu: {node.steps} control steps ({node.fallback_steps} on DRV_Request, {watchdog_steps} by the "
               f"watchdog); rx ok {c.ok}, lost {c.lost}, dropped: crc {c.crc}, counter {c.counter}, dlc {c.dlc}, "
@@ -203,10 +246,9 @@ def main(argv: list[str] | None = None) -> int:
         print(stats.report_line(), file=sys.stderr)
         if recorder is not None:
             recorder.close()
-            rec.flush()
-            rec.disconnect()
+        close_recording(rec)
         bus.shutdown()
-    return 0
+    return 128 + stopped[0] if stopped else EXIT_OK
 
 
 if __name__ == "__main__":

@@ -102,7 +102,8 @@ def test_realtime_json_keys(realtime):
                 "launch", "targets"):
         assert key in r, key
     assert r["benchmark"] == "bench_realtime" and r["config"]["duration_s"] == 2.0
-    assert r["exit_codes"] == {"emu": 0, "baseline": 0, "tcu": 0}, r.get("stderr_tail")
+    # the TCU runs until stopped: SIGTERM, then a clean stop with status 143 (dbc/cli.py)
+    assert r["exit_codes"] == {"emu": 0, "baseline": 0, "tcu": 143}, r.get("stderr_tail")
     assert set(r["nodes"]) == {*NODES, "baseline"}
     for name, v in r["nodes"].items():
         assert v["ticks"] > 0, name

@@ -68,7 +68,7 @@ def test_lockstep_without_a_tcu_names_the_silent_node():
     ("drop:TCU_MotorRequest", "sent by TCU, not by an emulator"),
     ("noise:ECM_Status.Bogus,sigma=1", "needs MESSAGE.SIGNAL"),
     ("drop:ECM_Status@soon", "is not START or START+DURATION"),
-    ("babble:0x001,rate=1e9", "babble rate"),
+    ("babble:0x001,rate=1e9", "option rate=1e9"),
 ])
 def test_unknown_fault_spec_is_refused_before_anything_starts(spec, needle):
     r = run("-i", "virtual", "--fault", spec)

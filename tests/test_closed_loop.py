@@ -83,11 +83,20 @@ def test_tcu_bus_filter_passes_exactly_its_inputs(open_virtual):
 
 
 def test_tcu_node_drops_every_hil_frame_before_decoding(paper2):
-    tcu = paper2["hev"].tcu
+    # inproc (the default) applies the TCU's acceptance filter on delivery, as a CAN controller does:
+    # the HIL_* frames never reach the node; the monitor saw them on the bus
+    run = paper2["hev"]
+    tcu = run.tcu
     assert set(tcu.latest) == set(RX_MESSAGES)
     assert set(tcu.rx.per_message) == set(RX_MESSAGES)
-    # the four HIL_* frames of every tick reached the node and were dropped unread
-    assert tcu.ignored == 4 * len(paper2["hev"].commands)
+    assert tcu.ignored == 0 and tcu.rx.counts.unknown_id == 0
+    assert sum(name.startswith("HIL_") for _, name, _ in run.frames) == 4 * len(run.commands)
+    # python-can's virtual bus filters in software only: there the four HIL_* frames of every tick
+    # reach the node and are dropped unread, before any decoding
+    virtual = launch("paper-2", "hev", bus={"interface": "virtual", "channel": "hil-drop-test",
+                                            "preserve_timestamps": True})
+    assert virtual.tcu.ignored == 4 * len(virtual.commands)
+    assert virtual.summary == run.summary
 
 
 def test_commands_identical_without_the_plant_truth_frames(paper2):

@@ -38,7 +38,9 @@ def test_fault_reaction(case):
         assert not r["detected"], r
         assert r["lockup_time_s"] is not None and r["lockup_time_s"] < 3.0, r
     if case.spec.startswith("babble"):
-        assert r["tcu_unknown_id"] >= 2000 - 50  # every foreign frame reached the TCU and was dropped unread
+        # every foreign frame was on the bus; the TCU's acceptance filter (inproc applies it on delivery,
+        # as a CAN controller does) kept them all out of its receive path
+        assert r["bus_unknown_id"] >= 2000 - 50 and r["tcu_unknown_id"] == 0
 
 
 def _spoofer(kind: str, codec: Codec):
@@ -92,5 +94,6 @@ def test_flood_of_foreign_frames_keeps_every_tcu_deadline_in_lockstep():
     run = LaunchRun(get_scenario("paper-2"), "hev", VEHICLE, TCU, faults=(parse_fault("babble:0x001@0+4", Codec()),))
     summary = run.run()
     assert run.tcu.steps == 400  # one control step every 10 ms tick, none skipped
-    assert run.tcu.rx.counts.unknown_id >= 8000 - 50  # 2000 foreign frames per second, dropped unread
+    assert run.monitor.rx.counts.unknown_id >= 8000 - 50  # 2000 foreign frames per second on the bus
+    assert run.tcu.rx.counts.unknown_id == 0  # filtered out before the TCU's receive path
     assert summary["lockup_time_s"] is not None and summary["theta_cm_rise_C"] < 25.0

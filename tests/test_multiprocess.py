@@ -62,7 +62,7 @@ def test_real_time_separate_processes_lock_up_and_the_trace_decodes(tmp_path):
         {TCU} --save tcu.rrd 2> tcu.err & T=$!
         sleep 1
         {EMU} --realtime --duration 4 --log trace.blf --json emu.json 2> emu.err
-        kill -TERM $T; wait $T
+        kill -TERM $T; wait $T || test $? -eq 143  # stopped by SIGTERM, cleanly
         cat emu.err tcu.err >&2
     """, check_real_time_run, run_end_s=4.0)
 
@@ -92,7 +92,7 @@ def test_lockstep_across_processes_gives_the_in_process_summary(tmp_path):
     r = run_in_netns(f"""
         {TCU} 2> tcu.err & T=$!
         {EMU} --lockstep --json emu.json 2> emu.err
-        kill -TERM $T; wait $T
+        kill -TERM $T; wait $T || test $? -eq 143  # stopped by SIGTERM, cleanly
         cat emu.err tcu.err >&2
     """, tmp_path)
     assert r.returncode == 0, r.stderr
@@ -108,15 +108,16 @@ def test_sigterm_mid_launch_leaves_a_complete_recording_and_trace(tmp_path):
         sleep 1
         {EMU} --realtime --duration 30 --save emu.rrd --log trace.blf 2> emu.err & E=$!
         sleep 2.5
-        kill -TERM $T; wait $T
+        kill -TERM $T; wait $T || test $? -eq 143  # stopped by SIGTERM, cleanly
         sleep 0.3
-        kill -TERM $E; wait $E || true
+        kill -TERM $E; wait $E || echo "emulators exited with $?" >&2
         cat emu.err tcu.err >&2
     """, check_sigterm_run, run_end_s=30.0)
 
 
 def check_sigterm_run(tmp_path, r):
-    assert "interrupted: stopping cleanly" in r.stderr
+    assert "interrupted (SIGTERM): stopping cleanly" in r.stderr
+    assert "emulators exited with 143" in r.stderr  # the one convention of dbc/cli.py: 128 + SIGTERM
     theta = read_scalars(str(tmp_path / "emu.rrd"), "/plant/theta_cm")
     assert len(theta) > 100 and 1.0 < theta[-1][0] < 30.0
     est = read_scalars(str(tmp_path / "tcu.rrd"), "/tcu/theta_cm_hat")
@@ -145,7 +146,7 @@ def test_flood_of_2000_foreign_frames_per_second_costs_the_tcu_no_overrun(tmp_pa
         {TCU} 2> tcu.err & T=$!
         sleep 1
         {EMU} --realtime --duration 10 --fault babble:0x001@0+10,rate=2000 2> emu.err
-        kill -TERM $T; wait $T
+        kill -TERM $T; wait $T || test $? -eq 143  # stopped by SIGTERM, cleanly
         cat emu.err tcu.err >&2
     """, check_flood_run, run_end_s=10.0, safe_state_matters=False)
 
@@ -171,7 +172,7 @@ def test_lockstep_waits_for_a_late_tcu_and_a_restarted_one_rejoins(tmp_path):
         sleep 1.5
         {TCU} 2> tcu2.err & T=$!                 # ... and a new one takes its place
         wait $E
-        kill -TERM $T; wait $T
+        kill -TERM $T; wait $T || test $? -eq 143  # stopped by SIGTERM, cleanly
         cat emu.err tcu1.err tcu2.err >&2
     """, tmp_path)
     assert r.returncode == 0, r.stderr

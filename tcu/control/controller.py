@@ -74,11 +74,12 @@ class TcuController:
 
     :param params: TCU parameters (:func:`tcu.params.load_tcu_params`).
     :param mode: ``'hev'`` (EM may assist) or ``'ice'`` (s = 0, EM never used).
-    :param theta_cm_0: initial clutch temperature estimate of the observer, °C (all three nodes).
+    :param theta_cm_0: initial clutch temperature estimate of the observer, °C: one value for all three
+        nodes, or (θ_b, θ_cm, θ_fs) (a saved estimate, :mod:`tcu.state`).
     :raises ConfigError: (ValueError) on an unknown mode or inconsistent MPC horizons.
     """
 
-    def __init__(self, params: TcuParams, mode: str = "hev", theta_cm_0: float = 40.0):
+    def __init__(self, params: TcuParams, mode: str = "hev", theta_cm_0: float | tuple[float, float, float] = 40.0):
         self.params = params
         self.mpc = LaunchMpc(params, mode)
         self.mode = mode
@@ -103,7 +104,7 @@ class TcuController:
         self._t_launch = 0.0
         self._u_prev = [0.0, 0.0, 0.0]  # last commanded [T_e, T_fc, T_m], N·m
         self._obs_in = (0.0, 0.0, 0.0, False)  # (T_fc_ref, ω_e, ω_c, clamped) held since the last step
-        self._theta_last = float(theta_cm_0)
+        self._theta_last = self.observer.theta_cm
         self._safe = params.safe_state
         self._x_prev = self.clutch.x_open_mm  # last commanded throwout position, mm
         self._last_valid: TcuMeasurement | None = None  # the SafeState decisions' measurement

@@ -1,0 +1,85 @@
+"""Conventions every command line of the project shares: help text, version, argument types, signals.
+
+Exit status, the same in ``tcu``, ``python -m ecu_emulators`` and ``hil-launch``:
+
+* 0: the job ran to its end;
+* 1: it failed while running (a node stayed silent in lockstep, a run raised);
+* 2: a usage error (an option, a parameter file, a bus that cannot be opened), said in one line
+  naming what was wrong, before anything runs;
+* 130 / 143: stopped by SIGINT (Ctrl-C) / SIGTERM, after a clean stop: everything recorded so far
+  is complete (the ``.rrd`` footer, the trace's end block, the JSON of what finished).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import re
+import signal
+from importlib.metadata import PackageNotFoundError, version
+
+__all__ = ["Stopped", "plain", "add_version", "seconds", "positive_seconds", "stop_on_signals",
+           "bounded", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "exit_status"]
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+class Stopped(KeyboardInterrupt):
+    """SIGINT or SIGTERM arrived: unwind like Ctrl-C, remembering which signal it was."""
+
+    def __init__(self, signum: int = signal.SIGINT) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def exit_status(exc: KeyboardInterrupt) -> int:
+    """128 + the signal number (130 for SIGINT, 143 for SIGTERM)."""
+    return 128 + getattr(exc, "signum", signal.SIGINT)
+
+
+def stop_on_signals() -> None:
+    """Make SIGTERM stop the program the way Ctrl-C does (raise :class:`Stopped` in the main thread)."""
+    def handler(signum, frame):
+        raise Stopped(signum)
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+_ROLE = re.compile(r":[a-z]+:`~?([^`]+)`")
+
+
+def plain(doc: str) -> str:
+    """A docstring as ``--help`` text: reStructuredText roles and literals as plain text."""
+    return _ROLE.sub(r"\1", doc).replace("``", "")
+
+
+def add_version(parser: argparse.ArgumentParser) -> None:
+    try:
+        v = version("mhev-launch-hil")
+    except PackageNotFoundError:  # pragma: no cover - running from a tree that was never installed
+        v = "unknown"
+    parser.add_argument("--version", action="version", version=f"%(prog)s {v} (mhev-launch-hil)")
+
+
+def _number(text: str, ok, expected: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        x = math.nan
+    if not (math.isfinite(x) and ok(x)):
+        raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}")
+    return x
+
+
+def seconds(text: str) -> float:
+    """argparse type: a finite number of seconds >= 0."""
+    return _number(text, lambda x: x >= 0.0, "a finite number of seconds >= 0")
+
+
+def positive_seconds(text: str) -> float:
+    """argparse type: a finite number of seconds > 0."""
+    return _number(text, lambda x: x > 0.0, "a finite number of seconds > 0")
+
+
+def bounded(low: float, high: float, unit: str):
+    """argparse type: a finite number in [low, high] (in ``unit``)."""
+    return lambda text: _number(text, lambda x: low <= x <= high, f"a finite number in [{low:g}, {high:g}] {unit}")

@@ -1,0 +1,83 @@
+"""The TCU's clutch temperature estimate carried across key cycles (``tcu --state FILE``).
+
+A real TCU keeps its clutch thermal estimate when it is switched off and, at the next start,
+lets it cool for the time it was off: a clutch heated by a launch a minute ago is still hot. The
+file holds the observer's three nodes (θ̂_b, θ̂_cm, θ̂_fs of eq. (5) of [P19]) and the wall-clock
+time they were saved; at start-up the estimate is cooled over the time since with the observer's
+own model of eq. (5) with the clutch open (β = 0: convection to the bell housing only), exact for
+any length of time (:class:`tcu.control.thermal_observer.ThermalObserver` steps by the matrix
+exponential).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from dbc.config import ConfigError
+
+from .control.thermal_observer import ThermalObserver
+from .params import ThermalParams
+
+__all__ = ["SavedEstimate", "load_state", "save_state", "cooled"]
+
+_VERSION = 1
+#: temperatures a saved estimate may hold, °C: the DBC range of ``TCU_Status.ClutchTempEstimate``
+_THETA_RANGE = (-40.0, 400.0)
+
+
+@dataclass(frozen=True)
+class SavedEstimate:
+    """θ̂_b, θ̂_cm, θ̂_fs (°C) as saved at ``saved_at`` (Unix time, s)."""
+
+    theta: tuple[float, float, float]
+    saved_at: float
+
+
+def load_state(path: str | Path) -> SavedEstimate | None:
+    """The saved estimate, or ``None`` when the file does not exist yet (the first start).
+
+    :raises ConfigError: naming the file and what was expected, when it exists but is not a state file.
+    """
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        return None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"{path}: not a TCU state file ({exc}); delete it to start from the ambient estimate") from None
+    try:
+        if doc["version"] != _VERSION:
+            raise ValueError(f"version {doc['version']!r}, expected {_VERSION}")
+        theta = tuple(float(doc[k]) for k in ("theta_b_C", "theta_cm_C", "theta_fs_C"))
+        saved_at = float(doc["saved_at_unix_s"])
+        lo, hi = _THETA_RANGE
+        if not all(math.isfinite(x) and lo <= x <= hi for x in theta) or not math.isfinite(saved_at):
+            raise ValueError(f"temperatures must be finite within [{lo:g}, {hi:g}] degC and the time finite")
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ConfigError(f"{path}: not a TCU state file ({exc}); expected keys version, theta_b_C, theta_cm_C, "
+                          f"theta_fs_C, saved_at_unix_s") from None
+    return SavedEstimate(theta, saved_at)  # type: ignore[arg-type]
+
+
+def save_state(path: str | Path, theta: tuple[float, float, float], now_unix_s: float) -> None:
+    """Write the estimate atomically (a TCU killed while writing leaves the previous file)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps({"version": _VERSION, "theta_b_C": theta[0], "theta_cm_C": theta[1],
+                               "theta_fs_C": theta[2], "saved_at_unix_s": now_unix_s}, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+def cooled(saved: SavedEstimate, now_unix_s: float, prm: ThermalParams) -> tuple[float, float, float]:
+    """The saved estimate after the time the TCU was off, the clutch open (eq. (5), β = 0), °C.
+
+    A save time in the future (a clock set back) is taken as no time at all.
+    """
+    off_s = max(0.0, now_unix_s - saved.saved_at)
+    obs = ThermalObserver(prm, saved.theta)
+    if off_s > 0.0:
+        obs.update(off_s, 0.0, 0.0, 0.0, clamped=False)
+    return obs.state
