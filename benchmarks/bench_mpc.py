@@ -9,9 +9,9 @@
    (observer, set points, MPC vector update and OSQP solve, inversions, NaN guard), OSQP iterations,
    OSQP's own ``info.solve_time``.
 3. **QP alone**: the same OSQP problem (same setup data, settings, vector updates and warm-start
-   resets as ours, from :meth:`LaunchMpc.qp_matrices`) solved by a second OSQP instance, timing only
+   resets as ours, from :func:`qp_snapshot`) solved by a second OSQP instance, timing only
    the ``solve()`` call; its iteration count must equal ours at every step.
-4. **peers**, on the QP of each timed step (``LaunchMpc.qp_matrices()``: same model, horizon p, one
+4. **peers**, on the QP of each timed step (:func:`qp_snapshot`: same model, horizon p, one
    move m = 1, constraints, cost, state, disturbances, previous input and set points):
 
    * ``daqp``, ``quadprog``: dense active-set solvers on our condensed QP (P, q, A, l, u), cold start,
@@ -53,7 +53,7 @@ import scipy.sparse as sp
 
 from _common import RecordedLaunch, emit, format_table, machine, record_launch, summary, version
 from tcu.control import TcuController
-from tcu.control.mpc import LaunchMpc, QpSnapshot
+from tcu.control.mpc import LaunchMpc
 from tcu.interface import LaunchPhase, MpcStatus
 from tcu.params import TcuParams, load_tcu_params
 
@@ -66,6 +66,59 @@ from tcu.params import TcuParams, load_tcu_params
 U0_TOL_NM = 0.5
 PEERS = ("do-mpc", "cvxpy-osqp", "cvxpy-clarabel", "daqp", "quadprog")
 _INF = 1e30  # OSQP_INFTY: an open side in l, u
+
+
+@dataclass(frozen=True, slots=True)
+class QpSnapshot:
+    """The condensed QP of one :meth:`LaunchMpc.solve` and the data it was built from (copies).
+
+    The QP is ``min ½ xᵀPx + qᵀx`` subject to ``l ≤ A x ≤ u`` with the decision vector
+    ``x = [T_e(0) T_fc(0) T_m(0) ... T_m(m−1) ε]``.
+
+    Attributes:
+        P: (n, n) dense, symmetric (OSQP holds its upper triangle).
+        q: (n,) linear cost.
+        A: (n_rows, n) dense constraint matrix (constant).
+        l, u: (n_rows,) bounds, ±``OSQP_INFTY`` (1e30) where a side is open.
+        z0: augmented initial state [ω_e, ω_w, T_fc,a, T_m,a] of the prediction.
+        w: disturbances [T_w (after the hill-holder limit), d_e, d_w], held over the horizon, N·m.
+        u_prev: input the Δu term is measured against [T_e, T_fc, T_m], N·m.
+        r_e, r_c: (p,) set points at k+1..k+p, rad/s.
+        em_assist: the W_u switch was on (W_u = diag(0, 0, w_m), T_m ≤ T_m,max).
+        u_lo, u_hi: bounds (7)-(9) of one move in this step, N·m.
+    """
+
+    P: np.ndarray
+    q: np.ndarray
+    A: np.ndarray
+    l: np.ndarray
+    u: np.ndarray
+    z0: np.ndarray
+    w: np.ndarray
+    u_prev: np.ndarray
+    r_e: np.ndarray
+    r_c: np.ndarray
+    em_assist: bool
+    u_lo: np.ndarray
+    u_hi: np.ndarray
+
+
+_STRUCTURE: dict[int, tuple] = {}  # id(LaunchMpc) -> (mpc, qp_structure()), computed once per instance
+
+
+def qp_snapshot(mpc: LaunchMpc) -> QpSnapshot:
+    """The QP of ``mpc``'s last solve (after its vector update), or its set-up placeholders before the
+    first. White box: it reads the vectors LaunchMpc hands OSQP (a benchmark mirror, not product API)."""
+    hit = _STRUCTURE.get(id(mpc))
+    if hit is None or hit[0] is not mpc:
+        hit = _STRUCTURE[id(mpc)] = (mpc, mpc.qp_structure())
+    P_off, P_on, A = hit[1]
+    on, v, p = mpc._P_is_on, mpc._v, mpc.p
+    return QpSnapshot(
+        P=(P_on if on else P_off).copy(), q=mpc._q.copy(), A=A.copy(), l=mpc._l.copy(), u=mpc._u.copy(),
+        z0=v[0:4].copy(), w=v[4:7].copy(), u_prev=v[7:10].copy(), r_e=v[10:10 + 2 * p:2].copy(),
+        r_c=v[11:10 + 2 * p:2].copy(), em_assist=bool(on), u_lo=mpc._u_lo.copy(),
+        u_hi=(mpc._u_hi_on if on else mpc._u_hi_off).copy())
 
 
 # --------------------------------------------------------------------------- ours
@@ -117,8 +170,8 @@ def run_ours(rec: RecordedLaunch, params: TcuParams, total: int, warmup: int) ->
                 out.osqp_solve_us.append(c.mpc_solve_time_us)
                 out.iterations.append(c.mpc_iterations)
             out.status.append(int(c.mpc_status))
-            out.snaps.append(ctl.mpc.qp_matrices())
-            out.u0.append(ctl.last_mpc.u.copy())
+            out.snaps.append(qp_snapshot(ctl.law.mpc))
+            out.u0.append(ctl.law.last.u.copy())
             out.first_of_cycle.append(i == first)
             k += 1
             if k >= total:
@@ -137,7 +190,7 @@ def run_qp_alone(ours: OursRun, params: TcuParams, mode: str, warmup: int) -> di
     resets (slipping start, switch, fallback). Times ``solve()`` alone."""
     mp = params.mpc
     mpc = LaunchMpc(params, mode)
-    fresh = mpc.qp_matrices()  # the set-up data, before any solve (P off)
+    fresh = qp_snapshot(mpc)  # the set-up data, before any solve (P off)
     fast = mpc._fast  # does the TCU call the osqp extension directly (its fast path)?
     n = fresh.P.shape[0]
     nu = n - 1

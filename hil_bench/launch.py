@@ -23,7 +23,7 @@ from ecu_emulators.registry import NODE_NAMES
 from ecu_emulators.runner import build_nodes, run_lockstep
 from ecu_emulators.scenario import Scenario
 from tcu.bus_io import TcuNode, bus_filter_kwargs
-from tcu.control import TcuController
+from tcu.control import make_controller
 from tcu.params import TcuParams
 from tcu.recording import record_command
 
@@ -61,6 +61,8 @@ class LaunchRun:
     #: more nodes on the run's bus (tests: a rogue sender): factories given a bus of their own
     extra_nodes: tuple = ()
     duration_s: float | None = None
+    #: the TCU's Slipping-phase law (``tcu --controller``)
+    controller: str = "mpc"
     summary: dict | None = None
     commands: list = field(default_factory=list)
 
@@ -82,7 +84,7 @@ class LaunchRun:
                 send = plant.send
                 plant.send = lambda name, values: None if name in self.suppress else send(name, values)
             tcu = TcuNode(new_bus(**bus_filter_kwargs(cfg["interface"], codec)), codec,
-                          TcuController(self.tcu_params, self.mode, self.scenario.theta_0_C))
+                          make_controller(self.controller, self.tcu_params, self.mode, self.scenario.theta_0_C))
             monitor = BusMonitor(new_bus(), codec, lambda: plant.tick * plant.dt, self.recorder, trace)
             rec = self.recorder
 

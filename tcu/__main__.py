@@ -25,7 +25,7 @@ from dbc.recording import (DEFAULT_RECORDING_ID, ColumnRecorder, add_recording_a
                             record_rx_counts)
 
 from .bus_io import TcuNode, bus_filter_kwargs
-from .control.controller import TcuController
+from .control.controller import CONTROLLERS, make_controller
 from .interface import LaunchPhase
 from .params import DEFAULT_TCU_PARAMS, load_tcu_params
 from .recording import record_command
@@ -110,6 +110,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--mode", choices=("hev", "ice"), default="hev",
                    help="hev: the EM assists when the clutch estimate reaches 200 degC (s = 1, default); "
                         "ice: the EM is never used (s = 0)")
+    p.add_argument("--controller", choices=CONTROLLERS, default="mpc",
+                   help="Slipping-phase control law: mpc, the paper's MPC (default); pi, the conventional "
+                        "PI launch control (engine-speed and slip-speed loops with feed-forward), same limits, "
+                        "state machine and SafeState")
     p.add_argument("--params", default=str(DEFAULT_TCU_PARAMS), metavar="FILE",
                    help="TCU parameter file (TOML, every value with unit and source); default: the shipped one")
     p.add_argument("--theta-0", type=float, default=None, metavar="DEGC",
@@ -136,7 +140,12 @@ def main(argv: list[str] | None = None) -> int:
     except BusOpenError as exc:
         print(f"tcu: error: {exc}", file=sys.stderr)
         return 2
-    node = TcuNode(bus, codec, TcuController(params, args.mode, theta_0))
+    try:
+        node = TcuNode(bus, codec, make_controller(args.controller, params, args.mode, theta_0))
+    except ConfigError as exc:
+        bus.shutdown()
+        print(f"tcu: error: {exc}", file=sys.stderr)
+        return 2
     stop = False
 
     def _stop(signum, frame):
@@ -148,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     rec = open_recording(args, args.recording_id or DEFAULT_RECORDING_ID)
     recorder = ColumnRecorder(rec, background=True) if rec is not None else None
     stats = RtStats("tcu", node.period_s)
-    print(f"tcu: {args.mode} mode on {cfg['interface']} {cfg.get('channel')}, theta_0 = {theta_0:g} degC",
+    print(f"tcu: {args.controller} controller, {args.mode} mode on {cfg['interface']} {cfg.get('channel')}, theta_0 = {theta_0:g} degC",
           file=sys.stderr)
     gc_rt = RealtimeGc().__enter__()
 

@@ -2,31 +2,26 @@
 
 The bus side (:mod:`tcu.bus_io`) turns frames into a :class:`TcuMeasurement` and a
 :class:`TcuCommand` back into frames; the controller (:mod:`tcu.control`) sees only
-these two types, never a frame.
+these two types, never a frame, and the bus side sees the controller only through the
+:class:`Controller` protocol. The enums are built from the DBC's ``VAL_`` tables, so a name the
+code uses and the DBC lacks fails at import.
 """
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, field
+from typing import Protocol
+
+from dbc.codec import signal_choices
+from tcu.params import LimitParams
 
 
-class LaunchPhase(enum.IntEnum):
-    """Raw values of the DBC signal ``TCU_EngineRequest.LaunchPhase``."""
-
-    Standby = 0
-    Slipping = 1
-    Locked = 2
-    SafeState = 3
-
-
-class MpcStatus(enum.IntEnum):
-    """Raw values of the DBC signal ``TCU_Status.MpcStatus``."""
-
-    Inactive = 0
-    Solved = 1
-    SolvedInaccurate = 2
-    MaxIterReached = 3
-    Failed = 4
+#: raw values of ``TCU_EngineRequest.LaunchPhase``, from the DBC's ``VAL_`` table
+LaunchPhase = enum.IntEnum("LaunchPhase", signal_choices("TCU_EngineRequest", "LaunchPhase"), module=__name__)
+#: raw values of ``TCU_Status.MpcStatus``, from the DBC's ``VAL_`` table (``Inactive`` outside Slipping;
+#: a PI law reports ``Solved``: it has nothing to fail)
+MpcStatus = enum.IntEnum("MpcStatus", signal_choices("TCU_Status", "MpcStatus"), module=__name__)
 
 
 @dataclass(frozen=True)
@@ -43,7 +38,8 @@ class TcuMeasurement:
         slope_deg: road slope (``VEH_RoadLoad.RoadSlope``), degrees.
         launch_request: the driver asks for a launch (``DRV_Request.LaunchRequest``).
         T_e_actual: engine torque reported by the ECM, N·m.
-        x_to_actual_mm: throwout-bearing travel from rest reported by the actuator, mm.
+        x_to_actual_mm: throwout-bearing travel from rest reported by the actuator, mm (NaN until
+            ``CLU_Status`` has been received).
         T_m_actual: EM torque reported by the inverter, N·m.
         valid: every input the controller needs is present and passed its E2E checks.
         lost_inputs: required messages received before but without a valid frame for longer than
@@ -65,7 +61,7 @@ class TcuMeasurement:
     slope_deg: float = 0.0
     launch_request: bool = False
     T_e_actual: float = 0.0
-    x_to_actual_mm: float = 9.5
+    x_to_actual_mm: float = math.nan
     T_m_actual: float = 0.0
     valid: bool = True
     lost_inputs: tuple[str, ...] = ()
@@ -124,3 +120,25 @@ class TcuCommand:
     mpc_slack: float = 0.0
     clutch_held: bool = False
     invalid_inputs: tuple[str, ...] = ()
+
+
+class Controller(Protocol):
+    """What the bus side (:class:`tcu.bus_io.TcuNode`) needs of a controller
+    (:func:`tcu.control.make_controller`)."""
+
+    #: ``'hev'`` or ``'ice'``: decides which inputs are required (the EM feedback only in HEV)
+    mode: str
+    #: E2E failures of one input in a row that make it invalid
+    max_bad: int
+    #: the control period the controller was designed for, s (the node checks it against the DBC)
+    period_s: float
+    #: (7)-(11) of [P19], the same for every control law
+    limits: LimitParams
+
+    def step(self, meas: TcuMeasurement) -> TcuCommand:
+        """One control period; never raises on bad data."""
+        ...
+
+    def safe_command(self) -> TcuCommand:
+        """The SafeState command for the current state, without stepping anything."""
+        ...

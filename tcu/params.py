@@ -21,7 +21,7 @@ from dbc.config import ConfigError, load_section, param, read_toml
 __all__ = [
     "DEFAULT_TCU_PARAMS", "ConfigError", "TcuParams", "ModelParams", "LimitParams", "MpcParams",
     "ThermalParams", "EngineMapParams", "ClutchModelParams", "SetpointParams", "LaunchParams",
-    "SafeStateParams", "load_tcu_params",
+    "SafeStateParams", "PiParams", "load_tcu_params", "check_horizons",
 ]
 
 DEFAULT_TCU_PARAMS = Path(__file__).with_name("data") / "tcu.toml"
@@ -95,8 +95,6 @@ class MpcParams:
     W_du_m: float = param("-", 0.0, 1e4)
     w_m: float = param("-", 0.0, 1e4, "W_u = diag(0, 0, w_m) at/above theta_on; [P19]'s printed "
                        "diag(0,0,0) is a typo (no pull to T_m,max); 0.02 [C] per parameters.md 5.4")
-    theta_on: float = param("degC", -40.0, 600.0, "EM activation threshold")
-    theta_hyst: float = param("K", 0.0, 100.0, "switch-off hysteresis")
     slack_lin: float = param("-", 0.0, 1e8)
     slack_quad: float = param("-", 1e-6, 1e8)
     dist_gain: float = param("-", 0.0, 1.0, "disturbance observer gain per sample")
@@ -167,6 +165,19 @@ class LaunchParams:
     eps_lock: float = param(_RADS, 0.0, 100.0, "lock-up detection threshold")
     em_rampout_rate: float = param("N*m/s", 1e-3, 1e5, "EM ramp-out after lock")
     K_hold: float = param("N*m*s/rad", 0.0, 100.0, "locked-phase speed-hold gain")
+    theta_on: float = param("degC", -40.0, 600.0, "EM assist threshold on the estimate (both control laws)")
+    theta_hyst: float = param("K", 0.0, 100.0, "switch-off hysteresis of the EM assist")
+
+
+@dataclass(frozen=True)
+class PiParams:
+    """Gains of the conventional (PI) Slipping-phase law, :class:`tcu.control.laws.PiLaw`."""
+
+    K_p_e: float = param("N*m*s/rad", 0.0, 1e3, "engine-speed PI, proportional")
+    K_i_e: float = param("N*m/rad", 0.0, 1e4, "engine-speed PI, integral")
+    K_p_slip: float = param("N*m*s/rad", 0.0, 1e3, "slip-speed PI, proportional")
+    K_i_slip: float = param("N*m/rad", 0.0, 1e4, "slip-speed PI, integral")
+    T_e_follow: float = param("N*m", 0.0, 1e3, "engine counted as saturated when it delivers this much less than asked")
 
 
 @dataclass(frozen=True)
@@ -195,15 +206,28 @@ class TcuParams:
     setpoints: SetpointParams
     launch: LaunchParams
     safe_state: SafeStateParams
+    pi: PiParams
     path: str = ""
 
 
 _SECTIONS = {
     "model": ModelParams, "limits": LimitParams, "mpc": MpcParams, "observer": ThermalParams,
     "engine_map": EngineMapParams, "clutch_model": ClutchModelParams, "setpoints": SetpointParams,
-    "launch": LaunchParams, "safe_state": SafeStateParams,
+    "launch": LaunchParams, "safe_state": SafeStateParams, "pi": PiParams,
 }
 _INTEGERS = {"mpc": ("p", "m", "max_iter", "check_termination", "polish", "scaling"), "safe_state": ("max_bad",)}
+
+
+def check_horizons(p: int, m: int, tau_c: float, tau_m: float, Ts: float, where: str = "MPC horizons") -> None:
+    """Eq. (12) of [P19]: p − m > max(τ_c, τ_m)/T_s (the extraction prints the denominator T_c),
+    and 1 ≤ m ≤ p.
+
+    :param where: the prefix of the error (the file and key when loading).
+    :raises ConfigError: (a ValueError) naming eq. (12) when the horizons are too short.
+    """
+    _check(1 <= m <= p, where, f"1 <= m <= p, got p = {p}, m = {m}")
+    bound = max(tau_c, tau_m) / Ts
+    _check(p - m > bound, where, f"p - m > max(tau_c, tau_m)/Ts = {bound:g} (eq. (12) of [P19]), got p - m = {p - m}")
 
 
 def _check(cond: bool, where: str, expectation: str) -> None:
@@ -215,7 +239,7 @@ def load_tcu_params(path: str | Path = DEFAULT_TCU_PARAMS) -> TcuParams:
     """Read and check the TCU parameter file.
 
     :param path: a TOML file with the sections ``model, limits, mpc, observer, engine_map,
-        clutch_model, setpoints, launch, safe_state``.
+        clutch_model, setpoints, launch, safe_state, pi``.
     :raises ConfigError: on a missing/unknown section or key, a wrong unit, a value out of its
         range, a non-integer horizon, a lower limit above its upper limit, a full-load table that
         is not strictly increasing in speed or whose arrays differ in length, or horizons that
@@ -252,10 +276,7 @@ def load_tcu_params(path: str | Path = DEFAULT_TCU_PARAMS) -> TcuParams:
            "strictly increasing speeds")
     mpc: MpcParams = sections["mpc"]
     mdl: ModelParams = sections["model"]
-    _check(mpc.m <= mpc.p, f"{path}: [mpc].m", f"m <= p = {mpc.p}")
-    bound = max(mdl.tau_c, mdl.tau_m) / mpc.Ts
-    _check(mpc.p - mpc.m > bound, f"{path}: [mpc].p",
-           f"p - m > max(tau_c, tau_m)/Ts = {bound:g} (eq. (12) of [P19]), got p - m = {mpc.p - mpc.m}")
+    check_horizons(mpc.p, mpc.m, mdl.tau_c, mdl.tau_m, mpc.Ts, f"{path}: [mpc].p")
     cl: ClutchModelParams = sections["clutch_model"]
     _check(cl.i_lev * (cl.g_0 + cl.delta_max) <= cl.x_stroke, f"{path}: [clutch_model].x_stroke",
            "x_stroke >= i_lev (g_0 + delta_max) (full clamp reachable within the stroke)")

@@ -1,107 +1,60 @@
 """The TCU controller: [P19] Fig. 3 composed into one pure ``step(TcuMeasurement) -> TcuCommand``.
 
-Per step (10 ms): launch state machine → (Slipping) set points, MPC of eq. (6) with the thermal
-estimate of eq. (5), engine-map and clutch-model inversions → NaN/inf guard → command. The
-thermal observer is advanced every step, in every phase, with the clutch torque reference the
-TCU itself commanded over the elapsed interval (exact ZOH of the commanded slip power).
-
-Phase outputs:
-
-* **Standby**: clutch open (x_to^ref = x_stroke = 9.5 mm, fully released), pedal 0 % (the engine
-  ECU's idle governor holds ω_idle), T_e^ref = T_fc^ref = T_m^ref = 0, EM disabled.
-* **Slipping**: MPC; T_e^ref → pedal through the inverted engine map at the measured ω_e,
-  T_fc^ref → x_to^ref through the inverted nominal clutch model, T_m^ref to the inverter. The time
-  base of the set points is meas.t at the Standby → Slipping transition.
-* **Locked**: x_to^ref = 0 mm (rest, fully engaged), MPC off. T_m^ref is ramped out at
-  ``em_rampout_rate``; the engine gets a torque that holds ω_lock with the driveline locked
-  (rigid-driveline steady state of [P19] §"locked-up model" plus a slow proportional loop)::
-
-      T_e^ref = T_w/(r₁r_d) + (b_e + b_g) ω_e − s (r₂/r₁) T_m^ref + K_hold (ω_lock − ω_e)
-
-  so the engine takes over the EM's share as it ramps out. T_fc^ref reports the clutch torque
-  capacity the TCU expects while the actuator closes: it rises from the last MPC value towards
-  T_fc,max with the actuator time constant τ_c (this is also what the observer is fed, so a residual
-  slip after the lock-up decision is accounted for, conservatively).
-* **SafeState** (entered from any phase when the measurement is invalid: an input lost, failing
-  E2E ``max_bad`` times in a row, or missing after the start-up window; see :mod:`tcu.control.launch`):
-  T_m^ref = 0 and EM disabled at once (the inverter ramps its actual torque out itself), pedal 0 %
-  and T_e^ref = 0 (the engine ECU's idle governor holds ω_idle), and the clutch by this rule::
-
-      hold  if |slope| ≥ slope_hold (3°)  and  |ω_e − ω_c| > ε_lock (slipping)  and  ω_c < ω_c,safe (90 rad/s)
-      open  otherwise (flat road, fast enough, or locked): x_to^ref = x_stroke = 9.5 mm, T_fc^ref = 0
-
-  *Hold* keeps x_to^ref (and T_fc^ref) at the previous step's command. Why: slipping slowly uphill,
-  the clutch torque is what keeps the car from rolling back; opening it there lets the car roll
-  back before the hill holder (it acts at standstill) or the driver's brake (~1 s) catches it,
-  while a held clutch keeps the car where it is (the engine at idle governor; at worst it stalls
-  and the car stays in gear). Fast enough (ω_c ≥ ω_c,safe, 6.8 km/h) an opened car coasts about
-  1 s before it stops at 10°, time for the driver to brake, and holding a slipping clutch there
-  would heat it and drag the idling engine down; on a flat road an open clutch lets nothing
-  happen; a locked clutch is opened because with the engine torque going to idle it would drag
-  the engine below idle (stall) and jerk the car. Holding is one-way: a later step that opens the
-  clutch makes 9.5 mm the "previous command", so the clutch is never re-closed in SafeState.
-
-  The decision uses the *last valid measurement*: with an input lost its value in the current
-  measurement is stale (frozen at its last valid frame, or a power-up default), so while the
-  inputs are invalid the decision stays the one the last valid measurement gave; once they are
-  valid again (the settle interval) it follows the fresh measurement. The thermal observer keeps
-  running in SafeState: a held clutch is fed with the held T_fc^ref and the last valid speeds (the
-  slip power it last knew: heat is not forgotten while the bus is down), an open one with P = 0.
-  Recovery to Standby after ``t_settle`` (0.5 s) of valid inputs, never straight back into a
-  launch: the request held through the fault must be released and pressed again.
+:class:`TcuController` is the launch supervisor (state machine, thermal observer, SafeState,
+Locked phase, inversions, NaN guard); the Slipping phase is delegated to a pluggable law of
+:mod:`tcu.control.laws` (the paper's MPC, or a conventional PI). The design (what each phase
+outputs, the SafeState rule, input validity) is in ``docs/tcu.md``.
 """
 from __future__ import annotations
 
 import math
-
-import numpy as np
+from typing import Any
 
 from tcu.control.inversions import ClutchModelInverse, EngineMapInverse
 from tcu.control.launch import LaunchInputs, next_phase
-from tcu.control.mpc import LaunchMpc, MpcResult
-from tcu.control.setpoints import setpoints
+from tcu.control.laws import LAWS, SlipLaw, make_law
 from tcu.control.thermal_observer import ThermalObserver
-from tcu.interface import LaunchPhase, MpcStatus, TcuCommand, TcuMeasurement
+from tcu.interface import Controller, LaunchPhase, MpcStatus, TcuCommand, TcuMeasurement
 from tcu.params import TcuParams
 
-__all__ = ["TcuController"]
+__all__ = ["TcuController", "make_controller", "CONTROLLERS"]
 
 _MAX_DT_S = 1.0  # a longer gap (e.g. a stalled bus) advances the observer by at most this
+#: the names :func:`make_controller` accepts
+CONTROLLERS = tuple(LAWS)
 
 
 class TcuController:
-    """The whole TCU control law, without a bus.
+    """The whole TCU control law, without a bus (a :class:`tcu.interface.Controller`).
 
     :param params: TCU parameters (:func:`tcu.params.load_tcu_params`).
     :param mode: ``'hev'`` (EM may assist) or ``'ice'`` (s = 0, EM never used).
     :param theta_cm_0: initial clutch temperature estimate of the observer, °C (all three nodes).
-    :raises ConfigError: (ValueError) on an unknown mode or inconsistent MPC horizons.
+    :param law: the Slipping-phase law, or its name (``'mpc'``, default, or ``'pi'``).
+    :raises ConfigError: (ValueError) on an unknown mode or law.
     """
 
-    def __init__(self, params: TcuParams, mode: str = "hev", theta_cm_0: float = 40.0):
+    def __init__(self, params: TcuParams, mode: str = "hev", theta_cm_0: float = 40.0,
+                 law: SlipLaw | str = "mpc"):
+        self.law = make_law(law, params, mode) if isinstance(law, str) else law
         self.params = params
-        self.mpc = LaunchMpc(params, mode)
         self.mode = mode
+        self.limits = params.limits
+        self.max_bad = params.safe_state.max_bad
+        self.period_s = params.mpc.Ts
         self.observer = ThermalObserver(params.observer, theta_cm_0, dt_nominal=params.mpc.Ts)
         self.engine = EngineMapInverse(params.engine_map)
         self.clutch = ClutchModelInverse(params.clutch_model)
         self.phase = LaunchPhase.Standby
         self.nonfinite_count = 0  #: command fields replaced by the NaN/inf guard, cumulative
-        self.last_mpc: MpcResult | None = None
         mdl = params.model
         self._s = 1 if mode == "hev" else 0
         self._r1rd = mdl.r_1 * mdl.r_d
         self._r2_r1 = mdl.r_2 / mdl.r_1
         self._Ts = params.mpc.Ts
-        self._offsets = np.arange(self.mpc.p + 1) * self._Ts  # now, k+1 .. k+p
-        # set points sampled on the Ts grid since the launch start (the bus side steps the clock
-        # by exactly Ts); off-grid times fall back to evaluating :func:`setpoints`
-        n_grid = int(math.ceil(params.setpoints.t_lock / self._Ts)) + 2 * (self.mpc.p + 1)
-        self._sp_grid = setpoints(np.arange(n_grid) * self._Ts, params.setpoints)
-        self._sp_last = n_grid - self.mpc.p - 1
         self._t_prev: float | None = None
         self._t_launch = 0.0
-        self._u_prev = [0.0, 0.0, 0.0]  # last commanded [T_e, T_fc, T_m], N·m
+        self._u_prev = (0.0, 0.0, 0.0)  # last commanded [T_e, T_fc, T_m], N·m
         self._obs_in = (0.0, 0.0, 0.0, False)  # (T_fc_ref, ω_e, ω_c, clamped) held since the last step
         self._theta_last = float(theta_cm_0)
         self._safe = params.safe_state
@@ -117,8 +70,10 @@ class TcuController:
         """Current clutch-material estimate, °C."""
         return self.observer.theta_cm
 
+    # ------------------------------------------------------------------ SafeState clutch rule
     def _safe_clutch(self, ref: TcuMeasurement | None) -> tuple[float, float, bool]:
-        """SafeState clutch: ``(x_to_ref_mm, T_fc_ref, held)`` from the last valid measurement ``ref``."""
+        """SafeState clutch: ``(x_to_ref_mm, T_fc_ref, held)`` from the last valid measurement ``ref``:
+        hold on a slope while slipping slowly, else open (docs/tcu.md, "SafeState")."""
         sp, eps = self._safe, self.params.launch.eps_lock
         hold = (ref is not None and abs(ref.slope_deg) >= sp.slope_hold and abs(ref.omega_e - ref.omega_c) > eps
                 and ref.omega_c < sp.omega_c_safe)
@@ -134,30 +89,47 @@ class TcuController:
                           T_fc_ref=T_fc, T_m_ref=0.0, motor_enable=False, theta_cm_hat=self._theta_last,
                           omega_e_ref=self.params.setpoints.omega_idle, omega_c_ref=0.0, clutch_held=held)
 
-    def _setpoints(self, ts: float) -> tuple[np.ndarray, np.ndarray]:
-        """Set points at ts, ts + Ts, ..., ts + p Ts (ts = time since the launch start, s)."""
-        k = round(ts / self._Ts)
-        if abs(ts - k * self._Ts) < 1e-9 and 0 <= k:
-            k = min(k, self._sp_last)  # past t_lock + p Ts the set points are constant
-            return self._sp_grid[0][k:k + self.mpc.p + 1], self._sp_grid[1][k:k + self.mpc.p + 1]
-        return setpoints(ts + self._offsets, self.params.setpoints)
-
+    # ------------------------------------------------------------------ one step
     def step(self, meas: TcuMeasurement) -> TcuCommand:
         """One 10 ms step; never raises on bad data (an invalid measurement leads to SafeState)."""
-        prm = self.params
-        t = meas.t
+        dt, theta = self._advance_observer(meas.t)
+        valid, phase, prev = self._transition(meas)
+        if phase is LaunchPhase.Slipping:
+            out = self._slipping(meas, theta, prev is not LaunchPhase.Slipping)
+        elif phase is LaunchPhase.Locked:
+            out = self._locked(meas, dt)
+        elif phase is LaunchPhase.SafeState:
+            out = self._safe_state()
+        else:
+            out = self._standby()
+        out["theta_cm_hat"] = theta
+        self._guard(out)
+        obs_we, obs_wc = out.pop("_obs_speeds", (meas.omega_e, meas.omega_c))
+        clamped = out.pop("_clamped")
+        self._theta_last = out["theta_cm_hat"]
+        self._u_prev = (out["T_e_ref"], out["T_fc_ref"], out["T_m_ref"])
+        self._x_prev = out["x_to_ref_mm"]
+        held = out["clutch_held"]
+        self._obs_in = (out["T_fc_ref"], obs_we, obs_wc, clamped) if valid or held else (0.0, 0.0, 0.0, False)
+        return TcuCommand(phase=phase, invalid_inputs=meas.invalid_inputs, **out)
+
+    def _advance_observer(self, t: float) -> tuple[float, float]:
+        """Advance the thermal observer over the elapsed interval with what was commanded over it;
+        return ``(dt, θ̂_cm)``."""
         first = self._t_prev is None
         dt = self._Ts if first or not math.isfinite(t) else min(max(t - self._t_prev, 0.0), _MAX_DT_S)
         if math.isfinite(t):
             self._t_prev = t
-        # thermal observer: advance over the elapsed interval with what was commanded over it
         if not first and dt > 0.0:
             self.observer.update(dt, *self._obs_in)
-        theta = self.observer.theta_cm
-        we, wc, ww, Tw = meas.omega_e, meas.omega_c, meas.omega_w, meas.T_w
-        finite = all(map(math.isfinite, (t, we, wc, ww, Tw)))
+        return dt, self.observer.theta_cm
+
+    def _transition(self, meas: TcuMeasurement) -> tuple[bool, LaunchPhase, LaunchPhase]:
+        """Input validity and the state machine's step: ``(valid, phase, previous phase)``."""
+        t = meas.t
+        finite = all(map(math.isfinite, (t, meas.omega_e, meas.omega_c, meas.omega_w, meas.T_w)))
         valid = bool(meas.valid) and finite
-        slip_locked = valid and abs(we - wc) < prm.launch.eps_lock
+        slip_locked = valid and abs(meas.omega_e - meas.omega_c) < self.params.launch.eps_lock
         t_now = t if math.isfinite(t) else (self._t_prev if self._t_prev is not None else 0.0)
         if self._t_first is None:
             self._t_first = t_now
@@ -177,78 +149,99 @@ class TcuController:
         if valid:
             self._last_valid = meas
             self._ever_valid = True
-        held = False
-        obs_we, obs_wc = we, wc  # the speeds the observer integrates the slip power with
-        sp = prm.setpoints
-        status, solve_us, em_on, iters, slack = MpcStatus.Inactive, 0.0, False, 0, 0.0
-        pred_e: tuple[float, ...] = ()
-        pred_c: tuple[float, ...] = ()
+        return valid, phase, prev
+
+    # ------------------------------------------------------------------ phases
+    def _slipping(self, meas: TcuMeasurement, theta: float, starting: bool) -> dict[str, Any]:
+        """The law's torques through the inversions: pedal from the engine map at the measured ω_e,
+        throwout position from the nominal clutch model."""
         u_prev = self._u_prev
-        if phase is LaunchPhase.Slipping:
-            if prev is not LaunchPhase.Slipping:
-                self._t_launch = t
-                T_e0 = meas.T_e_actual if math.isfinite(meas.T_e_actual) else 0.0
-                u_prev = [T_e0, 0.0, 0.0]
-                self.mpc.reset(0.0, 0.0)
-            r_e, r_c = self._setpoints(t - self._t_launch)
-            res = self.mpc.solve((we, ww), u_prev, Tw, r_e[1:], r_c[1:], theta)
-            self.last_mpc = res
-            T_e, T_fc, T_m = float(res.u[0]), float(res.u[1]), float(res.u[2])
-            pedal = self.engine.pedal(T_e, we)
-            x_to = self.clutch.position(T_fc)
-            motor = self._s == 1 and (res.em_assist or T_m > 0.0)
-            w_e_ref, w_c_ref = float(r_e[0]), float(r_c[0])
-            status, solve_us, em_on, iters, slack = res.status, res.solve_time_us, res.em_assist, res.iterations, res.slack
-            pred_e, pred_c = tuple(res.y_pred[:, 0].tolist()), tuple(res.y_pred[:, 1].tolist())
-            clamped = T_fc > 0.0
-        elif phase is LaunchPhase.Locked:
-            lim, mdl = prm.limits, prm.model
-            T_m = max(0.0, u_prev[2] - prm.launch.em_rampout_rate * dt) if self._s else 0.0
-            T_e = (Tw / self._r1rd + (mdl.b_e + mdl.b_g) * we - self._s * self._r2_r1 * T_m
-                   + prm.launch.K_hold * (sp.omega_lock - we))
-            T_e = min(max(T_e, lim.T_e_min), lim.T_e_max)
-            T_fc = lim.T_fc_max + (u_prev[1] - lim.T_fc_max) * math.exp(-dt / mdl.tau_c)
-            pedal = self.engine.pedal(T_e, we)
-            x_to = 0.0
-            motor = T_m > 0.0
-            w_e_ref = w_c_ref = sp.omega_lock
-            clamped = True
-        elif phase is LaunchPhase.SafeState:
-            T_e = T_m = 0.0
-            pedal, motor = 0.0, False
-            x_to, T_fc, held = self._safe_clutch(self._last_valid)
-            clamped = held and T_fc > 0.0
-            if held:
-                obs_we, obs_wc = self._last_valid.omega_e, self._last_valid.omega_c
-            w_e_ref, w_c_ref = (sp.omega_idle, 0.0)
-        else:  # Standby
-            T_e = T_fc = T_m = 0.0
-            pedal, x_to, motor, clamped = 0.0, self.clutch.x_open_mm, False, False
-            w_e_ref, w_c_ref = (sp.omega_idle, 0.0)
-        # NaN/inf guard: replace every non-finite numeric output by a safe value
-        vals = [pedal, T_e, x_to, T_fc, T_m, theta, solve_us, w_e_ref, w_c_ref, slack]
-        if not all(map(math.isfinite, vals)):
-            safe = [0.0, 0.0, self.clutch.x_open_mm, 0.0, 0.0, self._theta_last, 0.0, 0.0, 0.0, 0.0]
-            bad = [i for i, v in enumerate(vals) if not math.isfinite(v)]
-            self.nonfinite_count += len(bad)
-            for i in bad:
-                vals[i] = safe[i]
-            pedal, T_e, x_to, T_fc, T_m, theta, solve_us, w_e_ref, w_c_ref, slack = vals
-            if 2 in bad or 3 in bad:  # clutch command replaced: open it entirely
-                x_to, T_fc, clamped, held = self.clutch.x_open_mm, 0.0, False, False
-            if 4 in bad:
-                motor = False
-        if pred_e and not (all(map(math.isfinite, pred_e)) and all(map(math.isfinite, pred_c))):
-            self.nonfinite_count += 1
-            pred_e = pred_c = ()
-        self._theta_last = theta
-        self._u_prev = [T_e, T_fc, T_m]
-        self._x_prev = x_to
-        self._obs_in = (T_fc, obs_we, obs_wc, clamped) if valid or held else (0.0, 0.0, 0.0, False)
-        return TcuCommand(
-            phase=phase, accel_pedal_pct=pedal, T_e_ref=T_e, x_to_ref_mm=x_to, T_fc_ref=T_fc, T_m_ref=T_m,
-            motor_enable=bool(motor), theta_cm_hat=theta, em_assist_active=bool(em_on), mpc_status=status,
-            mpc_solve_time_us=solve_us, omega_e_ref=w_e_ref, omega_c_ref=w_c_ref,
-            omega_e_pred=pred_e, omega_c_pred=pred_c, mpc_iterations=iters, mpc_slack=slack,
-            clutch_held=held, invalid_inputs=meas.invalid_inputs,
-        )
+        if starting:  # the set points' time base is the Standby → Slipping transition
+            self._t_launch = meas.t
+            u_prev = (meas.T_e_actual if math.isfinite(meas.T_e_actual) else 0.0, 0.0, 0.0)
+            self.law.start(meas)
+        o = self.law.step(meas, meas.t - self._t_launch, theta, u_prev)
+        return dict(accel_pedal_pct=self.engine.pedal(o.T_e, meas.omega_e), T_e_ref=o.T_e,
+                    x_to_ref_mm=self.clutch.position(o.T_fc), T_fc_ref=o.T_fc, T_m_ref=o.T_m,
+                    motor_enable=self._s == 1 and (o.em_assist or o.T_m > 0.0), em_assist_active=o.em_assist,
+                    mpc_status=o.status, mpc_solve_time_us=o.solve_time_us, omega_e_ref=o.omega_e_ref,
+                    omega_c_ref=o.omega_c_ref, omega_e_pred=o.omega_e_pred, omega_c_pred=o.omega_c_pred,
+                    mpc_iterations=o.iterations, mpc_slack=o.slack, clutch_held=False, _clamped=o.T_fc > 0.0)
+
+    def _locked(self, meas: TcuMeasurement, dt: float) -> dict[str, Any]:
+        """Clutch to rest (fully engaged), EM ramped out, engine torque that holds ω_lock on the locked
+        driveline (docs/tcu.md, "Locked"); T_fc^ref is the capacity expected while the actuator closes."""
+        prm, lim, mdl = self.params, self.params.limits, self.params.model
+        we, u_prev = meas.omega_e, self._u_prev
+        T_m = max(0.0, u_prev[2] - prm.launch.em_rampout_rate * dt) if self._s else 0.0
+        T_e = (meas.T_w / self._r1rd + (mdl.b_e + mdl.b_g) * we - self._s * self._r2_r1 * T_m
+               + prm.launch.K_hold * (prm.setpoints.omega_lock - we))
+        T_e = min(max(T_e, lim.T_e_min), lim.T_e_max)
+        T_fc = lim.T_fc_max + (u_prev[1] - lim.T_fc_max) * math.exp(-dt / mdl.tau_c)
+        w_lock = prm.setpoints.omega_lock
+        return dict(self._idle_fields(), accel_pedal_pct=self.engine.pedal(T_e, we), T_e_ref=T_e, x_to_ref_mm=0.0,
+                    T_fc_ref=T_fc, T_m_ref=T_m, motor_enable=T_m > 0.0, omega_e_ref=w_lock, omega_c_ref=w_lock,
+                    _clamped=True)
+
+    def _safe_state(self) -> dict[str, Any]:
+        """EM off, engine to idle, clutch held or opened by the SafeState rule; a held clutch keeps
+        feeding the observer with the last valid speeds."""
+        x_to, T_fc, held = self._safe_clutch(self._last_valid)
+        out = dict(self._idle_fields(), x_to_ref_mm=x_to, T_fc_ref=T_fc, clutch_held=held, _clamped=held and T_fc > 0.0)
+        if held:
+            out["_obs_speeds"] = (self._last_valid.omega_e, self._last_valid.omega_c)
+        return out
+
+    def _standby(self) -> dict[str, Any]:
+        """Clutch open, engine idling (pedal 0 %), EM off."""
+        return dict(self._idle_fields(), _clamped=False)
+
+    def _idle_fields(self) -> dict[str, Any]:
+        return dict(accel_pedal_pct=0.0, T_e_ref=0.0, x_to_ref_mm=self.clutch.x_open_mm, T_fc_ref=0.0, T_m_ref=0.0,
+                    motor_enable=False, em_assist_active=False, mpc_status=MpcStatus.Inactive, mpc_solve_time_us=0.0,
+                    omega_e_ref=self.params.setpoints.omega_idle, omega_c_ref=0.0, omega_e_pred=(), omega_c_pred=(),
+                    mpc_iterations=0, mpc_slack=0.0, clutch_held=False)
+
+    # ------------------------------------------------------------------ NaN/inf guard
+    def _guard(self, out: dict[str, Any]) -> None:
+        """Replace every non-finite command field by its safe value (:meth:`_safe_values`), with the
+        fields that act together: a non-finite pedal or engine torque idles the engine, a non-finite
+        clutch field opens the clutch, a non-finite EM torque disables the EM."""
+        bad = [k for k in _GUARDED if not math.isfinite(out[k])]
+        for k in ("omega_e_pred", "omega_c_pred"):
+            if not all(map(math.isfinite, out[k])):
+                bad.append(k)
+        if not bad:
+            return
+        self.nonfinite_count += len(bad)
+        safe = self._safe_values()
+        for k in bad:
+            for f in _TOGETHER.get(k, (k,)):
+                out[f] = safe[f]
+        if any(_TOGETHER.get(k) is _CLUTCH for k in bad):
+            out["_clamped"] = False  # an opened clutch: no slip power for the observer
+
+    def _safe_values(self) -> dict[str, Any]:
+        """The safe value of each guarded command field."""
+        return dict(accel_pedal_pct=0.0, T_e_ref=0.0, x_to_ref_mm=self.clutch.x_open_mm, T_fc_ref=0.0, clutch_held=False,
+                    T_m_ref=0.0, motor_enable=False, theta_cm_hat=self._theta_last, mpc_solve_time_us=0.0,
+                    omega_e_ref=0.0, omega_c_ref=0.0, mpc_slack=0.0, omega_e_pred=(), omega_c_pred=())
+
+
+#: numeric command fields the NaN/inf guard checks
+_GUARDED = ("accel_pedal_pct", "T_e_ref", "x_to_ref_mm", "T_fc_ref", "T_m_ref", "theta_cm_hat", "mpc_solve_time_us",
+            "omega_e_ref", "omega_c_ref", "mpc_slack")
+_ENGINE = ("accel_pedal_pct", "T_e_ref")
+_CLUTCH = ("x_to_ref_mm", "T_fc_ref", "clutch_held")
+_EM = ("T_m_ref", "motor_enable")
+_PRED = ("omega_e_pred", "omega_c_pred")
+#: a field's group: replaced together when one of them is not finite
+_TOGETHER = {f: g for g in (_ENGINE, _CLUTCH, _EM, _PRED) for f in g}
+
+
+def make_controller(name: str, params: TcuParams, mode: str = "hev", theta_0: float = 40.0) -> Controller:
+    """The TCU controller with the Slipping-phase law ``name`` (one of :data:`CONTROLLERS`).
+
+    :raises ConfigError: (ValueError) on an unknown name or mode.
+    """
+    return TcuController(params, mode, theta_0, law=name)

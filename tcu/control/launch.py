@@ -26,11 +26,12 @@ Priority: invalid measurement first, then the phase's own transitions.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from tcu.interface import LaunchPhase
 
-__all__ = ["LaunchInputs", "next_phase"]
+__all__ = ["LaunchInputs", "next_phase", "EmSwitch"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,3 +73,34 @@ def next_phase(phase: LaunchPhase, inputs: LaunchInputs) -> LaunchPhase:
     if phase is LaunchPhase.Locked:
         return LaunchPhase.Locked if inputs.launch_request else LaunchPhase.Standby
     return LaunchPhase.SafeState  # unknown phase value: fail safe
+
+
+class EmSwitch:
+    """The EM-assist switch of [P19] on the thermal estimate, with hysteresis: on at θ̂_cm ≥ θ_on
+    (HEV only), off again below θ_on − θ_hyst. Both control laws use it.
+
+    :param theta_on: threshold, °C ([P19]: 200 °C).
+    :param theta_hyst: switch-off hysteresis, K.
+    :param hev: False in ICE mode (s = 0): never on.
+    """
+
+    def __init__(self, theta_on: float, theta_hyst: float, hev: bool):
+        self.theta_on, self.theta_hyst, self.hev = theta_on, theta_hyst, hev
+        self.on = False
+
+    def reset(self) -> None:
+        """A new slipping phase starts with the switch off (it turns on at its first update if hot)."""
+        self.on = False
+
+    def __call__(self, theta_cm_hat: float) -> bool:
+        """The switch state for this estimate, without changing it."""
+        if not self.hev:
+            return False
+        if not math.isfinite(theta_cm_hat):
+            return self.on
+        return theta_cm_hat >= (self.theta_on - self.theta_hyst if self.on else self.theta_on)
+
+    def update(self, theta_cm_hat: float) -> bool:
+        """Advance the switch with this step's estimate and return its state."""
+        self.on = self(theta_cm_hat)
+        return self.on

@@ -65,10 +65,11 @@ import scipy.sparse as sp
 from scipy.linalg import expm
 
 from dbc.config import ConfigError
+from tcu.control.launch import EmSwitch
 from tcu.interface import MpcStatus
-from tcu.params import TcuParams
+from tcu.params import TcuParams, check_horizons
 
-__all__ = ["LaunchMpc", "MpcResult", "QpSnapshot", "check_horizons"]
+__all__ = ["LaunchMpc", "MpcResult"]
 
 _STATUS = {
     osqp.SolverStatus.OSQP_SOLVED: MpcStatus.Solved,
@@ -107,56 +108,6 @@ class MpcResult:
     disturbance: tuple[float, float]
 
 
-@dataclass(frozen=True, slots=True)
-class QpSnapshot:
-    """The condensed QP of one :meth:`LaunchMpc.solve` and the data it was built from (copies).
-
-    For benchmarks and cross-checks against other solvers: the QP is ``min ½ xᵀPx + qᵀx`` subject
-    to ``l ≤ A x ≤ u`` with the decision vector ``x = [T_e(0) T_fc(0) T_m(0) ... T_m(m−1) ε]``.
-
-    Attributes:
-        P: (n, n) dense, symmetric (OSQP holds its upper triangle).
-        q: (n,) linear cost.
-        A: (n_rows, n) dense constraint matrix (constant).
-        l, u: (n_rows,) bounds, ±``OSQP_INFTY`` (1e30) where a side is open.
-        z0: augmented initial state [ω_e, ω_w, T_fc,a, T_m,a] of the prediction.
-        w: disturbances [T_w (after the hill-holder limit), d_e, d_w], held over the horizon, N·m.
-        u_prev: input the Δu term is measured against [T_e, T_fc, T_m], N·m.
-        r_e, r_c: (p,) set points at k+1..k+p, rad/s.
-        em_assist: the W_u switch was on (W_u = diag(0, 0, w_m), T_m ≤ T_m,max).
-        u_lo, u_hi: bounds (7)-(9) of one move in this step, N·m.
-    """
-
-    P: np.ndarray
-    q: np.ndarray
-    A: np.ndarray
-    l: np.ndarray
-    u: np.ndarray
-    z0: np.ndarray
-    w: np.ndarray
-    u_prev: np.ndarray
-    r_e: np.ndarray
-    r_c: np.ndarray
-    em_assist: bool
-    u_lo: np.ndarray
-    u_hi: np.ndarray
-
-
-def check_horizons(p: int, m: int, tau_c: float, tau_m: float, Ts: float) -> None:
-    """Eq. (12) of [P19]: p − m > max(τ_c, τ_m)/T_s.
-
-    :raises ConfigError: (a ValueError) naming eq. (12) when the horizons are too short, or when
-        m < 1 or m > p.
-    """
-    if m < 1 or p < m:
-        raise ConfigError(f"MPC horizons: expected 1 <= m <= p, got p = {p}, m = {m}")
-    bound = max(tau_c, tau_m) / Ts
-    if not p - m > bound:
-        raise ConfigError(
-            f"MPC horizons violate eq. (12) of [P19]: p - m = {p - m} must exceed "
-            f"max(tau_c, tau_m)/Ts = {bound:g} (p = {p}, m = {m})")
-
-
 class LaunchMpc:
     """The MPC of eq. (6) of [P19].
 
@@ -174,10 +125,13 @@ class LaunchMpc:
         self.p = int(mp.p if p is None else p)
         self.m = int(mp.m if m is None else m)
         self.Ts = mp.Ts
-        check_horizons(self.p, self.m, mdl.tau_c, mdl.tau_m, self.Ts)
+        if p is not None or m is not None:  # the file's own horizons were checked when it was loaded
+            check_horizons(self.p, self.m, mdl.tau_c, mdl.tau_m, self.Ts)
         if mdl.tau_c <= 0.0 or mdl.tau_m <= 0.0:
             raise ConfigError("MPC: tau_c and tau_m must be > 0 (first-order actuator lags)")
         self.mode, self.s = mode, 1 if mode == "hev" else 0
+        #: the W_u switch (θ_on with hysteresis)
+        self.em = EmSwitch(params.launch.theta_on, params.launch.theta_hyst, self.s == 1)
         self._params = params
         self._r1rd = mdl.r_1 * mdl.r_d
         self._r2rd = mdl.r_2 * mdl.r_d * self.s
@@ -239,31 +193,56 @@ class LaunchMpc:
         return Y.reshape(self.p, 2)
 
     # ------------------------------------------------------------------ QP
-    def _build_qp(self) -> None:
-        mp, lim = self._params.mpc, self._params.limits
+    def qp_structure(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The constant matrices of the condensed QP, dense: ``(P_off, P_on, A)``, P without and with
+        the W_u term (below / at or above θ_on), A the constraint rows of the module doc."""
+        mp = self._params.mpc
         p, m = self.p, self.m
         nu = 3 * m
         ns = 1  # one slack for all soft output constraints (as MATLAB's ECR slack)
         n = nu + ns
         Q = np.tile([mp.W_y_e**2, mp.W_y_c**2], p)  # diagonal of blockdiag(W_y²)
-        GtQ = self.Gamma.T * Q
-        H = GtQ @ self.Gamma
+        H = (self.Gamma.T * Q) @ self.Gamma
         D = np.eye(nu) - np.eye(nu, k=-3)  # u_i − u_{i−1} (u_{−1} = u_prev enters q)
         wdu2 = np.tile([mp.W_du_e**2, mp.W_du_fc**2, mp.W_du_m**2], m)
         H += D.T @ (wdu2[:, None] * D)
-        reps = np.ones(m)
-        reps[-1] = p - m + 1  # W_u is summed over the p steps, u blocked after m
-        wu_on = np.zeros(nu)
-        wu_on[2::3] = reps * mp.w_m**2 if self.s else 0.0
         P_off = np.zeros((n, n))
         P_off[:nu, :nu] = 2.0 * H
         P_off[nu:, nu:] = 2.0 * mp.slack_quad * np.eye(ns)
         P_on = P_off.copy()
-        P_on[:nu, :nu] += 2.0 * np.diag(wu_on)
+        P_on[:nu, :nu] += 2.0 * np.diag(self._wu_on())
+        Ge, Gc = self.Gamma[0::2], self.Gamma[1::2]
+        S = np.concatenate([np.ones(p), -np.ones(p), np.ones(p)])[:, None]  # ε column of the soft rows
+        A = np.vstack([
+            np.hstack([np.eye(nu), np.zeros((nu, ns))]),
+            np.hstack([np.zeros((ns, nu)), np.eye(ns)]),
+            np.hstack([np.vstack([Ge, Ge, Gc]), S]),
+        ])
+        A[np.abs(A) < 1e-14] = 0.0
+        return P_off, P_on, A
+
+    def _wu_on(self) -> np.ndarray:
+        """Diagonal of W_u² over the moves, summed over the p steps (u blocked after m)."""
+        reps = np.ones(self.m)
+        reps[-1] = self.p - self.m + 1
+        wu_on = np.zeros(3 * self.m)
+        wu_on[2::3] = reps * self._params.mpc.w_m**2 if self.s else 0.0
+        return wu_on
+
+    def _build_qp(self) -> None:
+        mp, lim = self._params.mpc, self._params.limits
+        p, m = self.p, self.m
+        nu = 3 * m
+        ns = 1
+        n = nu + ns
+        P_off, P_on, A = self.qp_structure()
+        Q = np.tile([mp.W_y_e**2, mp.W_y_c**2], p)
+        GtQ = self.Gamma.T * Q
+        wdu2 = np.tile([mp.W_du_e**2, mp.W_du_fc**2, mp.W_du_m**2], m)
+        wu_on = self._wu_on()
         iu = np.triu_indices(n)
         order = np.lexsort((iu[0], iu[1]))  # column-major upper triangle
         rows, cols = iu[0][order], iu[1][order]
-        self._P_dense = (P_off, P_on)  # for qp_matrices() only
         self._Px_off = np.ascontiguousarray(P_off[rows, cols])
         self._Px_on = np.ascontiguousarray(P_on[rows, cols])
         indptr = np.concatenate(([0], np.cumsum(np.bincount(cols, minlength=n))))
@@ -283,15 +262,6 @@ class LaunchMpc:
         self._q_on = -2.0 * wu_on * np.tile(u_t, m)
         self._q = np.zeros(n)
         self._q[nu:] = mp.slack_lin
-        Ge, Gc = self.Gamma[0::2], self.Gamma[1::2]
-        S = np.concatenate([np.ones(p), -np.ones(p), np.ones(p)])[:, None]  # ε column of the soft rows
-        A = np.vstack([
-            np.hstack([np.eye(nu), np.zeros((nu, ns))]),
-            np.hstack([np.zeros((ns, nu)), np.eye(ns)]),
-            np.hstack([np.vstack([Ge, Ge, Gc]), S]),
-        ])
-        A[np.abs(A) < 1e-14] = 0.0
-        self._A_dense = A
         self._u_lo = np.array([lim.T_e_min, lim.T_fc_min, lim.T_m_min])
         self._u_hi_on = np.array([lim.T_e_max, lim.T_fc_max, lim.T_m_max if self.s else lim.T_m_min])
         self._u_hi_off = np.array([lim.T_e_max, lim.T_fc_max, lim.T_m_min])
@@ -313,9 +283,10 @@ class LaunchMpc:
                          check_termination=mp.check_termination, scaling=mp.scaling,
                          polishing=bool(mp.polish), warm_starting=True, verbose=False)
         self._P_is_on = False
-        # osqp 1.1.3 fast path: the wrapper's update()/solve() add ~15 µs of Python per step
-        # (argument clamping, derivative cache, a SimpleNamespace of info); call the extension
-        # object directly when it has the expected methods, else use the public API
+        # fast path: osqp's wrapper update()/solve() add ~15 µs of Python per step (argument
+        # clamping, derivative cache, a SimpleNamespace of info), so call its extension object
+        # (private ``_solver``) directly when it has the expected methods, else the public API.
+        # Verified on osqp 1.1.3: pyproject.toml pins osqp to 1.1.x for this reason
         slv = getattr(self._prob, "_solver", None)
         self._fast = all(hasattr(slv, a) for a in ("update_data_vec", "solve", "info", "solution"))
         self._lo_tiled = np.tile(self._u_lo, m)
@@ -332,7 +303,7 @@ class LaunchMpc:
         self._lag = self._lag0
         self._d = (0.0, 0.0)
         self._have_prev = False
-        self._em_on = False
+        self.em.reset()
         self._reset_warm_start(np.zeros(3))
 
     def _reset_warm_start(self, u: np.ndarray) -> None:
@@ -351,31 +322,6 @@ class LaunchMpc:
     def disturbance(self) -> tuple[float, float]:
         """Input-disturbance estimate (d_e, d_w): engine shaft and wheel shaft, N·m."""
         return self._d
-
-    def em_switch(self, theta_cm_hat: float) -> bool:
-        """W_u switch with hysteresis: on at θ̂_cm ≥ θ_on (HEV only), off below θ_on − θ_hyst."""
-        mp = self._params.mpc
-        if not self.s:
-            return False
-        if not math.isfinite(theta_cm_hat):
-            return self._em_on
-        thr = mp.theta_on - mp.theta_hyst if self._em_on else mp.theta_on
-        return theta_cm_hat >= thr
-
-    def qp_matrices(self) -> QpSnapshot:
-        """The condensed QP (P, q, A, l, u) of the last :meth:`solve`, after its vector update, with
-        the state, disturbances, previous input and set points it was built from.
-
-        Read-only: returns copies and changes no state (the solver's warm start included). Before
-        the first solve the vectors are the set-up placeholders; after a non-finite step they hold
-        NaN.
-        """
-        v, p, on = self._v, self.p, self._P_is_on
-        return QpSnapshot(
-            P=self._P_dense[1 if on else 0].copy(), q=self._q.copy(), A=self._A_dense.copy(),
-            l=self._l.copy(), u=self._u.copy(), z0=v[0:4].copy(), w=v[4:7].copy(), u_prev=v[7:10].copy(),
-            r_e=v[10:10 + 2 * p:2].copy(), r_c=v[11:10 + 2 * p:2].copy(), em_assist=bool(on),
-            u_lo=self._u_lo.copy(), u_hi=(self._u_hi_on if on else self._u_hi_off).copy())
 
     def solve(self, x_meas, u_prev, T_w: float, r_e, r_c, theta_cm_hat: float) -> MpcResult:
         """One MPC step. Never raises on numerical trouble (falls back instead).
@@ -413,8 +359,7 @@ class LaunchMpc:
         v[7], v[8], v[9] = up0, up1, up2
         v[10::2], v[11::2] = r_e, r_c
         # --- weight switch (P changes only here)
-        on = self.em_switch(theta_cm_hat)
-        self._em_on = on
+        on = self.em.update(theta_cm_hat)
         if on != self._P_is_on:
             self._prob.update(Px=self._Px_on if on else self._Px_off)
             self._P_is_on = on

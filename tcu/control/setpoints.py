@@ -12,11 +12,13 @@ is above the no-kill limit of eq. (10).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from tcu.params import SetpointParams
 
-__all__ = ["setpoints"]
+__all__ = ["setpoints", "SetpointTable"]
 
 
 def setpoints(t: float | np.ndarray, sp: SetpointParams) -> tuple[np.ndarray, np.ndarray]:
@@ -31,3 +33,28 @@ def setpoints(t: float | np.ndarray, sp: SetpointParams) -> tuple[np.ndarray, np
     omega_c = sp.omega_lock * s
     omega_e = omega_c + sp.omega_idle * (1.0 - s) + sp.A_s * tau2 * (1.0 - tau) ** 2
     return omega_e, omega_c
+
+
+class SetpointTable:
+    """The set points sampled on the control grid since the launch start, computed once.
+
+    :param sp: set-point parameters.
+    :param Ts: control period, s.
+    :param n: samples after the current one that :meth:`window` returns (the MPC's p, 1 for a PI).
+    """
+
+    def __init__(self, sp: SetpointParams, Ts: float, n: int):
+        self._sp, self._Ts, self._n = sp, Ts, n
+        self._offsets = np.arange(n + 1) * Ts
+        n_grid = int(math.ceil(sp.t_lock / Ts)) + 2 * (n + 1)
+        self._grid = setpoints(np.arange(n_grid) * Ts, sp)
+        self._last = n_grid - n - 1  # past t_lock + n Ts the set points are constant
+
+    def window(self, ts: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(omega_e_ref, omega_c_ref)`` at ts, ts + Ts, ..., ts + n Ts (ts = time since the launch
+        start, s), rad/s; off the grid (a jittered clock) they are evaluated instead of looked up."""
+        k = round(ts / self._Ts)
+        if abs(ts - k * self._Ts) < 1e-9 and k >= 0:
+            k = min(k, self._last)
+            return self._grid[0][k:k + self._n + 1], self._grid[1][k:k + self._n + 1]
+        return setpoints(ts + self._offsets, self._sp)

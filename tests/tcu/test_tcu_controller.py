@@ -77,7 +77,7 @@ def test_hev_heats_the_clutch_less_than_ice(gain):
 def test_scenario1_em_waits_for_the_estimate_to_reach_theta_on():
     _, L = _run("hev", 190.0)
     _, Li = _run("ice", 190.0)
-    above = np.flatnonzero(L["theta_hat"] >= PRM.mpc.theta_on)
+    above = np.flatnonzero(L["theta_hat"] >= PRM.launch.theta_on)
     assert above.size
     k = above[0]
     assert np.all(L["T_m_ref"][:k] == 0.0)  # EM off below 200 degC ([P19] Fig. 6)
@@ -157,7 +157,7 @@ def test_locked_phase_hands_back_and_ramps_the_em_out():
     mdl = PRM.model
     ff = 902.0 / (mdl.r_1 * mdl.r_d) + (mdl.b_e + mdl.b_g) * 170.0 - mdl.r_2 / mdl.r_1 * cmd.T_m_ref
     assert cmd.T_e_ref > ff
-    assert cmd.T_fc_ref > c.last_mpc.u[1]  # expected clutch capacity rises while the actuator closes
+    assert cmd.T_fc_ref > c.law.last.u[1]  # expected clutch capacity rises while the actuator closes
     assert c.step(_meas(0.21, omega_e=170.0, omega_c=170.0)).phase is LaunchPhase.Standby
 
 

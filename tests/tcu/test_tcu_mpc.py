@@ -10,13 +10,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dbc.config import ConfigError
-from tcu.control.mpc import LaunchMpc, check_horizons
+from tcu.control.mpc import LaunchMpc
 from tcu.control.setpoints import setpoints
 from tcu.interface import MpcStatus
-from tcu.params import load_tcu_params
+from tcu.params import check_horizons, load_tcu_params
 
 PRM = load_tcu_params()
-LIM, MDL, MP = PRM.limits, PRM.model, PRM.mpc
+LIM, MDL, MP, LA = PRM.limits, PRM.model, PRM.mpc, PRM.launch
 R1RD = MDL.r_1 * MDL.r_d
 MPCS = {mode: LaunchMpc(PRM, mode) for mode in ("hev", "ice")}
 LO = np.array([LIM.T_e_min, LIM.T_fc_min, LIM.T_m_min])
@@ -50,7 +50,7 @@ def test_constraints_hold_or_slack_says_by_how_much(mode, we, wc_frac, T_w, ts, 
     r_e, r_c = _refs(ts)
     wc = wc_frac * we
     res = mpc.solve([we, wc / R1RD], up, T_w, r_e + ref_shift, np.maximum(r_c + ref_shift, 0.0), theta)
-    em_expected = mode == "hev" and theta >= MP.theta_on
+    em_expected = mode == "hev" and theta >= LA.theta_on
     assert res.em_assist is em_expected
     hi = _hi(em_expected)
     # (7)-(9): the applied move is inside the box exactly, the raw solver output to its tolerance
@@ -199,14 +199,14 @@ def test_em_stays_off_below_theta_on_and_in_ice_mode(mode, theta):
 
 def test_weight_switch_hysteresis_and_P_swap():
     mpc = LaunchMpc(PRM, "hev")
-    assert mpc.em_switch(MP.theta_on) and not mpc.em_switch(MP.theta_on - 0.1)
+    assert mpc.em(LA.theta_on) and not mpc.em(LA.theta_on - 0.1)
     r_e, r_c = _refs(1.0)
     args = ([150.0, 4.0], [100.0, 80.0, 50.0], 902.0, r_e, r_c)
-    on = mpc.solve(*args, MP.theta_on + 5)
+    on = mpc.solve(*args, LA.theta_on + 5)
     assert on.em_assist
-    held = mpc.solve(*args, MP.theta_on - MP.theta_hyst / 2)  # inside the hysteresis band: stays on
+    held = mpc.solve(*args, LA.theta_on - LA.theta_hyst / 2)  # inside the hysteresis band: stays on
     assert held.em_assist
-    off = mpc.solve(*args, MP.theta_on - MP.theta_hyst - 0.1)
+    off = mpc.solve(*args, LA.theta_on - LA.theta_hyst - 0.1)
     assert not off.em_assist and off.u[2] == 0.0
     # after switching on and off again the QP is exactly the cold "off" one (P swapped back)
     mpc.reset()

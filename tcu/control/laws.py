@@ -1,0 +1,166 @@
+"""Slipping-phase control laws: what computes [T_e, T_fc, T_m] while the clutch slips.
+
+The launch supervisor (:class:`tcu.control.controller.TcuController`) owns everything else (state
+machine, observer, SafeState, Locked phase, inversions, NaN guard); a law only maps this step's
+measurement, set points and thermal estimate to three torques inside (7)-(9). See ``docs/tcu.md``
+for what each law is and what the MPC buys over the PI.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Protocol
+
+from dbc.config import ConfigError
+from tcu.control.launch import EmSwitch
+from tcu.control.mpc import LaunchMpc, MpcResult
+from tcu.control.setpoints import SetpointTable
+from tcu.interface import MpcStatus, TcuMeasurement
+from tcu.params import TcuParams
+
+__all__ = ["SlipOutput", "SlipLaw", "MpcLaw", "PiLaw", "LAWS", "make_law"]
+
+
+@dataclass(frozen=True, slots=True)
+class SlipOutput:
+    """One Slipping-phase step of a law.
+
+    Attributes:
+        T_e, T_fc, T_m: references, N·m, inside (7)-(9).
+        omega_e_ref, omega_c_ref: the set points of this step, rad/s.
+        em_assist: the EM-assist switch is on (θ̂_cm ≥ θ_on, HEV).
+        status, solve_time_us, iterations, slack, omega_e_pred, omega_c_pred: the MPC's internals
+            (a PI reports ``Solved``, its run time, and no prediction).
+    """
+
+    T_e: float
+    T_fc: float
+    T_m: float
+    omega_e_ref: float
+    omega_c_ref: float
+    em_assist: bool
+    status: MpcStatus = MpcStatus.Solved
+    solve_time_us: float = 0.0
+    iterations: int = 0
+    slack: float = 0.0
+    omega_e_pred: tuple[float, ...] = ()
+    omega_c_pred: tuple[float, ...] = ()
+
+
+class SlipLaw(Protocol):
+    """A Slipping-phase control law."""
+
+    name: str
+
+    def start(self, meas: TcuMeasurement) -> None:
+        """A new slipping phase starts with this measurement (reset integrators, warm starts)."""
+        ...
+
+    def step(self, meas: TcuMeasurement, ts: float, theta_cm_hat: float, u_prev: tuple[float, float, float]
+             ) -> SlipOutput:
+        """One step at ``ts`` s after the launch start; ``u_prev`` = last commanded [T_e, T_fc, T_m], N·m."""
+        ...
+
+
+class MpcLaw:
+    """The MPC of eq. (6) of [P19] (:class:`tcu.control.mpc.LaunchMpc`) on the launch set points."""
+
+    name = "mpc"
+
+    def __init__(self, params: TcuParams, mode: str):
+        self.mpc = LaunchMpc(params, mode)
+        self._sp = SetpointTable(params.setpoints, params.mpc.Ts, self.mpc.p)
+        #: the last solve's full result (prediction, disturbance estimate, raw move)
+        self.last: MpcResult | None = None
+
+    def start(self, meas: TcuMeasurement) -> None:
+        self.mpc.reset(0.0, 0.0)
+
+    def step(self, meas, ts, theta_cm_hat, u_prev) -> SlipOutput:
+        r_e, r_c = self._sp.window(ts)
+        res = self.mpc.solve((meas.omega_e, meas.omega_w), u_prev, meas.T_w, r_e[1:], r_c[1:], theta_cm_hat)
+        self.last = res
+        return SlipOutput(
+            float(res.u[0]), float(res.u[1]), float(res.u[2]), float(r_e[0]), float(r_c[0]), res.em_assist,
+            res.status, res.solve_time_us, res.iterations, res.slack,
+            tuple(res.y_pred[:, 0].tolist()), tuple(res.y_pred[:, 1].tolist()))
+
+
+class PiLaw:
+    """The conventional launch control an OEM ships without MPC: two PI loops with feed-forward.
+
+    With e_e = ω_e^ref − ω_e, e_s = (ω_e − ω_c) − (ω_e^ref − ω_c^ref), the set points' rates ω̇^ref
+    and the clutch torque the vehicle needs to follow ω_c^ref (eq. (2) solved for T_fc, with the
+    measured T_w and EM torque)::
+
+        T_fc,need = (J_v ω̇_c^ref / (r₁r_d) + T_w − s r₂r_d T_m,actual) / (r₁r_d) + b_g ω_c^ref
+        T_e  = J_ef ω̇_e^ref + b_e ω_e^ref + T_fc,need + K_p,e e_e + K_i,e ∫e_e    (set-point feed-forward, eq. (1))
+        T_fc = T_e,actual − J_ef ω̇_e^ref − b_e ω_e + K_p,s e_s + K_i,s ∫e_s       (engine torque as feed-forward)
+        T_m  = T_m,max while the EM-assist switch is on (HEV), else 0
+
+    clipped to (7)-(9). An integrator does not integrate further into a saturated output
+    (conditional integration, anti-windup), and the engine's does not while the engine delivers
+    more than ``T_e_follow`` less than was asked (its turbo build-up).
+    """
+
+    name = "pi"
+
+    def __init__(self, params: TcuParams, mode: str):
+        self._pi, self._lim, self._mdl = params.pi, params.limits, params.model
+        self._Ts = params.mpc.Ts
+        self._sp = SetpointTable(params.setpoints, self._Ts, 1)
+        self.em = EmSwitch(params.launch.theta_on, params.launch.theta_hyst, mode == "hev")
+        self._i_e = self._i_s = 0.0
+        s = 1 if mode == "hev" else 0
+        self._r1rd = self._mdl.r_1 * self._mdl.r_d
+        self._sr2rd = s * self._mdl.r_2 * self._mdl.r_d
+        self._J_v = self._mdl.J_v(s)
+
+    def start(self, meas: TcuMeasurement) -> None:
+        self._i_e = self._i_s = 0.0
+        self.em.reset()
+
+    def step(self, meas, ts, theta_cm_hat, u_prev) -> SlipOutput:
+        t0 = time.perf_counter()
+        g, lim, J_ef, b_e, Ts = self._pi, self._lim, self._mdl.J_ef, self._mdl.b_e, self._Ts
+        r_e, r_c = self._sp.window(ts)
+        re0, rc0 = float(r_e[0]), float(r_c[0])
+        dre, drc = (float(r_e[1]) - re0) / Ts, (float(r_c[1]) - rc0) / Ts
+        we, wc = meas.omega_e, meas.omega_c
+        e_e = re0 - we
+        e_s = (we - wc) - (re0 - rc0)
+        T_e_act = meas.T_e_actual if math.isfinite(meas.T_e_actual) else u_prev[0]
+        on = self.em.update(theta_cm_hat)
+        T_m = lim.T_m_max if on else lim.T_m_min
+        T_fc_raw = T_e_act - J_ef * dre - b_e * we + g.K_p_slip * e_s + g.K_i_slip * self._i_s
+        T_fc = min(max(T_fc_raw, lim.T_fc_min), lim.T_fc_max)
+        T_m_act = meas.T_m_actual if math.isfinite(meas.T_m_actual) else u_prev[2]
+        r1rd = self._r1rd
+        T_fc_need = (self._J_v * drc / r1rd + meas.T_w - self._sr2rd * T_m_act) / r1rd + self._mdl.b_g * rc0
+        T_e_raw = J_ef * dre + b_e * re0 + T_fc_need + g.K_p_e * e_e + g.K_i_e * self._i_e
+        T_e = min(max(T_e_raw, lim.T_e_min), lim.T_e_max)
+        if (T_fc_raw < lim.T_fc_max or e_s < 0.0) and (T_fc_raw > lim.T_fc_min or e_s > 0.0):
+            self._i_s += e_s * Ts
+        # the engine's own limit counts as a saturation too: while it delivers less than asked (turbo
+        # build-up), more integral would only be released as a torque spike once it catches up
+        engine_short = T_e_act < u_prev[0] - self._pi.T_e_follow
+        if (T_e_raw < lim.T_e_max and not engine_short or e_e < 0.0) and (T_e_raw > lim.T_e_min or e_e > 0.0):
+            self._i_e += e_e * Ts
+        return SlipOutput(T_e, T_fc, T_m, re0, rc0, on, solve_time_us=(time.perf_counter() - t0) * 1e6)
+
+
+#: the laws :func:`make_law` builds, by name
+LAWS = {"mpc": MpcLaw, "pi": PiLaw}
+
+
+def make_law(name: str, params: TcuParams, mode: str) -> SlipLaw:
+    """The Slipping-phase law ``name`` (``'mpc'`` or ``'pi'``).
+
+    :raises ConfigError: (ValueError) on an unknown name or mode.
+    """
+    if name not in LAWS:
+        raise ConfigError(f"controller: expected one of {', '.join(LAWS)}, got {name!r}")
+    if mode not in ("hev", "ice"):
+        raise ConfigError(f"mode: expected 'hev' or 'ice', got {mode!r}")
+    return LAWS[name](params, mode)
