@@ -307,22 +307,3 @@ def signal_choices(message: str, signal: str, path: str | None = None) -> dict[s
         raise KeyError(f"{message}.{signal} has no VAL_ table in the DBC")
     return {str(name): int(raw) for raw, name in sorted(sig.choices.items())}
 
-
-def node_messages(node: str, path: str | None = None) -> tuple[tuple[str, ...], tuple[str, ...]]:
-    """``(received, sent)``: the messages with ``node`` among their signals' receivers, and those
-    ``node`` sends, each in frame-id order."""
-    msgs = sorted(load_database(path).messages, key=lambda m: m.frame_id)
-    rx = tuple(m.name for m in msgs if any(node in s.receivers for s in m.signals))
-    tx = tuple(m.name for m in msgs if node in m.senders)
-    return rx, tx
-
-
-def cycle_time_s(message: str, path: str | None = None) -> float:
-    """``GenMsgCycleTime`` of ``message``, s.
-
-    :raises KeyError: unknown message, or a message without a cycle time.
-    """
-    ms = load_database(path).get_message_by_name(message).cycle_time
-    if not ms:
-        raise KeyError(f"{message} has no GenMsgCycleTime in the DBC")
-    return ms / 1000.0

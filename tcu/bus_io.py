@@ -11,7 +11,7 @@ from typing import Mapping
 
 import can
 
-from dbc.codec import Codec, cycle_time_s, node_messages
+from dbc.codec import Codec
 from dbc.config import ConfigError
 from dbc.node import BusNode
 
@@ -20,7 +20,8 @@ from .interface import Controller, TcuCommand, TcuMeasurement
 #: the node's name in the DBC (``BU_``)
 NODE = "TCU"
 #: what a real TCU reads and sends: the messages the DBC lists TCU as a receiver / the sender of
-RX_MESSAGES, TX_MESSAGES = node_messages(NODE)
+RX_MESSAGES = tuple(s.name for s in Codec().received_by(NODE))
+TX_MESSAGES = tuple(s.name for s in Codec().sent_by(NODE))
 TRIGGER = "VEH_Speeds"
 #: the trigger's stand-in when a speed frame is missed (sent just before it every tick)
 FALLBACK_TRIGGER = "DRV_Request"
@@ -28,8 +29,6 @@ FALLBACK_TRIGGER = "DRV_Request"
 REQUIRED = ("ECM_Status", "CLU_Status", "VEH_Speeds", "VEH_RoadLoad", "DRV_Request")
 #: inputs required in HEV mode only (the EM feedback)
 REQUIRED_HEV = ("INV_Status",)
-#: the control period: the cycle time of the TCU's own requests (``GenMsgCycleTime``), s
-PERIOD_S = cycle_time_s("TCU_EngineRequest")
 
 
 def required_inputs(mode: str) -> tuple[str, ...]:
@@ -102,7 +101,8 @@ class TcuNode(BusNode):
     """The TCU's bus adapter: runs ``controller.step`` on every ``VEH_Speeds`` frame (or on the
     ``DRV_Request`` that shows a speed frame was missed), with the input validity of the step.
 
-    The TCU's clock advances by :data:`PERIOD_S` (the DBC's cycle time) at each step.
+    The TCU's clock advances by its period at each step: the cycle time (``GenMsgCycleTime``) of
+    the messages it sends (:meth:`dbc.codec.Codec.period_s`).
 
     :param required: the inputs the controller needs; default :func:`required_inputs` of the
         controller's ``mode``.
@@ -113,11 +113,12 @@ class TcuNode(BusNode):
     def __init__(self, bus: can.BusABC, codec: Codec, controller: Controller,
                  required: tuple[str, ...] | None = None, max_bad: int | None = None) -> None:
         super().__init__(NODE, bus, codec, rx_names=RX_MESSAGES, tx_names=TX_MESSAGES)
-        if abs(controller.period_s - PERIOD_S) > 1e-9:
+        period = codec.period_s(NODE)
+        if abs(controller.period_s - period) > 1e-9:
             raise ConfigError(f"the controller's period {controller.period_s:g} s differs from the DBC's "
-                              f"GenMsgCycleTime of TCU_EngineRequest, {PERIOD_S:g} s")
+                              f"GenMsgCycleTime of the {NODE}'s messages, {period:g} s")
         self.controller = controller
-        self.period_s = PERIOD_S
+        self.period_s = period
         self.required = tuple(required) if required is not None else required_inputs(controller.mode)
         self.max_bad = int(controller.max_bad if max_bad is None else max_bad)
         self.latest: dict[str, Mapping[str, float]] = {}
