@@ -80,9 +80,9 @@ class LimitParams:
 class MpcParams:
     """MPC tuning of [P19] section "Optimization problem and tuning", plus solver settings.
 
-    ``w_m`` is the EM weight of W_u above θ_on: [P19] prints W_u = diag(0, 0, 0) for both cases,
-    a typo, since a zero weight removes the pull of T_m towards T_m,max that the text describes;
-    0.02 [C] is parameters.md's calibration that reproduces the paper's −20 %/−45 % reductions.
+    ``w_m`` is the EM weight of W_u above θ_on: [P19] prints W_u = diag(0, 0, 0) for both cases
+    (digits lost), a zero weight would remove the pull of T_m towards T_m,max that the text
+    describes; the file's source says why its value makes the target win.
     """
 
     Ts: float = param("s", 1e-4, 1.0, "sampling time")
@@ -93,8 +93,7 @@ class MpcParams:
     W_du_e: float = param("-", 0.0, 1e4)
     W_du_fc: float = param("-", 0.0, 1e4)
     W_du_m: float = param("-", 0.0, 1e4)
-    w_m: float = param("-", 0.0, 1e4, "W_u = diag(0, 0, w_m) at/above theta_on; [P19]'s printed "
-                       "diag(0,0,0) is a typo (no pull to T_m,max); 0.02 [C] per parameters.md 5.4")
+    w_m: float = param("-", 0.0, 1e4, "W_u = diag(0, 0, w_m) at/above theta_on (the EM's pull to T_m,max)")
     slack_lin: float = param("-", 0.0, 1e8)
     slack_quad: float = param("-", 1e-6, 1e8)
     dist_gain: float = param("-", 0.0, 1.0, "disturbance observer gain per sample")

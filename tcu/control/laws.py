@@ -79,7 +79,8 @@ class MpcLaw:
 
     def step(self, meas, ts, theta_cm_hat, u_prev) -> SlipOutput:
         r_e, r_c = self._sp.window(ts)
-        res = self.mpc.solve((meas.omega_e, meas.omega_w), u_prev, meas.T_w, r_e[1:], r_c[1:], theta_cm_hat)
+        res = self.mpc.solve((meas.omega_e, meas.omega_w), u_prev, meas.T_w, r_e[1:], r_c[1:], theta_cm_hat,
+                             meas.T_e_actual)
         self.last = res
         return SlipOutput(
             float(res.u[0]), float(res.u[1]), float(res.u[2]), float(r_e[0]), float(r_c[0]), res.em_assist,

@@ -11,9 +11,11 @@ disturbances w = [T_w, d_e, d_w] (N·m)::
 
 * **Actuator delays** u_{k−τ(k)} of eq. (6) are modelled as the two first-order lags of [P19]
   (τ_c = 0.1 s clutch, τ_m = 0.05 s EM) augmenting the state, as parameters.md §1.8 says its check
-  used; the engine torque acts without delay (its turbo build-up is left to the disturbance
-  estimate). The lag states are not measured: the MPC propagates them from the inputs it is told
-  were applied (``u_prev``).
+  used; the engine torque acts without delay in the prediction. Its turbo build-up is not left to
+  the disturbance estimate: the one-step prediction of the observer takes the torque the ECM
+  reported (``EngineTorqueActual``), so d_e does not wind up while the engine delivers less than
+  asked. The lag states are not measured: the MPC propagates them from the inputs it is told were
+  applied (``u_prev``).
 * **ZOH** discretisation at T_s: [A_d B_d E_d; 0 I] = expm([A B E; 0 0] T_s).
 * **Offset-free tracking**: d_e, d_w are integrating input disturbances on the engine and wheel
   shafts. Each step the one-step prediction error e of the measured speeds updates
@@ -303,6 +305,7 @@ class LaunchMpc:
         self._lag = self._lag0
         self._d = (0.0, 0.0)
         self._have_prev = False
+        self._T_e_applied: float | None = None  # engine torque over the last sample, as the ECM reported it
         self.em.reset()
         self._reset_warm_start(np.zeros(3))
 
@@ -323,11 +326,19 @@ class LaunchMpc:
         """Input-disturbance estimate (d_e, d_w): engine shaft and wheel shaft, N·m."""
         return self._d
 
-    def solve(self, x_meas, u_prev, T_w: float, r_e, r_c, theta_cm_hat: float) -> MpcResult:
+    def solve(self, x_meas, u_prev, T_w: float, r_e, r_c, theta_cm_hat: float,
+              T_e_actual: float = math.nan) -> MpcResult:
         """One MPC step. Never raises on numerical trouble (falls back instead).
 
         :param x_meas: measured state [ω_e, ω_w], rad/s.
-        :param u_prev: input applied over the previous sample [T_e, T_fc, T_m], N·m.
+        :param u_prev: input commanded at the previous step [T_e, T_fc, T_m], N·m.
+        :param T_e_actual: the engine torque the ECM reports now (``EngineTorqueActual``), N·m: what
+            the engine delivers over the coming sample (less than asked during its turbo build-up).
+            When finite, the next step's one-step prediction of the disturbance observer uses it as
+            the engine torque that was applied, so d_e explains model errors only and does not wind
+            up during the build-up (to be released as a torque spike when the boost arrives); the
+            prediction over the horizon still takes the engine as following its reference (eq. (6)).
+            NaN: the command is taken as applied.
         :param T_w: measured road load at the wheels (eq. (3)), N·m, held over the horizon.
         :param r_e: ω_e set points at k+1..k+p (length p), rad/s.
         :param r_c: ω_c set points at k+1..k+p (length p), rad/s.
@@ -339,12 +350,14 @@ class LaunchMpc:
         if not (math.isfinite(up0) and math.isfinite(up1) and math.isfinite(up2)):
             up0 = up1 = up2 = 0.0
         held = abs(ww) <= self._params.mpc.omega_w_hold
+        T_e_act = float(T_e_actual)
+        measured = math.isfinite(T_e_act)
         # --- actuator lags and disturbance observer from the one-step prediction error
         d_e, d_w = self._d
         lag_c, lag_m = self._lag
         if self._have_prev:
             vp = self._v_prev
-            vp[7], vp[8], vp[9] = up0, up1, up2
+            vp[7], vp[8], vp[9] = (self._T_e_applied if self._T_e_applied is not None else up0), up1, up2
             zp = self._G1 @ vp
             lag_c, lag_m = float(zp[2]), float(zp[3])
             e_e, e_w = we - float(zp[0]), (0.0 if held else ww - float(zp[1]))
@@ -386,6 +399,7 @@ class LaunchMpc:
         if finite:  # commit the observer state only for a finite step
             self._d, self._lag, self._have_prev = (d_e, d_w), (lag_c, lag_m), True
             self._v_prev[:] = v[:10]
+            self._T_e_applied = T_e_act if measured else None
         status, iters, solve_us, x = MpcStatus.Failed, 0, 0.0, None
         if finite:
             if self._fast:
