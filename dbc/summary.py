@@ -49,6 +49,62 @@ EM_ON_NM = 1.0
 LOCK_SLIP_RAD_S = 0.02
 
 Frame = tuple[float, str, Mapping[str, float]]
+#: sample period of the car frames the comfort figures are computed from (``VEH_Speeds``), s
+_DT_S = 0.01
+#: moving-average window of the vehicle acceleration and jerk (issue 13: "filtered over 50 ms"), samples
+_FILTER_N = 5
+#: the window around lock-up over which ``lockup_jerk_m_s3`` is the peak, s (±0.1 s)
+LOCKUP_WINDOW_S = 0.1
+#: clutch counted as engaging (in contact) above this true torque, N·m
+CONTACT_NM = 1.0
+
+
+def _smooth(x: list[float], n: int = _FILTER_N) -> list[float]:
+    """Centred moving average over ``n`` samples (shorter at the ends)."""
+    h = n // 2
+    out = []
+    for i in range(len(x)):
+        w = x[max(0, i - h):i + h + 1]
+        out.append(sum(w) / len(w))
+    return out
+
+
+def comfort(t: list[float], v_kmh: list[float], t_lock: float | None, t_launch: float | None,
+            slip: list[tuple[float, float]] = (), omega_c: list[float] = ()) -> dict:
+    """The comfort figures of a launch from the vehicle speed the plant reports (``VEH_Speeds.VehicleSpeed``).
+
+    The vehicle acceleration a is the first difference of v (m/s) over 10 ms, then a centred 50 ms
+    moving average; the jerk is the first difference of that a, again averaged over 50 ms (the
+    speed's 0.01 km/h resolution alone would give 0.28 m/s² steps per sample).
+
+    The lurch is the no-lurch condition's miss: the slip deceleration over the 50 ms before
+    lock-up (truth ``SlipSpeed``), i.e. how much the engine and clutch accelerations still differed,
+    expressed as a vehicle acceleration with the ratio v/ω_c the same frames carry (R_w/(r₁r_d)).
+
+    :param slip: (t, slip speed rad/s) of the truth frames.
+    :param omega_c: ``VEH_Speeds.ClutchSpeed`` at the times ``t``, rad/s.
+    :returns: ``lockup_jerk_m_s3`` (peak |jerk| within ±0.1 s of lock-up), ``lurch_m_s2``,
+        ``jerk_max_slip_m_s3`` (peak |jerk| from the launch to 0.1 s before lock-up); None where
+        there was no launch or no lock-up.
+    """
+    out = {"lockup_jerk_m_s3": None, "lurch_m_s2": None, "jerk_max_slip_m_s3": None}
+    if t_launch is None or len(t) < 3:
+        return out
+    v = [x / 3.6 for x in v_kmh]
+    a = _smooth([0.0] + [(v[i] - v[i - 1]) / _DT_S for i in range(1, len(v))])
+    j = _smooth([0.0] + [(a[i] - a[i - 1]) / _DT_S for i in range(1, len(a))])
+    end_slip = (t_lock - LOCKUP_WINDOW_S) if t_lock is not None else t[-1]
+    during = [abs(j[i]) for i in range(len(t)) if t_launch < t[i] <= end_slip]
+    out["jerk_max_slip_m_s3"] = round(max(during), 2) if during else None
+    if t_lock is not None:
+        near = [abs(j[i]) for i in range(len(t)) if abs(t[i] - t_lock) <= LOCKUP_WINDOW_S + 1e-9]
+        out["lockup_jerk_m_s3"] = round(max(near), 2) if near else None
+        window = _FILTER_N * _DT_S
+        s0 = [w for ts, w in slip if t_lock - window - 1e-9 <= ts <= t_lock + 1e-9]
+        k = [v[i] / omega_c[i] for i in range(len(t)) if abs(t[i] - t_lock) <= window and omega_c[i] > 1.0]
+        if len(s0) >= 2 and k:
+            out["lurch_m_s2"] = round(abs(s0[0] - s0[-1]) / window * (sum(k) / len(k)), 3)
+    return out
 
 
 def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constraints: Iterable[Constraint],
@@ -64,6 +120,12 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
     em_on = None
     lockup = None
     violations = 0
+    em_max = 0.0
+    t_contact = None
+    t_v: list[float] = []
+    v_kmh: list[float] = []
+    w_c: list[float] = []
+    slip_t: list[tuple[float, float]] = []
     limits: dict[str, list[Constraint]] = {}
     for c in constraints:
         limits.setdefault(c.message, []).append(c)
@@ -72,14 +134,23 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
             t_launch = t
         elif name == "HIL_ClutchThermal":
             theta.append(v["ClutchMaterialTemp"])
+        elif name == "VEH_Speeds":
+            t_v.append(t)
+            v_kmh.append(v["VehicleSpeed"])
+            w_c.append(v["ClutchSpeed"])
         elif name == "HIL_ClutchTorque":
             slip_energy_kJ += v["SlipPower"] * 0.01
+            slip_t.append((t, v["SlipSpeed"]))
+            if t_launch is not None and t_contact is None and v["ClutchTorqueTrue"] > CONTACT_NM:
+                t_contact = t
             if t_launch is not None and lockup is None and abs(v["SlipSpeed"]) <= LOCK_SLIP_RAD_S and t > t_launch:
                 lockup = t - t_launch
         elif name == "HIL_EngineShaft":
             omega_e_min = min(omega_e_min, v["CrankSpeed"])
-        elif name == "INV_Status" and em_on is None and t_launch is not None and v["MotorTorqueActual"] > em_on_nm:
-            em_on = t - t_launch
+        elif name == "INV_Status":
+            em_max = max(em_max, v["MotorTorqueActual"])
+            if em_on is None and t_launch is not None and v["MotorTorqueActual"] > em_on_nm:
+                em_on = t - t_launch
         for c in limits.get(name, ()):
             tol = 1e-6 + c.tol
             if not (c.low - tol <= v[c.signal] <= c.high + tol):
@@ -96,6 +167,11 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
         "slip_energy_kJ": round(slip_energy_kJ, 3),
         "omega_e_min_rad_s": round(omega_e_min, 2),
         "constraint_violations": violations,
+        "em_torque_max_Nm": round(em_max, 2),
+        # from the first clutch contact to lock-up, s
+        "engagement_time_s": (None if lockup is None or t_contact is None
+                              else round(lockup + t_launch - t_contact, 3)),
+        **comfort(t_v, v_kmh, None if lockup is None else lockup + t_launch, t_launch, slip_t, w_c),
     }
 
 

@@ -18,7 +18,8 @@ from ecu_emulators.scenario import get_scenario
 from tcu.params import load_tcu_params
 
 RUN_KEYS = {"scenario", "mode", "theta_cm_initial_C", "theta_cm_peak_C", "theta_cm_rise_C", "em_on_time_s",
-            "lockup_time_s", "slip_energy_kJ", "omega_e_min_rad_s", "constraint_violations"}
+            "lockup_time_s", "slip_energy_kJ", "omega_e_min_rad_s", "constraint_violations", "em_torque_max_Nm",
+            "engagement_time_s", "lockup_jerk_m_s3", "lurch_m_s2", "jerk_max_slip_m_s3"}
 
 
 def read_scalars(rrd, entity):

@@ -31,12 +31,8 @@ Cost ([P19], "Optimization problem and tuning"), over p steps with m moves (u bl
     J = Σ_{j=1..p} ||W_y (y_j − r_j)||² + Σ_{i=0..p−1} ||W_u (u_i − u_target)||²
         + Σ_{i=0..m−1} ||W_Δu (u_i − u_{i−1})||² + ρ₁ ε + ρ₂ ε²
 
-W_y = diag(1, 1), W_Δu = diag(0.15, 0.10, 0.20), u_target = [0, 0, T_m,max]. **w_m**: [P19]
-prints W_u = diag(0, 0, 0) for both temperature ranges, a typo (with a zero weight the target
-term vanishes and T_m^ref = T_m,max could never follow, contrary to the text); we use
-W_u = diag(0, 0, w_m) with w_m = 0.02 [C], squared and summed over the p steps as MATLAB does for
-MV targets: parameters.md §5.4 calibrated it to reproduce [P19]'s −20 %/−45 % clutch-heating
-reductions (0.1 gave −33 % in scenario 1). Below θ_on (or in
+W_y = diag(1, 1), W_Δu = diag(0.15, 0.10, 0.20), u_target = [0, 0, T_m,max]. W_u = diag(0, 0, w_m), squared and
+summed over the p steps as MATLAB does for MV targets (w_m and why: ``tcu.toml``, docs/tcu.md). Below θ_on (or in
 ICE mode) W_u = diag(0, 0, 0) and the EM upper bound is T_m,min = 0, so the EM stays off
 ([P19] Fig. 6); at/above θ_on in HEV mode W_u = diag(0, 0, w_m) and T_m ≤ T_m,max. The switch
 turns off again only below θ_on − θ_hyst. Constraints (7)-(9) are hard bounds on the moves,

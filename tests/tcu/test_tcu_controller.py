@@ -149,7 +149,8 @@ def test_locked_phase_hands_back_and_ramps_the_em_out():
         cmd = c.step(_meas(k * 0.01, launch_request=True, omega_e=we, omega_c=wc, omega_w=wc / 14.82))
     T_m0 = cmd.T_m_ref
     assert T_m0 > 50.0
-    cmd = c.step(_meas(0.20, launch_request=True, omega_e=170.0, omega_c=167.0, omega_w=167.0 / 14.82))
+    w_c = 170.0 - PRM.launch.eps_lock / 2  # slip inside the lock-up threshold
+    cmd = c.step(_meas(0.20, launch_request=True, omega_e=170.0, omega_c=w_c, omega_w=w_c / 14.82))
     assert cmd.phase is LaunchPhase.Locked and cmd.x_to_ref_mm == 0.0
     assert cmd.T_m_ref == pytest.approx(T_m0 - PRM.launch.em_rampout_rate * 0.01)
     assert cmd.mpc_status is MpcStatus.Inactive and cmd.omega_e_ref == PRM.setpoints.omega_lock

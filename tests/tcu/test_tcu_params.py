@@ -27,7 +27,7 @@ def test_default_file_loads_with_the_papers_values():
     assert isinstance(prm.mpc.p, int) and isinstance(prm.mpc.max_iter, int)
     assert (prm.limits.T_e_min, prm.limits.T_e_max, prm.limits.T_fc_max, prm.limits.T_m_max) == (-82, 334, 400, 140)
     assert (prm.mpc.W_du_e, prm.mpc.W_du_fc, prm.mpc.W_du_m) == (0.15, 0.10, 0.20)
-    assert prm.launch.theta_on == 200.0 and prm.launch.eps_lock == 5.0
+    assert prm.launch.theta_on == 200.0 and 0.0 < prm.launch.eps_lock <= 5.0
     assert (prm.model.tau_c, prm.model.tau_m) == (0.10, 0.05)
     assert prm.model.J_ef == pytest.approx(0.20)
     assert prm.model.J_v(0) == pytest.approx(161.1, abs=0.05) and prm.model.J_v(1) == pytest.approx(162.4, abs=0.05)

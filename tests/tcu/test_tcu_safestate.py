@@ -68,9 +68,9 @@ def test_safe_state_from_locked_and_from_standby():
     c.step(meas(0, launch=False))
     assert_safe_outputs(c.step(meas(1, valid=False, launch=False)))  # from Standby
     c, _, k = slipping()
-    locked = c.step(meas(k, omega_e=150.0, omega_c=148.0))
+    locked = c.step(meas(k, omega_e=150.0, omega_c=150.0 - PRM.launch.eps_lock / 2))
     assert locked.phase is P.Locked
-    cmd = c.step(meas(k + 1, valid=False, omega_e=150.0, omega_c=148.0))
+    cmd = c.step(meas(k + 1, valid=False, omega_e=150.0, omega_c=150.0 - PRM.launch.eps_lock / 2))
     assert_safe_outputs(cmd)
     assert cmd.x_to_ref_mm == X_OPEN and not cmd.clutch_held  # locked: opened
 
