@@ -23,6 +23,7 @@ from dbc.summary import compare
 from ecu_emulators.faults import parse_faults
 from ecu_emulators.params import DEFAULT_VEHICLE, load_vehicle
 from ecu_emulators.scenario import DEFAULT_SCENARIOS, load_scenarios
+from tcu.control import CONTROLLERS
 from tcu.params import DEFAULT_TCU_PARAMS, load_tcu_params
 
 from .blueprint import launch_blueprint, series_styles
@@ -35,27 +36,60 @@ PAPER = {"paper-1": "EM on at ~0.7 s, peak ~7 K lower, ~20 % less rise",
          "paper-2": "rise 33 K ICE / 18 K HEV, ~45 % less"}
 
 
-def _run_paths(path: str | None, scenario: str, mode: str, several: bool) -> str | None:
+def _run_paths(path: str | None, scenario: str, mode: str, several: bool, controller: str = "mpc") -> str | None:
     if path is None or not several:
         return path
     p = Path(path)
-    return str(p.with_name(f"{p.stem}-{scenario}-{mode}{''.join(p.suffixes)}"))
+    tag = "" if controller == "mpc" else f"-{controller}"
+    return str(p.with_name(f"{p.stem}-{scenario}-{mode}{tag}{''.join(p.suffixes)}"))
 
 
-def format_table(runs: list[dict], comparisons: list[dict]) -> str:
-    head = (f"{'scenario':9s} {'mode':4s} {'theta0':>7s} {'peak':>7s} {'rise':>6s} {'EM on':>6s} "
-            f"{'lock-up':>7s} {'E_slip':>7s} {'we_min':>7s} {'viol':>4s}")
-    lines = [head, f"{'':9s} {'':4s} {'degC':>7s} {'degC':>7s} {'K':>6s} {'s':>6s} {'s':>7s} {'kJ':>7s} "
-                   f"{'rad/s':>7s} {'':>4s}"]
+def _prefix(scenario: str, mode: str, controller: str) -> str:
+    """Recording prefix of one run: ``/<scenario>/<mode>`` for the MPC (the blueprint's panels),
+    ``/<scenario>/<mode>-<controller>`` for another law."""
+    return f"/{scenario}/{mode}" if controller == "mpc" else f"/{scenario}/{mode}-{controller}"
+
+
+def compare_controllers(runs: list[dict]) -> list[dict]:
+    """MPC against each other law per scenario and mode: the MPC's figure minus the other's."""
+    by = {(r["scenario"], r["mode"], r.get("controller", "mpc")): r for r in runs}
+    out = []
+    for (scenario, mode, ctl), other in by.items():
+        mpc = by.get((scenario, mode, "mpc"))
+        if ctl == "mpc" or mpc is None:
+            continue
+        d = lambda k: None if mpc[k] is None or other[k] is None else round(mpc[k] - other[k], 2)
+        out.append({"scenario": scenario, "mode": mode, "controller": ctl,
+                    **{f"{k}_mpc_minus_{ctl}": d(k) for k in ("theta_cm_rise_C", "theta_cm_peak_C", "slip_energy_kJ",
+                                                            "lockup_time_s", "lockup_jerk_m_s3", "omega_e_min_rad_s")}})
+    return out
+
+
+def format_table(runs: list[dict], comparisons: list[dict], controllers: list[dict] = ()) -> str:
+    head = (f"{'scenario':9s} {'ctl':3s} {'mode':4s} {'theta0':>7s} {'peak':>7s} {'rise':>6s} {'EM on':>6s} "
+            f"{'EM max':>6s} {'lock-up':>7s} {'t_eng':>5s} {'E_slip':>7s} {'we_min':>7s} {'viol':>4s} "
+            f"{'j_lock':>6s} {'lurch':>5s} {'j_slip':>6s}")
+    lines = [head, f"{'':9s} {'':3s} {'':4s} {'degC':>7s} {'degC':>7s} {'K':>6s} {'s':>6s} {'N*m':>6s} {'s':>7s} "
+                   f"{'s':>5s} {'kJ':>7s} {'rad/s':>7s} {'':>4s} {'m/s^3':>6s} {'m/s^2':>5s} {'m/s^3':>6s}"]
     fmt = lambda x, spec: "-" if x is None else format(x, spec)
     for r in runs:
-        lines.append(f"{r['scenario']:9s} {r['mode']:4s} {r['theta_cm_initial_C']:7.1f} {r['theta_cm_peak_C']:7.1f} "
-                     f"{r['theta_cm_rise_C']:6.1f} {fmt(r['em_on_time_s'], '6.2f'):>6s} "
-                     f"{fmt(r['lockup_time_s'], '7.2f'):>7s} {r['slip_energy_kJ']:7.1f} "
-                     f"{r['omega_e_min_rad_s']:7.1f} {r['constraint_violations']:4d}")
+        lines.append(f"{r['scenario']:9s} {r.get('controller', 'mpc'):3s} {r['mode']:4s} {r['theta_cm_initial_C']:7.1f} "
+                     f"{r['theta_cm_peak_C']:7.1f} {r['theta_cm_rise_C']:6.1f} {fmt(r['em_on_time_s'], '6.2f'):>6s} "
+                     f"{r['em_torque_max_Nm']:6.1f} {fmt(r['lockup_time_s'], '7.2f'):>7s} "
+                     f"{fmt(r['engagement_time_s'], '5.2f'):>5s} {r['slip_energy_kJ']:7.1f} "
+                     f"{r['omega_e_min_rad_s']:7.1f} {r['constraint_violations']:4d} "
+                     f"{fmt(r['lockup_jerk_m_s3'], '6.1f'):>6s} {fmt(r['lurch_m_s2'], '5.2f'):>5s} "
+                     f"{fmt(r['jerk_max_slip_m_s3'], '6.1f'):>6s}")
     for c in comparisons:
-        lines.append(f"{c['scenario']}: HEV heats {fmt(c['rise_reduction_pct'], '.1f')} % less than ICE, peak "
+        tag = "" if c.get("controller", "mpc") == "mpc" else f" ({c['controller']})"
+        lines.append(f"{c['scenario']}{tag}: HEV heats {fmt(c['rise_reduction_pct'], '.1f')} % less than ICE, peak "
                      f"{c['peak_reduction_C']:.1f} K lower   [P19]: {PAPER.get(c['scenario'], '-')}")
+    for c in controllers:
+        o = c["controller"]
+        lines.append(f"{c['scenario']} {c['mode']}: MPC - {o.upper()}: rise {fmt(c[f'theta_cm_rise_C_mpc_minus_{o}'], '+.1f')} K, "
+                     f"E_slip {fmt(c[f'slip_energy_kJ_mpc_minus_{o}'], '+.1f')} kJ, lock-up "
+                     f"{fmt(c[f'lockup_time_s_mpc_minus_{o}'], '+.2f')} s, lock-up jerk "
+                     f"{fmt(c[f'lockup_jerk_m_s3_mpc_minus_{o}'], '+.1f')} m/s^3")
     return "\n".join(lines)
 
 
@@ -66,6 +100,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default="all", metavar="NAME|all",
                    help="scenario from the scenario file, or 'all' for the paper's (paper-1, paper-2); default all")
     p.add_argument("--modes", default="ice,hev", help="comma-separated: ice (s = 0, no EM), hev (s = 1); default both")
+    p.add_argument("--controllers", default="mpc", metavar="LIST",
+                   help=f"comma-separated TCU Slipping-phase laws ({', '.join(CONTROLLERS)}); each runs every "
+                        "scenario and mode, and the table compares them; default mpc")
     p.add_argument("--json", metavar="FILE", help="write the summary as JSON")
     p.add_argument("--log", metavar="FILE", help="CAN trace of every frame by python-can's loggers, format from the "
                    "extension (.blf, .asc, .log, .mf4, .csv, .trc); with several runs, one file per run named "
@@ -91,6 +128,10 @@ def main(argv: list[str] | None = None) -> int:
     modes = [m.strip() for m in args.modes.split(",") if m.strip()]
     if not modes or any(m not in MODES for m in modes):
         parser.error(f"--modes: expected a comma-separated list of {', '.join(MODES)}, got {args.modes!r}")
+    controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    if not controllers or any(c not in CONTROLLERS for c in controllers):
+        parser.error(f"--controllers: expected a comma-separated list of {', '.join(CONTROLLERS)}, "
+                     f"got {args.controllers!r}")
     if args.duration is not None and not args.duration > 0:
         parser.error("--duration: expected a positive number of seconds")
     try:
@@ -118,21 +159,24 @@ def main(argv: list[str] | None = None) -> int:
         print(f"hil-launch: error: {exc}", file=sys.stderr)
         return 2
 
-    plan = [(s, m) for s in names for m in modes]
-    rec = open_recording(args, args.recording_id or f"hil-launch-{uuid.uuid4().hex[:8]}", launch_blueprint(plan))
+    plan = [(s, m, c) for s in names for c in controllers for m in modes]
+    rec = open_recording(args, args.recording_id or f"hil-launch-{uuid.uuid4().hex[:8]}",
+                         launch_blueprint([(s, m) for s, m, c in plan if c == controllers[0]]))
 
     runs: list[dict] = []
     status = 0
     try:
-        for i, (s, m) in enumerate(plan, 1):
-            prefix = f"/{s}/{m}"
+        for i, (s, m, c) in enumerate(plan, 1):
+            prefix = _prefix(s, m, c)
             for path, style in series_styles(prefix, m) if rec is not None else ():
                 rec.log(path, style, static=True)
-            print(f"[{i}/{len(plan)}] {s} {m}: running ...", end="", file=sys.stderr, flush=True)
+            tag = "" if len(controllers) == 1 else f" {c}"
+            print(f"[{i}/{len(plan)}] {s} {m}{tag}: running ...", end="", file=sys.stderr, flush=True)
             t0 = time.monotonic()
             run = LaunchRun(scenarios[s], m, vehicle, tcu_params, ColumnRecorder(rec, prefix), bus=bus, faults=faults,
-                            trace_path=_run_paths(args.log, s, m, len(plan) > 1), duration_s=args.duration)
-            summary = run.run()
+                            trace_path=_run_paths(args.log, s, m, len(plan) > 1, c), duration_s=args.duration,
+                            controller=c)
+            summary = {**run.run(), "controller": c}
             runs.append(summary)
             print(f" done in {time.monotonic() - t0:.1f} s: rise {summary['theta_cm_rise_C']:.1f} K, "
                   f"lock-up {summary['lockup_time_s']} s", file=sys.stderr)
@@ -146,11 +190,14 @@ def main(argv: list[str] | None = None) -> int:
         if rec is not None:
             rec.flush()
             rec.disconnect()
-    comparisons = compare(runs)
+    comparisons = [{**cmp, "controller": c} for c in controllers
+                   for cmp in compare([r for r in runs if r["controller"] == c])]
+    versus = compare_controllers(runs)
     if runs:
-        print(format_table(runs, comparisons))
+        print(format_table(runs, comparisons, versus))
     if args.json:
-        Path(args.json).write_text(json.dumps({"runs": runs, "comparisons": comparisons}, indent=2) + "\n")
+        doc = {"runs": runs, "comparisons": comparisons, "controllers": versus}
+        Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
     if args.save:
         print(f"recording: {args.save} (open it with: rerun {args.save})", file=sys.stderr)
     return status
