@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from dbc.config import ConfigError
@@ -73,6 +73,8 @@ def test_constraints_hold_or_slack_says_by_how_much(mode, we, wc_frac, T_w, ts, 
 
 
 @settings(max_examples=200, deadline=None)
+# issue 13 item 6: a fresh-clone CI run found this case hitting the iteration limit (SolvedInaccurate)
+@example(mode="hev", ts=0.30078125, de=1.0, dc=-5.0, T_w=945.0, T_fc=40.0, dTe=0.0, T_m=0.0, theta=150.0)
 @given(mode=st.sampled_from(["hev", "ice"]), ts=st.floats(0.3, 2.5), de=st.floats(-10.0, 10.0),
        dc=st.floats(-5.0, 5.0), T_w=st.floats(300.0, 1000.0), T_fc=st.floats(40.0, 200.0),
        dTe=st.floats(-20.0, 60.0), T_m=st.floats(0.0, 140.0), theta=st.floats(150.0, 250.0))

@@ -19,7 +19,8 @@ def test_end_points_and_no_lurch():
     slip = we2 - wc2
     assert slip[0] < 1e-6 and abs(slip[0] - slip[1]) / h < 1e-2  # rad/s^2, vs ~100 mid-launch
     we3, wc3 = setpoints(np.array([SP.t_lock + 0.1, 100.0, -1.0]), SP)
-    np.testing.assert_allclose(we3[:2], SP.omega_lock) and np.testing.assert_allclose(wc3[:2], SP.omega_lock)
+    np.testing.assert_allclose(we3[:2], SP.omega_lock)
+    np.testing.assert_allclose(wc3[:2], SP.omega_lock)
     assert we3[2] == pytest.approx(SP.omega_idle) and wc3[2] == 0.0
 
 
