@@ -175,3 +175,32 @@ def test_nan_guard_replaces_non_finite_outputs_and_counts_them(monkeypatch):
               cmd.mpc_solve_time_us, cmd.omega_e_ref, cmd.omega_c_ref, cmd.mpc_slack,
               *cmd.omega_e_pred, *cmd.omega_c_pred]
     assert all(math.isfinite(x) for x in fields)
+
+
+def test_nan_guard_replaces_the_fields_that_act_together(monkeypatch):
+    """A non-finite engine torque idles the engine (pedal too), a non-finite EM torque disables the EM,
+    a non-finite prediction is dropped; the clutch command, finite, is kept."""
+    c = TcuController(PRM, "hev", 210.0)
+    c.step(_meas(0.0))
+    real = c.law.step
+
+    def bad(*a):
+        o = real(*a)
+        return type(o)(**{**{f: getattr(o, f) for f in o.__slots__}, "T_e": float("nan"), "T_m": float("inf")})
+
+    monkeypatch.setattr(c.law, "step", bad)
+    cmd = c.step(_meas(0.01, launch_request=True))
+    assert (cmd.T_e_ref, cmd.accel_pedal_pct) == (0.0, 0.0)
+    assert (cmd.T_m_ref, cmd.motor_enable) == (0.0, False)
+    assert cmd.phase is LaunchPhase.Slipping and cmd.T_fc_ref > 0.0 and cmd.x_to_ref_mm < 9.5
+    assert c.nonfinite_count == 2
+
+
+@pytest.mark.parametrize("name", ["mpc", "pi"])
+def test_make_controller_builds_the_named_law_and_refuses_others(name):
+    from tcu.control import make_controller
+
+    c = make_controller(name, PRM, "ice", 150.0)
+    assert c.law.name == name and c.mode == "ice" and c.limits == PRM.limits
+    with pytest.raises(ValueError, match="controller"):
+        make_controller("lqr", PRM, "ice")

@@ -1,0 +1,60 @@
+"""The TCU's names agree with the DBC, read by an independent parser (canmatrix, not cantools)."""
+from __future__ import annotations
+
+import math
+
+import canmatrix.formats
+import pytest
+
+from dbc import DBC_PATH
+from dbc.codec import Codec
+from tcu.bus_io import NODE, REQUIRED, REQUIRED_HEV, RX_MESSAGES, TX_MESSAGES, TcuNode, command_frames, measurement
+from tcu.control import make_controller
+from tcu.interface import LaunchPhase, MpcStatus
+from tcu.params import load_tcu_params
+
+DB = canmatrix.formats.loadp_flat(str(DBC_PATH))
+PRM = load_tcu_params()
+
+
+@pytest.mark.parametrize("enum,message,signal", [(LaunchPhase, "TCU_EngineRequest", "LaunchPhase"),
+                                                 (MpcStatus, "TCU_Status", "MpcStatus")])
+def test_enums_are_the_dbc_value_tables(enum, message, signal):
+    table = DB.frame_by_name(message).signal_by_name(signal).values
+    assert {int(k): v for k, v in table.items()} == {m.value: m.name for m in enum}
+
+
+def test_receive_and_transmit_sets_are_the_dbcs():
+    rx = {f.name for f in DB.frames if any(NODE in s.receivers for s in f.signals)}
+    tx = {f.name for f in DB.frames if NODE in f.transmitters}
+    assert set(RX_MESSAGES) == rx and set(TX_MESSAGES) == tx
+    assert set(REQUIRED) | set(REQUIRED_HEV) <= rx
+    assert not any(m.startswith("HIL_") for m in rx)
+
+
+def test_the_control_period_is_the_dbc_cycle_time_and_the_mpc_sampling_time():
+    cycles = {DB.frame_by_name(m).cycle_time for m in TX_MESSAGES}
+    assert cycles == {round(PRM.mpc.Ts * 1000)}
+
+
+def test_the_frames_the_tcu_builds_and_reads_use_the_dbc_signals():
+    cmd = make_controller("mpc", PRM, "hev", 200.0).safe_command()
+    for name, values in command_frames(cmd):
+        payload = {s.name for s in DB.frame_by_name(name).signals} - {"CRC", "AliveCounter"}
+        assert set(values) == payload
+    latest = {m: {s.name: 1.0 for s in DB.frame_by_name(m).signals} for m in RX_MESSAGES}
+    meas = measurement(latest, 0.0, awaiting=())
+    assert meas.valid and all(math.isfinite(x) for x in (meas.omega_e, meas.omega_c, meas.T_w, meas.x_to_actual_mm))
+
+
+def test_a_controller_for_another_period_is_refused(tmp_path):
+    import can
+    import dataclasses
+
+    c = make_controller("pi", dataclasses.replace(PRM, mpc=dataclasses.replace(PRM.mpc, Ts=0.02)), "ice")
+    bus = can.Bus(interface="virtual", channel="tcu-dbc-period")
+    try:
+        with pytest.raises(ValueError, match="GenMsgCycleTime"):
+            TcuNode(bus, Codec(), c)
+    finally:
+        bus.shutdown()
