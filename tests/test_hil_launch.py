@@ -19,7 +19,7 @@ from tcu.params import load_tcu_params
 
 RUN_KEYS = {"scenario", "mode", "theta_cm_initial_C", "theta_cm_peak_C", "theta_cm_rise_C", "em_on_time_s",
             "lockup_time_s", "slip_energy_kJ", "omega_e_min_rad_s", "constraint_violations", "em_torque_max_Nm",
-            "engagement_time_s", "lockup_jerk_m_s3", "lurch_m_s2", "jerk_max_slip_m_s3"}
+            "engagement_time_s", "lockup_jerk_m_s3", "lurch_m_s2", "jerk_max_slip_m_s3", "controller"}
 
 
 def read_scalars(rrd, entity):
@@ -57,11 +57,11 @@ def test_summary_json_has_every_key_and_reproduces_the_paper(cli_run):
     ice, hev = doc["runs"]
     assert ice["em_on_time_s"] is None and hev["em_on_time_s"] is not None
     (cmp,) = doc["comparisons"]
-    assert set(cmp) == {"scenario", "rise_reduction_pct", "peak_reduction_C"}
+    assert set(cmp) == {"scenario", "rise_reduction_pct", "peak_reduction_C", "controller"}
     assert cmp["rise_reduction_pct"] >= 40.0
     # progress lines and the table
     assert "[1/2] paper-2 ice" in r.stderr and "[2/2] paper-2 hev" in r.stderr
-    assert "rise_reduction" not in r.stdout and "paper-2   hev" in r.stdout
+    assert "rise_reduction" not in r.stdout and "paper-2   mpc hev" in r.stdout
 
 
 def test_reduction_matches_the_plant_truth_recorded_apart_from_the_bus(cli_run):
