@@ -294,3 +294,16 @@ class Receiver:
         self.last_ok_t[name] = t
         self.consecutive_bad[name] = 0
         return name, values
+
+
+# -- the DBC as the one list: what other packages build their names from ----------------------------
+def signal_choices(message: str, signal: str, path: str | None = None) -> dict[str, int]:
+    """The ``VAL_`` table of ``message.signal`` as ``{name: raw value}``, in raw-value order.
+
+    :raises KeyError: unknown message or signal, or a signal without a ``VAL_`` table.
+    """
+    sig = load_database(path).get_message_by_name(message).get_signal_by_name(signal)
+    if not sig.choices:
+        raise KeyError(f"{message}.{signal} has no VAL_ table in the DBC")
+    return {str(name): int(raw) for raw, name in sorted(sig.choices.items())}
+

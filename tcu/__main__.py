@@ -26,7 +26,7 @@ from dbc.recording import (DEFAULT_RECORDING_ID, ColumnRecorder, RecordingError,
                             close_recording, open_recording, record_rx_counts, viewer_address)
 
 from .bus_io import TcuNode, bus_filter_kwargs
-from .control.controller import TcuController
+from .control.controller import CONTROLLERS, make_controller
 from .interface import LaunchPhase
 from .params import DEFAULT_TCU_PARAMS, load_tcu_params
 from .recording import record_command
@@ -121,6 +121,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--mode", choices=("hev", "ice"), default="hev",
                    help="hev: the EM assists when the clutch estimate reaches 200 degC (s = 1, default); "
                         "ice: the EM is never used (s = 0)")
+    p.add_argument("--controller", choices=CONTROLLERS, default="mpc",
+                   help="Slipping-phase control law: mpc, the paper's MPC (default); pi, the conventional "
+                        "PI launch control (engine-speed and slip-speed loops with feed-forward), same limits, "
+                        "state machine and SafeState")
     p.add_argument("--params", default=str(DEFAULT_TCU_PARAMS), metavar="FILE",
                    help="TCU parameter file (TOML, every value with unit and source); default: the shipped one")
     p.add_argument("--theta-0", type=bounded(-40.0, 400.0, "degC"), default=None, metavar="DEGC",
@@ -172,8 +176,13 @@ def main(argv: list[str] | None = None) -> int:
     except BusOpenError as exc:
         print(f"tcu: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    controller = TcuController(params, args.mode, theta_0)
-    node = TcuNode(bus, codec, controller)
+    try:
+        controller = make_controller(args.controller, params, args.mode, theta_0)
+        node = TcuNode(bus, codec, controller)
+    except ConfigError as exc:
+        bus.shutdown()
+        print(f"tcu: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     stopped: list[int] = []
 
     def _stop(signum, frame):
@@ -184,7 +193,8 @@ def main(argv: list[str] | None = None) -> int:
     rec = open_recording(args, args.recording_id or DEFAULT_RECORDING_ID, prog="tcu")
     recorder = ColumnRecorder(rec, background=True) if rec is not None else None
     stats = RtStats("tcu", node.period_s)
-    print(f"tcu: {args.mode} mode on {cfg['interface']} {cfg.get('channel')}; initial clutch estimate {origin}",
+    print(f"tcu: {args.controller} controller, {args.mode} mode on {cfg['interface']} {cfg.get('channel')}; "
+          f"initial clutch estimate {origin}",
           file=sys.stderr)
     gc_rt = RealtimeGc().__enter__()
 

@@ -77,7 +77,7 @@ def test_hev_heats_the_clutch_less_than_ice(gain):
 def test_scenario1_em_waits_for_the_estimate_to_reach_theta_on():
     _, L = _run("hev", 190.0)
     _, Li = _run("ice", 190.0)
-    above = np.flatnonzero(L["theta_hat"] >= PRM.mpc.theta_on)
+    above = np.flatnonzero(L["theta_hat"] >= PRM.launch.theta_on)
     assert above.size
     k = above[0]
     assert np.all(L["T_m_ref"][:k] == 0.0)  # EM off below 200 degC ([P19] Fig. 6)
@@ -149,7 +149,8 @@ def test_locked_phase_hands_back_and_ramps_the_em_out():
         cmd = c.step(_meas(k * 0.01, launch_request=True, omega_e=we, omega_c=wc, omega_w=wc / 14.82))
     T_m0 = cmd.T_m_ref
     assert T_m0 > 50.0
-    cmd = c.step(_meas(0.20, launch_request=True, omega_e=170.0, omega_c=167.0, omega_w=167.0 / 14.82))
+    w_c = 170.0 - PRM.launch.eps_lock / 2  # slip inside the lock-up threshold
+    cmd = c.step(_meas(0.20, launch_request=True, omega_e=170.0, omega_c=w_c, omega_w=w_c / 14.82))
     assert cmd.phase is LaunchPhase.Locked and cmd.x_to_ref_mm == 0.0
     assert cmd.T_m_ref == pytest.approx(T_m0 - PRM.launch.em_rampout_rate * 0.01)
     assert cmd.mpc_status is MpcStatus.Inactive and cmd.omega_e_ref == PRM.setpoints.omega_lock
@@ -157,7 +158,7 @@ def test_locked_phase_hands_back_and_ramps_the_em_out():
     mdl = PRM.model
     ff = 902.0 / (mdl.r_1 * mdl.r_d) + (mdl.b_e + mdl.b_g) * 170.0 - mdl.r_2 / mdl.r_1 * cmd.T_m_ref
     assert cmd.T_e_ref > ff
-    assert cmd.T_fc_ref > c.last_mpc.u[1]  # expected clutch capacity rises while the actuator closes
+    assert cmd.T_fc_ref > c.law.last.u[1]  # expected clutch capacity rises while the actuator closes
     assert c.step(_meas(0.21, omega_e=170.0, omega_c=170.0)).phase is LaunchPhase.Standby
 
 
@@ -174,3 +175,32 @@ def test_nan_guard_replaces_non_finite_outputs_and_counts_them(monkeypatch):
               cmd.mpc_solve_time_us, cmd.omega_e_ref, cmd.omega_c_ref, cmd.mpc_slack,
               *cmd.omega_e_pred, *cmd.omega_c_pred]
     assert all(math.isfinite(x) for x in fields)
+
+
+def test_nan_guard_replaces_the_fields_that_act_together(monkeypatch):
+    """A non-finite engine torque idles the engine (pedal too), a non-finite EM torque disables the EM,
+    a non-finite prediction is dropped; the clutch command, finite, is kept."""
+    c = TcuController(PRM, "hev", 210.0)
+    c.step(_meas(0.0))
+    real = c.law.step
+
+    def bad(*a):
+        o = real(*a)
+        return type(o)(**{**{f: getattr(o, f) for f in o.__slots__}, "T_e": float("nan"), "T_m": float("inf")})
+
+    monkeypatch.setattr(c.law, "step", bad)
+    cmd = c.step(_meas(0.01, launch_request=True))
+    assert (cmd.T_e_ref, cmd.accel_pedal_pct) == (0.0, 0.0)
+    assert (cmd.T_m_ref, cmd.motor_enable) == (0.0, False)
+    assert cmd.phase is LaunchPhase.Slipping and cmd.T_fc_ref > 0.0 and cmd.x_to_ref_mm < 9.5
+    assert c.nonfinite_count == 2
+
+
+@pytest.mark.parametrize("name", ["mpc", "pi"])
+def test_make_controller_builds_the_named_law_and_refuses_others(name):
+    from tcu.control import make_controller
+
+    c = make_controller(name, PRM, "ice", 150.0)
+    assert c.law.name == name and c.mode == "ice" and c.limits == PRM.limits
+    with pytest.raises(ValueError, match="controller"):
+        make_controller("lqr", PRM, "ice")

@@ -6,17 +6,17 @@ import dataclasses
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from dbc.config import ConfigError
-from tcu.control.mpc import LaunchMpc, check_horizons
+from tcu.control.mpc import LaunchMpc
 from tcu.control.setpoints import setpoints
 from tcu.interface import MpcStatus
-from tcu.params import load_tcu_params
+from tcu.params import check_horizons, load_tcu_params
 
 PRM = load_tcu_params()
-LIM, MDL, MP = PRM.limits, PRM.model, PRM.mpc
+LIM, MDL, MP, LA = PRM.limits, PRM.model, PRM.mpc, PRM.launch
 R1RD = MDL.r_1 * MDL.r_d
 MPCS = {mode: LaunchMpc(PRM, mode) for mode in ("hev", "ice")}
 LO = np.array([LIM.T_e_min, LIM.T_fc_min, LIM.T_m_min])
@@ -50,7 +50,7 @@ def test_constraints_hold_or_slack_says_by_how_much(mode, we, wc_frac, T_w, ts, 
     r_e, r_c = _refs(ts)
     wc = wc_frac * we
     res = mpc.solve([we, wc / R1RD], up, T_w, r_e + ref_shift, np.maximum(r_c + ref_shift, 0.0), theta)
-    em_expected = mode == "hev" and theta >= MP.theta_on
+    em_expected = mode == "hev" and theta >= LA.theta_on
     assert res.em_assist is em_expected
     hi = _hi(em_expected)
     # (7)-(9): the applied move is inside the box exactly, the raw solver output to its tolerance
@@ -73,6 +73,8 @@ def test_constraints_hold_or_slack_says_by_how_much(mode, we, wc_frac, T_w, ts, 
 
 
 @settings(max_examples=200, deadline=None)
+# issue 13 item 6: a fresh-clone CI run found this case hitting the iteration limit (SolvedInaccurate)
+@example(mode="hev", ts=0.30078125, de=1.0, dc=-5.0, T_w=945.0, T_fc=40.0, dTe=0.0, T_m=0.0, theta=150.0)
 @given(mode=st.sampled_from(["hev", "ice"]), ts=st.floats(0.3, 2.5), de=st.floats(-10.0, 10.0),
        dc=st.floats(-5.0, 5.0), T_w=st.floats(300.0, 1000.0), T_fc=st.floats(40.0, 200.0),
        dTe=st.floats(-20.0, 60.0), T_m=st.floats(0.0, 140.0), theta=st.floats(150.0, 250.0))
@@ -199,14 +201,14 @@ def test_em_stays_off_below_theta_on_and_in_ice_mode(mode, theta):
 
 def test_weight_switch_hysteresis_and_P_swap():
     mpc = LaunchMpc(PRM, "hev")
-    assert mpc.em_switch(MP.theta_on) and not mpc.em_switch(MP.theta_on - 0.1)
+    assert mpc.em(LA.theta_on) and not mpc.em(LA.theta_on - 0.1)
     r_e, r_c = _refs(1.0)
     args = ([150.0, 4.0], [100.0, 80.0, 50.0], 902.0, r_e, r_c)
-    on = mpc.solve(*args, MP.theta_on + 5)
+    on = mpc.solve(*args, LA.theta_on + 5)
     assert on.em_assist
-    held = mpc.solve(*args, MP.theta_on - MP.theta_hyst / 2)  # inside the hysteresis band: stays on
+    held = mpc.solve(*args, LA.theta_on - LA.theta_hyst / 2)  # inside the hysteresis band: stays on
     assert held.em_assist
-    off = mpc.solve(*args, MP.theta_on - MP.theta_hyst - 0.1)
+    off = mpc.solve(*args, LA.theta_on - LA.theta_hyst - 0.1)
     assert not off.em_assist and off.u[2] == 0.0
     # after switching on and off again the QP is exactly the cold "off" one (P swapped back)
     mpc.reset()
