@@ -9,7 +9,9 @@ A frozen dataclass declares what a file must hold: each field carries, in its
 :func:`load_section` checks a TOML table against such a dataclass and raises
 :class:`ConfigError` naming the file, the key and what was expected. Fields whose
 type is a ``tuple`` hold arrays (a curve); their elements are range-checked.
-Fields of type ``str`` hold plain TOML strings (no unit).
+Fields of type ``str`` hold plain TOML strings (no unit). A numeric entry may carry the standard
+deviation of its value, ``sigma``, in the same unit (a parameter's uncertainty, e.g. of an
+identified coefficient); :func:`load_sigmas` reads them for campaigns that sample the truth.
 
 This module is the one place that reads parameter files; ``tcu`` and
 ``ecu_emulators`` both build on it and never parse TOML themselves.
@@ -22,7 +24,7 @@ import tomllib
 from pathlib import Path
 from typing import Any, TypeVar, get_type_hints
 
-__all__ = ["ConfigError", "param", "text", "read_toml", "load_section"]
+__all__ = ["ConfigError", "param", "text", "read_toml", "load_section", "load_sigmas"]
 
 T = TypeVar("T")
 
@@ -74,6 +76,25 @@ def _check_number(where: str, x: Any, meta: dict[str, Any]) -> float:
     return x
 
 
+def _check_sigma(where: str, sigma: Any, meta: dict[str, Any]) -> float:
+    if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not (math.isfinite(sigma) and sigma >= 0):
+        raise ConfigError(f"{where}.sigma: expected a finite standard deviation >= 0 in {meta['unit']}, got {sigma!r}")
+    return float(sigma)
+
+
+def load_sigmas(cls: type, table: Any, where: str) -> dict[str, float]:
+    """The ``sigma`` of each entry of a TOML table that has one, checked (call after :func:`load_section`).
+
+    :raises ConfigError: for a sigma that is not a finite number >= 0.
+    """
+    out = {}
+    for f in dataclasses.fields(cls):
+        entry = table.get(f.name) if isinstance(table, dict) else None
+        if isinstance(entry, dict) and "sigma" in entry:
+            out[f.name] = _check_sigma(f"{where}.{f.name}", entry["sigma"], dict(f.metadata))
+    return out
+
+
 def load_section(cls: type[T], table: Any, where: str) -> T:
     """Build the frozen dataclass ``cls`` from a TOML table.
 
@@ -105,6 +126,11 @@ def load_section(cls: type[T], table: Any, where: str) -> T:
             continue
         if not isinstance(entry, dict) or not {"value", "unit", "source"} <= set(entry):
             raise ConfigError(f"{key}: expected {{ value = ..., unit = \"{meta['unit']}\", source = \"...\" }}, got {entry!r}")
+        extra = sorted(set(entry) - {"value", "unit", "source", "sigma"})
+        if extra:
+            raise ConfigError(f"{key}: unknown key {extra[0]!r} (expected value, unit, source and optionally sigma)")
+        if "sigma" in entry:
+            _check_sigma(key, entry["sigma"], meta)
         if entry["unit"] != meta["unit"]:
             raise ConfigError(f"{key}: unit {entry['unit']!r} where {meta['unit']!r} was expected")
         if not isinstance(entry["source"], str) or not entry["source"].strip():

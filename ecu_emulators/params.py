@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from dbc.config import ConfigError, read_toml
+from dbc.config import ConfigError, load_sigmas as _section_sigmas, read_toml
 
 from .clutch_actuator.model import ClutchActuatorParams
 from .ecm.model import EngineParams
@@ -17,7 +17,7 @@ from .inverter.model import InverterParams
 from .plant.params import DEFAULT_VEHICLE, PlantParams
 from .registry import NODES
 
-__all__ = ["DEFAULT_VEHICLE", "VehicleParams", "load_vehicle"]
+__all__ = ["DEFAULT_VEHICLE", "VehicleParams", "load_vehicle", "load_sigmas"]
 
 
 @dataclass(frozen=True)
@@ -41,3 +41,21 @@ def load_vehicle(path: str | Path = DEFAULT_VEHICLE) -> VehicleParams:
     if unknown:
         raise ConfigError(f"{path}: unknown section [{unknown[0]}] (expected {', '.join(f'[{s}]' for s in known)})")
     return VehicleParams(**{node.params_field: node.load_params(doc, str(path)) for node in NODES})
+
+
+def load_sigmas(path: str | Path = DEFAULT_VEHICLE) -> dict[str, dict[str, float]]:
+    """The standard deviations the vehicle file gives (``sigma`` beside ``value``), by section and key,
+    e.g. ``{"thermal": {"alpha_1": 0.0066, ...}}``: the uncertainty of the plant's truth that
+    campaigns sample. Sections without any are left out.
+
+    :raises ConfigError: naming the file, the key and what was expected.
+    """
+    doc = read_toml(path)
+    load_vehicle(path)  # the file as a whole is valid first
+    out = {}
+    for node in NODES:
+        for section, cls in node.sections.items():
+            sig = _section_sigmas(cls, doc[section], f"{path}: [{section}]")
+            if sig:
+                out[section] = sig
+    return out
