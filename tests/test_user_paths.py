@@ -15,6 +15,7 @@ import can
 import pytest
 
 from dbc.codec import Codec
+from dbc.codec import Codec
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
 from hil_bench.launch import LaunchRun
@@ -230,3 +231,26 @@ def test_virtual_interface_still_runs_the_same_launch(tmp_path):
                    "-c", "user-virtual", cwd=tmp_path)
     assert a.returncode == b.returncode == 0, a.stderr + b.stderr
     assert json.loads((tmp_path / "a.json").read_text()) == json.loads((tmp_path / "b.json").read_text())
+
+
+def test_tcu_and_emulators_stopped_by_sigint_leave_complete_recordings(tmp_path):
+    """Ctrl-C of each program of a lockstep run across processes: status 130, recordings Rerun
+    verifies, the trace with its end block, the TCU's safe last word on the bus."""
+    r = run_in_netns("""
+        $PY -m tcu $BUS --mode hev --theta-0 210 --save tcu.rrd 2> tcu.err & T=$!
+        $PY -m ecu_emulators $BUS --scenario paper-2 --duration 60 --save emu.rrd --log trace.asc 2> emu.err & E=$!
+        for i in $(seq 300); do grep -q "t=  2.00" emu.err && break; sleep 0.1; done
+        kill -INT $T; wait $T || echo "tcu exited with $?" >&2
+        sleep 0.3
+        kill -INT $E; wait $E || echo "emulators exited with $?" >&2
+        cat emu.err tcu.err >&2
+    """, tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "tcu exited with 130" in r.stderr and "emulators exited with 130" in r.stderr, r.stderr
+    for f in ("tcu.rrd", "emu.rrd"):
+        verify_rrd(tmp_path / f)
+    assert (tmp_path / "trace.asc").read_text().rstrip().endswith("End TriggerBlock")
+    db = Codec().db
+    motor = db.get_message_by_name("TCU_MotorRequest")
+    last = [m for m in can.LogReader(str(tmp_path / "trace.asc")) if m.arbitration_id == motor.frame_id][-1]
+    assert motor.decode(bytes(last.data))["MotorTorqueRequest"] == 0.0  # the TCU's last word: EM torque 0
