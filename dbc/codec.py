@@ -12,6 +12,13 @@ The CRC is cantools' profile 2 CRC (:func:`profile2_crc`), computed a byte at a 
 (``benchmarks/bench_loop.py``). ``tests/test_e2e.py`` checks it against cantools for random frames.
 
 * :class:`Transmitter` fills in the counter and the CRC last (opendbc's packer order).
+  A value it cannot send as it is becomes, by the DBC (:class:`EncodeRule`): the signal's
+  ``SafeValue`` (a signal attribute: every command the TCU sends has one, e.g. 9.5 mm, a
+  released clutch, for ``ThrowoutPosRequest``) when it is NaN, infinite or out of range;
+  without a ``SafeValue``, a NaN or an infinity becomes a raw pattern outside the range, which
+  every receiver rejects (the frame counts as invalid instead of carrying a made-up number),
+  and a finite value out of range is clipped (a sensor at its end of scale). Never the
+  range's low end for a NaN: 0 mm would be a fully engaged clutch.
 * :class:`Receiver` checks a received frame as a whole (DLC, CRC, counter, range) and
   either returns all of its signals or nothing: a message is never half-updated.
   Rejected frames are counted by kind in :class:`RxCounters`.
@@ -19,6 +26,7 @@ The CRC is cantools' profile 2 CRC (:func:`profile2_crc`), computed a byte at a 
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping
@@ -27,16 +35,20 @@ import cantools
 from cantools.autosar.end_to_end import compute_profile2_crc
 
 from . import DBC_PATH
+from .config import ConfigError
 
 __all__ = [
-    "load_database", "MessageSpec", "Codec", "Transmitter", "Receiver", "RxCounters",
-    "E2E_SIGNALS", "MAX_COUNTER_DELTA", "profile2_crc",
+    "load_database", "DbcError", "MessageSpec", "EncodeRule", "Codec", "Transmitter", "Receiver", "RxCounters",
+    "E2E_SIGNALS", "MAX_COUNTER_DELTA", "SAFE_VALUE", "profile2_crc",
 ]
 
 E2E_SIGNALS = ("CRC", "AliveCounter")
 #: A counter step of 2..MAX_COUNTER_DELTA means frames were lost but this one is
 #: accepted (AUTOSAR profile 2 "MaxDeltaCounter"); a larger jump is rejected.
 MAX_COUNTER_DELTA = 3
+#: the DBC signal attribute (``BA_DEF_ SG_``, FLOAT, physical units) of the value a transmitter
+#: sends in place of a NaN, infinite or out-of-range one
+SAFE_VALUE = "SafeValue"
 
 #: CRC8H2F (polynomial 0x2F) of each byte value with initial value 0 and no final xor. From cantools:
 #: the profile 2 CRC of payload ``00 FF`` with data id d is ``T[T[0xFF ^ 0xFF] ^ d] ^ 0xFF = T[d] ^ 0xFF``.
@@ -55,10 +67,65 @@ def profile2_crc(payload: bytes | bytearray, data_id: int, _table: bytes = _CRC8
     return _table[crc ^ data_id] ^ 0xFF
 
 
+class DbcError(ConfigError):
+    """The DBC file is missing, unreadable, not a valid DBC or breaks a rule of the matrix; the
+    message names the file (command lines turn it into exit status 2, like any ConfigError)."""
+
+
 @functools.cache
 def load_database(path: str | None = None) -> cantools.database.can.Database:
-    """Load (once) the project's DBC, strictly: overlapping or oversized signals raise."""
-    return cantools.database.load_file(str(path or DBC_PATH), strict=True)
+    """Load (once) the project's DBC, strictly: overlapping or oversized signals raise.
+
+    :raises DbcError: naming the file, when it is missing, unreadable or not a valid DBC.
+    """
+    path = str(path or DBC_PATH)
+    try:
+        return cantools.database.load_file(path, database_format="dbc", strict=True)
+    except FileNotFoundError:
+        raise DbcError(f"{path}: DBC file not found") from None
+    except OSError as exc:
+        raise DbcError(f"{path}: cannot read the DBC file ({exc.strerror})") from None
+    except Exception as exc:  # cantools raises ParseError, UnsupportedDatabaseFormatError, Error, ValueError...
+        reason = " ".join(str(exc).split())[:300] or type(exc).__name__
+        raise DbcError(f"{path}: not a valid DBC file ({reason})") from None
+
+
+@dataclass(frozen=True, slots=True)
+class EncodeRule:
+    """How a transmitter sends one signal's value (module docstring): in ``[low, high]`` as it is;
+    within half a resolution step outside, at the nearest end (rounding); else ``safe`` (the
+    ``SafeValue``) when there is one, else ``invalid`` for a NaN or an infinity (a raw pattern
+    outside the range, or None when the bits have none) and the nearest end for a finite value."""
+
+    low: float
+    high: float
+    low_tol: float
+    high_tol: float
+    safe: float | None
+    invalid: float | None
+
+    def apply(self, v: float) -> float:
+        """The value to encode for ``v``."""
+        if self.low <= v <= self.high:
+            return v
+        if self.low_tol <= v <= self.high_tol:
+            return self.low if v < self.low else self.high
+        if self.safe is not None:
+            return self.safe
+        if math.isfinite(v):
+            return self.low if v < self.low else self.high
+        return self.invalid if self.invalid is not None else self.low
+
+
+def _out_of_range_raw(sig) -> float | None:
+    """The physical value of the raw pattern of ``sig`` farthest beyond its range (all ones, or the
+    most negative for a signed signal), or None when every raw pattern is within the range."""
+    n = sig.length
+    for raw in ((2 ** (n - 1) - 1, -(2 ** (n - 1))) if sig.is_signed else (2 ** n - 1, 0)):
+        v = raw * sig.scale + sig.offset
+        if not sig.minimum - 0.5 * sig.scale <= v <= sig.maximum + 0.5 * sig.scale:
+            return v
+    return None
 
 
 @dataclass(frozen=True)
@@ -81,12 +148,19 @@ class MessageSpec:
     message: Any = field(repr=False, compare=False)
     #: (signal, low, high) with half a resolution step of tolerance: the receive range check
     accept: tuple[tuple[str, float, float], ...] = field(default=(), repr=False, compare=False)
+    #: the ``SafeValue`` of each signal that has one
+    safe: Mapping[str, float] = field(default_factory=dict, compare=False)
+    #: how a transmitter sends each payload signal (:class:`EncodeRule`)
+    rules: Mapping[str, EncodeRule] = field(default_factory=dict, repr=False, compare=False)
 
 
 class Codec:
     """The communication matrix as :class:`MessageSpec` by name and by id."""
 
     def __init__(self, path: str | None = None) -> None:
+        """:raises DbcError: the file is missing, unreadable, not a DBC, or a ``SafeValue`` is out of its
+        signal's range."""
+        self.path = str(path or DBC_PATH)
         self.db = load_database(path)
         self.by_name: dict[str, MessageSpec] = {}
         self.by_id: dict[int, MessageSpec] = {}
@@ -99,6 +173,15 @@ class Codec:
             cycles_attr = m.dbc.attributes.get("RxTimeoutCycles") if m.dbc else None
             cycles = int(cycles_attr.value) if cycles_attr is not None else default_cycles
             receivers = frozenset(r for s in m.signals for r in s.receivers)
+            safe = {}
+            for s in m.signals:
+                a = s.dbc.attributes.get(SAFE_VALUE) if s.dbc else None
+                if a is not None:
+                    v = float(a.value)
+                    if not (math.isfinite(v) and s.minimum <= v <= s.maximum):
+                        raise DbcError(f"{self.path}: {m.name}.{s.name}: {SAFE_VALUE} {v:g} is outside the "
+                                       f"signal's range [{s.minimum:g}, {s.maximum:g}]")
+                    safe[s.name] = v
             spec = MessageSpec(
                 name=m.name,
                 frame_id=m.frame_id,
@@ -114,6 +197,11 @@ class Codec:
                 message=m,
                 accept=tuple((s.name, float(s.minimum) - 0.5 * float(s.scale), float(s.maximum) + 0.5 * float(s.scale))
                              for s in m.signals),
+                safe=safe,
+                rules={s.name: EncodeRule(float(s.minimum), float(s.maximum), float(s.minimum) - 0.5 * float(s.scale),
+                                          float(s.maximum) + 0.5 * float(s.scale), safe.get(s.name),
+                                          _out_of_range_raw(s))
+                       for s in m.signals if s.name not in E2E_SIGNALS},
             )
             self.by_name[m.name] = spec
             self.by_id[m.frame_id] = spec
@@ -142,7 +230,8 @@ class Codec:
         """Encode ``values`` (the payload signals) with E2E counter and CRC.
 
         :param strict: refuse a value outside its DBC range (cantools ``EncodeError``);
-            with ``strict=False`` values are clipped to their range first.
+            with ``strict=False`` each value goes through its signal's :class:`EncodeRule` first
+            (a NaN, infinite or out-of-range command becomes its ``SafeValue``).
         :raises KeyError: unknown message.
         :raises cantools.database.EncodeError: a missing signal or, when strict, a value out of range.
         """
@@ -150,12 +239,11 @@ class Codec:
         if strict:
             data = dict(values)
         else:
-            limits = spec.limits
+            rules = spec.rules
             data = {}
             for sig, v in values.items():
-                lim = limits.get(sig)
-                # NaN -> the low end
-                data[sig] = v if lim is None else lim[0] if not v >= lim[0] else lim[1] if v > lim[1] else v
+                rule = rules.get(sig)
+                data[sig] = v if rule is None or rule.low <= v <= rule.high else rule.apply(v)
         if spec.data_id is not None:
             data["CRC"] = 0
             data["AliveCounter"] = counter & 0xF
@@ -176,8 +264,9 @@ class Transmitter:
     def encode(self, name: str, values: Mapping[str, float]) -> tuple[int, bytes]:
         """Return ``(frame_id, data)`` for the next transmission of ``name``.
 
-        Values are clipped to their DBC range (a NaN goes to the range's low end) so a
-        node never fails to transmit; the counter advances by one and wraps at 16.
+        Each value goes through its signal's :class:`EncodeRule` (a NaN, infinite or out-of-range
+        command becomes its DBC ``SafeValue``), so a node never fails to transmit; the counter
+        advances by one and wraps at 16.
         """
         spec = self.specs[name]
         counter = self.counters[name]
