@@ -24,7 +24,7 @@ import tomllib
 from pathlib import Path
 from typing import Any, TypeVar, get_type_hints
 
-__all__ = ["ConfigError", "param", "text", "read_toml", "load_section", "load_sigmas"]
+__all__ = ["ConfigError", "param", "text", "read_toml", "load_section", "load_sigmas", "shown"]
 
 T = TypeVar("T")
 
@@ -61,10 +61,25 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
 
 
+def shown(x: Any, limit: int = 80) -> str:
+    """``repr(x)`` for an error message, bounded: a huge TOML integer (``repr`` refuses more than
+    4300 digits) as its number of digits, anything else cut at ``limit`` characters."""
+    if isinstance(x, int) and not isinstance(x, bool) and x.bit_length() > 64:
+        return f"an integer of about {int(x.bit_length() * 0.30103) + 1} digits"
+    try:
+        text = repr(x)
+    except ValueError:  # an integer too long to print inside a list or table
+        return f"a {type(x).__name__} holding an integer too long to print"
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
 def _check_number(where: str, x: Any, meta: dict[str, Any]) -> float:
     if isinstance(x, bool) or not isinstance(x, (int, float)):
-        raise ConfigError(f"{where}: expected a number, got {x!r}")
-    x = float(x)
+        raise ConfigError(f"{where}: expected a number, got {shown(x)}")
+    try:
+        x = float(x)
+    except OverflowError:  # a TOML integer beyond the float range, e.g. 10^400
+        raise ConfigError(f"{where}: expected a finite number, got {shown(x)}") from None
     if not math.isfinite(x):
         raise ConfigError(f"{where}: expected a finite number, got {x!r}")
     lo, hi = meta.get("min"), meta.get("max")
@@ -77,8 +92,13 @@ def _check_number(where: str, x: Any, meta: dict[str, Any]) -> float:
 
 
 def _check_sigma(where: str, sigma: Any, meta: dict[str, Any]) -> float:
-    if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not (math.isfinite(sigma) and sigma >= 0):
-        raise ConfigError(f"{where}.sigma: expected a finite standard deviation >= 0 in {meta['unit']}, got {sigma!r}")
+    try:
+        ok = not isinstance(sigma, bool) and isinstance(sigma, (int, float)) and math.isfinite(sigma) and sigma >= 0
+    except OverflowError:  # an integer beyond the float range
+        ok = False
+    if not ok:
+        raise ConfigError(f"{where}.sigma: expected a finite standard deviation >= 0 in {meta['unit']}, "
+                          f"got {shown(sigma)}")
     return float(sigma)
 
 
@@ -121,24 +141,25 @@ def load_section(cls: type[T], table: Any, where: str) -> T:
         entry = table[name]
         if meta.get("unit") is None:
             if not isinstance(entry, str):
-                raise ConfigError(f"{key}: expected a string, got {entry!r}")
+                raise ConfigError(f"{key}: expected a string, got {shown(entry)}")
             values[name] = entry
             continue
         if not isinstance(entry, dict) or not {"value", "unit", "source"} <= set(entry):
-            raise ConfigError(f"{key}: expected {{ value = ..., unit = \"{meta['unit']}\", source = \"...\" }}, got {entry!r}")
+            raise ConfigError(f"{key}: expected {{ value = ..., unit = \"{meta['unit']}\", source = \"...\" }}, "
+                              f"got {shown(entry)}")
         extra = sorted(set(entry) - {"value", "unit", "source", "sigma"})
         if extra:
             raise ConfigError(f"{key}: unknown key {extra[0]!r} (expected value, unit, source and optionally sigma)")
         if "sigma" in entry:
             _check_sigma(key, entry["sigma"], meta)
         if entry["unit"] != meta["unit"]:
-            raise ConfigError(f"{key}: unit {entry['unit']!r} where {meta['unit']!r} was expected")
+            raise ConfigError(f"{key}: unit {shown(entry['unit'])} where {meta['unit']!r} was expected")
         if not isinstance(entry["source"], str) or not entry["source"].strip():
             raise ConfigError(f"{key}: the source must be a non-empty string")
         value = entry["value"]
         if getattr(hints[name], "__origin__", None) is tuple or hints[name] is tuple:
             if not isinstance(value, list) or not value:
-                raise ConfigError(f"{key}: expected a non-empty array, got {value!r}")
+                raise ConfigError(f"{key}: expected a non-empty array, got {shown(value)}")
             values[name] = tuple(_check_number(f"{key}[{i}]", v, meta) for i, v in enumerate(value))
         else:
             values[name] = _check_number(key, value, meta)

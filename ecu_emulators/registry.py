@@ -20,7 +20,7 @@ from dbc.node import BusNode
 from .clutch_actuator.adapter import ClutchActuatorNode
 from .clutch_actuator.model import ClutchActuator, ClutchActuatorParams
 from .ecm.adapter import EcmNode
-from .ecm.model import EngineEcu, EngineParams
+from .ecm.model import EngineEcu, EngineParams, engine_params
 from .inverter.adapter import InverterNode
 from .inverter.model import Inverter, InverterParams
 from .plant.adapter import PlantNode
@@ -79,7 +79,7 @@ NODES: tuple[NodeSpec, ...] = (
              "time master in lockstep", load=plant_params),
     NodeSpec("ecm", EcmNode.NODE, "engine", {"engine": EngineParams},
              lambda bus, codec, v, sc: EcmNode(bus, codec, EngineEcu(v.engine)), 0.0,
-             "engine ECU: torque map, turbo build-up, idle governor"),
+             "engine ECU: torque map, turbo build-up, idle governor", load=engine_params),
     NodeSpec("clutch", ClutchActuatorNode.NODE, "clutch_actuator", {"clutch_actuator": ClutchActuatorParams},
              lambda bus, codec, v, sc: ClutchActuatorNode(bus, codec, ClutchActuator(v.clutch_actuator)), 0.001,
              "clutch actuator: throwout-bearing position, 0.1 s lag"),

@@ -27,7 +27,7 @@ from dbc.summary import compare
 from ecu_emulators.faults import check_within_run, parse_faults
 from ecu_emulators.params import DEFAULT_VEHICLE, load_vehicle
 from ecu_emulators.scenario import DEFAULT_SCENARIOS, load_scenarios
-from tcu.control import CONTROLLERS
+from tcu.control import CONTROLLERS, make_controller
 from tcu.params import DEFAULT_TCU_PARAMS, load_tcu_params
 
 from .blueprint import launch_blueprint, series_styles
@@ -141,15 +141,18 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--controllers: expected a comma-separated list of {', '.join(CONTROLLERS)}, "
                      f"got {args.controllers!r}")
     try:
+        codec = Codec()
         vehicle = load_vehicle(args.params)
-        tcu_params = load_tcu_params(args.tcu_params)
+        tcu_params = load_tcu_params(args.tcu_params, codec)
+        for c in controllers:  # what each run's TCU builds at its start (the MPC set up), here before any run
+            for m in modes:
+                make_controller(c, tcu_params, m)
         scenarios = load_scenarios(args.scenarios)
         names = list(PAPER_SCENARIOS) if args.scenario == "all" else [args.scenario]
         for n in names:
             if n not in scenarios:
                 raise ConfigError(f"{args.scenarios}: unknown scenario {n!r} (expected one of "
                                   f"{', '.join(scenarios)} or all)")
-        codec = Codec()
         faults = tuple(parse_faults(args.fault, codec))
         for n in names:
             parse_faults(scenarios[n].faults, codec, f"{args.scenarios}: [{n}].faults:")

@@ -162,7 +162,8 @@ def initial_estimate(args, params) -> tuple[float | tuple[float, float, float], 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        params = load_tcu_params(args.params)
+        codec = Codec()
+        params = load_tcu_params(args.params, codec)
         cfg = bus_config(args)
         theta_0, origin = initial_estimate(args, params)
         if args.connect:
@@ -170,7 +171,6 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, BusOpenError, RecordingError) as exc:
         print(f"tcu: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    codec = Codec()
     try:
         bus = open_bus(cfg, **bus_filter_kwargs(cfg["interface"], codec))
     except BusOpenError as exc:

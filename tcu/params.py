@@ -16,15 +16,22 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from dbc.codec import Codec
 from dbc.config import ConfigError, load_section, param, read_toml
 
 __all__ = [
     "DEFAULT_TCU_PARAMS", "ConfigError", "TcuParams", "ModelParams", "LimitParams", "MpcParams",
     "ThermalParams", "EngineMapParams", "ClutchModelParams", "SetpointParams", "LaunchParams",
-    "SafeStateParams", "PiParams", "load_tcu_params", "check_horizons",
+    "SafeStateParams", "PiParams", "load_tcu_params", "check_horizons", "check_against_dbc",
 ]
 
 DEFAULT_TCU_PARAMS = Path(__file__).with_name("data") / "tcu.toml"
+#: lock-up must not be possible before this fraction of the planned slipping phase: eps_lock stays
+#: below the set points' slip omega_e^ref - omega_c^ref up to it (parameters.md section 3)
+LOCK_EARLIEST_FRACTION = 0.9
+#: eps_lock spans at least this many resolution steps of the measured slip omega_e - omega_c (the
+#: DBC's EngineSpeed and ClutchSpeed scales), so that quantisation cannot decide the lock-up
+EPS_LOCK_MIN_STEPS = 10
 
 _KGM2, _NM, _RADS = "kg*m^2", "N*m", "rad/s"
 
@@ -47,8 +54,8 @@ class ModelParams:
     r_1: float = param("-", 0.1, 20.0, "1st-gear reduction ratio")
     r_2: float = param("-", 0.1, 20.0, "EM-side reduction ratio")
     r_d: float = param("-", 0.1, 20.0, "final drive ratio")
-    tau_c: float = param("s", 0.0, 1.0, "clutch actuator time constant")
-    tau_m: float = param("s", 0.0, 1.0, "EM time constant")
+    tau_c: float = param("s", 1e-3, 1.0, "clutch actuator time constant (a first-order lag: > 0)")
+    tau_m: float = param("s", 1e-3, 1.0, "EM time constant (a first-order lag: > 0)")
 
     @property
     def J_ef(self) -> float:
@@ -234,7 +241,66 @@ def _check(cond: bool, where: str, expectation: str) -> None:
         raise ConfigError(f"{where}: expected {expectation}")
 
 
-def load_tcu_params(path: str | Path = DEFAULT_TCU_PARAMS) -> TcuParams:
+def _check_semantics(prm: dict, path: Path) -> None:
+    """Values each in its range that together make nonsense (issue 12, item 6)."""
+    from tcu.control.setpoints import setpoints  # tcu.control imports this module
+
+    mpc: MpcParams = prm["mpc"]
+    sp: SetpointParams = prm["setpoints"]
+    eps = prm["launch"].eps_lock
+    _check(mpc.p * mpc.Ts <= sp.t_lock + 1e-9, f"{path}: [mpc].p",
+           f"a prediction horizon p Ts within the planned slipping phase t_lock = {sp.t_lock:g} s (eq. (6) of "
+           f"[P19] is the slipping-phase model: past lock-up it predicts a slip the clutch no longer has), "
+           f"got p Ts = {mpc.p} x {mpc.Ts:g} s = {mpc.p * mpc.Ts:g} s")
+    t_early = LOCK_EARLIEST_FRACTION * sp.t_lock
+    w_e, w_c = setpoints(t_early, sp)
+    slip_early = float(w_e - w_c)
+    _check(eps < slip_early, f"{path}: [launch].eps_lock",
+           f"a lock-up threshold below the set points' slip at {LOCK_EARLIEST_FRACTION:g} t_lock "
+           f"({slip_early:.3g} rad/s; a larger one declares lock-up before the speeds are synchronised, "
+           f"at the start when above omega_idle = {sp.omega_idle:g} rad/s), got {eps:g} rad/s")
+    lim: LimitParams = prm["limits"]
+    eng: EngineMapParams = prm["engine_map"]
+    _check(max(eng.T_fl) >= lim.T_e_max, f"{path}: [engine_map].T_fl",
+           f"a full-load curve that reaches the engine torque limit [limits].T_e_max = {lim.T_e_max:g} N*m (eq. "
+           f"(7) of [P19]: the limits are the engine map's extremes; below it the MPC plans torque the engine "
+           f"cannot give), got a maximum of {max(eng.T_fl):g} N*m")
+
+
+def check_against_dbc(prm: TcuParams, codec: Codec) -> None:
+    """The parameters against the communication matrix the TCU runs on.
+
+    :raises ConfigError: naming the parameter file, the key and the DBC file, when the sampling time
+        is not the cycle time of the TCU's messages, eps_lock is below ``EPS_LOCK_MIN_STEPS``
+        resolution steps of the measured slip, or a limit of (7)-(9) or the clutch stroke does not
+        fit the range of the signal that carries it.
+    """
+    path, dbc = prm.path, codec.path
+    period = codec.period_s("TCU")
+    _check(abs(prm.mpc.Ts - period) <= 1e-9, f"{path}: [mpc].Ts",
+           f"the TCU's period, GenMsgCycleTime of the messages it sends = {period:g} s in {dbc} (it steps "
+           f"once per plant speed frame), got {prm.mpc.Ts:g} s")
+    res = codec.by_name["ECM_Status"].resolution["EngineSpeed"] + codec.by_name["VEH_Speeds"].resolution["ClutchSpeed"]
+    eps = prm.launch.eps_lock
+    _check(eps >= EPS_LOCK_MIN_STEPS * res - 1e-12, f"{path}: [launch].eps_lock",
+           f"at least {EPS_LOCK_MIN_STEPS} resolution steps of the measured slip (EngineSpeed + ClutchSpeed "
+           f"scales in {dbc}: {res:g} rad/s) = {EPS_LOCK_MIN_STEPS * res:g} rad/s, got {eps:g} rad/s")
+    lim, cl = prm.limits, prm.clutch_model
+    for lo, hi, msg, sig in (("T_e_min", "T_e_max", "TCU_EngineRequest", "EngineTorqueRef"),
+                             ("T_fc_min", "T_fc_max", "TCU_ClutchRequest", "ClutchTorqueRef"),
+                             ("T_m_min", "T_m_max", "TCU_MotorRequest", "MotorTorqueRequest")):
+        a, b = codec.by_name[msg].limits[sig]
+        for key in (lo, hi):
+            v = getattr(lim, key)
+            _check(a <= v <= b, f"{path}: [limits].{key}",
+                   f"a value inside the range of {msg}.{sig} that carries it, [{a:g}, {b:g}] in {dbc}, got {v:g}")
+    a, b = codec.by_name["TCU_ClutchRequest"].limits["ThrowoutPosRequest"]
+    _check(a <= cl.x_stroke <= b, f"{path}: [clutch_model].x_stroke",
+           f"a released position the bus can carry, inside TCU_ClutchRequest.ThrowoutPosRequest [{a:g}, {b:g}] "
+           f"mm in {dbc}, got {cl.x_stroke:g} mm")
+
+
+def load_tcu_params(path: str | Path = DEFAULT_TCU_PARAMS, codec: Codec | None = None) -> TcuParams:
     """Read and check the TCU parameter file.
 
     :param path: a TOML file with the sections ``model, limits, mpc, observer, engine_map,
@@ -242,7 +308,10 @@ def load_tcu_params(path: str | Path = DEFAULT_TCU_PARAMS) -> TcuParams:
     :raises ConfigError: on a missing/unknown section or key, a wrong unit, a value out of its
         range, a non-integer horizon, a lower limit above its upper limit, a full-load table that
         is not strictly increasing in speed or whose arrays differ in length, or horizons that
-        violate eq. (12) of [P19]; the message names the file and the key.
+        violate eq. (12) of [P19], values that make nonsense together (a horizon past the planned
+        lock-up, a lock-up threshold the set points reach before the speeds are synchronised, an
+        engine torque limit above the engine map), or that do not fit the DBC (``codec``, default
+        the project's; :func:`check_against_dbc`); the message names the file and the key.
     """
     path = Path(path)
     doc = read_toml(path)
@@ -281,4 +350,7 @@ def load_tcu_params(path: str | Path = DEFAULT_TCU_PARAMS) -> TcuParams:
            "x_stroke >= i_lev (g_0 + delta_max) (full clamp reachable within the stroke)")
     _check(math.isfinite(mdl.J_v(1)) and mdl.J_ef > 0 and mdl.J_v(0) > 0, f"{path}: [model].J_e",
            "positive J_ef and J_v")
-    return TcuParams(**sections, path=str(path))
+    _check_semantics(sections, path)
+    prm = TcuParams(**sections, path=str(path))
+    check_against_dbc(prm, codec or Codec())
+    return prm

@@ -12,7 +12,7 @@ import bisect
 import math
 from dataclasses import dataclass
 
-from dbc.config import param
+from dbc.config import ConfigError, load_section, param
 
 
 @dataclass(frozen=True)
@@ -32,6 +32,51 @@ class EngineParams:
     omega_idle: float = param("rad/s", 0.0, 300.0, "idle governor set point")
     K_p_idle: float = param("1/(rad/s)", 0.0, 1.0, "idle governor proportional gain, pedal fraction per rad/s")
     K_i_idle: float = param("1/rad", 0.0, 10.0, "idle governor integral gain, pedal fraction per rad")
+
+
+def full_load_torque(p: EngineParams, omega: float) -> float:
+    """Full-load torque T_fl(omega) of the map (linear interpolation, held beyond the ends), N·m."""
+    xs, ys = p.omega_map, p.T_fl
+    if omega <= xs[0]:
+        return ys[0]
+    if omega >= xs[-1]:
+        return ys[-1]
+    i = bisect.bisect_right(xs, omega)
+    x0, x1 = xs[i - 1], xs[i]
+    return ys[i - 1] + (ys[i] - ys[i - 1]) * (omega - x0) / (x1 - x0)
+
+
+def motoring_torque(p: EngineParams, omega: float) -> float:
+    """Motoring (zero-pedal) torque T_0(omega) = -(c_0 + c_2 omega^2), N·m."""
+    return -(p.c_0 + p.c_2 * omega * omega)
+
+
+def engine_params(doc: dict, path: str) -> EngineParams:
+    """The ``[engine]`` section of a read vehicle file, checked as a whole.
+
+    :raises ConfigError: naming the file and the key, for a value out of its range (see
+        :func:`dbc.config.load_section`), a full-load curve whose speeds do not increase or whose
+        arrays differ in length, limits in the wrong order, or a full-load torque at idle below the
+        motoring loss there (the idle governor could not hold the engine: it would die at standstill).
+    """
+    where = f"{path}: [engine]"
+    if "engine" not in doc:
+        raise ConfigError(f"{path}: missing section [engine]")
+    p = load_section(EngineParams, doc["engine"], where)
+    if len(p.omega_map) != len(p.T_fl) or len(p.T_fl) < 2:
+        raise ConfigError(f"{where}.T_fl: expected as many entries as omega_map (>= 2), got {len(p.T_fl)} and "
+                          f"{len(p.omega_map)}")
+    if any(b <= a for a, b in zip(p.omega_map, p.omega_map[1:])):
+        raise ConfigError(f"{where}.omega_map: expected strictly increasing speeds, got {list(p.omega_map)}")
+    for lo, hi in (("T_min", "T_max"), ("omega_min", "omega_max")):
+        if not getattr(p, lo) < getattr(p, hi):
+            raise ConfigError(f"{where}.{lo}: expected {lo} < {hi}, got {getattr(p, lo):g} and {getattr(p, hi):g}")
+    t_fl, t_0 = full_load_torque(p, p.omega_idle), motoring_torque(p, p.omega_idle)
+    if not t_fl > -t_0:
+        raise ConfigError(f"{where}.T_fl: expected a full-load torque at idle (omega_idle = {p.omega_idle:g} rad/s) "
+                          f"above the motoring loss there, {-t_0:.3g} N*m, so that the idle governor can hold the "
+                          f"engine, got {t_fl:g} N*m")
+    return p
 
 
 @dataclass(frozen=True)
@@ -67,18 +112,11 @@ class EngineEcu:
 
     def T_fl(self, omega: float) -> float:
         """Full-load torque at ``omega`` (linear interpolation, held beyond the ends), N·m."""
-        xs, ys = self.p.omega_map, self.p.T_fl
-        if omega <= xs[0]:
-            return ys[0]
-        if omega >= xs[-1]:
-            return ys[-1]
-        i = bisect.bisect_right(xs, omega)
-        x0, x1 = xs[i - 1], xs[i]
-        return ys[i - 1] + (ys[i] - ys[i - 1]) * (omega - x0) / (x1 - x0)
+        return full_load_torque(self.p, omega)
 
     def T_0(self, omega: float) -> float:
         """Motoring (zero-pedal) torque at ``omega``, N·m."""
-        return -(self.p.c_0 + self.p.c_2 * omega * omega)
+        return motoring_torque(self.p, omega)
 
     def step(self, dt: float, u: EngineInputs) -> EngineOutputs:
         p = self.p
