@@ -86,7 +86,7 @@ def _parser() -> argparse.ArgumentParser:
                    "real-time figures of every node")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help="inject a fault, repeatable: KIND:TARGET[@START[+DURATION]][,KEY=VALUE...], kinds "
-                        "drop, freeze-counter, corrupt-crc, flip-bits (MESSAGE); stuck, noise (MESSAGE.SIGNAL); "
+                        "drop, freeze-counter, corrupt-crc, flip-bits (MESSAGE); stuck, noise, offset (MESSAGE.SIGNAL); "
                         "delay (MESSAGE, delay=s); babble (CAN id, rate=frames/s); die (NODE). Times in s of "
                         "sim time. E.g. drop:VEH_Speeds@1.0+0.2  stuck:VEH_Speeds.WheelSpeed@0.8,value=0  "
                         "babble:0x001@1+2,rate=2000  die:ecm@1.5+0.5")

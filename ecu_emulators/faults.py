@@ -17,6 +17,7 @@ stuck            MESSAGE.SIGNAL       the signal is sent at ``value`` (default: 
                                       the fault's start)
 noise            MESSAGE.SIGNAL       Gaussian noise of std ``sigma`` (signal units) is added
                                       (``seed``)
+offset           MESSAGE.SIGNAL       ``offset`` (signal units, default 1) is added
 delay            MESSAGE              every frame goes out ``delay`` s late (default 0.03)
 babble           ID (e.g. 0x001)      a babbling node floods the bus with that id at ``rate``
                                       frames/s (default 2000) and random payloads
@@ -25,7 +26,8 @@ die              NODE                 the node (plant, ecm, clutch, inverter) se
 ===============  ===================  ===========================================================
 
 Examples: ``drop:VEH_Speeds@1.0+0.2``, ``stuck:VEH_Speeds.WheelSpeed@0.8,value=0``,
-``noise:ECM_Status.EngineSpeed@0.5+1,sigma=5,seed=1``, ``babble:0x001@1+2,rate=2000``,
+``noise:ECM_Status.EngineSpeed@0.5+1,sigma=5,seed=1``, ``offset:VEH_Speeds.ClutchSpeed@1,offset=-8``,
+``babble:0x001@1+2,rate=2000``,
 ``die:ecm@1.5+0.5`` (the ECM comes back after 0.5 s).
 """
 from __future__ import annotations
@@ -43,7 +45,7 @@ from dbc.node import BusNode
 
 from .registry import NODES
 
-KINDS = ("drop", "freeze-counter", "corrupt-crc", "flip-bits", "stuck", "noise", "delay", "babble", "die")
+KINDS = ("drop", "freeze-counter", "corrupt-crc", "flip-bits", "stuck", "noise", "offset", "delay", "babble", "die")
 #: command-line node name -> its DBC node, the targets of ``die``
 NODE_OF = {n.name: n.dbc_node for n in NODES}
 #: what each option's value must satisfy (beyond being a finite number)
@@ -56,7 +58,7 @@ _OPTION_RANGES = {
     "rate": (lambda x: 0 < x <= 20000, "a rate in (0, 20000] frames/s"),
 }
 _PARAMS = {"corrupt-crc": {"mask"}, "flip-bits": {"bits", "seed"}, "stuck": {"value"}, "noise": {"sigma", "seed"},
-           "delay": {"delay"}, "babble": {"rate"}}
+           "offset": {"offset"}, "delay": {"delay"}, "babble": {"rate"}}
 
 
 @dataclass(frozen=True, eq=False)
@@ -140,7 +142,7 @@ def parse_fault(spec: str, codec: Codec, where: str = "--fault") -> Fault:
             raise bad(f"unknown message {msg!r}")
         if spec_.sender not in NODE_OF.values():
             raise bad(f"{msg} is sent by {spec_.sender}, not by an emulator (faults are injected in the emulators)")
-        if kind in ("stuck", "noise"):
+        if kind in ("stuck", "noise", "offset"):
             if sig not in spec_.payload:
                 raise bad(f"{kind} needs MESSAGE.SIGNAL with a payload signal of {msg} ({', '.join(spec_.payload)})")
         elif sig:
@@ -211,6 +213,8 @@ class FaultInjector:
                 values[f.signal] = self._stuck.setdefault(f, f.params.get("value", values[f.signal]))
             elif f.kind == "noise":
                 values[f.signal] = values[f.signal] + self._rng[f].gauss(0.0, f.params.get("sigma", 1.0))
+            elif f.kind == "offset":
+                values[f.signal] = values[f.signal] + f.params.get("offset", 1.0)
         if any(f.kind == "drop" for f in active):
             tx.encode(name, values)  # the counter still advances: a lost frame, not a paused sender
             return out

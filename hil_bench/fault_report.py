@@ -2,10 +2,12 @@
 
 Each case runs the ``paper-2`` launch in HEV mode in lockstep with one fault injected
 mid-launch (1.0 s, while the clutch slips and the EM assists), and measures from the
-frames as they crossed the bus: when the TCU went to ``SafeState``, when the EM torque
-reached 0, when the TCU recovered, and how the launch ended. The tests
-(``tests/test_faults.py``) run the same cases and check the documented bounds; this
-script prints the README's table from them (``--markdown``) or JSON.
+frames as they crossed the bus: when the TCU reacted (SafeState, or the EM disabled), when
+the EM torque reached 0, when the TCU recovered, how the launch ended, the engine's lowest
+true speed and the true slip when the TCU declared lock-up; the TCU's own commands say which
+check detected it (:mod:`tcu.control.plausibility`). The tests (``tests/test_faults.py``) run
+the same cases and check the documented bounds; this script prints the README's table from
+them (``--markdown``) or JSON.
 """
 from __future__ import annotations
 
@@ -19,37 +21,82 @@ from dbc.codec import Codec
 from ecu_emulators.faults import parse_fault
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
+from tcu.interface import LaunchPhase
 from tcu.params import load_tcu_params
 
 from .launch import LaunchRun
 
 FAULT_AT_S = 1.0
+#: what the TCU is expected to do: go to SafeState, switch the EM off and go on, or nothing
+SAFE_STATE, EM_OFF, NONE = "safe_state", "em_off", "none"
+#: the E2E and timeout faults: 3 missed cycles (or 3 bad frames in a row), then 3 cycles more
+BUS_BOUND_MS = 60.0
 
 
 @dataclass(frozen=True)
 class FaultCase:
-    """One row of the table: a fault and the reaction the bench documents for it."""
+    """One row of the table: a fault and the reaction the bench documents for it.
+
+    :param reaction: :data:`SAFE_STATE`, :data:`EM_OFF` or :data:`NONE` (tolerated).
+    :param bound_ms: the documented detection bound, from the fault's start, ms.
+    :param by: the plausibility checks expected to detect it (one of them among the first step's
+        faults); empty for a bus fault (E2E or timeout).
+    """
 
     spec: str
     expected: str
-    #: the TCU must detect it: SafeState within 3 cycles after the input's timeout (or after
-    #: the third bad frame in a row), EM torque to 0
-    detected: bool
+    reaction: str
+    bound_ms: float = BUS_BOUND_MS
+    by: tuple[str, ...] = ()
+
+    @property
+    def detected(self) -> bool:
+        return self.reaction != NONE
 
 
+F = FAULT_AT_S
 CASES = (
-    FaultCase(f"drop:VEH_Speeds@{FAULT_AT_S}+0.2", "lost input: SafeState, EM 0; Standby after 0.5 s settled", True),
-    FaultCase(f"drop:ECM_Status@{FAULT_AT_S}+0.2", "lost input: SafeState, EM 0; Standby after 0.5 s settled", True),
-    FaultCase(f"drop:VEH_RoadLoad@{FAULT_AT_S}+0.2", "lost input: SafeState, EM 0; Standby after 0.5 s settled", True),
-    FaultCase(f"freeze-counter:ECM_Status@{FAULT_AT_S}+0.2", "3 counter errors in a row: SafeState, EM 0; Standby", True),
-    FaultCase(f"corrupt-crc:VEH_Speeds@{FAULT_AT_S}+0.2", "3 CRC errors in a row: SafeState, EM 0; Standby", True),
-    FaultCase(f"flip-bits:DRV_Request@{FAULT_AT_S}+0.2,bits=1,seed=1", "3 CRC errors in a row: SafeState, EM 0; Standby", True),
-    FaultCase(f"die:ecm@{FAULT_AT_S}+0.3", "ECM silent: SafeState, EM 0; Standby when it is back", True),
-    FaultCase(f"delay:ECM_Status@{FAULT_AT_S}+0.5,delay=0.02", "20 ms late: within the timeout, tolerated", False),
-    FaultCase(f"delay:ECM_Status@{FAULT_AT_S}+0.5,delay=0.05", "50 ms late: a gap past the timeout, SafeState", True),
-    FaultCase(f"noise:ECM_Status.EngineSpeed@{FAULT_AT_S}+1,sigma=3,seed=1", "noisy speed: tolerated by the MPC", False),
-    FaultCase(f"stuck:VEH_Speeds.WheelSpeed@{FAULT_AT_S}", "stuck wheel speed: valid frames, undetected", False),
-    FaultCase(f"babble:0x001@{FAULT_AT_S}+1,rate=2000", "2000 foreign frames/s: dropped unread, tolerated", False),
+    FaultCase(f"drop:VEH_Speeds@{F}+0.2", "lost input: SafeState, EM 0; Standby after 0.5 s settled", SAFE_STATE),
+    FaultCase(f"drop:ECM_Status@{F}+0.2", "lost input: SafeState, EM 0; Standby after 0.5 s settled", SAFE_STATE),
+    FaultCase(f"drop:VEH_RoadLoad@{F}+0.2", "lost input: SafeState, EM 0; Standby after 0.5 s settled", SAFE_STATE),
+    FaultCase(f"freeze-counter:ECM_Status@{F}+0.2", "3 counter errors in a row: SafeState, EM 0; Standby", SAFE_STATE),
+    FaultCase(f"corrupt-crc:VEH_Speeds@{F}+0.2", "3 CRC errors in a row: SafeState, EM 0; Standby", SAFE_STATE),
+    FaultCase(f"flip-bits:DRV_Request@{F}+0.2,bits=1,seed=1", "3 CRC errors in a row: SafeState, EM 0; Standby",
+              SAFE_STATE),
+    FaultCase(f"die:ecm@{F}+0.3", "ECM silent: SafeState, EM 0; Standby when it is back", SAFE_STATE),
+    FaultCase(f"delay:ECM_Status@{F}+0.5,delay=0.02", "20 ms late: within the timeout, tolerated", NONE),
+    FaultCase(f"delay:ECM_Status@{F}+0.5,delay=0.05", "50 ms late: a gap past the timeout, SafeState", SAFE_STATE),
+    FaultCase(f"noise:ECM_Status.EngineSpeed@{F}+1,sigma=3,seed=1", "noisy engine speed (3 rad/s): within the "
+              "acceleration band, tolerated", NONE),
+    FaultCase(f"babble:0x001@{F}+1,rate=2000", "2000 foreign frames/s: dropped unread, tolerated", NONE),
+    # -- what a valid frame can still lie about (issue 12)
+    FaultCase(f"stuck:INV_Status.InverterFault@{F},value=1", "inverter fault bit: EM 0 and disabled at once, the "
+              "launch goes on as ICE to lock-up", EM_OFF, 10.0, ("inverter_fault",)),
+    FaultCase(f"stuck:CLU_Status.ActuatorFault@{F},value=1", "clutch actuator fault bit: SafeState at once",
+              SAFE_STATE, 10.0, ("actuator_fault",)),
+    FaultCase(f"stuck:VEH_Speeds.WheelSpeed@{F}", "stuck wheel speed: omega_c != r1 rd omega_w, SafeState, no "
+              "false lock-up", SAFE_STATE, 100.0, ("gear_speeds",)),
+    FaultCase(f"stuck:VEH_Speeds.ClutchSpeed@{F}", "stuck clutch speed: out of gear, SafeState", SAFE_STATE, 100.0,
+              ("gear_speeds",)),
+    FaultCase(f"stuck:VEH_Speeds.WheelSpeed@{F},value=40", "wheel speed spoofed to 40 rad/s: out of gear at once, "
+              "SafeState", SAFE_STATE, 40.0, ("gear_speeds",)),
+    FaultCase(f"offset:VEH_Speeds.ClutchSpeed@{F},offset=-8", "clutch speed 8 rad/s low: out of gear, SafeState",
+              SAFE_STATE, 40.0, ("gear_speeds",)),
+    FaultCase(f"stuck:VEH_Speeds.VehicleSpeed@{F}", "stuck vehicle speed: against 3.6 R_w omega_w, SafeState",
+              SAFE_STATE, 300.0, ("vehicle_speed",)),
+    FaultCase(f"stuck:ECM_Status.EngineSpeed@{F}", "stuck engine speed: the torques move the engine, SafeState, "
+              "clutch opened (no over-speed)", SAFE_STATE, 150.0, ("engine_acceleration",)),
+    FaultCase(f"stuck:ECM_Status.EngineSpeed@{F},value=510", "engine speed above 500 rad/s: over-speed, pedal to 0 "
+              "(SafeState)", SAFE_STATE, 20.0, ("engine_overspeed",)),
+    FaultCase(f"offset:CLU_Status.ThrowoutPosActual@{F},offset=-2.5", "clutch clamps 2.5 mm further than asked: the "
+              "engine falls towards no-kill, clutch opened before a stall", SAFE_STATE, 40.0,
+              ("engine_underspeed", "clutch_position")),
+    FaultCase(f"stuck:CLU_Status.ThrowoutPosActual@{F}", "clutch actuator stuck: does not follow its request, "
+              "SafeState before lock-up", SAFE_STATE, 500.0, ("clutch_position",)),
+    FaultCase(f"stuck:INV_Status.MotorTorqueActual@{F}", "EM stuck: does not follow its request, EM off, the launch "
+              "goes on to lock-up", EM_OFF, 500.0, ("motor_torque",)),
+    FaultCase(f"stuck:ECM_Status.EngineTorqueActual@{F}", "engine torque stuck: does not follow the pedal, SafeState",
+              SAFE_STATE, 300.0, ("engine_torque",)),
 )
 
 
@@ -62,34 +109,56 @@ def run_case(case: FaultCase, vehicle=None, tcu_params=None) -> dict:
     t0, t1 = fault.start_s, fault.start_s + fault.duration_s
     phase = [(t, v["LaunchPhase"]) for t, n, v in run.frames if n == "TCU_EngineRequest"]
     motor = [(t, v["MotorTorqueActual"]) for t, n, v in run.frames if n == "INV_Status"]
-    safe = next((t for t, p in phase if t >= t0 and p == 3), None)
-    em_zero = next((t for t, m in motor if safe is not None and t >= safe and m < 0.5), None)
-    recovered = next((t for t, p in phase if safe is not None and t > safe and p != 3), None)
-    ms = lambda t, ref: None if t is None else round(1000.0 * (t - ref), 1)
+    slip = {round(t, 6): v["SlipSpeed"] for t, n, v in run.frames if n == "HIL_ClutchTorque"}
+    safe = next((t for t, p in phase if t >= t0 and p == LaunchPhase.SafeState), None)
+    cmds = [(k * 0.01, c) for k, c in enumerate(run.commands)]
+    # the EM off for the launch: the TCU's degraded mode (its bus frames then ask 0 N*m, disabled)
+    em_off = next((t for t, c in cmds if t >= t0 - 1e-9 and c.em_inhibited), None)
+    reacted = min((t for t in (safe, em_off) if t is not None), default=None)
+    em_zero = next((t for t, m in motor if reacted is not None and t >= reacted and m < 0.5), None)
+    recovered = next((t for t, p in phase if safe is not None and t > safe and p != LaunchPhase.SafeState), None)
+    by = next((c.plausibility_faults for t, c in cmds if reacted is not None and abs(t - reacted) < 1e-6), ())
+    # the last step before the recovery with something amiss (a bus fault or a plausibility fault)
+    amiss = max((t for t, c in cmds if (c.plausibility_faults or c.invalid_inputs)
+                 and (recovered is None or t < recovered)), default=None)
+    locked = next((t for t, p in phase if p == LaunchPhase.Locked), None)
+    ms = lambda t, ref: None if t is None else round(1000.0 * (t - ref), 1)  # noqa: E731
     return {
         "fault": case.spec,
         "expected": case.expected,
-        "detected": safe is not None,
+        "detected": reacted is not None,
+        "detected_by": list(by),
         "safe_state_after_ms": ms(safe, t0),
+        "em_off_after_ms": ms(em_off, t0),
+        "reaction_after_ms": ms(reacted, t0),
         "em_zero_after_ms": ms(em_zero, t0),
         "recovered_after_fault_end_ms": ms(recovered, t1) if math.isfinite(t1) else None,
+        "recovered_after_last_fault_ms": ms(recovered, amiss) if amiss is not None else None,
         "lockup_time_s": summary["lockup_time_s"],
+        "tcu_lockup_slip_rad_s": None if locked is None else slip.get(round(locked, 6)),
+        "locked_slip_max_rad_s": max((abs(slip.get(round(t, 6), 0.0)) for t, p in phase if p == LaunchPhase.Locked),
+                                     default=None),
         "theta_cm_rise_C": summary["theta_cm_rise_C"],
         "omega_e_min_rad_s": summary["omega_e_min_rad_s"],
         "tcu_rx_dropped": run.tcu.rx.counts.invalid,
         "tcu_unknown_id": run.tcu.rx.counts.unknown_id,
         "bus_unknown_id": run.monitor.rx.counts.unknown_id,
+        "phases": phase,
+        "slip": slip,
     }
 
 
 def markdown(rows: list[dict]) -> str:
-    f = lambda x: "-" if x is None else f"{x:g}"
-    out = ["| fault | documented reaction | SafeState after | EM 0 after | recovered after fault end | lock-up | rise | TCU dropped |",
-           "|---|---|---|---|---|---|---|---|"]
+    f = lambda x: "-" if x is None else f"{x:g}"  # noqa: E731
+    out = ["| fault | documented reaction | detected by | reaction after | EM 0 after | recovered after fault end "
+           "| lock-up | slip at TCU lock-up | ω_e min | rise | TCU dropped |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        out.append(f"| `{r['fault']}` | {r['expected']} | {f(r['safe_state_after_ms'])} ms | "
+        by = ", ".join(r["detected_by"]) or ("bus (E2E/timeout)" if r["detected"] else "-")
+        out.append(f"| `{r['fault']}` | {r['expected']} | {by} | {f(r['reaction_after_ms'])} ms | "
                    f"{f(r['em_zero_after_ms'])} ms | {f(r['recovered_after_fault_end_ms'])} ms | "
-                   f"{f(r['lockup_time_s'])} s | {f(r['theta_cm_rise_C'])} K | {r['tcu_rx_dropped']} |")
+                   f"{f(r['lockup_time_s'])} s | {f(r['tcu_lockup_slip_rad_s'])} rad/s | "
+                   f"{f(r['omega_e_min_rad_s'])} rad/s | {f(r['theta_cm_rise_C'])} K | {r['tcu_rx_dropped']} |")
     return "\n".join(out)
 
 
@@ -101,7 +170,9 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for i, case in enumerate(CASES, 1):
         print(f"[{i}/{len(CASES)}] {case.spec} ...", file=sys.stderr, flush=True)
-        rows.append(run_case(case))
+        r = run_case(case)
+        del r["phases"], r["slip"]
+        rows.append(r)
     print(markdown(rows) if args.markdown else json.dumps(rows, indent=2))
     return 0
 

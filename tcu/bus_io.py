@@ -82,6 +82,9 @@ def measurement(latest: Mapping[str, Mapping[str, float]], t: float, lost: tuple
         T_m_actual=sig("INV_Status", "MotorTorqueActual", 0.0),
         valid=not (lost or bad or awaiting),
         lost_inputs=tuple(lost), bad_inputs=tuple(bad), awaiting_inputs=tuple(awaiting),
+        v_kmh=sig("VEH_Speeds", "VehicleSpeed", float("nan")),
+        actuator_fault=sig("CLU_Status", "ActuatorFault", 0.0) >= 0.5,
+        inverter_fault=sig("INV_Status", "InverterFault", 0.0) >= 0.5,
     )
 
 

@@ -48,6 +48,9 @@ class TcuMeasurement:
             (CRC, alive counter, DLC, range); their signals here are those of the last valid frame.
         awaiting_inputs: required messages never received since power-up (AUTOSAR E2E "NoData");
             their signals here are power-up defaults. Not a fault during the start-up window.
+        v_kmh: vehicle speed (``VEH_Speeds.VehicleSpeed``), km/h; NaN when not measured.
+        actuator_fault: the clutch actuator reports a fault (``CLU_Status.ActuatorFault``).
+        inverter_fault: the EM inverter reports a fault (``INV_Status.InverterFault``).
 
     ``valid`` is False whenever one of the three tuples is non-empty (the bus side guarantees it;
     a measurement built by hand may set ``valid=False`` alone).
@@ -67,6 +70,9 @@ class TcuMeasurement:
     lost_inputs: tuple[str, ...] = ()
     bad_inputs: tuple[str, ...] = ()
     awaiting_inputs: tuple[str, ...] = ()
+    v_kmh: float = math.nan
+    actuator_fault: bool = False
+    inverter_fault: bool = False
 
     @property
     def invalid_inputs(self) -> tuple[str, ...]:
@@ -99,6 +105,10 @@ class TcuCommand:
             slow) instead of opening it.
         invalid_inputs: the measurement's invalid inputs at this step (why SafeState), see
             :attr:`TcuMeasurement.invalid_inputs`.
+        plausibility_faults: the plausibility checks failing at this step (why SafeState or the EM
+            off), names of :data:`tcu.control.plausibility.CHECKS`.
+        em_inhibited: the EM is off for the rest of the launch (an inverter fault or an EM that does
+            not follow its requests): the launch goes on as in ICE mode.
     """
 
     phase: LaunchPhase
@@ -120,6 +130,8 @@ class TcuCommand:
     mpc_slack: float = 0.0
     clutch_held: bool = False
     invalid_inputs: tuple[str, ...] = ()
+    plausibility_faults: tuple[str, ...] = ()
+    em_inhibited: bool = False
 
 
 class Controller(Protocol):

@@ -22,7 +22,7 @@ from dbc.config import ConfigError, load_section, param, read_toml
 __all__ = [
     "DEFAULT_TCU_PARAMS", "ConfigError", "TcuParams", "ModelParams", "LimitParams", "MpcParams",
     "ThermalParams", "EngineMapParams", "ClutchModelParams", "SetpointParams", "LaunchParams",
-    "SafeStateParams", "PiParams", "load_tcu_params", "check_horizons", "check_against_dbc",
+    "SafeStateParams", "PiParams", "PlausibilityParams", "load_tcu_params", "check_horizons", "check_against_dbc",
 ]
 
 DEFAULT_TCU_PARAMS = Path(__file__).with_name("data") / "tcu.toml"
@@ -200,6 +200,40 @@ class SafeStateParams:
 
 
 @dataclass(frozen=True)
+class PlausibilityParams:
+    """Plausibility checks of the measurements (issue 12; :mod:`tcu.control.plausibility`)."""
+
+    tau_spread: float = param("-", 0.0, 0.9, "relative spread of the actuator lags the band allows")
+    x_to_tol: float = param("mm", 0.0, 10.0, "throwout position tolerance on the lag band")
+    x_to_debounce: float = param("s", 0.0, 10.0, "throwout position out of band this long is a fault")
+    T_m_tol: float = param("N*m", 0.0, 1000.0, "EM torque tolerance on the lag band")
+    T_m_debounce: float = param("s", 0.0, 10.0, "EM torque out of band this long is a fault")
+    T_e_tol: float = param("N*m", 0.0, 1000.0, "engine torque tolerance on the map and turbo band")
+    T_e_NA: float = param("N*m", 0.0, 2000.0, "nominal naturally aspirated torque level")
+    tau_tb_min: float = param("s", 1e-3, 10.0, "fastest turbo torque build-up")
+    tau_tb_max: float = param("s", 1e-3, 10.0, "slowest turbo torque build-up")
+    omega_governor: float = param("rad/s", 0.0, 1000.0, "idle governor's reach above omega_idle")
+    T_e_debounce: float = param("s", 0.0, 10.0, "engine torque out of band this long is a fault")
+    gear_tol: float = param("rad/s", 0.0, 1000.0, "omega_c - r_1 r_d omega_w tolerance")
+    gear_rel: float = param("-", 0.0, 1.0, "relative part of the gear tolerance")
+    gear_debounce: float = param("s", 0.0, 10.0, "speeds out of gear this long are a fault")
+    R_w: float = param("m", 0.05, 2.0, "rolling radius of the vehicle speed check")
+    v_tol: float = param("km/h", 0.0, 100.0, "vehicle speed tolerance")
+    v_rel: float = param("-", 0.0, 1.0, "relative part of the vehicle speed tolerance")
+    v_debounce: float = param("s", 0.0, 10.0, "vehicle speed out of band this long is a fault")
+    locked_debounce: float = param("s", 0.0, 10.0, "slip above eps_lock in Locked this long is a fault")
+    T_fc_ratio_lo: float = param("-", 0.0, 1.0, "lowest true / nominal clutch torque")
+    T_fc_ratio_hi: float = param("-", 1.0, 10.0, "highest true / nominal clutch torque")
+    T_fc_tol: float = param("N*m", 0.0, 1000.0, "absolute clutch torque margin")
+    J_v_rel: float = param("-", 0.0, 0.9, "relative uncertainty of J_v")
+    T_w_tol: float = param("N*m", 0.0, 1e5, "road-load torque tolerance at the wheels")
+    window_e: float = param("s", 1e-3, 10.0, "window of the engine acceleration check")
+    window_w: float = param("s", 1e-3, 10.0, "window of the wheel acceleration check")
+    accel_debounce: float = param("s", 0.0, 10.0, "an acceleration window out of band this long is a fault")
+    speed_limit_debounce: float = param("s", 0.0, 10.0, "over-speed / no-kill this long is a fault")
+
+
+@dataclass(frozen=True)
 class TcuParams:
     """All TCU parameters, one field per TOML section."""
 
@@ -213,13 +247,14 @@ class TcuParams:
     launch: LaunchParams
     safe_state: SafeStateParams
     pi: PiParams
+    plausibility: PlausibilityParams
     path: str = ""
 
 
 _SECTIONS = {
     "model": ModelParams, "limits": LimitParams, "mpc": MpcParams, "observer": ThermalParams,
     "engine_map": EngineMapParams, "clutch_model": ClutchModelParams, "setpoints": SetpointParams,
-    "launch": LaunchParams, "safe_state": SafeStateParams, "pi": PiParams,
+    "launch": LaunchParams, "safe_state": SafeStateParams, "pi": PiParams, "plausibility": PlausibilityParams,
 }
 _INTEGERS = {"mpc": ("p", "m", "max_iter", "check_termination", "polish", "scaling"), "safe_state": ("max_bad",)}
 
@@ -261,6 +296,9 @@ def _check_semantics(prm: dict, path: Path) -> None:
            f"at the start when above omega_idle = {sp.omega_idle:g} rad/s), got {eps:g} rad/s")
     lim: LimitParams = prm["limits"]
     eng: EngineMapParams = prm["engine_map"]
+    pl: PlausibilityParams = prm["plausibility"]
+    _check(pl.tau_tb_min <= pl.tau_tb_max, f"{path}: [plausibility].tau_tb_min",
+           f"tau_tb_min <= tau_tb_max = {pl.tau_tb_max:g} s, got {pl.tau_tb_min:g} s")
     _check(max(eng.T_fl) >= lim.T_e_max, f"{path}: [engine_map].T_fl",
            f"a full-load curve that reaches the engine torque limit [limits].T_e_max = {lim.T_e_max:g} N*m (eq. "
            f"(7) of [P19]: the limits are the engine map's extremes; below it the MPC plans torque the engine "
@@ -304,7 +342,7 @@ def load_tcu_params(path: str | Path = DEFAULT_TCU_PARAMS, codec: Codec | None =
     """Read and check the TCU parameter file.
 
     :param path: a TOML file with the sections ``model, limits, mpc, observer, engine_map,
-        clutch_model, setpoints, launch, safe_state, pi``.
+        clutch_model, setpoints, launch, safe_state, pi, plausibility``.
     :raises ConfigError: on a missing/unknown section or key, a wrong unit, a value out of its
         range, a non-integer horizon, a lower limit above its upper limit, a full-load table that
         is not strictly increasing in speed or whose arrays differ in length, or horizons that

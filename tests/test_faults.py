@@ -6,41 +6,85 @@ import pytest
 from cantools.autosar.end_to_end import compute_profile2_crc
 
 from dbc.codec import Codec
-from hil_bench.fault_report import CASES, run_case
+from hil_bench.fault_report import CASES, EM_OFF, SAFE_STATE, run_case
 from ecu_emulators.faults import parse_fault
 from hil_bench.launch import LaunchRun
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
+from tcu.interface import LaunchPhase as P
 from tcu.params import load_tcu_params
 
 VEHICLE, TCU = load_vehicle(), load_tcu_params()
 CYCLE_MS = 10.0
-#: 3 missed cycles make the timeout (or 3 bad frames in a row), then the TCU has 3 cycles more
-SAFE_STATE_BOUND_MS = 6 * CYCLE_MS
-#: EM request 0 at SafeState, then the inverter's 0.05 s lag from 140 N*m to under 0.5 N*m
-EM_ZERO_BOUND_MS = SAFE_STATE_BOUND_MS + 1000 * 0.05 * 6.0
+#: EM request 0 at the reaction, then the inverter's 0.05 s lag from 140 N*m to under 0.5 N*m
+EM_LAG_MS = 1000 * 0.05 * 6.0
 #: inputs valid again for the settle interval, plus a cycle for the counter to resynchronise
 RECOVERY_BOUND_MS = 1000 * TCU.safe_state.t_settle + 5 * CYCLE_MS
+EPS_LOCK = TCU.launch.eps_lock
+#: a stall: the true crank speed below 40 rad/s (380 rpm), where a diesel no longer fires (idle is
+#: 85 rad/s, the no-kill limit 80); the engine ECU's model has no stall of its own, so it is judged here
+OMEGA_STALL = 40.0
+#: the longest the TCU may stay Locked while the true slip exceeds eps_lock: the locked_slip debounce
+#: and a cycle to act
+LOCKED_SLIP_BOUND_TICKS = round(TCU.plausibility.locked_debounce / 0.01) + 1
+
+
+def locked_with_slip_ticks(r) -> int:
+    """The longest run of ticks the TCU said Locked while the plant's true slip exceeded eps_lock."""
+    run = longest = 0
+    for t, p in r["phases"]:
+        run = run + 1 if p == P.Locked and abs(r["slip"].get(round(t, 6), 0.0)) > EPS_LOCK else 0
+        longest = max(longest, run)
+    return longest
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c.spec.split("@")[0] + ("-" + c.spec.split(",")[-1] if "," in c.spec else "")
                                              for c in CASES])
 def test_fault_reaction(case):
     r = run_case(case, VEHICLE, TCU)
+    summary = {k: v for k, v in r.items() if k not in ("phases", "slip")}
     if case.detected:
-        assert r["detected"], r
-        assert r["safe_state_after_ms"] <= SAFE_STATE_BOUND_MS, r
-        assert r["em_zero_after_ms"] is not None and r["em_zero_after_ms"] <= EM_ZERO_BOUND_MS, r
-        assert r["recovered_after_fault_end_ms"] is not None, r
-        assert r["recovered_after_fault_end_ms"] <= RECOVERY_BOUND_MS, r
-        assert r["omega_e_min_rad_s"] > 0.0  # the engine idles on, never stalls
+        assert r["detected"], summary
+        assert r["reaction_after_ms"] <= case.bound_ms, summary
+        if case.by:
+            assert set(r["detected_by"]) & set(case.by), summary
+        else:
+            assert r["detected_by"] == [], summary  # a bus fault, not a plausibility check
     else:
-        assert not r["detected"], r
-        assert r["lockup_time_s"] is not None and r["lockup_time_s"] < 3.0, r
+        assert not r["detected"] and r["detected_by"] == [], summary
+        assert r["lockup_time_s"] is not None and r["lockup_time_s"] < 3.0, summary
+    if case.reaction == SAFE_STATE:
+        assert r["safe_state_after_ms"] == r["reaction_after_ms"], summary
+        assert r["em_zero_after_ms"] is not None and r["em_zero_after_ms"] <= case.bound_ms + EM_LAG_MS, summary
+        if r["recovered_after_fault_end_ms"] is not None or "+" in case.spec.split(",")[0]:
+            # Standby t_settle after the last step with anything amiss: the fault's end, or a
+            # plausibility fault during the settling (the engine dragged by a held clutch: no-kill)
+            assert r["recovered_after_fault_end_ms"] is not None, summary
+            assert r["recovered_after_last_fault_ms"] <= RECOVERY_BOUND_MS, summary
+    if case.reaction == EM_OFF:
+        assert r["safe_state_after_ms"] is None, summary  # degraded, not stopped
+        assert r["lockup_time_s"] is not None and r["lockup_time_s"] < 3.0, summary  # as in ICE mode
+    assert r["omega_e_min_rad_s"] > OMEGA_STALL, summary  # never a stall
+    if r["tcu_lockup_slip_rad_s"] is not None:
+        assert abs(r["tcu_lockup_slip_rad_s"]) <= EPS_LOCK, summary  # never locked up with slip
+    assert locked_with_slip_ticks(r) <= LOCKED_SLIP_BOUND_TICKS, summary
     if case.spec.startswith("babble"):
         # every foreign frame was on the bus; the TCU's acceptance filter (inproc applies it on delivery,
         # as a CAN controller does) kept them all out of its receive path
         assert r["bus_unknown_id"] >= 2000 - 50 and r["tcu_unknown_id"] == 0
+
+
+def test_the_em_off_degraded_mode_never_asks_the_em_again_in_that_launch():
+    case = next(c for c in CASES if c.spec.startswith("stuck:INV_Status.InverterFault"))
+    fault = parse_fault(case.spec, Codec())
+    run = LaunchRun(get_scenario("paper-2"), "hev", VEHICLE, TCU, faults=(fault,))
+    run.run()
+    after = [(t, v) for t, n, v in run.frames if n == "TCU_MotorRequest" and t >= fault.start_s]
+    before = [v for t, n, v in run.frames if n == "TCU_MotorRequest" and fault.start_s - 0.2 <= t < fault.start_s]
+    assert max(v["MotorTorqueRequest"] for v in before) > 50.0  # the EM was assisting
+    assert all(v["MotorTorqueRequest"] == 0.0 and v["MotorEnable"] == 0 for _, v in after)
+    phases = {v["LaunchPhase"] for t, n, v in run.frames if n == "TCU_EngineRequest" and t >= fault.start_s}
+    assert P.SafeState not in phases and P.Locked in phases
 
 
 def _spoofer(kind: str, codec: Codec):

@@ -5,6 +5,8 @@ The test plays the plant and the three actuator ECUs itself (frames encoded with
 :class:`tcu.bus_io.TcuNode` with the real controller, one 10 ms tick at a time in the plant's
 order: ECM_Status, CLU_Status, INV_Status, VEH_RoadLoad, DRV_Request, then VEH_Speeds (the
 trigger). Reaction times are counted in ticks from the last valid frame of the faulty input.
+Its frames are static (a launch starting, the speeds held): the controllers run without the
+plausibility checks, which tests/tcu/test_tcu_plausibility.py covers.
 """
 from __future__ import annotations
 
@@ -47,7 +49,7 @@ class Bench:
 
     def __init__(self, open_virtual, mode: str = "hev", **node_kw) -> None:
         self.bus = open_virtual()
-        self.tcu = TcuNode(open_virtual(), CODEC, TcuController(PRM, mode, 210.0), **node_kw)
+        self.tcu = TcuNode(open_virtual(), CODEC, TcuController(PRM, mode, 210.0, plausibility=False), **node_kw)
         self.tx = Transmitter(CODEC, ORDER)
         self.values = {k: dict(v) for k, v in VALUES.items()}
         self.k = 0
@@ -322,7 +324,7 @@ def plant_frames(ticks, t0: float = 0.0, dt: float = 0.01, tx: Transmitter | Non
 def test_watchdog_steps_every_period_when_the_plant_dies_and_goes_to_safe_state(open_virtual):
     period = 0.01
     clock = FakeClock()
-    node = TcuNode(open_virtual(), CODEC, TcuController(PRM, "hev", 210.0))
+    node = TcuNode(open_virtual(), CODEC, TcuController(PRM, "hev", 210.0, plausibility=False))
     # silence first (the watchdog is not armed before the first step), 30 ticks, the plant dies,
     # 0.3 s later it comes back for 10 ticks
     alive, back = range(30, 60), range(90, 100)
@@ -365,7 +367,7 @@ def test_no_watchdog_step_while_the_plant_runs_ahead_of_real_time_as_in_lockstep
     0.3 s (a slow node, a restart): the TCU's clock (1 s) is still ahead of the wall clock, nothing
     was missed, no step. Only a pause longer than that lead plus 3 periods is a dead plant."""
     clock, tx = FakeClock(), Transmitter(CODEC, ORDER)
-    node = TcuNode(open_virtual(), CODEC, TcuController(PRM, "hev", 210.0))
+    node = TcuNode(open_virtual(), CODEC, TcuController(PRM, "hev", 210.0, plausibility=False))
     frames = plant_frames(range(100), dt=0.002, tx=tx) + plant_frames(range(100), t0=0.5, dt=0.002, tx=tx)
     wd_times = []
     bus = ScriptedBus(clock, frames)
@@ -382,7 +384,7 @@ def test_the_tcus_own_scheduling_gap_is_not_a_dead_plant(open_virtual):
     """The TCU process itself is not scheduled for 50 ms while the plant keeps sending: at the
     overdue deadline the frames queued meanwhile are handled first, no watchdog step."""
     clock = FakeClock()
-    node = TcuNode(open_virtual(), CODEC, TcuController(PRM, "hev", 210.0))
+    node = TcuNode(open_virtual(), CODEC, TcuController(PRM, "hev", 210.0, plausibility=False))
 
     class PausingBus(ScriptedBus):
         paused = False
@@ -407,7 +409,7 @@ def test_watchdog_in_real_time_on_a_virtual_bus(open_virtual):
     answering about every 10 ms and ends in SafeState with the EM off."""
     plant = open_virtual()
     tcu_bus = open_virtual()
-    node = TcuNode(tcu_bus, CODEC, TcuController(PRM, "hev", 210.0))
+    node = TcuNode(tcu_bus, CODEC, TcuController(PRM, "hev", 210.0, plausibility=False))
     stop = threading.Event()
     times: list[tuple[float, bool]] = []
     th = threading.Thread(target=serve, args=(node, tcu_bus, stop.is_set, lambda m, t: times.append((t, m is None))))

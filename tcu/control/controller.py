@@ -4,6 +4,15 @@
 Locked phase, inversions, NaN guard); the Slipping phase is delegated to a pluggable law of
 :mod:`tcu.control.laws` (the paper's MPC, or a conventional PI). The design (what each phase
 outputs, the SafeState rule, input validity) is in ``docs/tcu.md``.
+
+Plausibility (:mod:`tcu.control.plausibility`; the hook is :meth:`TcuController._plausibility`): a
+measurement valid on the bus is checked against the TCU's own commands and models; a fault whose
+reaction is SafeState is handled as an invalid measurement (the SafeState decisions then use the last
+measurement nothing was suspect in, and the clutch is never held while the engine is below the
+no-kill limit or its speed is implausible); an inverter fault or an EM that does not follow switches
+the EM off for the rest of the launch (T_m^ref = 0, EM disabled at once, the law's EM bound 0, as in
+ICE mode); lock-up is declared only with the checks' consent (small slip on two paths, nothing
+suspect).
 """
 from __future__ import annotations
 
@@ -13,6 +22,7 @@ from typing import Any
 from tcu.control.inversions import ClutchModelInverse, EngineMapInverse
 from tcu.control.launch import LaunchInputs, next_phase
 from tcu.control.laws import LAWS, SlipLaw, make_law
+from tcu.control.plausibility import Plausibility, Verdict
 from tcu.control.thermal_observer import ThermalObserver
 from tcu.interface import Controller, LaunchPhase, MpcStatus, TcuCommand, TcuMeasurement
 from tcu.params import TcuParams
@@ -32,11 +42,13 @@ class TcuController:
     :param theta_cm_0: initial clutch temperature estimate of the observer, °C: one value for all three
         nodes, or (θ_b, θ_cm, θ_fs) (a saved estimate, :mod:`tcu.state`).
     :param law: the Slipping-phase law, or its name (``'mpc'``, default, or ``'pi'``).
+    :param plausibility: run the plausibility checks (default); False only for unit tests of the control
+        law fed with synthetic measurements that no plant could produce.
     :raises ConfigError: (ValueError) on an unknown mode or law.
     """
 
     def __init__(self, params: TcuParams, mode: str = "hev", theta_cm_0: float | tuple[float, float, float] = 40.0,
-                 law: SlipLaw | str = "mpc"):
+                 law: SlipLaw | str = "mpc", plausibility: bool = True):
         self.law = make_law(law, params, mode) if isinstance(law, str) else law
         self.params = params
         self.mode = mode
@@ -65,6 +77,11 @@ class TcuController:
         self._t_first: float | None = None  # time of the first step (start-up window), s
         self._ever_valid = False
         self._armed = True  # a launch request may start a launch (cleared by a SafeState)
+        self.checks = Plausibility(params, mode) if plausibility else None
+        self.last_verdict = Verdict()
+        self._last_cmd: TcuCommand | None = None
+        self._em_off = False  # the EM is off for the rest of the launch
+        self._force_open = False  # SafeState must open the clutch, never hold it
 
     @property
     def theta_cm_hat(self) -> float:
@@ -77,7 +94,7 @@ class TcuController:
         hold on a slope while slipping slowly, else open (docs/tcu.md, "SafeState")."""
         sp, eps = self._safe, self.params.launch.eps_lock
         hold = (ref is not None and abs(ref.slope_deg) >= sp.slope_hold and abs(ref.omega_e - ref.omega_c) > eps
-                and ref.omega_c < sp.omega_c_safe)
+                and ref.omega_c < sp.omega_c_safe and not self._force_open)
         if hold:
             return self._x_prev, self._u_prev[1], True
         return self.clutch.x_open_mm, 0.0, False
@@ -112,7 +129,9 @@ class TcuController:
         self._x_prev = out["x_to_ref_mm"]
         held = out["clutch_held"]
         self._obs_in = (out["T_fc_ref"], obs_we, obs_wc, clamped) if valid or held else (0.0, 0.0, 0.0, False)
-        return TcuCommand(phase=phase, invalid_inputs=meas.invalid_inputs, **out)
+        self._last_cmd = TcuCommand(phase=phase, invalid_inputs=meas.invalid_inputs,
+                                    plausibility_faults=self.last_verdict.faults, em_inhibited=self._em_off, **out)
+        return self._last_cmd
 
     def _advance_observer(self, t: float) -> tuple[float, float]:
         """Advance the thermal observer over the elapsed interval with what was commanded over it;
@@ -125,30 +144,48 @@ class TcuController:
             self.observer.update(dt, *self._obs_in)
         return dt, self.observer.theta_cm
 
+    def _plausibility(self, meas: TcuMeasurement) -> Verdict:
+        """The plausibility hook: this measurement's :class:`Verdict` against the last command; keeps
+        the EM off for the rest of a launch once a check switched it off."""
+        if self.checks is None:
+            v = Verdict(lock_ok=abs(meas.omega_e - meas.omega_c) < self.params.launch.eps_lock)
+        else:
+            v = self.checks.update(meas, self._last_cmd, self.phase)
+        self.last_verdict = v
+        self._force_open = v.open_clutch
+        if v.em_off:
+            self._em_off = True
+        elif self.phase is LaunchPhase.Standby:
+            self._em_off = False  # a new launch may use the EM again
+        return v
+
     def _transition(self, meas: TcuMeasurement) -> tuple[bool, LaunchPhase, LaunchPhase]:
-        """Input validity and the state machine's step: ``(valid, phase, previous phase)``."""
+        """Input validity, plausibility and the state machine's step: ``(valid, phase, previous phase)``."""
         t = meas.t
         finite = all(map(math.isfinite, (t, meas.omega_e, meas.omega_c, meas.omega_w, meas.T_w)))
         valid = bool(meas.valid) and finite
-        slip_locked = valid and abs(meas.omega_e - meas.omega_c) < self.params.launch.eps_lock
+        verdict = self._plausibility(meas)
+        plausible = not verdict.safe_state
+        slip_locked = valid and verdict.lock_ok
         t_now = t if math.isfinite(t) else (self._t_prev if self._t_prev is not None else 0.0)
         if self._t_first is None:
             self._t_first = t_now
-        if not valid:
+        if not (valid and plausible):
             self._t_invalid = t_now
-        settled = valid and t_now - self._t_invalid >= self._safe.t_settle - 1e-9
+        settled = valid and plausible and t_now - self._t_invalid >= self._safe.t_settle - 1e-9
         starting = (not self._ever_valid and finite and bool(meas.awaiting_inputs) and not meas.lost_inputs
                     and not meas.bad_inputs and t_now - self._t_first <= self._safe.t_startup + 1e-9)
         prev = self.phase
         if not meas.launch_request:
             self._armed = True
         phase = next_phase(prev, LaunchInputs(valid, bool(meas.launch_request), slip_locked, settled, starting,
-                                              self._armed))
+                                              self._armed, plausible))
         if phase is LaunchPhase.SafeState:
             self._armed = False  # a request held through the fault must be released first
         self.phase = phase
-        if valid:
+        if valid and plausible and not verdict.suspects:
             self._last_valid = meas
+        if valid:
             self._ever_valid = True
         return valid, phase, prev
 
@@ -161,10 +198,12 @@ class TcuController:
             self._t_launch = meas.t
             u_prev = (meas.T_e_actual if math.isfinite(meas.T_e_actual) else 0.0, 0.0, 0.0)
             self.law.start(meas)
-        o = self.law.step(meas, meas.t - self._t_launch, theta, u_prev)
+        em_on = not self._em_off
+        o = self.law.step(meas, meas.t - self._t_launch, theta, u_prev, em_on)
+        T_m = o.T_m if em_on else 0.0
         return dict(accel_pedal_pct=self.engine.pedal(o.T_e, meas.omega_e), T_e_ref=o.T_e,
-                    x_to_ref_mm=self.clutch.position(o.T_fc), T_fc_ref=o.T_fc, T_m_ref=o.T_m,
-                    motor_enable=self._s == 1 and (o.em_assist or o.T_m > 0.0), em_assist_active=o.em_assist,
+                    x_to_ref_mm=self.clutch.position(o.T_fc), T_fc_ref=o.T_fc, T_m_ref=T_m,
+                    motor_enable=self._s == 1 and em_on and (o.em_assist or T_m > 0.0), em_assist_active=o.em_assist,
                     mpc_status=o.status, mpc_solve_time_us=o.solve_time_us, omega_e_ref=o.omega_e_ref,
                     omega_c_ref=o.omega_c_ref, omega_e_pred=o.omega_e_pred, omega_c_pred=o.omega_c_pred,
                     mpc_iterations=o.iterations, mpc_slack=o.slack, clutch_held=False, _clamped=o.T_fc > 0.0)
@@ -174,7 +213,7 @@ class TcuController:
         driveline (docs/tcu.md, "Locked"); T_fc^ref is the capacity expected while the actuator closes."""
         prm, lim, mdl = self.params, self.params.limits, self.params.model
         we, u_prev = meas.omega_e, self._u_prev
-        T_m = max(0.0, u_prev[2] - prm.launch.em_rampout_rate * dt) if self._s else 0.0
+        T_m = max(0.0, u_prev[2] - prm.launch.em_rampout_rate * dt) if self._s and not self._em_off else 0.0
         T_e = (meas.T_w / self._r1rd + (mdl.b_e + mdl.b_g) * we - self._s * self._r2_r1 * T_m
                + prm.launch.K_hold * (prm.setpoints.omega_lock - we))
         T_e = min(max(T_e, lim.T_e_min), lim.T_e_max)

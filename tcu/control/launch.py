@@ -22,7 +22,12 @@ TCU then stays in Standby, whose outputs are safe (clutch open, EM off, engine i
 refuses a launch (that needs a valid measurement). An input lost or bad after having been received,
 or still missing after the window, is a fault: SafeState.
 
-Priority: invalid measurement first, then the phase's own transitions.
+A measurement can be valid on the bus and still implausible (:mod:`tcu.control.plausibility`: a stuck
+sensor, an actuator that does not follow, a fault bit): that too leads to SafeState from any phase, at
+power-up included, and recovers like a bus fault. Lock-up needs the plausibility checks' consent:
+small slip on two independent paths, nothing suspect.
+
+Priority: invalid or implausible measurement first, then the phase's own transitions.
 """
 from __future__ import annotations
 
@@ -41,11 +46,13 @@ class LaunchInputs:
     Attributes:
         valid: the measurement is complete, finite and passed its bus checks.
         launch_request: the driver asks for a launch.
-        slip_locked: |ω_e − ω_c| < ε_lock (the controller compares with the configured ε_lock).
+        slip_locked: lock-up may be declared: |ω_e − ω_c| < ε_lock and |ω_e − r₁r_d ω_w| < ε_lock with
+            nothing suspect (:attr:`tcu.control.plausibility.Verdict.lock_ok`).
         settled: the measurement has been valid for the settle interval (SafeState recovery).
         starting: power-up: no complete valid measurement yet, the only invalid inputs are ones
             never received, and the start-up window is still open.
         armed: the launch request has been released since the last SafeState (or there was none).
+        plausible: no plausibility fault whose reaction is SafeState.
     """
 
     valid: bool
@@ -54,10 +61,13 @@ class LaunchInputs:
     settled: bool = True
     starting: bool = False
     armed: bool = True
+    plausible: bool = True
 
 
 def next_phase(phase: LaunchPhase, inputs: LaunchInputs) -> LaunchPhase:
     """Return the phase after one step; pure (no state, no time, no I/O)."""
+    if not inputs.plausible:
+        return LaunchPhase.SafeState
     if not inputs.valid:
         if phase is LaunchPhase.Standby and inputs.starting:
             return LaunchPhase.Standby  # power-up: inputs awaited, Standby is already safe
@@ -100,7 +110,8 @@ class EmSwitch:
             return self.on
         return theta_cm_hat >= (self.theta_on - self.theta_hyst if self.on else self.theta_on)
 
-    def update(self, theta_cm_hat: float) -> bool:
-        """Advance the switch with this step's estimate and return its state."""
-        self.on = self(theta_cm_hat)
+    def update(self, theta_cm_hat: float, available: bool = True) -> bool:
+        """Advance the switch with this step's estimate and return its state; ``available`` False while
+        the EM is off (a fault, :mod:`tcu.control.plausibility`): the switch stays off."""
+        self.on = available and self(theta_cm_hat)
         return self.on

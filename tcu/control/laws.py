@@ -57,9 +57,10 @@ class SlipLaw(Protocol):
         """A new slipping phase starts with this measurement (reset integrators, warm starts)."""
         ...
 
-    def step(self, meas: TcuMeasurement, ts: float, theta_cm_hat: float, u_prev: tuple[float, float, float]
-             ) -> SlipOutput:
-        """One step at ``ts`` s after the launch start; ``u_prev`` = last commanded [T_e, T_fc, T_m], N·m."""
+    def step(self, meas: TcuMeasurement, ts: float, theta_cm_hat: float, u_prev: tuple[float, float, float],
+             em_available: bool = True) -> SlipOutput:
+        """One step at ``ts`` s after the launch start; ``u_prev`` = last commanded [T_e, T_fc, T_m], N·m;
+        ``em_available`` False while the EM is off (a fault): T_m = 0, as in ICE mode."""
         ...
 
 
@@ -77,10 +78,10 @@ class MpcLaw:
     def start(self, meas: TcuMeasurement) -> None:
         self.mpc.reset(0.0, 0.0)
 
-    def step(self, meas, ts, theta_cm_hat, u_prev) -> SlipOutput:
+    def step(self, meas, ts, theta_cm_hat, u_prev, em_available=True) -> SlipOutput:
         r_e, r_c = self._sp.window(ts)
         res = self.mpc.solve((meas.omega_e, meas.omega_w), u_prev, meas.T_w, r_e[1:], r_c[1:], theta_cm_hat,
-                             meas.T_e_actual)
+                             meas.T_e_actual, em_available)
         self.last = res
         return SlipOutput(
             float(res.u[0]), float(res.u[1]), float(res.u[2]), float(r_e[0]), float(r_c[0]), res.em_assist,
@@ -122,7 +123,7 @@ class PiLaw:
         self._i_e = self._i_s = 0.0
         self.em.reset()
 
-    def step(self, meas, ts, theta_cm_hat, u_prev) -> SlipOutput:
+    def step(self, meas, ts, theta_cm_hat, u_prev, em_available=True) -> SlipOutput:
         t0 = time.perf_counter()
         g, lim, J_ef, b_e, Ts = self._pi, self._lim, self._mdl.J_ef, self._mdl.b_e, self._Ts
         r_e, r_c = self._sp.window(ts)
@@ -132,7 +133,7 @@ class PiLaw:
         e_e = re0 - we
         e_s = (we - wc) - (re0 - rc0)
         T_e_act = meas.T_e_actual if math.isfinite(meas.T_e_actual) else u_prev[0]
-        on = self.em.update(theta_cm_hat)
+        on = self.em.update(theta_cm_hat, em_available)
         T_m = lim.T_m_max if on else lim.T_m_min
         T_fc_raw = T_e_act - J_ef * dre - b_e * we + g.K_p_slip * e_s + g.K_i_slip * self._i_s
         T_fc = min(max(T_fc_raw, lim.T_fc_min), lim.T_fc_max)

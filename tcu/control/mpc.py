@@ -323,7 +323,7 @@ class LaunchMpc:
         return self._d
 
     def solve(self, x_meas, u_prev, T_w: float, r_e, r_c, theta_cm_hat: float,
-              T_e_actual: float = math.nan) -> MpcResult:
+              T_e_actual: float = math.nan, em_available: bool = True) -> MpcResult:
         """One MPC step. Never raises on numerical trouble (falls back instead).
 
         :param x_meas: measured state [ω_e, ω_w], rad/s.
@@ -339,6 +339,8 @@ class LaunchMpc:
         :param r_e: ω_e set points at k+1..k+p (length p), rad/s.
         :param r_c: ω_c set points at k+1..k+p (length p), rad/s.
         :param theta_cm_hat: thermal observer estimate, °C (selects W_u and the EM bound).
+        :param em_available: False when the EM is off (an inverter fault, :mod:`tcu.control.plausibility`):
+            the weight switch stays off, so T_m ≤ T_m,min = 0 as in ICE mode.
         """
         t0 = time.perf_counter()
         we, ww, T_w = float(x_meas[0]), float(x_meas[1]), float(T_w)
@@ -368,7 +370,7 @@ class LaunchMpc:
         v[7], v[8], v[9] = up0, up1, up2
         v[10::2], v[11::2] = r_e, r_c
         # --- weight switch (P changes only here)
-        on = self.em.update(theta_cm_hat)
+        on = self.em.update(theta_cm_hat, em_available)
         if on != self._P_is_on:
             self._prob.update(Px=self._Px_on if on else self._Px_off)
             self._P_is_on = on

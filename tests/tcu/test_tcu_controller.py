@@ -101,6 +101,9 @@ def test_observer_is_fed_with_the_commanded_clutch_torque():
 
 
 # ---------------------------------------------------------------- phases and guards
+# synthetic measurements no plant could produce (speeds held while the clutch closes, actuals at their
+# power-up values): these tests of the control law run without the plausibility checks
+# (tests/tcu/test_tcu_plausibility.py tests those)
 def _meas(t, **kw):
     base = dict(omega_e=85.0, omega_c=0.0, omega_w=0.0, T_w=902.0, launch_request=False)
     base.update(kw)
@@ -108,7 +111,7 @@ def _meas(t, **kw):
 
 
 def test_standby_and_safe_state_outputs_and_recovery():
-    c = TcuController(PRM, "hev", 210.0)
+    c = TcuController(PRM, "hev", 210.0, plausibility=False)
     cmd = c.step(_meas(0.0))
     assert cmd.phase is LaunchPhase.Standby
     assert (cmd.x_to_ref_mm, cmd.accel_pedal_pct, cmd.T_m_ref, cmd.motor_enable) == (9.5, 0.0, 0.0, False)
@@ -128,7 +131,7 @@ def test_standby_and_safe_state_outputs_and_recovery():
 
 
 def test_set_points_start_at_the_launch_request():
-    c = TcuController(PRM, "ice", 150.0)
+    c = TcuController(PRM, "ice", 150.0, plausibility=False)
     c.step(_meas(5.00))
     cmd = c.step(_meas(5.01, launch_request=True))
     assert cmd.omega_e_ref == pytest.approx(PRM.setpoints.omega_idle) and cmd.omega_c_ref == 0.0
@@ -142,7 +145,7 @@ def test_set_points_start_at_the_launch_request():
 
 
 def test_locked_phase_hands_back_and_ramps_the_em_out():
-    c = TcuController(PRM, "hev", 230.0)
+    c = TcuController(PRM, "hev", 230.0, plausibility=False)
     c.step(_meas(0.0))
     for k in range(1, 20):  # the measured speeds follow the set points
         we, wc = (float(x) for x in setpoints((k - 1) * 0.01, PRM.setpoints))
@@ -163,7 +166,7 @@ def test_locked_phase_hands_back_and_ramps_the_em_out():
 
 
 def test_nan_guard_replaces_non_finite_outputs_and_counts_them(monkeypatch):
-    c = TcuController(PRM, "hev", 210.0)
+    c = TcuController(PRM, "hev", 210.0, plausibility=False)
     c.step(_meas(0.0))
     monkeypatch.setattr(c.engine, "pedal", lambda T, w: float("nan"))
     monkeypatch.setattr(c.clutch, "position", lambda T: float("inf"))

@@ -1,5 +1,8 @@
 """SafeState of the pure controller: outputs, the clutch hold/open rule, the last valid measurement,
-the observer, power-up, and recovery only after the settle interval (tcu/control/controller.py)."""
+the observer, power-up, and recovery only after the settle interval (tcu/control/controller.py).
+
+The measurements are synthetic (speeds held while the clutch closes): the controllers run without the
+plausibility checks, which tests/tcu/test_tcu_plausibility.py covers."""
 from __future__ import annotations
 
 import dataclasses
@@ -30,7 +33,7 @@ def meas(k: int, valid: bool = True, launch: bool = True, **kw) -> TcuMeasuremen
 def slipping(mode: str = "hev", n: int = 20, **kw) -> tuple[TcuController, object, int]:
     """A controller n steps into Slipping with the measurement ``UPHILL`` (+ kw); returns it, its last
     command and the next step index."""
-    c = TcuController(PRM, mode, 210.0)
+    c = TcuController(PRM, mode, 210.0, plausibility=False)
     c.step(meas(0, launch=False, **kw))
     cmd = None
     for k in range(1, n + 1):
@@ -64,7 +67,7 @@ def test_em_off_and_pedal_zero_from_slipping(mode):
 
 
 def test_safe_state_from_locked_and_from_standby():
-    c = TcuController(PRM, "hev", 210.0)
+    c = TcuController(PRM, "hev", 210.0, plausibility=False)
     c.step(meas(0, launch=False))
     assert_safe_outputs(c.step(meas(1, valid=False, launch=False)))  # from Standby
     c, _, k = slipping()
@@ -212,7 +215,7 @@ def _awaiting(k: int, names=("ECM_Status",), **kw) -> TcuMeasurement:
 
 
 def test_power_up_awaits_inputs_in_standby_then_launches_normally():
-    c = TcuController(PRM, "hev", 210.0)
+    c = TcuController(PRM, "hev", 210.0, plausibility=False)
     for k in range(3):  # the actuators are not on the bus yet
         cmd = c.step(_awaiting(k))
         assert cmd.phase is P.Standby and cmd.x_to_ref_mm == X_OPEN and cmd.T_m_ref == 0.0
@@ -222,14 +225,14 @@ def test_power_up_awaits_inputs_in_standby_then_launches_normally():
 
 
 def test_power_up_window_is_bounded_and_only_for_never_received_inputs():
-    c = TcuController(PRM, "hev", 210.0)
+    c = TcuController(PRM, "hev", 210.0, plausibility=False)
     n = round(SS.t_startup / TS)
     for k in range(n + 1):
         assert c.step(_awaiting(k)).phase is P.Standby, k
     assert c.step(_awaiting(n + 1)).phase is P.SafeState  # still missing after the window: a fault
-    c = TcuController(PRM, "hev", 210.0)
+    c = TcuController(PRM, "hev", 210.0, plausibility=False)
     lost = dataclasses.replace(_awaiting(0), lost_inputs=("DRV_Request",))
     assert c.step(lost).phase is P.SafeState  # lost (received before) is a fault at once
-    c = TcuController(PRM, "hev", 210.0)
+    c = TcuController(PRM, "hev", 210.0, plausibility=False)
     c.step(meas(0, launch=False))
     assert c.step(_awaiting(1)).phase is P.SafeState  # after a complete measurement: no more window

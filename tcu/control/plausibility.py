@@ -1,0 +1,454 @@
+"""Plausibility of the TCU's measurements: what a frame with a good CRC can still lie about (issue 12).
+
+E2E (CRC, alive counter, timeouts: :mod:`tcu.bus_io`) says a frame arrived intact and in time; it says
+nothing of a stuck sensor, an actuator that does not follow or a spoofed speed. :class:`Plausibility`
+checks every valid measurement against what the TCU's own commands and models let it expect, one 10 ms
+step at a time, pure (no bus, no clock: the step time is the measurement's). Each check has a band, a
+debounce and a reaction (:data:`CHECKS`); out of its band it is *suspect* (lock-up is refused while
+anything is suspect), out for longer than its debounce it is a *fault*:
+
+=====================  ===========================================================  ==============
+check                  fault when, for longer than its debounce                     reaction
+=====================  ===========================================================  ==============
+actuator_fault         ``CLU_Status.ActuatorFault`` is set (the actuator's own       SafeState
+                       diagnosis; at once)
+inverter_fault         ``INV_Status.InverterFault`` is set (at once)                 EM off
+clutch_position        ``ThrowoutPosActual`` outside the band of the requests        SafeState
+                       through the actuator lag τ_c (0.05 s)
+motor_torque           ``MotorTorqueActual`` outside the band of the EM requests     EM off
+                       through the EM lag τ_m (0.03 s)
+engine_torque          ``EngineTorqueActual`` outside the band of the pedal          SafeState
+                       requests through the nominal map and turbo build-up (0.1 s)
+gear_speeds            ω_c ≠ r₁ r_d ω_w (first gear; 0.03 s)                        SafeState
+vehicle_speed          ``VehicleSpeed`` ≠ 3.6 R_w ω_w (0.03 s)                      SafeState
+locked_slip            |ω_e − ω_c| > ε_lock while Locked (0.03 s)                   SafeState
+engine_acceleration    the change of ω_e over 50 ms outside what eq. (1) allows     SafeState, the
+                       with the engine and clutch torques (0.03 s)                   clutch opened
+wheel_acceleration     the change of ω_w over 100 ms outside what eq. (2) (or the   SafeState
+                       locked driveline) allows (0.03 s)
+engine_overspeed       ω_e > ω_e,max = 500 rad/s, eq. (10) (0.02 s)                 SafeState: pedal 0
+engine_underspeed      ω_e below ω_e,min = 80 rad/s (no-kill, eq. (10)), now or     SafeState, the
+                       at its present deceleration before a clutch released now      clutch opened
+                       stops dragging it (debounce, a cycle, the lag τ_c to the
+                       kiss point); with the clutch closed beyond the kiss point
+                       (0.02 s)
+=====================  ===========================================================  ==============
+
+*SafeState* is the TCU's (:mod:`tcu.control.controller`): EM off, pedal 0 (idle governor), the clutch
+held or opened by its rule, which uses the last measurement nothing was suspect in, and which never
+holds a clutch that drags the engine below the no-kill limit, or while the engine speed that would
+show it is implausible. *EM off* is the degraded mode: EM request
+0 and disabled at once, for the rest of the launch, which goes on as in ICE mode (the MPC keeps the HEV
+model, the EM rotor still turns with the wheels, but its torque bound is 0). A fault clears when its
+check is back in its band; SafeState recovers like for a bus fault, after ``t_settle`` of nothing amiss.
+
+Bands (the numbers and their reasons are in ``tcu/data/tcu.toml``, ``[plausibility]``):
+
+* **Actuators** (:class:`LagBand`): the actual must lie between a first-order lag τ(1 − spread) acting
+  on the last request and a lag τ(1 + spread) acting on the one before (the request a task late: a
+  real-time jitter), ± a sensor tolerance. τ is the lag the MPC already models (τ_c = 0.1 s clutch,
+  τ_m = 0.05 s EM, [P19]).
+* **Engine torque** (:class:`EngineBand`): the nominal map of the inverted pedal request (the TCU's own
+  :class:`EngineMapInverse`), the part above the naturally aspirated level T_NA built up by a turbo lag
+  between ``tau_tb_min`` and ``tau_tb_max`` (parameters.md §1.6), ± ``T_e_tol``; below ω_idle +
+  ``omega_governor`` the ECM's idle governor may add torque, up to the full-load curve.
+* **Speeds**: the gear ratio, the rolling radius; in Locked the slip the lock-up decision allowed.
+* **Accelerations** (:class:`Window`): the measured change of ω_e over ``window_e`` must lie within the
+  sum of what eq. (1), J_ef dω_e/dt = T_e − b_e ω_e − T_fc, allows one step at a time with T_e =
+  ``EngineTorqueActual`` ± ``T_e_tol`` and T_fc = the nominal clutch model at ``ThrowoutPosActual``
+  times [``T_fc_ratio_lo``, ``T_fc_ratio_hi``] ± ``T_fc_tol`` (sign of the slip): checked while the
+  clutch is clearly slipping (|slip| > ε_lock) or open. The same for ω_w over ``window_w`` with eq. (2),
+  J_v dω_w/dt = r₁r_d T_fc + s r₂r_d T_m − b_g (r₁r_d)² ω_w − T_w, J_v ± ``J_v_rel`` and T_w ±
+  ``T_w_tol``, or the locked driveline when Locked (§1.2 of parameters.md); a wheel at rest stays at rest
+  (the hill holder of eq. (3)).
+
+Lock-up needs two independent paths ([P19]'s threshold on each): |ω_e − ω_c| < ε_lock *and*
+|ω_e − r₁r_d ω_w| < ε_lock, and nothing suspect (but the EM: it is off, the launch goes on). What it cannot see: a constant offset of ω_e alone (ω_e
+has no second sensor while the clutch slips; its derivative is right): the TCU then locks up with the
+offset in its slip, and the locked_slip check sees it once locked.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from tcu.control.inversions import ClutchModelInverse, EngineMapInverse
+from tcu.interface import LaunchPhase, TcuCommand, TcuMeasurement
+from tcu.params import TcuParams
+
+__all__ = ["Check", "CHECKS", "SAFE_STATE", "OPEN_CLUTCH", "EM_OFF", "Verdict", "Plausibility", "LagBand",
+           "EngineBand", "Debounce", "Window"]
+
+#: reactions: SafeState; SafeState with the clutch opened, never held; the EM off for the launch
+SAFE_STATE, OPEN_CLUTCH, EM_OFF = "SafeState", "SafeState, clutch opened", "EM off, launch goes on as ICE"
+
+
+@dataclass(frozen=True, slots=True)
+class Check:
+    """One plausibility check: its name (in :attr:`Verdict.faults`), reaction and what it compares."""
+
+    name: str
+    reaction: str
+    description: str
+
+
+CHECKS: dict[str, Check] = {c.name: c for c in (
+    Check("actuator_fault", SAFE_STATE, "CLU_Status.ActuatorFault set"),
+    Check("inverter_fault", EM_OFF, "INV_Status.InverterFault set"),
+    Check("clutch_position", SAFE_STATE, "ThrowoutPosActual against the requests through the actuator lag"),
+    Check("motor_torque", EM_OFF, "MotorTorqueActual against the EM requests through the EM lag"),
+    Check("engine_torque", SAFE_STATE, "EngineTorqueActual against the pedal requests through the nominal map "
+                                       "and turbo build-up"),
+    Check("gear_speeds", SAFE_STATE, "omega_c against r_1 r_d omega_w"),
+    Check("vehicle_speed", SAFE_STATE, "VehicleSpeed against 3.6 R_w omega_w"),
+    Check("locked_slip", SAFE_STATE, "|omega_e - omega_c| against eps_lock while Locked"),
+    Check("engine_acceleration", OPEN_CLUTCH, "the change of omega_e against eq. (1) with the measured torques"),
+    Check("wheel_acceleration", SAFE_STATE, "the change of omega_w against eq. (2) with the measured torques"),
+    Check("engine_overspeed", SAFE_STATE, "omega_e against omega_e_max of eq. (10)"),
+    Check("engine_underspeed", OPEN_CLUTCH, "omega_e, and where its deceleration takes it before the clutch can "
+                                            "open, against the no-kill omega_e_min of eq. (10), clutch closed"),
+)}
+
+
+@dataclass(frozen=True, slots=True)
+class Verdict:
+    """The plausibility of one measurement.
+
+    Attributes:
+        faults: checks out of their band for longer than their debounce, in :data:`CHECKS` order.
+        suspects: checks out of their band now (the faults among them).
+        safe_state: a fault whose reaction is SafeState.
+        open_clutch: the clutch must be opened, not held (the engine below the no-kill limit).
+        em_off: a fault whose reaction is the EM off.
+        lock_ok: the slip is below ε_lock on both paths (ω_e − ω_c and ω_e − r₁r_d ω_w) and nothing is
+            suspect but the EM (with the EM off the launch goes on to lock-up): lock-up may be declared.
+    """
+
+    faults: tuple[str, ...] = ()
+    suspects: tuple[str, ...] = ()
+    safe_state: bool = False
+    open_clutch: bool = False
+    em_off: bool = False
+    lock_ok: bool = False
+
+
+class Debounce:
+    """A condition that must hold ``n`` steps in a row to count (``n`` ≥ 1)."""
+
+    def __init__(self, n: int) -> None:
+        self.n = max(1, int(n))
+        self.count = 0
+
+    def update(self, out: bool) -> bool:
+        """Feed this step's condition; True once it has held ``n`` steps in a row."""
+        self.count = self.count + 1 if out else 0
+        return self.count >= self.n
+
+
+class LagBand:
+    """Where a unit-gain first-order lag τ (exact ZOH, like the actuators of [P19]) can be: between a
+    lag τ(1 − spread) on the last request and a lag τ(1 + spread) on the one before."""
+
+    def __init__(self, tau: float, spread: float, Ts: float) -> None:
+        self.a_fast = 1.0 - math.exp(-Ts / (tau * (1.0 - spread)))
+        self.a_slow = 1.0 - math.exp(-Ts / (tau * (1.0 + spread)))
+        self.fast = self.slow = math.nan
+
+    def reset(self, y: float) -> None:
+        """Start both bounds at the measured actual ``y``."""
+        self.fast = self.slow = y
+
+    def step(self, u_last: float, u_before: float) -> tuple[float, float]:
+        """Advance one step with the last request and the one before; return ``(low, high)``."""
+        self.fast += self.a_fast * (u_last - self.fast)
+        self.slow += self.a_slow * (u_before - self.slow)
+        return (self.fast, self.slow) if self.fast <= self.slow else (self.slow, self.fast)
+
+
+class EngineBand:
+    """Where the engine torque can be for the pedal requests: the nominal map at the measured ω_e, the
+    part above T_NA built up by a turbo lag between ``tau_min`` and ``tau_max`` (parameters.md §1.6)."""
+
+    def __init__(self, engine: EngineMapInverse, T_NA: float, tau_min: float, tau_max: float, Ts: float) -> None:
+        self.engine, self.T_NA = engine, T_NA
+        self.a_fast = 1.0 - math.exp(-Ts / tau_min)
+        self.a_slow = 1.0 - math.exp(-Ts / tau_max)
+        self.reset()
+
+    def reset(self) -> None:
+        """Start with the widest band: a turbo fully built up (high bound) or not at all (low bound)."""
+        self.z_fast, self.z_slow = 1.0, 0.0
+
+    def step(self, pedal_last: float, pedal_before: float, omega_e: float) -> tuple[float, float]:
+        """Advance one step; return ``(low, high)`` of the engine torque, N·m."""
+        e = self.engine
+        t_a, t_b = e.torque(pedal_last, omega_e), e.torque(pedal_before, omega_e)
+        t_hi, t_lo = max(t_a, t_b), min(t_a, t_b)
+        t_fl = e.full_load(omega_e)
+        t_na = min(self.T_NA, t_fl)
+        span = t_fl - t_na
+        if span <= 1e-9:
+            return t_lo, t_hi
+        self.z_fast += self.a_fast * (min(max((t_hi - t_na) / span, 0.0), 1.0) - self.z_fast)
+        self.z_slow += self.a_slow * (min(max((t_lo - t_na) / span, 0.0), 1.0) - self.z_slow)
+        return min(t_lo, t_na + self.z_slow * span), min(t_hi, t_na + self.z_fast * span)
+
+
+class Window:
+    """Sums over the last ``n`` steps of a measured change and of its allowed ``[low, high]``."""
+
+    def __init__(self, n: int) -> None:
+        self.n = max(1, int(n))
+        self.clear()
+
+    def clear(self) -> None:
+        self._rows: list[tuple[float, float, float]] = []
+        self.meas = self.low = self.high = 0.0
+
+    def push(self, meas: float, low: float, high: float) -> bool:
+        """Add one step; True when the window is full and its measured sum lies outside its band."""
+        self._rows.append((meas, low, high))
+        self.meas += meas
+        self.low += low
+        self.high += high
+        if len(self._rows) > self.n:
+            m, lo, hi = self._rows.pop(0)
+            self.meas -= m
+            self.low -= lo
+            self.high -= hi
+        return len(self._rows) == self.n and not self.low <= self.meas <= self.high
+
+
+class Plausibility:
+    """The TCU's plausibility checks (module docstring), one :meth:`update` per control step.
+
+    :param params: TCU parameters (``[plausibility]``, the prediction model, the limits, ε_lock, ω_idle).
+    :param mode: ``'hev'`` or ``'ice'`` (in ICE mode the EM is never used: its checks are off).
+    """
+
+    def __init__(self, params: TcuParams, mode: str) -> None:
+        pl, mdl, lim = params.plausibility, params.model, params.limits
+        self.p, self.mdl, self.lim = pl, mdl, lim
+        self.Ts = Ts = params.mpc.Ts
+        self.hev = mode == "hev"
+        self.eps_lock = params.launch.eps_lock
+        self.omega_gov = params.setpoints.omega_idle + pl.omega_governor
+        self.clutch = ClutchModelInverse(params.clutch_model)
+        self.engine = EngineMapInverse(params.engine_map)
+        self.r1rd = mdl.r_1 * mdl.r_d
+        self.r2rd = mdl.r_2 * mdl.r_d if self.hev else 0.0
+        self.J_ef, self.J_v = mdl.J_ef, mdl.J_v(1 if self.hev else 0)
+        self.J_lock = self.J_v + mdl.J_ef * self.r1rd ** 2
+        self.x_band = LagBand(mdl.tau_c, pl.tau_spread, Ts)
+        self.m_band = LagBand(mdl.tau_m, pl.tau_spread, Ts)
+        self.e_band = EngineBand(self.engine, pl.T_e_NA, pl.tau_tb_min, pl.tau_tb_max, Ts)
+        n = lambda t: round(t / Ts)  # noqa: E731 - cycles of a duration
+        self.win_e, self.win_w = Window(n(pl.window_e)), Window(n(pl.window_w))
+        self.q_e = 2.0 * 0.01  # two resolution steps of EngineSpeed at the window's ends, rad/s
+        self.q_w = 2.0 * 0.005  # of WheelSpeed
+        self._deb = {
+            "actuator_fault": Debounce(1), "inverter_fault": Debounce(1),
+            "clutch_position": Debounce(n(pl.x_to_debounce)), "motor_torque": Debounce(n(pl.T_m_debounce)),
+            "engine_torque": Debounce(n(pl.T_e_debounce)), "gear_speeds": Debounce(n(pl.gear_debounce)),
+            "vehicle_speed": Debounce(n(pl.v_debounce)), "locked_slip": Debounce(n(pl.locked_debounce)),
+            "engine_acceleration": Debounce(n(pl.accel_debounce)), "wheel_acceleration": Debounce(n(pl.accel_debounce)),
+            "engine_overspeed": Debounce(n(pl.speed_limit_debounce)),
+            "engine_underspeed": Debounce(n(pl.speed_limit_debounce)),
+        }
+        self._prev: TcuMeasurement | None = None
+        self._omega_e_hist: list[float] = []  # the last window_e + 1 engine speeds, rad/s
+        self._cmds: tuple[TcuCommand | None, TcuCommand | None] = (None, None)  # last, before
+        #: bands of the last update, for recording and tests: name -> (low, high)
+        self.bands: dict[str, tuple[float, float]] = {}
+
+    def reset(self) -> None:
+        """Forget the history (after invalid inputs): the next update starts the predictions afresh."""
+        self._prev = None
+        self._omega_e_hist = []
+        self._cmds = (None, None)
+        self.win_e.clear()
+        self.win_w.clear()
+        for d in self._deb.values():
+            d.count = 0
+
+    def update(self, meas: TcuMeasurement, last_cmd: TcuCommand | None, phase: LaunchPhase) -> Verdict:
+        """Check one measurement.
+
+        :param meas: this step's measurement; an invalid one (the bus checks already put the TCU in
+            SafeState) only for the engine's speed limits, when the engine's and the clutch actuator's
+            status are valid (the no-kill reaction must work while, say, the speed frame is lost), and
+            the rest is :meth:`reset`.
+        :param last_cmd: the command of the previous step (what the actuators acted on since), or None.
+        :param phase: the phase of the previous step (the one ``last_cmd`` was computed in).
+        """
+        finite = all(map(math.isfinite, (meas.omega_e, meas.omega_c, meas.omega_w, meas.T_w, meas.T_e_actual,
+                                         meas.x_to_actual_mm, meas.T_m_actual)))
+        if not (meas.valid and finite):
+            return self._engine_limits_only(meas)
+        out: dict[str, bool] = {}
+        prev, (c1, c2) = self._prev, self._cmds
+        c1, c2 = last_cmd, c1 if c1 is not None else last_cmd
+        self._cmds = (c1, c2)
+        self._push_omega_e(meas.omega_e)
+        self._actuators(meas, prev, c1, c2, out)
+        self._speeds(meas, phase, out)
+        if prev is not None:
+            self._accelerations(meas, prev, phase, out)
+        else:
+            self.win_e.clear()
+            self.win_w.clear()
+        self._prev = meas
+        lock_ok = (abs(meas.omega_e - meas.omega_c) < self.eps_lock
+                   and abs(meas.omega_e - self.r1rd * meas.omega_w) < self.eps_lock)
+        return self._verdict(out, lock_ok)
+
+    def _verdict(self, out: dict[str, bool], lock_ok: bool) -> Verdict:
+        faults = tuple(name for name in CHECKS if self._deb[name].update(out.get(name, False)))
+        suspects = tuple(name for name in CHECKS if out.get(name, False))
+        lock_ok = lock_ok and all(CHECKS[s].reaction == EM_OFF for s in suspects)
+        reactions = {CHECKS[f].reaction for f in faults}
+        return Verdict(faults, suspects, bool(reactions & {SAFE_STATE, OPEN_CLUTCH}), OPEN_CLUTCH in reactions,
+                       EM_OFF in reactions, lock_ok)
+
+    def _engine_limits_only(self, meas: TcuMeasurement) -> Verdict:
+        """An invalid measurement: the over-speed and no-kill checks where their inputs are valid."""
+        bad = set(meas.invalid_inputs)
+        keep = {"engine_overspeed": self._deb["engine_overspeed"].count,
+                "engine_underspeed": self._deb["engine_underspeed"].count}
+        hist = self._omega_e_hist if "ECM_Status" not in bad and math.isfinite(meas.omega_e) else []
+        self.reset()
+        out: dict[str, bool] = {}
+        if hist:
+            self._omega_e_hist = hist
+            self._deb["engine_overspeed"].count = keep["engine_overspeed"]
+            self._push_omega_e(meas.omega_e)
+            out["engine_overspeed"] = meas.omega_e > self.lim.omega_e_max
+            if "CLU_Status" not in bad and math.isfinite(meas.x_to_actual_mm):
+                self._deb["engine_underspeed"].count = keep["engine_underspeed"]
+                out["engine_underspeed"] = self._underspeed(meas)
+        return self._verdict(out, False)
+
+    def _push_omega_e(self, omega_e: float) -> None:
+        self._omega_e_hist.append(omega_e)
+        if len(self._omega_e_hist) > self.win_e.n + 1:
+            del self._omega_e_hist[0]
+
+    def _underspeed(self, m: TcuMeasurement) -> bool:
+        """The engine below the no-kill limit, now or before a clutch released now stops dragging it,
+        with the clutch closed beyond its kiss point."""
+        w_min = self.lim.omega_e_min
+        return m.x_to_actual_mm < self.clutch.x_kiss_mm and (
+            m.omega_e < w_min or m.omega_e + self._omega_e_rate() * self._t_release(m) < w_min)
+
+    # ------------------------------------------------------------------ actuators
+    def _actuators(self, m: TcuMeasurement, prev: TcuMeasurement | None, c1: TcuCommand | None,
+                   c2: TcuCommand | None, out: dict[str, bool]) -> None:
+        p, bands = self.p, self.bands
+        out["actuator_fault"] = bool(m.actuator_fault)
+        out["inverter_fault"] = self.hev and bool(m.inverter_fault)
+        if prev is None or c1 is None:
+            self.x_band.reset(m.x_to_actual_mm)
+            self.m_band.reset(m.T_m_actual)
+            self.e_band.reset()
+            return
+        x_max = self.clutch.x_open_mm
+        lo, hi = self.x_band.step(min(max(c1.x_to_ref_mm, 0.0), x_max), min(max(c2.x_to_ref_mm, 0.0), x_max))
+        bands["clutch_position"] = (lo - p.x_to_tol, hi + p.x_to_tol)
+        out["clutch_position"] = not lo - p.x_to_tol <= m.x_to_actual_mm <= hi + p.x_to_tol
+        if self.hev:
+            em = lambda c: min(max(c.T_m_ref, 0.0), self.lim.T_m_max) if c.motor_enable else 0.0  # noqa: E731
+            lo, hi = self.m_band.step(em(c1), em(c2))
+            bands["motor_torque"] = (lo - p.T_m_tol, hi + p.T_m_tol)
+            out["motor_torque"] = not lo - p.T_m_tol <= m.T_m_actual <= hi + p.T_m_tol
+        lo, hi = self.e_band.step(c1.accel_pedal_pct, c2.accel_pedal_pct, m.omega_e)
+        if m.omega_e < self.omega_gov:  # the idle governor may add torque up to full load
+            hi = max(hi, self.engine.full_load(m.omega_e))
+        bands["engine_torque"] = (lo - p.T_e_tol, hi + p.T_e_tol)
+        out["engine_torque"] = not lo - p.T_e_tol <= m.T_e_actual <= hi + p.T_e_tol
+
+    # ------------------------------------------------------------------ speeds
+    def _speeds(self, m: TcuMeasurement, phase: LaunchPhase, out: dict[str, bool]) -> None:
+        p, lim = self.p, self.lim
+        out["gear_speeds"] = abs(m.omega_c - self.r1rd * m.omega_w) > p.gear_tol + p.gear_rel * abs(m.omega_c)
+        if math.isfinite(m.v_kmh):
+            v_w = 3.6 * p.R_w * m.omega_w
+            out["vehicle_speed"] = abs(m.v_kmh - v_w) > p.v_tol + p.v_rel * abs(v_w)
+        out["locked_slip"] = phase is LaunchPhase.Locked and abs(m.omega_e - m.omega_c) > self.eps_lock
+        out["engine_overspeed"] = m.omega_e > lim.omega_e_max
+        out["engine_underspeed"] = self._underspeed(m)
+
+    def _omega_e_rate(self) -> float:
+        """The engine's deceleration over the last ``window_e`` (0 when accelerating or unknown), rad/s²."""
+        h = self._omega_e_hist
+        if len(h) < 2:
+            return 0.0
+        return min(0.0, (h[-1] - h[0]) / ((len(h) - 1) * self.Ts))
+
+    def _t_release(self, m: TcuMeasurement) -> float:
+        """Time from now until a clutch released now stops dragging the engine, s: this check's debounce
+        and one cycle for the request to reach the actuator, then the lag τ_c from the actual position
+        to the kiss point, x(t) = x_open − (x_open − x) e^(−t/τ_c)."""
+        c = self.clutch
+        gap, travel = c.x_open_mm - m.x_to_actual_mm, c.x_open_mm - c.x_kiss_mm
+        lag = self.mdl.tau_c * math.log(gap / travel) if gap > travel else 0.0
+        return (self._deb["engine_underspeed"].n + 1) * self.Ts + lag
+
+    # ------------------------------------------------------------------ accelerations
+    def _accelerations(self, m: TcuMeasurement, prev: TcuMeasurement, phase: LaunchPhase,
+                       out: dict[str, bool]) -> None:
+        """One step of eq. (1) and eq. (2) from the previous step's actuals (what the plant integrated
+        over the step with), against the measured change of ω_e and ω_w."""
+        p, mdl, Ts = self.p, self.mdl, self.Ts
+        slip = prev.omega_e - prev.omega_c
+        T_nom = self.clutch.torque(prev.x_to_actual_mm)
+        is_open = T_nom <= 0.0
+        locked = phase is LaunchPhase.Locked and abs(slip) <= self.eps_lock
+        if is_open:
+            fc_lo = fc_hi = 0.0
+        elif abs(slip) > self.eps_lock:
+            fc_lo = max(0.0, p.T_fc_ratio_lo * T_nom - p.T_fc_tol)
+            fc_hi = p.T_fc_ratio_hi * T_nom + p.T_fc_tol
+            if slip < 0.0:
+                fc_lo, fc_hi = -fc_hi, -fc_lo
+        else:  # near lock-up the clutch may carry anything up to its capacity: the slipping model does not hold
+            fc_lo = fc_hi = math.nan
+        te_lo, te_hi = prev.T_e_actual - p.T_e_tol, prev.T_e_actual + p.T_e_tol
+        # engine shaft, eq. (1): slipping or open
+        if math.isnan(fc_lo) or locked:
+            self.win_e.clear()
+            out["engine_acceleration"] = False
+        else:
+            k = Ts / self.J_ef
+            damp = mdl.b_e * prev.omega_e
+            lo, hi = k * (te_lo - damp - fc_hi), k * (te_hi - damp - fc_lo)
+            lo = max(lo, -prev.omega_e)  # the engine does not turn backwards
+            hi = max(hi, lo)
+            win = self.win_e
+            out["engine_acceleration"] = win.push(m.omega_e - prev.omega_e, lo - self.q_e / win.n, hi + self.q_e / win.n)
+            self.bands["engine_acceleration"] = (win.low, win.high)
+        # wheel shaft, eq. (2), or the locked driveline of parameters.md 1.2
+        tm = prev.T_m_actual if self.hev else 0.0
+        tm_lo, tm_hi = self.r2rd * (tm - p.T_m_tol), self.r2rd * (tm + p.T_m_tol)
+        tw_lo, tw_hi = prev.T_w - p.T_w_tol, prev.T_w + p.T_w_tol
+        if locked:
+            J = self.J_lock
+            damp = (mdl.b_e + mdl.b_g) * self.r1rd ** 2 * prev.omega_w
+            n_lo = self.r1rd * te_lo + tm_lo - damp - tw_hi
+            n_hi = self.r1rd * te_hi + tm_hi - damp - tw_lo
+        elif math.isnan(fc_lo):
+            self.win_w.clear()
+            out["wheel_acceleration"] = False
+            return
+        else:
+            J = self.J_v
+            damp = mdl.b_g * self.r1rd ** 2 * prev.omega_w
+            n_lo = self.r1rd * fc_lo + tm_lo - damp - tw_hi
+            n_hi = self.r1rd * fc_hi + tm_hi - damp - tw_lo
+        j_lo, j_hi = J * (1.0 - p.J_v_rel), J * (1.0 + p.J_v_rel)
+        lo = Ts * min(n_lo / j_lo, n_lo / j_hi)
+        hi = Ts * max(n_hi / j_lo, n_hi / j_hi)
+        lo = max(lo, -prev.omega_w)  # the hill holder of eq. (3): no roll-back
+        hi = max(hi, lo)
+        win = self.win_w
+        out["wheel_acceleration"] = win.push(m.omega_w - prev.omega_w, lo - self.q_w / win.n, hi + self.q_w / win.n)
+        self.bands["wheel_acceleration"] = (win.low, win.high)
