@@ -31,6 +31,10 @@ FAULT_AT_S = 1.0
 SAFE_STATE, EM_OFF, NONE = "safe_state", "em_off", "none"
 #: the E2E and timeout faults: 3 missed cycles (or 3 bad frames in a row), then 3 cycles more
 BUS_BOUND_MS = 60.0
+#: an actuator stuck where it is cannot be told from one that follows until its request moves away
+#: from the stuck value by more than the band: at the latest when the launch ends (lock-up ~1.7 s after
+#: the fault: the clutch request goes to 0 mm, the EM's is ramped out)
+STUCK_BOUND_MS = 2000.0
 
 
 @dataclass(frozen=True)
@@ -91,12 +95,16 @@ CASES = (
     FaultCase(f"offset:CLU_Status.ThrowoutPosActual@{F},offset=-2.5", "clutch clamps 2.5 mm further than asked: the "
               "engine falls towards no-kill, clutch opened before a stall", SAFE_STATE, 40.0,
               ("engine_underspeed", "clutch_position")),
-    FaultCase(f"stuck:CLU_Status.ThrowoutPosActual@{F}", "clutch actuator stuck: does not follow its request, "
-              "SafeState before lock-up", SAFE_STATE, 500.0, ("clutch_position",)),
-    FaultCase(f"stuck:INV_Status.MotorTorqueActual@{F}", "EM stuck: does not follow its request, EM off, the launch "
-              "goes on to lock-up", EM_OFF, 500.0, ("motor_torque",)),
-    FaultCase(f"stuck:ECM_Status.EngineTorqueActual@{F}", "engine torque stuck: does not follow the pedal, SafeState",
-              SAFE_STATE, 300.0, ("engine_torque",)),
+    FaultCase(f"stuck:CLU_Status.ThrowoutPosActual@{F},value=9.5", "clutch actuator stuck open: does not follow "
+              "its request, SafeState", SAFE_STATE, 60.0, ("clutch_position",)),
+    FaultCase(f"stuck:CLU_Status.ThrowoutPosActual@{F}", "clutch actuator stuck where it is: SafeState once the "
+              "request moves away, before lock-up", SAFE_STATE, STUCK_BOUND_MS, ("clutch_position",)),
+    FaultCase(f"stuck:INV_Status.MotorTorqueActual@{F},value=0", "EM gives nothing: EM off, the launch goes on to "
+              "lock-up", EM_OFF, 40.0, ("motor_torque",)),
+    FaultCase(f"stuck:INV_Status.MotorTorqueActual@{F}", "EM stuck where it is: EM off once the request moves "
+              "away, the launch goes on to lock-up", EM_OFF, STUCK_BOUND_MS, ("motor_torque",)),
+    FaultCase(f"stuck:ECM_Status.EngineTorqueActual@{F}", "engine torque stuck where it is: SafeState once the "
+              "pedal request moves away", SAFE_STATE, STUCK_BOUND_MS, ("engine_torque",)),
 )
 
 
@@ -110,6 +118,7 @@ def run_case(case: FaultCase, vehicle=None, tcu_params=None) -> dict:
     phase = [(t, v["LaunchPhase"]) for t, n, v in run.frames if n == "TCU_EngineRequest"]
     motor = [(t, v["MotorTorqueActual"]) for t, n, v in run.frames if n == "INV_Status"]
     slip = {round(t, 6): v["SlipSpeed"] for t, n, v in run.frames if n == "HIL_ClutchTorque"}
+    x_to = {round(t, 6): v["ThrowoutPosActual"] for t, n, v in run.frames if n == "CLU_Status"}
     safe = next((t for t, p in phase if t >= t0 and p == LaunchPhase.SafeState), None)
     cmds = [(k * 0.01, c) for k, c in enumerate(run.commands)]
     # the EM off for the launch: the TCU's degraded mode (its bus frames then ask 0 N*m, disabled)
@@ -145,6 +154,7 @@ def run_case(case: FaultCase, vehicle=None, tcu_params=None) -> dict:
         "bus_unknown_id": run.monitor.rx.counts.unknown_id,
         "phases": phase,
         "slip": slip,
+        "x_to": x_to,
     }
 
 
@@ -171,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     for i, case in enumerate(CASES, 1):
         print(f"[{i}/{len(CASES)}] {case.spec} ...", file=sys.stderr, flush=True)
         r = run_case(case)
-        del r["phases"], r["slip"]
+        del r["phases"], r["slip"], r["x_to"]
         rows.append(r)
     print(markdown(rows) if args.markdown else json.dumps(rows, indent=2))
     return 0

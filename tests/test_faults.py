@@ -24,16 +24,21 @@ EPS_LOCK = TCU.launch.eps_lock
 #: a stall: the true crank speed below 40 rad/s (380 rpm), where a diesel no longer fires (idle is
 #: 85 rad/s, the no-kill limit 80); the engine ECU's model has no stall of its own, so it is judged here
 OMEGA_STALL = 40.0
-#: the longest the TCU may stay Locked while the true slip exceeds eps_lock: the locked_slip debounce
-#: and a cycle to act
+#: the longest the TCU may stay Locked, its clutch clamped, while the true slip exceeds eps_lock: the
+#: locked_slip debounce and a cycle to act
 LOCKED_SLIP_BOUND_TICKS = round(TCU.plausibility.locked_debounce / 0.01) + 1
+#: the actuator past the cushion spring's full compression, x_stroke - i_lev (g_0 + delta_max)
+#: (parameters.md 1.4: 9.5 - 4.5 x 1.8 = 1.4 mm): the clutch clamped with its whole capacity
+X_CLAMPED_MM = 1.4
 
 
 def locked_with_slip_ticks(r) -> int:
-    """The longest run of ticks the TCU said Locked while the plant's true slip exceeded eps_lock."""
+    """The longest run of ticks the TCU said Locked with the clutch clamped (CLU_Status) while the
+    plant's true slip exceeded eps_lock (while the clutch closes after the decision the engine may flare)."""
     run = longest = 0
     for t, p in r["phases"]:
-        run = run + 1 if p == P.Locked and abs(r["slip"].get(round(t, 6), 0.0)) > EPS_LOCK else 0
+        clamped = r["x_to"].get(round(t, 6), 9.5) <= X_CLAMPED_MM
+        run = run + 1 if p == P.Locked and clamped and abs(r["slip"].get(round(t, 6), 0.0)) > EPS_LOCK else 0
         longest = max(longest, run)
     return longest
 
@@ -42,7 +47,7 @@ def locked_with_slip_ticks(r) -> int:
                                              for c in CASES])
 def test_fault_reaction(case):
     r = run_case(case, VEHICLE, TCU)
-    summary = {k: v for k, v in r.items() if k not in ("phases", "slip")}
+    summary = {k: v for k, v in r.items() if k not in ("phases", "slip", "x_to")}
     if case.detected:
         assert r["detected"], summary
         assert r["reaction_after_ms"] <= case.bound_ms, summary

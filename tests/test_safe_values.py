@@ -30,10 +30,14 @@ EXPECTED_SAFE = {
 TCU_SIGNALS = [(m, s) for m in TX_MESSAGES for s in CODEC.by_name[m].payload]
 
 
+def _decode(fid: int, data: bytes) -> dict:
+    return CODEC.db.decode_message(fid, bytes(data), decode_choices=False)
+
+
 def _sent(name: str, values: dict) -> dict:
     tx = Transmitter(CODEC, [name])
     fid, data = tx.encode(name, values)
-    return CODEC.decode(fid, data)
+    return _decode(fid, data)
 
 
 def _nominal(name: str) -> dict:
@@ -113,7 +117,7 @@ def test_the_tcu_node_puts_safe_values_on_the_bus_for_a_nan_command(open_virtual
                                  mpc_solve_time_us=nan), 0.0)
     got = {}
     while (msg := listener.recv(0)) is not None:
-        got[CODEC.by_id[msg.arbitration_id].name] = CODEC.decode(msg.arbitration_id, bytes(msg.data))
+        got[CODEC.by_id[msg.arbitration_id].name] = _decode(msg.arbitration_id, msg.data)
     assert got["TCU_ClutchRequest"]["ThrowoutPosRequest"] == CLUTCH_RELEASED_MM
     assert got["TCU_EngineRequest"]["AccelPedalRequest"] == 0.0
     assert got["TCU_MotorRequest"]["MotorTorqueRequest"] == 0.0

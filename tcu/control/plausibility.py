@@ -21,7 +21,9 @@ engine_torque          ``EngineTorqueActual`` outside the band of the pedal     
                        requests through the nominal map and turbo build-up (0.1 s)
 gear_speeds            ω_c ≠ r₁ r_d ω_w (first gear; 0.03 s)                        SafeState
 vehicle_speed          ``VehicleSpeed`` ≠ 3.6 R_w ω_w (0.03 s)                      SafeState
-locked_slip            |ω_e − ω_c| > ε_lock while Locked (0.03 s)                   SafeState
+locked_slip            |ω_e − ω_c| > ε_lock while Locked with the clutch clamped    SafeState
+                       in full (the actual past the cushion spring's full
+                       compression; 0.03 s)
 engine_acceleration    the change of ω_e over 50 ms outside what eq. (1) allows     SafeState, the
                        with the engine and clutch torques (0.03 s)                   clutch opened
 wheel_acceleration     the change of ω_w over 100 ms outside what eq. (2) (or the   SafeState
@@ -101,7 +103,7 @@ CHECKS: dict[str, Check] = {c.name: c for c in (
                                        "and turbo build-up"),
     Check("gear_speeds", SAFE_STATE, "omega_c against r_1 r_d omega_w"),
     Check("vehicle_speed", SAFE_STATE, "VehicleSpeed against 3.6 R_w omega_w"),
-    Check("locked_slip", SAFE_STATE, "|omega_e - omega_c| against eps_lock while Locked"),
+    Check("locked_slip", SAFE_STATE, "|omega_e - omega_c| against eps_lock while Locked, the clutch clamped"),
     Check("engine_acceleration", OPEN_CLUTCH, "the change of omega_e against eq. (1) with the measured torques"),
     Check("wheel_acceleration", SAFE_STATE, "the change of omega_w against eq. (2) with the measured torques"),
     Check("engine_overspeed", SAFE_STATE, "omega_e against omega_e_max of eq. (10)"),
@@ -373,7 +375,10 @@ class Plausibility:
         if math.isfinite(m.v_kmh):
             v_w = 3.6 * p.R_w * m.omega_w
             out["vehicle_speed"] = abs(m.v_kmh - v_w) > p.v_tol + p.v_rel * abs(v_w)
-        out["locked_slip"] = phase is LaunchPhase.Locked and abs(m.omega_e - m.omega_c) > self.eps_lock
+        # once the clutch is clamped in full (the cushion spring compressed: its whole capacity), not while
+        # it closes (the engine may flare while the clutch's capacity builds up)
+        out["locked_slip"] = (phase is LaunchPhase.Locked and m.x_to_actual_mm <= self.clutch.x_full_clamp_mm
+                              and abs(m.omega_e - m.omega_c) > self.eps_lock)
         out["engine_overspeed"] = m.omega_e > lim.omega_e_max
         out["engine_underspeed"] = self._underspeed(m)
 
