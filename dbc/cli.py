@@ -15,10 +15,14 @@ import argparse
 import math
 import re
 import signal
+import sys
 from importlib.metadata import PackageNotFoundError, version
+from typing import Callable
+
+from .config import ConfigError
 
 __all__ = ["Stopped", "plain", "add_version", "seconds", "positive_seconds", "stop_on_signals",
-           "bounded", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "exit_status"]
+           "bounded", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "exit_status", "guarded"]
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -83,3 +87,15 @@ def positive_seconds(text: str) -> float:
 def bounded(low: float, high: float, unit: str):
     """argparse type: a finite number in [low, high] (in ``unit``)."""
     return lambda text: _number(text, lambda x: low <= x <= high, f"a finite number in [{low:g}, {high:g}] {unit}")
+
+
+def guarded(prog: str, load: Callable[[], Callable[[list[str] | None], int]], argv: list[str] | None = None) -> int:
+    """Run the program's main function that ``load()`` imports and returns. A :class:`ConfigError`
+    while importing it (a missing or corrupt DBC: the TCU's enums and message sets are read from it as
+    its modules are imported) is the usage error it is: ``prog: error: ...`` in one line, status 2."""
+    try:
+        main = load()
+    except ConfigError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    return main(argv)

@@ -25,6 +25,7 @@ from dbc.realtime import RealtimeGc, RtStats
 from dbc.recording import (DEFAULT_RECORDING_ID, ColumnRecorder, RecordingError, add_recording_arguments,
                             close_recording, open_recording, record_rx_counts, viewer_address)
 
+from .budget import check_step_budget
 from .bus_io import TcuNode, bus_filter_kwargs
 from .control.controller import CONTROLLERS, make_controller
 from .interface import LaunchPhase
@@ -61,7 +62,7 @@ def serve(node: TcuNode, bus: can.BusABC, should_stop: Callable[[], bool],
     seen once the wall clock has caught up with the TCU clock. At a due deadline the frames
     already queued are handled first: a gap in this loop's own scheduling is not the plant's
     silence. Before the first step the TCU waits for the bus (the watchdog is not armed:
-    nothing was lost yet).
+    nothing was lost yet); frames that queued before it was ready are dropped.
 
     :param on_step: called after every step with the frame that triggered it (``None``
         for a watchdog step) and the clock at which the step started.
@@ -70,6 +71,10 @@ def serve(node: TcuNode, bus: can.BusABC, should_stop: Callable[[], bool],
     t0: float | None = None  # wall time of the first step: the TCU clock's origin
     deadline = 0.0  # the watchdog's next step, once armed
     watchdog = 0
+    # what queued while the TCU was setting up is stale (a step on it would run late: SafeState at
+    # power-up); it starts from the frames that come once it is ready (a lockstep master resends its tick)
+    for _ in iter(lambda: bus.recv(timeout=0.0), None):
+        pass
 
     def handle(msg: can.Message) -> bool:
         """One received frame to the node; True if it ran a step (which re-arms the watchdog)."""
@@ -178,7 +183,8 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     try:
         controller = make_controller(args.controller, params, args.mode, theta_0)
-        node = TcuNode(bus, codec, controller)
+        node = TcuNode(bus, codec, controller, clock=time.monotonic)  # input ages on the monotonic clock
+        check_step_budget(params, args.controller, args.mode, node.period_s)
     except ConfigError as exc:
         bus.shutdown()
         print(f"tcu: error: {exc}", file=sys.stderr)

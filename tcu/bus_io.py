@@ -3,11 +3,20 @@
 Only this module and :mod:`tcu.__main__` touch the bus. What the TCU receives and sends, its
 period and its trigger come from the DBC; input validity (lost, bad, awaited) and the frame timing
 of a step are described in ``docs/tcu.md``.
+
+In real time (:class:`TcuNode` given a ``clock``) the TCU also knows how late it is, on the
+monotonic clock: a step runs on its trigger frame, and how long ago that frame reached the bus
+(``can.Message.timestamp``, the interface's receive time) is how long it waited, no more than the
+TCU's step clock has fallen behind the wall clock since its first step (a lockstep time master runs
+ahead of real time: there the wait is no lateness, as for the watchdog of :func:`tcu.__main__.serve`).
+Every input is that much older than its age on the step clock: a TCU whose steps fall late (a slow
+control law, a backlog of frames) sees its inputs time out and goes to SafeState.
 """
 from __future__ import annotations
 
 import math
-from typing import Mapping
+import time
+from typing import Callable, Mapping
 
 import can
 
@@ -27,6 +36,9 @@ TRIGGER = "VEH_Speeds"
 FALLBACK_TRIGGER = "DRV_Request"
 #: inputs without which the controller cannot run, in any mode
 REQUIRED = ("ECM_Status", "CLU_Status", "VEH_Speeds", "VEH_RoadLoad", "DRV_Request")
+#: a frame time stamp this far or more from the wall clock is not the interface's (e.g. a simulated
+#: time preserved by the virtual bus): the frame then counts as handled as it came, s
+MAX_STAMP_AGE_S = 5.0
 #: inputs required in HEV mode only (the EM feedback)
 REQUIRED_HEV = ("INV_Status",)
 
@@ -110,11 +122,15 @@ class TcuNode(BusNode):
     :param required: the inputs the controller needs; default :func:`required_inputs` of the
         controller's ``mode``.
     :param max_bad: E2E failures in a row that make an input invalid; default the controller's.
+    :param clock: real time: the monotonic clock (``time.monotonic``) the TCU's lateness is measured
+        on, from when its trigger frame reached the bus (``wall``: the clock of the frames' time
+        stamps, to tell how long ago that was); None (lockstep, tests): the step clock alone.
     :raises ConfigError: the controller was designed for another period than the DBC's.
     """
 
     def __init__(self, bus: can.BusABC, codec: Codec, controller: Controller,
-                 required: tuple[str, ...] | None = None, max_bad: int | None = None) -> None:
+                 required: tuple[str, ...] | None = None, max_bad: int | None = None,
+                 clock: Callable[[], float] | None = None, wall: Callable[[], float] = time.time) -> None:
         super().__init__(NODE, bus, codec, rx_names=RX_MESSAGES, tx_names=TX_MESSAGES)
         period = codec.period_s(NODE)
         if abs(controller.period_s - period) > 1e-9:
@@ -132,6 +148,19 @@ class TcuNode(BusNode):
         self.last_measurement: TcuMeasurement | None = None
         self._drv_unanswered = False  # a DRV_Request came and no VEH_Speeds after it yet
         self._stepped_on_drv = False  # this tick's step already ran on its DRV_Request
+        self._clock, self._wall = clock, wall
+        self._arrived: float | None = None  # when the frame being handled reached the bus, on ``clock``
+        self._origin: float | None = None  # ``clock`` when the step clock was 0 (from the first trigger)
+        #: how late the last step ran behind its trigger frame, s (real time; 0 in lockstep)
+        self.lateness_s = 0.0
+
+    def on_frame(self, msg: can.Message) -> None:
+        if self._clock is not None:
+            now = self._clock()
+            age = self._wall() - msg.timestamp
+            self._arrived = now - age if 0.0 <= age < MAX_STAMP_AGE_S else now
+        super().on_frame(msg)
+        self._arrived = None
 
     def on_message(self, name: str, values: Mapping[str, float], t: float) -> None:
         self.latest[name] = values
@@ -160,7 +189,16 @@ class TcuNode(BusNode):
     def control_step(self) -> TcuCommand:
         """One 10 ms task: input validity, measurement, controller, four frames out."""
         t = self.steps * self.period_s
-        meas = measurement(self.latest, t, *self.input_status(t))
+        # real time: every input is older by the time the trigger frame waited, as far as the step clock is
+        # behind the wall clock (a watchdog step has no trigger: its own deadline says it is late)
+        late = 0.0
+        if self._arrived is not None:
+            now = self._clock()
+            if self._origin is None:
+                self._origin = self._arrived - t
+            late = max(0.0, min(now - self._arrived, now - self._origin - t))
+        self.lateness_s = late
+        meas = measurement(self.latest, t, *self.input_status(t + late))
         self.steps += 1
         cmd = self.controller.step(meas)
         self.last_measurement, self.last_command = meas, cmd

@@ -111,6 +111,8 @@ class MpcParams:
     check_termination: int = param("-", 1, 1000)
     polish: int = param("-", 0, 1)
     scaling: int = param("-", 0, 100)
+    step_budget: float = param("-", 0.01, 1.0, "fraction of the period the median control step may take "
+                               "(CPU, timed at start-up by tcu)")
 
 
 @dataclass(frozen=True)

@@ -437,3 +437,106 @@ def test_watchdog_in_real_time_on_a_virtual_bus(open_virtual):
         last[msg.arbitration_id] = CODEC.db.decode_message(msg.arbitration_id, decode_choices=False, data=bytes(msg.data))
     assert last[CODEC.by_name["TCU_EngineRequest"].frame_id]["LaunchPhase"] == int(P.SafeState)
     assert last[CODEC.by_name["TCU_MotorRequest"].frame_id]["MotorTorqueRequest"] == 0.0
+
+
+# ------------------------------------------------------------------------------- stale inputs in real time
+class SlowController:
+    """The real controller whose every step costs ``cost_s`` of the fake clock (a slow control law)."""
+
+    def __init__(self, clock: FakeClock, cost_s: float) -> None:
+        self.inner = TcuController(PRM, "hev", 210.0, plausibility=False)
+        self.clock, self.cost_s = clock, cost_s
+        self.mode, self.max_bad, self.period_s, self.limits = "hev", PRM.safe_state.max_bad, 0.01, PRM.limits
+
+    def step(self, meas):
+        self.clock.t += self.cost_s
+        return self.inner.step(meas)
+
+    def safe_command(self):
+        return self.inner.safe_command()
+
+
+def _stamped(frames):
+    """The frames with their time stamp on the (fake) wall clock, as an interface stamps them."""
+    for t, msg in frames:
+        msg.timestamp = t
+    return frames
+
+
+@pytest.mark.parametrize("cost_ms,real_time,safe", [(25.0, True, True), (25.0, False, False), (2.0, True, False)])
+def test_a_tcu_whose_steps_fall_late_sees_its_inputs_age_on_the_monotonic_clock(open_virtual, cost_ms, real_time,
+                                                                                 safe):
+    """Each step costs 25 ms of a 10 ms period: the plant's frames queue up and the TCU handles each
+    ever later. Judged on the monotonic clock (real time) its inputs are soon older than their 3-cycle
+    timeout: SafeState. Judged on its step count (lockstep) it would never notice; a 2 ms step is fine."""
+    clock = FakeClock()
+    ctl = SlowController(clock, cost_ms / 1000.0)
+    node = TcuNode(open_virtual(), CODEC, ctl, clock=clock if real_time else None, wall=clock)
+    bus = ScriptedBus(clock, _stamped(plant_frames(range(60))))
+    serve(node, bus, lambda: not bus.frames or bus.calls > 10_000, clock=clock)  # until every frame is handled
+    assert node.steps >= 50
+    lost = node.last_measurement.lost_inputs
+    assert (ctl.inner.phase is P.SafeState) is safe, lost
+    if safe:
+        assert "VEH_Speeds" in lost  # the very frame the step ran on was already too old
+
+
+def test_a_slow_tcu_goes_to_safe_state_in_real_time_on_a_virtual_bus(open_virtual):
+    """The real loop in a thread on the wall clock; the plant sends every 10 ms and each TCU step takes
+    40 ms: within a few steps the TCU answers with SafeState and the EM off."""
+    plant, tcu_bus = open_virtual(), open_virtual()
+
+    class Sleepy(SlowController):
+        def step(self, meas):
+            time.sleep(self.cost_s)
+            return self.inner.step(meas)
+
+    ctl = Sleepy(FakeClock(), 0.04)
+    node = TcuNode(tcu_bus, CODEC, ctl, clock=time.monotonic)
+    stop = threading.Event()
+    th = threading.Thread(target=serve, args=(node, tcu_bus, stop.is_set))
+    th.start()
+    try:
+        tx = Transmitter(CODEC, ORDER)
+        t0 = time.monotonic()
+        for k in range(60):
+            for name in ORDER:
+                fid, data = tx.encode(name, VALUES[name])
+                plant.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False, timestamp=time.time()))
+            while time.monotonic() < t0 + (k + 1) * 0.01:
+                time.sleep(0.001)
+    finally:
+        stop.set()
+        th.join(5)
+    assert node.steps >= 5
+    assert node.last_command.phase is P.SafeState and node.last_command.T_m_ref == 0.0
+    assert "VEH_Speeds" in node.last_measurement.lost_inputs
+
+
+@pytest.mark.parametrize("dt,safe", [(0.01, True), (0.002, False)])
+def test_a_pause_of_the_tcu_is_lateness_in_real_time_not_in_lockstep(open_virtual, dt, safe):
+    """The TCU is not scheduled for 50 ms. In real time (the plant's ticks 10 ms apart on the wall
+    clock) the frames it then handles waited 50 ms: its inputs are older than their timeout, SafeState.
+    A lockstep master running 5x faster than real time keeps the TCU's step clock ahead of the wall
+    clock: the same pause is no lateness (and no watchdog step)."""
+    clock = FakeClock()
+    node = TcuNode(open_virtual(), CODEC, TcuController(PRM, "hev", 210.0, plausibility=False), clock=clock,
+                   wall=clock)
+
+    class PausingBus(ScriptedBus):
+        paused = False
+
+        def recv(self, timeout=None):
+            msg = super().recv(timeout)
+            if msg is not None and not self.paused and node.steps >= 20:
+                self.paused = True
+                self.clock.t += 0.05  # descheduled right after this frame
+            return msg
+
+    frames = _stamped(plant_frames(range(40), dt=dt))
+    bus = PausingBus(clock, frames)
+    phases = []
+    serve(node, bus, lambda: not bus.frames or bus.calls > 10_000,
+          lambda m, t: phases.append((m is None, node.last_command.phase)), clock=clock)
+    assert bus.paused and not any(wd for wd, _ in phases)
+    assert any(p is P.SafeState for _, p in phases) is safe

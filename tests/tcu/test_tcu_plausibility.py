@@ -1,0 +1,267 @@
+"""The plausibility checks (tcu/control/plausibility.py): their bands from first principles, their
+reactions in the controller, and closed loops against the independent simple plant
+(tests/tcu/tcu_simple_plant.py), with faults injected where a real car has them."""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+from tcu_simple_plant import R1RD, SimplePlant
+
+from tcu.control import TcuController
+from tcu.control.launch import LaunchInputs, next_phase
+from tcu.control.plausibility import CHECKS, EM_OFF, OPEN_CLUTCH, SAFE_STATE, Debounce, EngineBand, LagBand, Window
+from tcu.control.inversions import EngineMapInverse
+from tcu.interface import LaunchPhase as P
+from tcu.interface import TcuMeasurement
+from tcu.params import load_tcu_params
+
+PRM = load_tcu_params()
+PL = PRM.plausibility
+TS = PRM.mpc.Ts
+T_REQ = 0.2
+
+
+# ------------------------------------------------------------------------------- the bands
+def test_lag_band_spans_a_faster_lag_on_the_last_request_and_a_slower_one_on_the_one_before():
+    tau, spread = 0.1, 0.3
+    band = LagBand(tau, spread, TS)
+    band.reset(9.5)
+    lo, hi = band.step(0.0, 9.5)  # the request steps from 9.5 to 0 mm; the one before was 9.5
+    assert lo == pytest.approx(9.5 * math.exp(-TS / (tau * 0.7)))  # the fast lag moved
+    assert hi == pytest.approx(9.5)  # the slow one still acts on the old request
+    lo, hi = band.step(0.0, 0.0)
+    assert lo == pytest.approx(9.5 * math.exp(-2 * TS / (tau * 0.7)))
+    assert hi == pytest.approx(9.5 * math.exp(-TS / (tau * 1.3)))
+
+
+def test_an_actuator_with_the_nominal_lag_stays_in_its_band_and_a_twice_slower_one_leaves_it():
+    tau = PRM.model.tau_c
+    band = LagBand(tau, PL.tau_spread, TS)
+    requests = [9.5] * 5 + [3.0] * 40 + [6.0] * 30 + [0.0] * 40 + [9.5] * 40
+    for tau_true, inside in ((tau, True), (2 * tau, False)):
+        x = 9.5
+        band.reset(x)
+        prev = requests[0]
+        out = []
+        for r in requests:
+            x += (1.0 - math.exp(-TS / tau_true)) * (r - x)  # the actuator answers this step's request
+            lo, hi = band.step(r, prev)
+            out.append(not lo - PL.x_to_tol <= x <= hi + PL.x_to_tol)
+            prev = r
+        assert (not any(out)) is inside
+
+
+def test_engine_band_builds_the_torque_above_the_na_level_between_the_two_turbo_lags():
+    eng = EngineMapInverse(PRM.engine_map)
+    band = EngineBand(eng, PL.T_e_NA, PL.tau_tb_min, PL.tau_tb_max, TS)
+    w = 183.0  # on the full-load plateau: T_fl = 334 N m (parameters.md 1.6)
+    assert eng.full_load(w) == pytest.approx(334.0)
+    band.step(0.0, 0.0, w)  # from a closed throttle
+    for n in range(1, 31):
+        lo, hi = band.step(100.0, 100.0, w)  # full pedal
+        z_slow = 1.0 - math.exp(-n * TS / PL.tau_tb_max)
+        assert lo == pytest.approx(PL.T_e_NA + z_slow * (334.0 - PL.T_e_NA))
+        assert hi <= 334.0 + 1e-9
+    # the high bound starts fully built up (the widest band after a reset), falls for the one closed-throttle
+    # step and builds up again with the fast lag
+    a_f = 1.0 - math.exp(-TS / PL.tau_tb_min)
+    z_fast = 1.0 - a_f * (1.0 - a_f) ** 30
+    assert hi == pytest.approx(PL.T_e_NA + z_fast * (334.0 - PL.T_e_NA), abs=1e-6)
+
+
+def test_window_and_debounce():
+    win = Window(3)
+    assert not win.push(1.0, 0.0, 0.5) and not win.push(1.0, 0.0, 0.5)  # not full yet
+    assert win.push(1.0, 0.0, 0.5)  # 3 > 1.5
+    assert not win.push(-2.0, 0.0, 2.0)  # 1 + 1 - 2 = 0 in [0, 3]
+    d = Debounce(3)
+    assert [d.update(x) for x in (True, True, False, True, True, True)] == [False] * 5 + [True]
+
+
+def test_every_check_has_a_reaction_and_only_the_em_ones_leave_the_launch_running():
+    assert {c.reaction for c in CHECKS.values()} == {SAFE_STATE, OPEN_CLUTCH, EM_OFF}
+    assert {n for n, c in CHECKS.items() if c.reaction == EM_OFF} == {"inverter_fault", "motor_torque"}
+    assert {n for n, c in CHECKS.items() if c.reaction == OPEN_CLUTCH} == {"engine_underspeed", "engine_acceleration"}
+
+
+def test_an_implausible_measurement_is_safe_state_from_every_phase_power_up_included():
+    for ph in P:
+        assert next_phase(ph, LaunchInputs(True, True, True, plausible=False)) is P.SafeState
+        assert next_phase(ph, LaunchInputs(False, False, False, starting=True, plausible=False)) is P.SafeState
+
+
+# ------------------------------------------------------------------------------- closed loops
+def launch(mode="hev", theta_0=210.0, gain=1.0, hook=None, t_end=3.6, brake=False):
+    """The real controller against the simple plant; ``hook(plant, meas, t) -> meas`` injects a fault
+    (it may also act on the plant: a stuck actuator). Returns [(t, meas, cmd, plant_omega_e, slip)]."""
+    c = TcuController(PRM, mode, theta_0)
+    plant = SimplePlant(s=1 if mode == "hev" else 0, clutch_gain=gain, report_brake_in_T_w=brake)
+    rows = []
+    for k in range(round(t_end / TS)):
+        t = k * TS
+        meas = dataclasses.replace(plant.measure(t, t >= T_REQ - 1e-9), v_kmh=3.6 * 0.31 * plant.omega_w)
+        if hook is not None:
+            meas = hook(plant, meas, t)
+        cmd = c.step(meas)
+        rows.append((t, meas, cmd, plant.omega_e, plant.omega_e - R1RD * plant.omega_w))
+        plant.advance(cmd, TS)
+    return rows
+
+
+def first(rows, pred):
+    return next((t for t, m, c, *_ in rows if pred(m, c)), None)
+
+
+@pytest.mark.parametrize("mode", ["ice", "hev"])
+@pytest.mark.parametrize("gain", [0.85, 1.15])
+@pytest.mark.parametrize("brake", [False, True])
+def test_no_check_trips_on_a_healthy_launch_against_an_independent_plant(mode, gain, brake):
+    rows = launch(mode, gain=gain, brake=brake)
+    assert not [(t, c.plausibility_faults) for t, m, c, *_ in rows if c.plausibility_faults]
+    assert first(rows, lambda m, c: c.phase is P.Locked) is not None
+
+
+def _at(t0, fn):
+    return lambda plant, meas, t: fn(plant, meas) if t >= t0 - 1e-9 else meas
+
+
+def test_stuck_wheel_speed_is_out_of_gear_within_its_bound_and_never_locks():
+    t0, stuck = 1.0, {}
+    rows = launch(hook=_at(t0, lambda p, m: dataclasses.replace(
+        m, omega_w=stuck.setdefault("w", m.omega_w), v_kmh=3.6 * 0.31 * stuck["w"])))
+    t_det = first(rows, lambda m, c: "gear_speeds" in c.plausibility_faults)
+    # independent bound: omega_c runs away from the stuck r1 rd omega_w at the clutch's acceleration;
+    # past gear_tol + gear_rel omega_c, then gear_debounce
+    w_c = {round(t, 2): m.omega_c for t, m, *_ in rows}
+    acc = (w_c[round(t0 + 0.05, 2)] - w_c[t0]) / 0.05
+    bound = (PL.gear_tol + PL.gear_rel * w_c[t0] + 1.0) / acc + PL.gear_debounce + TS
+    assert t_det is not None and t_det - t0 <= bound
+    assert first(rows, lambda m, c: c.phase is P.Locked) is None
+    assert all(c.phase is P.SafeState for t, m, c, *_ in rows if t >= t_det)
+    assert min(we for *_, we, _ in rows) > 40.0  # no stall
+
+
+def test_a_stuck_clutch_actuator_is_found_before_it_can_lock_up_with_slip():
+    t0, held = 1.0, {}
+
+    def stuck(plant, meas):
+        plant.x_to = held.setdefault("x", plant.x_to)  # the actuator does not move any more
+        return dataclasses.replace(meas, x_to_actual_mm=plant.x_to)
+
+    rows = launch(hook=_at(t0, stuck))
+    t_det = first(rows, lambda m, c: "clutch_position" in c.plausibility_faults)
+    assert t_det is not None
+    for t, m, c, we, slip in rows:
+        if c.phase is P.Locked:
+            assert abs(slip) <= PRM.launch.eps_lock  # Locked only without slip
+
+
+def test_an_inverter_fault_bit_switches_the_em_off_at_once_and_the_launch_goes_on_to_lock_up():
+    t0 = 1.0
+    rows = launch(hook=_at(t0, lambda p, m: dataclasses.replace(m, inverter_fault=True)))
+    before = [c for t, m, c, *_ in rows if t0 - 0.2 <= t < t0]
+    after = [c for t, m, c, *_ in rows if t >= t0]
+    assert max(c.T_m_ref for c in before) > 50.0  # it was assisting
+    assert all(c.T_m_ref == 0.0 and not c.motor_enable and c.em_inhibited for c in after)
+    assert all(c.phase is not P.SafeState for c in after)
+    assert any(c.phase is P.Locked for c in after)
+
+
+def test_an_actuator_fault_bit_is_safe_state_at_once():
+    t0 = 1.0
+    rows = launch(hook=_at(t0, lambda p, m: dataclasses.replace(m, actuator_fault=True)))
+    assert first(rows, lambda m, c: c.phase is P.SafeState) == pytest.approx(t0)
+
+
+def test_an_em_that_gives_nothing_is_switched_off_within_its_lag_band_and_debounce():
+    t0 = 0.6  # scenario 2: the EM assists from the start
+
+    def dead(plant, meas):
+        plant.T_m = 0.0
+        return dataclasses.replace(meas, T_m_actual=0.0)
+
+    rows = launch(hook=_at(t0, dead))
+    t_det = first(rows, lambda m, c: c.em_inhibited)
+    assert t_det is not None and t_det - t0 <= PL.T_m_debounce + 2 * TS
+    assert first(rows, lambda m, c: c.phase is P.SafeState) is None
+
+
+def test_an_engine_torque_report_above_the_pedal_request_is_safe_state():
+    # the ECM reports 60 N m more than it gives: out of the map's band, and the engine does not
+    # accelerate as that torque would make it (whichever check is first)
+    t0 = 1.0
+    rows = launch(hook=_at(t0, lambda p, m: dataclasses.replace(m, T_e_actual=m.T_e_actual + 60.0)))
+    t_det = first(rows, lambda m, c: {"engine_torque", "engine_acceleration"} & set(c.plausibility_faults))
+    assert t_det is not None and t_det - t0 <= PL.T_e_debounce + 2 * TS
+    assert first(rows, lambda m, c: c.phase is P.SafeState) == t_det
+    assert first(rows, lambda m, c: "engine_torque" in c.plausibility_faults) is not None  # and the map's band
+
+
+def test_an_engine_that_gives_nothing_is_found_by_its_torque_within_the_debounce():
+    t0 = 1.0
+
+    def dead(plant, meas):
+        plant.z_tb = 0.0
+        return dataclasses.replace(meas, T_e_actual=0.0)
+
+    rows = launch(hook=_at(t0, dead), t_end=1.3)
+    t_det = first(rows, lambda m, c: c.plausibility_faults)
+    assert t_det is not None and t_det - t0 <= PL.T_e_debounce + 2 * TS
+
+
+def test_a_wrong_vehicle_speed_is_safe_state():
+    rows = launch(hook=_at(1.0, lambda p, m: dataclasses.replace(m, v_kmh=m.v_kmh + 5.0)))
+    t_det = first(rows, lambda m, c: "vehicle_speed" in c.plausibility_faults)
+    assert t_det is not None and t_det - 1.0 <= PL.v_debounce + TS
+
+
+def test_engine_over_speed_takes_the_pedal_back():
+    rows = launch(hook=_at(1.0, lambda p, m: dataclasses.replace(m, omega_e=PRM.limits.omega_e_max + 5.0)))
+    cmds = [c for t, m, c, *_ in rows if t >= 1.0 + PL.speed_limit_debounce]
+    assert all(c.phase is P.SafeState and c.accel_pedal_pct == 0.0 for c in cmds)
+
+
+def test_no_kill_opens_the_clutch_in_safe_state_even_where_the_rule_would_hold_it():
+    # uphill, slipping slowly: the SafeState rule holds the clutch; a falling engine makes it open
+    t0 = 0.8
+
+    def dragging(plant, meas):
+        plant.omega_e = max(40.0, plant.omega_e - 6.0)  # something drags the engine down, 600 rad/s^2
+        return dataclasses.replace(meas, omega_e=plant.omega_e)
+
+    rows = launch(hook=_at(t0, dragging), t_end=1.2)
+    det = next((t, c) for t, m, c, *_ in rows if "engine_underspeed" in c.plausibility_faults)
+    t_det, cmd = det
+    assert cmd.phase is P.SafeState and cmd.x_to_ref_mm == PRM.clutch_model.x_stroke and not cmd.clutch_held
+    # predictive: before the engine is below 80 rad/s (it loses 6 rad/s a step from ~95-130)
+    w_e = {round(t, 2): m.omega_e for t, m, *_ in rows}
+    assert w_e[round(t_det, 2)] > PRM.limits.omega_e_min
+
+
+def test_lock_up_needs_the_wheel_path_too():
+    # omega_c says synchronised, the wheel speed (r1 rd omega_w) does not: no lock-up, and out of gear
+    t0 = 1.0
+
+    def near(plant, meas):
+        return dataclasses.replace(meas, omega_c=meas.omega_e - 0.5 * PRM.launch.eps_lock)
+
+    rows = launch(hook=_at(t0, near), t_end=1.3)
+    assert all(c.phase is not P.Locked for t, m, c, *_ in rows)
+    assert first(rows, lambda m, c: c.phase is P.SafeState) is not None
+
+
+def test_an_engine_speed_offset_shows_once_locked_with_the_clutch_clamped():
+    # an offset of omega_e alone cannot be seen while the clutch slips (no second engine sensor, the
+    # derivative is right): the lock-up is off by the offset, and once locked the slip shows it
+    off = -3.0
+    rows = launch(hook=_at(0.0, lambda p, m: dataclasses.replace(m, omega_e=m.omega_e + off)))
+    t_lock = first(rows, lambda m, c: c.phase is P.Locked)
+    assert t_lock is not None
+    t_det = first(rows, lambda m, c: c.plausibility_faults)
+    # seen only after the lock-up: a slip where the locked driveline has none (the locked model of the
+    # accelerations, or the Locked slip once the clutch is clamped)
+    assert t_det is not None and t_lock < t_det <= t_lock + 0.2
+    slip_at_lock = next(s for t, m, c, we, s in rows if t == t_lock)
+    assert abs(slip_at_lock) <= PRM.launch.eps_lock + abs(off)
