@@ -158,8 +158,8 @@ class Codec:
     """The communication matrix as :class:`MessageSpec` by name and by id."""
 
     def __init__(self, path: str | None = None) -> None:
-        """:raises DbcError: the file is missing, unreadable, not a DBC, or a ``SafeValue`` is out of its
-        signal's range."""
+        """:raises DbcError: the file is missing, unreadable, not a DBC, or breaks a rule of the matrix
+        (:meth:`_check_matrix`)."""
         self.path = str(path or DBC_PATH)
         self.db = load_database(path)
         self.by_name: dict[str, MessageSpec] = {}
@@ -205,6 +205,32 @@ class Codec:
             )
             self.by_name[m.name] = spec
             self.by_id[m.frame_id] = spec
+        self._check_matrix()
+
+    def _check_matrix(self) -> None:
+        """The rules every node relies on (DESIGN.md section 3), so a DBC that parses but breaks them is
+        refused at load, naming the file, and not met as an exception mid-run: every message has a
+        cycle time, every node (``BU_``) sends with one cycle time (its task period); a message carries ``CRC`` and
+        ``AliveCounter`` exactly when it has an ``E2EDataID``, unique over the matrix."""
+        ids: dict[int, str] = {}
+        for spec in self.by_name.values():
+            where = f"{self.path}: {spec.name}"
+            if spec.cycle_time_s <= 0:
+                raise DbcError(f"{where}: expected a GenMsgCycleTime > 0 (every message is periodic)")
+            names = {s.name for s in spec.message.signals}
+            protected = set(E2E_SIGNALS) <= names
+            if protected != (spec.data_id is not None) or (not protected and names & set(E2E_SIGNALS)):
+                raise DbcError(f"{where}: expected both {' and '.join(E2E_SIGNALS)} signals and an E2EDataID, "
+                               f"or none of them")
+            if spec.data_id is not None:
+                if spec.data_id in ids:
+                    raise DbcError(f"{where}: E2EDataID {spec.data_id} already used by {ids[spec.data_id]}")
+                ids[spec.data_id] = spec.name
+        for node in {s.sender for s in self.by_name.values()} | {n.name for n in self.db.nodes}:
+            try:
+                self.period_s(node)
+            except ValueError as exc:
+                raise DbcError(f"{self.path}: {exc} (every node of BU_ has a task period)") from None
 
     def sent_by(self, node: str) -> list[MessageSpec]:
         """The messages ``node`` transmits, in id order."""
@@ -389,10 +415,15 @@ class Receiver:
 def signal_choices(message: str, signal: str, path: str | None = None) -> dict[str, int]:
     """The ``VAL_`` table of ``message.signal`` as ``{name: raw value}``, in raw-value order.
 
-    :raises KeyError: unknown message or signal, or a signal without a ``VAL_`` table.
+    :raises DbcError: unknown message or signal, or a signal without a ``VAL_`` table (a DBC the
+        programs cannot run on: it names the file).
     """
-    sig = load_database(path).get_message_by_name(message).get_signal_by_name(signal)
+    where = str(path or DBC_PATH)
+    try:
+        sig = load_database(path).get_message_by_name(message).get_signal_by_name(signal)
+    except KeyError:
+        raise DbcError(f"{where}: expected a signal {message}.{signal}") from None
     if not sig.choices:
-        raise KeyError(f"{message}.{signal} has no VAL_ table in the DBC")
+        raise DbcError(f"{where}: expected a VAL_ table for {message}.{signal}")
     return {str(name): int(raw) for raw, name in sorted(sig.choices.items())}
 

@@ -187,10 +187,15 @@ def main(argv: list[str] | None = None) -> int:
             progress(k)
 
         extra = [monitor] if monitor is not None else []
+
+        def on_wait(text: str) -> None:  # nothing heard: say what for, where
+            print(f"ecu_emulators: {text}, on {cfg['interface']} channel {cfg.get('channel')}", file=sys.stderr)
+
         if args.lockstep:
-            ticks = run_lockstep(nodes, duration, extra=extra, on_tick=on_tick, join_timeout_s=args.join_timeout)
+            ticks = run_lockstep(nodes, duration, extra=extra, on_tick=on_tick, on_wait=on_wait,
+                                 join_timeout_s=args.join_timeout)
         else:
-            ticks = run_realtime(nodes, duration, extra=extra, on_tick=on_tick, stats=stats)
+            ticks = run_realtime(nodes, duration, extra=extra, on_tick=on_tick, stats=stats, on_wait=on_wait)
     except BusOpenError as exc:
         print(f"ecu_emulators: error: {exc}", file=sys.stderr)
         status = EXIT_USAGE

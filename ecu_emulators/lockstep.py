@@ -18,7 +18,7 @@ restarts mid-run gets its trigger again and rejoins.
 from __future__ import annotations
 
 import time
-from typing import Protocol, Sequence
+from typing import Callable, Protocol, Sequence
 
 from dbc.codec import Codec
 
@@ -26,6 +26,8 @@ from .plant.adapter import PlantNode
 
 #: the lockstep tick of the time master; its receivers in the DBC are the nodes that step on it
 SYNC = "HIL_Sync"
+#: while a tick waits for an answer, what it waits for is said this often, s
+WAIT_REPORT_S = 2.0
 
 
 def phase_answers(codec: Codec) -> tuple[dict[str, str], dict[str, str]]:
@@ -56,11 +58,12 @@ class Lockstep:
 
     :param timeout_s: how long a tick waits for a remote answer once every node has joined.
     :param join_timeout_s: how long the first tick waits for all nodes to appear.
+    :param on_wait: called every :data:`WAIT_REPORT_S` while a tick waits, with what it waits for.
     """
 
     def __init__(self, plant: PlantNode, others: Sequence[Pollable] = (), timeout_s: float = 5.0,
                  join_timeout_s: float = 30.0, resend_s: float = 0.25, rejoin_resend_s: float = 0.5,
-                 silenced=None) -> None:
+                 silenced=None, on_wait: Callable[[str], None] | None = None) -> None:
         self.plant = plant
         self.others = list(others)
         self.timeout_s = timeout_s
@@ -70,6 +73,7 @@ class Lockstep:
         #: ``silenced(message, t)``: an injected fault keeps the message off the bus, so no
         #: answer is waited for (without a speed frame the TCU has no trigger either)
         self.silenced = silenced
+        self.on_wait = on_wait
         codec = plant.codec
         self._acks = [{codec.by_name[m].frame_id: (m, node) for m, node in phase.items()}
                       for phase in phase_answers(codec)]
@@ -80,6 +84,14 @@ class Lockstep:
         self._phase(0, lambda: (p.publish_harness(), p.publish_sync()))
         self._phase(1, p.publish_car)
         p.integrate()
+
+    def _missing(self, acks: dict[int, tuple[str, str]]) -> str:
+        """``'<node> sent no <messages>; ...'`` for the answers of ``acks`` not seen yet."""
+        missing: dict[str, list[str]] = {}
+        for fid, (m, node) in acks.items():
+            if fid not in self.plant.seen:
+                missing.setdefault(node, []).append(m)
+        return "; ".join(f"{node} sent no {', '.join(sorted(ms))}" for node, ms in sorted(missing.items()))
 
     def _phase(self, phase: int, publish) -> None:
         p = self.plant
@@ -93,7 +105,7 @@ class Lockstep:
         p.seen.clear()
         publish()
         joining = p.tick == 0
-        start = last_send = time.monotonic()
+        start = last_send = last_report = time.monotonic()
         limit = self.join_timeout_s if joining else self.timeout_s
         while True:
             progressed = 0
@@ -106,13 +118,12 @@ class Lockstep:
                 continue
             now = time.monotonic()
             if now - start > limit:
-                missing: dict[str, list[str]] = {}
-                for fid, (m, node) in acks.items():
-                    if fid not in p.seen:
-                        missing.setdefault(node, []).append(m)
-                text = "; ".join(f"{node} sent no {', '.join(sorted(ms))}" for node, ms in sorted(missing.items()))
-                raise LockstepError(f"lockstep tick {p.tick}: {text} within {limit:g} s"
+                raise LockstepError(f"lockstep tick {p.tick}: {self._missing(acks)} within {limit:g} s"
                                     + (" (is that node running on this bus?)" if joining else ""))
+            if self.on_wait is not None and now - last_report >= WAIT_REPORT_S:
+                self.on_wait(f"lockstep tick {p.tick} waits {now - start:.0f} s: {self._missing(acks)} yet "
+                             f"(gives up after {limit:g} s)")
+                last_report = now
             if now - last_send > (self.resend_s if joining else self.rejoin_resend_s):
                 # a late starter (first tick) or a node that restarted missed this phase's frames
                 publish()

@@ -15,7 +15,7 @@ from dbc.node import BusNode
 from dbc.realtime import RealtimeGc, RtStats, sleep_until
 
 from .faults import Babbler, Fault, FaultInjector, parse_faults
-from .lockstep import Lockstep, Pollable
+from .lockstep import SYNC, WAIT_REPORT_S, Lockstep, Pollable
 from .params import VehicleParams
 from .registry import NODE_NAMES, NODES, task_offset
 from .scenario import Scenario
@@ -56,18 +56,23 @@ def silencer(nodes: dict[str, BusNode]) -> Callable[[str, float], bool]:
 
 
 def run_lockstep(nodes: dict[str, BusNode], duration_s: float, extra: Sequence[Pollable] = (),
-                 on_tick: Callable[[int], None] | None = None, **lockstep_kw) -> int:
+                 on_tick: Callable[[int], None] | None = None, on_wait: Callable[[str], None] | None = None,
+                 **lockstep_kw) -> int:
     """Run ``duration_s`` of simulated time; return the number of ticks.
 
     With the plant local, it is the time master (:class:`Lockstep`). Without it, the
     local nodes just answer the remote plant's ticks until ``duration_s`` of sim time
     has passed (or forever when ``duration_s`` is infinite).
+
+    :param on_wait: called every :data:`~ecu_emulators.lockstep.WAIT_REPORT_S` of waiting with what
+        is waited for (the plant for the other nodes' answers, or the local nodes for the remote
+        plant's tick).
     """
     others = [n for k, n in nodes.items() if k != "plant"] + list(extra)
     plant = nodes.get("plant")
     dt = next(iter(nodes.values())).dt
     if plant is not None:
-        ls = Lockstep(plant, others, silenced=silencer(nodes), **lockstep_kw)
+        ls = Lockstep(plant, others, silenced=silencer(nodes), on_wait=on_wait, **lockstep_kw)
         k = 0
         while k * dt < duration_s - dt / 2:
             ls.tick()
@@ -75,25 +80,52 @@ def run_lockstep(nodes: dict[str, BusNode], duration_s: float, extra: Sequence[P
                 on_tick(k)
             k += 1
         return k
+    master = next(iter(nodes.values())).codec.by_name[SYNC].sender
+    quiet_since = last_report = time.monotonic()
     while True:
         progressed = sum(n.poll() for n in others)
         now = max((getattr(n, "now", 0.0) for n in others), default=0.0)
         if now >= duration_s:
             return int(round(now / dt))
-        if not progressed:
+        wall = time.monotonic()
+        if progressed:
+            quiet_since = last_report = wall
+        else:
+            if on_wait is not None and wall - last_report >= WAIT_REPORT_S:
+                on_wait(f"{', '.join(nodes)} wait{'s' if len(nodes) == 1 else ''} for {SYNC} from {master}, the "
+                        f"lockstep time master: nothing heard for {wall - quiet_since:.0f} s")
+                last_report = wall
             time.sleep(0.0005)
 
 
+def silent_inputs(nodes: dict[str, BusNode]) -> list[str]:
+    """What the local nodes wait for in real time: ``'<node>: no <message> from <sender> (<since>)'`` for
+    each message a node receives that has no valid frame within its timeout (``HIL_Sync`` aside: the
+    lockstep tick is not sent in real time)."""
+    out = []
+    for name, n in nodes.items():
+        rx = n.rx
+        for msg, spec in rx.specs_by_name.items():
+            if msg == SYNC or not rx.timed_out(msg, n.now):
+                continue
+            last = rx.last_ok_t.get(msg)
+            since = "never heard" if last is None else f"none for {n.now - last:.1f} s"
+            out.append(f"{name}: no {msg} from {spec.sender} ({since})")
+    return out
+
+
 def run_realtime(nodes: dict[str, BusNode], duration_s: float, dt: float | None = None, extra: Sequence[Pollable] = (),
-                 on_tick: Callable[[int], None] | None = None, stats: dict[str, RtStats] | None = None) -> int:
+                 on_tick: Callable[[int], None] | None = None, stats: dict[str, RtStats] | None = None,
+                 on_wait: Callable[[str], None] | None = None) -> int:
     """Run every local node's 10 ms task on absolute wall-clock deadlines (no drift).
 
     Each node has its own deadline in the period, its registry ``task_offset_s`` after the period's start:
     at it the node first reads what arrived on its bus since its last task (a real ECU's mailbox),
     then runs its task; the plant integrates with the latest inputs and never waits. One thread
     runs them all, so a task that starts on its own deadline does not start when the one before
-    it happens to end. ``stats`` (filled per node) gets each task's timing. Returns the number of
-    periods run.
+    it happens to end. ``stats`` (filled per node) gets each task's timing. ``on_wait`` is told every
+    :data:`~ecu_emulators.lockstep.WAIT_REPORT_S` what the nodes wait for (:func:`silent_inputs`), if
+    anything. Returns the number of periods run.
     """
     dt = dt or next(iter(nodes.values())).dt  # the nodes' period, the DBC's cycle time
     order = sorted((task_offset(name), name, n) for name, n in nodes.items())
@@ -101,6 +133,7 @@ def run_realtime(nodes: dict[str, BusNode], duration_s: float, dt: float | None 
         for _, name, _ in order:
             stats.setdefault(name, RtStats(name, dt))
     k = 0
+    report_every = max(1, round(WAIT_REPORT_S / dt))
     with RealtimeGc() as gc_rt:
         t0 = time.monotonic()
         while k * dt < duration_s - dt / 2:
@@ -120,5 +153,7 @@ def run_realtime(nodes: dict[str, BusNode], duration_s: float, dt: float | None 
             k += 1
             if on_tick:
                 on_tick(k - 1)
+            if on_wait is not None and k % report_every == 0 and (silent := silent_inputs(nodes)):
+                on_wait("; ".join(silent))
             gc_rt.after_task()
     return k

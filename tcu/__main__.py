@@ -26,7 +26,7 @@ from dbc.recording import (DEFAULT_RECORDING_ID, ColumnRecorder, RecordingError,
                             close_recording, open_recording, record_rx_counts, viewer_address)
 
 from .budget import check_step_budget
-from .bus_io import TcuNode, bus_filter_kwargs
+from .bus_io import TRIGGER, TcuNode, bus_filter_kwargs
 from .control.controller import CONTROLLERS, make_controller
 from .interface import LaunchPhase
 from .params import DEFAULT_TCU_PARAMS, load_tcu_params
@@ -35,6 +35,8 @@ from .state import cooled, load_state, save_state
 
 #: the watchdog runs a step when no step ran for this many periods of wall time
 WATCHDOG_PERIODS = 3
+#: while no trigger frame comes, what the TCU waits for is said this often, s
+WAIT_REPORT_S = 2.0
 #: longest single wait in ``recv``, s (how soon a stop request is seen)
 _POLL_S = 0.1
 #: steps between two flushes of the recording (0.2 s) and two saves of the --state file (1 s)
@@ -43,7 +45,8 @@ FLUSH_STEPS, STATE_STEPS = 20, 100
 
 def serve(node: TcuNode, bus: can.BusABC, should_stop: Callable[[], bool],
           on_step: Callable[[can.Message | None, float], None] | None = None,
-          clock: Callable[[], float] = time.monotonic, max_steps: int | None = None) -> int:
+          clock: Callable[[], float] = time.monotonic, max_steps: int | None = None,
+          on_wait: Callable[[str], None] | None = None) -> int:
     """The TCU's real-time loop: every received frame to ``node`` (which steps on its
     triggers), plus a watchdog; returns the number of watchdog steps.
 
@@ -66,25 +69,33 @@ def serve(node: TcuNode, bus: can.BusABC, should_stop: Callable[[], bool],
 
     :param on_step: called after every step with the frame that triggered it (``None``
         for a watchdog step) and the clock at which the step started.
+    :param on_wait: called every :data:`WAIT_REPORT_S` while no trigger frame comes (before the first
+        step, or the plant silent since), with what the TCU waits for and what it did hear.
     """
     period = node.period_s
     t0: float | None = None  # wall time of the first step: the TCU clock's origin
     deadline = 0.0  # the watchdog's next step, once armed
     watchdog = 0
+    waiting_since = last_report = clock()  # no trigger frame since, and when that was last said
     # what queued while the TCU was setting up is stale (a step on it would run late: SafeState at
     # power-up); it starts from the frames that come once it is ready (a lockstep master resends its tick)
     for _ in iter(lambda: bus.recv(timeout=0.0), None):
         pass
 
+    trigger = node.codec.by_name[TRIGGER]
+    trigger_id = trigger.frame_id
+
     def handle(msg: can.Message) -> bool:
         """One received frame to the node; True if it ran a step (which re-arms the watchdog)."""
-        nonlocal t0, deadline
+        nonlocal t0, deadline, waiting_since, last_report
         t_rx, steps = clock(), node.steps
         node.on_frame(msg)
         if node.steps == steps:
             return False
         if on_step is not None:
             on_step(msg, t_rx)
+        if msg.arbitration_id == trigger_id:
+            waiting_since = last_report = t_rx
         if t0 is None:
             t0 = t_rx - steps * period
         # more than WATCHDOG_PERIODS after this step, and the clock as far behind the wall
@@ -93,6 +104,12 @@ def serve(node: TcuNode, bus: can.BusABC, should_stop: Callable[[], bool],
 
     while not should_stop() and (max_steps is None or node.steps < max_steps):
         now = clock()
+        if on_wait is not None and now - last_report >= WAIT_REPORT_S:
+            heard = [n for n, c in node.rx.per_message.items() if c.ok]
+            on_wait(f"waiting for {TRIGGER} from {trigger.sender} (its speed frame triggers each control step): "
+                    f"{'none yet' if t0 is None else f'none for {now - waiting_since:.0f} s'}; heard "
+                    + (", ".join(heard) if heard else "no frame of the matrix") + " so far")
+            last_report = now
         if t0 is not None and now >= deadline:
             # the plant's silence is judged by what has arrived, not by this loop's own delays:
             # frames that queued up while the TCU itself was not scheduled are handled first
@@ -250,7 +267,9 @@ def main(argv: list[str] | None = None) -> int:
 
     watchdog_steps = 0
     try:
-        watchdog_steps = serve(node, bus, lambda: bool(stopped), _on_step, max_steps=args.max_steps)
+        watchdog_steps = serve(node, bus, lambda: bool(stopped), _on_step, max_steps=args.max_steps,
+                               on_wait=lambda text: print(f"tcu: {text}, on {cfg['interface']} channel "
+                                                          f"{cfg.get('channel')}", file=sys.stderr))
     finally:
         gc_rt.__exit__()
         node.leave_safe()

@@ -139,6 +139,10 @@ class TcuNode(BusNode):
         self.controller = controller
         self.period_s = period
         self.required = tuple(required) if required is not None else required_inputs(controller.mode)
+        missing = [m for m in REQUIRED + (REQUIRED_HEV if controller.mode == "hev" else ()) if m not in RX_MESSAGES]
+        if missing:
+            raise ConfigError(f"{codec.path}: expected a message {missing[0]} for the {NODE} to receive (an input "
+                              f"it needs), got none")
         self.max_bad = int(controller.max_bad if max_bad is None else max_bad)
         self.latest: dict[str, Mapping[str, float]] = {}
         self.steps = 0

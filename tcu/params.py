@@ -151,7 +151,7 @@ class ClutchModelParams:
     F_max: float = param("N", 1.0, 1e5)
     delta_max: float = param("mm", 0.01, 10.0)
     kappa: float = param("-", 1e-6, 20.0)
-    g_0: float = param("mm", 0.0, 10.0)
+    g_0: float = param("mm", 1e-3, 10.0, "pressure-plate gap open -> kiss (> 0: a released clutch is open)")
     i_lev: float = param("-", 0.1, 20.0)
     x_stroke: float = param("mm", 0.1, 50.0)
 

@@ -30,6 +30,10 @@ __all__ = [
 ]
 
 
+#: the largest exponent of the cushion-spring curve evaluated: e^600 ~ 1e260, still a finite float
+_EXP_MAX = 600.0
+
+
 def f_theta(theta_cm: float, cp: ClutchParams) -> float:
     """Temperature factor of mu, part of eq (4) of [P19] (parameters.md §1.4), dimensionless.
 
@@ -76,7 +80,9 @@ def cushion_spring_force_20(delta_mm: float, cp: ClutchParams) -> float:
     """
     if delta_mm <= 0.0:
         return 0.0
-    return cp.F_max * math.expm1(cp.kappa * delta_mm / cp.delta_max) / math.expm1(cp.kappa)
+    # far beyond delta_max (a tiny delta_max) the exponential would overflow a float; capped where it
+    # is already far above any diaphragm load, which clamp_force caps it to
+    return cp.F_max * math.expm1(min(cp.kappa * delta_mm / cp.delta_max, _EXP_MAX)) / math.expm1(cp.kappa)
 
 
 def cushion_deflection(x_to_mm: float, theta_fs: float, cp: ClutchParams) -> float:

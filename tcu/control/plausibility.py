@@ -395,7 +395,7 @@ class Plausibility:
         to the kiss point, x(t) = x_open − (x_open − x) e^(−t/τ_c)."""
         c = self.clutch
         gap, travel = c.x_open_mm - m.x_to_actual_mm, c.x_open_mm - c.x_kiss_mm
-        lag = self.mdl.tau_c * math.log(gap / travel) if gap > travel else 0.0
+        lag = self.mdl.tau_c * math.log(gap / travel) if gap > travel > 0.0 else 0.0
         return (self._deb["engine_underspeed"].n + 1) * self.Ts + lag
 
     # ------------------------------------------------------------------ accelerations
