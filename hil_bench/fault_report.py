@@ -108,12 +108,13 @@ CASES = (
 )
 
 
-def run_case(case: FaultCase, vehicle=None, tcu_params=None, scenario: str = "paper-2", mode: str = "hev") -> dict:
-    """Run one case (the table's launch, or ``scenario`` in ``mode``); measure the reaction from the
-    frames as they crossed the bus."""
+def run_case(case: FaultCase, vehicle=None, tcu_params=None, scenario: str = "paper-2", mode: str = "hev",
+             controller: str = "mpc") -> dict:
+    """Run one case (the table's launch, or ``scenario`` in ``mode`` with the TCU's law ``controller``);
+    measure the reaction from the frames as they crossed the bus."""
     fault = parse_fault(case.spec, Codec())
     run = LaunchRun(get_scenario(scenario), mode, vehicle or load_vehicle(), tcu_params or load_tcu_params(),
-                    faults=(fault,))
+                    faults=(fault,), controller=controller)
     summary = run.run()
     t0, t1 = fault.start_s, fault.start_s + fault.duration_s
     phase = [(t, v["LaunchPhase"]) for t, n, v in run.frames if n == "TCU_EngineRequest"]

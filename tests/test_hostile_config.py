@@ -201,8 +201,12 @@ BAD_DBC = {
 }
 
 
-@pytest.mark.parametrize("prog", list(PROGRAMS))
-@pytest.mark.parametrize("dbc", list(BAD_DBC))
+#: every kind of broken DBC in tcu (which reads it as its modules are imported), two in the others
+DBC_CASES = [("tcu", d) for d in BAD_DBC] + [(p, d) for p in ("python -m ecu_emulators", "hil-launch")
+                                             for d in ("missing", "without its attributes")]
+
+
+@pytest.mark.parametrize("prog,dbc", DBC_CASES)
 def test_a_missing_or_corrupt_dbc_is_refused_by_every_program(tmp_path, prog, dbc):
     """The installed DBC replaced (each program reads it at import or at start): status 2, the file named."""
     path = tmp_path / "launch_hil.dbc"
@@ -318,15 +322,20 @@ FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthChe
                                                                         HealthCheck.too_slow])
 
 
+def loaded_or_refused(load, path: Path, text: str):
+    """``load(path)`` of ``text`` written there; None when refused, and then the message names the file."""
+    path.write_text(text)
+    try:
+        return load(path)
+    except ConfigError as exc:
+        assert str(path) in str(exc)
+        return None
+
+
 @FUZZ
 @given(text=mutated(TCU_TEXT), law=st.sampled_from(["mpc", "pi"]), mode=st.sampled_from(["hev", "ice"]))
 def test_a_fuzzed_tcu_file_is_refused_naming_it_or_runs(tmp_path, text, law, mode):
-    path = tmp_path / "tcu.toml"
-    path.write_text(text)
-    try:
-        prm = load_tcu_params(path)
-    except ConfigError as exc:
-        assert str(path) in str(exc)
+    if (prm := loaded_or_refused(load_tcu_params, tmp_path / "tcu.toml", text)) is None:
         return
     c = TcuController(prm, mode, 210.0, law=law)
     for k in range(40):  # a launch start: Standby, then Slipping (or whatever the checks make of it)
@@ -337,12 +346,7 @@ def test_a_fuzzed_tcu_file_is_refused_naming_it_or_runs(tmp_path, text, law, mod
 @FUZZ
 @given(text=mutated(VEHICLE_TEXT))
 def test_a_fuzzed_vehicle_file_is_refused_naming_it_or_runs(tmp_path, text):
-    path = tmp_path / "vehicle.toml"
-    path.write_text(text)
-    try:
-        v = load_vehicle(path)
-    except ConfigError as exc:
-        assert str(path) in str(exc)
+    if (v := loaded_or_refused(load_vehicle, tmp_path / "vehicle.toml", text)) is None:
         return
     plant = VehiclePlant(v.plant, get_scenario("paper-2"))
     ecm, clu = EngineEcu(v.engine), ClutchActuator(v.clutch_actuator)
@@ -357,12 +361,7 @@ def test_a_fuzzed_vehicle_file_is_refused_naming_it_or_runs(tmp_path, text):
 @FUZZ
 @given(text=mutated(SCENARIOS_TEXT))
 def test_a_fuzzed_scenario_file_is_refused_naming_it_or_runs(tmp_path, text):
-    path = tmp_path / "scenarios.toml"
-    path.write_text(text)
-    try:
-        scenarios = load_scenarios(path)
-    except ConfigError as exc:
-        assert str(path) in str(exc)
+    if (scenarios := loaded_or_refused(load_scenarios, tmp_path / "scenarios.toml", text)) is None:
         return
     v = load_vehicle()
     for sc in scenarios.values():

@@ -404,6 +404,21 @@ def test_the_tcus_own_scheduling_gap_is_not_a_dead_plant(open_virtual):
     assert node.last_command.phase is not P.SafeState
 
 
+def send_ticks_in_real_time(plant: can.BusABC, ticks: int) -> float:
+    """The plant's and the actuators' frames of ``ticks`` ticks, one tick every 10 ms of wall time, time
+    stamped as an interface does; returns the wall time after the last frame."""
+    tx = Transmitter(CODEC, ORDER)
+    t0 = t_last = time.monotonic()
+    for k in range(ticks):
+        for name in ORDER:
+            fid, data = tx.encode(name, VALUES[name])
+            plant.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False, timestamp=time.time()))
+        t_last = time.monotonic()
+        while time.monotonic() < t0 + (k + 1) * 0.01:
+            time.sleep(0.001)
+    return t_last
+
+
 def test_watchdog_in_real_time_on_a_virtual_bus(open_virtual):
     """The real loop in a thread, wall clock: the plant sends 20 ticks and dies; the TCU keeps
     answering about every 10 ms and ends in SafeState with the EM off."""
@@ -415,15 +430,7 @@ def test_watchdog_in_real_time_on_a_virtual_bus(open_virtual):
     th = threading.Thread(target=serve, args=(node, tcu_bus, stop.is_set, lambda m, t: times.append((t, m is None))))
     th.start()
     try:
-        tx = Transmitter(CODEC, ORDER)
-        t0 = time.monotonic()
-        for k in range(20):
-            for name in ORDER:
-                fid, data = tx.encode(name, VALUES[name])
-                plant.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
-            t_dead = time.monotonic()  # after the last frame
-            while time.monotonic() < t0 + (k + 1) * 0.01:
-                time.sleep(0.001)
+        t_dead = send_ticks_in_real_time(plant, 20)  # after the last frame
         time.sleep(0.3)
     finally:
         stop.set()
@@ -497,14 +504,7 @@ def test_a_slow_tcu_goes_to_safe_state_in_real_time_on_a_virtual_bus(open_virtua
     th = threading.Thread(target=serve, args=(node, tcu_bus, stop.is_set))
     th.start()
     try:
-        tx = Transmitter(CODEC, ORDER)
-        t0 = time.monotonic()
-        for k in range(60):
-            for name in ORDER:
-                fid, data = tx.encode(name, VALUES[name])
-                plant.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False, timestamp=time.time()))
-            while time.monotonic() < t0 + (k + 1) * 0.01:
-                time.sleep(0.001)
+        send_ticks_in_real_time(plant, 60)
     finally:
         stop.set()
         th.join(5)

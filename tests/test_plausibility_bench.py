@@ -1,0 +1,73 @@
+"""Plausibility on the whole bench (issue 12): no healthy launch trips a check, in any scenario, mode or
+control law; a random stuck, offset or noisy speed or actuator actual, at a random time of a random
+launch, never makes the TCU lock up with slip and never stalls the engine."""
+from __future__ import annotations
+
+import pytest
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
+
+from ecu_emulators.params import load_vehicle
+from ecu_emulators.scenario import load_scenarios
+from hil_bench.fault_report import FaultCase, run_case
+from hil_bench.launch import LaunchRun
+from tcu.params import load_tcu_params
+from test_faults import LOCKED_SLIP_BOUND_TICKS, OMEGA_STALL, locked_with_slip_ticks
+
+VEHICLE, TCU = load_vehicle(), load_tcu_params()
+SCENARIOS = load_scenarios()
+EPS_LOCK = TCU.launch.eps_lock
+
+
+@pytest.mark.parametrize("controller", ["mpc", "pi"])
+@pytest.mark.parametrize("mode", ["ice", "hev"])
+@pytest.mark.parametrize("scenario", list(SCENARIOS))
+def test_no_check_trips_on_a_healthy_launch(scenario, mode, controller):
+    run = LaunchRun(SCENARIOS[scenario], mode, VEHICLE, TCU, controller=controller)
+    summary = run.run()
+    tripped = [(k * 0.01, c.plausibility_faults) for k, c in enumerate(run.commands) if c.plausibility_faults]
+    assert tripped == [] and not any(c.em_inhibited for c in run.commands)
+    assert summary["lockup_time_s"] is not None
+
+
+#: the signals a fault may hit: a speed the TCU reads, or an actuator's actual, with the size of an offset
+#: and a noise (signal units) that matter: up to a quarter of a launch's range
+SIGNALS = {
+    "VEH_Speeds.WheelSpeed": (8.0, 1.0), "VEH_Speeds.ClutchSpeed": (60.0, 10.0),
+    "VEH_Speeds.VehicleSpeed": (30.0, 5.0), "CLU_Status.ThrowoutPosActual": (3.0, 0.5),
+    "INV_Status.MotorTorqueActual": (60.0, 10.0), "ECM_Status.EngineTorqueActual": (80.0, 20.0),
+}
+#: ECM_Status.EngineSpeed is drawn only stuck: ω_e has no second sensor while the clutch slips, so an
+#: offset or a noise of it shifts the lock-up by itself (both slip paths share it) and is seen only once
+#: locked (tests/tcu/test_tcu_plausibility.py shows both)
+
+
+@st.composite
+def faults(draw) -> str:
+    start = draw(st.floats(0.3, 3.0).map(lambda x: round(x, 2)))
+    duration = draw(st.one_of(st.just(""), st.floats(0.05, 1.0).map(lambda x: f"+{x:.2f}")))
+    if draw(st.integers(0, 9)) == 0:
+        return f"stuck:ECM_Status.EngineSpeed@{start}{duration}"
+    sig = draw(st.sampled_from(sorted(SIGNALS)))
+    kind = draw(st.sampled_from(["stuck", "offset", "noise"]))
+    o, n = SIGNALS[sig]
+    opt = {"stuck": "",
+           "offset": f",offset={draw(st.floats(-o, o)):.3f}",
+           "noise": f",sigma={draw(st.floats(0.05, n)):.3f},seed={draw(st.integers(0, 99))}"}[kind]
+    return f"{kind}:{sig}@{start}{duration}{opt}"
+
+
+@settings(max_examples=30, deadline=None)
+@given(spec=faults(), scenario=st.sampled_from(sorted(SCENARIOS)), mode=st.sampled_from(["ice", "hev"]),
+       controller=st.sampled_from(["mpc", "pi"]))
+@example(spec="stuck:VEH_Speeds.WheelSpeed@1.0", scenario="paper-2", mode="hev", controller="mpc")
+@example(spec="stuck:CLU_Status.ThrowoutPosActual@2.3", scenario="paper-2", mode="hev", controller="mpc")
+@example(spec="stuck:ECM_Status.EngineSpeed@2.3", scenario="paper-1", mode="ice", controller="mpc")
+@example(spec="offset:VEH_Speeds.ClutchSpeed@2.4,offset=-4.0", scenario="flat", mode="hev", controller="pi")
+def test_a_random_sensor_or_actuator_fault_never_locks_up_with_slip_nor_stalls(spec, scenario, mode, controller):
+    r = run_case(FaultCase(spec, "", "x"), VEHICLE, TCU, scenario, mode, controller)
+    summary = {k: v for k, v in r.items() if k not in ("phases", "slip", "x_to")}
+    if r["tcu_lockup_slip_rad_s"] is not None:
+        assert abs(r["tcu_lockup_slip_rad_s"]) <= EPS_LOCK, summary  # lock-up declared without slip
+    assert locked_with_slip_ticks(r) <= LOCKED_SLIP_BOUND_TICKS, summary  # a clutch that slips is not Locked
+    assert r["omega_e_min_rad_s"] > OMEGA_STALL, summary  # never a stall
