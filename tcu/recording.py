@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from dbc.recording import ColumnRecorder
 
+from .control.plausibility import CHECKS
 from .interface import TcuCommand
 
 _FIELDS = ("omega_e_ref", "omega_c_ref", "theta_cm_hat", "T_e_ref", "T_fc_ref", "T_m_ref", "accel_pedal_pct",
@@ -24,6 +25,9 @@ def record_command(rec: ColumnRecorder, t: float, c: TcuCommand, period_s: float
     rec.scalar("/tcu/mpc/solve_time_us", t, c.mpc_solve_time_us)
     rec.scalar("/tcu/mpc/iterations", t, c.mpc_iterations)
     rec.scalar("/tcu/mpc/slack", t, c.mpc_slack)
+    rec.scalar("/tcu/em_inhibited", t, float(c.em_inhibited))
+    for name in CHECKS:  # 1 while the plausibility check is failing
+        rec.scalar(f"/tcu/plausibility/{name}", t, float(name in c.plausibility_faults))
     for q, pred in (("omega_e", c.omega_e_pred), ("omega_c", c.omega_c_pred)):
         for j in PRED_STEPS:
             if len(pred) >= j:
