@@ -232,6 +232,8 @@ class PlausibilityParams:
     window_e: float = param("s", 1e-3, 10.0, "window of the engine acceleration check")
     window_w: float = param("s", 1e-3, 10.0, "window of the wheel acceleration check")
     accel_debounce: float = param("s", 0.0, 10.0, "an acceleration window out of band this long is a fault")
+    omega_e_margin: float = param("rad/s", 0.0, 100.0, "rounding margin of the engine speed change over a window")
+    omega_w_margin: float = param("rad/s", 0.0, 10.0, "rounding margin of the wheel speed change over a window")
     speed_limit_debounce: float = param("s", 0.0, 10.0, "over-speed / no-kill this long is a fault")
 
 
@@ -312,8 +314,9 @@ def check_against_dbc(prm: TcuParams, codec: Codec) -> None:
 
     :raises ConfigError: naming the parameter file, the key and the DBC file, when the sampling time
         is not the cycle time of the TCU's messages, eps_lock is below ``EPS_LOCK_MIN_STEPS``
-        resolution steps of the measured slip, or a limit of (7)-(9) or the clutch stroke does not
-        fit the range of the signal that carries it.
+        resolution steps of the measured slip, a plausibility margin is below the rounding of the
+        speed it is for, or a limit of (7)-(9) or the clutch stroke does not fit the range of the
+        signal that carries it.
     """
     path, dbc = prm.path, codec.path
     period = codec.period_s("TCU")
@@ -334,6 +337,12 @@ def check_against_dbc(prm: TcuParams, codec: Codec) -> None:
             v = getattr(lim, key)
             _check(a <= v <= b, f"{path}: [limits].{key}",
                    f"a value inside the range of {msg}.{sig} that carries it, [{a:g}, {b:g}] in {dbc}, got {v:g}")
+    pl = prm.plausibility
+    for key, msg, sig in (("omega_e_margin", "ECM_Status", "EngineSpeed"), ("omega_w_margin", "VEH_Speeds", "WheelSpeed")):
+        step = codec.by_name[msg].resolution[sig]
+        _check(getattr(pl, key) >= 2 * step - 1e-12, f"{path}: [plausibility].{key}",
+               f"at least the rounding of a change between two samples of {msg}.{sig}, 2 x {step:g} rad/s in "
+               f"{dbc}, got {getattr(pl, key):g} rad/s")
     a, b = codec.by_name["TCU_ClutchRequest"].limits["ThrowoutPosRequest"]
     _check(a <= cl.x_stroke <= b, f"{path}: [clutch_model].x_stroke",
            f"a released position the bus can carry, inside TCU_ClutchRequest.ThrowoutPosRequest [{a:g}, {b:g}] "

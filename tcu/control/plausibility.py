@@ -246,8 +246,7 @@ class Plausibility:
         self.e_band = EngineBand(self.engine, pl.T_e_NA, pl.tau_tb_min, pl.tau_tb_max, Ts)
         n = lambda t: round(t / Ts)  # noqa: E731 - cycles of a duration
         self.win_e, self.win_w = Window(n(pl.window_e)), Window(n(pl.window_w))
-        self.q_e = 2.0 * 0.01  # two resolution steps of EngineSpeed at the window's ends, rad/s
-        self.q_w = 2.0 * 0.005  # of WheelSpeed
+        self.q_e, self.q_w = pl.omega_e_margin, pl.omega_w_margin  # the speeds' rounding over a window
         self._deb = {
             "actuator_fault": Debounce(1), "inverter_fault": Debounce(1),
             "clutch_position": Debounce(n(pl.x_to_debounce)), "motor_torque": Debounce(n(pl.T_m_debounce)),
@@ -288,8 +287,8 @@ class Plausibility:
         if not (meas.valid and finite):
             return self._engine_limits_only(meas)
         out: dict[str, bool] = {}
-        prev, (c1, c2) = self._prev, self._cmds
-        c1, c2 = last_cmd, c1 if c1 is not None else last_cmd
+        prev, before = self._prev, self._cmds[0]
+        c1, c2 = last_cmd, before if before is not None else last_cmd
         self._cmds = (c1, c2)
         self._push_omega_e(meas.omega_e)
         self._actuators(meas, prev, c1, c2, out)
@@ -317,10 +316,11 @@ class Plausibility:
         bad = set(meas.invalid_inputs)
         keep = {"engine_overspeed": self._deb["engine_overspeed"].count,
                 "engine_underspeed": self._deb["engine_underspeed"].count}
-        hist = self._omega_e_hist if "ECM_Status" not in bad and math.isfinite(meas.omega_e) else []
+        ecm_ok = "ECM_Status" not in bad and math.isfinite(meas.omega_e)
+        hist = self._omega_e_hist
         self.reset()
         out: dict[str, bool] = {}
-        if hist:
+        if ecm_ok:
             self._omega_e_hist = hist
             self._deb["engine_overspeed"].count = keep["engine_overspeed"]
             self._push_omega_e(meas.omega_e)
