@@ -14,7 +14,6 @@ from tcu.control.launch import LaunchInputs, next_phase
 from tcu.control.plausibility import CHECKS, EM_OFF, OPEN_CLUTCH, SAFE_STATE, Debounce, EngineBand, LagBand, Window
 from tcu.control.inversions import EngineMapInverse
 from tcu.interface import LaunchPhase as P
-from tcu.interface import TcuMeasurement
 from tcu.params import load_tcu_params
 
 PRM = load_tcu_params()
