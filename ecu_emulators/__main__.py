@@ -86,7 +86,7 @@ def _parser() -> argparse.ArgumentParser:
                    "real-time figures of every node")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help="inject a fault, repeatable: KIND:TARGET[@START[+DURATION]][,KEY=VALUE...], kinds "
-                        "drop, freeze-counter, corrupt-crc, flip-bits (MESSAGE); stuck, noise (MESSAGE.SIGNAL); "
+                        "drop, freeze-counter, corrupt-crc, flip-bits (MESSAGE); stuck, noise, offset (MESSAGE.SIGNAL); "
                         "delay (MESSAGE, delay=s); babble (CAN id, rate=frames/s); die (NODE). Times in s of "
                         "sim time. E.g. drop:VEH_Speeds@1.0+0.2  stuck:VEH_Speeds.WheelSpeed@0.8,value=0  "
                         "babble:0x001@1+2,rate=2000  die:ecm@1.5+0.5")
@@ -187,10 +187,15 @@ def main(argv: list[str] | None = None) -> int:
             progress(k)
 
         extra = [monitor] if monitor is not None else []
+
+        def on_wait(text: str) -> None:  # nothing heard: say what for, where
+            print(f"ecu_emulators: {text}, on {cfg['interface']} channel {cfg.get('channel')}", file=sys.stderr)
+
         if args.lockstep:
-            ticks = run_lockstep(nodes, duration, extra=extra, on_tick=on_tick, join_timeout_s=args.join_timeout)
+            ticks = run_lockstep(nodes, duration, extra=extra, on_tick=on_tick, on_wait=on_wait,
+                                 join_timeout_s=args.join_timeout)
         else:
-            ticks = run_realtime(nodes, duration, extra=extra, on_tick=on_tick, stats=stats)
+            ticks = run_realtime(nodes, duration, extra=extra, on_tick=on_tick, stats=stats, on_wait=on_wait)
     except BusOpenError as exc:
         print(f"ecu_emulators: error: {exc}", file=sys.stderr)
         status = EXIT_USAGE

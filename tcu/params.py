@@ -16,15 +16,22 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from dbc.codec import Codec
 from dbc.config import ConfigError, load_section, param, read_toml
 
 __all__ = [
     "DEFAULT_TCU_PARAMS", "ConfigError", "TcuParams", "ModelParams", "LimitParams", "MpcParams",
     "ThermalParams", "EngineMapParams", "ClutchModelParams", "SetpointParams", "LaunchParams",
-    "SafeStateParams", "PiParams", "load_tcu_params", "check_horizons",
+    "SafeStateParams", "PiParams", "PlausibilityParams", "load_tcu_params", "check_horizons", "check_against_dbc",
 ]
 
 DEFAULT_TCU_PARAMS = Path(__file__).with_name("data") / "tcu.toml"
+#: lock-up must not be possible before this fraction of the planned slipping phase: eps_lock stays
+#: below the set points' slip omega_e^ref - omega_c^ref up to it (parameters.md section 3)
+LOCK_EARLIEST_FRACTION = 0.9
+#: eps_lock spans at least this many resolution steps of the measured slip omega_e - omega_c (the
+#: DBC's EngineSpeed and ClutchSpeed scales), so that quantisation cannot decide the lock-up
+EPS_LOCK_MIN_STEPS = 10
 
 _KGM2, _NM, _RADS = "kg*m^2", "N*m", "rad/s"
 
@@ -47,8 +54,8 @@ class ModelParams:
     r_1: float = param("-", 0.1, 20.0, "1st-gear reduction ratio")
     r_2: float = param("-", 0.1, 20.0, "EM-side reduction ratio")
     r_d: float = param("-", 0.1, 20.0, "final drive ratio")
-    tau_c: float = param("s", 0.0, 1.0, "clutch actuator time constant")
-    tau_m: float = param("s", 0.0, 1.0, "EM time constant")
+    tau_c: float = param("s", 1e-3, 1.0, "clutch actuator time constant (a first-order lag: > 0)")
+    tau_m: float = param("s", 1e-3, 1.0, "EM time constant (a first-order lag: > 0)")
 
     @property
     def J_ef(self) -> float:
@@ -104,6 +111,8 @@ class MpcParams:
     check_termination: int = param("-", 1, 1000)
     polish: int = param("-", 0, 1)
     scaling: int = param("-", 0, 100)
+    step_budget: float = param("-", 0.01, 1.0, "fraction of the period the median control step may take "
+                               "(CPU, timed at start-up by tcu)")
 
 
 @dataclass(frozen=True)
@@ -142,7 +151,7 @@ class ClutchModelParams:
     F_max: float = param("N", 1.0, 1e5)
     delta_max: float = param("mm", 0.01, 10.0)
     kappa: float = param("-", 1e-6, 20.0)
-    g_0: float = param("mm", 0.0, 10.0)
+    g_0: float = param("mm", 1e-3, 10.0, "pressure-plate gap open -> kiss (> 0: a released clutch is open)")
     i_lev: float = param("-", 0.1, 20.0)
     x_stroke: float = param("mm", 0.1, 50.0)
 
@@ -193,6 +202,42 @@ class SafeStateParams:
 
 
 @dataclass(frozen=True)
+class PlausibilityParams:
+    """Plausibility checks of the measurements (issue 12; :mod:`tcu.control.plausibility`)."""
+
+    tau_spread: float = param("-", 0.0, 0.9, "relative spread of the actuator lags the band allows")
+    x_to_tol: float = param("mm", 0.0, 10.0, "throwout position tolerance on the lag band")
+    x_to_debounce: float = param("s", 0.0, 10.0, "throwout position out of band this long is a fault")
+    T_m_tol: float = param("N*m", 0.0, 1000.0, "EM torque tolerance on the lag band")
+    T_m_debounce: float = param("s", 0.0, 10.0, "EM torque out of band this long is a fault")
+    T_e_tol: float = param("N*m", 0.0, 1000.0, "engine torque tolerance on the map and turbo band")
+    T_e_NA: float = param("N*m", 0.0, 2000.0, "nominal naturally aspirated torque level")
+    tau_tb_min: float = param("s", 1e-3, 10.0, "fastest turbo torque build-up")
+    tau_tb_max: float = param("s", 1e-3, 10.0, "slowest turbo torque build-up")
+    omega_governor: float = param("rad/s", 0.0, 1000.0, "idle governor's reach above omega_idle")
+    T_e_debounce: float = param("s", 0.0, 10.0, "engine torque out of band this long is a fault")
+    gear_tol: float = param("rad/s", 0.0, 1000.0, "omega_c - r_1 r_d omega_w tolerance")
+    gear_rel: float = param("-", 0.0, 1.0, "relative part of the gear tolerance")
+    gear_debounce: float = param("s", 0.0, 10.0, "speeds out of gear this long are a fault")
+    R_w: float = param("m", 0.05, 2.0, "rolling radius of the vehicle speed check")
+    v_tol: float = param("km/h", 0.0, 100.0, "vehicle speed tolerance")
+    v_rel: float = param("-", 0.0, 1.0, "relative part of the vehicle speed tolerance")
+    v_debounce: float = param("s", 0.0, 10.0, "vehicle speed out of band this long is a fault")
+    locked_debounce: float = param("s", 0.0, 10.0, "slip above eps_lock in Locked this long is a fault")
+    T_fc_ratio_lo: float = param("-", 0.0, 1.0, "lowest true / nominal clutch torque")
+    T_fc_ratio_hi: float = param("-", 1.0, 10.0, "highest true / nominal clutch torque")
+    T_fc_tol: float = param("N*m", 0.0, 1000.0, "absolute clutch torque margin")
+    J_v_rel: float = param("-", 0.0, 0.9, "relative uncertainty of J_v")
+    T_w_tol: float = param("N*m", 0.0, 1e5, "road-load torque tolerance at the wheels")
+    window_e: float = param("s", 1e-3, 10.0, "window of the engine acceleration check")
+    window_w: float = param("s", 1e-3, 10.0, "window of the wheel acceleration check")
+    accel_debounce: float = param("s", 0.0, 10.0, "an acceleration window out of band this long is a fault")
+    omega_e_margin: float = param("rad/s", 0.0, 100.0, "rounding margin of the engine speed change over a window")
+    omega_w_margin: float = param("rad/s", 0.0, 10.0, "rounding margin of the wheel speed change over a window")
+    speed_limit_debounce: float = param("s", 0.0, 10.0, "over-speed / no-kill this long is a fault")
+
+
+@dataclass(frozen=True)
 class TcuParams:
     """All TCU parameters, one field per TOML section."""
 
@@ -206,13 +251,14 @@ class TcuParams:
     launch: LaunchParams
     safe_state: SafeStateParams
     pi: PiParams
+    plausibility: PlausibilityParams
     path: str = ""
 
 
 _SECTIONS = {
     "model": ModelParams, "limits": LimitParams, "mpc": MpcParams, "observer": ThermalParams,
     "engine_map": EngineMapParams, "clutch_model": ClutchModelParams, "setpoints": SetpointParams,
-    "launch": LaunchParams, "safe_state": SafeStateParams, "pi": PiParams,
+    "launch": LaunchParams, "safe_state": SafeStateParams, "pi": PiParams, "plausibility": PlausibilityParams,
 }
 _INTEGERS = {"mpc": ("p", "m", "max_iter", "check_termination", "polish", "scaling"), "safe_state": ("max_bad",)}
 
@@ -234,15 +280,87 @@ def _check(cond: bool, where: str, expectation: str) -> None:
         raise ConfigError(f"{where}: expected {expectation}")
 
 
-def load_tcu_params(path: str | Path = DEFAULT_TCU_PARAMS) -> TcuParams:
+def _check_semantics(prm: dict, path: Path) -> None:
+    """Values each in its range that together make nonsense (issue 12, item 6)."""
+    from tcu.control.setpoints import setpoints  # tcu.control imports this module
+
+    mpc: MpcParams = prm["mpc"]
+    sp: SetpointParams = prm["setpoints"]
+    eps = prm["launch"].eps_lock
+    _check(mpc.p * mpc.Ts <= sp.t_lock + 1e-9, f"{path}: [mpc].p",
+           f"a prediction horizon p Ts within the planned slipping phase t_lock = {sp.t_lock:g} s (eq. (6) of "
+           f"[P19] is the slipping-phase model: past lock-up it predicts a slip the clutch no longer has), "
+           f"got p Ts = {mpc.p} x {mpc.Ts:g} s = {mpc.p * mpc.Ts:g} s")
+    t_early = LOCK_EARLIEST_FRACTION * sp.t_lock
+    w_e, w_c = setpoints(t_early, sp)
+    slip_early = float(w_e - w_c)
+    _check(eps < slip_early, f"{path}: [launch].eps_lock",
+           f"a lock-up threshold below the set points' slip at {LOCK_EARLIEST_FRACTION:g} t_lock "
+           f"({slip_early:.3g} rad/s; a larger one declares lock-up before the speeds are synchronised, "
+           f"at the start when above omega_idle = {sp.omega_idle:g} rad/s), got {eps:g} rad/s")
+    lim: LimitParams = prm["limits"]
+    eng: EngineMapParams = prm["engine_map"]
+    pl: PlausibilityParams = prm["plausibility"]
+    _check(pl.tau_tb_min <= pl.tau_tb_max, f"{path}: [plausibility].tau_tb_min",
+           f"tau_tb_min <= tau_tb_max = {pl.tau_tb_max:g} s, got {pl.tau_tb_min:g} s")
+    _check(max(eng.T_fl) >= lim.T_e_max, f"{path}: [engine_map].T_fl",
+           f"a full-load curve that reaches the engine torque limit [limits].T_e_max = {lim.T_e_max:g} N*m (eq. "
+           f"(7) of [P19]: the limits are the engine map's extremes; below it the MPC plans torque the engine "
+           f"cannot give), got a maximum of {max(eng.T_fl):g} N*m")
+
+
+def check_against_dbc(prm: TcuParams, codec: Codec) -> None:
+    """The parameters against the communication matrix the TCU runs on.
+
+    :raises ConfigError: naming the parameter file, the key and the DBC file, when the sampling time
+        is not the cycle time of the TCU's messages, eps_lock is below ``EPS_LOCK_MIN_STEPS``
+        resolution steps of the measured slip, a plausibility margin is below the rounding of the
+        speed it is for, or a limit of (7)-(9) or the clutch stroke does not fit the range of the
+        signal that carries it.
+    """
+    path, dbc = prm.path, codec.path
+    period = codec.period_s("TCU")
+    _check(abs(prm.mpc.Ts - period) <= 1e-9, f"{path}: [mpc].Ts",
+           f"the TCU's period, GenMsgCycleTime of the messages it sends = {period:g} s in {dbc} (it steps "
+           f"once per plant speed frame), got {prm.mpc.Ts:g} s")
+    res = codec.by_name["ECM_Status"].resolution["EngineSpeed"] + codec.by_name["VEH_Speeds"].resolution["ClutchSpeed"]
+    eps = prm.launch.eps_lock
+    _check(eps >= EPS_LOCK_MIN_STEPS * res - 1e-12, f"{path}: [launch].eps_lock",
+           f"at least {EPS_LOCK_MIN_STEPS} resolution steps of the measured slip (EngineSpeed + ClutchSpeed "
+           f"scales in {dbc}: {res:g} rad/s) = {EPS_LOCK_MIN_STEPS * res:g} rad/s, got {eps:g} rad/s")
+    lim, cl = prm.limits, prm.clutch_model
+    for lo, hi, msg, sig in (("T_e_min", "T_e_max", "TCU_EngineRequest", "EngineTorqueRef"),
+                             ("T_fc_min", "T_fc_max", "TCU_ClutchRequest", "ClutchTorqueRef"),
+                             ("T_m_min", "T_m_max", "TCU_MotorRequest", "MotorTorqueRequest")):
+        a, b = codec.by_name[msg].limits[sig]
+        for key in (lo, hi):
+            v = getattr(lim, key)
+            _check(a <= v <= b, f"{path}: [limits].{key}",
+                   f"a value inside the range of {msg}.{sig} that carries it, [{a:g}, {b:g}] in {dbc}, got {v:g}")
+    pl = prm.plausibility
+    for key, msg, sig in (("omega_e_margin", "ECM_Status", "EngineSpeed"), ("omega_w_margin", "VEH_Speeds", "WheelSpeed")):
+        step = codec.by_name[msg].resolution[sig]
+        _check(getattr(pl, key) >= 2 * step - 1e-12, f"{path}: [plausibility].{key}",
+               f"at least the rounding of a change between two samples of {msg}.{sig}, 2 x {step:g} rad/s in "
+               f"{dbc}, got {getattr(pl, key):g} rad/s")
+    a, b = codec.by_name["TCU_ClutchRequest"].limits["ThrowoutPosRequest"]
+    _check(a <= cl.x_stroke <= b, f"{path}: [clutch_model].x_stroke",
+           f"a released position the bus can carry, inside TCU_ClutchRequest.ThrowoutPosRequest [{a:g}, {b:g}] "
+           f"mm in {dbc}, got {cl.x_stroke:g} mm")
+
+
+def load_tcu_params(path: str | Path = DEFAULT_TCU_PARAMS, codec: Codec | None = None) -> TcuParams:
     """Read and check the TCU parameter file.
 
     :param path: a TOML file with the sections ``model, limits, mpc, observer, engine_map,
-        clutch_model, setpoints, launch, safe_state, pi``.
+        clutch_model, setpoints, launch, safe_state, pi, plausibility``.
     :raises ConfigError: on a missing/unknown section or key, a wrong unit, a value out of its
         range, a non-integer horizon, a lower limit above its upper limit, a full-load table that
         is not strictly increasing in speed or whose arrays differ in length, or horizons that
-        violate eq. (12) of [P19]; the message names the file and the key.
+        violate eq. (12) of [P19], values that make nonsense together (a horizon past the planned
+        lock-up, a lock-up threshold the set points reach before the speeds are synchronised, an
+        engine torque limit above the engine map), or that do not fit the DBC (``codec``, default
+        the project's; :func:`check_against_dbc`); the message names the file and the key.
     """
     path = Path(path)
     doc = read_toml(path)
@@ -281,4 +399,7 @@ def load_tcu_params(path: str | Path = DEFAULT_TCU_PARAMS) -> TcuParams:
            "x_stroke >= i_lev (g_0 + delta_max) (full clamp reachable within the stroke)")
     _check(math.isfinite(mdl.J_v(1)) and mdl.J_ef > 0 and mdl.J_v(0) > 0, f"{path}: [model].J_e",
            "positive J_ef and J_v")
-    return TcuParams(**sections, path=str(path))
+    _check_semantics(sections, path)
+    prm = TcuParams(**sections, path=str(path))
+    check_against_dbc(prm, codec or Codec())
+    return prm

@@ -5,6 +5,8 @@ The test plays the plant and the three actuator ECUs itself (frames encoded with
 :class:`tcu.bus_io.TcuNode` with the real controller, one 10 ms tick at a time in the plant's
 order: ECM_Status, CLU_Status, INV_Status, VEH_RoadLoad, DRV_Request, then VEH_Speeds (the
 trigger). Reaction times are counted in ticks from the last valid frame of the faulty input.
+Its frames are static (a launch starting, the speeds held): the controllers run without the
+plausibility checks, which tests/tcu/test_tcu_plausibility.py covers.
 """
 from __future__ import annotations
 
@@ -47,7 +49,7 @@ class Bench:
 
     def __init__(self, open_virtual, mode: str = "hev", **node_kw) -> None:
         self.bus = open_virtual()
-        self.tcu = TcuNode(open_virtual(), CODEC, TcuController(PRM, mode, 210.0), **node_kw)
+        self.tcu = TcuNode(open_virtual(), CODEC, TcuController(PRM, mode, 210.0, plausibility=False), **node_kw)
         self.tx = Transmitter(CODEC, ORDER)
         self.values = {k: dict(v) for k, v in VALUES.items()}
         self.k = 0
@@ -322,7 +324,7 @@ def plant_frames(ticks, t0: float = 0.0, dt: float = 0.01, tx: Transmitter | Non
 def test_watchdog_steps_every_period_when_the_plant_dies_and_goes_to_safe_state(open_virtual):
     period = 0.01
     clock = FakeClock()
-    node = TcuNode(open_virtual(), CODEC, TcuController(PRM, "hev", 210.0))
+    node = TcuNode(open_virtual(), CODEC, TcuController(PRM, "hev", 210.0, plausibility=False))
     # silence first (the watchdog is not armed before the first step), 30 ticks, the plant dies,
     # 0.3 s later it comes back for 10 ticks
     alive, back = range(30, 60), range(90, 100)
@@ -365,7 +367,7 @@ def test_no_watchdog_step_while_the_plant_runs_ahead_of_real_time_as_in_lockstep
     0.3 s (a slow node, a restart): the TCU's clock (1 s) is still ahead of the wall clock, nothing
     was missed, no step. Only a pause longer than that lead plus 3 periods is a dead plant."""
     clock, tx = FakeClock(), Transmitter(CODEC, ORDER)
-    node = TcuNode(open_virtual(), CODEC, TcuController(PRM, "hev", 210.0))
+    node = TcuNode(open_virtual(), CODEC, TcuController(PRM, "hev", 210.0, plausibility=False))
     frames = plant_frames(range(100), dt=0.002, tx=tx) + plant_frames(range(100), t0=0.5, dt=0.002, tx=tx)
     wd_times = []
     bus = ScriptedBus(clock, frames)
@@ -382,7 +384,7 @@ def test_the_tcus_own_scheduling_gap_is_not_a_dead_plant(open_virtual):
     """The TCU process itself is not scheduled for 50 ms while the plant keeps sending: at the
     overdue deadline the frames queued meanwhile are handled first, no watchdog step."""
     clock = FakeClock()
-    node = TcuNode(open_virtual(), CODEC, TcuController(PRM, "hev", 210.0))
+    node = TcuNode(open_virtual(), CODEC, TcuController(PRM, "hev", 210.0, plausibility=False))
 
     class PausingBus(ScriptedBus):
         paused = False
@@ -402,26 +404,33 @@ def test_the_tcus_own_scheduling_gap_is_not_a_dead_plant(open_virtual):
     assert node.last_command.phase is not P.SafeState
 
 
+def send_ticks_in_real_time(plant: can.BusABC, ticks: int) -> float:
+    """The plant's and the actuators' frames of ``ticks`` ticks, one tick every 10 ms of wall time, time
+    stamped as an interface does; returns the wall time after the last frame."""
+    tx = Transmitter(CODEC, ORDER)
+    t0 = t_last = time.monotonic()
+    for k in range(ticks):
+        for name in ORDER:
+            fid, data = tx.encode(name, VALUES[name])
+            plant.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False, timestamp=time.time()))
+        t_last = time.monotonic()
+        while time.monotonic() < t0 + (k + 1) * 0.01:
+            time.sleep(0.001)
+    return t_last
+
+
 def test_watchdog_in_real_time_on_a_virtual_bus(open_virtual):
     """The real loop in a thread, wall clock: the plant sends 20 ticks and dies; the TCU keeps
     answering about every 10 ms and ends in SafeState with the EM off."""
     plant = open_virtual()
     tcu_bus = open_virtual()
-    node = TcuNode(tcu_bus, CODEC, TcuController(PRM, "hev", 210.0))
+    node = TcuNode(tcu_bus, CODEC, TcuController(PRM, "hev", 210.0, plausibility=False))
     stop = threading.Event()
     times: list[tuple[float, bool]] = []
     th = threading.Thread(target=serve, args=(node, tcu_bus, stop.is_set, lambda m, t: times.append((t, m is None))))
     th.start()
     try:
-        tx = Transmitter(CODEC, ORDER)
-        t0 = time.monotonic()
-        for k in range(20):
-            for name in ORDER:
-                fid, data = tx.encode(name, VALUES[name])
-                plant.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
-            t_dead = time.monotonic()  # after the last frame
-            while time.monotonic() < t0 + (k + 1) * 0.01:
-                time.sleep(0.001)
+        t_dead = send_ticks_in_real_time(plant, 20)  # after the last frame
         time.sleep(0.3)
     finally:
         stop.set()
@@ -435,3 +444,99 @@ def test_watchdog_in_real_time_on_a_virtual_bus(open_virtual):
         last[msg.arbitration_id] = CODEC.db.decode_message(msg.arbitration_id, decode_choices=False, data=bytes(msg.data))
     assert last[CODEC.by_name["TCU_EngineRequest"].frame_id]["LaunchPhase"] == int(P.SafeState)
     assert last[CODEC.by_name["TCU_MotorRequest"].frame_id]["MotorTorqueRequest"] == 0.0
+
+
+# ------------------------------------------------------------------------------- stale inputs in real time
+class SlowController:
+    """The real controller whose every step costs ``cost_s`` of the fake clock (a slow control law)."""
+
+    def __init__(self, clock: FakeClock, cost_s: float) -> None:
+        self.inner = TcuController(PRM, "hev", 210.0, plausibility=False)
+        self.clock, self.cost_s = clock, cost_s
+        self.mode, self.max_bad, self.period_s, self.limits = "hev", PRM.safe_state.max_bad, 0.01, PRM.limits
+
+    def step(self, meas):
+        self.clock.t += self.cost_s
+        return self.inner.step(meas)
+
+    def safe_command(self):
+        return self.inner.safe_command()
+
+
+def _stamped(frames):
+    """The frames with their time stamp on the (fake) wall clock, as an interface stamps them."""
+    for t, msg in frames:
+        msg.timestamp = t
+    return frames
+
+
+@pytest.mark.parametrize("cost_ms,real_time,safe", [(25.0, True, True), (25.0, False, False), (2.0, True, False)])
+def test_a_tcu_whose_steps_fall_late_sees_its_inputs_age_on_the_monotonic_clock(open_virtual, cost_ms, real_time,
+                                                                                 safe):
+    """Each step costs 25 ms of a 10 ms period: the plant's frames queue up and the TCU handles each
+    ever later. Judged on the monotonic clock (real time) its inputs are soon older than their 3-cycle
+    timeout: SafeState. Judged on its step count (lockstep) it would never notice; a 2 ms step is fine."""
+    clock = FakeClock()
+    ctl = SlowController(clock, cost_ms / 1000.0)
+    node = TcuNode(open_virtual(), CODEC, ctl, clock=clock if real_time else None, wall=clock)
+    bus = ScriptedBus(clock, _stamped(plant_frames(range(60))))
+    serve(node, bus, lambda: not bus.frames or bus.calls > 10_000, clock=clock)  # until every frame is handled
+    assert node.steps >= 50
+    lost = node.last_measurement.lost_inputs
+    assert (ctl.inner.phase is P.SafeState) is safe, lost
+    if safe:
+        assert "VEH_Speeds" in lost  # the very frame the step ran on was already too old
+
+
+def test_a_slow_tcu_goes_to_safe_state_in_real_time_on_a_virtual_bus(open_virtual):
+    """The real loop in a thread on the wall clock; the plant sends every 10 ms and each TCU step takes
+    40 ms: within a few steps the TCU answers with SafeState and the EM off."""
+    plant, tcu_bus = open_virtual(), open_virtual()
+
+    class Sleepy(SlowController):
+        def step(self, meas):
+            time.sleep(self.cost_s)
+            return self.inner.step(meas)
+
+    ctl = Sleepy(FakeClock(), 0.04)
+    node = TcuNode(tcu_bus, CODEC, ctl, clock=time.monotonic)
+    stop = threading.Event()
+    th = threading.Thread(target=serve, args=(node, tcu_bus, stop.is_set))
+    th.start()
+    try:
+        send_ticks_in_real_time(plant, 60)
+    finally:
+        stop.set()
+        th.join(5)
+    assert node.steps >= 5
+    assert node.last_command.phase is P.SafeState and node.last_command.T_m_ref == 0.0
+    assert "VEH_Speeds" in node.last_measurement.lost_inputs
+
+
+@pytest.mark.parametrize("dt,safe", [(0.01, True), (0.002, False)])
+def test_a_pause_of_the_tcu_is_lateness_in_real_time_not_in_lockstep(open_virtual, dt, safe):
+    """The TCU is not scheduled for 50 ms. In real time (the plant's ticks 10 ms apart on the wall
+    clock) the frames it then handles waited 50 ms: its inputs are older than their timeout, SafeState.
+    A lockstep master running 5x faster than real time keeps the TCU's step clock ahead of the wall
+    clock: the same pause is no lateness (and no watchdog step)."""
+    clock = FakeClock()
+    node = TcuNode(open_virtual(), CODEC, TcuController(PRM, "hev", 210.0, plausibility=False), clock=clock,
+                   wall=clock)
+
+    class PausingBus(ScriptedBus):
+        paused = False
+
+        def recv(self, timeout=None):
+            msg = super().recv(timeout)
+            if msg is not None and not self.paused and node.steps >= 20:
+                self.paused = True
+                self.clock.t += 0.05  # descheduled right after this frame
+            return msg
+
+    frames = _stamped(plant_frames(range(40), dt=dt))
+    bus = PausingBus(clock, frames)
+    phases = []
+    serve(node, bus, lambda: not bus.frames or bus.calls > 10_000,
+          lambda m, t: phases.append((m is None, node.last_command.phase)), clock=clock)
+    assert bus.paused and not any(wd for wd, _ in phases)
+    assert any(p is P.SafeState for _, p in phases) is safe
