@@ -139,6 +139,10 @@ class EngineMapParams:
     T_fl: tuple[float, ...] = param(_NM, 0.0, 2000.0, "full-load torque")
     T0_c0: float = param(_NM, 0.0, 500.0, "motoring constant")
     T0_c2: float = param("N*m*s^2/rad^2", 0.0, 1.0, "motoring quadratic coefficient")
+    T_NA: float = param(_NM, 0.0, 2000.0, "naturally aspirated torque, available without boost")
+    tau_tb: float = param("s", 1e-3, 10.0, "turbo torque build-up time constant")
+    T_limit_tol: float = param(_NM, 0.0, 100.0, "the engine counts as boost-limited when it delivers this much "
+                               "less than asked")
 
 
 @dataclass(frozen=True)
@@ -164,6 +168,7 @@ class SetpointParams:
     omega_lock: float = param(_RADS, 0.0, 1000.0)
     t_lock: float = param("s", 0.05, 60.0)
     A_s: float = param(_RADS, 0.0, 1e4)
+    T_sync: float = param("s", 1e-3, 10.0, "time constant of the slip's final approach (no-lurch lock-up)")
 
 
 @dataclass(frozen=True)

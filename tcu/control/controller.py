@@ -19,10 +19,13 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
+
 from tcu.control.inversions import ClutchModelInverse, EngineMapInverse
 from tcu.control.launch import LaunchInputs, next_phase
 from tcu.control.laws import LAWS, SlipLaw, make_law
 from tcu.control.plausibility import Plausibility, Verdict
+from tcu.control.setpoints import setpoints
 from tcu.control.thermal_observer import ThermalObserver
 from tcu.interface import Controller, LaunchPhase, MpcStatus, TcuCommand, TcuMeasurement
 from tcu.params import TcuParams
@@ -55,7 +58,8 @@ class TcuController:
         self.limits = params.limits
         self.max_bad = params.safe_state.max_bad
         self.period_s = params.mpc.Ts
-        self.observer = ThermalObserver(params.observer, theta_cm_0, dt_nominal=params.mpc.Ts)
+        self.observer = ThermalObserver(params.observer, theta_cm_0, dt_nominal=params.mpc.Ts,
+                                        tau_c=params.model.tau_c)
         self.engine = EngineMapInverse(params.engine_map)
         self.clutch = ClutchModelInverse(params.clutch_model)
         self.phase = LaunchPhase.Standby
@@ -64,6 +68,7 @@ class TcuController:
         self._s = 1 if mode == "hev" else 0
         self._r1rd = mdl.r_1 * mdl.r_d
         self._r2_r1 = mdl.r_2 / mdl.r_1
+        self._J_lock = mdl.J_ef + mdl.J_v(self._s) / self._r1rd**2  # locked driveline at the engine shaft, kg·m²
         self._Ts = params.mpc.Ts
         self._t_prev: float | None = None
         self._t_launch = 0.0
@@ -209,15 +214,19 @@ class TcuController:
                     mpc_iterations=o.iterations, mpc_slack=o.slack, clutch_held=False, _clamped=o.T_fc > 0.0)
 
     def _locked(self, meas: TcuMeasurement, dt: float) -> dict[str, Any]:
-        """Clutch to rest (fully engaged), EM ramped out, engine torque that holds ω_lock on the locked
-        driveline (docs/tcu.md, "Locked"); T_fc^ref is the capacity expected while the actuator closes."""
+        """Clutch to rest (fully engaged: T_fc^ref = T_fc,max, the actuator's lag is the observer's), EM
+        ramped out, engine torque for the locked driveline: the set points' clutch acceleration (so the
+        acceleration goes on through lock-up), the road load, and a slow pull to ω_lock (docs/tcu.md,
+        "Locked")."""
         prm, lim, mdl = self.params, self.params.limits, self.params.model
         we, u_prev = meas.omega_e, self._u_prev
         T_m = max(0.0, u_prev[2] - prm.launch.em_rampout_rate * dt) if self._s and not self._em_off else 0.0
-        T_e = (meas.T_w / self._r1rd + (mdl.b_e + mdl.b_g) * we - self._s * self._r2_r1 * T_m
-               + prm.launch.K_hold * (prm.setpoints.omega_lock - we))
+        ts = meas.t - self._t_launch
+        w_c = setpoints(np.array((ts, ts + self._Ts)), prm.setpoints)[1]
+        T_e = (self._J_lock * float(w_c[1] - w_c[0]) / self._Ts + meas.T_w / self._r1rd + (mdl.b_e + mdl.b_g) * we
+               - self._s * self._r2_r1 * T_m + prm.launch.K_hold * (prm.setpoints.omega_lock - we))
         T_e = min(max(T_e, lim.T_e_min), lim.T_e_max)
-        T_fc = lim.T_fc_max + (u_prev[1] - lim.T_fc_max) * math.exp(-dt / mdl.tau_c)
+        T_fc = lim.T_fc_max
         w_lock = prm.setpoints.omega_lock
         return dict(self._idle_fields(), accel_pedal_pct=self.engine.pedal(T_e, we), T_e_ref=T_e, x_to_ref_mm=0.0,
                     T_fc_ref=T_fc, T_m_ref=T_m, motor_enable=T_m > 0.0, omega_e_ref=w_lock, omega_c_ref=w_lock,

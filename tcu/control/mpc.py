@@ -56,6 +56,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 import osqp
@@ -75,6 +76,8 @@ _STATUS = {
     osqp.SolverStatus.OSQP_MAX_ITER_REACHED: MpcStatus.MaxIterReached,
 }
 _INF = float(osqp.constant("OSQP_INFTY"))
+#: the engine cap binds (second solve) when the first solution asks for more than this above it, N·m
+_CAP_TOL_NM = 0.5
 
 
 @dataclass(slots=True)
@@ -93,6 +96,10 @@ class MpcResult:
         u_raw: first move as returned by the solver, before the final clip to the box, N·m.
         em_assist: the W_u switch was on (θ̂_cm ≥ θ_on, HEV).
         disturbance: (d_e, d_w) estimate used in the prediction, N·m.
+        T_e_request: the engine torque to ask of the ECM, N·m: ``u[0]``, or, when the engine cap bound
+            the move, the move of the solve without the cap (what the launch needs: the boost builds
+            towards it while the plan counts on the torque the engine can deliver).
+        engine_capped: the engine cap bound the move (a second solve with T_e ≤ cap).
     """
 
     u: np.ndarray
@@ -104,6 +111,8 @@ class MpcResult:
     u_raw: np.ndarray
     em_assist: bool
     disturbance: tuple[float, float]
+    T_e_request: float = math.nan
+    engine_capped: bool = False
 
 
 class LaunchMpc:
@@ -323,7 +332,8 @@ class LaunchMpc:
         return self._d
 
     def solve(self, x_meas, u_prev, T_w: float, r_e, r_c, theta_cm_hat: float,
-              T_e_actual: float = math.nan, em_available: bool = True) -> MpcResult:
+              T_e_actual: float = math.nan, em_available: bool = True,
+              engine_cap: Callable[[float], float] | None = None) -> MpcResult:
         """One MPC step. Never raises on numerical trouble (falls back instead).
 
         :param x_meas: measured state [ω_e, ω_w], rad/s.
@@ -341,6 +351,12 @@ class LaunchMpc:
         :param theta_cm_hat: thermal observer estimate, °C (selects W_u and the EM bound).
         :param em_available: False when the EM is off (an inverter fault, :mod:`tcu.control.plausibility`):
             the weight switch stays off, so T_m ≤ T_m,min = 0 as in ICE mode.
+        :param engine_cap: the most the engine can deliver over the sample the move acts on, as a function
+            of the torque requested (:meth:`tcu.control.engine_torque.EngineTorqueModel.available`), N·m.
+            When the solution asks for more, the QP is solved again with T_e ≤ cap (warm-started from the
+            first solution), so the clutch and EM moves are planned with the engine torque there will be;
+            the first solution's T_e is kept as the request (``MpcResult.T_e_request``). Without it the
+            engine is taken to deliver what is asked, up to (7).
         """
         t0 = time.perf_counter()
         we, ww, T_w = float(x_meas[0]), float(x_meas[1]), float(T_w)
@@ -399,20 +415,16 @@ class LaunchMpc:
             self._v_prev[:] = v[:10]
             self._T_e_applied = T_e_act if measured else None
         status, iters, solve_us, x = MpcStatus.Failed, 0, 0.0, None
+        T_req, capped = math.nan, False
         if finite:
-            if self._fast:
-                slv = self._prob._solver
-                slv.update_data_vec(q=q, l=l, u=u)
-                slv.solve()
-                info, x = slv.info, slv.solution.x
-            else:
-                self._prob.update(q=q, l=l, u=u)
-                res = self._prob.solve(raise_error=False)
-                info, x = res.info, res.x
-            status = _STATUS.get(info.status_val, MpcStatus.Failed)
-            iters, solve_us = int(info.iter), info.solve_time * 1e6
-            if status <= MpcStatus.SolvedInaccurate and not math.isfinite(float(x.sum())):
-                status = MpcStatus.Failed
+            status, iters, solve_us, x = self._qp(q, l, u)
+            if engine_cap is not None and status <= MpcStatus.SolvedInaccurate:
+                T_req = min(max(float(x[0]), self._u_lo[0]), float(u[0]))
+                cap = float(engine_cap(T_req))
+                if math.isfinite(cap) and T_req > cap + _CAP_TOL_NM:
+                    u[0:nu:3] = max(cap, self._u_lo[0])  # rewritten from the tiled bounds every step
+                    s2, it2, us2, x = self._qp(q, l, u)
+                    status, iters, solve_us, capped = s2, iters + it2, solve_us + us2, True
         if status is MpcStatus.Solved or status is MpcStatus.SolvedInaccurate:
             u_raw = x[:3]
             U = np.minimum(np.maximum(x[:nu], self._lo_tiled), u[:nu])
@@ -431,4 +443,23 @@ class LaunchMpc:
                 slack = 0.0
         if solve_us == 0.0:
             solve_us = (time.perf_counter() - t0) * 1e6
-        return MpcResult(U[:3], status, iters, solve_us, slack, Y, u_raw, on, (d_e, d_w))
+        u0 = U[:3]
+        return MpcResult(u0, status, iters, solve_us, slack, Y, u_raw, on, (d_e, d_w),
+                         T_req if capped else float(u0[0]), capped)
+
+    def _qp(self, q: np.ndarray, l: np.ndarray, u: np.ndarray) -> tuple[MpcStatus, int, float, np.ndarray]:
+        """One OSQP solve with these vectors: ``(status, iterations, solve time µs, x)`` (x a copy)."""
+        if self._fast:
+            slv = self._prob._solver
+            slv.update_data_vec(q=q, l=l, u=u)
+            slv.solve()
+            info, x = slv.info, slv.solution.x
+        else:
+            self._prob.update(q=q, l=l, u=u)
+            res = self._prob.solve(raise_error=False)
+            info, x = res.info, res.x
+        status = _STATUS.get(info.status_val, MpcStatus.Failed)
+        x = np.array(x, dtype=float)
+        if status <= MpcStatus.SolvedInaccurate and not math.isfinite(float(x.sum())):
+            status = MpcStatus.Failed
+        return status, int(info.iter), info.solve_time * 1e6, x

@@ -14,6 +14,13 @@ the linear system dθ/dt = A_β θ + B_β [P, 1]ᵀ (θ_h folded into the consta
 length dt with P held is the exact zero-order-hold map θ⁺ = Φ θ + Γ [P, 1]ᵀ,
 [Φ Γ; 0 I] = expm([A_β B_β; 0 0] dt). The (Φ, Γ) pairs are cached per (β, dt to the ns).
 
+With ``tau_c`` the reference reaches eq. (5) through the clutch actuator's unit-gain first-order lag of
+[P19] (τ_c = 0.1 s): the torque the clutch transmits follows T_fc^ref with that lag, so while the
+reference rises at the launch start the slip power is the lagged torque's, not the reference's
+(without it the estimate ran 3-4 K ahead of the truth there and the EM switched on that much too
+early). Over a step with the reference r held the lag's mean, r + (T_a − r)(τ_c/dt)(1 − e^(−dt/τ_c)),
+is the torque that heats.
+
 This is deliberately a separate implementation from the plant's (the TCU never shares code
 with the emulators).
 """
@@ -37,11 +44,16 @@ class ThermalObserver:
     :param prm: the α's and θ_h.
     :param theta_0: initial estimate, °C: one value for all three nodes, or (θ_b, θ_cm, θ_fs).
     :param dt_nominal: step length whose (Φ, Γ) for both β are computed now rather than at first use, s.
+    :param tau_c: clutch actuator time constant, s: the reference passes through its first-order lag
+        (module doc); None: the reference heats as given.
     """
 
     def __init__(self, prm: ThermalParams, theta_0: float | tuple[float, float, float],
-                 dt_nominal: float | None = None):
+                 dt_nominal: float | None = None, tau_c: float | None = None):
         self._prm = prm
+        self._tau_c = tau_c if tau_c is not None and tau_c > 0.0 else None
+        #: the clutch torque the actuator transmits (the lag's state), N·m
+        self.T_fc_actuator = 0.0
         th = np.broadcast_to(np.asarray(theta_0, dtype=float), (3,)).copy()
         if not np.all(np.isfinite(th)):
             raise ValueError(f"theta_0 must be finite, got {theta_0!r}")
@@ -86,7 +98,8 @@ class ThermalObserver:
         """Advance the estimate by ``dt`` seconds and return θ̂_cm, °C.
 
         :param dt: step length, s (≤ 0 or non-finite: no change).
-        :param T_fc_ref: clutch torque reference held over the step, N·m (negative taken as 0).
+        :param T_fc_ref: clutch torque reference held over the step, N·m (negative or non-finite taken as 0;
+            through the actuator lag when ``tau_c`` was given).
         :param omega_e: measured engine speed, rad/s.
         :param omega_c: measured clutch speed, rad/s.
         :param clamped: facings in contact (β = 1); False means open (β = 0, no slip power).
@@ -95,7 +108,12 @@ class ThermalObserver:
         if not (dt > 0.0 and math.isfinite(dt)):
             return float(self._theta[1])
         beta = 1 if clamped else 0
-        P = max(T_fc_ref, 0.0) * abs(omega_e - omega_c) if clamped else 0.0
+        T = max(T_fc_ref, 0.0) if math.isfinite(T_fc_ref) else 0.0
+        if self._tau_c is not None:
+            T0, e = self.T_fc_actuator, math.exp(-dt / self._tau_c)
+            self.T_fc_actuator = T + (T0 - T) * e
+            T += (T0 - T) * self._tau_c / dt * (1.0 - e)  # the lag's mean over the step
+        P = T * abs(omega_e - omega_c) if clamped else 0.0
         if not math.isfinite(P):
             P = 0.0
         Phi, g_P, g_1 = self._zoh(beta, int(round(dt * 1e9)))

@@ -88,16 +88,32 @@ def test_scenario1_em_waits_for_the_estimate_to_reach_theta_on():
     assert np.all(L["status"][slipping] == MpcStatus.Solved) and L["iters"].max() < PRM.mpc.max_iter / 2
 
 
-def test_observer_is_fed_with_the_commanded_clutch_torque():
+def _lagged_mean(T_a: float, ref: float, dt: float, tau: float, n: int = 2000) -> tuple[float, float]:
+    """The clutch actuator's unit-gain first-order lag ([P19], tau_c) over one step with the reference
+    held, integrated by fine explicit steps: (mean torque over the step, torque at its end)."""
+    h, acc = dt / n, 0.0
+    for _ in range(n):
+        k1 = (ref - T_a) / tau
+        k2 = (ref - (T_a + h * k1)) / tau
+        nxt = T_a + 0.5 * h * (k1 + k2)
+        acc += 0.5 * h * (T_a + nxt)
+        T_a = nxt
+    return acc / dt, T_a
+
+
+def test_observer_is_fed_with_the_commanded_clutch_torque_through_the_actuator_lag():
+    """[P19]: the observer is fed with the reference clutch torque; it reaches eq. (5) through the
+    clutch actuator's first-order lag (tau_c), integrated here apart from the observer."""
     c, L = _run("hev", 210.0)
-    obs = ThermalObserver(PRM.observer, 210.0)
-    est = [obs.theta_cm]
+    obs = ThermalObserver(PRM.observer, 210.0)  # without its own lag: the test applies it
+    est, T_a = [obs.theta_cm], 0.0
     for k in range(1, len(L["t"])):
         clamped = L["phase"][k - 1] == LaunchPhase.Locked or (
             L["phase"][k - 1] == LaunchPhase.Slipping and L["T_fc_ref"][k - 1] > 0)
-        est.append(obs.update(L["t"][k] - L["t"][k - 1], L["T_fc_ref"][k - 1], L["omega_e"][k - 1],
-                              L["omega_c"][k - 1], bool(clamped)))
-    np.testing.assert_allclose(L["theta_hat"], est, atol=1e-9)
+        dt = L["t"][k] - L["t"][k - 1]
+        mean, T_a = _lagged_mean(T_a, max(L["T_fc_ref"][k - 1], 0.0), dt, PRM.model.tau_c)
+        est.append(obs.update(dt, mean, L["omega_e"][k - 1], L["omega_c"][k - 1], bool(clamped)))
+    np.testing.assert_allclose(L["theta_hat"], est, atol=2e-6)
 
 
 # ---------------------------------------------------------------- phases and guards

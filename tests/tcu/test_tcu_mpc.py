@@ -178,15 +178,18 @@ def _constant_reference_run(mode: str, theta: float, steps: int = 60):
 
 def test_em_rises_toward_its_maximum_above_theta_on_in_hev_mode():
     """Constant set points: the target term W_u (T_m − T_m,max) pulls the EM up while the clutch
-    hands its torque over. With w_m = 0.02 the jump is fast (a few steps) and the rest creeps up,
-    because at constant speeds only the small target gradient pays for the moves (in a launch,
-    where the wheel torque has to grow anyway, T_m reaches T_m,max in ~0.1 s: closed-loop test)."""
+    hands its torque over. The jump is fast (a few steps) and the rest creeps up, because at constant
+    speeds only the target gradient pays for the moves, until T_m reaches its bound T_m,max (in a
+    launch, where the wheel torque has to grow anyway, within ~0.1 s: closed-loop test)."""
     log = _constant_reference_run("hev", 210.0, steps=150)
     T_m = np.array([u[2] for u, *_ in log])
     T_fc = np.array([u[1] for u, *_ in log])
     assert all(on for _, on, *_ in log)
     assert T_m[4] > 0.2 * LIM.T_m_max  # strong rise within 5 steps
-    assert np.all(np.diff(T_m[10:]) > 0)  # and then on toward T_m,max
+    at = np.flatnonzero(T_m >= LIM.T_m_max - 1e-9)
+    k = int(at[0]) if at.size else len(T_m)
+    assert np.all(np.diff(T_m[10:k + 1]) > 0)  # and then on toward T_m,max
+    assert np.all(T_m[k:] > (1 - 1e-4) * LIM.T_m_max)  # where it stays (within the solver's tolerance)
     assert T_m[-1] > 0.6 * LIM.T_m_max
     assert T_fc[-1] < 0.6 * T_fc[0]  # the clutch hands its torque over to the EM
     assert abs(log[-1][2] - 150.0) < 2.0 and abs(log[-1][3] - 60.0) < 1.0  # speeds kept on set point

@@ -114,7 +114,7 @@ def test_locked_opens_even_slow_on_a_slope():
     c, last, k = slipping()
     # the last valid measurement before the fault shows no slip (|w_e - w_c| < eps_lock), slowly
     w = 60.0
-    c.step(meas(k, omega_e=w + PRM.launch.eps_lock - 0.5, omega_c=w))
+    c.step(meas(k, omega_e=w + PRM.launch.eps_lock / 2, omega_c=w))
     cmd = c.step(meas(k + 1, valid=False, omega_e=w + 1.0, omega_c=w))
     assert cmd.x_to_ref_mm == X_OPEN and not cmd.clutch_held
 
