@@ -12,7 +12,8 @@ from ecu_emulators.scenario import get_scenario
 P = load_plant_params()
 M, G, R_W, F_ROLL = 1600.0, 9.81, 0.31, 0.012
 RHO, A, C_X = 1.2, 2.2, 0.32
-R1RD, R2RD = 3.8 * 3.9, 1.7 * 3.9
+R1RD = 3.8 * 3.9
+R2RD = P.driveline.r_2 * 3.9  # r_2 is [C] (parameters.md §2 had 1.7): the file's value
 
 
 def eq3(slope_deg: float, v: float) -> float:
@@ -29,9 +30,16 @@ def launched(scenario="paper-1", **changes) -> VehiclePlant:
 
 
 # ----------------------------------------------------------------------------- road load, eq (3)
+#: EM at T_m,max plus a slipping clutch (about 60 N m at the clutch): together above the 902 N m of the
+#: 10 deg grade at the wheels (the EM alone, 140 N m x r_2 r_d, is not)
+LIFT = PlantInputs(T_e=150.0, x_to_mm=3.3, T_m=140.0)
+
+
 def test_road_load_at_rest_brake_released_on_10deg():
     plant = launched(slope_deg=10.0)
-    o = plant.step(0.01, PlantInputs(T_m=140.0))  # 140 * 6.63 = 928 N m > 902 N m: the car starts
+    assert R2RD * LIFT.T_m < eq3(10.0, 0.0)  # the EM alone would not lift the car
+    o = plant.step(0.01, LIFT)
+    assert R1RD * o.T_fc + R2RD * LIFT.T_m > eq3(10.0, 0.0)  # with the clutch, the car starts
     assert o.T_brake == 0.0 and o.omega_w > 0.0
     assert o.T_w == pytest.approx(eq3(10.0, o.v_kmh / 3.6), rel=1e-9)
     assert eq3(10.0, 0.0) == pytest.approx(902.4, abs=0.1)
@@ -68,8 +76,8 @@ def test_hill_holder_holds_on_10deg_then_releases():
         o = plant.step(0.01, PlantInputs(T_m=100.0))
         assert o.omega_w == 0.0 and o.T_brake == pytest.approx(R2RD * 100.0 - eq3(10.0, 0.0), rel=1e-9)
     for _ in range(100):  # drive above the grade: released, the car climbs
-        o = plant.step(0.01, PlantInputs(T_m=140.0))
-        assert o.T_brake == 0.0
+        o = plant.step(0.01, LIFT)
+        assert o.T_brake == 0.0 and R1RD * o.T_fc + R2RD * LIFT.T_m > eq3(10.0, 0.0)
     assert o.omega_w > 0.1
     for _ in range(500):  # drive removed: the car stops and stays stopped, never rolls back
         o = plant.step(0.01, PlantInputs())

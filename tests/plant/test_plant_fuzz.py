@@ -11,7 +11,8 @@ from ecu_emulators.scenario import get_scenario
 
 P = load_plant_params()
 M, G, R_W, F_ROLL = 1600.0, 9.81, 0.31, 0.012  # parameters.md section 2 / vehicle.toml
-R1RD, R2RD = 3.8 * 3.9, 1.7 * 3.9
+R1RD = 3.8 * 3.9
+R2RD = P.driveline.r_2 * 3.9  # r_2 is [C] (parameters.md §2 had 1.7): the file's value
 
 
 def grade_roll(slope_deg: float) -> float:

@@ -13,7 +13,10 @@ def test_default_file_loads_with_parameters_md_values():
     assert isinstance(p, PlantParams)
     assert p.driveline.J_ef == 0.20 and p.road.m == 1600.0 and p.clutch.F_max == 6100.0
     assert p.J_w == pytest.approx(157.36, abs=0.01)
-    assert p.J_v == pytest.approx(162.4, abs=0.05)  # parameters.md §2, s = 1
+    # J_v of parameters.md §1.1 with §2's inertias, s = 1, and the file's EM-side ratio (r_2 is [C]: §2 had 1.7)
+    r2rd = p.driveline.r_2 * 3.9
+    J_v = 157.36 + 0.05 + 0.020 * 3.9**2 + (0.005 + 0.010) * (3.8 * 3.9) ** 2 + (0.002 + 0.030) * r2rd**2
+    assert p.J_v == pytest.approx(J_v, abs=0.01)
     assert p.clutch.R_m == pytest.approx(0.100) and p.clutch.A_f == pytest.approx(0.0251, abs=1e-4)
 
 

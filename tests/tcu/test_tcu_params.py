@@ -30,7 +30,10 @@ def test_default_file_loads_with_the_papers_values():
     assert prm.launch.theta_on == 200.0 and 0.0 < prm.launch.eps_lock <= 5.0
     assert (prm.model.tau_c, prm.model.tau_m) == (0.10, 0.05)
     assert prm.model.J_ef == pytest.approx(0.20)
-    assert prm.model.J_v(0) == pytest.approx(161.1, abs=0.05) and prm.model.J_v(1) == pytest.approx(162.4, abs=0.05)
+    # J_v of parameters.md §1.1 with §2's inertias and the file's EM-side ratio (r_2 is [C]: §2 had 1.7)
+    J_v0 = 157.36 + 0.05 + 0.020 * 3.9**2 + (0.005 + 0.010) * (3.8 * 3.9) ** 2 + 0.002 * (prm.model.r_2 * 3.9) ** 2
+    assert prm.model.J_v(0) == pytest.approx(J_v0, abs=0.01) and J_v0 == pytest.approx(161.1, abs=0.05)
+    assert prm.model.J_v(1) == pytest.approx(J_v0 + 0.030 * (prm.model.r_2 * 3.9) ** 2, abs=0.01)
 
 
 def test_every_entry_has_a_tagged_source():
