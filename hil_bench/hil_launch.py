@@ -30,6 +30,7 @@ from ecu_emulators.scenario import DEFAULT_SCENARIOS, load_scenarios
 from tcu.control import CONTROLLERS, make_controller
 from tcu.params import DEFAULT_TCU_PARAMS, load_tcu_params
 
+from . import figures
 from .blueprint import launch_blueprint, series_styles
 from .launch import LaunchRun
 
@@ -118,6 +119,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="simulated seconds per run, finite and > 0 (default: the scenario's)")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help="inject a fault in the emulators, repeatable (syntax: python -m ecu_emulators --help)")
+    p.add_argument("--figures", metavar="DIR", help="write the paper's Figs. 4-9 as PNG files into DIR (created if "
+                   "missing; its parent must exist): per scenario the speeds with their set points, the torques "
+                   "reduced to the engine shaft and the clutch temperature, ICE and HEV overlaid, of the first "
+                   "controller; needs matplotlib (pip install -e '.[figures]')")
     p.add_argument("--params", default=str(DEFAULT_VEHICLE), metavar="FILE", help="vehicle parameter file of the emulators")
     p.add_argument("--tcu-params", default=str(DEFAULT_TCU_PARAMS), metavar="FILE", help="TCU parameter file")
     p.add_argument("--scenarios", default=str(DEFAULT_SCENARIOS), metavar="FILE", help="scenario file")
@@ -163,9 +168,15 @@ def main(argv: list[str] | None = None) -> int:
             open_bus(bus).shutdown()  # fails here, before a recording file exists, if it cannot open
         if args.log:
             check_log_path(args.log)
-        for out in (args.save, args.json):
-            if out and not Path(out).parent.exists():
-                raise ConfigError(f"{out}: directory {Path(out).parent} does not exist")
+        for out in (args.save, args.json, args.figures):
+            if out and not Path(out).resolve().parent.exists():
+                raise ConfigError(f"{out}: directory {Path(out).resolve().parent} does not exist")
+        if args.figures:
+            if Path(args.figures).exists() and not Path(args.figures).is_dir():
+                raise ConfigError(f"--figures {args.figures}: not a directory")
+            why = figures.missing()
+            if why:
+                raise ConfigError(why)
         plan = [(s, m, c) for s in names for c in controllers for m in modes]
         rec = open_recording(args, args.recording_id or f"hil-launch-{uuid.uuid4().hex[:8]}",
                              launch_blueprint([(s, m) for s, m, c in plan if c == controllers[0]]), prog="hil-launch")
@@ -175,6 +186,7 @@ def main(argv: list[str] | None = None) -> int:
 
     stop_on_signals()
     runs: list[dict] = []
+    drawn: dict[tuple[str, str], list] = {}  # (scenario, mode) -> frames of the first controller's runs
     status = 0
     try:
         for i, (s, m, c) in enumerate(plan, 1):
@@ -189,6 +201,8 @@ def main(argv: list[str] | None = None) -> int:
                             controller=c)
             summary = {**run.run(), "controller": c}
             runs.append(summary)
+            if args.figures and c == controllers[0]:
+                drawn[(s, m)] = run.frames
             print(f" done in {time.monotonic() - t0:.1f} s: rise {summary['theta_cm_rise_C']:.1f} K, "
                   f"lock-up {summary['lockup_time_s']} s", file=sys.stderr)
     except KeyboardInterrupt as exc:
@@ -214,6 +228,10 @@ def main(argv: list[str] | None = None) -> int:
         Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
     if args.save:
         print(f"recording: {args.save} (open it with: rerun {args.save})", file=sys.stderr)
+    if drawn:
+        d = vehicle.plant.driveline
+        paths = figures.write_figures(drawn, args.figures, tcu_params.setpoints, d.r_2 / d.r_1)
+        print(f"figures: {', '.join(str(p) for p in paths)}", file=sys.stderr)
     return status
 
 

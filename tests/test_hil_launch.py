@@ -133,6 +133,28 @@ def test_paper1_em_switch_on_and_lower_peak():
         assert run["omega_e_min_rad_s"] >= 80.0 and run["lockup_time_s"] is not None
 
 
+def test_figures_writes_the_papers_six_figures(tmp_path):
+    """``--figures DIR``: Figs. 4-9 of [P19] as six non-empty PNG files, listed on stderr."""
+    env = {**os.environ, "RERUN_TELEMETRY_ENABLED": "false"}
+    r = subprocess.run([sys.executable, "-m", "hil_bench.hil_launch", "--figures", str(tmp_path / "figs")],
+                       capture_output=True, text=True, timeout=300, env=env, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    pngs = sorted((tmp_path / "figs").glob("*.png"))
+    assert [p.name.split("-")[0] for p in pngs] == [f"fig{n}" for n in range(4, 10)]
+    for p in pngs:
+        data = p.read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+        assert str(p) in r.stderr
+
+
+def test_figures_without_matplotlib_is_a_usage_error_before_any_run(tmp_path):
+    code = ("import sys; sys.modules['matplotlib'] = None; from hil_bench.hil_launch import main; "
+            f"sys.exit(main(['--figures', {str(tmp_path / 'figs')!r}, '--save', {str(tmp_path / 'x.rrd')!r}]))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert r.returncode == 2 and "--figures needs matplotlib" in r.stderr and "[1/" not in r.stderr
+    assert not (tmp_path / "x.rrd").exists() and not (tmp_path / "figs").exists()
+
+
 @pytest.mark.parametrize("args, needle", [
     (["--modes", "ice,turbo"], "--modes"),
     (["--scenario", "moon"], "unknown scenario 'moon'"),

@@ -1,0 +1,151 @@
+"""The paper's figures 4-9 as PNG files, from the frames of a bench run (``hil-launch --figures DIR``).
+
+Per scenario three figures, ICE and HEV overlaid as in [P19] (HEV red, ICE blue, set points and the
+EM torque black):
+
+* speeds (Figs. 4/7): ω_e and ω_c as the plant reports them (``HIL_EngineShaft.CrankSpeed``,
+  ``VEH_Speeds.ClutchSpeed``) and the set points of parameters.md §3 (the TCU's file);
+* torques reduced to the engine shaft (Figs. 5/8): the engine's actual torque
+  (``ECM_Status.EngineTorqueActual``), the transmitted clutch torque (``HIL_ClutchTorque.ClutchTorqueTrue``)
+  and the EM's (``INV_Status.MotorTorqueActual``) times r₂/r₁ of the vehicle;
+* clutch material temperature (Figs. 6/9): the truth (``HIL_ClutchThermal``) and the TCU's estimate
+  (``TCU_Status.ClutchTempEstimate``, dashed).
+
+Times are seconds after the driver's launch request. matplotlib is an optional dependency
+(``pip install -e '.[figures]'``): :func:`missing` says whether it is there before a run starts.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterable, Mapping
+
+import numpy as np
+
+from tcu.control.setpoints import setpoints
+from tcu.params import SetpointParams
+
+__all__ = ["missing", "write_figures", "FIGURES", "HEV_COLOUR", "ICE_COLOUR", "BLACK"]
+
+#: [P19]'s colours: HEV red, ICE blue, set points (and the EM torque) black
+HEV_COLOUR, ICE_COLOUR, BLACK = "#d62828", "#1d4ed8", "#111111"
+COLOURS = {"hev": HEV_COLOUR, "ice": ICE_COLOUR}
+#: the paper's figure numbers per scenario: speeds, torques, temperature
+FIGURES = {"paper-1": (4, 5, 6), "paper-2": (7, 8, 9)}
+_KINDS = ("speeds", "torques", "temperature")
+#: the span after the launch request that is drawn, s
+T_SPAN = (-0.1, 3.5)
+
+
+def missing() -> str | None:
+    """None when matplotlib can be imported, else what to install."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return "--figures needs matplotlib: pip install -e '.[figures]' (or pip install matplotlib)"
+    return None
+
+
+def _series(frames, message: str, signal: str, t0: float) -> tuple[np.ndarray, np.ndarray]:
+    pts = [(t - t0, v[signal]) for t, name, v in frames if name == message]
+    if not pts:
+        return np.zeros(0), np.zeros(0)
+    t, x = zip(*pts)
+    return np.asarray(t), np.asarray(x)
+
+
+def _launch_time(frames) -> float:
+    for t, name, v in frames:
+        if name == "DRV_Request" and v["LaunchRequest"] >= 0.5:
+            return t
+    return 0.0
+
+
+def _names(scenario: str) -> list[str]:
+    nums = FIGURES.get(scenario)
+    return [f"fig{n}-{scenario}-{k}.png" for n, k in zip(nums, _KINDS)] if nums else \
+        [f"{scenario}-{k}.png" for k in _KINDS]
+
+
+def write_figures(runs: Mapping[tuple[str, str], Iterable], out_dir: str | Path, setpoint_params: SetpointParams,
+                  r2_over_r1: float) -> list[Path]:
+    """Write three PNGs per scenario into ``out_dir`` (created if missing); return their paths.
+
+    :param runs: ``{(scenario, mode): frames}``, the frames ``(t, message, signals)`` a bus logger saw
+        (:attr:`hil_bench.launch.LaunchRun.frames`); modes ``'ice'`` and/or ``'hev'``.
+    :param setpoint_params: the set points the TCU used (its parameter file).
+    :param r2_over_r1: r₂/r₁ of the vehicle: the EM torque reduced to the engine shaft.
+    :raises ImportError: matplotlib is missing (check :func:`missing` first).
+    """
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for scenario in dict.fromkeys(s for s, _ in runs):
+        modes = [m for m in ("ice", "hev") if (scenario, m) in runs]
+        data = {}
+        for m in modes:
+            fr = runs[(scenario, m)]
+            t0 = _launch_time(fr)
+            data[m] = {k: _series(fr, *sig, t0) for k, sig in {
+                "we": ("HIL_EngineShaft", "CrankSpeed"), "wc": ("VEH_Speeds", "ClutchSpeed"),
+                "Te": ("ECM_Status", "EngineTorqueActual"), "Tfc": ("HIL_ClutchTorque", "ClutchTorqueTrue"),
+                "Tm": ("INV_Status", "MotorTorqueActual"), "th": ("HIL_ClutchThermal", "ClutchMaterialTemp"),
+                "th_hat": ("TCU_Status", "ClutchTempEstimate")}.items()}
+        names = _names(scenario)
+        nums = FIGURES.get(scenario)
+        title = (lambda i: f"{scenario}: Fig. {nums[i]} of [P19] reproduced") if nums else (lambda i: scenario)
+
+        # speeds and set points (Figs. 4/7)
+        fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=110)
+        ts = np.linspace(T_SPAN[0], T_SPAN[1], 721)
+        we_ref, wc_ref = setpoints(ts, setpoint_params)
+        ax.plot(ts, we_ref, color=BLACK, lw=1.0, ls="--", label="ω_e set point")
+        ax.plot(ts, wc_ref, color=BLACK, lw=1.0, ls=":", label="ω_c set point")
+        for m in modes:
+            d = data[m]
+            ax.plot(*d["we"], color=COLOURS[m], lw=1.6, label=f"ω_e {m.upper()}")
+            ax.plot(*d["wc"], color=COLOURS[m], lw=1.6, ls="-.", label=f"ω_c {m.upper()}")
+        _finish(ax, "angular speed [rad/s]", title(0) + ": engine and clutch speeds")
+        written.append(_save(fig, out / names[0], plt))
+
+        # torques reduced to the engine shaft (Figs. 5/8)
+        fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=110)
+        for m in modes:
+            d = data[m]
+            ax.plot(*d["Te"], color=COLOURS[m], lw=1.6, label=f"T_e {m.upper()}")
+            ax.plot(*d["Tfc"], color=COLOURS[m], lw=1.6, ls="-.", label=f"T_fc {m.upper()}")
+        if "hev" in data:
+            t, tm = data["hev"]["Tm"]
+            ax.plot(t, tm * r2_over_r1, color=BLACK, lw=1.6, label="T_m r₂/r₁ (HEV)")
+        _finish(ax, "torque at the engine shaft [N·m]", title(1) + ": engine, clutch and EM torques")
+        written.append(_save(fig, out / names[1], plt))
+
+        # clutch material temperature (Figs. 6/9)
+        fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=110)
+        for m in modes:
+            d = data[m]
+            ax.plot(*d["th"], color=COLOURS[m], lw=1.6, label=f"θ_cm {m.upper()} (truth)")
+            ax.plot(*d["th_hat"], color=COLOURS[m], lw=1.2, ls="--", label=f"θ_cm {m.upper()} (TCU estimate)")
+        ax.axhline(200.0, color=BLACK, lw=0.8, ls=":", label="θ_on = 200 °C")
+        _finish(ax, "clutch material temperature [°C]", title(2) + ": clutch material temperature")
+        written.append(_save(fig, out / names[2], plt))
+    return written
+
+
+def _finish(ax, ylabel: str, title: str) -> None:
+    ax.set_xlim(*T_SPAN)
+    ax.set_xlabel("time after the launch request [s]")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, lw=0.4, alpha=0.5)
+    ax.legend(fontsize=7, loc="best", ncol=2)
+
+
+def _save(fig, path: Path, plt) -> Path:
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
