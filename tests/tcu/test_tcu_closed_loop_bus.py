@@ -88,9 +88,6 @@ def test_mpc_scenario1_peak_about_7_K_lower():
     assert 5.5 <= dpeak <= 8.5
 
 
-@pytest.mark.xfail(strict=True, reason="missed: 24.4 % (issue 13 asks 20 ± 3 %). With the EM at T_m,max after "
-                   "the switch-on, scenario 1 saves what scenario 2 saves after that time; the sweep in "
-                   "docs/tcu.md (Calibration) finds no set with scenario 2 in 42-48 % and scenario 1 below 24 %")
 def test_mpc_scenario1_heats_20_percent_less():
     """[P19] Conclusions: "the reduction of clutch temperature attains 20% or even 45%" (scenario 1: 20 %)."""
     pct, _ = _reduction("paper-1")
