@@ -48,8 +48,6 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-import osqp
-import scipy.sparse as sp
 
 from _common import RecordedLaunch, emit, format_table, machine, record_launch, summary, version
 from tcu.control import TcuController
@@ -85,7 +83,10 @@ class QpSnapshot:
         u_prev: input the Δu term is measured against [T_e, T_fc, T_m], N·m.
         r_e, r_c: (p,) set points at k+1..k+p, rad/s.
         em_assist: the W_u switch was on (W_u = diag(0, 0, w_m), T_m ≤ T_m,max).
-        u_lo, u_hi: bounds (7)-(9) of one move in this step, N·m.
+        u_lo, u_hi: bounds (7)-(9) of one move in this step, N·m; ``u_hi[0]`` (and the T_e rows of ``u``)
+            is the engine cap where it bound (``LaunchMpc.solve``'s engine_cap: the TCU solved the QP
+            without it, then with T_e fixed at it; the QP here, with T_e ≤ cap, has the same solution).
+        capped: the engine cap bound in this step.
     """
 
     P: np.ndarray
@@ -101,6 +102,7 @@ class QpSnapshot:
     em_assist: bool
     u_lo: np.ndarray
     u_hi: np.ndarray
+    capped: bool = False
 
 
 _STRUCTURE: dict[int, tuple] = {}  # id(LaunchMpc) -> (mpc, qp_structure()), computed once per instance
@@ -114,11 +116,13 @@ def qp_snapshot(mpc: LaunchMpc) -> QpSnapshot:
         hit = _STRUCTURE[id(mpc)] = (mpc, mpc.qp_structure())
     P_off, P_on, A = hit[1]
     on, v, p = mpc._P_is_on, mpc._v, mpc.p
+    u_hi = (mpc._u_hi_on if on else mpc._u_hi_off).copy()
+    capped = bool(mpc._u[0] < u_hi[0])
+    u_hi[0] = mpc._u[0]
     return QpSnapshot(
         P=(P_on if on else P_off).copy(), q=mpc._q.copy(), A=A.copy(), l=mpc._l.copy(), u=mpc._u.copy(),
         z0=v[0:4].copy(), w=v[4:7].copy(), u_prev=v[7:10].copy(), r_e=v[10:10 + 2 * p:2].copy(),
-        r_c=v[11:10 + 2 * p:2].copy(), em_assist=bool(on), u_lo=mpc._u_lo.copy(),
-        u_hi=(mpc._u_hi_on if on else mpc._u_hi_off).copy())
+        r_c=v[11:10 + 2 * p:2].copy(), em_assist=bool(on), u_lo=mpc._u_lo.copy(), u_hi=u_hi, capped=capped)
 
 
 # --------------------------------------------------------------------------- ours
@@ -185,66 +189,64 @@ def _cmd_diff(a, b) -> float:
 
 
 def run_qp_alone(ours: OursRun, params: TcuParams, mode: str, warmup: int) -> dict:
-    """Our QP on a second OSQP instance that mirrors ours: the setup of a fresh :class:`LaunchMpc`,
-    the same settings, per step the same q, l, u (and P at the W_u switch) and the same warm-start
-    resets (slipping start, switch, fallback). Times ``solve()`` alone."""
-    mp = params.mpc
-    mpc = LaunchMpc(params, mode)
-    fresh = qp_snapshot(mpc)  # the set-up data, before any solve (P off)
-    fast = mpc._fast  # does the TCU call the osqp extension directly (its fast path)?
-    n = fresh.P.shape[0]
-    nu = n - 1
-    rows, cols = np.triu_indices(n)
-    order = np.lexsort((rows, cols))
-    rows, cols = rows[order], cols[order]
-    indptr = np.concatenate(([0], np.cumsum(np.bincount(cols, minlength=n))))
-    y_reset = np.zeros(fresh.A.shape[0])
-    y_reset[nu] = -mp.slack_lin
-    wall, info_us, iters, match = [], [], [], True
-    prob = None
+    """Our QP on second OSQP instances that mirror ours: a fresh :class:`LaunchMpc` per replay cycle
+    (its set-up, its two instances: the free QP and the reduced one with T_e fixed at the engine cap),
+    per step the same vectors (and P at the W_u switch) and the same warm-start resets (slipping start,
+    switch, fallback). Times the ``solve()`` calls alone: one, or two where the engine cap bound."""
+    mp, T_e_max = params.mpc, params.limits.T_e_max
+    fast = LaunchMpc(params, mode)._fast  # does the TCU call the osqp extension directly (its fast path)?
+    wall, info_us, iters, match, n_capped = [], [], [], True, 0
+    mirror = None
     p_on = False
     clock = time.perf_counter_ns
-    gc.collect()
-    for j, s in enumerate(ours.snaps):
-        if ours.first_of_cycle[j]:  # a new TcuController: fresh setup, reset() warm start
-            prob = osqp.OSQP()
-            prob.setup(sp.csc_matrix((fresh.P[rows, cols], rows, indptr), shape=(n, n)), fresh.q, sp.csc_matrix(fresh.A),
-                       fresh.l, fresh.u, eps_abs=mp.eps_abs, eps_rel=mp.eps_rel, max_iter=mp.max_iter,
-                       check_termination=mp.check_termination, scaling=mp.scaling, polishing=bool(mp.polish),
-                       warm_starting=True, verbose=False)
-            prob.warm_start(x=np.zeros(n), y=y_reset)
-            p_on = False
-        if s.em_assist != p_on:
-            prob.update(Px=s.P[rows, cols])
-            p_on = s.em_assist
-            prob.warm_start(x=np.concatenate([np.tile(s.u_prev, nu // 3), [0.0]]), y=y_reset)
+
+    def solve(prob, q, l, u) -> tuple[float, float, int]:
         if fast:  # the call the TCU makes (LaunchMpc's fast path), timed alone
             res = prob._solver
-            res.update_data_vec(q=s.q, l=s.l, u=s.u)
+            res.update_data_vec(q=q, l=l, u=u)
             t0 = clock()
             res.solve()
             t1 = clock()
         else:
-            prob.update(q=s.q, l=s.l, u=s.u)
+            prob.update(q=q, l=l, u=u)
             t0 = clock()
             res = prob.solve(raise_error=False)
             t1 = clock()
+        return (t1 - t0) / 1e3, res.info.solve_time * 1e6, int(res.info.iter)
+
+    gc.collect()
+    for j, s in enumerate(ours.snaps):
+        if ours.first_of_cycle[j]:  # a new TcuController: fresh setup, reset() warm start
+            mirror = LaunchMpc(params, mode)
+            p_on = False
+        if s.em_assist != p_on:
+            mirror._prob.update(Px=mirror._Px_on if s.em_assist else mirror._Px_off)
+            mirror._prob_cap.update(Px=mirror._Pkx_on if s.em_assist else mirror._Pkx_off)
+            p_on = s.em_assist
+            mirror._reset_warm_start(s.u_prev)
+        u_free = s.u.copy()
+        u_free[0:mirror._nu:3] = T_e_max  # the first solve is the QP without the engine cap
+        w, inf, it = solve(mirror._prob, s.q, s.l, u_free)
+        if s.capped:
+            w2, inf2, it2 = solve(mirror._prob_cap, *mirror._capped_vectors(float(s.u[0]), s.q, s.l, s.u))
+            w, inf, it = w + w2, inf + inf2, it + it2
         st = ours.status[j]
         if st not in (MpcStatus.Solved, MpcStatus.SolvedInaccurate):  # ours fell back: fresh warm start
-            u_hold = np.minimum(np.maximum(s.u_prev, s.u_lo), s.u_hi)
-            prob.warm_start(x=np.concatenate([np.tile(u_hold, nu // 3), [0.0]]), y=y_reset)
+            mirror._reset_warm_start(np.minimum(np.maximum(s.u_prev, s.u_lo), s.u_hi))
         if j < warmup:
             continue
         k = j - warmup
-        wall.append((t1 - t0) / 1e3)
-        info_us.append(res.info.solve_time * 1e6)
-        iters.append(res.info.iter)
-        match = match and res.info.iter == ours.iterations[k]
+        wall.append(w)
+        info_us.append(inf)
+        iters.append(it)
+        n_capped += s.capped
+        match = match and it == ours.iterations[k]
     return {"osqp_solve_wall_us": summary(wall), "osqp_info_solve_time_us": summary(info_us),
             "iterations": summary(iters, 0), "iterations_equal_ours_every_step": bool(match),
+            "steps_with_engine_cap": n_capped,
             "call": "the osqp extension's solve(), as LaunchMpc calls it" if fast else "osqp.OSQP.solve()",
-            "note": "a second OSQP instance mirroring ours step for step (same setup, settings, vectors, "
-                    "warm-start resets); wall = the solve() call alone"}
+            "note": "fresh LaunchMpc instances mirroring ours step for step (same setup, settings, vectors, "
+                    "warm-start resets); wall = the solve() calls alone (two where the engine cap bound)"}
 
 
 # --------------------------------------------------------------------------- peers
@@ -329,7 +331,7 @@ class Quadprog(Peer):
 
 class CvxpyMpc(Peer):
     formulation = ("the MPC written in cvxpy from the model: z_0..z_p and u, ε as variables, z_{j+1} = A z_j + "
-                   "B u + E w as constraints, DPP parameters (z0, w, u_prev, set points, W_u switch, T_m bound); "
+                   "B u + E w as constraints, DPP parameters (z0, w, u_prev, set points, W_u switch, T_m bound, T_e bound); "
                    "warm_start=True")
 
     def __init__(self, mpc, params, solver: str):
@@ -348,6 +350,7 @@ class CvxpyMpc(Peer):
         self.R = cp.Parameter((2, p))
         self.wu = cp.Parameter(nonneg=True)  # p·w_m² when the W_u switch is on, else 0
         self.tm_hi = cp.Parameter()
+        self.te_hi = cp.Parameter()  # (7), or the engine cap where it bound
         Y = mpc.C @ Z[:, 1:]
         drive = cp.reshape(mpc.Bd @ u + mpc.Ed @ self.w, (4, 1), order="F") @ np.ones((1, p))
         wy = np.array([[mp.W_y_e], [mp.W_y_c]])
@@ -356,7 +359,7 @@ class CvxpyMpc(Peer):
                 + cp.sum_squares(cp.multiply(wdu, u - self.up)) + mp.slack_quad * cp.square(eps) + mp.slack_lin * eps)
         cons = [Z[:, 0] == self.z0, Z[:, 1:] == mpc.Ad @ Z[:, :-1] + drive,
                 u >= np.array([lim.T_e_min, lim.T_fc_min, lim.T_m_min]),
-                u[0] <= lim.T_e_max, u[1] <= lim.T_fc_max, u[2] <= self.tm_hi,
+                u[0] <= self.te_hi, u[1] <= lim.T_fc_max, u[2] <= self.tm_hi,
                 Y[0] + eps >= lim.omega_e_min, Y[0] - eps <= lim.omega_e_max, Y[1] + eps >= lim.omega_c_min]
         self.prob = cp.Problem(cp.Minimize(cost), cons)
         if not self.prob.is_dpp():
@@ -375,6 +378,7 @@ class CvxpyMpc(Peer):
         self.R.value = np.vstack([s.r_e, s.r_c])
         self.wu.value = self._wu_on if s.em_assist else 0.0
         self.tm_hi.value = float(s.u_hi[2])
+        self.te_hi.value = float(s.u_hi[0])
         self.prob.solve(solver=self.solver, **self.opts)
         if self.prob.status not in ("optimal", "optimal_inaccurate"):
             raise RuntimeError(f"cvxpy status {self.prob.status}")
@@ -413,13 +417,14 @@ class DoMpc(Peer):
         blk = model.set_variable("_tvp", "blk")
         wu = model.set_variable("_tvp", "wu")
         tm_hi = model.set_variable("_tvp", "tm_hi")
+        te_hi = model.set_variable("_tvp", "te_hi")  # (7), or the engine cap where it bound
         Ad, Bd, Ed, C = (ca.DM(a) for a in (mpc.Ad, mpc.Bd, mpc.Ed, mpc.C))
         model.set_rhs("z", Ad @ z + Bd @ uu + Ed @ w)
         model.set_rhs("h", ca.vertcat(uu, eps))
         model.setup()
         # the MPC's expressions must use the set-up model's symbols
         z, h, uu, eps = model.x["z"], model.x["h"], model.u["u"], model.u["eps"]
-        w, r, blk, wu, tm_hi = (model.tvp[k] for k in ("w", "r", "blk", "wu", "tm_hi"))
+        w, r, blk, wu, tm_hi, te_hi = (model.tvp[k] for k in ("w", "r", "blk", "wu", "tm_hi", "te_hi"))
         z_next = Ad @ z + Bd @ uu + Ed @ w
         ctl = do_mpc.controller.MPC(model)
         ctl.settings.n_horizon = p
@@ -439,6 +444,7 @@ class DoMpc(Peer):
         ctl.bounds["upper", "_u", "u"] = np.array([lim.T_e_max, lim.T_fc_max, lim.T_m_max])
         ctl.bounds["lower", "_u", "eps"] = 0.0
         ctl.set_nl_cons("tm_hi", uu[2] - tm_hi, ub=0.0)
+        ctl.set_nl_cons("te_hi", uu[0] - te_hi, ub=0.0)
         ctl.set_nl_cons("we_lo", lim.omega_e_min - y[0] - eps, ub=0.0)
         ctl.set_nl_cons("we_hi", y[0] - eps - lim.omega_e_max, ub=0.0)
         ctl.set_nl_cons("wc_lo", lim.omega_c_min - y[1] - eps, ub=0.0)
@@ -469,6 +475,7 @@ class DoMpc(Peer):
             tvp["_tvp", k, "blk"] = 0.0 if k == 0 else 1.0
             tvp["_tvp", k, "wu"] = wu
             tvp["_tvp", k, "tm_hi"] = float(s.u_hi[2])
+            tvp["_tvp", k, "te_hi"] = float(s.u_hi[0])
         return tvp
 
     def solve(self, s):

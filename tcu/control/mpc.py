@@ -284,11 +284,32 @@ class LaunchMpc:
         self._l[self._rows_ehi] = -_INF
         self._lim = (lim.omega_e_min, lim.omega_e_max, lim.omega_c_min)
         self._n, self._nu = n, nu
+        settings = dict(eps_abs=mp.eps_abs, eps_rel=mp.eps_rel, max_iter=mp.max_iter,
+                        check_termination=mp.check_termination, scaling=mp.scaling, polishing=bool(mp.polish),
+                        warm_starting=True, verbose=False)
         self._prob = osqp.OSQP()
-        self._prob.setup(P, self._q.copy(), sp.csc_matrix(A), self._l.copy(), self._u.copy(),
-                         eps_abs=mp.eps_abs, eps_rel=mp.eps_rel, max_iter=mp.max_iter,
-                         check_termination=mp.check_termination, scaling=mp.scaling,
-                         polishing=bool(mp.polish), warm_starting=True, verbose=False)
+        self._prob.setup(P, self._q.copy(), sp.csc_matrix(A), self._l.copy(), self._u.copy(), **settings)
+        # the QP with the engine cap (``solve``'s engine_cap): T_e fixed at the cap, its columns moved into
+        # q, l and u, a second OSQP instance over the other variables. Each instance keeps its own warm
+        # start: the cap as a bound row of the one instance took 100-350 ADMM iterations (the bound's
+        # multiplier rebuilt from the other solve's point), the reduced QP converges like the free one
+        te = np.arange(0, nu, 3)
+        keep = np.setdiff1d(np.arange(n), te)
+        rows_k = np.flatnonzero(np.any(A[:, keep] != 0.0, axis=1))  # the T_e box rows drop out
+        self._cap_idx = (te, keep, rows_k)
+        self._cap_Pkt = np.ascontiguousarray(P_off[np.ix_(keep, te)])  # W_u acts on T_m only: the same in P_on
+        self._cap_At = np.ascontiguousarray(A[np.ix_(rows_k, te)])
+        nk = keep.size
+        iuk = np.triu_indices(nk)
+        ok = np.lexsort((iuk[0], iuk[1]))
+        rk, ck = iuk[0][ok], iuk[1][ok]
+        Pk_off, Pk_on = P_off[np.ix_(keep, keep)], P_on[np.ix_(keep, keep)]
+        self._Pkx_off, self._Pkx_on = np.ascontiguousarray(Pk_off[rk, ck]), np.ascontiguousarray(Pk_on[rk, ck])
+        Pk = sp.csc_matrix((self._Pkx_off.copy(), rk, np.concatenate(([0], np.cumsum(np.bincount(ck, minlength=nk))))),
+                           shape=(nk, nk))
+        self._prob_cap = osqp.OSQP()
+        self._prob_cap.setup(Pk, self._q[keep].copy(), sp.csc_matrix(A[np.ix_(rows_k, keep)]), self._l[rows_k].copy(),
+                             self._u[rows_k].copy(), **settings)
         self._P_is_on = False
         # fast path: osqp's wrapper update()/solve() add ~15 µs of Python per step (argument
         # clamping, derivative cache, a SimpleNamespace of info), so call its extension object
@@ -320,6 +341,8 @@ class LaunchMpc:
         iterations."""
         self._x0[:self._nu] = np.tile(u, self.m)
         self._prob.warm_start(x=self._x0, y=self._y0)
+        _, keep, rows_k = self._cap_idx
+        self._prob_cap.warm_start(x=self._x0[keep], y=self._y0[rows_k])
 
     @property
     def actuator_state(self) -> tuple[float, float]:
@@ -389,6 +412,7 @@ class LaunchMpc:
         on = self.em.update(theta_cm_hat, em_available)
         if on != self._P_is_on:
             self._prob.update(Px=self._Px_on if on else self._Px_off)
+            self._prob_cap.update(Px=self._Pkx_on if on else self._Pkx_off)
             self._P_is_on = on
             # the previous iterate (EM bound active at 0 with a large multiplier) is a poor start for
             # the switched problem: 250-400 iterations; a fresh start from u_prev takes ~50
@@ -417,13 +441,13 @@ class LaunchMpc:
         status, iters, solve_us, x = MpcStatus.Failed, 0, 0.0, None
         T_req, capped = math.nan, False
         if finite:
-            status, iters, solve_us, x = self._qp(q, l, u)
+            status, iters, solve_us, x = self._qp(self._prob, q, l, u)
             if engine_cap is not None and status <= MpcStatus.SolvedInaccurate:
                 T_req = min(max(float(x[0]), self._u_lo[0]), float(u[0]))
                 cap = float(engine_cap(T_req))
                 if math.isfinite(cap) and T_req > cap + _CAP_TOL_NM:
                     u[0:nu:3] = max(cap, self._u_lo[0])  # rewritten from the tiled bounds every step
-                    s2, it2, us2, x = self._qp(q, l, u)
+                    s2, it2, us2, x = self._qp_capped(float(u[0]), q, l, u)
                     status, iters, solve_us, capped = s2, iters + it2, solve_us + us2, True
         if status is MpcStatus.Solved or status is MpcStatus.SolvedInaccurate:
             u_raw = x[:3]
@@ -447,16 +471,34 @@ class LaunchMpc:
         return MpcResult(u0, status, iters, solve_us, slack, Y, u_raw, on, (d_e, d_w),
                          T_req if capped else float(u0[0]), capped)
 
-    def _qp(self, q: np.ndarray, l: np.ndarray, u: np.ndarray) -> tuple[MpcStatus, int, float, np.ndarray]:
-        """One OSQP solve with these vectors: ``(status, iterations, solve time µs, x)`` (x a copy)."""
+    def _qp_capped(self, T_e: float, q: np.ndarray, l: np.ndarray, u: np.ndarray
+                   ) -> tuple[MpcStatus, int, float, np.ndarray]:
+        """The QP with every T_e move fixed at ``T_e`` (N·m), solved over the other variables: the
+        full-length x of :meth:`_qp`."""
+        te, keep, _ = self._cap_idx
+        status, iters, us, xk = self._qp(self._prob_cap, *self._capped_vectors(T_e, q, l, u))
+        x = np.empty(self._n)
+        x[keep], x[te] = xk, T_e
+        return status, iters, us, x
+
+    def _capped_vectors(self, T_e: float, q: np.ndarray, l: np.ndarray, u: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(q, l, u)`` of the reduced QP with every T_e move fixed at ``T_e``: its columns moved over."""
+        te, keep, rows_k = self._cap_idx
+        xt = np.full(te.size, T_e)
+        shift = self._cap_At @ xt
+        return q[keep] + self._cap_Pkt @ xt, l[rows_k] - shift, u[rows_k] - shift
+
+    def _qp(self, prob, q: np.ndarray, l: np.ndarray, u: np.ndarray) -> tuple[MpcStatus, int, float, np.ndarray]:
+        """One OSQP solve of ``prob`` with these vectors: ``(status, iterations, solve time µs, x)`` (x a copy)."""
         if self._fast:
-            slv = self._prob._solver
+            slv = prob._solver
             slv.update_data_vec(q=q, l=l, u=u)
             slv.solve()
             info, x = slv.info, slv.solution.x
         else:
-            self._prob.update(q=q, l=l, u=u)
-            res = self._prob.solve(raise_error=False)
+            prob.update(q=q, l=l, u=u)
+            res = prob.solve(raise_error=False)
             info, x = res.info, res.x
         status = _STATUS.get(info.status_val, MpcStatus.Failed)
         x = np.array(x, dtype=float)
