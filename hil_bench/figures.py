@@ -97,54 +97,39 @@ def write_figures(runs: Mapping[tuple[str, str], Iterable], out_dir: str | Path,
         names = _names(scenario)
         nums = FIGURES.get(scenario)
         title = (lambda i: f"{scenario}: Fig. {nums[i]} of [P19] reproduced") if nums else (lambda i: scenario)
-
-        # speeds and set points (Figs. 4/7)
-        fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=110)
         ts = np.linspace(T_SPAN[0], T_SPAN[1], 721)
         we_ref, wc_ref = setpoints(ts, setpoint_params)
-        ax.plot(ts, we_ref, color=BLACK, lw=1.0, ls="--", label="ω_e set point")
-        ax.plot(ts, wc_ref, color=BLACK, lw=1.0, ls=":", label="ω_c set point")
+        # each figure: its lines as (t, x, colour, line style, width, label)
+        speeds = [(ts, we_ref, BLACK, "--", 1.0, "ω_e set point"), (ts, wc_ref, BLACK, ":", 1.0, "ω_c set point")]
+        torques, temps = [], []
         for m in modes:
-            d = data[m]
-            ax.plot(*d["we"], color=COLOURS[m], lw=1.6, label=f"ω_e {m.upper()}")
-            ax.plot(*d["wc"], color=COLOURS[m], lw=1.6, ls="-.", label=f"ω_c {m.upper()}")
-        _finish(ax, "angular speed [rad/s]", title(0) + ": engine and clutch speeds")
-        written.append(_save(fig, out / names[0], plt))
-
-        # torques reduced to the engine shaft (Figs. 5/8)
-        fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=110)
-        for m in modes:
-            d = data[m]
-            ax.plot(*d["Te"], color=COLOURS[m], lw=1.6, label=f"T_e {m.upper()}")
-            ax.plot(*d["Tfc"], color=COLOURS[m], lw=1.6, ls="-.", label=f"T_fc {m.upper()}")
+            d, c, M = data[m], COLOURS[m], m.upper()
+            speeds += [(*d["we"], c, "-", 1.6, f"ω_e {M}"), (*d["wc"], c, "-.", 1.6, f"ω_c {M}")]
+            torques += [(*d["Te"], c, "-", 1.6, f"T_e {M}"), (*d["Tfc"], c, "-.", 1.6, f"T_fc {M}")]
+            temps += [(*d["th"], c, "-", 1.6, f"θ_cm {M} (truth)"), (*d["th_hat"], c, "--", 1.2, f"θ_cm {M} (TCU estimate)")]
         if "hev" in data:
             t, tm = data["hev"]["Tm"]
-            ax.plot(t, tm * r2_over_r1, color=BLACK, lw=1.6, label="T_m r₂/r₁ (HEV)")
-        _finish(ax, "torque at the engine shaft [N·m]", title(1) + ": engine, clutch and EM torques")
-        written.append(_save(fig, out / names[1], plt))
-
-        # clutch material temperature (Figs. 6/9)
-        fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=110)
-        for m in modes:
-            d = data[m]
-            ax.plot(*d["th"], color=COLOURS[m], lw=1.6, label=f"θ_cm {m.upper()} (truth)")
-            ax.plot(*d["th_hat"], color=COLOURS[m], lw=1.2, ls="--", label=f"θ_cm {m.upper()} (TCU estimate)")
-        ax.axhline(200.0, color=BLACK, lw=0.8, ls=":", label="θ_on = 200 °C")
-        _finish(ax, "clutch material temperature [°C]", title(2) + ": clutch material temperature")
-        written.append(_save(fig, out / names[2], plt))
+            torques.append((t, tm * r2_over_r1, BLACK, "-", 1.6, "T_m r₂/r₁ (HEV)"))
+        temps.append((np.array(T_SPAN), np.array([200.0, 200.0]), BLACK, ":", 0.8, "θ_on = 200 °C"))
+        for i, (lines, ylabel, what) in enumerate((
+                (speeds, "angular speed [rad/s]", "engine and clutch speeds"),
+                (torques, "torque at the engine shaft [N·m]", "engine, clutch and EM torques"),
+                (temps, "clutch material temperature [°C]", "clutch material temperature"))):
+            written.append(_figure(plt, out / names[i], lines, ylabel, f"{title(i)}: {what}"))
     return written
 
 
-def _finish(ax, ylabel: str, title: str) -> None:
+def _figure(plt, path: Path, lines, ylabel: str, title: str) -> Path:
+    """One figure of ``lines`` ``(t, x, colour, line style, width, label)`` written to ``path``."""
+    fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=110)
+    for t, x, colour, style, width, label in lines:
+        ax.plot(t, x, color=colour, ls=style, lw=width, label=label)
     ax.set_xlim(*T_SPAN)
     ax.set_xlabel("time after the launch request [s]")
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=10)
     ax.grid(True, lw=0.4, alpha=0.5)
     ax.legend(fontsize=7, loc="best", ncol=2)
-
-
-def _save(fig, path: Path, plt) -> Path:
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
