@@ -20,9 +20,8 @@
 """
 from __future__ import annotations
 
+import bisect
 import math
-
-import numpy as np
 
 from tcu.params import ClutchModelParams, EngineMapParams
 
@@ -33,8 +32,6 @@ class EngineMapInverse:
     """Nominal engine map and its closed-form inverse (parameters.md §1.6)."""
 
     def __init__(self, prm: EngineMapParams):
-        self._w = np.asarray(prm.omega_fl, dtype=float)
-        self._t = np.asarray(prm.T_fl, dtype=float)
         self._w_list, self._t_list = list(prm.omega_fl), list(prm.T_fl)
         self._c0, self._c2 = prm.T0_c0, prm.T0_c2
 
@@ -49,7 +46,7 @@ class EngineMapInverse:
             return t[0]
         if omega_e >= w[-1]:
             return t[-1]
-        i = int(np.searchsorted(self._w, omega_e)) - 1
+        i = bisect.bisect_left(w, omega_e) - 1  # np.searchsorted on a scalar costs ~3 µs, bisect 0.2
         return t[i] + (t[i + 1] - t[i]) * (omega_e - w[i]) / (w[i + 1] - w[i])
 
     def torque(self, pedal_pct: float, omega_e: float) -> float:
