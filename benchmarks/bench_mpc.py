@@ -129,6 +129,7 @@ def qp_snapshot(mpc: LaunchMpc) -> QpSnapshot:
 @dataclass
 class OursRun:
     step_us: list[float] = field(default_factory=list)
+    capped: list[bool] = field(default_factory=list)  # the engine cap bound (a second solve), timed steps
     step_cpu_us: list[float] = field(default_factory=list)  # thread CPU time: blind to preemption
     osqp_solve_us: list[float] = field(default_factory=list)
     iterations: list[int] = field(default_factory=list)
@@ -170,6 +171,7 @@ def run_ours(rec: RecordedLaunch, params: TcuParams, total: int, warmup: int) ->
                 break
             if k >= warmup:
                 out.step_us.append((t1 - t0) / 1e3)
+                out.capped.append(bool(ctl.law.last.engine_capped))
                 out.step_cpu_us.append((c1 - c0) / 1e3)
                 out.osqp_solve_us.append(c.mpc_solve_time_us)
                 out.iterations.append(c.mpc_iterations)
@@ -652,6 +654,11 @@ def main(argv: list[str] | None = None) -> int:
                       "cycles_replayed": ours.cycles, "replay_max_abs_diff_vs_recording": ours.replay_max_diff},
         "tcu_step_us": {k: st[k] for k in ("median", "p99", "max", "mean", "n")},
         "tcu_step_thread_cpu_us": summary(ours.step_cpu_us),
+        "tcu_step_us_by_engine_cap": {
+            "capped": summary(t for t, c in zip(ours.step_us, ours.capped) if c),
+            "free": summary(t for t, c in zip(ours.step_us, ours.capped) if not c),
+            "note": "capped: the QP's engine torque exceeded what the engine delivers, solved again with T_e "
+                    "fixed at that cap (LaunchMpc.solve engine_cap)"},
         "tcu_iterations": summary(ours.iterations, 0),
         "tcu_osqp_info_solve_time_us": summary(ours.osqp_solve_us),
         "tcu_mpc_status": status_counts,
@@ -727,9 +734,12 @@ def _table(r: dict) -> str:
                      v["u0_max_abs_diff_Nm"], _agrees(v)])
     it = r["tcu_iterations"]
     head = ["solver", "median us", "p99 us", "max us", "peer/ours", "max|du0| Nm", "agrees"]
+    cap = r["tcu_step_us_by_engine_cap"]
     notes = [f"OSQP iterations: median {it['median']:.0f}, p99 {it['p99']:.0f}, max {it['max']:.0f}; "
              f"{r['config']['steps']} steps after {r['config']['warmup']} warm-up; u0 tolerance {r['u0_tolerance_Nm']} N m",
              "peer/ours: do-mpc and cvxpy against our whole TCU step, daqp and quadprog against our OSQP solve() alone",
+             f"TCU step median with the engine cap (a second solve) {cap['capped'].get('median')} us on "
+             f"{cap['capped']['n']} steps, without {cap['free'].get('median')} us on {cap['free']['n']}",
              *_failures(r["peers"]),
              f"load average (1 min) before/after: {r['machine']['loadavg_1min_before_after']}"]
     return format_table(head, rows, decimals=(1, 1, 1, 1, 2, 3)) + "\n" + "\n".join(notes)
