@@ -127,9 +127,10 @@ def test_mpc_scenario1_clutch_speed_rises_faster_in_hev_after_the_switch_on():
     ice, hev = launch("mpc", "paper-1", "ice"), launch("mpc", "paper-1", "hev")
     t, w_ice = series(ice, "VEH_Speeds", "ClutchSpeed")
     _, w_hev = series(hev, "VEH_Speeds", "ClutchSpeed")
-    _, req = series(hev, "DRV_Request", "LaunchRequest")
-    t_on = t[np.flatnonzero(req >= 0.5)[0]] + hev.summary["em_on_time_s"]
-    t_lock = t[np.flatnonzero(req >= 0.5)[0]] + min(hev.summary["lockup_time_s"], ice.summary["lockup_time_s"])
+    t_req, req = series(hev, "DRV_Request", "LaunchRequest")
+    t0 = t_req[np.flatnonzero(req >= 0.5)[0]]  # the summary's times are after the launch request
+    t_on = t0 + hev.summary["em_on_time_s"]
+    t_lock = t0 + min(hev.summary["lockup_time_s"], ice.summary["lockup_time_s"])
     n = min(len(w_ice), len(w_hev))
     d, t = (w_hev[:n] - w_ice[:n]), t[:n]
     assert np.all(np.abs(d[t < t_on - 0.02]) < 0.2)  # the same launch until the EM switches on
