@@ -30,8 +30,12 @@ DEFAULT_TCU_PARAMS = Path(__file__).with_name("data") / "tcu.toml"
 #: below the set points' slip omega_e^ref - omega_c^ref up to it (parameters.md section 3)
 LOCK_EARLIEST_FRACTION = 0.9
 #: eps_lock spans at least this many resolution steps of the measured slip omega_e - omega_c (the
-#: DBC's EngineSpeed and ClutchSpeed scales), so that quantisation cannot decide the lock-up
-EPS_LOCK_MIN_STEPS = 10
+#: DBC's EngineSpeed and ClutchSpeed scales), so that quantisation cannot decide the lock-up: the
+#: rounding of the two speeds moves the measured slip by at most one step (0.03 rad/s). Two, not ten
+#: (the hostile-configuration rule's first value): the no-lurch lock-up crosses eps_lock at
+#: 2 eps_lock/T_sync, so its threshold is small (0.06 rad/s, docs/tcu.md "Lock-up without lurch"),
+#: and one step of rounding then shifts the decision by at most half a sample
+EPS_LOCK_MIN_STEPS = 2
 
 _KGM2, _NM, _RADS = "kg*m^2", "N*m", "rad/s"
 
@@ -216,7 +220,6 @@ class PlausibilityParams:
     T_m_tol: float = param("N*m", 0.0, 1000.0, "EM torque tolerance on the lag band")
     T_m_debounce: float = param("s", 0.0, 10.0, "EM torque out of band this long is a fault")
     T_e_tol: float = param("N*m", 0.0, 1000.0, "engine torque tolerance on the map and turbo band")
-    T_e_NA: float = param("N*m", 0.0, 2000.0, "nominal naturally aspirated torque level")
     tau_tb_min: float = param("s", 1e-3, 10.0, "fastest turbo torque build-up")
     tau_tb_max: float = param("s", 1e-3, 10.0, "slowest turbo torque build-up")
     omega_governor: float = param("rad/s", 0.0, 1000.0, "idle governor's reach above omega_idle")

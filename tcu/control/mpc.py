@@ -376,8 +376,9 @@ class LaunchMpc:
             the weight switch stays off, so T_m ≤ T_m,min = 0 as in ICE mode.
         :param engine_cap: the most the engine can deliver over the sample the move acts on, as a function
             of the torque requested (:meth:`tcu.control.engine_torque.EngineTorqueModel.available`), N·m.
-            When the solution asks for more, the QP is solved again with T_e ≤ cap (warm-started from the
-            first solution), so the clutch and EM moves are planned with the engine torque there will be;
+            When the solution asks for more, the QP is solved again with T_e fixed at the cap (a reduced QP
+            on an OSQP instance of its own), so the clutch and EM moves are planned with the engine torque
+            there will be;
             the first solution's T_e is kept as the request (``MpcResult.T_e_request``). Without it the
             engine is taken to deliver what is asked, up to (7).
         """

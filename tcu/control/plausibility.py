@@ -51,8 +51,9 @@ Bands (the numbers and their reasons are in ``tcu/data/tcu.toml``, ``[plausibili
   real-time jitter), ± a sensor tolerance. τ is the lag the MPC already models (τ_c = 0.1 s clutch,
   τ_m = 0.05 s EM, [P19]).
 * **Engine torque** (:class:`EngineBand`): the nominal map of the inverted pedal request (the TCU's own
-  :class:`EngineMapInverse`), the part above the naturally aspirated level T_NA built up by a turbo lag
-  between ``tau_tb_min`` and ``tau_tb_max`` (parameters.md §1.6), ± ``T_e_tol``; below ω_idle +
+  :class:`EngineMapInverse`), the part above the naturally aspirated level T_NA (``[engine_map]``, the
+  nominal engine the MPC's engine cap uses too) built up by a turbo lag between ``tau_tb_min`` and
+  ``tau_tb_max`` (parameters.md §1.6), ± ``T_e_tol``; below ω_idle +
   ``omega_governor`` the ECM's idle governor may add torque, up to the full-load curve.
 * **Speeds**: the gear ratio, the rolling radius; in Locked the slip the lock-up decision allowed.
 * **Accelerations** (:class:`Window`): the measured change of ω_e over ``window_e`` must lie within the
@@ -243,7 +244,7 @@ class Plausibility:
         self.J_lock = self.J_v + mdl.J_ef * self.r1rd ** 2
         self.x_band = LagBand(mdl.tau_c, pl.tau_spread, Ts)
         self.m_band = LagBand(mdl.tau_m, pl.tau_spread, Ts)
-        self.e_band = EngineBand(self.engine, pl.T_e_NA, pl.tau_tb_min, pl.tau_tb_max, Ts)
+        self.e_band = EngineBand(self.engine, params.engine_map.T_NA, pl.tau_tb_min, pl.tau_tb_max, Ts)
         n = lambda t: round(t / Ts)  # noqa: E731 - cycles of a duration
         self.win_e, self.win_w = Window(n(pl.window_e)), Window(n(pl.window_w))
         self.q_e, self.q_w = pl.omega_e_margin, pl.omega_w_margin  # the speeds' rounding over a window

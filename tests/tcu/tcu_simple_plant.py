@@ -4,7 +4,9 @@ Independent of ``tcu`` and of ``ecu_emulators``: its own numbers, written from p
 §1.1-1.7 in their simplest form, with two deliberate mismatches against the TCU's nominal models:
 
 * the clutch torque is the nominal cushion-spring model times ``clutch_gain`` (e.g. 0.85 or 1.15),
-* the engine has a turbo-lag-like torque build-up (torque above 135 N m follows a 0.4 s lag).
+* the engine's torque build-up differs from the TCU's nominal one (``[engine_map]`` T_NA 70 N m at
+  once, the rest with a 1.2 s turbo lag): 80 N m at once and a 0.6 s lag, a faster engine the TCU's
+  engine model reads off the reported torque and its plausibility band accepts (T_e_tol, tau_tb_min).
 
 Slip/lock logic: the clutch locks when the slip reaches zero with a transmissible torque inside
 the capacity, and unlocks when the needed torque exceeds it. A hill-holder keeps the wheel at rest
@@ -20,11 +22,12 @@ import numpy as np
 from tcu.interface import TcuCommand, TcuMeasurement
 
 J_EF = 0.20
-J_V = {0: 161.1, 1: 162.4}
+R1RD, R2RD = 3.8 * 3.9, 1.33 * 3.9  # r_2 = 1.33: the vehicle's [C] value (parameters.md §2 had 1.7)
+# J_v of parameters.md §1.1 with §2's inertias: s = 0, and s = 1 with the EM rotor
+J_V = {s: 157.36 + 0.05 + 0.020 * 3.9**2 + 0.015 * R1RD**2 + (0.002 + s * 0.030) * R2RD**2 for s in (0, 1)}
 B_E = B_G = 0.03
-R1RD, R2RD = 3.8 * 3.9, 1.7 * 3.9
 M_VEH, G, R_W, F_ROLL, RHO, A_F, C_X = 1600.0, 9.81, 0.31, 0.012, 1.2, 2.2, 0.32
-TAU_C, TAU_M, TAU_TB, T_NA = 0.10, 0.05, 0.40, 135.0
+TAU_C, TAU_M, TAU_TB, T_NA = 0.10, 0.05, 0.60, 80.0
 W_FL = np.array([80, 105, 130, 157, 183, 210, 262, 314, 366, 419, 471, 500], float)
 T_FL = np.array([150, 200, 270, 320, 334, 334, 334, 315, 285, 245, 195, 160], float)
 

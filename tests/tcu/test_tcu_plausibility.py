@@ -54,20 +54,21 @@ def test_an_actuator_with_the_nominal_lag_stays_in_its_band_and_a_twice_slower_o
 
 def test_engine_band_builds_the_torque_above_the_na_level_between_the_two_turbo_lags():
     eng = EngineMapInverse(PRM.engine_map)
-    band = EngineBand(eng, PL.T_e_NA, PL.tau_tb_min, PL.tau_tb_max, TS)
+    T_NA = PRM.engine_map.T_NA  # the nominal engine's, the band's naturally aspirated level
+    band = EngineBand(eng, T_NA, PL.tau_tb_min, PL.tau_tb_max, TS)
     w = 183.0  # on the full-load plateau: T_fl = 334 N m (parameters.md 1.6)
     assert eng.full_load(w) == pytest.approx(334.0)
     band.step(0.0, 0.0, w)  # from a closed throttle
     for n in range(1, 31):
         lo, hi = band.step(100.0, 100.0, w)  # full pedal
         z_slow = 1.0 - math.exp(-n * TS / PL.tau_tb_max)
-        assert lo == pytest.approx(PL.T_e_NA + z_slow * (334.0 - PL.T_e_NA))
+        assert lo == pytest.approx(T_NA + z_slow * (334.0 - T_NA))
         assert hi <= 334.0 + 1e-9
     # the high bound starts fully built up (the widest band after a reset), falls for the one closed-throttle
     # step and builds up again with the fast lag
     a_f = 1.0 - math.exp(-TS / PL.tau_tb_min)
     z_fast = 1.0 - a_f * (1.0 - a_f) ** 30
-    assert hi == pytest.approx(PL.T_e_NA + z_fast * (334.0 - PL.T_e_NA), abs=1e-6)
+    assert hi == pytest.approx(T_NA + z_fast * (334.0 - T_NA), abs=1e-6)
 
 
 def test_window_and_debounce():
