@@ -107,7 +107,9 @@ def test_sigterm_mid_launch_leaves_a_complete_recording_and_trace(tmp_path):
         {TCU} --save tcu.rrd 2> tcu.err & T=$!
         sleep 1
         {EMU} --realtime --duration 30 --save emu.rrd --log trace.blf 2> emu.err & E=$!
-        sleep 2.5
+        # mid-launch by the plant's own clock (its progress line), not a fixed sleep: on a loaded
+        # machine the emulators take 1-2 s to start
+        for i in $(seq 300); do grep -q "t=  2.00" emu.err && break; sleep 0.1; done
         kill -TERM $T; wait $T || test $? -eq 143  # stopped by SIGTERM, cleanly
         sleep 0.3
         kill -TERM $E; wait $E || echo "emulators exited with $?" >&2
