@@ -11,7 +11,9 @@ The CRC is cantools' profile 2 CRC (:func:`profile2_crc`), computed a byte at a 
 (crccheck) on every frame: 0.3 µs instead of 5 µs a frame, which was 17 % of the in-process loop
 (``benchmarks/bench_loop.py``). ``tests/test_e2e.py`` checks it against cantools for random frames.
 
-* :class:`Transmitter` fills in the counter and the CRC last (opendbc's packer order).
+* :class:`Transmitter` fills in the counter and the CRC last (opendbc's packer order), then, for a
+  secured message with SecOC on, the node's :class:`dbc.secoc.SecOC` layer appends its freshness
+  value and authenticator (E2E underneath SecOC, as AUTOSAR stacks them).
   A value it cannot send as it is becomes, by the DBC (:class:`EncodeRule`): the signal's
   ``SafeValue`` (a signal attribute: every command the TCU sends has one, e.g. 9.5 mm, a
   released clutch, for ``ThrowoutPosRequest``) when it is NaN, infinite or out of range;
@@ -19,9 +21,14 @@ The CRC is cantools' profile 2 CRC (:func:`profile2_crc`), computed a byte at a 
   every receiver rejects (the frame counts as invalid instead of carrying a made-up number),
   and a finite value out of range is clipped (a sensor at its end of scale). Never the
   range's low end for a NaN: 0 mm would be a fully engaged clutch.
-* :class:`Receiver` checks a received frame as a whole (DLC, CRC, counter, range) and
-  either returns all of its signals or nothing: a message is never half-updated.
-  Rejected frames are counted by kind in :class:`RxCounters`.
+* :class:`Receiver` checks a received frame as a whole (length and frame format, re-send, SecOC,
+  CRC, counter, range) and either returns all of its signals or nothing: a message is never
+  half-updated. Rejected frames are counted by kind in :class:`RxCounters`.
+
+A secured message (DBC attribute ``SecOCDataID``) is, on the wire, a CAN FD frame of its DBC length
+(the authentic PDU and the SecOC trailer) with SecOC on, and its authentic PDU alone, a classic
+frame of ``SecOCPayloadLength`` bytes, with SecOC off: :attr:`MessageSpec.message` is the authentic
+PDU's cantools message either way, so encoding and decoding never see the trailer.
 """
 from __future__ import annotations
 
@@ -36,10 +43,11 @@ from cantools.autosar.end_to_end import compute_profile2_crc
 
 from . import DBC_PATH
 from .config import ConfigError
+from .secoc import SECOC_SIGNALS, SecOC, SecOCSpec, management_role, secoc_spec
 
 __all__ = [
     "load_database", "DbcError", "MessageSpec", "EncodeRule", "Codec", "Transmitter", "Receiver", "RxCounters",
-    "E2E_SIGNALS", "MAX_COUNTER_DELTA", "SAFE_VALUE", "profile2_crc",
+    "E2E_SIGNALS", "MAX_COUNTER_DELTA", "SAFE_VALUE", "profile2_crc", "REJECT_KINDS",
 ]
 
 E2E_SIGNALS = ("CRC", "AliveCounter")
@@ -152,6 +160,21 @@ class MessageSpec:
     safe: Mapping[str, float] = field(default_factory=dict, compare=False)
     #: how a transmitter sends each payload signal (:class:`EncodeRule`)
     rules: Mapping[str, EncodeRule] = field(default_factory=dict, repr=False, compare=False)
+    #: CAN FD in the DBC (``VFrameFormat``), with bit-rate switch (``CANFD_BRS``)
+    is_fd: bool = False
+    brs: bool = False
+    #: SecOC parameters of a secured message, else ``None``
+    secoc: SecOCSpec | None = None
+    #: ``"Challenge"``/``"FvSync"`` for the SecOC management messages (not the application's), else ``None``
+    management: str | None = None
+    #: every node the DBC lets send it (``BO_TX_BU_``); :attr:`sender` is the first
+    senders: tuple[str, ...] = ()
+
+    def wire(self, secoc: bool) -> tuple[int, bool]:
+        """``(length, is_fd)`` of this message's frames on a bus with SecOC on or off."""
+        if self.secoc is not None and not secoc:
+            return self.secoc.payload_length, False
+        return self.length, self.is_fd
 
 
 class Codec:
@@ -173,6 +196,17 @@ class Codec:
             cycles_attr = m.dbc.attributes.get("RxTimeoutCycles") if m.dbc else None
             cycles = int(cycles_attr.value) if cycles_attr is not None else default_cycles
             receivers = frozenset(r for s in m.signals for r in s.receivers)
+            try:
+                sec = secoc_spec(m, defaults)
+            except ValueError as exc:
+                raise DbcError(f"{self.path}: {exc}") from None
+            brs = m.dbc.attributes.get("CANFD_BRS") if m.dbc else None
+            full = m
+            if sec is not None:  # the authentic PDU: the message without its SecOC trailer
+                m = cantools.database.can.Message(
+                    frame_id=m.frame_id, name=m.name, length=sec.payload_length,
+                    signals=[s for s in m.signals if s.name not in SECOC_SIGNALS], senders=m.senders,
+                    cycle_time=m.cycle_time, dbc_specifics=m.dbc, strict=True)
             safe = {}
             for s in m.signals:
                 a = s.dbc.attributes.get(SAFE_VALUE) if s.dbc else None
@@ -185,7 +219,7 @@ class Codec:
             spec = MessageSpec(
                 name=m.name,
                 frame_id=m.frame_id,
-                length=m.length,
+                length=full.length,
                 sender=m.senders[0],
                 receivers=receivers,
                 cycle_time_s=(m.cycle_time or 0) / 1000.0,
@@ -202,6 +236,11 @@ class Codec:
                                           float(s.maximum) + 0.5 * float(s.scale), safe.get(s.name),
                                           _out_of_range_raw(s))
                        for s in m.signals if s.name not in E2E_SIGNALS},
+                is_fd=full.is_fd,
+                brs=full.is_fd and (brs is None or str(brs.value) not in ("0", "False")),
+                secoc=sec,
+                management=management_role(full, defaults),
+                senders=tuple(full.senders),
             )
             self.by_name[m.name] = spec
             self.by_id[m.frame_id] = spec
@@ -210,12 +249,13 @@ class Codec:
     def _check_matrix(self) -> None:
         """The rules every node relies on (DESIGN.md section 3), so a DBC that parses but breaks them is
         refused at load, naming the file, and not met as an exception mid-run: every message has a
-        cycle time, every node (``BU_``) sends with one cycle time (its task period); a message carries ``CRC`` and
-        ``AliveCounter`` exactly when it has an ``E2EDataID``, unique over the matrix."""
+        cycle time (but SecOC's management messages, sent when a node joins), every node (``BU_``) sends
+        with one cycle time (its task period); a message carries ``CRC`` and ``AliveCounter`` exactly when
+        it has an ``E2EDataID``, unique over the matrix."""
         ids: dict[int, str] = {}
         for spec in self.by_name.values():
             where = f"{self.path}: {spec.name}"
-            if spec.cycle_time_s <= 0:
+            if spec.cycle_time_s <= 0 and spec.management is None:
                 raise DbcError(f"{where}: expected a GenMsgCycleTime > 0 (every message is periodic)")
             names = {s.name for s in spec.message.signals}
             protected = set(E2E_SIGNALS) <= names
@@ -233,8 +273,9 @@ class Codec:
                 raise DbcError(f"{self.path}: {exc} (every node of BU_ has a task period)") from None
 
     def sent_by(self, node: str) -> list[MessageSpec]:
-        """The messages ``node`` transmits, in id order."""
-        return sorted((s for s in self.by_name.values() if s.sender == node), key=lambda s: s.frame_id)
+        """The messages ``node`` transmits, in id order (the application's: not SecOC management)."""
+        return sorted((s for s in self.by_name.values() if s.sender == node and s.management is None),
+                      key=lambda s: s.frame_id)
 
     def period_s(self, node: str) -> float:
         """The task period of ``node``: the one cycle time (``GenMsgCycleTime``) of the periodic
@@ -249,8 +290,9 @@ class Codec:
         return cycles.pop()
 
     def received_by(self, node: str) -> list[MessageSpec]:
-        """The messages that list ``node`` as a receiver, in id order."""
-        return sorted((s for s in self.by_name.values() if node in s.receivers), key=lambda s: s.frame_id)
+        """The messages that list ``node`` as a receiver, in id order (the application's: not SecOC management)."""
+        return sorted((s for s in self.by_name.values() if node in s.receivers and s.management is None),
+                      key=lambda s: s.frame_id)
 
     def encode(self, name: str, values: Mapping[str, float], counter: int = 0, strict: bool = True) -> bytes:
         """Encode ``values`` (the payload signals) with E2E counter and CRC.
@@ -280,66 +322,124 @@ class Codec:
 
 
 class Transmitter:
-    """Encodes the messages one node sends, keeping one alive counter per message."""
+    """Encodes the messages one node sends, keeping one alive counter per message.
 
-    def __init__(self, codec: Codec, names: Iterable[str]) -> None:
+    :param secoc: the node's SecOC layer, or ``None`` for a bus without SecOC (secured messages
+        then go out as their authentic PDU alone).
+    """
+
+    def __init__(self, codec: Codec, names: Iterable[str], secoc: SecOC | None = None) -> None:
         self.codec = codec
         self.specs = {n: codec.by_name[n] for n in names}
         self.counters = dict.fromkeys(self.specs, 0)
+        self.secoc = secoc
+        #: messages this transmitter secures (SecOC on and the message has a SecOCDataID)
+        self.secured = frozenset(n for n, sp in self.specs.items() if secoc is not None and sp.secoc is not None)
 
-    def encode(self, name: str, values: Mapping[str, float]) -> tuple[int, bytes]:
-        """Return ``(frame_id, data)`` for the next transmission of ``name``.
-
-        Each value goes through its signal's :class:`EncodeRule` (a NaN, infinite or out-of-range
-        command becomes its DBC ``SafeValue``), so a node never fails to transmit; the counter
-        advances by one and wraps at 16.
-        """
+    def encode_pdu(self, name: str, values: Mapping[str, float]) -> tuple[int, bytes]:
+        """``(frame_id, authentic PDU)`` of the next transmission of ``name``: each value through its
+        signal's :class:`EncodeRule` (a NaN, infinite or out-of-range command becomes its DBC
+        ``SafeValue``), the counter advanced by one (wraps at 16)."""
         spec = self.specs[name]
         counter = self.counters[name]
         self.counters[name] = (counter + 1) & 0xF
         return spec.frame_id, self.codec.encode(name, values, counter, strict=False)
 
+    def secure(self, name: str, pdu: bytes) -> bytes:
+        """The frame that carries the authentic PDU ``pdu`` of ``name`` (SecOC's trailer appended when secured)."""
+        return self.secoc.protect(name, pdu) if name in self.secured else pdu
+
+    def encode(self, name: str, values: Mapping[str, float]) -> tuple[int, bytes]:
+        """Return ``(frame_id, data)`` for the next transmission of ``name`` (:meth:`encode_pdu`, then
+        :meth:`secure`): a node never fails to transmit."""
+        fid, pdu = self.encode_pdu(name, values)
+        return fid, self.secure(name, pdu)
+
+
+#: why a received frame was dropped, the fields of :class:`RxCounters` that :attr:`RxCounters.invalid` sums
+REJECT_KINDS = ("bad_id", "dlc", "fd", "undecodable", "unknown_id", "masquerade", "unsynced", "auth", "crc",
+                "counter", "range", "tick")
+
 
 @dataclass
 class RxCounters:
-    """Frames a node received, by outcome. ``lost`` counts frames missing in a counter gap."""
+    """Frames a node received, by outcome.
+
+    ``ok``: valid and taken; ``lost``: frames missing in a counter gap; ``repeat``: the same bytes as the
+    last valid frame of its message again (the lockstep master's re-send), dropped, not an error;
+    ``secoc``: frames of SecOC's freshness protocol (challenges, authentic syncs) handled.
+    Dropped for a reason (:data:`REJECT_KINDS`, summed by :attr:`invalid`): ``bad_id`` (an id out of
+    its 11 or 29 bits), ``dlc`` (DLC and data disagree, a classic frame over 8 bytes, or not the
+    message's length), ``fd`` (CAN FD where the matrix has a classic frame or the reverse, bit-rate
+    switch or error state on a classic frame), ``undecodable`` (what the interface received could not
+    be made a frame, e.g. a malformed ``udp_multicast`` datagram, or cantools could not decode it),
+    ``unknown_id`` (no message of the matrix), ``masquerade`` (a frame on an id only this node sends,
+    not sent by it), ``unsynced`` (secured, but no freshness value known yet), ``auth`` (SecOC:
+    forged, replayed, or another key), ``crc`` and ``counter`` (E2E), ``range`` (a value outside its
+    DBC range), ``tick`` (a lockstep ``HIL_Sync`` that does not advance the tick by one).
+    """
 
     ok: int = 0
     lost: int = 0
+    repeat: int = 0
+    secoc: int = 0
+    bad_id: int = 0
+    dlc: int = 0
+    fd: int = 0
+    undecodable: int = 0
+    unknown_id: int = 0
+    masquerade: int = 0
+    unsynced: int = 0
+    auth: int = 0
     crc: int = 0
     counter: int = 0
-    dlc: int = 0
     range: int = 0
-    unknown_id: int = 0
+    tick: int = 0
 
     @property
     def invalid(self) -> int:
         """Frames dropped for any reason."""
-        return self.crc + self.counter + self.dlc + self.range + self.unknown_id
+        return sum(getattr(self, k) for k in REJECT_KINDS)
 
     def as_dict(self) -> dict[str, int]:
-        return {k: getattr(self, k) for k in ("ok", "lost", "crc", "counter", "dlc", "range", "unknown_id")}
+        return {k: getattr(self, k) for k in ("ok", "lost", "repeat", "secoc", *REJECT_KINDS)}
+
+    def line(self) -> str:
+        """``ok N, lost N, dropped: kind N, ...`` with the kinds that occurred (for the programs' summaries)."""
+        dropped = ", ".join(f"{k.replace('_', ' ')} {getattr(self, k)}" for k in REJECT_KINDS if getattr(self, k))
+        return (f"rx ok {self.ok}, lost {self.lost}, repeats {self.repeat}, dropped: " + (dropped or "none"))
 
 
 class Receiver:
-    """Checks the frames one node receives: DLC, E2E CRC, alive counter, signal range.
+    """Checks the frames one node receives: length and format, re-send, SecOC, E2E CRC, alive
+    counter, signal range.
 
     :meth:`check` returns the decoded signals of a valid frame, or ``None`` for a frame
     to drop; either way the outcome is counted in :attr:`counts` (and per message in
     :attr:`per_message`). It never raises, whatever the id, DLC or payload.
+
+    :param secoc: the node's SecOC layer, or ``None`` on a bus without SecOC.
     """
 
-    def __init__(self, codec: Codec, names: Iterable[str], max_delta: int = MAX_COUNTER_DELTA) -> None:
+    def __init__(self, codec: Codec, names: Iterable[str], max_delta: int = MAX_COUNTER_DELTA,
+                 secoc: SecOC | None = None) -> None:
         self.codec = codec
         self.specs = {codec.by_name[n].frame_id: codec.by_name[n] for n in names}
         self.specs_by_name = {s.name: s for s in self.specs.values()}
         self.max_delta = max_delta
+        self.secoc = secoc
+        #: frame id -> (length, is_fd) on the wire, with this receiver's SecOC setting
+        self.wire = {fid: s.wire(secoc is not None) for fid, s in self.specs.items()}
         self.last_counter: dict[str, int] = {}
         self.last_ok_t: dict[str, float] = {}
+        #: the bytes of the last valid frame of each message (a re-send is the same bytes)
+        self.last_frame: dict[str, bytes] = {}
         #: rejected frames of each message since its last valid one
         self.consecutive_bad: dict[str, int] = {s.name: 0 for s in self.specs.values()}
         self.counts = RxCounters()
         self.per_message = {s.name: RxCounters() for s in self.specs.values()}
+        #: why the last frame :meth:`check` dropped was dropped (a :class:`RxCounters` field, or ``"repeat"``)
+        self.rejected = ""
         #: the last decoded payload of each id, shared by the receivers of one codec: in one process a
         #: frame reaches several nodes, and decoding is a pure function of (id, payload)
         self._decoded = codec.decoded
@@ -349,28 +449,51 @@ class Receiver:
         last = self.last_ok_t.get(name)
         return last is None or now - last > self.specs_by_name[name].timeout_s + 1e-9
 
-    def _reject(self, spec: MessageSpec, kind: str) -> None:
-        self.consecutive_bad[spec.name] += 1
+    def _reject(self, spec: MessageSpec, kind: str, bad: bool = True) -> None:
+        """Count a dropped frame; ``bad``: it counts toward the message's failures in a row."""
+        self.rejected = kind
+        if bad:
+            self.consecutive_bad[spec.name] += 1
         setattr(self.counts, kind, getattr(self.counts, kind) + 1)
         c = self.per_message[spec.name]
         setattr(c, kind, getattr(c, kind) + 1)
 
-    def check(self, frame_id: int, data: bytes, t: float = 0.0) -> tuple[str, dict[str, float]] | None:
+    def check(self, frame_id: int, data: bytes, t: float = 0.0,
+              is_fd: bool = False) -> tuple[str, dict[str, float]] | None:
         """Check one frame; return ``(message name, signals)`` or ``None`` to drop it."""
         spec = self.specs.get(frame_id)
         if spec is None:
+            self.rejected = "unknown_id"
             self.counts.unknown_id += 1
             return None
-        if len(data) != spec.length:
+        length, fd = self.wire[frame_id]
+        if is_fd != fd:
+            self._reject(spec, "fd")
+            return None
+        if len(data) != length:
             self._reject(spec, "dlc")
             return None
         name = spec.name
+        raw = bytes(data)
+        if raw == self.last_frame.get(name):  # a re-send: this node has it already
+            self.rejected = "repeat"
+            self.counts.repeat += 1
+            self.per_message[name].repeat += 1
+            return None
+        pdu = raw
+        sec = spec.secoc
+        if sec is not None and self.secoc is not None:
+            why = self.secoc.verify(name, raw, sec.payload_length)
+            if why is not None:
+                self._reject(spec, why, bad=why != "unsynced")  # unsynced is "no data yet", not a failure
+                return None
+            pdu = raw[:sec.payload_length]
         lost = 0
         if spec.data_id is not None:
-            if data[0] != profile2_crc(data, spec.data_id):
+            if pdu[0] != profile2_crc(pdu, spec.data_id):
                 self._reject(spec, "crc")
                 return None
-            counter = data[1] & 0xF
+            counter = pdu[1] & 0xF
             last = self.last_counter.get(name)
             self.last_counter[name] = counter
             if last is not None:
@@ -379,22 +502,21 @@ class Receiver:
                     self._reject(spec, "counter")
                     return None
                 lost = delta - 1
-        raw = bytes(data)
         memo = self._decoded.get(frame_id)
-        if memo is not None and memo[0] == raw:  # another receiver in this process decoded this very frame
+        if memo is not None and memo[0] == pdu:  # another receiver in this process decoded this very frame
             decoded, in_range = memo[1], memo[2]
         else:
             try:
-                decoded = spec.message.decode_simple(raw, decode_choices=False, scaling=True)
+                decoded = spec.message.decode_simple(pdu, decode_choices=False, scaling=True)
             except Exception:  # cantools raises several types on malformed data
-                self._reject(spec, "dlc")
+                self._reject(spec, "undecodable")
                 return None
             in_range = True
             for sig, lo, hi in spec.accept:
                 if not lo <= decoded[sig] <= hi:  # also False for NaN; an infinity is out of any range
                     in_range = False
                     break
-            self._decoded[frame_id] = (raw, decoded, in_range)
+            self._decoded[frame_id] = (pdu, decoded, in_range)
         if not in_range:
             self._reject(spec, "range")
             return None
@@ -407,6 +529,7 @@ class Receiver:
             counts.lost += lost
             pm.lost += lost
         self.last_ok_t[name] = t
+        self.last_frame[name] = raw
         self.consecutive_bad[name] = 0
         return name, values
 

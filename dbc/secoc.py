@@ -1,0 +1,437 @@
+"""AUTOSAR SecOC profile 1 on the matrix: authenticated frames, freshness, and its synchronisation.
+
+E2E (:mod:`dbc.codec`) stops random faults; its CRC is public and its counter can be followed by
+anyone on the bus. The messages that move an actuator or decide the TCU's state carry a DBC
+attribute ``SecOCDataID`` and are *secured* like AUTOSAR SecOC profile 1 ("24Bit-CMAC-8Bit-FV"):
+
+* the **authentic PDU** is the message's first ``SecOCPayloadLength`` (8) bytes, E2E CRC and alive
+  counter inside, exactly the classic frame the matrix had before SecOC;
+* the **freshness value** (FV) is a 64-bit counter per message (``SecOCFreshnessLength``), kept by
+  the sender (+1 per transmission) and by every receiver (the last one it accepted; a frame is
+  accepted only with a greater one); its 8 least significant bits (``SecOCFreshnessTxLength``) go
+  in the frame, signal ``FreshnessValue``;
+* the **authenticator** is AES-128 CMAC over ``SecOCDataID`` (16 bits, big-endian), the authentic
+  PDU and the full FV (64 bits, big-endian), truncated to its 24 most significant bits
+  (``SecOCAuthTxLength``), signal ``Authenticator``;
+* the secured frame, PDU + FV + authenticator, is a 12-byte CAN FD frame with bit-rate switch.
+
+This is the byte layout of ``cantools.autosar.secoc.apply_authenticator`` (``tests/test_secoc.py``
+checks every secured message against it), but the hot path does not call cantools: its
+``bitstruct`` packing and its lookup of ARXML-only properties (a DBC message has no
+``autosar.secoc``) cost more than the CMAC itself. The CMAC is ``cryptography``'s, one key's
+``CMAC`` object set up once and copied per frame (0.3 µs); a frame that reaches several nodes of
+one process is authenticated once (:class:`Cmac`'s memo, as the codec's decode memo).
+
+Freshness across restarts (no persisted state, no replay window)
+------------------------------------------------------------------
+*A sender* starts each message's FV at the wall clock in microseconds since the Unix epoch and
+counts +1 per frame. A node sends far fewer than one frame per microsecond, so a restarted sender's
+FVs are above every FV it sent before; receivers that kept their state accept it and keep
+rejecting its old frames. (The host clock must not be stepped back by more than the node's
+downtime; if it is, the restarted sender's frames are rejected as stale: lost inputs, SafeState,
+never a replay. A production ECU takes a trip counter from non-volatile memory instead.)
+
+*A receiver* that starts (or restarts) knows no FV: it cannot rebuild 64 bits from the 8 in a frame,
+and taking the first frame it sees would accept a replay. It asks: ``SEC_FvChallenge`` with a
+random 64-bit nonce; every sender answers with one ``<sender>_FvSync`` frame per secured message
+it sends: the full FV of its last frame of that message, the nonce, and a 64-bit truncated CMAC
+with that message's key. The receiver takes the FV (its last accepted := FV − 1, so it takes the
+sender's current frame once, e.g. the lockstep master's re-send, and nothing older) only from a
+sync that carries *its own* nonce: an old sync, replayed, carries an old nonce. A receiver that
+already holds an FV takes any authentic sync as ``max(held, FV − 1)``: a replayed sync can never
+move it back. A sender announces its FVs unasked (nonce 0) at start-up, for the receivers that
+kept their state across its restart. A receiver that loses track (a sender's announcement lost,
+more than 255 frames missed) sees its frames fail authentication and asks again. Answers and
+challenges are paced (:class:`Pacer`): a flood of challenges costs at most a few sync frames a
+second per node.
+
+A listen-only node (the bus monitor) may not transmit a challenge: it takes the first authentic
+sync of each message it sees (``trust_first_sync``). A replayed old sync can then make it accept
+replayed frames until the real sender's next frame: it only logs, it decides nothing.
+
+Keys come from a TOML key file (:class:`KeyRing`): per message name, or per key id (the DBC's
+``SecOCKeyId``: the sender's node name), 32 hex digits each. The bench ships a demo key file,
+:data:`DEMO_KEY_FILE`, used by default and by the tests, published and so not secret: every
+program says so at start-up.
+"""
+from __future__ import annotations
+
+import secrets
+import time
+from dataclasses import dataclass
+from importlib.resources import files
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Mapping
+
+from cryptography.hazmat.primitives import cmac
+from cryptography.hazmat.primitives.ciphers import algorithms
+
+from .config import ConfigError, read_toml
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .codec import Codec, MessageSpec
+
+__all__ = ["SECOC_SIGNALS", "SecOCSpec", "secoc_spec", "management_role", "KeyRing", "DEMO_KEY_FILE",
+           "Cmac", "Pacer", "SecOC", "freshness_candidate", "add_secoc_arguments", "keys_from_args"]
+
+#: the trailer signals of a secured message (not payload: the SecOC layer fills and strips them)
+SECOC_SIGNALS = ("FreshnessValue", "Authenticator")
+#: the bench's published demo keys (not secret)
+DEMO_KEY_FILE = files(__package__) / "secoc_demo_keys.toml"
+#: key length of AES-128, bytes
+KEY_BYTES = 16
+
+
+@dataclass(frozen=True)
+class SecOCSpec:
+    """The SecOC parameters of one secured message, from its DBC attributes."""
+
+    data_id: int
+    key_id: str
+    #: bytes of the authentic PDU (the frame without the SecOC trailer)
+    payload_length: int
+    fv_bits: int
+    fv_tx_bits: int
+    auth_tx_bits: int
+
+    @property
+    def trailer_length(self) -> int:
+        """Bytes of the truncated FV and authenticator after the authentic PDU."""
+        return (self.fv_tx_bits + self.auth_tx_bits + 7) // 8
+
+
+def _attribute(message, defaults: Mapping[str, Any], name: str) -> Any:
+    """A message attribute's value, its definition's default when unset; enums by choice name."""
+    attr = message.dbc.attributes.get(name) if message.dbc else None
+    definition = defaults.get(name)
+    value = attr.value if attr is not None else (definition.default_value if definition is not None else None)
+    if definition is not None and definition.type_name == "ENUM" and isinstance(value, int):
+        value = definition.choices[value]
+    return value
+
+
+def management_role(message, defaults: Mapping[str, Any]) -> str | None:
+    """``"Challenge"`` or ``"FvSync"`` for a SecOC management message (``SecOCManagement``), else ``None``."""
+    role = _attribute(message, defaults, "SecOCManagement")
+    return None if role in (None, "None") else str(role)
+
+
+def secoc_spec(message, defaults: Mapping[str, Any]) -> SecOCSpec | None:
+    """The SecOC parameters of a secured data message (``SecOCDataID`` > 0), else ``None``."""
+    data_id = _attribute(message, defaults, "SecOCDataID")
+    if not data_id or management_role(message, defaults) is not None:
+        return None
+    spec = SecOCSpec(int(data_id), str(_attribute(message, defaults, "SecOCKeyId") or message.senders[0]),
+                     int(_attribute(message, defaults, "SecOCPayloadLength")),
+                     int(_attribute(message, defaults, "SecOCFreshnessLength")),
+                     int(_attribute(message, defaults, "SecOCFreshnessTxLength")),
+                     int(_attribute(message, defaults, "SecOCAuthTxLength")))
+    if spec.payload_length + spec.trailer_length > message.length or spec.fv_tx_bits % 8 or spec.auth_tx_bits % 8:
+        raise ValueError(f"{message.name}: SecOC trailer does not fit its {message.length} bytes")
+    return spec
+
+
+def freshness_candidate(last: int, truncated: int, tx_bits: int) -> int:
+    """The smallest FV above ``last`` whose ``tx_bits`` least significant bits are ``truncated``
+    (AUTOSAR SecOC's construction of the FV from the truncated one)."""
+    mask = (1 << tx_bits) - 1
+    fv = (last & ~mask) | truncated
+    return fv if fv > last else fv + (1 << tx_bits)
+
+
+class Cmac:
+    """AES-128 CMAC (``cryptography``) with one key, set up once.
+
+    :meth:`tag` remembers the last tags it computed: in one process the sender and every receiver
+    of a frame ask for the tag of the same data with the same key object, and get it once.
+    """
+
+    MEMO = 64
+
+    def __init__(self, key: bytes) -> None:
+        self._base = cmac.CMAC(algorithms.AES(key))
+        self._memo: dict[bytes, bytes] = {}
+
+    def tag(self, data: bytes) -> bytes:
+        """The full 16-byte CMAC of ``data``."""
+        memo = self._memo
+        t = memo.get(data)
+        if t is None:
+            c = self._base.copy()
+            c.update(data)
+            t = c.finalize()
+            if len(memo) >= self.MEMO:
+                memo.clear()
+            memo[data] = t
+        return t
+
+
+class KeyRing:
+    """The SecOC keys of a key file: by message name or by key id (``SecOCKeyId``).
+
+    :param keys: name -> 16-byte key.
+    :param source: the file they came from (for messages).
+    :param demo: the file says it holds the bench's published demo keys (``demo = true``).
+    """
+
+    def __init__(self, keys: Mapping[str, bytes], source: str = "<memory>", demo: bool = False) -> None:
+        self.keys = dict(keys)
+        self.source = source
+        self.demo = demo
+        self._macs: dict[bytes, Cmac] = {}
+
+    @classmethod
+    def load(cls, path: str | Path | None = None) -> "KeyRing":
+        """Read a key file (default: :data:`DEMO_KEY_FILE`)::
+
+            demo = false            # true only for published, non-secret keys
+            [keys]
+            TCU = "00112233445566778899aabbccddeeff"   # key id: every message with SecOCKeyId "TCU"
+            TCU_MotorRequest = "..."                   # one message (overrides its key id's key)
+
+        :raises ConfigError: naming the file, the entry and what was expected.
+        """
+        path = Path(DEMO_KEY_FILE if path is None else path)
+        doc = read_toml(path)
+        unknown = sorted(set(doc) - {"demo", "keys"})
+        if unknown:
+            raise ConfigError(f"{path}: unknown entry {unknown[0]!r} (expected 'demo' and a [keys] table)")
+        demo = doc.get("demo", False)
+        if not isinstance(demo, bool):
+            raise ConfigError(f"{path}: demo: expected true or false, got {demo!r}")
+        table = doc.get("keys")
+        if not isinstance(table, dict) or not table:
+            raise ConfigError(f"{path}: missing [keys] table (entries NAME = \"32 hex digits\", NAME a message "
+                              f"or a key id such as a sender's node name)")
+        keys = {}
+        for name, value in table.items():
+            try:
+                key = bytes.fromhex(value) if isinstance(value, str) else None
+            except ValueError:
+                key = None
+            if key is None or len(key) != KEY_BYTES:
+                raise ConfigError(f"{path}: [keys] {name}: expected an AES-128 key as {2 * KEY_BYTES} hex digits, "
+                                  f"got {value!r}")
+            keys[name] = key
+        return cls(keys, str(path), demo)
+
+    def key(self, message: str, key_id: str) -> bytes | None:
+        """The key of ``message``: its own entry, else its key id's."""
+        return self.keys.get(message) or self.keys.get(key_id)
+
+    def mac(self, message: str, key_id: str) -> Cmac:
+        """The CMAC of ``message``'s key, one object per distinct key (so its memo is shared).
+
+        :raises KeyError: no key for it.
+        """
+        key = self.key(message, key_id)
+        if key is None:
+            raise KeyError(message)
+        m = self._macs.get(key)
+        if m is None:
+            m = self._macs[key] = Cmac(key)
+        return m
+
+    def require(self, codec: "Codec", names: Iterable[str]) -> None:
+        """Check that every secured message among ``names`` has a key, and that every entry names
+        a message or a key id of the DBC.
+
+        :raises ConfigError: naming the file and the message without a key.
+        """
+        key_ids = {s.secoc.key_id for s in codec.by_name.values() if s.secoc is not None}
+        for name in self.keys:
+            if name not in codec.by_name and name not in key_ids:
+                raise ConfigError(f"{self.source}: [keys] {name}: neither a message nor a key id of the DBC "
+                                  f"(key ids: {', '.join(sorted(key_ids))})")
+        for name in names:
+            s = codec.by_name[name].secoc
+            if s is not None and self.key(name, s.key_id) is None:
+                raise ConfigError(f"{self.source}: no key for {name} (expected [keys] {name} or [keys] {s.key_id}: "
+                                  f"{2 * KEY_BYTES} hex digits)")
+
+    def banner(self) -> str:
+        """What a program says at start-up about its keys."""
+        if self.demo:
+            return (f"SecOC on with the DEMO keys of {self.source}: published, not secret (--secoc-keys FILE for "
+                    f"your own, --no-secoc for a bus without SecOC)")
+        return f"SecOC on, keys from {self.source}"
+
+
+class Pacer:
+    """A token bucket on the monotonic clock: at most ``burst`` events at once, ``rate`` per second."""
+
+    def __init__(self, rate: float, burst: int, clock: Callable[[], float] = time.monotonic) -> None:
+        self.rate, self.burst, self.clock = rate, burst, clock
+        self.tokens = float(burst)
+        self.t = clock()
+
+    def take(self) -> bool:
+        now = self.clock()
+        self.tokens = min(self.burst, self.tokens + (now - self.t) * self.rate)
+        self.t = now
+        if self.tokens >= 1.0:
+            self.tokens -= 1.0
+            return True
+        return False
+
+
+class SecOC:
+    """One node's SecOC layer: the FVs of what it sends and receives, and the sync protocol.
+
+    :param tx, rx: the messages the node sends and receives (secured ones are handled).
+    :param trust_first_sync: listen-only: take the first authentic sync of a message without a nonce.
+    :param clock_us: the FV start of the messages it sends (wall clock, µs).
+    """
+
+    #: answers to challenges per second, and at once
+    ANSWER_RATE, ANSWER_BURST = 10.0, 8
+    #: own challenges per second, and at once
+    CHALLENGE_RATE, CHALLENGE_BURST = 5.0, 2
+
+    def __init__(self, codec: "Codec", keys: KeyRing, node: str, tx: Iterable["MessageSpec"],
+                 rx: Iterable["MessageSpec"], trust_first_sync: bool = False,
+                 clock_us: Callable[[], int] = lambda: time.time_ns() // 1000,
+                 nonce: Callable[[], int] = lambda: secrets.randbits(64)) -> None:
+        self.node = node
+        self.trust_first_sync = trust_first_sync
+        self._nonce = nonce
+        start = clock_us()
+        self.tx_specs = {s.name: s for s in tx if s.secoc is not None}
+        self.rx_specs = {s.name: s for s in rx if s.secoc is not None}
+        #: FV of the last frame sent of each secured message (start − 1: none yet)
+        self.tx_fv: dict[str, int] = {n: start - 1 for n in self.tx_specs}
+        #: FV of the last frame accepted of each secured message received; ``None``: not synced
+        self.rx_fv: dict[str, int | None] = dict.fromkeys(self.rx_specs)
+        self._mac = {n: keys.mac(n, s.secoc.key_id) for n, s in {**self.tx_specs, **self.rx_specs}.items()}
+        self._data_id = {n: s.secoc.data_id.to_bytes(2, "big") for n, s in {**self.tx_specs, **self.rx_specs}.items()}
+        self.challenge_spec = next(s for s in codec.by_name.values() if s.management == "Challenge")
+        syncs = [s for s in codec.by_name.values() if s.management == "FvSync"]
+        self.sync_ids = {s.frame_id for s in syncs}
+        self.own_sync = next((s for s in syncs if s.sender == node), None)
+        m = self.own_sync.message if self.own_sync else syncs[0].message
+        self._auth_at = m.get_signal_by_name("Authenticator").start // 8
+        self._auth_bytes = m.get_signal_by_name("Authenticator").length // 8
+        self._sync_data_id = {s.frame_id: int(s.message.dbc.attributes["SecOCDataID"].value).to_bytes(2, "big")
+                              for s in syncs}
+        self._sync_messages = {s.frame_id: s.message for s in syncs}
+        self._by_id = {s.frame_id: s.name for s in {**self.tx_specs, **self.rx_specs}.values()}
+        self.nonces: list[int] = []  # own outstanding challenges, newest last
+        self.answers = Pacer(self.ANSWER_RATE, self.ANSWER_BURST)
+        self.challenges = Pacer(self.CHALLENGE_RATE, self.CHALLENGE_BURST)
+        #: (message, freshness value) of the last authentic FvSync of this node's own messages that it did
+        #: not send: another holder of its keys on the bus (a second plant)
+        self.rival: tuple[str, int] | None = None
+
+    # -- data frames -------------------------------------------------------------------------
+    def protect(self, name: str, pdu: bytes) -> bytes:
+        """The secured frame of the authentic PDU ``pdu`` of ``name``: the next FV, PDU + FV + MAC."""
+        fv = self.tx_fv[name] + 1
+        self.tx_fv[name] = fv
+        tag = self._mac[name].tag(self._data_id[name] + pdu + fv.to_bytes(8, "big"))
+        return pdu + bytes((fv & 0xFF,)) + tag[:3]
+
+    def verify(self, name: str, frame: bytes, pdu_length: int) -> str | None:
+        """Authenticate a received secured frame; ``None`` when it is authentic and fresh (its FV is
+        then the last accepted), else why not: ``"unsynced"`` (no FV known yet) or ``"auth"`` (wrong
+        MAC: forged, replayed, or another key)."""
+        last = self.rx_fv[name]
+        if last is None:
+            return "unsynced"
+        fv = freshness_candidate(last, frame[pdu_length], 8)
+        tag = self._mac[name].tag(self._data_id[name] + frame[:pdu_length] + fv.to_bytes(8, "big"))
+        if tag[:3] != frame[pdu_length + 1:pdu_length + 4]:
+            return "auth"
+        self.rx_fv[name] = fv
+        return None
+
+    @property
+    def synced(self) -> bool:
+        """Every secured message it receives has a known FV."""
+        return all(v is not None for v in self.rx_fv.values())
+
+    # -- management --------------------------------------------------------------------------
+    def challenge(self, paced: bool = True) -> tuple[int, bytes] | None:
+        """A ``SEC_FvChallenge`` with a new nonce (``None`` when the pacer says not now)."""
+        if paced and not self.challenges.take():
+            return None
+        nonce = self._nonce() or 1
+        self.nonces = [*self.nonces[-3:], nonce]
+        return self.challenge_spec.frame_id, self.challenge_spec.message.encode({"Nonce": nonce}, scaling=False)
+
+    def sync_frames(self, nonce: int = 0) -> list[tuple[int, bytes]]:
+        """One ``<node>_FvSync`` per secured message sent: the FV of its last frame, ``nonce``, the MAC."""
+        if self.own_sync is None:
+            return []
+        spec = self.own_sync
+        out = []
+        for name, s in self.tx_specs.items():
+            raw = bytearray(spec.message.encode({"SyncedId": s.frame_id, "Nonce": nonce,
+                                                 "FreshnessValue": self.tx_fv[name], "Authenticator": 0},
+                                                scaling=False))
+            tag = self._mac[name].tag(self._sync_data_id[spec.frame_id] + bytes(raw[:self._auth_at]))
+            raw[self._auth_at:self._auth_at + self._auth_bytes] = tag[:self._auth_bytes]
+            out.append((spec.frame_id, bytes(raw)))
+        return out
+
+    def on_challenge(self, data: bytes) -> list[tuple[int, bytes]]:
+        """Frames to send for a received challenge: this node's syncs (paced), and its own challenge
+        when it lacks an FV (a node that appears may be the sender it waits for)."""
+        try:
+            nonce = int(self.challenge_spec.message.decode(data, scaling=False)["Nonce"])
+        except Exception:  # cantools raises several types on malformed data
+            return []
+        if nonce in self.nonces:
+            return []  # our own, heard back (udp_multicast)
+        out = self.sync_frames(nonce) if self.tx_specs and self.answers.take() else []
+        if not self.synced and not self.trust_first_sync:
+            c = self.challenge()
+            if c is not None:
+                out.append(c)
+        return out
+
+    def on_sync(self, frame_id: int, data: bytes) -> str:
+        """Take a received ``*_FvSync`` frame: ``"ok"`` (an FV taken or confirmed), ``"ignored"`` (not
+        for a message this node receives, or an old nonce before it knew an FV), ``"auth"``
+        (forged or another key) or ``"rival"`` (an authentic sync of this node's own message)."""
+        try:
+            sig = self._sync_messages[frame_id].decode(bytes(data), scaling=False)
+            synced_id, nonce, fv = int(sig["SyncedId"]), int(sig["Nonce"]), int(sig["FreshnessValue"])
+        except Exception:
+            return "auth"
+        name = self._by_id.get(synced_id)
+        if name is None:
+            return "ignored"
+        tag = self._mac[name].tag(self._sync_data_id[frame_id] + bytes(data[:self._auth_at]))
+        if tag[:self._auth_bytes] != bytes(data[self._auth_at:self._auth_at + self._auth_bytes]):
+            return "auth"
+        if name in self.tx_specs:
+            self.rival = (name, fv)
+            return "rival"
+        last = self.rx_fv.get(name, 0)
+        if last is not None:
+            self.rx_fv[name] = max(last, fv - 1)
+        elif nonce in self.nonces or self.trust_first_sync:
+            self.rx_fv[name] = fv - 1
+        else:
+            return "ignored"
+        return "ok"
+
+
+def add_secoc_arguments(parser) -> None:
+    """``--secoc-keys FILE`` and ``--no-secoc``, the same in every program."""
+    g = parser.add_argument_group("SecOC (authenticated frames, AUTOSAR profile 1)")
+    x = g.add_mutually_exclusive_group()
+    x.add_argument("--secoc-keys", metavar="FILE", default=None,
+                   help=f"key file (TOML: [keys] NAME = \"32 hex digits\", NAME a message or a key id, the sender's "
+                        f"node name); default: the bench's published demo keys, {DEMO_KEY_FILE.name}")
+    x.add_argument("--no-secoc", action="store_true",
+                   help="a bus without SecOC (a real car's matrix): secured messages as their authentic PDU "
+                        "alone, classic 8-byte frames, nothing authenticated")
+
+
+def keys_from_args(args) -> KeyRing | None:
+    """The key ring the options ask for, ``None`` with ``--no-secoc``.
+
+    :raises ConfigError: the key file is missing or malformed.
+    """
+    return None if getattr(args, "no_secoc", False) else KeyRing.load(getattr(args, "secoc_keys", None))
