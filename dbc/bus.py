@@ -6,6 +6,8 @@ resolves them like python-can does (command line, then ``CAN_INTERFACE``/``CAN_C
 then the config file ``~/.canrc``/``can.ini``), falling back to the given default
 (``socketcan`` on ``vcan0`` for separate processes) and turns a failure into a
 :class:`BusOpenError` that says which interface and channel failed and what to do.
+``udp_multicast`` is opened as :class:`dbc.udp.GroupUdpMulticastBus` (its group only, malformed
+datagrams counted by the node instead of killing it).
 """
 from __future__ import annotations
 
@@ -19,6 +21,8 @@ import can.cli
 import can.util
 from can.io.logger import MESSAGE_WRITERS
 
+from .udp import GroupUdpMulticastBus
+
 __all__ = ["BusOpenError", "add_bus_arguments", "bus_config", "open_bus", "VCAN_HINT"]
 
 DEFAULT_INTERFACE = "socketcan"
@@ -28,6 +32,7 @@ UDP_GROUP = "239.74.163.2"
 VCAN_HINT = f"""\
   To create a virtual CAN device (as root; needs the vcan kernel module, 'modprobe vcan'):
       ip link add dev vcan0 type vcan
+      ip link set vcan0 mtu 72        # CAN FD: the SecOC-secured frames are FD (or run with --no-secoc)
       ip link set up vcan0
   or run every node over UDP multicast instead (no kernel CAN needed):
       --interface udp_multicast --channel {UDP_GROUP}"""
@@ -85,6 +90,9 @@ def open_bus(config: dict[str, Any], **kwargs: Any) -> can.BusABC:
     """
     cfg = {**config, **kwargs}
     try:
+        if cfg.get("interface") == "udp_multicast":
+            rest = {k: v for k, v in cfg.items() if k not in ("interface", "channel")}
+            return GroupUdpMulticastBus(cfg["channel"], **rest)
         return can.Bus(**cfg)
     except Exception as exc:
         iface, chan = cfg.get("interface"), cfg.get("channel")

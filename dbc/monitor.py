@@ -1,7 +1,10 @@
 """A listen-only logger node: every frame to a CAN trace, decoded with the DBC to the recording.
 
 Used by the in-process bench (``hil-launch``) and by ``python -m ecu_emulators --log/--json``:
-it is a node of the matrix like any other, only it sends nothing.
+it is a node of the matrix like any other, only it sends nothing. With SecOC keys it checks the
+authenticator of every secured frame, so what it records is what an ECU would have accepted; being
+listen-only it never asks for freshness, it takes the first authentic sync of each message it hears
+(``trust_first_sync``, :mod:`dbc.secoc`).
 """
 from __future__ import annotations
 
@@ -10,7 +13,9 @@ from typing import Callable
 import can
 
 from .codec import Codec, Receiver
+from .node import drain, frame_fault
 from .recording import ColumnRecorder
+from .secoc import KeyRing, SecOC
 from .summary import Frame
 
 __all__ = ["BusMonitor", "CanTrace", "TRACE_CHANNEL"]
@@ -70,9 +75,13 @@ class BusMonitor:
     """
 
     def __init__(self, bus: can.BusABC, codec: Codec, clock: Callable[[], float],
-                 recorder: ColumnRecorder | None = None, trace: CanTrace | None = None, keep: bool = True) -> None:
+                 recorder: ColumnRecorder | None = None, trace: CanTrace | None = None, keep: bool = True,
+                 keys: KeyRing | None = None) -> None:
         self.bus = bus
-        self.rx = Receiver(codec, codec.by_name)
+        matrix = [s for s in codec.by_name.values() if s.management is None]
+        self.secoc = (SecOC(codec, keys, "MONITOR", (), matrix, trust_first_sync=True) if keys is not None else None)
+        self.rx = Receiver(codec, [s.name for s in matrix], secoc=self.secoc)
+        self._syncs = {s.frame_id for s in codec.by_name.values() if s.management == "FvSync"}
         self.clock = clock
         self.recorder = recorder
         self.trace = trace
@@ -83,9 +92,13 @@ class BusMonitor:
         t = self.clock()
         if self.trace is not None:
             self.trace.write(msg, t)
-        if msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
+        if msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame or frame_fault(msg) is not None:
             return
-        checked = self.rx.check(msg.arbitration_id, msg.data)
+        if msg.arbitration_id in self._syncs:
+            if self.secoc is not None:
+                self.secoc.on_sync(msg.arbitration_id, bytes(msg.data))
+            return
+        checked = self.rx.check(msg.arbitration_id, msg.data, 0.0, msg.is_fd)
         if checked is not None:
             if self.keep:
                 self.frames.append((t, checked[0], checked[1]))
@@ -94,7 +107,7 @@ class BusMonitor:
 
     def poll(self) -> int:
         n = 0
-        while (msg := self.bus.recv(0.0)) is not None:
+        for msg in drain(self.bus, self.rx.counts):
             self.on_frame(msg)
             n += 1
         return n

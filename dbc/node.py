@@ -1,20 +1,80 @@
 """A node of the communication matrix on a python-can bus.
 
-:class:`BusNode` is the thin layer every ECU (emulated or the TCU) shares: it drains
-its bus, drops its own echoes (``udp_multicast`` hears itself), ignores frames of the
-matrix meant for other nodes, checks the rest with :class:`dbc.codec.Receiver` and
-hands valid signals to :meth:`BusNode.on_message`; :meth:`BusNode.send` encodes with
-E2E protection. A node never raises on what it receives: every frame is counted.
+:class:`BusNode` is the thin layer every ECU (emulated or the TCU) shares: it drains its bus
+(:func:`receive`: an interface that raises on what it received, as ``udp_multicast`` does on a
+malformed datagram, costs a count, never the node), drops what is not a valid CAN frame
+(:func:`frame_fault`), tells its own echoes (``udp_multicast`` hears itself) from a masquerade (a
+frame on an id only it sends that it did not send), ignores frames of the matrix meant for other
+nodes, answers the SecOC freshness protocol (:mod:`dbc.secoc`), checks the rest with
+:class:`dbc.codec.Receiver` and hands valid signals to :meth:`BusNode.on_message`;
+:meth:`BusNode.send` encodes with E2E protection and, secured messages with SecOC on, the
+authenticator. A node never raises on what it receives: every frame is counted.
 """
 from __future__ import annotations
 
-from typing import Iterable, Mapping
+from typing import Iterable, Iterator, Mapping
 
 import can
 
-from .codec import Codec, Receiver, Transmitter
+from .codec import Codec, Receiver, RxCounters, Transmitter
+from .secoc import KeyRing, SecOC
 
-__all__ = ["BusNode"]
+__all__ = ["BusNode", "frame_fault", "receive", "drain"]
+
+#: frames a node keeps of each id it sends, to recognise their echoes (udp_multicast returns them
+#: late, after a burst: the freshness syncs answering several challenges at once)
+ECHOES = 64
+#: receive errors in a row after which a poll gives up until the next one (a bus that is gone)
+MAX_RECV_ERRORS = 64
+
+
+def frame_fault(msg: can.Message) -> str | None:
+    """Why ``msg`` is not a valid CAN frame (a :class:`~dbc.codec.RxCounters` kind), or ``None``.
+
+    ``bad_id``: an id outside 0..0x7FF (standard) or 0..0x1FFFFFFF (extended); ``dlc``: the DLC is
+    not the data's length, or a classic frame carries more than 8 bytes (an FD one more than 64);
+    ``fd``: bit-rate switch or error state indicator on a classic frame. python-can's ``virtual``
+    bus delivers such frames as they were sent, its ``udp_multicast`` refuses them in ``recv``.
+    """
+    fid, n = msg.arbitration_id, len(msg.data)
+    if not isinstance(fid, int) or not 0 <= fid <= (0x1FFFFFFF if msg.is_extended_id else 0x7FF):
+        return "bad_id"
+    if msg.dlc != n or n > (64 if msg.is_fd else 8):
+        return "dlc"
+    if not msg.is_fd and (msg.bitrate_switch or msg.error_state_indicator):
+        return "fd"
+    return None
+
+
+def receive(bus: can.BusABC, timeout: float | None, counts: RxCounters) -> can.Message | None:
+    """``bus.recv(timeout)`` that never raises: what the interface could not make a frame of (python-can's
+    ``udp_multicast`` raises ``CanOperationError`` on a malformed datagram, after reading it) is
+    counted as ``undecodable`` and ``None`` returned."""
+    try:
+        return bus.recv(timeout)
+    except Exception:  # any interface, any reason: the node lives on
+        counts.undecodable += 1
+        return None
+
+
+def drain(bus: can.BusABC, counts: RxCounters) -> Iterator[can.Message]:
+    """Every frame already waiting on ``bus`` (``recv(0)`` until empty), errors counted as in :func:`receive`
+    and skipped (:data:`MAX_RECV_ERRORS` in a row end it: a bus that is gone)."""
+    errors = 0
+    recv = bus.recv
+    while True:
+        try:
+            msg = recv(0.0)
+        except Exception:  # see receive()
+            counts.undecodable += 1
+            errors += 1
+            if errors >= MAX_RECV_ERRORS:
+                return
+            continue
+        if msg is None:
+            return
+        errors = 0
+        yield msg
 
 
 class BusNode:
@@ -23,27 +83,47 @@ class BusNode:
     :param name: the node's name in the DBC (``BU_``), e.g. ``"ECM"``.
     :param rx_names: messages to receive; default: those whose receivers list ``name``.
     :param tx_names: messages to send; default: those ``name`` is the sender of.
+    :param keys: SecOC keys; ``None``: a bus without SecOC (secured messages as their authentic
+        PDU alone, classic frames).
     """
 
     def __init__(self, name: str, bus: can.BusABC, codec: Codec,
-                 rx_names: Iterable[str] | None = None, tx_names: Iterable[str] | None = None) -> None:
+                 rx_names: Iterable[str] | None = None, tx_names: Iterable[str] | None = None,
+                 keys: KeyRing | None = None) -> None:
         self.name = name
         self.bus = bus
         self.codec = codec
         rx = list(rx_names) if rx_names is not None else [s.name for s in codec.received_by(name)]
         tx = list(tx_names) if tx_names is not None else [s.name for s in codec.sent_by(name)]
-        self.rx = Receiver(codec, rx)
-        self.tx = Transmitter(codec, tx)
-        self._own_ids = {codec.by_name[n].frame_id for n in tx}
+        #: the node's SecOC layer (freshness values, the sync protocol), ``None`` without SecOC
+        self.secoc = (SecOC(codec, keys, name, [codec.by_name[n] for n in tx], [codec.by_name[n] for n in rx])
+                      if keys is not None else None)
+        self.rx = Receiver(codec, rx, secoc=self.secoc)
+        self.tx = Transmitter(codec, tx, secoc=self.secoc)
+        #: ids only this node sends: its messages and its freshness syncs
+        self._own = {codec.by_name[n].frame_id: n for n in tx}
+        if self.secoc is not None and self.secoc.own_sync is not None:
+            self._own[self.secoc.own_sync.frame_id] = self.secoc.own_sync.name
+        #: the last frames sent on each own id, as dict keys (insertion order: the oldest first)
+        self._sent: dict[int, dict[bytes, None]] = {fid: {} for fid in self._own}
         self._matrix_ids = set(codec.by_id)
+        self._management = {s.frame_id: s.management for s in codec.by_name.values() if s.management}
+        #: (is_fd, bitrate_switch) of every id this node puts on the bus, with its SecOC setting
+        self._format = {s.frame_id: (s.wire(self.secoc is not None)[1], s.brs) for s in codec.by_name.values()}
         #: frames dropped unread that are not errors: the matrix's frames for other nodes, our
-        #: own ids (echoes), error and remote frames
+        #: own echoes, error and remote frames
         self.ignored = 0
+        #: masquerades by message: a frame on one of our ids that we did not send
+        self.masquerades: dict[str, int] = {}
+        #: the node's clock when each message was last masqueraded, s
+        self.masquerade_t: dict[str, float] = {}
         #: the node's clock, s: stamped on transmitted frames and the time base of receive
         #: timeouts (sim time in lockstep, task time in real time)
         self.now = 0.0
         #: optional transmit-side fault injector: ``frames(tx, name, values, now) -> [(id, data)]``
         self.faults = None
+        #: when a list, every frame put on the bus is also appended to it, ``(id, data)`` (a re-send is the same bytes)
+        self.outbox: list[tuple[int, bytes]] | None = None
         #: the latest valid signals of each received message (stale once it times out)
         self.latest: dict[str, Mapping[str, float]] = {}
 
@@ -60,47 +140,122 @@ class BusNode:
     def on_message(self, name: str, values: Mapping[str, float], t: float) -> None:
         """Called with every valid received message, ``t`` on the node's clock; override in the adapter."""
 
+    def on_repeat(self, name: str) -> None:
+        """Called when a re-send of the last valid ``name`` (the same bytes) was dropped; override to act."""
+
+    def on_masquerade(self, name: str) -> None:
+        """Called when a frame on ``name``'s id arrived that this node did not send; the count and time
+        are kept (:attr:`masquerades`, :attr:`masquerade_t`); override to react."""
+
     def on_frame(self, msg: can.Message) -> None:
         """Check one received frame and dispatch it; never raises on bad content."""
-        fid = msg.arbitration_id
         if msg.is_error_frame or msg.is_remote_frame:
             self.ignored += 1
             return
+        rx = self.rx
+        fault = frame_fault(msg)
+        if fault is not None:
+            setattr(rx.counts, fault, getattr(rx.counts, fault) + 1)
+            return
+        fid = msg.arbitration_id
         if msg.is_extended_id:
-            self.rx.counts.unknown_id += 1
+            rx.counts.unknown_id += 1
             return
-        if fid in self._own_ids:
-            self.ignored += 1  # our own echo (udp_multicast hears itself) or a spoof of our id
+        own = self._own.get(fid)
+        if own is not None:
+            self._own_id(fid, own, bytes(msg.data))
             return
-        if fid not in self.rx.specs:
-            if fid in self._matrix_ids:
+        if fid not in rx.specs:
+            role = self._management.get(fid)
+            if role is not None and self.secoc is not None:
+                self._management_frame(fid, role, bytes(msg.data))
+            elif fid in self._matrix_ids:
                 self.ignored += 1
             else:
-                self.rx.counts.unknown_id += 1
+                rx.counts.unknown_id += 1
             return
-        checked = self.rx.check(fid, msg.data, self.now)
+        checked = rx.check(fid, msg.data, self.now, msg.is_fd)
         if checked is not None:
             self.on_message(checked[0], checked[1], self.now)
+        elif rx.rejected == "repeat":
+            self.on_repeat(rx.specs[fid].name)
+        elif self.secoc is not None and (rx.rejected == "unsynced" or (
+                rx.rejected == "auth" and rx.consecutive_bad[rx.specs[fid].name] >= 3)):
+            c = self.secoc.challenge()  # no freshness yet, or lost track of it: ask (paced)
+            if c is not None:
+                self._put(*c)
+
+    def _own_id(self, fid: int, name: str, data: bytes) -> None:
+        if data in self._sent[fid]:
+            self.ignored += 1  # our own echo (udp_multicast hears itself), or a replay of our frame
+            return
+        self.rx.counts.masquerade += 1
+        self.masquerades[name] = self.masquerades.get(name, 0) + 1
+        self.masquerade_t[name] = self.now
+        if self.secoc is not None and self._management.get(fid) == "FvSync":
+            self.secoc.on_sync(fid, data)  # authentic: another holder of our keys (sets secoc.rival)
+        self.on_masquerade(name)
+
+    def _management_frame(self, fid: int, role: str, data: bytes) -> None:
+        if role == "Challenge":
+            self.rx.counts.secoc += 1
+            for frame in self.secoc.on_challenge(data):
+                self._put(*frame)
+        elif self.secoc.on_sync(fid, data) == "auth":
+            self.rx.counts.auth += 1
+        else:
+            self.rx.counts.secoc += 1
+
+    def recv(self, timeout: float | None) -> can.Message | None:
+        """One frame from the bus within ``timeout`` s, or ``None`` (see :func:`receive`)."""
+        return receive(self.bus, timeout, self.rx.counts)
 
     def poll(self) -> int:
         """Handle every frame already waiting on the bus; return how many there were."""
         n = 0
-        recv = self.bus.recv
-        while (msg := recv(0.0)) is not None:
-            self.on_frame(msg)
+        on_frame = self.on_frame
+        for msg in drain(self.bus, self.rx.counts):
+            on_frame(msg)
             n += 1
         return n
 
     # -- transmit ----------------------------------------------------------------------------
     def send(self, name: str, values: Mapping[str, float]) -> None:
-        """Encode ``name`` (counter, CRC, values clipped to range) and put it on the bus.
+        """Encode ``name`` (counter, CRC, values clipped to range; SecOC) and put it on the bus.
 
         With a fault injector attached (:attr:`faults`, the emulators' test harness), the
         injector decides what actually goes out: nothing, a corrupted or a delayed frame.
         """
         if self.faults is None:
-            frames = (self.tx.encode(name, values),)
+            self._put(*self.tx.encode(name, values))
         else:
-            frames = self.faults.frames(self.tx, name, values, self.now)
+            for fid, data in self.faults.frames(self.tx, name, values, self.now):
+                self._put(fid, data)
+
+    def resend(self, frames: Iterable[tuple[int, bytes]]) -> None:
+        """Put ``frames`` (from :attr:`outbox`) on the bus again, the same bytes: a re-send, which a
+        receiver that has them drops and a receiver that missed them takes."""
         for fid, data in frames:
-            self.bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False, timestamp=self.now))
+            self._put(fid, data)
+
+    def announce(self) -> None:
+        """SecOC at start-up: the freshness of what this node sends, unasked (for receivers that kept
+        theirs across its restart), and a challenge for what it receives."""
+        if self.secoc is None:
+            return
+        for frame in self.secoc.sync_frames(0):
+            self._put(*frame)
+        if self.secoc.rx_specs:
+            self._put(*self.secoc.challenge(paced=False))
+
+    def _put(self, fid: int, data: bytes) -> None:
+        fd, brs = self._format[fid]
+        self.bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=fd,
+                                  bitrate_switch=fd and brs, timestamp=self.now))
+        sent = self._sent.get(fid)
+        if sent is not None:
+            sent[data] = None
+            if len(sent) > ECHOES:
+                del sent[next(iter(sent))]
+        if self.outbox is not None:
+            self.outbox.append((fid, data))
