@@ -24,6 +24,7 @@ from dbc.monitor import BusMonitor, CanTrace
 from dbc.realtime import RtStats
 from dbc.recording import (DEFAULT_RECORDING_ID, ColumnRecorder, RecordingError, add_recording_arguments,
                             close_recording, open_recording, record_rx_counts, viewer_address)
+from dbc.secoc import add_secoc_arguments, keys_from_args
 from dbc.summary import paper_constraints, summarize
 
 from .faults import __doc__ as _FAULTS_DOC, check_within_run, parse_faults
@@ -90,6 +91,7 @@ def _parser() -> argparse.ArgumentParser:
                         "delay (MESSAGE, delay=s); babble (CAN id, rate=frames/s); die (NODE). Times in s of "
                         "sim time. E.g. drop:VEH_Speeds@1.0+0.2  stuck:VEH_Speeds.WheelSpeed@0.8,value=0  "
                         "babble:0x001@1+2,rate=2000  die:ecm@1.5+0.5")
+    add_secoc_arguments(p)
     add_recording_arguments(p)
     add_bus_arguments(p)
     return p
@@ -122,6 +124,13 @@ def main(argv: list[str] | None = None) -> int:
             viewer_address(args.connect)
         duration = scenario.duration_s if args.duration is None else args.duration
         check_within_run(faults, duration, scenario.name)
+        keys = keys_from_args(args)
+        if keys is not None:  # the nodes' messages, and every one when a bus monitor checks them all
+            cfg.setdefault("fd", True)  # the secured frames are CAN FD
+            dbc_nodes = [n.dbc_node for n in NODES if n.name in names]
+            monitored = args.log or args.json or args.save or args.connect or args.spawn
+            keys.require(codec, list(codec.by_name) if monitored else
+                         [s.name for d in dbc_nodes for s in codec.sent_by(d) + codec.received_by(d)])
     except (ConfigError, BusOpenError, RecordingError) as exc:
         print(f"ecu_emulators: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -149,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
         os.replace(tmp, args.json)
 
     try:
-        nodes = build_nodes(names, vehicle, scenario, lambda _n: open_bus(cfg), codec, faults)
+        nodes = build_nodes(names, vehicle, scenario, lambda _n: open_bus(cfg), codec, faults, keys)
         rec = open_recording(args, args.recording_id or DEFAULT_RECORDING_ID, prog="ecu_emulators")
         recorder = ColumnRecorder(rec, background=True) if rec is not None else None
         plant = nodes.get("plant")
@@ -158,10 +167,12 @@ def main(argv: list[str] | None = None) -> int:
             # lockstep: frames on the simulated time (from the run's wall-clock start); real time: as they came
             trace = CanTrace(args.log, epoch=time.time() if args.lockstep else None) if args.log else None
             clock = (lambda: plant.tick * plant.dt) if plant is not None else (lambda: max(n.now for n in nodes.values()))
-            monitor = BusMonitor(extra_buses[-1], codec, clock, recorder, trace, keep=bool(args.json))
+            monitor = BusMonitor(extra_buses[-1], codec, clock, recorder, trace, keep=bool(args.json), keys=keys)
         mode = "lockstep" if args.lockstep else "real time"
         print(f"ecu_emulators: {','.join(nodes)} on {cfg['interface']} {cfg.get('channel')}, "
               f"scenario {scenario.name}, {mode}, {duration:g} s", file=sys.stderr)
+        print(f"ecu_emulators: {keys.banner() if keys is not None else 'SecOC off (--no-secoc): nothing is authenticated'}",
+              file=sys.stderr)
         progress = _progress(nodes, duration)
         dt = next(iter(nodes.values())).dt
 
@@ -247,9 +258,7 @@ def _summary(nodes, ticks, wall, stats) -> None:
     if ticks is not None:
         print(f"ran {ticks} ticks in {wall:.2f} s wall", file=sys.stderr)
     for name, n in nodes.items():
-        c = n.rx.counts
-        print(f"  {name:9s} rx ok {c.ok}, lost {c.lost}, dropped: crc {c.crc}, counter {c.counter}, dlc {c.dlc}, "
-              f"range {c.range}, unknown id {c.unknown_id}", file=sys.stderr)
+        print(f"  {name:9s} {n.rx.counts.line()}", file=sys.stderr)
     for st in stats.values():
         print(f"  {st.report_line()}", file=sys.stderr)
     plant = nodes.get("plant")

@@ -1,10 +1,17 @@
 """The bus adapter shared by the emulated actuator ECUs (engine ECU, clutch actuator, inverter).
 
-An :class:`EmulatorNode` keeps the latest valid signals of each message it receives
-and runs its model's 10 ms task either on the plant's ``HIL_Sync`` tick (lockstep:
-one step per new ``SimTick``, a repeated tick is only answered again) or from a
-wall-clock scheduler (real time, :meth:`task`). The subclasses map signals to the
-model's inputs and its outputs to frames, nothing more.
+An :class:`EmulatorNode` keeps the latest valid signals of each message it receives and runs its
+model's 10 ms task either on the plant's ``HIL_Sync`` tick (lockstep) or from a wall-clock
+scheduler (real time, :meth:`task`). The subclasses map signals to the model's inputs and its
+outputs to frames, nothing more.
+
+Lockstep: one step per tick, and only for the next tick: a ``SimTick`` one above the last one (or
+any, for the first sync a node sees: it joins) steps the model and answers; anything else (a tick
+skipped, repeated in a new frame, or going back: a second time master) is counted (``tick``) and
+ignored. The master's re-send of a tick is the same frame, dropped as a repeat by the receiver
+(:class:`dbc.codec.Receiver`); the node answers it again with the same frames, in case its answer
+was what got lost. Real time: ``HIL_Sync`` is not read at all (:meth:`enter_realtime`), the node's
+clock is its own: a spoofed sync can neither step it nor keep its inputs from timing out.
 """
 from __future__ import annotations
 
@@ -14,6 +21,10 @@ import can
 
 from dbc.codec import Codec
 from dbc.node import BusNode
+from dbc.secoc import KeyRing
+
+#: the lockstep tick of the time master
+SYNC = "HIL_Sync"
 
 
 class EmulatorNode(BusNode):
@@ -21,25 +32,41 @@ class EmulatorNode(BusNode):
 
     NODE = ""
 
-    def __init__(self, bus: can.BusABC, codec: Codec, model) -> None:
-        super().__init__(self.NODE, bus, codec)
+    def __init__(self, bus: can.BusABC, codec: Codec, model, keys: KeyRing | None = None) -> None:
+        super().__init__(self.NODE, bus, codec, keys=keys)
         #: the pure model this adapter drives
         self.model = model
         self.dt = codec.period_s(self.NODE)
         self.last_tick: int | None = None
+        #: the frames of the last answer to a tick (re-sent, the same bytes, on a re-sent tick)
+        self._answer: list[tuple[int, bytes]] = []
+
+    def enter_realtime(self) -> None:
+        """Real time: from now on ``HIL_Sync`` is not read (a frame of the matrix for other nodes)."""
+        self.rx.specs.pop(self.codec.by_name[SYNC].frame_id, None)
 
     def on_message(self, name: str, values: Mapping[str, float], t: float) -> None:
-        if name == "HIL_Sync":
-            tick = int(values["SimTick"])
-            self.now = tick * self.dt
-            if self.faults is not None and self.faults.dead(self.now):
-                return  # a dead ECU neither computes nor answers
-            if tick != self.last_tick:
-                self.last_tick = tick
-                self.step(self.dt)
-            self.publish()
-        else:
+        if name != SYNC:
             self.latest[name] = values
+            return
+        tick = int(values["SimTick"])
+        if self.last_tick is not None and tick != self.last_tick + 1:
+            self.rx.counts.tick += 1
+            self.rx.per_message[SYNC].tick += 1
+            return
+        self.last_tick = tick
+        self.now = tick * self.dt
+        if self.faults is not None and self.faults.dead(self.now):
+            self._answer = []
+            return  # a dead ECU neither computes nor answers
+        self.step(self.dt)
+        self.outbox = []
+        self.publish()
+        self._answer, self.outbox = self.outbox, None
+
+    def on_repeat(self, name: str) -> None:
+        if name == SYNC:
+            self.resend(self._answer)
 
     def task(self, dt: float, now: float) -> None:
         """The real-time 10 ms task: step the model with the latest inputs and transmit."""

@@ -190,8 +190,17 @@ class FaultInjector:
         return any(f.active(t) for f in self._dies)
 
     def silenced(self, message: str, t: float) -> bool:
-        """The message will not arrive in this tick (dropped, delayed or its sender dead)."""
-        return self.dead(t) or any(f.active(t) and f.kind in ("drop", "delay") for f in self._by_message.get(message, ()))
+        """The message will not be taken in this tick: dropped, delayed, its sender dead, or corrupted so
+        that its receivers' E2E check rejects it (a wrong CRC, flipped bits, a frozen counter after its
+        first frame). Lockstep then waits for no answer to it (a rejected trigger steps nobody; its
+        receiver steps on the next tick's fallback, :mod:`tcu.bus_io`)."""
+        if self.dead(t):
+            return True
+        for f in self._by_message.get(message, ()):
+            if f.active(t) and (f.kind in ("drop", "delay", "corrupt-crc", "flip-bits")
+                                or (f.kind == "freeze-counter" and f in self._frozen)):
+                return True
+        return False
 
     def frames(self, tx: Transmitter, name: str, values: Mapping[str, float], t: float) -> list[tuple[int, bytes]]:
         """What goes on the bus for one transmission of ``name`` at sim time ``t``: 0, 1 or more frames."""
@@ -216,9 +225,10 @@ class FaultInjector:
             elif f.kind == "offset":
                 values[f.signal] = values[f.signal] + f.params.get("offset", 1.0)
         if any(f.kind == "drop" for f in active):
-            tx.encode(name, values)  # the counter still advances: a lost frame, not a paused sender
+            tx.encode(name, values)  # the counter (and freshness) still advance: a lost frame, not a paused sender
             return out
-        fid, data = tx.encode(name, values)
+        # E2E faults act on the authentic PDU: SecOC then authenticates what the faulty sender produced
+        fid, data = tx.encode_pdu(name, values)
         for f in active:
             if f.kind == "freeze-counter":
                 counter = self._frozen.setdefault(f, (data[1] & 0xF))
@@ -231,6 +241,7 @@ class FaultInjector:
                     bit = self._rng[f].randrange(8, 8 * len(b))  # payload and counter, not the CRC byte
                     b[bit // 8] ^= 1 << (bit % 8)
                 data = bytes(b)
+        data = tx.secure(name, data)
         delay = max((f.params.get("delay", 0.03) for f in active if f.kind == "delay"), default=0.0)
         if delay > 0:
             self._delayed.append((t + delay, fid, data))

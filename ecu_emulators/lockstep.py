@@ -13,7 +13,14 @@ the same sequence in every run: two runs of one scenario give identical results,
 process or across processes. A node that stays silent is named in a
 :class:`LockstepError`. While the first tick waits for late starters its frames are sent
 again every ``resend_s``, and later every ``rejoin_resend_s``, so that a node that
-restarts mid-run gets its trigger again and rejoins.
+restarts mid-run gets its trigger again and rejoins. A re-send is the very frames of the
+phase, the same bytes (:attr:`dbc.node.BusNode.outbox`): a node that has them drops them as a
+repeat, so no node steps twice on one tick, and a node that joins late takes them.
+
+The clock has one master: a plant that sees an authentic freshness sync of its own messages it did
+not send (another plant holding its keys, :attr:`PlantNode.rival`) stops the run with a
+:class:`LockstepError` rather than let two clocks change its result; an unauthenticated ``HIL_Sync``
+from another node is a masquerade, counted, and rejected by every emulator.
 """
 from __future__ import annotations
 
@@ -22,10 +29,9 @@ from typing import Callable, Protocol, Sequence
 
 from dbc.codec import Codec
 
+from .emulator import SYNC
 from .plant.adapter import PlantNode
 
-#: the lockstep tick of the time master; its receivers in the DBC are the nodes that step on it
-SYNC = "HIL_Sync"
 #: while a tick waits for an answer, what it waits for is said this often, s
 WAIT_REPORT_S = 2.0
 
@@ -39,9 +45,9 @@ def phase_answers(codec: Codec) -> tuple[dict[str, str], dict[str, str]]:
     """
     master = codec.by_name[SYNC].sender
     stepping = codec.by_name[SYNC].receivers
-    a = {s.name: s.sender for s in codec.by_name.values() if s.sender in stepping}
-    b = {s.name: s.sender for s in codec.by_name.values()
-         if s.receivers & stepping and s.sender != master and s.sender not in stepping}
+    matrix = [s for s in codec.by_name.values() if s.management is None]  # not SecOC's own messages
+    a = {s.name: s.sender for s in matrix if s.sender in stepping}
+    b = {s.name: s.sender for s in matrix if s.receivers & stepping and s.sender != master and s.sender not in stepping}
     return a, b
 
 
@@ -78,6 +84,24 @@ class Lockstep:
         self._acks = [{codec.by_name[m].frame_id: (m, node) for m, node in phase.items()}
                       for phase in phase_answers(codec)]
 
+    def start(self) -> None:
+        """Before the first tick: every local node announces its freshness values and asks for those
+        it receives (:meth:`dbc.node.BusNode.announce`), and the answers go round until all is quiet,
+        so that the first tick's frames are taken by every local node."""
+        nodes = [self.plant, *self.others]
+        for n in nodes:
+            announce = getattr(n, "announce", None)
+            if announce is not None:
+                announce()
+        while sum(n.poll() for n in nodes):
+            self._check_rival()
+
+    def _check_rival(self) -> None:
+        rival = self.plant.rival
+        if rival is not None:
+            raise LockstepError(f"a second time master on the bus: {rival}; the run stops rather than "
+                                f"follow two clocks")
+
     def tick(self) -> None:
         """Run one full tick: both phases, then the plant's integration."""
         p = self.plant
@@ -98,12 +122,14 @@ class Lockstep:
         acks = self._acks[phase]
         if self.silenced is not None:
             t = p.model.outputs.t
-            if phase == 1 and self.silenced(p.CAR_FRAMES[-1], t):
+            if self.silenced(SYNC if phase == 0 else p.CAR_FRAMES[-1], t):  # the phase's trigger will not be taken
                 acks = {}
             else:
                 acks = {fid: a for fid, a in acks.items() if not self.silenced(a[0], t)}
         p.seen.clear()
+        p.outbox = []
         publish()
+        frames, p.outbox = p.outbox, None
         joining = p.tick == 0
         start = last_send = last_report = time.monotonic()
         limit = self.join_timeout_s if joining else self.timeout_s
@@ -112,6 +138,7 @@ class Lockstep:
             for n in self.others:
                 progressed += n.poll()
             p.poll()
+            self._check_rival()
             if acks.keys() <= p.seen:
                 return
             if progressed:
@@ -125,11 +152,13 @@ class Lockstep:
                              f"(gives up after {limit:g} s)")
                 last_report = now
             if now - last_send > (self.resend_s if joining else self.rejoin_resend_s):
-                # a late starter (first tick) or a node that restarted missed this phase's frames
-                publish()
+                # a late starter (first tick) or a node that restarted missed this phase's frames: the same
+                # frames again, which a node that has them drops
+                p.resend(frames)
                 last_send = now
                 continue
             wait = 0.05 if joining or not self.others else 0.0005
-            msg = p.bus.recv(timeout=wait)
+            msg = p.recv(wait)
             if msg is not None:
                 p.on_frame(msg)
+                self._check_rival()

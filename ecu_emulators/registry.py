@@ -28,6 +28,8 @@ from .plant.model import VehiclePlant
 from .plant.params import PLANT_SECTIONS, plant_params
 
 if TYPE_CHECKING:
+    from dbc.secoc import KeyRing
+
     from .params import VehicleParams
     from .scenario import Scenario
 
@@ -44,7 +46,8 @@ class NodeSpec:
     :param sections: the vehicle-file sections it reads, each checked against its dataclass.
     :param load: ``load(doc, path)`` builds its parameters from the read vehicle file (default: its one
         section checked against its dataclass).
-    :param build: ``build(bus, codec, vehicle, scenario)`` makes the bus node around a fresh model.
+    :param build: ``build(bus, codec, vehicle, scenario, keys)`` makes the bus node around a fresh model
+        (``keys``: the SecOC key ring, ``None`` for a bus without SecOC).
     :param task_offset_s: real time: where in the 10 ms period its task runs (actuators first, 1 ms
         apart, their tasks take 0.2-0.6 ms; the plant last, so it integrates with this period's
         actuator status, in the lockstep tick's order).
@@ -54,7 +57,7 @@ class NodeSpec:
     dbc_node: str
     params_field: str
     sections: Mapping[str, type]
-    build: Callable[[can.BusABC, Codec, "VehicleParams", "Scenario"], BusNode]
+    build: Callable[[can.BusABC, Codec, "VehicleParams", "Scenario", "KeyRing | None"], BusNode]
     task_offset_s: float
     description: str
     load: Callable[[dict, str], object] | None = None
@@ -74,18 +77,19 @@ class NodeSpec:
 
 NODES: tuple[NodeSpec, ...] = (
     NodeSpec("plant", PlantNode.NODE, "plant", PLANT_SECTIONS,
-             lambda bus, codec, v, sc: PlantNode(bus, codec, VehiclePlant(v.plant, sc)), 0.003,
+             lambda bus, codec, v, sc, keys: PlantNode(bus, codec, VehiclePlant(v.plant, sc), keys), 0.003,
              "vehicle plant: driveline eqs 1-3, clutch torque eq 4, clutch thermal truth eq 5, road load, driver; "
              "time master in lockstep", load=plant_params),
     NodeSpec("ecm", EcmNode.NODE, "engine", {"engine": EngineParams},
-             lambda bus, codec, v, sc: EcmNode(bus, codec, EngineEcu(v.engine)), 0.0,
+             lambda bus, codec, v, sc, keys: EcmNode(bus, codec, EngineEcu(v.engine), keys), 0.0,
              "engine ECU: torque map, turbo build-up, idle governor", load=engine_params),
     NodeSpec("clutch", ClutchActuatorNode.NODE, "clutch_actuator", {"clutch_actuator": ClutchActuatorParams},
-             lambda bus, codec, v, sc: ClutchActuatorNode(bus, codec, ClutchActuator(v.clutch_actuator)), 0.001,
+             lambda bus, codec, v, sc, keys: ClutchActuatorNode(bus, codec, ClutchActuator(v.clutch_actuator), keys),
+             0.001,
              "clutch actuator: throwout-bearing position, 0.1 s lag"),
     NodeSpec("inverter", InverterNode.NODE, "inverter", {"inverter": InverterParams},
-             lambda bus, codec, v, sc: InverterNode(
-                 bus, codec, Inverter(v.inverter, v.plant.driveline.r_2, v.plant.driveline.r_d)), 0.002,
+             lambda bus, codec, v, sc, keys: InverterNode(
+                 bus, codec, Inverter(v.inverter, v.plant.driveline.r_2, v.plant.driveline.r_d), keys), 0.002,
              "EM inverter: torque, 0.05 s lag, 0..T_m,max"),
 )
 #: command-line node names, in lockstep polling order

@@ -13,6 +13,7 @@ import can
 from dbc.codec import Codec
 from dbc.node import BusNode
 from dbc.realtime import RealtimeGc, RtStats, sleep_until
+from dbc.secoc import KeyRing
 
 from .faults import Babbler, Fault, FaultInjector, parse_faults
 from .lockstep import SYNC, WAIT_REPORT_S, Lockstep, Pollable
@@ -23,8 +24,10 @@ from .scenario import Scenario
 
 def build_nodes(names: Iterable[str], vehicle: VehicleParams, scenario: Scenario,
                 open_bus: Callable[[str], can.BusABC], codec: Codec | None = None,
-                faults: Sequence[Fault] = ()) -> dict[str, BusNode]:
+                faults: Sequence[Fault] = (), keys: KeyRing | None = None) -> dict[str, BusNode]:
     """Create the requested emulated nodes, each on its own bus, keyed by command-line name.
+
+    ``keys``: the SecOC key ring (``None``: a bus without SecOC).
 
     ``faults`` (and the scenario's own) are attached to the nodes that send the faulty
     messages; a ``babble`` fault adds a babbling node ``"babbler"`` with a bus of its own.
@@ -38,7 +41,7 @@ def build_nodes(names: Iterable[str], vehicle: VehicleParams, scenario: Scenario
     nodes: dict[str, BusNode] = {}
     for node in NODES:
         if node.name in wanted:
-            nodes[node.name] = node.build(open_bus(node.name), codec, vehicle, scenario)
+            nodes[node.name] = node.build(open_bus(node.name), codec, vehicle, scenario, keys)
     for node in nodes.values():
         injector = FaultInjector(node.name, faults, codec)
         node.faults = injector if injector.faults else None
@@ -73,6 +76,7 @@ def run_lockstep(nodes: dict[str, BusNode], duration_s: float, extra: Sequence[P
     dt = next(iter(nodes.values())).dt
     if plant is not None:
         ls = Lockstep(plant, others, silenced=silencer(nodes), on_wait=on_wait, **lockstep_kw)
+        ls.start()
         k = 0
         while k * dt < duration_s - dt / 2:
             ls.tick()
@@ -80,6 +84,10 @@ def run_lockstep(nodes: dict[str, BusNode], duration_s: float, extra: Sequence[P
                 on_tick(k)
             k += 1
         return k
+    for n in others:  # SecOC: each local node announces its freshness and asks for what it receives
+        announce = getattr(n, "announce", None)
+        if announce is not None:
+            announce()
     master = next(iter(nodes.values())).codec.by_name[SYNC].sender
     quiet_since = last_report = time.monotonic()
     while True:
@@ -129,6 +137,10 @@ def run_realtime(nodes: dict[str, BusNode], duration_s: float, dt: float | None 
     """
     dt = dt or next(iter(nodes.values())).dt  # the nodes' period, the DBC's cycle time
     order = sorted((task_offset(name), name, n) for name, n in nodes.items())
+    for _, _, n in order:
+        for start in (getattr(n, "enter_realtime", None), getattr(n, "announce", None)):
+            if start is not None:  # its clock is its own (HIL_Sync is not read); SecOC's freshness, announced
+                start()
     if stats is not None:
         for _, name, _ in order:
             stats.setdefault(name, RtStats(name, dt))

@@ -14,6 +14,7 @@ import can
 
 from dbc.codec import Codec
 from dbc.node import BusNode
+from dbc.secoc import KeyRing
 
 from .model import PlantInputs, VehiclePlant
 
@@ -23,13 +24,21 @@ class PlantNode(BusNode):
     #: phase B, in the order sent: the TCU's trigger (``VEH_Speeds``) last
     CAR_FRAMES = ("VEH_RoadLoad", "DRV_Request", "VEH_Speeds")
 
-    def __init__(self, bus: can.BusABC, codec: Codec, model: VehiclePlant) -> None:
-        super().__init__(self.NODE, bus, codec)
+    def __init__(self, bus: can.BusABC, codec: Codec, model: VehiclePlant, keys: KeyRing | None = None) -> None:
+        super().__init__(self.NODE, bus, codec, keys=keys)
         self.model = model
         self.dt = codec.period_s(self.NODE)
         self.tick = 0
         #: frame ids seen since the last :meth:`clear_seen`, valid or not (lockstep answers)
         self.seen: set[int] = set()
+
+    @property
+    def rival(self) -> str | None:
+        """Why another plant is on the bus (an authentic freshness sync of this plant's own messages
+        that it did not send: a holder of its keys), or ``None``."""
+        r = self.secoc.rival if self.secoc is not None else None
+        return None if r is None else (f"an authentic {self.secoc.own_sync.name} for {r[0]} (freshness {r[1]}) "
+                                       f"that this plant did not send")
 
     def on_frame(self, msg: can.Message) -> None:
         self.seen.add(msg.arbitration_id)
@@ -59,7 +68,7 @@ class PlantNode(BusNode):
                                        "SlipPower": o.P_sl / 1000.0})
 
     def publish_sync(self) -> None:
-        """Phase A, last: the lockstep tick (unprotected)."""
+        """Phase A, last: the lockstep tick."""
         self.send("HIL_Sync", {"SimTick": self.tick})
 
     def publish_car(self) -> None:
