@@ -23,6 +23,7 @@ from dbc.cli import (EXIT_FAILED, EXIT_USAGE, add_version, exit_status, plain, p
 from dbc.codec import Codec
 from dbc.config import ConfigError
 from dbc.recording import ColumnRecorder, RecordingError, add_recording_arguments, close_recording, open_recording
+from dbc.secoc import add_secoc_arguments, keys_from_args
 from dbc.summary import compare
 from ecu_emulators.faults import check_within_run, parse_faults
 from ecu_emulators.params import DEFAULT_VEHICLE, load_vehicle
@@ -126,6 +127,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--params", default=str(DEFAULT_VEHICLE), metavar="FILE", help="vehicle parameter file of the emulators")
     p.add_argument("--tcu-params", default=str(DEFAULT_TCU_PARAMS), metavar="FILE", help="TCU parameter file")
     p.add_argument("--scenarios", default=str(DEFAULT_SCENARIOS), metavar="FILE", help="scenario file")
+    add_secoc_arguments(p)
     add_recording_arguments(p, save_default="launch.rrd")
     add_bus_arguments(p, title="bus arguments (python-can; default: this project's in-process interface inproc, "
                                "a new channel per run, whatever CAN_INTERFACE or a python-can config file say; "
@@ -177,12 +179,19 @@ def main(argv: list[str] | None = None) -> int:
             why = figures.missing()
             if why:
                 raise ConfigError(why)
+        keys = keys_from_args(args)
+        if keys is not None:
+            keys.require(codec, codec.by_name)
+            if bus is not None:
+                bus.setdefault("fd", True)  # the secured frames are CAN FD
         plan = [(s, m, c) for s in names for c in controllers for m in modes]
         rec = open_recording(args, args.recording_id or f"hil-launch-{uuid.uuid4().hex[:8]}",
                              launch_blueprint([(s, m) for s, m, c in plan if c == controllers[0]]), prog="hil-launch")
     except (ConfigError, BusOpenError, RecordingError) as exc:
         print(f"hil-launch: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    print(f"hil-launch: {keys.banner() if keys is not None else 'SecOC off (--no-secoc): nothing is authenticated'}",
+          file=sys.stderr)
 
     stop_on_signals()
     runs: list[dict] = []
@@ -198,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.monotonic()
             run = LaunchRun(scenarios[s], m, vehicle, tcu_params, ColumnRecorder(rec, prefix), bus=bus, faults=faults,
                             trace_path=_run_paths(args.log, s, m, len(plan) > 1, c), duration_s=args.duration,
-                            controller=c)
+                            controller=c, keys=keys)
             summary = {**run.run(), "controller": c}
             runs.append(summary)
             if args.figures and c == controllers[0]:

@@ -17,6 +17,7 @@ from dbc.bus import open_bus
 from dbc.codec import Codec
 from dbc.monitor import BusMonitor, CanTrace
 from dbc.recording import ColumnRecorder, record_rx_counts
+from dbc.secoc import KeyRing
 from dbc.summary import paper_constraints, summarize
 from ecu_emulators.params import VehicleParams
 from ecu_emulators.recording import record_plant
@@ -52,6 +53,7 @@ class LaunchRun:
         ``inproc`` interface (the same launch frame for frame as python-can's ``virtual``, about
         twice as fast: it shares each frame among the receivers instead of deep-copying it).
     :param suppress: plant frames not to send (e.g. the HIL truth frames), for tests.
+    :param keys: the SecOC keys of every node (default: the bench's demo keys); ``None``: no SecOC.
     """
 
     scenario: Scenario
@@ -68,6 +70,8 @@ class LaunchRun:
     duration_s: float | None = None
     #: the TCU's Slipping-phase law (``tcu --controller``)
     controller: str = "mpc"
+    #: the SecOC keys of every node (default: the bench's demo keys); ``None``: no SecOC
+    keys: KeyRing | None = field(default_factory=KeyRing.load)
     summary: dict | None = None
     commands: list = field(default_factory=list)
 
@@ -84,14 +88,15 @@ class LaunchRun:
         trace = CanTrace(str(self.trace_path), epoch=time.time()) if self.trace_path else None
         try:
             nodes = build_nodes(NODE_NAMES, self.vehicle, self.scenario,
-                                lambda _n: new_bus(), codec, self.faults)
+                                lambda _n: new_bus(), codec, self.faults, self.keys)
             plant = nodes["plant"]
             if self.suppress:
                 send = plant.send
                 plant.send = lambda name, values: None if name in self.suppress else send(name, values)
             tcu = TcuNode(new_bus(**bus_filter_kwargs(cfg["interface"], codec)), codec,
-                          make_controller(self.controller, self.tcu_params, self.mode, self.scenario.theta_0_C))
-            monitor = BusMonitor(new_bus(), codec, lambda: plant.tick * plant.dt, self.recorder, trace)
+                          make_controller(self.controller, self.tcu_params, self.mode, self.scenario.theta_0_C),
+                          keys=self.keys)
+            monitor = BusMonitor(new_bus(), codec, lambda: plant.tick * plant.dt, self.recorder, trace, keys=self.keys)
             rec = self.recorder
 
             def on_tick(k: int) -> None:

@@ -21,9 +21,11 @@ from dbc.bus import BusOpenError, add_bus_arguments, bus_config, open_bus
 from dbc.cli import EXIT_OK, EXIT_USAGE, add_version, bounded, plain
 from dbc.codec import Codec
 from dbc.config import ConfigError
+from dbc.node import drain, receive
 from dbc.realtime import RealtimeGc, RtStats
 from dbc.recording import (DEFAULT_RECORDING_ID, ColumnRecorder, RecordingError, add_recording_arguments,
                             close_recording, open_recording, record_rx_counts, viewer_address)
+from dbc.secoc import add_secoc_arguments, keys_from_args
 
 from .budget import check_step_budget
 from .bus_io import TRIGGER, TcuNode, bus_filter_kwargs
@@ -113,7 +115,7 @@ def serve(node: TcuNode, bus: can.BusABC, should_stop: Callable[[], bool],
         if t0 is not None and now >= deadline:
             # the plant's silence is judged by what has arrived, not by this loop's own delays:
             # frames that queued up while the TCU itself was not scheduled are handled first
-            if any(handle(m) for m in iter(lambda: bus.recv(timeout=0.0), None)):
+            if any(handle(m) for m in drain(bus, node.rx.counts)):
                 continue
             node.control_step()
             watchdog += 1
@@ -122,7 +124,7 @@ def serve(node: TcuNode, bus: can.BusABC, should_stop: Callable[[], bool],
             # every period while silent (never a burst: from now, not from the missed deadline)
             deadline = max(now + period, t0 + (node.steps + WATCHDOG_PERIODS - 1) * period)
             continue
-        msg = bus.recv(timeout=_POLL_S if t0 is None else min(_POLL_S, deadline - now))
+        msg = receive(bus, _POLL_S if t0 is None else min(_POLL_S, deadline - now), node.rx.counts)
         if msg is not None:
             handle(msg)
     return watchdog
@@ -157,6 +159,7 @@ def _parser() -> argparse.ArgumentParser:
                         "start (cooled for the time since it was saved, clutch open, by the observer's own "
                         "eq. (5)), written every second and at the end")
     p.add_argument("--max-steps", type=int, default=None, help=argparse.SUPPRESS)
+    add_secoc_arguments(p)
     add_recording_arguments(p)
     add_bus_arguments(p)
     return p
@@ -190,6 +193,10 @@ def main(argv: list[str] | None = None) -> int:
         theta_0, origin = initial_estimate(args, params)
         if args.connect:
             viewer_address(args.connect)
+        keys = keys_from_args(args)
+        if keys is not None:
+            cfg.setdefault("fd", True)  # the secured frames are CAN FD
+            keys.require(codec, [s.name for s in codec.sent_by("TCU") + codec.received_by("TCU")])
     except (ConfigError, BusOpenError, RecordingError) as exc:
         print(f"tcu: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -200,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     try:
         controller = make_controller(args.controller, params, args.mode, theta_0)
-        node = TcuNode(bus, codec, controller, clock=time.monotonic)  # input ages on the monotonic clock
+        node = TcuNode(bus, codec, controller, clock=time.monotonic, keys=keys)  # input ages on the monotonic clock
         check_step_budget(params, args.controller, args.mode, node.period_s)
     except ConfigError as exc:
         bus.shutdown()
@@ -219,6 +226,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"tcu: {args.controller} controller, {args.mode} mode on {cfg['interface']} {cfg.get('channel')}; "
           f"initial clutch estimate {origin}",
           file=sys.stderr)
+    print(f"tcu: {keys.banner() if keys is not None else 'SecOC off (--no-secoc): nothing is authenticated'}",
+          file=sys.stderr)
+    node.announce()
     gc_rt = RealtimeGc().__enter__()
 
     last_phase = [LaunchPhase.Standby]
@@ -233,7 +243,8 @@ def main(argv: list[str] | None = None) -> int:
         phase = node.last_command.phase
         if phase is LaunchPhase.SafeState and last_phase[0] is not LaunchPhase.SafeState:
             meas = node.last_measurement
-            why = ", ".join([f"lost {n}" for n in meas.lost_inputs] + [f"E2E-bad {n}" for n in meas.bad_inputs]
+            why = ", ".join([f"lost {n}" for n in meas.lost_inputs]
+                            + [f"masquerade of {n}" if n in node.masquerade_t else f"E2E-bad {n}" for n in meas.bad_inputs]
                             + [f"awaited {n}" for n in meas.awaiting_inputs]) or "invalid measurement"
             print(f"tcu: SafeState at t={meas.t:.2f} s ({'watchdog' if msg is None else 'frame'} step): {why}",
                   file=sys.stderr)
@@ -274,10 +285,8 @@ def main(argv: list[str] | None = None) -> int:
         gc_rt.__exit__()
         node.leave_safe()
         keep_state()
-        c = node.rx.counts
         print(f"tcu: {node.steps} control steps ({node.fallback_steps} on DRV_Request, {watchdog_steps} by the "
-              f"watchdog); rx ok {c.ok}, lost {c.lost}, dropped: crc {c.crc}, counter {c.counter}, dlc {c.dlc}, "
-              f"range {c.range}, unknown id {c.unknown_id}", file=sys.stderr)
+              f"watchdog); {node.rx.counts.line()}", file=sys.stderr)
         print(stats.report_line(), file=sys.stderr)
         if recorder is not None:
             recorder.close()

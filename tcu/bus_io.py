@@ -2,7 +2,10 @@
 
 Only this module and :mod:`tcu.__main__` touch the bus. What the TCU receives and sends, its
 period and its trigger come from the DBC; input validity (lost, bad, awaited) and the frame timing
-of a step are described in ``docs/tcu.md``.
+of a step are described in ``docs/tcu.md``. A frame on one of the TCU's own ids that it did not send
+(a masquerade: another node impersonating it toward the actuators) makes that message a *bad input*
+for its timeout (3 cycles) from the last one seen: the TCU goes to SafeState and recovers as from
+any bad input.
 
 In real time (:class:`TcuNode` given a ``clock``) the TCU also knows how late it is, on the
 monotonic clock: a step runs on its trigger frame, and how long ago that frame reached the bus
@@ -23,6 +26,7 @@ import can
 from dbc.codec import Codec
 from dbc.config import ConfigError
 from dbc.node import BusNode
+from dbc.secoc import KeyRing
 
 from .interface import Controller, TcuCommand, TcuMeasurement
 
@@ -50,8 +54,13 @@ def required_inputs(mode: str) -> tuple[str, ...]:
 
 
 def rx_filters(codec: Codec) -> list[dict]:
-    """python-can ``can_filters`` that pass exactly :data:`RX_MESSAGES`."""
-    return [{"can_id": codec.by_name[n].frame_id, "can_mask": 0x7FF, "extended": False} for n in RX_MESSAGES]
+    """python-can ``can_filters`` that pass exactly what the TCU must see: :data:`RX_MESSAGES`, its own
+    ids (:data:`TX_MESSAGES` and its freshness sync: a frame there it did not send is a masquerade)
+    and SecOC's freshness challenge and the syncs of its inputs' senders; never ``HIL_*``."""
+    senders = {codec.by_name[n].sender for n in RX_MESSAGES} | {NODE}
+    names = [*RX_MESSAGES, *TX_MESSAGES, *(s.name for s in codec.by_name.values()
+                                            if s.management == "Challenge" or (s.management and s.sender in senders))]
+    return [{"can_id": codec.by_name[n].frame_id, "can_mask": 0x7FF, "extended": False} for n in names]
 
 
 #: interfaces on which python-can filters in software, inside ``recv``: there a bus filter
@@ -125,13 +134,15 @@ class TcuNode(BusNode):
     :param clock: real time: the monotonic clock (``time.monotonic``) the TCU's lateness is measured
         on, from when its trigger frame reached the bus (``wall``: the clock of the frames' time
         stamps, to tell how long ago that was); None (lockstep, tests): the step clock alone.
+    :param keys: SecOC keys (``None``: a bus without SecOC).
     :raises ConfigError: the controller was designed for another period than the DBC's.
     """
 
     def __init__(self, bus: can.BusABC, codec: Codec, controller: Controller,
                  required: tuple[str, ...] | None = None, max_bad: int | None = None,
-                 clock: Callable[[], float] | None = None, wall: Callable[[], float] = time.time) -> None:
-        super().__init__(NODE, bus, codec, rx_names=RX_MESSAGES, tx_names=TX_MESSAGES)
+                 clock: Callable[[], float] | None = None, wall: Callable[[], float] = time.time,
+                 keys: KeyRing | None = None) -> None:
+        super().__init__(NODE, bus, codec, rx_names=RX_MESSAGES, tx_names=TX_MESSAGES, keys=keys)
         period = codec.period_s(NODE)
         if abs(controller.period_s - period) > 1e-9:
             raise ConfigError(f"the controller's period {controller.period_s:g} s differs from the DBC's "
@@ -145,6 +156,8 @@ class TcuNode(BusNode):
                               f"it needs), got none")
         self.max_bad = int(controller.max_bad if max_bad is None else max_bad)
         self.latest: dict[str, Mapping[str, float]] = {}
+        #: how long a masquerade of one of its ids keeps the TCU in SafeState: its messages' timeout, s
+        self._masquerade_s = max(codec.by_name[n].timeout_s for n in TX_MESSAGES)
         self.steps = 0
         #: steps run on a ``DRV_Request`` because the tick's ``VEH_Speeds`` was missed
         self.fallback_steps = 0
@@ -187,6 +200,8 @@ class TcuNode(BusNode):
         rx = self.rx
         lost = tuple(m for m in self.required if m in rx.last_ok_t and rx.timed_out(m, now))
         bad = tuple(m for m in self.required if rx.consecutive_bad[m] >= self.max_bad)
+        if self.masquerade_t:  # our own ids sent by someone else, lately: as bad as a bad input
+            bad += tuple(m for m, t in self.masquerade_t.items() if now - t <= self._masquerade_s + 1e-9)
         awaiting = tuple(m for m in self.required if m not in rx.last_ok_t)
         return lost, bad, awaiting
 
