@@ -21,7 +21,7 @@ Then, from what the programs print and write (nothing in the project is extended
   period jitter p50/p99/max (µs: |interval between task starts − 10 ms|), lateness of the start
   against its deadline, task time, and for the TCU the latency from the ``VEH_Speeds`` frame (its
   kernel receive time stamp) to its command frames sent;
-* frames lost: each node's ``rx ok N, lost L, dropped: crc, counter, dlc, range, unknown id`` line
+* frames lost: each node's ``rx ok N, lost L, repeats R, dropped: KIND N, ...`` line (``RxCounters.line``)
   (``lost``: frames missing in an alive-counter gap; ``invalid``: crc + counter + dlc + range);
   the TCU's steps against the plant's ticks;
 * per process: CPU time and voluntary/involuntary context switches (``os.wait4``);
@@ -55,11 +55,12 @@ from pathlib import Path
 
 from _common import emit, format_table, machine, version
 
+from dbc.codec import REJECT_KINDS
+
 GROUP = "239.74.163.2"
 JITTER_P99_TARGET_US = 1000.0
 EMU_NODES = ("plant", "ecm", "clutch", "inverter")
-_RX = re.compile(r"rx ok (\d+), lost (\d+), dropped: crc (\d+), counter (\d+), dlc (\d+), range (\d+), "
-                 r"unknown id (\d+)")
+_RX = re.compile(r"rx ok (\d+), lost (\d+), repeats (\d+), dropped: (.*)$")
 _FIG = re.compile(r"(period jitter|latency|task) p50/p99/max (\d+)/(\d+)/(\d+) us")
 _FIG_KEYS = {"period jitter": "period_jitter_us", "latency": "latency_us", "task": "exec_us"}
 
@@ -125,8 +126,10 @@ def parse_rx(text: str) -> dict[str, dict[str, int]]:
             continue
         head = line[:m.start()].strip()
         name = "tcu" if head.startswith("tcu:") else head.split()[0] if head else "?"
-        c = dict(zip(("ok", "lost", "crc", "counter", "dlc", "range", "unknown_id"), map(int, m.groups())))
-        c["invalid"] = c["crc"] + c["counter"] + c["dlc"] + c["range"]
+        c = {"ok": int(m.group(1)), "lost": int(m.group(2)), "repeat": int(m.group(3)), **dict.fromkeys(REJECT_KINDS, 0)}
+        for kind, n in re.findall(r"([a-z ]+?) (\d+)(?:,|$)", m.group(4)):
+            c[kind.strip().replace(" ", "_")] = int(n)
+        c["invalid"] = sum(c[k] for k in REJECT_KINDS if k != "unknown_id")
         out[name] = c
     return out
 

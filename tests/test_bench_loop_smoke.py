@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from dbc.codec import REJECT_KINDS
+
 from netns import netns_available
 
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
@@ -113,7 +115,7 @@ def test_realtime_json_keys(realtime):
     assert r["nodes"]["plant"]["ticks"] == r["nodes"]["baseline"]["ticks"] == 200
     assert set(r["rx"]) == set(NODES)
     for c in r["rx"].values():
-        assert set(c) == {"ok", "lost", "crc", "counter", "dlc", "range", "unknown_id", "invalid"} and c["ok"] > 0
+        assert set(c) == {"ok", "lost", "repeat", *REJECT_KINDS, "invalid"} and c["ok"] > 0
     assert r["frames"]["plant_ticks"] == 200 and r["frames"]["tcu_control_steps"] > 0
     for key in ("stall_events", "late_starts", "stalls_over_2ms", "stalls_over_2ms_n"):
         assert key in r["baseline"]

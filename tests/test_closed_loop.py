@@ -12,7 +12,7 @@ from dbc.codec import Codec
 from hil_bench.launch import LaunchRun
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
-from tcu.bus_io import RX_MESSAGES, rx_filters
+from tcu.bus_io import RX_MESSAGES, TX_MESSAGES, rx_filters
 from tcu.interface import LaunchPhase
 from tcu.params import load_tcu_params
 
@@ -78,7 +78,9 @@ def test_tcu_bus_filter_passes_exactly_its_inputs(open_virtual):
     seen = set()
     while (msg := tcu_bus.recv(0.05)) is not None:
         seen.add(codec.by_id[msg.arbitration_id].name)
-    assert seen == set(RX_MESSAGES)
+    # its inputs, its own ids (a masquerade is seen), SecOC's challenge and the freshness syncs of its inputs' senders
+    assert seen == set(RX_MESSAGES) | set(TX_MESSAGES) | {"SEC_FvChallenge", "TCU_FvSync", "ECM_FvSync", "CLU_FvSync",
+                                                          "INV_FvSync", "VEH_FvSync"}
     assert not any(n.startswith("HIL_") for n in seen)
 
 

@@ -8,6 +8,7 @@ import canmatrix.formats
 import pytest
 
 from dbc import DBC_PATH
+from dbc.busload import bitrates, bus_load, frame_bits
 from dbc.codec import Codec, load_database
 
 # DESIGN.md section 3: the contract outside tools rely on
@@ -29,24 +30,43 @@ MATRIX = {
 }
 
 
-def test_matrix_is_design_section_3():
+#: the messages secured with SecOC: they move an actuator or decide the TCU's state (issue 11), and the lockstep tick
+SECURED = {"TCU_EngineRequest", "TCU_ClutchRequest", "TCU_MotorRequest", "ECM_Status", "CLU_Status", "INV_Status",
+           "VEH_Speeds", "VEH_RoadLoad", "DRV_Request", "HIL_Sync"}
+#: SecOC's own messages: the freshness challenge (any node) and each sender's freshness sync
+MANAGEMENT = {0x6F0: ("SEC_FvChallenge", "Challenge"), 0x6F1: ("TCU_FvSync", "FvSync"), 0x6F2: ("ECM_FvSync", "FvSync"),
+              0x6F3: ("CLU_FvSync", "FvSync"), 0x6F4: ("INV_FvSync", "FvSync"), 0x6F5: ("VEH_FvSync", "FvSync")}
+
+
+def test_matrix_is_design_section_4():
     db = load_database()
-    assert {m.frame_id for m in db.messages} == set(MATRIX)
-    data_ids = []
+    codec = Codec()
+    assert {m.frame_id for m in db.messages} == set(MATRIX) | set(MANAGEMENT)
+    data_ids, secoc_ids = [], []
     for m in db.messages:
-        name, sender, payload = MATRIX[m.frame_id]
-        assert (m.name, m.senders, m.length, m.cycle_time) == (name, [sender], 8, 10)
-        names = {s.name for s in m.signals}
-        if name == "HIL_Sync":
-            assert names == payload and "E2EDataID" not in m.dbc.attributes
+        if m.frame_id in MANAGEMENT:
+            assert (m.name, codec.by_name[m.name].management) == MANAGEMENT[m.frame_id] and not m.cycle_time
             continue
-        assert names == payload | {"CRC", "AliveCounter"}
+        name, sender, payload = MATRIX[m.frame_id]
+        secured = name in SECURED
+        assert (m.name, m.senders, m.length, m.is_fd, m.cycle_time) == (name, [sender], 12 if secured else 8, secured, 10)
+        names = {s.name for s in m.signals}
+        assert names == payload | {"CRC", "AliveCounter"} | ({"FreshnessValue", "Authenticator"} if secured else set())
         crc, ctr = m.get_signal_by_name("CRC"), m.get_signal_by_name("AliveCounter")
         assert (crc.start, crc.length, ctr.start, ctr.length) == (0, 8, 8, 4)
-        assert all(s.start >= 16 for s in m.signals if s.name in payload)
+        assert all(16 <= s.start and s.start + s.length <= 64 for s in m.signals if s.name in payload)
         assert all(s.byte_order == "little_endian" for s in m.signals)
         data_ids.append(m.dbc.attributes["E2EDataID"].value)
-    assert len(data_ids) == len(set(data_ids)) == 13
+        sec = codec.by_name[name].secoc
+        assert (sec is not None) == secured
+        if secured:  # profile 1: 8-bit truncated freshness at byte 8, then the 24-bit truncated CMAC
+            fv, mac = m.get_signal_by_name("FreshnessValue"), m.get_signal_by_name("Authenticator")
+            assert (fv.start, fv.length, mac.start, mac.length) == (64, 8, 72, 24)
+            assert (sec.payload_length, sec.fv_bits, sec.fv_tx_bits, sec.auth_tx_bits) == (8, 64, 8, 24)
+            assert sec.key_id == sender
+            secoc_ids.append(sec.data_id)
+    assert len(data_ids) == len(set(data_ids)) == 14
+    assert len(secoc_ids) == len(set(secoc_ids)) == len(SECURED)
     phase = db.get_message_by_name("TCU_EngineRequest").get_signal_by_name("LaunchPhase")
     assert {int(k): str(v) for k, v in phase.choices.items()} == {0: "Standby", 1: "Slipping", 2: "Locked", 3: "SafeState"}
 
@@ -63,7 +83,7 @@ def test_canmatrix_reads_the_same_matrix():
     assert {f.arbitration_id.id: f.name for f in cm.frames} == {m.frame_id: m.name for m in db.messages}
     for f in cm.frames:
         m = db.get_message_by_frame_id(f.arbitration_id.id)
-        assert f.size == m.length
+        assert (f.size, f.is_fd) == (m.length, m.is_fd)
         assert {s.name for s in f.signals} == {s.name for s in m.signals}
         for s in f.signals:
             c = m.get_signal_by_name(s.name)
@@ -84,7 +104,7 @@ def test_every_message_round_trips_within_one_step(name):
             v = lo + frac * (hi - lo)
             values[sig] = round(v) if spec.resolution[sig] == 1 else v
         data = codec.encode(name, values, counter=7)
-        back = codec.db.decode_message(spec.frame_id, decode_choices=False, data=data)
+        back = spec.message.decode(data, decode_choices=False)  # the authentic PDU (SecOC's trailer is not the codec's)
         for sig, v in values.items():
             assert abs(back[sig] - v) <= spec.resolution[sig] + 1e-9, (name, sig, v, back[sig])
 
@@ -97,15 +117,18 @@ def test_out_of_range_value_refused_at_encode_time():
         codec.encode("TCU_EngineRequest", {"AccelPedalRequest": 10.0, "EngineTorqueRef": -90.0, "LaunchPhase": 1})
 
 
-def worst_case_bits(dlc: int, extended: bool = False) -> int:
-    """Bits of a classic CAN frame with worst-case stuffing (Davis et al. 2007)."""
-    g, stuffable = (67, 54) if extended else (47, 34)
-    return g + 8 * dlc + (stuffable + 8 * dlc - 1) // 4
-
-
 def test_bus_load_under_40_percent_at_500_kbit():
-    db = load_database()
-    bits_per_s = sum(worst_case_bits(m.length, m.is_extended_frame) * 1000.0 / m.cycle_time for m in db.messages)
-    load = bits_per_s / 500_000
-    assert worst_case_bits(8) == 135
-    assert load < 0.40, f"bus load {load:.1%}"
+    """The whole matrix, HIL_Sync included, worst-case stuffing: with SecOC its secured frames are CAN FD
+    with a 2 Mbit/s data phase; without, the classic matrix as it was."""
+    codec = Codec()
+    assert frame_bits(8, fd=False) == (135, 0)  # Davis et al. 2007: 8n + 47 + floor((34 + 8n - 1) / 4)
+    assert frame_bits(8, fd=False, worst=False) == (111, 0)
+    # CAN FD, 12 bytes: 30 arbitration-rate bits, ESI+DLC 5, 96 data, stuff count 4, CRC-17, 6 fixed stuff bits
+    assert frame_bits(12, fd=True, worst=False) == (30, 5 + 96 + 4 + 17 + 6)
+    assert bitrates(codec) == (500_000.0, 2_000_000.0)
+    on, off = bus_load(codec, secoc=True), bus_load(codec, secoc=False)
+    assert on < 0.40 and off < 0.40, (on, off)
+    # by hand: 10 secured FD frames of 34 + 153 bits (the data phase at 4x the rate), 4 classic of 135, 100 Hz each
+    assert on == pytest.approx(100 * (10 * (34 / 500e3 + 153 / 2e6) + 4 * 135 / 500e3))
+    # the FD data phase at the arbitration rate would not fit: the bit-rate switch is what makes room for SecOC
+    assert bus_load(codec, secoc=True, data_bps=500_000) > 0.40

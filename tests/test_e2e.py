@@ -80,7 +80,7 @@ def test_counter_wraps_at_16(rig):
 def test_out_of_range_value_with_valid_crc_is_rejected(rig):
     codec, node, tester = rig
     send(tester, frame(codec, 6.0, 0))
-    raw = bytearray(codec.db.get_message_by_name("TCU_ClutchRequest").encode(
+    raw = bytearray(codec.by_name["TCU_ClutchRequest"].message.encode(
         {"CRC": 0, "AliveCounter": 1, "ThrowoutPosRequest": 30.0, "ClutchTorqueRef": 0.0}, strict=False))
     raw[0] = compute_profile2_crc(bytes(raw), codec.by_name["TCU_ClutchRequest"].data_id)
     send(tester, bytes(raw))
@@ -126,7 +126,7 @@ def test_receivers_sharing_a_codec_get_the_same_signals_and_each_their_own_dict(
         name_a, va = a.check(fid, data)
         name_b, vb = b.check(fid, data)
         assert name_a == name_b == "VEH_Speeds" and va == vb and va is not vb
-        assert va == pytest.approx(codec.db.decode_message(fid, decode_choices=False, data=data)) and va["WheelSpeed"] == pytest.approx(wheel, abs=0.01)
+        assert va == pytest.approx(spec.message.decode(data, decode_choices=False)) and va["WheelSpeed"] == pytest.approx(wheel, abs=0.01)
         va["WheelSpeed"] = -1.0  # one node's dict is its own
     # out of range: both reject it (the second from the first one's decoding), and it never reaches a node
     raw = bytearray(codec.encode("VEH_Speeds", {"ClutchSpeed": 30.0, "WheelSpeed": 0.0, "VehicleSpeed": 5.0},

@@ -17,7 +17,8 @@ V = load_vehicle()
 def rig(open_virtual):
     def make(kind):
         node = build_nodes([kind], V, get_scenario("paper-2"), lambda _n: open_virtual(), CODEC)[kind]
-        return node, open_virtual(), Transmitter(CODEC, ["TCU_EngineRequest", "TCU_ClutchRequest", "TCU_MotorRequest"])
+        return node, open_virtual(), Transmitter(CODEC, ["TCU_EngineRequest", "TCU_ClutchRequest", "TCU_MotorRequest",
+                                                         "HIL_Sync"])
     return make
 
 
@@ -26,7 +27,8 @@ def tick(node, tester, k, request=None, tx=None):
     if request is not None:
         fid, data = tx.encode(*request)
         tester.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
-    tester.send(can.Message(arbitration_id=0x010, data=CODEC.encode("HIL_Sync", {"SimTick": k}), is_extended_id=False))
+    fid, data = tx.encode("HIL_Sync", {"SimTick": k})
+    tester.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
     node.poll()
 
 
@@ -38,7 +40,7 @@ def test_inverter_ramps_to_zero_when_its_request_is_lost(rig):
     assert inv.model.T_m == pytest.approx(140.0, abs=0.1)
     torque = []
     for k in range(60, 120):  # the TCU is gone
-        tick(inv, tester, k)
+        tick(inv, tester, k, tx=tx)
         torque.append(inv.model.T_m)
     lost_at = 2  # the requests of ticks 60, 61, 62 are missing: lost at the third
     assert torque[lost_at - 1] == pytest.approx(140.0, abs=0.1) and torque[lost_at] < 139.0
@@ -56,7 +58,7 @@ def test_clutch_actuator_holds_its_position_when_its_request_is_lost(rig):
         tick(act, tester, k, ("TCU_ClutchRequest", {"ThrowoutPosRequest": 3.0, "ClutchTorqueRef": 80.0}), tx)
     x = act.model.x_to_mm
     for k in range(40, 100):
-        tick(act, tester, k)
+        tick(act, tester, k, tx=tx)
     assert act.model.x_to_mm == pytest.approx(x, abs=0.05)  # held, not released nor engaged
     assert 3.0 < x < 4.0
 
@@ -73,6 +75,6 @@ def test_engine_falls_back_to_idle_when_its_request_is_lost(rig):
     assert ecm.model.out.pedal_pct == pytest.approx(60.0)
     for k in range(200, 210):
         tester.send(crank(150.0))
-        tick(ecm, tester, k)
+        tick(ecm, tester, k, tx=tx)
     assert ecm.model.out.pedal_pct == 0.0  # above idle speed the governor adds nothing
     assert ecm.model.out.T_e < 0.0  # motoring: the engine falls toward idle

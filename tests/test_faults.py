@@ -122,21 +122,26 @@ def _spoofer(kind: str, codec: Codec):
 
 
 @pytest.mark.parametrize("kind", ["crc", "stale-counter"])
-def test_spoofed_motor_request_never_moves_the_em_in_ice_mode(kind):
+def test_spoofed_motor_request_never_moves_the_em_in_ice_mode_even_without_secoc(kind):
+    """E2E alone (--no-secoc) catches these two naive spoofs; a spoofer that follows the counter is
+    SecOC's (tests/test_attacks.py)."""
     spoofer = _spoofer(kind, Codec())
 
     def attach(bus):
         spoofer.bus = bus
         return spoofer
 
-    run = LaunchRun(get_scenario("paper-2"), "ice", VEHICLE, TCU, extra_nodes=(attach,))
+    run = LaunchRun(get_scenario("paper-2"), "ice", VEHICLE, TCU, extra_nodes=(attach,), keys=None)
     summary = run.run()
     assert spoofer.sent >= 390
     motor = [v["MotorTorqueActual"] for _, n, v in run.frames if n == "INV_Status"]
     assert max(motor) == 0.0
     inv = run.nodes["inverter"].rx.per_message["TCU_MotorRequest"]
     assert (inv.crc if kind == "crc" else inv.counter) >= spoofer.sent - 2
-    assert summary["lockup_time_s"] is not None  # the launch itself is not disturbed
+    # the TCU sees its own id sent by another node: a masquerade, SafeState for as long as it lasts
+    assert run.tcu.masquerades["TCU_MotorRequest"] >= spoofer.sent - 2
+    assert {v["LaunchPhase"] for _, n, v in run.frames if n == "TCU_EngineRequest"} == {0, 3}
+    assert summary["lockup_time_s"] is None
 
 
 def test_flood_of_foreign_frames_keeps_every_tcu_deadline_in_lockstep():

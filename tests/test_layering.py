@@ -135,4 +135,4 @@ def test_periods_come_from_the_dbc_cycle_time():
     codec = Codec()
     for n in NODES:
         assert codec.period_s(n.dbc_node) == pytest.approx(
-            min(m.cycle_time for m in codec.db.messages if m.senders == [n.dbc_node]) / 1000.0)
+            min(m.cycle_time for m in codec.db.messages if m.senders == [n.dbc_node] and m.cycle_time) / 1000.0)

@@ -181,5 +181,7 @@ def test_lockstep_waits_for_a_late_tcu_and_a_restarted_one_rejoins(tmp_path):
     assert "ran 400 ticks" in r.stderr
     (run,) = json.loads((tmp_path / "emu.json").read_text())["runs"]
     steps = [int(x) for x in re.findall(r"tcu: (\d+) control steps", r.stderr)]
-    assert steps[0] == 150 and 240 <= steps[1] <= 260, steps  # the second TCU ran the rest of the ticks
+    # exactly one step per plant tick, also while the second TCU joins (the master's re-sends are the same
+    # frames, dropped by who has them) and with authentication on across the restart
+    assert steps == [150, 250], steps
     assert run["constraint_violations"] == 0

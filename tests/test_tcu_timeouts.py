@@ -73,7 +73,8 @@ class Bench:
         got, n = {}, defaultdict(int)
         while (msg := self.bus.recv(0)) is not None:
             spec = CODEC.by_id[msg.arbitration_id]
-            got[spec.name] = CODEC.db.decode_message(msg.arbitration_id, decode_choices=False, data=bytes(msg.data))
+            got[spec.name] = CODEC.db.decode_message(msg.arbitration_id, decode_choices=False, data=bytes(msg.data),
+                                                    allow_truncated=True)
             n[spec.name] += 1
         self.log.append(got)
         self.counts.append(dict(n))
@@ -167,8 +168,10 @@ def test_three_bad_frames_in_a_row_give_safe_state(open_virtual, name, kind):
 
 def test_a_frozen_alive_counter_three_times_gives_safe_state(open_virtual):
     b = launched(open_virtual)
-    for _ in range(3):
-        b.tx.counters["ECM_Status"] = (b.tx.counters["ECM_Status"] - 1) & 0xF  # repeat the last counter
+    for i in range(3):
+        b.tx.counters["ECM_Status"] = (b.tx.counters["ECM_Status"] - 1) & 0xF  # repeat the last counter ...
+        ecm = b.values["ECM_Status"]
+        b.values["ECM_Status"] = {**ecm, "EngineSpeed": ecm["EngineSpeed"] + 0.5}  # ... on new data
         b.tick()
     assert b.phase(b.k - 1) is P.SafeState and b.tcu.last_measurement.bad_inputs == ("ECM_Status",)
     assert b.tcu.rx.per_message["ECM_Status"].counter == 3
@@ -441,7 +444,8 @@ def test_watchdog_in_real_time_on_a_virtual_bus(open_virtual):
     assert node.last_command.phase is P.SafeState and node.last_command.T_m_ref == 0.0
     last = {}
     while (msg := plant.recv(0)) is not None:
-        last[msg.arbitration_id] = CODEC.db.decode_message(msg.arbitration_id, decode_choices=False, data=bytes(msg.data))
+        last[msg.arbitration_id] = CODEC.db.decode_message(msg.arbitration_id, decode_choices=False, data=bytes(msg.data),
+                                                    allow_truncated=True)
     assert last[CODEC.by_name["TCU_EngineRequest"].frame_id]["LaunchPhase"] == int(P.SafeState)
     assert last[CODEC.by_name["TCU_MotorRequest"].frame_id]["MotorTorqueRequest"] == 0.0
 
