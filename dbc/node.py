@@ -22,7 +22,8 @@ from .secoc import KeyRing, SecOC
 __all__ = ["BusNode", "frame_fault", "receive", "drain"]
 
 #: frames a node keeps of each id it sends, to recognise their echoes (udp_multicast returns them
-#: late, after a burst: the freshness syncs answering several challenges at once)
+#: late, after a burst: the freshness syncs answering several challenges at once). A copy of one of
+#: them is taken for its echo once; a second copy, or a copy of an older frame, is a masquerade.
 ECHOES = 64
 #: receive errors in a row after which a poll gives up until the next one (a bus that is gone)
 MAX_RECV_ERRORS = 64
@@ -104,8 +105,8 @@ class BusNode:
         self._own = {codec.by_name[n].frame_id: n for n in tx}
         if self.secoc is not None and self.secoc.own_sync is not None:
             self._own[self.secoc.own_sync.frame_id] = self.secoc.own_sync.name
-        #: the last frames sent on each own id, as dict keys (insertion order: the oldest first)
-        self._sent: dict[int, dict[bytes, None]] = {fid: {} for fid in self._own}
+        #: the last frames sent on each own id and how many copies of each (insertion order: the oldest first)
+        self._sent: dict[int, dict[bytes, int]] = {fid: {} for fid in self._own}
         self._matrix_ids = set(codec.by_id)
         self._management = {s.frame_id: s.management for s in codec.by_name.values() if s.management}
         #: (is_fd, bitrate_switch) of every id this node puts on the bus, with its SecOC setting
@@ -186,8 +187,14 @@ class BusNode:
                 self._put(*c)
 
     def _own_id(self, fid: int, name: str, data: bytes) -> None:
-        if data in self._sent[fid]:
-            self.ignored += 1  # our own echo (udp_multicast hears itself), or a replay of our frame
+        sent = self._sent[fid]
+        copies = sent.get(data)
+        if copies:  # our own echo (udp_multicast hears itself): each frame sent excuses one copy of itself
+            if copies == 1:
+                del sent[data]
+            else:
+                sent[data] = copies - 1
+            self.ignored += 1
             return
         self.rx.counts.masquerade += 1
         self.masquerades[name] = self.masquerades.get(name, 0) + 1
@@ -254,7 +261,7 @@ class BusNode:
                                   bitrate_switch=fd and brs, timestamp=self.now))
         sent = self._sent.get(fid)
         if sent is not None:
-            sent[data] = None
+            sent[data] = sent.pop(data, 0) + 1  # the same bytes again (a re-send): one more copy excused
             if len(sent) > ECHOES:
                 del sent[next(iter(sent))]
         if self.outbox is not None:

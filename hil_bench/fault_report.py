@@ -1,13 +1,15 @@
-"""``python -m hil_bench.fault_report``: every fault kind against the TCU, and what it did.
+"""``python -m hil_bench.fault_report``: every fault kind and every attack against the bench, and what it did.
 
-Each case runs the ``paper-2`` launch in HEV mode in lockstep with one fault injected
+Each fault case runs the ``paper-2`` launch in HEV mode in lockstep with one fault injected
 mid-launch (1.0 s, while the clutch slips and the EM assists), and measures from the
 frames as they crossed the bus: when the TCU reacted (SafeState, or the EM disabled), when
 the EM torque reached 0, when the TCU recovered, how the launch ended, the engine's lowest
 true speed and the true slip when the TCU declared lock-up; the TCU's own commands say which
-check detected it (:mod:`tcu.control.plausibility`). The tests (``tests/test_faults.py``) run
-the same cases and check the documented bounds; this script prints the README's table from
-them (``--markdown``) or JSON.
+check detected it (:mod:`tcu.control.plausibility`). Each attack case
+(:data:`hil_bench.attacks.ATTACKS`) runs the launch with a rogue node on the bus and measures
+what the nodes accepted and rejected. The tests (``tests/test_faults.py``, ``tests/test_attacks.py``)
+run the same cases and check the documented bounds and reactions; this script prints the README's
+two tables from them (``--markdown``) or JSON.
 """
 from __future__ import annotations
 
@@ -24,6 +26,7 @@ from ecu_emulators.scenario import get_scenario
 from tcu.interface import LaunchPhase
 from tcu.params import load_tcu_params
 
+from .attacks import ATTACKS, run_attack
 from .launch import LaunchRun
 
 FAULT_AT_S = 1.0
@@ -174,18 +177,42 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
+def attack_markdown(rows: list[dict]) -> str:
+    """The README's attack table."""
+    f = lambda x, unit="": "-" if x is None else f"{x:g}{unit}"
+    out = ["| attack | documented reaction | rejected, by kind | TCU SafeState | EM max while attacked | "
+           "ω_e while attacked | lock-up | rise |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if r["error"] is not None:
+            out.append(f"| {r['attack']} | {r['expected']} | run stopped: *{r['error']}* | - | - | - | - | - |")
+            continue
+        rejected = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in r["rejected"].items()) or "-"
+        out.append(f"| {r['attack']} | {r['expected']} | {rejected} | {'yes' if r['safe_state'] else 'no'} | "
+                   f"{f(r['em_max_nm'], ' N·m')} | {r['omega_e_min_rad_s']:g}-{r['omega_e_max_rad_s']:g} rad/s | "
+                   f"{f(r['lockup_time_s'], ' s')} | {f(r['theta_cm_rise_C'], ' K')} |")
+    return "\n".join(out)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m hil_bench.fault_report", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--markdown", action="store_true", help="print the README's Markdown table instead of JSON")
     args = p.parse_args(argv)
-    rows = []
+    rows, attacks = [], []
     for i, case in enumerate(CASES, 1):
-        print(f"[{i}/{len(CASES)}] {case.spec} ...", file=sys.stderr, flush=True)
+        print(f"[{i}/{len(CASES) + len(ATTACKS)}] {case.spec} ...", file=sys.stderr, flush=True)
         r = run_case(case)
         del r["phases"], r["slip"], r["x_to"]
         rows.append(r)
-    print(markdown(rows) if args.markdown else json.dumps(rows, indent=2))
+    for i, case in enumerate(ATTACKS, len(CASES) + 1):
+        print(f"[{i}/{len(CASES) + len(ATTACKS)}] {case.name} ...", file=sys.stderr, flush=True)
+        r = run_attack(case)
+        r.pop("summary", None)
+        attacks.append(r)
+    if args.markdown:
+        print(markdown(rows) + "\n\n" + attack_markdown(attacks))
+    else:
+        print(json.dumps({"faults": rows, "attacks": attacks}, indent=2))
     return 0
 
 

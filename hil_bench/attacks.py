@@ -1,0 +1,318 @@
+"""Attacks on the bench by a node that knows the DBC, has no key, and is on the bus (issue 11).
+
+Each attacker is a rogue node on a bus object of its own (:attr:`hil_bench.launch.LaunchRun.extra_nodes`),
+polled by the lockstep loop between the nodes, so its frames reach every node through the node's
+real receive path (python-can's ``recv``, :meth:`dbc.node.BusNode.on_frame`). It reads what every
+sender puts on the bus (the authentic PDU is in clear: SecOC authenticates, it does not encrypt),
+follows E2E counters and freshness, computes valid CRCs, replays recorded frames, floods, and sends
+frames that are not valid CAN. Its clock is the ``SimTick`` it reads off ``HIL_Sync``.
+
+:data:`ATTACKS` are the cases of the README's attack table (``python -m hil_bench.fault_report
+--markdown``); ``tests/test_attacks.py`` runs them and asserts each reaction.
+"""
+from __future__ import annotations
+
+import dataclasses
+import random
+from dataclasses import dataclass
+from typing import Callable, Mapping
+
+import can
+
+from dbc.codec import Codec, Transmitter, profile2_crc
+from dbc.secoc import KeyRing, SecOC
+
+__all__ = ["Attacker", "Malformed", "Spoofer", "Replayer", "SyncSpoofer", "SecondMaster", "WrongKey", "AttackCase",
+           "ATTACKS", "run_attack"]
+
+
+class Attacker:
+    """A rogue node: sees every frame, keeps the sim tick, acts in :meth:`on_frame`/:meth:`on_tick`."""
+
+    def __init__(self, codec: Codec, start_s: float = 0.0, stop_s: float = float("inf"), seed: int = 0) -> None:
+        self.codec = codec
+        self.bus: can.BusABC | None = None
+        self.start_s, self.stop_s = start_s, stop_s
+        self.tick = -1
+        self.sent = 0
+        self.rng = random.Random(seed)
+        self._sync = codec.by_name["HIL_Sync"].frame_id
+
+    def attach(self, bus: can.BusABC) -> "Attacker":
+        """The factory :class:`~hil_bench.launch.LaunchRun` calls with the attacker's own bus."""
+        self.bus = bus
+        return self
+
+    @property
+    def active(self) -> bool:
+        return self.start_s - 1e-9 <= self.tick * 0.01 < self.stop_s - 1e-9
+
+    def poll(self) -> int:
+        n = 0
+        while (msg := self.bus.recv(0.0)) is not None:
+            n += 1
+            if msg.arbitration_id == self._sync and len(msg.data) >= 6:
+                tick = int.from_bytes(bytes(msg.data[2:6]), "little")  # SimTick: in clear, bits 16..47
+                if tick != self.tick:
+                    self.tick = tick
+                    if self.active:
+                        self.on_tick()
+            self.observe(msg)
+            if self.active:
+                self.on_frame(msg)
+        return 0  # the attacker's own traffic is no progress of the lockstep
+
+    def observe(self, msg: can.Message) -> None:
+        """Called with every frame seen (recording)."""
+
+    def on_frame(self, msg: can.Message) -> None:
+        """Called with every frame seen while active."""
+
+    def on_tick(self) -> None:
+        """Called once per tick while active."""
+
+    def put(self, fid: int, data: bytes, fd: bool | None = None, **kw) -> None:
+        """Send one frame; ``fd`` default: the DBC's format of ``fid`` (with bit-rate switch)."""
+        spec = self.codec.by_id.get(fid)
+        if fd is None:
+            fd = spec is not None and spec.is_fd
+        self.bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=kw.pop("is_extended_id", False),
+                                  is_fd=fd, bitrate_switch=kw.pop("bitrate_switch", fd), check=False, **kw))
+        self.sent += 1
+
+    def forge(self, name: str, values: Mapping[str, float], counter: int, fv_low: int) -> bytes:
+        """A frame of ``name`` with ``values``, a valid E2E CRC for ``counter``, and a guessed SecOC
+        trailer (truncated freshness ``fv_low``, a random 24-bit authenticator: 2^-24 to be right)."""
+        spec = self.codec.by_name[name]
+        pdu = self.codec.encode(name, values, counter, strict=False)
+        if spec.secoc is None:
+            return pdu
+        return pdu + bytes((fv_low & 0xFF,)) + self.rng.randbytes(3)
+
+
+class Malformed(Attacker):
+    """Every tick, frames that are not valid CAN or not valid for the matrix, none on a TCU id: a standard
+    id above 0x7FF, an extended id above 29 bits, a DLC that does not match the data, a 64-byte classic
+    frame, a bit-rate switch on a classic frame, an FD frame on a classic message, a secured message as
+    a classic frame."""
+
+    def on_tick(self) -> None:
+        ecm = self.codec.by_name["ECM_Status"].frame_id  # secured: a 12-byte FD frame
+        shaft = self.codec.by_name["HIL_EngineShaft"].frame_id  # classic
+        self.put(0x800, bytes(8), fd=False)
+        self.put(0x2000_0000, bytes(8), fd=False, is_extended_id=True)
+        self.put(ecm, bytes(2), fd=True, dlc=12)
+        self.put(shaft, bytes(64), fd=False, bitrate_switch=False)
+        self.put(shaft, bytes(8), fd=False, bitrate_switch=True)
+        self.put(shaft, bytes(8), fd=True)
+        self.put(ecm, bytes(8), fd=False, bitrate_switch=False)
+
+
+class Spoofer(Attacker):
+    """After each real frame of ``message``, a forged one with ``values``: the E2E counter one ahead of
+    the real sender (so its next real frame would look repeated), a valid CRC, the freshness one ahead."""
+
+    def __init__(self, codec: Codec, message: str, values: Mapping[str, float], **kw) -> None:
+        super().__init__(codec, **kw)
+        self.message, self.values = message, dict(values)
+        self.fid = codec.by_name[message].frame_id
+
+    def on_frame(self, msg: can.Message) -> None:
+        if msg.arbitration_id == self.fid and len(msg.data) >= 8:
+            data = bytes(msg.data)
+            fv_low = data[8] + 1 if len(data) > 8 else 0
+            self.put(self.fid, self.forge(self.message, self.values, (data[1] + 1) & 0xF, fv_low))
+
+
+class Replayer(Attacker):
+    """Records the real frames of ``message`` in [``record_s``, ``start_s``), then, after each real frame,
+    replays the recorded one whose E2E counter follows the real one's (counters aligned)."""
+
+    def __init__(self, codec: Codec, message: str, record_s: float, **kw) -> None:
+        super().__init__(codec, **kw)
+        self.fid = codec.by_name[message].frame_id
+        self.record_s = record_s
+        self.recorded: dict[int, bytes] = {}
+
+    def observe(self, msg: can.Message) -> None:
+        if msg.arbitration_id == self.fid and self.record_s - 1e-9 <= self.tick * 0.01 < self.start_s - 1e-9:
+            self.recorded[msg.data[1] & 0xF] = bytes(msg.data)  # the latest frame of each E2E counter value
+
+    def on_frame(self, msg: can.Message) -> None:
+        if msg.arbitration_id == self.fid and self.recorded:
+            old = self.recorded.get((msg.data[1] + 1) & 0xF)
+            if old is not None:
+                self.put(self.fid, old)
+
+
+class FdFlagger(Attacker):
+    """After each real frame of ``message``, its authentic PDU with ``values``, counter and CRC valid,
+    flagged CAN FD (an 8-byte frame: where the matrix has a classic frame, or the secured 12 bytes)."""
+
+    def __init__(self, codec: Codec, message: str, values: Mapping[str, float], **kw) -> None:
+        super().__init__(codec, **kw)
+        self.message, self.values = message, dict(values)
+        self.fid = codec.by_name[message].frame_id
+
+    def on_frame(self, msg: can.Message) -> None:
+        if msg.arbitration_id == self.fid:
+            pdu = self.codec.encode(self.message, self.values, (msg.data[1] + 1) & 0xF, strict=False)
+            self.put(self.fid, pdu, fd=True)
+
+
+class SyncSpoofer(Attacker):
+    """``per_tick`` forged ``HIL_Sync`` frames each tick, the next tick's ``SimTick`` (or ``tick``), E2E
+    valid, freshness guessed: what a rogue node would send to fake the lockstep clock."""
+
+    def __init__(self, codec: Codec, per_tick: int = 20, tick: int | None = None, **kw) -> None:
+        super().__init__(codec, **kw)
+        self.per_tick, self.fixed = per_tick, tick
+        self.counter = 0
+
+    def on_frame(self, msg: can.Message) -> None:
+        if msg.arbitration_id == self._sync and len(msg.data) > 8:
+            self.counter, self.fv = msg.data[1] & 0xF, msg.data[8]
+
+    def on_tick(self) -> None:
+        for i in range(self.per_tick):
+            tick = self.tick + 1 if self.fixed is None else self.fixed
+            self.counter = (self.counter + 1) & 0xF
+            self.put(self._sync, self.forge("HIL_Sync", {"SimTick": tick}, self.counter, getattr(self, "fv", 0) + 1 + i))
+
+
+class SecondMaster(Attacker):
+    """A second plant that holds the plant's keys (two benches on one bus by mistake, or a stolen key):
+    it announces its freshness and sends ``HIL_Sync`` ticks of its own."""
+
+    def __init__(self, codec: Codec, keys: KeyRing, **kw) -> None:
+        super().__init__(codec, **kw)
+        spec = codec.by_name["HIL_Sync"]
+        self.tx = Transmitter(codec, ["HIL_Sync"], SecOC(codec, keys, spec.sender, [spec], []))
+        self.announced = False
+
+    def on_tick(self) -> None:
+        if not self.announced:
+            for fid, data in self.tx.secoc.sync_frames(0):
+                self.put(fid, data)
+            self.announced = True
+        self.put(*self.tx.encode("HIL_Sync", {"SimTick": self.tick + 1}))
+
+
+class WrongKey(Attacker):
+    """Not an attacker: a node whose key file differs from the bench's. It receives every secured
+    message, asks for their freshness, and rejects every frame (its counters say why)."""
+
+    def __init__(self, codec: Codec, keys: KeyRing, **kw) -> None:
+        super().__init__(codec, **kw)
+        self.keys = keys
+
+    def attach(self, bus: can.BusABC):
+        from dbc.node import BusNode
+
+        secured = [s.name for s in self.codec.by_name.values() if s.secoc is not None]
+        self.node = BusNode("WRONG_KEY", bus, self.codec, rx_names=secured, tx_names=(), keys=self.keys)
+        self.node.announce()
+        return self.node
+
+
+@dataclass(frozen=True)
+class AttackCase:
+    """One row of the attack table: the attacker, the run it attacks, the reaction documented for it."""
+
+    name: str
+    expected: str
+    make: Callable[[Codec], Attacker]
+    mode: str = "hev"
+    #: a later launch than the scenario's (s), for attacks on the standstill before it
+    launch_s: float | None = None
+    secoc: bool = True
+    #: the node whose receive counters show the attack (registry name, "tcu", or "all")
+    target: str = "tcu"
+
+
+def _wrong_keys() -> KeyRing:
+    return KeyRing({n: bytes(16) for n in ("TCU", "ECM", "CLUTCH_ACT", "EM_INV", "PLANT")}, "<all-zero keys>")
+
+
+ATTACKS = (
+    AttackCase("malformed frames (id > 0x7FF, DLC != data, 64-byte classic, BRS on classic, FD on classic, ...)",
+               "every node alive, each frame counted by kind; launch unchanged", lambda c: Malformed(c), target="all"),
+    AttackCase("TCU_MotorRequest 140 N*m, CRC valid, counter and freshness one ahead, ICE mode",
+               "inverter rejects it (auth), EM stays at 0; TCU sees its id masqueraded: SafeState",
+               lambda c: Spoofer(c, "TCU_MotorRequest", {"MotorTorqueRequest": 140.0, "MotorEnable": 1}, start_s=0.5),
+               mode="ice", target="inverter"),
+    AttackCase("TCU_ClutchRequest 0 mm in Standby (0-0.4 s, launch at 1.0 s)",
+               "clutch actuator rejects it, clutch stays open; TCU: SafeState, Standby again, then the launch",
+               lambda c: Spoofer(c, "TCU_ClutchRequest", {"ThrowoutPosRequest": 0.0, "ClutchTorqueRef": 400.0},
+                                 stop_s=0.4), launch_s=1.0, target="clutch"),
+    AttackCase("TCU_EngineRequest 100 % in Standby (0-0.4 s, launch at 1.0 s)",
+               "ECM rejects it, engine idles; TCU: SafeState, Standby again, then the launch",
+               lambda c: Spoofer(c, "TCU_EngineRequest", {"AccelPedalRequest": 100.0, "EngineTorqueRef": 334.0,
+                                                          "LaunchPhase": 1}, stop_s=0.4), launch_s=1.0, target="ecm"),
+    AttackCase("VEH_Speeds clutch speed = engine speed, 10 frames from 1.0 s",
+               "TCU rejects them (auth), no early lock-up; launch unchanged",
+               lambda c: Spoofer(c, "VEH_Speeds", {"ClutchSpeed": 150.0, "WheelSpeed": 13.0, "VehicleSpeed": 15.0},
+                                 start_s=1.0, stop_s=1.1)),
+    AttackCase("1 s of real TCU_MotorRequest (EM assisting) replayed from 2.5 s, counters aligned",
+               "inverter rejects every replay (stale freshness): EM follows the TCU only",
+               lambda c: Replayer(c, "TCU_MotorRequest", record_s=0.5, start_s=2.5), target="inverter"),
+    AttackCase("8-byte TCU_MotorRequest flagged CAN FD, without SecOC (--no-secoc), ICE mode",
+               "inverter rejects it (FD on a classic message), EM stays at 0",
+               lambda c: FdFlagger(c, "TCU_MotorRequest", {"MotorTorqueRequest": 140.0, "MotorEnable": 1}, start_s=0.5),
+               mode="ice", secoc=False, target="inverter"),
+    AttackCase("HIL_Sync with the next SimTick, 20 a tick (2000/s), lockstep",
+               "every emulator rejects them (auth); the plant counts a masquerade; launch unchanged",
+               lambda c: SyncSpoofer(c, per_tick=20), target="ecm"),
+    AttackCase("a second time master holding the plant's key", "the run stops with a clear error (LockstepError)",
+               lambda c: SecondMaster(c, KeyRing.load(), start_s=1.0), target="plant"),
+    AttackCase("a node with another key file", "it rejects every secured frame: counters auth (syncs) and "
+               "unsynced (data); the bench is not disturbed", lambda c: WrongKey(c, _wrong_keys()), target="tcu"),
+)
+
+
+def run_attack(case: AttackCase, vehicle=None, tcu_params=None) -> dict:
+    """Run one attack on ``paper-2`` in lockstep; measure the reaction from the frames as they crossed
+    the bus (as the nodes accepted them: the monitor authenticates too) while attacked and 0.3 s after
+    (the actuators' lag), and from the target's receive counters."""
+    from ecu_emulators.lockstep import LockstepError
+    from ecu_emulators.params import load_vehicle
+    from ecu_emulators.scenario import get_scenario
+    from tcu.params import load_tcu_params
+
+    from .launch import LaunchRun
+
+    codec = Codec()
+    attacker = case.make(codec)
+    scenario = get_scenario("paper-2")
+    if case.launch_s is not None:
+        scenario = dataclasses.replace(scenario, launch_time_s=case.launch_s)
+    kw = {} if case.secoc else {"keys": None}
+    run = LaunchRun(scenario, case.mode, vehicle or load_vehicle(), tcu_params or load_tcu_params(),
+                    extra_nodes=(attacker.attach,), **kw)
+    row: dict = {"attack": case.name, "expected": case.expected, "mode": case.mode, "secoc": case.secoc}
+    try:
+        summary = run.run()
+    except LockstepError as exc:
+        return {**row, "error": str(exc), "attacker_sent": attacker.sent}
+    everyone = {**run.nodes, "tcu": run.tcu}
+    watched = ([attacker.node] if isinstance(attacker, WrongKey) else
+               list(everyone.values()) if case.target == "all" else [everyone[case.target]])
+    # while attacked, and the actuators' lag after it
+    t0, t1 = attacker.start_s, attacker.stop_s + 0.3
+    during = [(n, v) for t, n, v in run.frames if t0 - 1e-9 <= t < t1]
+    phases = [v["LaunchPhase"] for n, v in during if n == "TCU_EngineRequest"]
+    em = [v["MotorTorqueActual"] for n, v in during if n == "INV_Status"]
+    we = [v["CrankSpeed"] for n, v in during if n == "HIL_EngineShaft"]
+    x_to = [v["ThrowoutPosActual"] for n, v in during if n == "CLU_Status"]
+    rejected: dict[str, int] = {}
+    for node in watched:
+        for k, v in node.rx.counts.as_dict().items():
+            if v and k not in ("ok", "lost", "repeat", "secoc"):
+                rejected[k] = rejected.get(k, 0) + v
+    return {**row, "error": None, "attacker_sent": attacker.sent, "rejected": rejected,
+            "safe_state": 3 in phases, "em_max_nm": round(max(em, default=0.0), 2),
+            "omega_e_min_rad_s": round(min(we), 1), "omega_e_max_rad_s": round(max(we), 1),
+            "x_to_min_mm": round(min(x_to), 3),
+            "tcu_steps": run.tcu.steps, "ticks": len(run.commands),
+            "lockup_time_s": summary["lockup_time_s"], "theta_cm_rise_C": summary["theta_cm_rise_C"],
+            "summary": summary}
