@@ -89,10 +89,17 @@ class BusMonitor:
         self.frames: list[Frame] = []
 
     def on_frame(self, msg: can.Message) -> None:
+        fault = frame_fault(msg)
+        if fault is not None:  # not a valid CAN frame: counted, and kept out of the trace (python-can's writers
+            setattr(self.rx.counts, fault, getattr(self.rx.counts, fault) + 1)  # cannot encode it)
+            return
         t = self.clock()
         if self.trace is not None:
-            self.trace.write(msg, t)
-        if msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame or frame_fault(msg) is not None:
+            try:
+                self.trace.write(msg, t)
+            except Exception:  # a writer that cannot take a frame: counted, the monitor lives on
+                self.rx.counts.undecodable += 1
+        if msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
             return
         if msg.arbitration_id in self._syncs:
             if self.secoc is not None:

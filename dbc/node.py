@@ -182,9 +182,8 @@ class BusNode:
             self.on_repeat(rx.specs[fid].name)
         elif self.secoc is not None and (rx.rejected == "unsynced" or (
                 rx.rejected == "auth" and rx.consecutive_bad[rx.specs[fid].name] >= 3)):
-            c = self.secoc.challenge()  # no freshness yet, or lost track of it: ask (paced)
-            if c is not None:
-                self._put(*c)
+            for frame in self.secoc.challenge():  # no freshness yet, or lost track of it: ask (paced)
+                self._put(*frame)
 
     def _own_id(self, fid: int, name: str, data: bytes) -> None:
         sent = self._sent[fid]
@@ -205,10 +204,12 @@ class BusNode:
 
     def _management_frame(self, fid: int, role: str, data: bytes) -> None:
         if role == "Challenge":
-            self.rx.counts.secoc += 1
-            for frame in self.secoc.on_challenge(data):
+            outcome, frames = self.secoc.on_challenge(data)
+            for frame in frames:
                 self._put(*frame)
-        elif self.secoc.on_sync(fid, data) == "auth":
+        else:
+            outcome = self.secoc.on_sync(fid, data)
+        if outcome == "auth":
             self.rx.counts.auth += 1
         else:
             self.rx.counts.secoc += 1
@@ -250,10 +251,8 @@ class BusNode:
         theirs across its restart), and a challenge for what it receives."""
         if self.secoc is None:
             return
-        for frame in self.secoc.sync_frames(0):
+        for frame in self.secoc.sync_frames(0) + self.secoc.challenge(paced=False):
             self._put(*frame)
-        if self.secoc.rx_specs:
-            self._put(*self.secoc.challenge(paced=False))
 
     def _put(self, fid: int, data: bytes) -> None:
         fd, brs = self._format[fid]

@@ -308,13 +308,17 @@ class SecOC:
         syncs = [s for s in codec.by_name.values() if s.management == "FvSync"]
         self.sync_ids = {s.frame_id for s in syncs}
         self.own_sync = next((s for s in syncs if s.sender == node), None)
-        m = self.own_sync.message if self.own_sync else syncs[0].message
-        self._auth_at = m.get_signal_by_name("Authenticator").start // 8
-        self._auth_bytes = m.get_signal_by_name("Authenticator").length // 8
-        self._sync_data_id = {s.frame_id: int(s.message.dbc.attributes["SecOCDataID"].value).to_bytes(2, "big")
-                              for s in syncs}
-        self._sync_messages = {s.frame_id: s.message for s in syncs}
-        self._by_id = {s.frame_id: s.name for s in {**self.tx_specs, **self.rx_specs}.values()}
+        self._mgmt = {s.frame_id: s for s in (self.challenge_spec, *syncs)}
+        self._mgmt_data_id = {fid: int(s.message.dbc.attributes["SecOCDataID"].value).to_bytes(2, "big")
+                              for fid, s in self._mgmt.items()}
+        self._auth = {fid: (s.message.get_signal_by_name("Authenticator").start // 8,
+                            s.message.get_signal_by_name("Authenticator").length // 8) for fid, s in self._mgmt.items()}
+        mine = {**self.tx_specs, **self.rx_specs}
+        self._by_id = {s.frame_id: s.name for s in mine.values()}
+        self._id_of = {s.name: s.frame_id for s in mine.values()}
+        #: a message of each sender it receives from, whose key signs the challenge to that sender
+        self._ask = list({s.sender: s.name for s in reversed(list(self.rx_specs.values()))}.values())
+        self._answered: dict[int, None] = {}
         self.nonces: list[int] = []  # own outstanding challenges, newest last
         self.answers = Pacer(self.ANSWER_RATE, self.ANSWER_BURST)
         self.challenges = Pacer(self.CHALLENGE_RATE, self.CHALLENGE_BURST)
@@ -350,60 +354,84 @@ class SecOC:
         return all(v is not None for v in self.rx_fv.values())
 
     # -- management --------------------------------------------------------------------------
-    def challenge(self, paced: bool = True) -> tuple[int, bytes] | None:
-        """A ``SEC_FvChallenge`` with a new nonce (``None`` when the pacer says not now)."""
-        if paced and not self.challenges.take():
-            return None
+    def _signed(self, spec: "MessageSpec", name: str, fields: Mapping[str, int]) -> bytes:
+        """A management frame (``SyncedId`` ``name``'s id, ``fields``) with its 64-bit CMAC in ``name``'s key
+        over ``SecOCDataID`` and the bytes before the authenticator."""
+        raw = bytearray(spec.message.encode({"SyncedId": self._id_of[name], **fields, "Authenticator": 0},
+                                            scaling=False))
+        at, n = self._auth[spec.frame_id]
+        raw[at:at + n] = self._mac[name].tag(self._mgmt_data_id[spec.frame_id] + bytes(raw[:at]))[:n]
+        return bytes(raw)
+
+    def _verified(self, frame_id: int, data: bytes) -> tuple[str | None, dict[str, int]]:
+        """``(message the frame is about, its fields)`` of an authentic management frame; ``(None, {})`` when
+        it is about no message this node has a key for; raises ``ValueError`` when it is not authentic."""
+        spec = self._mgmt[frame_id]
+        try:
+            sig = {k: int(v) for k, v in spec.message.decode(bytes(data), scaling=False).items()}
+        except Exception:  # cantools raises several types on malformed data
+            raise ValueError("undecodable") from None
+        name = self._by_id.get(sig["SyncedId"])
+        if name is None:
+            return None, {}
+        at, n = self._auth[frame_id]
+        if self._mac[name].tag(self._mgmt_data_id[frame_id] + bytes(data[:at]))[:n] != bytes(data[at:at + n]):
+            raise ValueError("not authentic")
+        return name, sig
+
+    def challenge(self, paced: bool = True) -> list[tuple[int, bytes]]:
+        """One ``SEC_FvChallenge`` per sender of the secured messages received, with a new nonce and the key
+        of one of that sender's messages (``[]`` when the pacer says not now)."""
+        if not self.rx_specs or (paced and not self.challenges.take()):
+            return []
         nonce = self._nonce() or 1
         self.nonces = [*self.nonces[-3:], nonce]
-        return self.challenge_spec.frame_id, self.challenge_spec.message.encode({"Nonce": nonce}, scaling=False)
+        spec = self.challenge_spec
+        return [(spec.frame_id, self._signed(spec, name, {"Nonce": nonce})) for name in self._ask]
 
     def sync_frames(self, nonce: int = 0) -> list[tuple[int, bytes]]:
         """One ``<node>_FvSync`` per secured message sent: the FV of its last frame, ``nonce``, the MAC."""
         if self.own_sync is None:
             return []
         spec = self.own_sync
-        out = []
-        for name, s in self.tx_specs.items():
-            raw = bytearray(spec.message.encode({"SyncedId": s.frame_id, "Nonce": nonce,
-                                                 "FreshnessValue": self.tx_fv[name], "Authenticator": 0},
-                                                scaling=False))
-            tag = self._mac[name].tag(self._sync_data_id[spec.frame_id] + bytes(raw[:self._auth_at]))
-            raw[self._auth_at:self._auth_at + self._auth_bytes] = tag[:self._auth_bytes]
-            out.append((spec.frame_id, bytes(raw)))
-        return out
+        return [(spec.frame_id, self._signed(spec, name, {"Nonce": nonce, "FreshnessValue": self.tx_fv[name]}))
+                for name in self.tx_specs]
 
-    def on_challenge(self, data: bytes) -> list[tuple[int, bytes]]:
-        """Frames to send for a received challenge: this node's syncs (paced), and its own challenge
-        when it lacks an FV (a node that appears may be the sender it waits for)."""
+    def on_challenge(self, data: bytes) -> tuple[str, list[tuple[int, bytes]]]:
+        """``(outcome, frames to send)`` for a received challenge. Outcome ``"ok"`` (answered, or already
+        answered: each nonce once), ``"paced"`` (not now), ``"ignored"`` (for another sender, or our own heard
+        back) or ``"auth"`` (forged: only a holder of the key of the message it names can ask). A node that
+        lacks an FV itself also asks (the node that appears may be the sender it waits for)."""
         try:
-            nonce = int(self.challenge_spec.message.decode(data, scaling=False)["Nonce"])
-        except Exception:  # cantools raises several types on malformed data
-            return []
-        if nonce in self.nonces:
-            return []  # our own, heard back (udp_multicast)
-        out = self.sync_frames(nonce) if self.tx_specs and self.answers.take() else []
-        if not self.synced and not self.trust_first_sync:
-            c = self.challenge()
-            if c is not None:
-                out.append(c)
-        return out
+            name, sig = self._verified(self.challenge_spec.frame_id, data)
+        except ValueError:
+            return "auth", []
+        out: list[tuple[int, bytes]] = []
+        if name is not None and not self.synced and not self.trust_first_sync:
+            out += self.challenge()
+        if name is None or sig["Nonce"] in self.nonces or name not in self.tx_specs:
+            return "ignored", out
+        nonce = sig["Nonce"]
+        if nonce in self._answered:
+            return "ok", out  # a replay of a challenge already answered costs nothing
+        if not self.answers.take():
+            return "paced", out
+        self._answered[nonce] = None
+        if len(self._answered) > 64:
+            del self._answered[next(iter(self._answered))]
+        return "ok", self.sync_frames(nonce) + out
 
     def on_sync(self, frame_id: int, data: bytes) -> str:
         """Take a received ``*_FvSync`` frame: ``"ok"`` (an FV taken or confirmed), ``"ignored"`` (not
         for a message this node receives, or an old nonce before it knew an FV), ``"auth"``
         (forged or another key) or ``"rival"`` (an authentic sync of this node's own message)."""
         try:
-            sig = self._sync_messages[frame_id].decode(bytes(data), scaling=False)
-            synced_id, nonce, fv = int(sig["SyncedId"]), int(sig["Nonce"]), int(sig["FreshnessValue"])
-        except Exception:
+            name, sig = self._verified(frame_id, data)
+        except ValueError:
             return "auth"
-        name = self._by_id.get(synced_id)
         if name is None:
             return "ignored"
-        tag = self._mac[name].tag(self._sync_data_id[frame_id] + bytes(data[:self._auth_at]))
-        if tag[:self._auth_bytes] != bytes(data[self._auth_at:self._auth_at + self._auth_bytes]):
-            return "auth"
+        nonce, fv = sig["Nonce"], sig["FreshnessValue"]
         if name in self.tx_specs:
             self.rival = (name, fv)
             return "rival"

@@ -66,6 +66,8 @@ class _GroupSocket(GeneralPurposeUdpMulticastBus):
             sock.close()
             raise can.CanInitializationError(f"cannot restrict the socket to group {self.group}: {exc}") from exc
         self._group_packed = socket.inet_pton(address_family, self.group)
+        #: datagrams read and dropped: sent to another address than this group (unicast to the port)
+        self.foreign = 0
         return sock
 
     def recv(self, timeout: float | None = None) -> tuple[bytes, Any, float] | None:
@@ -92,7 +94,7 @@ class _GroupSocket(GeneralPurposeUdpMulticastBus):
                 elif level == socket.IPPROTO_IPV6 and kind == _IPV6_PKTINFO:  # struct in6_pktinfo: addr, ifindex
                     destination = value[:16]
             if destination is not None and destination != self._group_packed:
-                self.foreign = getattr(self, "foreign", 0) + 1
+                self.foreign += 1
                 if deadline is not None and time.monotonic() >= deadline:
                     return None
                 continue

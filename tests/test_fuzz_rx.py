@@ -1,5 +1,6 @@
 """Every node's receive path under arbitrary frames: no exception, every frame counted, no
-invalid frame reaches a model, no NaN or infinity either."""
+invalid frame reaches a model, no NaN or infinity either; with SecOC and without. (The same through
+``udp_multicast``'s own ``recv``, raw datagrams too, is in ``tests/test_multiprocess.py``.)"""
 from __future__ import annotations
 
 import copy
@@ -11,6 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from dbc.codec import Codec
+from dbc.secoc import KeyRing
 from ecu_emulators.runner import build_nodes
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
@@ -19,20 +21,24 @@ from tcu.control import TcuController
 from tcu.params import load_tcu_params
 
 CODEC = Codec()
+KEYS = KeyRing.load()
 VEHICLE, TCU_PARAMS, SCENARIO = load_vehicle(), load_tcu_params(), get_scenario("paper-2")
 MATRIX_IDS = sorted(CODEC.by_id)
 
 
-def make_node(kind: str, bus: can.BusABC):
+def make_node(kind: str, bus: can.BusABC, keys: KeyRing | None = None):
     if kind == "tcu":
-        return TcuNode(bus, CODEC, TcuController(TCU_PARAMS, "hev", SCENARIO.theta_0_C))
-    return build_nodes([kind], VEHICLE, SCENARIO, lambda _n: bus, CODEC)[kind]
+        return TcuNode(bus, CODEC, TcuController(TCU_PARAMS, "hev", SCENARIO.theta_0_C), keys=keys)
+    return build_nodes([kind], VEHICLE, SCENARIO, lambda _n: bus, CODEC, keys=keys)[kind]
 
 
 frames = st.lists(st.tuples(
     st.one_of(st.sampled_from(MATRIX_IDS), st.integers(0, 0x7FF), st.integers(0x800, 0x1FFFFFFF)),
-    st.binary(min_size=0, max_size=8),
+    st.binary(min_size=0, max_size=64),
     st.booleans(),  # remote frame
+    st.booleans(),  # CAN FD
+    st.booleans(),  # bit-rate switch
+    st.integers(-1, 2),  # DLC off by
 ), min_size=1, max_size=120)
 
 
@@ -41,23 +47,26 @@ def model_state(node):
     return copy.deepcopy({k: v for k, v in vars(model).items() if isinstance(v, (int, float, bool, str))})
 
 
+@pytest.mark.parametrize("secoc", [False, True], ids=["e2e", "secoc"])
 @pytest.mark.parametrize("kind", ["plant", "ecm", "clutch", "inverter", "tcu"])
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(batch=frames)
-def test_arbitrary_frames_never_raise_and_are_all_counted(kind, batch):
+def test_arbitrary_frames_never_raise_and_are_all_counted(kind, secoc, batch):
     with can.Bus(interface="virtual", channel=f"fuzz-{kind}", preserve_timestamps=True) as bus, \
             can.Bus(interface="virtual", channel=f"fuzz-{kind}", preserve_timestamps=True) as tester:
-        node = make_node(kind, bus)
+        node = make_node(kind, bus, KEYS if secoc else None)
         latest0, state0 = copy.deepcopy(getattr(node, "latest", {})), model_state(node)
         sent = 0
-        for fid, data, remote in batch:
+        for fid, data, remote, fd, brs, off in batch:
             extended = fid > 0x7FF
-            tester.send(can.Message(arbitration_id=fid, data=b"" if remote else data, dlc=len(data),
-                                    is_extended_id=extended, is_remote_frame=remote))
+            data = b"" if remote else data
+            # python-can's virtual bus delivers what was sent, valid CAN or not (no check)
+            tester.send(can.Message(arbitration_id=fid, data=data, dlc=max(0, len(data) + off), is_extended_id=extended,
+                                    is_remote_frame=remote, is_fd=fd, bitrate_switch=brs, check=False))
             sent += 1
         node.poll()
         c = node.rx.counts
-        assert c.ok + c.invalid + node.ignored == sent
+        assert c.ok + c.invalid + c.repeat + c.secoc + node.ignored == sent
         if c.ok == 0:  # nothing valid arrived: nothing may have changed
             assert getattr(node, "latest", {}) == latest0
             assert model_state(node) == state0

@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import re
 import warnings
+from pathlib import Path
 
 import can
 import pytest
@@ -88,11 +89,15 @@ def check_real_time_run(tmp_path, r):
     assert n > 13 * 350
 
 
-def test_lockstep_across_processes_gives_the_in_process_summary(tmp_path):
+def test_lockstep_across_processes_gives_the_in_process_summary_under_spoofed_syncs(tmp_path):
+    """The issue's lockstep attack: after every HIL_Sync, five forged ones with the next SimTick (E2E valid,
+    authenticator guessed). Every emulator rejects them: the result is the in-process one to the last digit."""
     r = run_in_netns(f"""
+        trap 'kill $(jobs -p) 2> /dev/null || true' EXIT
         {TCU} 2> tcu.err & T=$!
+        $PY {Path(__file__).with_name('udp_attacker.py')} syncs 30 > attack.json 2> attack.err & A=$!
         {EMU} --lockstep --json emu.json 2> emu.err
-        kill -TERM $T; wait $T || test $? -eq 143  # stopped by SIGTERM, cleanly
+        kill -TERM $T $A; wait $T || test $? -eq 143; wait $A || true
         cat emu.err tcu.err >&2
     """, tmp_path)
     assert r.returncode == 0, r.stderr
@@ -100,6 +105,8 @@ def test_lockstep_across_processes_gives_the_in_process_summary(tmp_path):
     inproc = LaunchRun(get_scenario("paper-2"), "hev", load_vehicle(), load_tcu_params()).run()
     assert across["mode"] is None  # the emulators do not know the TCU's mode
     assert {k: v for k, v in across.items() if k != "mode"} == {k: v for k, v in inproc.items() if k != "mode"}
+    rejected = [int(x) for x in re.findall(r"^  (?:ecm|clutch|inverter) .* auth (\d+)", r.stderr, re.M)]
+    assert len(rejected) == 3 and min(rejected) > 1000, r.stderr  # the forged syncs arrived, and were rejected
 
 
 def test_sigterm_mid_launch_leaves_a_complete_recording_and_trace(tmp_path):
@@ -143,14 +150,16 @@ def test_tcu_without_vcan0_exits_2_and_says_how_to_create_it():
     assert "Traceback" not in r.stderr
 
 
-def test_flood_of_2000_foreign_frames_per_second_costs_the_tcu_no_overrun(tmp_path):
+def test_a_flood_at_the_bus_limit_leaves_the_launch_completing_in_real_time(tmp_path):
+    """4000 foreign 8-byte frames a second, what 500 kbit/s carries at most (135 bits each): the TCU drops them
+    unread, never overruns in CPU time, and the launch locks up as without them."""
     real_time(tmp_path, f"""
         {TCU} 2> tcu.err & T=$!
         sleep 1
-        {EMU} --realtime --duration 10 --fault babble:0x001@0+10,rate=2000 2> emu.err
+        {EMU} --realtime --duration 6 --json emu.json --fault babble:0x001@0+6,rate=4000 2> emu.err
         kill -TERM $T; wait $T || test $? -eq 143  # stopped by SIGTERM, cleanly
         cat emu.err tcu.err >&2
-    """, check_flood_run, run_end_s=10.0, safe_state_matters=False)
+    """, check_flood_run, run_end_s=6.0)
 
 
 def check_flood_run(tmp_path, r):
@@ -159,11 +168,14 @@ def check_flood_run(tmp_path, r):
     m = re.search(r"tcu: (\d+) ticks, (\d+) overruns \((\d+) in CPU time\)", r.stderr)
     assert m, r.stderr
     unknown = int(re.search(r"tcu: \d+ control steps.*unknown id (\d+)", r.stderr).group(1))
-    assert 19000 <= unknown <= 20100  # the flood, 2000 frames/s for 10 s, reached the TCU and was dropped unread
+    assert 23000 <= unknown <= 24100  # the flood, 4000 frames/s for 6 s, reached the TCU and was dropped unread
     steps, wall_overruns, cpu_overruns = (int(g) for g in m.groups())
-    assert steps >= 990 and cpu_overruns == 0, r.stderr
+    assert steps >= 590 and cpu_overruns == 0, r.stderr
+    (run,) = json.loads((tmp_path / "emu.json").read_text())["runs"]
+    assert run["lockup_time_s"] is not None and run["lockup_time_s"] < 3.0 and run["omega_e_min_rad_s"] >= 80.0
     print(f"\nflood: TCU {steps} steps, {cpu_overruns} overruns in CPU time ({wall_overruns} in wall time), "
-          f"{unknown} foreign frames dropped; latency p50/p99/max {figures('latency', r.stderr)} us")
+          f"{unknown} foreign frames dropped, lock-up {run['lockup_time_s']} s; latency p50/p99/max "
+          f"{figures('latency', r.stderr)} us")
 
 
 def test_lockstep_waits_for_a_late_tcu_and_a_restarted_one_rejoins(tmp_path):

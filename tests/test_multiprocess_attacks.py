@@ -1,0 +1,124 @@
+"""Issue 11's attacks across processes, over ``udp_multicast`` in a private network namespace: every frame and
+datagram goes through the real ``recv()`` of the interface (python-can's, through :mod:`dbc.udp`)."""
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import can
+
+from dbc.codec import Codec
+from ecu_emulators.params import load_vehicle
+
+from netns import run_in_netns
+from test_multiprocess import EMU, TCU
+
+ATTACKER = f"$PY {Path(__file__).with_name('udp_attacker.py')}"
+
+
+def rx_line(text: str, node: str) -> dict[str, int]:
+    """The receive counters a node printed at exit (``RxCounters.line``), by kind."""
+    pattern = rf"^\s*{node}\s+rx ok (\d+), lost (\d+), repeats (\d+), dropped: (.*)$" if node != "tcu" else \
+        r"^tcu: \d+ control steps.*; rx ok (\d+), lost (\d+), repeats (\d+), dropped: (.*)$"
+    m = re.search(pattern, text, re.M)
+    assert m, (node, text)
+    counts = {"ok": int(m.group(1)), "lost": int(m.group(2)), "repeat": int(m.group(3))}
+    counts.update({k.strip().replace(" ", "_"): int(v) for k, v in re.findall(r"([a-z ]+?) (\d+)(?:,|$)", m.group(4))})
+    return counts
+
+
+def test_no_datagram_kills_a_node_spoofed_syncs_are_not_read_in_real_time_and_groups_are_apart(tmp_path):
+    """One real-time launch, everything at once: a rogue process sends, every 10 ms, frames that are not valid
+    CAN, datagrams that are not frames, random fuzz, and after every INV_Status a HIL_Sync with a huge SimTick;
+    the TCU is killed (SIGKILL) mid-launch; a second TCU listens on another multicast group of the same port."""
+    r = run_in_netns(f"""
+        trap 'kill $(jobs -p) 2> /dev/null || true' EXIT    # nothing left running, whatever fails
+        {TCU} 2> tcu.err & T=$!
+        $PY -m tcu -i udp_multicast -c 239.74.163.3 --mode hev 2> tcu3.err & T3=$!
+        sleep 1
+        {EMU} --realtime --duration 5 --log trace.blf 2> emu.err & E=$!
+        {ATTACKER} malformed 6 > attack.json 2> attack.err & A=$!
+        until grep -q "t=  1.00/5 s" emu.err; do sleep 0.02; done
+        kill -0 $T && echo "tcu alive" >> codes
+        kill -KILL $T                            # the TCU dies a second into the launch, the EM assisting
+        rc=0; wait $E || rc=$?; echo "emu $rc" >> codes
+        rc=0; wait $A || rc=$?; echo "attacker $rc" >> codes
+        kill -TERM $T3; rc=0; wait $T3 || rc=$?; echo "tcu3 $rc" >> codes
+        cat emu.err tcu3.err attack.err >&2
+    """, tmp_path)
+    assert r.returncode == 0, r.stderr
+    codes = dict(line.split() for line in (tmp_path / "codes").read_text().splitlines())
+    # alive to the end (the TCU on the other group stopped by our SIGTERM: 128 + 15)
+    assert codes == {"tcu": "alive", "emu": "0", "attacker": "0", "tcu3": "143"}, (codes, r.stderr)
+    assert "ran 500 ticks" in r.stderr
+    sent = json.loads((tmp_path / "attack.json").read_text())
+    assert sent["huge_simtick"] > 50 and sent["garbage"] > 100 and sent["fuzz"] > 2000
+    for node in ("plant", "ecm", "clutch", "inverter"):
+        c = rx_line(r.stderr, node)
+        # each frame that is not valid CAN by what is wrong with it, each datagram that is no frame as undecodable
+        assert c.get("bad_id", 0) > 100 and c.get("dlc", 0) > 100 and c.get("fd", 0) > 100, (node, c)
+        assert c.get("undecodable", 0) >= 2 * sent["garbage"] // 2, (node, c)
+        assert c.get("tick", 0) == 0  # in real time no emulator reads HIL_Sync at all
+    # the other group heard nothing: not a frame, not a datagram
+    assert re.search(r"^tcu: 0 control steps .*rx ok 0, lost 0, repeats 0, dropped: none$", r.stderr, re.M), r.stderr
+    # the TCU's death: from its last frame on, each emulator's fallback, whatever HIL_Sync says
+    codec = Codec()
+    frames = [(m.timestamp, codec.by_id[m.arbitration_id].name, m) for m in can.LogReader(str(tmp_path / "trace.blf"))
+              if m.arbitration_id in codec.by_id and len(m.data) == codec.by_id[m.arbitration_id].length]
+    t_dead = max(t for t, n, _ in frames if n.startswith("TCU_"))
+    after = lambda name, sig, dt: [(t - t_dead, codec.by_name[name].message.decode(bytes(m.data[:8]))[sig])
+                                   for t, n, m in frames if n == name and t > t_dead + dt]
+    torque = after("INV_Status", "MotorTorqueActual", 0.0)
+    assert torque[0][1] > 20.0, torque[:3]  # the EM was assisting when the TCU died
+    ramp_s = 140.0 / load_vehicle().inverter.ramp_out_rate
+    assert all(m == 0.0 for t, m in torque if t > 0.03 + ramp_s + 0.05)  # the inverter ramped out
+    # the ECM's request lost: its pedal drops to 0 after the timeout, then its idle governor holds the engine at idle
+    assert min(p for t, p in after("ECM_Status", "AccelPedalActual", 0.03) if t < 0.1) == 0.0
+    idle = [w for t, w in after("ECM_Status", "EngineSpeed", 1.0)]
+    assert idle and all(abs(w - load_vehicle().engine.omega_idle) < 10.0 for w in idle), idle[:5]
+    held = [x for t, x in after("CLU_Status", "ThrowoutPosActual", 0.3)]
+    assert held and max(held) - min(held) < 0.01  # the clutch actuator holds where it was
+
+
+def test_the_udp_bus_hears_only_its_own_group_and_no_unicast(tmp_path):
+    r = run_in_netns("""$PY - <<'EOF'
+import socket, can, msgpack
+from dbc.bus import open_bus
+mine = open_bus({"interface": "udp_multicast", "channel": "239.74.163.2"})
+other = open_bus({"interface": "udp_multicast", "channel": "239.74.163.3"})
+raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+frame = lambda i: msgpack.packb({"arbitration_id": i, "dlc": 1, "data": b"x", "timestamp": 0.0}, use_bin_type=True)
+raw.sendto(frame(1), ("239.74.163.3", 43113))   # the other group
+raw.sendto(frame(2), ("127.0.0.1", 43113))      # unicast to the port
+other.send(can.Message(arbitration_id=3, data=b"y"))
+raw.sendto(frame(4), ("239.74.163.2", 43113))   # its group
+got = []
+while (m := mine.recv(0.3)) is not None:
+    got.append(m.arbitration_id)
+print("got", got, "dropped", mine._multicast.foreign)
+EOF""", tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "got [4] dropped 1" in r.stdout, r.stdout  # the unicast datagram read and dropped; the .3 ones never seen
+
+
+def test_a_second_time_master_stops_the_lockstep_run(tmp_path):
+    """Two benches on one bus by mistake (the same keys): the first plant sees an authentic freshness sync of
+    its own messages that it did not send, and stops with a clear error instead of running on two clocks."""
+    r = run_in_netns(f"""
+        trap 'kill $(jobs -p) 2> /dev/null || true' EXIT
+        {EMU} --lockstep --duration 30 --join-timeout 20 2> emu.err & E=$!
+        {TCU} 2> tcu.err & T=$!
+        sleep 2.5
+        {EMU} --lockstep --nodes plant --join-timeout 5 2> emu2.err & E2=$!
+        rc=0; wait $E || rc=$?; echo "emu $rc" >> codes
+        rc=0; wait $E2 || rc=$?; echo "emu2 $rc" >> codes
+        kill -TERM $T; wait $T || true
+        cat emu.err emu2.err >&2
+    """, tmp_path)
+    assert r.returncode == 0, r.stderr
+    codes = dict(line.split() for line in (tmp_path / "codes").read_text().splitlines())
+    assert codes["emu"] == "1", r.stderr
+    err = (tmp_path / "emu.err").read_text()
+    assert "error: a second time master on the bus: an authentic VEH_FvSync" in err, err
+    assert "Traceback" not in err

@@ -1,0 +1,238 @@
+"""SecOC profile 1 (dbc/secoc.py): the frames are cantools' SecOC frames, freshness only increases, the sync
+protocol opens no replay window when a sender or a receiver restarts, key files are checked."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import can
+import pytest
+from cantools.autosar.secoc import apply_authenticator
+from cantools.database.can import Message
+from cantools.database.can.formats.arxml.message_specifics import AutosarMessageSpecifics
+from cantools.database.can.formats.arxml.secoc_properties import AutosarSecOCProperties
+from cryptography.hazmat.primitives import cmac
+from cryptography.hazmat.primitives.ciphers import algorithms
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dbc.codec import Codec, Receiver, Transmitter
+from dbc.config import ConfigError
+from dbc.node import BusNode
+from dbc.secoc import DEMO_KEY_FILE, KeyRing, Pacer, SecOC, freshness_candidate
+
+CODEC = Codec()
+KEYS = KeyRing.load()
+SECURED = [s for s in CODEC.by_name.values() if s.secoc is not None]
+
+
+def cantools_message(spec) -> Message:
+    """The message as cantools' SecOC functions want it: with the ARXML-only properties a DBC lacks."""
+    full = CODEC.db.get_message_by_name(spec.name)
+    sec = spec.secoc
+    autosar = AutosarMessageSpecifics()
+    autosar._secoc = AutosarSecOCProperties("CMAC/AES-128", "counter", sec.payload_length, sec.data_id,
+                                            sec.auth_tx_bits, sec.fv_bits, sec.fv_tx_bits)
+    return Message(frame_id=full.frame_id, name=full.name, length=full.length, signals=full.signals,
+                   autosar_specifics=autosar, is_fd=full.is_fd)
+
+
+def cmac_of(key: bytes):
+    def authenticator(dbmsg, data: bytes, freshness: int) -> bytes:
+        c = cmac.CMAC(algorithms.AES(key))
+        c.update(data)
+        return c.finalize()
+    return authenticator
+
+
+@settings(max_examples=60, deadline=None)
+@given(spec=st.sampled_from(SECURED), data=st.data(), fv=st.integers(0, 2**64 - 1))
+def test_secured_frames_are_cantools_secoc_profile_1_frames(spec, data, fv):
+    values = {s: data.draw(st.floats(*spec.limits[s])) for s in spec.payload}
+    pdu = CODEC.encode(spec.name, values, counter=data.draw(st.integers(0, 15)), strict=False)
+    sender = SecOC(CODEC, KEYS, spec.sender, [spec], [])
+    sender.tx_fv[spec.name] = fv - 1
+    ours = sender.protect(spec.name, pdu)
+    # cantools fills the trailer of a frame-sized buffer: the PDU and room for it
+    theirs = apply_authenticator(pdu + bytes(4), cantools_message(spec), cmac_of(KEYS.key(spec.name, spec.secoc.key_id)), fv)
+    assert ours == bytes(theirs) and len(ours) == spec.length == 12
+
+
+@given(last=st.integers(0, 2**63), step=st.integers(1, 256))
+def test_the_freshness_value_is_rebuilt_from_its_8_bits_up_to_256_frames_ahead(last, step):
+    assert freshness_candidate(last, (last + step) & 0xFF, 8) == last + step
+
+
+def pair(name: str = "TCU_MotorRequest", start: int = 1_000_000):
+    spec = CODEC.by_name[name]
+    tx = Transmitter(CODEC, [name], SecOC(CODEC, KEYS, spec.sender, [spec], [], clock_us=lambda: start))
+    rx_layer = SecOC(CODEC, KEYS, "EM_INV", [], [spec])
+    return spec, tx, Receiver(CODEC, [name], secoc=rx_layer), rx_layer
+
+
+def sync(sender: Transmitter, receiver: SecOC, nonce: int) -> list[str]:
+    return [receiver.on_sync(fid, data) for fid, data in sender.secoc.sync_frames(nonce)]
+
+
+def request(tx, torque: float) -> tuple[int, bytes]:
+    return tx.encode("TCU_MotorRequest", {"MotorTorqueRequest": torque, "MotorEnable": 1})
+
+
+def test_a_receiver_takes_nothing_before_its_sync_then_only_fresh_authentic_frames():
+    spec, tx, rx, layer = pair()
+    fid, first = request(tx, 10.0)
+    assert rx.check(fid, first, is_fd=True) is None and rx.counts.unsynced == 1
+    assert rx.consecutive_bad["TCU_MotorRequest"] == 0  # "no freshness yet" is no data, not a failure
+    layer.challenge(paced=False)
+    assert sync(tx, layer, layer.nonces[-1]) == ["ok"]
+    fid, second = request(tx, 20.0)
+    assert rx.check(fid, second, is_fd=True)[1]["MotorTorqueRequest"] == pytest.approx(20.0)
+    assert rx.check(fid, second, is_fd=True) is None and rx.counts.repeat == 1  # the same frame again: a re-send
+    assert rx.check(fid, first, is_fd=True) is None and rx.counts.auth == 1  # an older one: a replay
+    forged = bytearray(request(tx, 140.0)[1])
+    forged[9] ^= 0x01
+    assert rx.check(fid, bytes(forged), is_fd=True) is None and rx.counts.auth == 2
+    # a frame lost on the way is no harm: the next one still authenticates (its FV is rebuilt from 8 bits)
+    request(tx, 30.0)
+    assert rx.check(fid, request(tx, 40.0)[1], is_fd=True)[1]["MotorTorqueRequest"] == pytest.approx(40.0)
+
+
+def test_a_receiver_with_another_key_rejects_the_syncs_and_so_every_frame():
+    spec, tx, _, _ = pair()
+    wrong = SecOC(CODEC, KeyRing({"TCU": bytes(16)}), "EM_INV", [], [spec])
+    wrong.challenge(paced=False)
+    assert sync(tx, wrong, wrong.nonces[-1]) == ["auth"]
+    assert wrong.verify("TCU_MotorRequest", request(tx, 10.0)[1], 8) == "unsynced"
+    wrong.rx_fv["TCU_MotorRequest"] = tx.secoc.tx_fv["TCU_MotorRequest"]  # even told the right freshness
+    assert wrong.verify("TCU_MotorRequest", request(tx, 10.0)[1], 8) == "auth"
+
+
+def test_a_restarted_sender_is_taken_again_and_its_old_frames_stay_rejected():
+    spec, tx, rx, layer = pair(start=1_000_000)
+    layer.challenge(paced=False)
+    sync(tx, layer, layer.nonces[-1])
+    fid = spec.frame_id
+    old = [request(tx, 140.0)[1] for _ in range(5)]
+    assert all(rx.check(fid, f, is_fd=True) for f in old)
+    # the TCU is killed and started again: its freshness starts at the wall clock (in us), above every old value
+    restarted = Transmitter(CODEC, ["TCU_MotorRequest"], SecOC(CODEC, KEYS, "TCU", [spec], [], clock_us=lambda: 9_000_000))
+    assert rx.check(fid, request(restarted, 5.0)[1], is_fd=True) is None and rx.counts.auth == 1  # not yet announced
+    assert sync(restarted, layer, 0) == ["ok"]  # its start-up announcement: taken by a receiver that kept its state
+    # authentic and fresh now; the first one back fails E2E (the alive counter restarted at 0: a jump), the next is taken
+    assert rx.check(fid, request(restarted, 6.0)[1], is_fd=True) is None and rx.counts.counter == 1
+    assert rx.check(fid, request(restarted, 7.0)[1], is_fd=True)[1]["MotorTorqueRequest"] == pytest.approx(7.0)
+    assert all(rx.check(fid, f, is_fd=True) is None for f in old) and rx.counts.auth == 1 + len(old)
+    # an old announcement replayed cannot move the receiver back
+    before = layer.rx_fv["TCU_MotorRequest"]
+    assert sync(tx, layer, 0) == ["ok"] and layer.rx_fv["TCU_MotorRequest"] == before
+
+
+def test_a_restarted_receiver_takes_freshness_only_from_an_answer_to_its_own_challenge():
+    spec, tx, rx, layer = pair()
+    fid = spec.frame_id
+    layer.challenge(paced=False)
+    recorded_sync = tx.secoc.sync_frames(layer.nonces[-1])  # what an attacker records
+    layer.on_sync(*recorded_sync[0])
+    recorded = [request(tx, 140.0)[1] for _ in range(20)]  # ... and 20 real frames
+    for f in recorded:
+        rx.check(fid, f, is_fd=True)
+    current = request(tx, 0.0)[1]
+    # the receiver restarts: no state; the attacker replays the old sync and the old frames first
+    _, _, rx2, layer2 = pair()
+    assert layer2.on_sync(*recorded_sync[0]) == "ignored"  # not the nonce of a challenge of its own
+    assert all(rx2.check(fid, f, is_fd=True) is None for f in recorded) and rx2.counts.unsynced == len(recorded)
+    layer2.challenge(paced=False)
+    assert sync(tx, layer2, layer2.nonces[-1]) == ["ok"]
+    assert rx2.check(fid, current, is_fd=True)[1]["MotorTorqueRequest"] == 0.0  # the sender's latest frame, once
+    assert all(rx2.check(fid, f, is_fd=True) is None for f in recorded) and rx2.counts.auth == len(recorded)
+
+
+def test_only_a_key_holder_can_ask_each_question_is_answered_once_and_at_a_paced_rate():
+    t = [0.0]
+    plant = SecOC(CODEC, KEYS, "PLANT", [CODEC.by_name[n] for n in ("VEH_Speeds", "VEH_RoadLoad", "DRV_Request")], [])
+    plant.answers = Pacer(SecOC.ANSWER_RATE, SecOC.ANSWER_BURST, clock=lambda: t[0])
+    tcu = SecOC(CODEC, KEYS, "TCU", [], [CODEC.by_name["VEH_Speeds"]])
+    ((_, asked),) = tcu.challenge(paced=False)
+    assert plant.on_challenge(asked)[0] == "ok" and len(plant.on_challenge(asked)[1]) == 0  # a replay: answered once
+    forged = bytearray(asked)
+    forged[5] ^= 1  # another nonce, the authenticator kept
+    assert plant.on_challenge(bytes(forged)) == ("auth", [])
+    outsider = SecOC(CODEC, KeyRing({"PLANT": bytes(16)}), "TCU", [], [CODEC.by_name["VEH_Speeds"]])
+    assert plant.on_challenge(outsider.challenge(paced=False)[0][1]) == ("auth", [])  # no key, no answer
+    sent = 0
+    for i in range(4000):  # one second of authentic challenges, each a new nonce, at the bus's limit
+        t[0] = i / 4000
+        sent += len(plant.on_challenge(tcu.challenge(paced=False)[0][1])[1])
+    # 3 messages each: the burst of 8 (one taken above), then 10/s for the 0.99975 s of the flood
+    assert sent == 3 * (SecOC.ANSWER_BURST - 1 + int(SecOC.ANSWER_RATE * 3999 / 4000)) == 48
+
+
+def test_nodes_sync_on_a_bus_and_a_node_that_misses_frames_asks_again(open_virtual):
+    """Two nodes on a virtual bus: the receiver asks at start-up, then loses 300 frames (more than 8 bits of
+    freshness tell): its frames fail authentication, it asks again and takes the sender back."""
+    sender = BusNode("TCU", open_virtual(), CODEC, rx_names=(), tx_names=["TCU_MotorRequest"], keys=KEYS)
+    receiver = BusNode("EM_INV", open_virtual(), CODEC, rx_names=["TCU_MotorRequest"], tx_names=(), keys=KEYS)
+    receiver.on_message = lambda name, values, t: receiver.latest.__setitem__(name, values)
+    receiver.announce()
+    sender.poll()
+    receiver.poll()
+    assert receiver.secoc.synced
+    for k in range(300):
+        sender.tx.encode("TCU_MotorRequest", {"MotorTorqueRequest": 1.0, "MotorEnable": 1})  # never arrive
+    for k in range(6):
+        sender.send("TCU_MotorRequest", {"MotorTorqueRequest": 2.0 + k, "MotorEnable": 1})
+        receiver.poll()
+        sender.poll()  # answers the challenge
+    c = receiver.rx.counts
+    assert c.auth == 3 and c.ok == 3 and receiver.latest["TCU_MotorRequest"]["MotorTorqueRequest"] == 7.0
+
+
+# --- key files ----------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("text, needle", [
+    ("[keys]\nTCU = \"zz\"\n", "[keys] TCU: expected an AES-128 key as 32 hex digits"),
+    ("[keys]\nTCU = \"00112233\"\n", "[keys] TCU: expected an AES-128 key as 32 hex digits"),
+    ("demo = 1\n[keys]\nTCU = \"00112233445566778899aabbccddeeff\"\n", "demo: expected true or false"),
+    ("key = 3\n", "unknown entry 'key'"),
+    ("demo = true\n", "missing [keys] table"),
+    ("[keys\n", "not valid TOML"),
+])
+def test_malformed_key_files_are_named(tmp_path, text, needle):
+    f = tmp_path / "keys.toml"
+    f.write_text(text)
+    with pytest.raises(ConfigError, match=None) as e:
+        KeyRing.load(f)
+    assert str(f) in str(e.value) and needle in str(e.value)
+
+
+def test_a_key_file_must_cover_the_messages_and_name_only_the_dbc_s(tmp_path):
+    f = tmp_path / "keys.toml"
+    f.write_text("[keys]\nTCU = \"00112233445566778899aabbccddeeff\"\nGEARBOX = \"00112233445566778899aabbccddeeff\"\n")
+    with pytest.raises(ConfigError, match="GEARBOX: neither a message nor a key id"):
+        KeyRing.load(f).require(CODEC, ["TCU_MotorRequest"])
+    f.write_text("[keys]\nTCU = \"00112233445566778899aabbccddeeff\"\n")
+    with pytest.raises(ConfigError, match="no key for ECM_Status .expected .keys. ECM_Status or .keys. ECM"):
+        KeyRing.load(f).require(CODEC, ["TCU_MotorRequest", "ECM_Status"])
+    f.write_text("[keys]\nTCU = \"00112233445566778899aabbccddeeff\"\nTCU_MotorRequest = \"ffeeddccbbaa99887766554433221100\"\n")
+    keys = KeyRing.load(f)
+    assert keys.key("TCU_MotorRequest", "TCU") != keys.key("TCU_EngineRequest", "TCU")  # a message's own key wins
+    assert not keys.demo and KeyRing.load().demo and KeyRing.load().source == str(DEMO_KEY_FILE)
+
+
+@pytest.mark.parametrize("prog", [["-m", "tcu"], ["-m", "hil_bench.hil_launch"]])
+def test_programs_refuse_a_bad_key_file_with_status_2(tmp_path, prog):
+    f = tmp_path / "keys.toml"
+    f.write_text("[keys]\nTCU = \"00112233445566778899aabbccddeeff\"\n")
+    r = subprocess.run([sys.executable, *prog, "-i", "virtual", "--secoc-keys", str(f)], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 2 and f"{f}: no key for" in r.stderr and "Traceback" not in r.stderr
+    r = subprocess.run([sys.executable, *prog, "--secoc-keys", str(f), "--no-secoc"], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 2 and "not allowed with argument" in r.stderr
+
+
+def test_the_tcu_says_at_start_up_that_it_runs_on_demo_keys():
+    r = subprocess.run([sys.executable, "-m", "tcu", "-i", "virtual", "-c", "secoc-banner", "--max-steps", "0"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert "SecOC on with the DEMO keys of" in r.stderr and "not secret" in r.stderr

@@ -1,0 +1,108 @@
+"""A rogue node for the multiprocess attack tests: run inside the private network namespace only.
+
+``python udp_attacker.py malformed SECONDS``: for SECONDS, on group 239.74.163.2, every 10 ms: one frame of
+each kind that is not valid CAN (an 11-bit id above 0x7FF, a DLC that is not the data's, a 64-byte classic
+frame, a bit-rate switch on a classic frame), raw datagrams that are not a frame at all (random bytes, a
+msgpack list, a frame's fields with wrong types), 20 seeded random frames (any id but the TCU's and its
+inputs', random data, length, DLC and flags), a unicast datagram to the port; and after every ``INV_Status`` it hears, a ``HIL_Sync`` with a huge ``SimTick`` (E2E valid, freshness
+and authenticator guessed), as the issue's attacker sent to keep the emulators' requests from timing out.
+
+``python udp_attacker.py syncs SECONDS``: after every ``HIL_Sync`` it hears (lockstep), five forged ones with
+the next ``SimTick``. Prints what it sent as JSON on stdout.
+"""
+from __future__ import annotations
+
+import json
+import random
+import socket
+import sys
+import time
+
+import can
+import msgpack
+
+from dbc.bus import open_bus
+from dbc.codec import Codec
+
+GROUP, PORT = "239.74.163.2", 43113
+
+
+def frame_datagram(**fields) -> bytes:
+    base = {"timestamp": time.time(), "arbitration_id": 0, "is_extended_id": False, "is_remote_frame": False,
+            "is_error_frame": False, "channel": None, "dlc": 0, "data": b"", "is_fd": False, "bitrate_switch": False,
+            "error_state_indicator": False}
+    base.update(fields)
+    return msgpack.packb(base, use_bin_type=True)
+
+
+def forged_sync(codec: Codec, rng: random.Random, tick: int, counter: int) -> bytes:
+    pdu = codec.encode("HIL_Sync", {"SimTick": tick}, counter)
+    return frame_datagram(arbitration_id=codec.by_name["HIL_Sync"].frame_id, dlc=12, is_fd=True, bitrate_switch=True,
+                          data=pdu + rng.randbytes(4))
+
+
+def main(mode: str, seconds: float) -> int:
+    codec = Codec()
+    rng = random.Random(11)
+    out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    out.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 1)
+    listen = open_bus({"interface": "udp_multicast", "channel": GROUP})
+    sent: dict[str, int] = {}
+
+    def send(kind: str, datagram: bytes, to=(GROUP, PORT)) -> None:
+        out.sendto(datagram, to)
+        sent[kind] = sent.get(kind, 0) + 1
+
+    inv, sync = codec.by_name["INV_Status"].frame_id, codec.by_name["HIL_Sync"].frame_id
+    shaft = codec.by_name["HIL_EngineShaft"].frame_id
+    # fuzz on any id but the TCU's own and its inputs': a frame there is a masquerade or a bad input, and the
+    # TCU rightly goes to SafeState (tests/test_attacks.py); here the launch must go on until the TCU is killed
+    tcu = {s.frame_id for s in codec.by_name.values() if s.sender == "TCU" or "TCU" in s.receivers}
+    fuzz_ids = sorted(set(codec.by_id) - tcu)
+    counter, next_burst = 0, 0.0
+    forged: set[bytes] = set()
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        try:
+            msg = listen.recv(0.002)
+        except can.CanOperationError:
+            continue
+        now = time.monotonic()
+        if mode == "malformed" and now >= next_burst:
+            next_burst = now + 0.01
+            send("bad_id", frame_datagram(arbitration_id=0x800, dlc=8, data=bytes(8)))
+            send("dlc", frame_datagram(arbitration_id=shaft, dlc=8, data=bytes(3)))
+            send("classic_64", frame_datagram(arbitration_id=shaft, dlc=64, data=bytes(64)))
+            send("brs_classic", frame_datagram(arbitration_id=shaft, dlc=8, data=bytes(8), bitrate_switch=True))
+            send("garbage", rng.randbytes(rng.randrange(1, 200)))
+            send("not_a_map", msgpack.packb([1, 2, 3]))
+            send("wrong_types", frame_datagram(arbitration_id="0x100", data=7))
+            send("unicast", frame_datagram(arbitration_id=shaft, dlc=8, data=bytes(8)), ("127.0.0.1", PORT))
+            for _ in range(20):  # fuzz: random frames, ids of the matrix and not, random flags and lengths
+                data = rng.randbytes(rng.randrange(0, 65))
+                fid = rng.choice([*fuzz_ids, rng.randrange(0, 0x1000)])
+                if fid in tcu:
+                    continue
+                send("fuzz", frame_datagram(arbitration_id=fid,
+                                            dlc=len(data) + rng.choice([0, 0, 0, 1, -1]), data=data,
+                                            is_fd=rng.random() < 0.5, bitrate_switch=rng.random() < 0.3,
+                                            is_extended_id=rng.random() < 0.1, is_remote_frame=rng.random() < 0.05))
+        if msg is None:
+            continue
+        if mode == "malformed" and msg.arbitration_id == inv:
+            counter = (counter + 1) & 0xF
+            send("huge_simtick", forged_sync(codec, rng, 0xFFFF_0000 + sent.get("huge_simtick", 0) % 0xFFFF, counter))
+        elif mode == "syncs" and msg.arbitration_id == sync and len(msg.data) == 12 and bytes(msg.data) not in forged:
+            tick = int.from_bytes(bytes(msg.data[2:6]), "little")  # the real master's (its own it hears back too)
+            counter = msg.data[1] & 0xF
+            for i in range(5):  # 5 a tick: ~2000/s at the lockstep's pace across processes
+                datagram = forged_sync(codec, rng, tick + 1, (counter + 1 + i) & 0xF)
+                forged.add(msgpack.unpackb(datagram)["data"])
+                send("next_tick", datagram)
+    listen.shutdown()
+    print(json.dumps(sent))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1], float(sys.argv[2])))
