@@ -8,7 +8,10 @@ frame into the recording. Everything below is measured on each ``--interface`` i
 under ``by_interface.<name>``: python-can's ``virtual`` (``hil-launch``'s default) and this
 project's ``inproc`` (:mod:`dbc.inproc`: one copy a frame instead of one per receiver).
 
-1. **Real-time factor** (simulated seconds per wall second), ``--runs`` runs of each, alternated:
+1. **Real-time factor** (simulated seconds per wall second), ``--runs`` runs of each, alternated, with
+   SecOC on (the demo keys, as ``hil-launch`` runs by default: the figures under ``logging_on``/``logging_off``)
+   and, in the same run, off (``secoc_off.logging_on``/``secoc_off.logging_off``; ``secoc_cost_pct``: how much
+   lower the real-time factor is with SecOC, median over the runs):
 
    * logging **on**: the recording goes through a real ``rerun.RecordingStream`` to a temporary
      ``.rrd`` file (``dbc.recording.open_recording`` with ``--save``, the blueprint and the series
@@ -49,7 +52,8 @@ project's ``inproc`` (:mod:`dbc.inproc`: one copy a frame instead of one per rec
 
    As many more instrumented runs split the same time by **layer** instead: ``dbc.encode``
    (``Codec.encode``: cantools + E2E CRC), ``dbc.check`` (``Receiver.check``: CRC, counter, cantools
-   decode, range), ``bus.send`` (``VirtualBus.send``: a ``deepcopy`` of the message per receiving
+   decode, range), ``dbc.secoc`` (``SecOC.protect``/``verify``: freshness and the CMAC, in ``dbc.check`` and
+   the transmit path otherwise), ``bus.send`` (``VirtualBus.send``: a ``deepcopy`` of the message per receiving
    bus, queue put), ``bus.recv`` (``VirtualBus.recv``), ``tcu.control``, ``models`` (the four
    emulator models' steps), ``record.buffer`` (the ``ColumnRecorder`` calls), ``record.flush`` and
    ``other`` (the glue: node dispatch, message construction, scheduler). The timers cost about
@@ -84,6 +88,7 @@ import hil_bench.launch as hil_launch
 from dbc.codec import Codec, Receiver
 from dbc.inproc import InProcessBus
 from dbc.recording import ColumnRecorder, open_recording
+from dbc.secoc import KeyRing, SecOC
 from hil_bench.blueprint import launch_blueprint, series_styles
 from ecu_emulators.clutch_actuator.adapter import ClutchActuatorNode
 from ecu_emulators.ecm.adapter import EcmNode
@@ -117,7 +122,7 @@ NODE_GROUPS = {
                           "monitor.flush"),
     "scheduler": ("scheduler.lockstep", "scheduler.loop"),
 }
-LAYERS = ("dbc.encode", "dbc.check", "bus.send", "bus.recv", "tcu.control", "models", "record.buffer",
+LAYERS = ("dbc.encode", "dbc.check", "dbc.secoc", "bus.send", "bus.recv", "tcu.control", "models", "record.buffer",
           "record.flush", "other")
 
 
@@ -206,6 +211,7 @@ def layer_patches(prof: Profiler, interface: str) -> list:
     w = lambda key, mark=False: (lambda fn: prof.wrap(fn, key, mark))
     bus_cls = INTERFACES[interface]
     p = [(Codec, "encode", w("dbc.encode")), (Receiver, "check", w("dbc.check")),
+         (SecOC, "protect", w("dbc.secoc")), (SecOC, "verify", w("dbc.secoc")),
          (bus_cls, "send", w("bus.send")), (bus_cls, "recv", w("bus.recv")), (TcuController, "step", w("tcu.control")),
          (PlantNode, "integrate", w("models"))]
     p += [(cls, "step", w("models")) for cls in (EcmNode, ClutchActuatorNode, InverterNode)]
@@ -223,12 +229,14 @@ class Bench:
         self.vehicle, self.tcu_params = load_vehicle(), load_tcu_params()
         self.n = 0
         self.interface = interface
+        self.keys = KeyRing.load()
 
-    def run(self, logging: bool, patches: list = ()) -> dict:
-        """One launch; wall times in s. With ``logging``, through a Rerun stream to a fresh .rrd."""
+    def run(self, logging: bool, patches: list = (), secoc: bool = True) -> dict:
+        """One launch; wall times in s. With ``logging``, through a Rerun stream to a fresh .rrd; with ``secoc``,
+        every node with the demo keys (else none)."""
         self.n += 1
         rec = None
-        out: dict = {"logging": logging}
+        out: dict = {"logging": logging, "secoc": secoc}
         prefix = f"/{self.scenario.name}/{self.mode}"
         if logging:
             path = self.tmp / f"run{self.n}.rrd"
@@ -241,7 +249,7 @@ class Bench:
         recorder = ColumnRecorder(rec, prefix)
         run = LaunchRun(self.scenario, self.mode, self.vehicle, self.tcu_params, recorder, duration_s=self.duration_s,
                         bus={"interface": self.interface, "channel": f"bench-{uuid.uuid4().hex}",
-                             "preserve_timestamps": True})
+                             "preserve_timestamps": True}, keys=self.keys if secoc else None)
         loop_s = []
 
         def timed_loop(fn):
@@ -418,13 +426,26 @@ def main(argv: list[str] | None = None) -> int:
                 log(f"-i {iface}: warm-up ...")
                 b.run(False)
                 b.run(True)
-            on, off = [], []
+            on, off, on_plain, off_plain = [], [], [], []
             for i in range(args.runs):
-                log(f"-i {iface}: run {i + 1}/{args.runs}: logging off, on ...")
+                log(f"-i {iface}: run {i + 1}/{args.runs}: logging off, on; SecOC on, off ...")
                 off.append(b.run(False))
+                off_plain.append(b.run(False, secoc=False))
                 on.append(b.run(True))
+                on_plain.append(b.run(True, secoc=False))
             res["logging_on"] = rtf_figures(on, args.duration)
             res["logging_off"] = rtf_figures(off, args.duration)
+            res["secoc_off"] = {"logging_on": rtf_figures(on_plain, args.duration),
+                                "logging_off": rtf_figures(off_plain, args.duration)}
+            # how much lower the real-time factor is with SecOC: the median rtf of each, and the median of the
+            # pairwise ratios (run i with SecOC against run i without, one right after the other)
+            res["secoc_cost_pct"] = {
+                name: {"from_median_rtf": round(100 * (1 - res[name]["rtf"] / res["secoc_off"][name]["rtf"]), 1),
+                       "from_median_tick": round(100 * (1 - res[name]["rtf_from_median_tick"]
+                                                        / res["secoc_off"][name]["rtf_from_median_tick"]), 1),
+                       "median_of_pairs": round(100 * statistics.median(1 - p["loop_s"] / r["loop_s"]
+                                                                        for r, p in zip(runs, plain)), 1)}
+                for name, runs, plain in (("logging_on", on, on_plain), ("logging_off", off, off_plain))}
             res["logging_cost_us_per_tick"] = round(res["logging_on"]["us_per_tick_loop"]
                                                     - res["logging_off"]["us_per_tick_loop"], 1)
             if not args.no_split:
@@ -448,7 +469,7 @@ def main(argv: list[str] | None = None) -> int:
                         res[key][name] = split_figures(prof, r, groups, keys, ref)
                         res[key][name]["instrumented_runs"] = n_split
                         res[key][name]["reported_run"] = "the one with the median total"
-            summaries += [r["summary"] for r in on + off]
+            summaries += [r["summary"] for r in on + off + on_plain + off_plain]
     # timed and instrumented runs alike, on every interface: the same launch to the last digit
     result["launch"] = {**summaries[0], "summary_identical_in_every_run": all(s == summaries[0] for s in summaries)}
     result["machine"]["loadavg_before_after"] = [load_before, _loadavg()]
@@ -479,7 +500,17 @@ def _interface_table(r: dict, iface: str, res: dict) -> str:
             ["loop us per tick (wall / ticks), median", on["us_per_tick_loop"], off["us_per_tick_loop"]],
             ["us per tick: median of all ticks", on["tick_us"]["median"], off["tick_us"]["median"]],
             ["us per tick: p99 of all ticks", on["tick_us"]["p99"], off["tick_us"]["p99"]],
-            ["ticks over 20 ms (stalls)", on["ticks_over_20ms"], off["ticks_over_20ms"]]]
+            ["ticks over 20 ms (stalls)", on["ticks_over_20ms"], off["ticks_over_20ms"]],
+            ["without SecOC: real-time factor, median", res["secoc_off"]["logging_on"]["rtf"],
+             res["secoc_off"]["logging_off"]["rtf"]],
+            ["without SecOC: rtf from the median tick", res["secoc_off"]["logging_on"]["rtf_from_median_tick"],
+             res["secoc_off"]["logging_off"]["rtf_from_median_tick"]],
+            ["SecOC's cost, % of rtf (median rtf)", res["secoc_cost_pct"]["logging_on"]["from_median_rtf"],
+             res["secoc_cost_pct"]["logging_off"]["from_median_rtf"]],
+            ["SecOC's cost, % of rtf (median tick)", res["secoc_cost_pct"]["logging_on"]["from_median_tick"],
+             res["secoc_cost_pct"]["logging_off"]["from_median_tick"]],
+            ["SecOC's cost, % (median of run pairs)", res["secoc_cost_pct"]["logging_on"]["median_of_pairs"],
+             res["secoc_cost_pct"]["logging_off"]["median_of_pairs"]]]
     out = [format_table(head, rows, decimals=(2, 2, 2)),
            f"{r['config']['runs']} runs of {r['config']['duration_s']:g} s ({on['ticks']} ticks) each; target rtf >= "
            f"{RTF_TARGET:g} with logging on ({r['targets']['rtf_needed_us_per_tick']} us per tick): "

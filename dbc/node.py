@@ -38,13 +38,17 @@ def frame_fault(msg: can.Message) -> str | None:
     bus delivers such frames as they were sent, its ``udp_multicast`` refuses them in ``recv``.
     """
     fid, n = msg.arbitration_id, len(msg.data)
+    if msg.is_fd:
+        if msg.dlc == n <= 64 and type(fid) is int and 0 <= fid <= (0x1FFFFFFF if msg.is_extended_id else 0x7FF):
+            return None  # the common case first: one test per condition
+    elif (msg.dlc == n <= 8 and type(fid) is int and 0 <= fid <= (0x1FFFFFFF if msg.is_extended_id else 0x7FF)
+          and not (msg.bitrate_switch or msg.error_state_indicator)):
+        return None
     if not isinstance(fid, int) or not 0 <= fid <= (0x1FFFFFFF if msg.is_extended_id else 0x7FF):
         return "bad_id"
     if msg.dlc != n or n > (64 if msg.is_fd else 8):
         return "dlc"
-    if not msg.is_fd and (msg.bitrate_switch or msg.error_state_indicator):
-        return "fd"
-    return None
+    return "fd"
 
 
 def receive(bus: can.BusABC, timeout: float | None, counts: RxCounters) -> can.Message | None:

@@ -56,7 +56,9 @@ program says so at start-up.
 """
 from __future__ import annotations
 
+import functools
 import secrets
+import struct
 import time
 from dataclasses import dataclass
 from importlib.resources import files
@@ -144,6 +146,9 @@ class Cmac:
 
     :meth:`tag` remembers the last tags it computed: in one process the sender and every receiver
     of a frame ask for the tag of the same data with the same key object, and get it once.
+    :attr:`issued` remembers the last secured frames made with this key and their full freshness
+    values, so that a receiver in the same process holding the same key object knows a frame
+    authentic without rebuilding the CMAC's input (a pure function: the same answer, sooner).
     """
 
     MEMO = 64
@@ -151,6 +156,8 @@ class Cmac:
     def __init__(self, key: bytes) -> None:
         self._base = cmac.CMAC(algorithms.AES(key))
         self._memo: dict[bytes, bytes] = {}
+        #: secured frame -> its full FV, for the last frames :meth:`SecOC.protect` made with this key
+        self.issued: dict[bytes, int] = {}
 
     def tag(self, data: bytes) -> bytes:
         """The full 16-byte CMAC of ``data``."""
@@ -303,7 +310,13 @@ class SecOC:
         #: FV of the last frame accepted of each secured message received; ``None``: not synced
         self.rx_fv: dict[str, int | None] = dict.fromkeys(self.rx_specs)
         self._mac = {n: keys.mac(n, s.secoc.key_id) for n, s in {**self.tx_specs, **self.rx_specs}.items()}
-        self._data_id = {n: s.secoc.data_id.to_bytes(2, "big") for n, s in {**self.tx_specs, **self.rx_specs}.items()}
+        for s in {**self.tx_specs, **self.rx_specs}.values():
+            if (s.secoc.fv_tx_bits, s.secoc.fv_bits, s.secoc.trailer_length + s.secoc.payload_length) != (8, 64, s.length):
+                raise ValueError(f"{s.name}: this layer handles profile 1's 8 of 64 freshness bits, trailer last")
+        #: ``auth_data(pdu, fv)``: the CMAC's input, SecOCDataID (16 bits), the PDU, the FV (64 bits), big-endian
+        self._auth_data = {n: functools.partial(struct.Struct(f">H{s.secoc.payload_length}sQ").pack, s.secoc.data_id)
+                           for n, s in {**self.tx_specs, **self.rx_specs}.items()}
+        self._auth_len = {n: s.secoc.auth_tx_bits // 8 for n, s in self.tx_specs.items()}
         self.challenge_spec = next(s for s in codec.by_name.values() if s.management == "Challenge")
         syncs = [s for s in codec.by_name.values() if s.management == "FvSync"]
         self.sync_ids = {s.frame_id for s in syncs}
@@ -331,8 +344,13 @@ class SecOC:
         """The secured frame of the authentic PDU ``pdu`` of ``name``: the next FV, PDU + FV + MAC."""
         fv = self.tx_fv[name] + 1
         self.tx_fv[name] = fv
-        tag = self._mac[name].tag(self._data_id[name] + pdu + fv.to_bytes(8, "big"))
-        return pdu + bytes((fv & 0xFF,)) + tag[:3]
+        mac = self._mac[name]
+        frame = pdu + bytes((fv & 0xFF,)) + mac.tag(self._auth_data[name](pdu, fv))[:self._auth_len[name]]
+        issued = mac.issued
+        if len(issued) >= mac.MEMO:
+            issued.clear()
+        issued[frame] = fv
+        return frame
 
     def verify(self, name: str, frame: bytes, pdu_length: int) -> str | None:
         """Authenticate a received secured frame; ``None`` when it is authentic and fresh (its FV is
@@ -341,9 +359,15 @@ class SecOC:
         last = self.rx_fv[name]
         if last is None:
             return "unsynced"
-        fv = freshness_candidate(last, frame[pdu_length], 8)
-        tag = self._mac[name].tag(self._data_id[name] + frame[:pdu_length] + fv.to_bytes(8, "big"))
-        if tag[:3] != frame[pdu_length + 1:pdu_length + 4]:
+        mac = self._mac[name]
+        fv = mac.issued.get(frame)  # made in this process with this very key, at this FV
+        if fv is not None and last < fv <= last + 0x100:  # and the FV the 8 bits give from ``last``
+            self.rx_fv[name] = fv
+            return None
+        fv = (last & ~0xFF) | frame[pdu_length]  # freshness_candidate, inline: this runs for every frame
+        if fv <= last:
+            fv += 0x100
+        if not mac.tag(self._auth_data[name](frame[:pdu_length], fv)).startswith(frame[pdu_length + 1:]):
             return "auth"
         self.rx_fv[name] = fv
         return None

@@ -16,7 +16,7 @@ from netns import netns_available
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 NODES = ("plant", "ecm", "clutch", "inverter", "tcu")
 GROUPS = ("plant", "ecm", "clutch", "inverter", "tcu", "monitor_recording", "scheduler")
-LAYERS = ("dbc.encode", "dbc.check", "bus.send", "bus.recv", "tcu.control", "models", "record.buffer",
+LAYERS = ("dbc.encode", "dbc.check", "dbc.secoc", "bus.send", "bus.recv", "tcu.control", "models", "record.buffer",
           "record.flush", "other")
 
 
@@ -43,10 +43,12 @@ def test_loop_json_keys(loop):
     assert r["config"]["interfaces"] == ["virtual", "inproc"] == list(r["by_interface"])
     assert "loadavg_before_after" in r["machine"]
     for iface, res in r["by_interface"].items():
-        for key in ("logging_on", "logging_off", "logging_cost_us_per_tick", "split_by_node", "split_by_layer"):
+        for key in ("logging_on", "logging_off", "logging_cost_us_per_tick", "split_by_node", "split_by_layer",
+                    "secoc_off", "secoc_cost_pct"):
             assert key in res, (iface, key)
-        for mode in ("logging_on", "logging_off"):
-            f = res[mode]
+        for mode, f in (*((m, res[m]) for m in ("logging_on", "logging_off")),
+                        *((m, res["secoc_off"][m]) for m in ("logging_on", "logging_off"))):
+            assert set(res["secoc_cost_pct"][mode]) == {"from_median_rtf", "from_median_tick", "median_of_pairs"}
             assert f["ticks"] == 50 == r["config"]["ticks_expected"]
             for key in ("rtf", "rtf_loop", "us_per_tick_loop", "run_wall_s", "loop_wall_s", "rtf_from_median_tick"):
                 assert f[key] > 0.0, (iface, mode, key)
