@@ -102,9 +102,15 @@ def open_bus(config: dict[str, Any], **kwargs: Any) -> can.BusABC:
         raise BusOpenError(msg) from None
 
 
-def check_log_path(path: str) -> None:
+#: trace formats whose python-can writer skips CAN FD frames (``TRCWriter``: "Logging CAN FD is not implemented")
+NO_FD_FORMATS = frozenset({".trc"})
+
+
+def check_log_path(path: str, fd: bool = False) -> None:
     """Refuse, before anything runs, a CAN trace file name python-can cannot write.
 
+    :param fd: the bus carries CAN FD frames (SecOC's secured frames): refuse a format whose python-can
+        writer would leave them out.
     :raises BusOpenError: naming the file and the formats python-can's ``can.Logger`` knows.
     """
     p = Path(path)
@@ -117,5 +123,8 @@ def check_log_path(path: str) -> None:
         raise BusOpenError(f"{path}: python-can writes MF4 with asammdf, which is not installed; install it with "
                            "pip install -e '.[mf4]' (or pip install 'python-can[mf4]'), or choose .blf, .asc, "
                            ".log, .csv or .trc")
+    if fd and suffix in NO_FD_FORMATS:
+        raise BusOpenError(f"{path}: python-can's {suffix} writer leaves CAN FD frames out, and the SecOC-secured "
+                           f"frames are CAN FD; choose .blf, .asc, .log, .csv or .mf4, or run with --no-secoc")
     if not p.parent.exists():
         raise BusOpenError(f"{path}: directory {p.parent} does not exist")

@@ -119,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
         parse_faults(scenario.faults, codec, f"{args.scenarios}: [{scenario.name}].faults:")
         cfg = bus_config(args)
         if args.log:
-            check_log_path(args.log)
+            check_log_path(args.log, fd=not args.no_secoc)
         if args.connect:
             viewer_address(args.connect)
         duration = scenario.duration_s if args.duration is None else args.duration

@@ -169,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
             bus = bus_config(args)
             open_bus(bus).shutdown()  # fails here, before a recording file exists, if it cannot open
         if args.log:
-            check_log_path(args.log)
+            check_log_path(args.log, fd=not args.no_secoc)
         for out in (args.save, args.json, args.figures):
             if out and not Path(out).resolve().parent.exists():
                 raise ConfigError(f"{out}: directory {Path(out).resolve().parent} does not exist")

@@ -40,12 +40,14 @@ def attack(prefix: str) -> dict:
 def test_malformed_frames_kill_no_node_and_are_counted_by_kind(clean):
     r = attack("malformed")
     assert r["error"] is None and r["tcu_steps"] == r["ticks"] == TICKS  # every node ran the whole launch
-    # each tick, to each of the 5 nodes: 2 bad ids, a DLC that is not the data's and a classic frame of 64 bytes,
-    # a bit-rate switch on a classic frame; then, to whom the message is for: an FD HIL_EngineShaft (the ECM: FD on a
-    # classic message; the plant, its sender: a masquerade), a classic ECM_Status (the TCU and the plant: a secured
-    # message as a classic frame; the ECM, its sender: a masquerade)
-    n = 5 * TICKS
-    assert r["rejected"] == {"bad_id": 2 * n, "dlc": 2 * n, "fd": n + 3 * TICKS, "masquerade": 2 * TICKS}, r["rejected"]
+    # each tick, to each of the 4 emulators (the TCU's acceptance filter, a CAN controller's on the in-process bus,
+    # passes its own ids only): 2 bad ids, a DLC that is not the data's (on ECM_Status: the TCU's too) and a classic
+    # frame of 64 bytes, a bit-rate switch on a classic frame; then, to whom the message is for: an FD
+    # HIL_EngineShaft (the ECM: FD on a classic message; the plant, its sender: a masquerade), a classic ECM_Status
+    # (the TCU and the plant: a secured message as a classic frame; the ECM, its sender: a masquerade)
+    n = 4 * TICKS
+    assert r["rejected"] == {"bad_id": 2 * n, "dlc": 2 * n + TICKS, "fd": n + 3 * TICKS, "masquerade": 2 * TICKS}, \
+        r["rejected"]
     assert r["summary"] == clean["hev"]
 
 

@@ -96,7 +96,10 @@ raw.sendto(frame(4), ("239.74.163.2", 43113))   # its group
 got = []
 while (m := mine.recv(0.3)) is not None:
     got.append(m.arbitration_id)
-print("got", got, "dropped", mine._multicast.foreign)
+while other.recv(0.05) is not None:
+    pass
+# the kernel hands a unicast datagram to one socket of those sharing the port (SO_REUSEPORT): either drops it
+print("got", got, "dropped", mine._multicast.foreign + other._multicast.foreign)
 EOF""", tmp_path)
     assert r.returncode == 0, r.stderr
     assert "got [4] dropped 1" in r.stdout, r.stdout  # the unicast datagram read and dropped; the .3 ones never seen

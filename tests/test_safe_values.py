@@ -31,7 +31,8 @@ TCU_SIGNALS = [(m, s) for m in TX_MESSAGES for s in CODEC.by_name[m].payload]
 
 
 def _decode(fid: int, data: bytes) -> dict:
-    return CODEC.db.decode_message(fid, bytes(data), decode_choices=False)
+    pdu = CODEC.by_id[fid].message  # the authentic PDU: the whole frame without SecOC, its first bytes with
+    return pdu.decode(bytes(data)[:pdu.length], decode_choices=False)
 
 
 def _sent(name: str, values: dict) -> dict:

@@ -236,3 +236,12 @@ def test_the_tcu_says_at_start_up_that_it_runs_on_demo_keys():
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     assert "SecOC on with the DEMO keys of" in r.stderr and "not secret" in r.stderr
+
+
+def test_a_trace_format_that_cannot_hold_can_fd_is_refused_with_secoc(tmp_path):
+    from dbc.bus import BusOpenError, check_log_path
+
+    check_log_path(str(tmp_path / "t.trc"))  # without SecOC every frame is classic
+    with pytest.raises(BusOpenError, match="leaves CAN FD frames out"):
+        check_log_path(str(tmp_path / "t.trc"), fd=True)
+    check_log_path(str(tmp_path / "t.blf"), fd=True)

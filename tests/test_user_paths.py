@@ -26,6 +26,8 @@ from test_hil_launch import read_scalars
 
 VEHICLE, TCU = load_vehicle(), load_tcu_params()
 ENV = {**os.environ, "RERUN_TELEMETRY_ENABLED": "false"}
+#: SecOC's freshness challenge and syncs: frames on the bus, no message of the application
+SECOC_IDS = {s.frame_id for s in Codec().by_name.values() if s.management is not None}
 FORMATS = ("asc", "blf", "log", "csv", "trc", "mf4")
 RERUN = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
 
@@ -49,11 +51,15 @@ def test_every_trace_format_reads_back_whole_with_a_channel_that_does_not_depend
     channels, counts = set(), []
     for i in range(20):
         path = tmp_path / f"run{i}.{ext}"
-        run = LaunchRun(get_scenario("paper-2"), "hev", VEHICLE, TCU, trace_path=path, duration_s=0.1)
+        # python-can's TRC writer leaves CAN FD frames out (the programs refuse .trc with SecOC): without SecOC
+        run = LaunchRun(get_scenario("paper-2"), "hev", VEHICLE, TCU, trace_path=path, duration_s=0.1,
+                        **({"keys": None} if ext == "trc" else {}))
         run.run()
         frames = list(can.LogReader(str(path)))
-        # every frame on the bus: the monitor decoded the matrix's frames the trace holds too
-        assert len(frames) == len(run.frames) == 14 * 10, (ext, i)
+        # every frame on the bus: the monitor decoded the matrix's frames the trace holds too (and for
+        # SecOC's freshness exchange at the start, which is no message of the application)
+        matrix = [f for f in frames if f.arbitration_id not in SECOC_IDS]
+        assert len(matrix) == len(run.frames) == 14 * 10 and (len(frames) > len(matrix)) == (ext != "trc"), (ext, i)
         channels |= {f.channel for f in frames}
         counts.append(len(frames))
     assert len(channels) == 1, channels
@@ -169,7 +175,8 @@ def test_hil_launch_stopped_by_a_signal_keeps_what_finished(tmp_path, signum):
     for mode in ("ice", "hev"):  # the interrupted run's trace is closed too
         text = (tmp_path / f"t-paper-2-{mode}.asc").read_text()
         assert text.rstrip().endswith("End TriggerBlock"), mode
-    assert sum(1 for _ in can.LogReader(str(tmp_path / "t-paper-2-ice.asc"))) == 14 * 3000
+    assert sum(f.arbitration_id not in SECOC_IDS for f in can.LogReader(str(tmp_path / "t-paper-2-ice.asc"))) \
+        == 14 * 3000
 
 
 def test_emulators_killed_mid_run_leave_a_recording_trace_and_summary_up_to_the_last_flush(tmp_path):

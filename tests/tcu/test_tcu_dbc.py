@@ -8,6 +8,7 @@ import pytest
 
 from dbc import DBC_PATH
 from dbc.codec import Codec
+from dbc.secoc import SECOC_SIGNALS
 from tcu.bus_io import NODE, REQUIRED, REQUIRED_HEV, RX_MESSAGES, TX_MESSAGES, TcuNode, command_frames, measurement
 from tcu.control import make_controller
 from tcu.interface import LaunchPhase, MpcStatus
@@ -24,9 +25,13 @@ def test_enums_are_the_dbc_value_tables(enum, message, signal):
     assert {int(k): v for k, v in table.items()} == {m.value: m.name for m in enum}
 
 
+#: the application's messages: not SecOC's own (its freshness challenge and syncs, dbc/secoc.py)
+FRAMES = [f for f in DB.frames if f.attribute("SecOCManagement", DB) in (None, "None")]
+
+
 def test_receive_and_transmit_sets_are_the_dbcs():
-    rx = {f.name for f in DB.frames if any(NODE in s.receivers for s in f.signals)}
-    tx = {f.name for f in DB.frames if NODE in f.transmitters}
+    rx = {f.name for f in FRAMES if any(NODE in s.receivers for s in f.signals)}
+    tx = {f.name for f in FRAMES if NODE in f.transmitters}
     assert set(RX_MESSAGES) == rx and set(TX_MESSAGES) == tx
     assert set(REQUIRED) | set(REQUIRED_HEV) <= rx
     assert not any(m.startswith("HIL_") for m in rx)
@@ -40,7 +45,7 @@ def test_the_control_period_is_the_dbc_cycle_time_and_the_mpc_sampling_time():
 def test_the_frames_the_tcu_builds_and_reads_use_the_dbc_signals():
     cmd = make_controller("mpc", PRM, "hev", 200.0).safe_command()
     for name, values in command_frames(cmd):
-        payload = {s.name for s in DB.frame_by_name(name).signals} - {"CRC", "AliveCounter"}
+        payload = {s.name for s in DB.frame_by_name(name).signals} - {"CRC", "AliveCounter", *SECOC_SIGNALS}
         assert set(values) == payload
     latest = {m: {s.name: 1.0 for s in DB.frame_by_name(m).signals} for m in RX_MESSAGES}
     meas = measurement(latest, 0.0, awaiting=())
