@@ -254,7 +254,8 @@ ATTACKS = (
                lambda c: Spoofer(c, "VEH_Speeds", {"ClutchSpeed": 150.0, "WheelSpeed": 13.0, "VehicleSpeed": 15.0},
                                  start_s=1.0, stop_s=1.1)),
     AttackCase("1 s of real TCU_MotorRequest (EM assisting) replayed from 2.5 s, counters aligned",
-               "inverter rejects every replay (stale freshness): EM follows the TCU only",
+               "inverter rejects every replay (stale freshness): the EM follows the TCU's own requests only "
+               "(it sees its id masqueraded: SafeState, EM 0)",
                lambda c: Replayer(c, "TCU_MotorRequest", record_s=0.5, start_s=2.5), target="inverter"),
     AttackCase("8-byte TCU_MotorRequest flagged CAN FD, without SecOC (--no-secoc), ICE mode",
                "inverter rejects it (FD on a classic message), EM stays at 0",

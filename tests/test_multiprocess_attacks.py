@@ -4,15 +4,17 @@ from __future__ import annotations
 
 import json
 import re
+import warnings
 from pathlib import Path
 
 import can
+import pytest
 
 from dbc.codec import Codec
 from ecu_emulators.params import load_vehicle
 
 from netns import run_in_netns
-from test_multiprocess import EMU, TCU
+from test_multiprocess import ATTEMPTS, EMU, TCU, RetriedOnPlatformStall
 
 ATTACKER = f"$PY {Path(__file__).with_name('udp_attacker.py')}"
 
@@ -28,11 +30,8 @@ def rx_line(text: str, node: str) -> dict[str, int]:
     return counts
 
 
-def test_no_datagram_kills_a_node_spoofed_syncs_are_not_read_in_real_time_and_groups_are_apart(tmp_path):
-    """One real-time launch, everything at once: a rogue process sends, every 10 ms, frames that are not valid
-    CAN, datagrams that are not frames, random fuzz, and after every INV_Status a HIL_Sync with a huge SimTick;
-    the TCU is killed (SIGKILL) mid-launch; a second TCU listens on another multicast group of the same port."""
-    r = run_in_netns(f"""
+#: one real-time launch under attack, its TCU killed a second in (run in a fresh namespace each attempt)
+MALFORMED_RUN = f"""
         trap 'kill $(jobs -p) 2> /dev/null || true' EXIT    # nothing left running, whatever fails
         {TCU} 2> tcu.err & T=$!
         $PY -m tcu -i udp_multicast -c 239.74.163.3 --mode hev 2> tcu3.err & T3=$!
@@ -46,7 +45,33 @@ def test_no_datagram_kills_a_node_spoofed_syncs_are_not_read_in_real_time_and_gr
         rc=0; wait $A || rc=$?; echo "attacker $rc" >> codes
         kill -TERM $T3; rc=0; wait $T3 || rc=$?; echo "tcu3 $rc" >> codes
         cat emu.err tcu3.err attack.err >&2
-    """, tmp_path)
+"""
+
+
+def test_no_datagram_kills_a_node_spoofed_syncs_are_not_read_in_real_time_and_groups_are_apart(tmp_path):
+    """One real-time launch, everything at once: a rogue process sends, every 10 ms, frames that are not valid
+    CAN, datagrams that are not frames, random fuzz, and after every INV_Status a HIL_Sync with a huge SimTick;
+    the TCU is killed (SIGKILL) mid-launch; a second TCU listens on another multicast group of the same port."""
+    codec = Codec()
+    for attempt in range(1, ATTEMPTS + 1):
+        d = tmp_path / f"attempt{attempt}"
+        d.mkdir()
+        r = run_in_netns(MALFORMED_RUN, d)
+        assert r.returncode == 0, r.stderr
+        frames = [(m.timestamp, codec.by_id[m.arbitration_id].name, m) for m in can.LogReader(str(d / "trace.blf"))
+                  if m.arbitration_id in codec.by_id and len(m.data) == codec.by_id[m.arbitration_id].length]
+        engine = codec.by_name["TCU_EngineRequest"].message
+        phases = [engine.decode(bytes(m.data[:8]), decode_choices=False)["LaunchPhase"] for _, n, m in frames
+                  if n == "TCU_EngineRequest"]
+        if phases[-1] != 3:
+            break
+        # a stall of this VM longer than 3 cycles (benchmarks/bench_realtime.py) is a lost plant to the TCU: it went
+        # to SafeState before it was killed, and what follows its death would say nothing
+        warnings.warn(f"real-time attempt {attempt} of {ATTEMPTS} repeated: the TCU was in SafeState before it was "
+                      f"killed", RetriedOnPlatformStall)
+    else:
+        pytest.fail(f"every one of {ATTEMPTS} real-time runs had the TCU in SafeState before it was killed")
+    tmp_path = d
     assert r.returncode == 0, r.stderr
     codes = dict(line.split() for line in (tmp_path / "codes").read_text().splitlines())
     # alive to the end (the TCU on the other group stopped by our SIGTERM: 128 + 15)
@@ -63,9 +88,6 @@ def test_no_datagram_kills_a_node_spoofed_syncs_are_not_read_in_real_time_and_gr
     # the other group heard nothing: not a frame, not a datagram
     assert re.search(r"^tcu: 0 control steps .*rx ok 0, lost 0, repeats 0, dropped: none$", r.stderr, re.M), r.stderr
     # the TCU's death: from its last frame on, each emulator's fallback, whatever HIL_Sync says
-    codec = Codec()
-    frames = [(m.timestamp, codec.by_id[m.arbitration_id].name, m) for m in can.LogReader(str(tmp_path / "trace.blf"))
-              if m.arbitration_id in codec.by_id and len(m.data) == codec.by_id[m.arbitration_id].length]
     t_dead = max(t for t, n, _ in frames if n.startswith("TCU_"))
     after = lambda name, sig, dt: [(t - t_dead, codec.by_name[name].message.decode(bytes(m.data[:8]))[sig])
                                    for t, n, m in frames if n == name and t > t_dead + dt]

@@ -187,6 +187,7 @@ def test_emulators_killed_mid_run_leave_a_recording_trace_and_summary_up_to_the_
         $PY -m ecu_emulators $BUS --scenario paper-2 --duration 30 --save emu.rrd --log trace.log \\
             --json emu.json 2> emu.err & E=$!
         for i in $(seq 200); do grep -q "t=  3.00" emu.err && break; sleep 0.1; done
+        sleep 0.5  # the recording's writer thread lags the loop (more with SecOC's work in it): let it write t < 3
         kill -KILL $E; wait $E || true
         kill -TERM $T; wait $T || true
         cat emu.err tcu.err >&2

@@ -37,8 +37,7 @@ class PlantNode(BusNode):
         """Why another plant is on the bus (an authentic freshness sync of this plant's own messages
         that it did not send: a holder of its keys), or ``None``."""
         r = self.secoc.rival if self.secoc is not None else None
-        return None if r is None else (f"an authentic {self.secoc.own_sync.name} for {r[0]} (freshness {r[1]}) "
-                                       f"that this plant did not send")
+        return None if r is None else f"an authentic {self.secoc.own_sync.name} for {r[0]} that this plant did not send"
 
     def on_frame(self, msg: can.Message) -> None:
         self.seen.add(msg.arbitration_id)
