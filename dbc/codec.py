@@ -353,7 +353,7 @@ class Transmitter:
         """Return ``(frame_id, data)`` for the next transmission of ``name`` (:meth:`encode_pdu`, then
         :meth:`secure`): a node never fails to transmit."""
         fid, pdu = self.encode_pdu(name, values)
-        return fid, self.secure(name, pdu)
+        return fid, (self.secoc.protect(name, pdu) if name in self.secured else pdu)  # secure(), inline: per frame
 
 
 #: why a received frame was dropped, the fields of :class:`RxCounters` that :attr:`RxCounters.invalid` sums

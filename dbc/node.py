@@ -15,15 +15,17 @@ from __future__ import annotations
 from typing import Iterable, Iterator, Mapping
 
 import can
+from can.interfaces.udp_multicast import UdpMulticastBus
 
 from .codec import Codec, Receiver, RxCounters, Transmitter
 from .secoc import KeyRing, SecOC
 
 __all__ = ["BusNode", "frame_fault", "receive", "drain"]
 
-#: frames a node keeps of each id it sends, to recognise their echoes (udp_multicast returns them
-#: late, after a burst: the freshness syncs answering several challenges at once). A copy of one of
-#: them is taken for its echo once; a second copy, or a copy of an older frame, is a masquerade.
+#: frames a node keeps of each id it sends, to recognise their echoes on a bus that hears itself
+#: (udp_multicast returns them late, after a burst: the freshness syncs answering several challenges
+#: at once). A copy of one of them is taken for its echo once; a second copy, or a copy of an older
+#: frame, is a masquerade. On a bus that does not hear itself every frame on an own id is one.
 ECHOES = 64
 #: receive errors in a row after which a poll gives up until the next one (a bus that is gone)
 MAX_RECV_ERRORS = 64
@@ -109,8 +111,10 @@ class BusNode:
         self._own = {codec.by_name[n].frame_id: n for n in tx}
         if self.secoc is not None and self.secoc.own_sync is not None:
             self._own[self.secoc.own_sync.frame_id] = self.secoc.own_sync.name
-        #: the last frames sent on each own id and how many copies of each (insertion order: the oldest first)
-        self._sent: dict[int, dict[bytes, int]] = {fid: {} for fid in self._own}
+        #: on a bus that hears itself: the last frames sent on each own id and how many copies of each
+        #: (insertion order: the oldest first)
+        hears_itself = isinstance(bus, UdpMulticastBus) or bool(getattr(bus, "receive_own_messages", False))
+        self._sent: dict[int, dict[bytes, int]] = {fid: {} for fid in self._own} if hears_itself else {}
         self._matrix_ids = set(codec.by_id)
         self._management = {s.frame_id: s.management for s in codec.by_name.values() if s.management}
         #: (is_fd, bitrate_switch) of every id this node puts on the bus, with its SecOC setting
@@ -158,14 +162,21 @@ class BusNode:
             self.ignored += 1
             return
         rx = self.rx
-        fault = frame_fault(msg)
-        if fault is not None:
-            setattr(rx.counts, fault, getattr(rx.counts, fault) + 1)
-            return
         fid = msg.arbitration_id
-        if msg.is_extended_id:
-            rx.counts.unknown_id += 1
-            return
+        n = len(msg.data)
+        if msg.is_fd:
+            valid = msg.dlc == n <= 64 and type(fid) is int and 0 <= fid <= 0x7FF  # the common cases, inline
+        else:
+            valid = (msg.dlc == n <= 8 and type(fid) is int and 0 <= fid <= 0x7FF
+                     and not (msg.bitrate_switch or msg.error_state_indicator))
+        if not valid or msg.is_extended_id:
+            fault = frame_fault(msg)  # which fault (or a valid extended frame)
+            if fault is not None:
+                setattr(rx.counts, fault, getattr(rx.counts, fault) + 1)
+                return
+            if msg.is_extended_id:
+                rx.counts.unknown_id += 1
+                return
         own = self._own.get(fid)
         if own is not None:
             self._own_id(fid, own, bytes(msg.data))
@@ -190,8 +201,8 @@ class BusNode:
                 self._put(*frame)
 
     def _own_id(self, fid: int, name: str, data: bytes) -> None:
-        sent = self._sent[fid]
-        copies = sent.get(data)
+        sent = self._sent.get(fid)
+        copies = sent.get(data) if sent else None
         if copies:  # our own echo (udp_multicast hears itself): each frame sent excuses one copy of itself
             if copies == 1:
                 del sent[data]
@@ -224,12 +235,22 @@ class BusNode:
 
     def poll(self) -> int:
         """Handle every frame already waiting on the bus; return how many there were."""
-        n = 0
-        on_frame = self.on_frame
-        for msg in drain(self.bus, self.rx.counts):
+        n = errors = 0
+        recv, on_frame = self.bus.recv, self.on_frame
+        while True:  # drain(), inline: this runs once per node and tick
+            try:
+                msg = recv(0.0)
+            except Exception:  # see receive()
+                self.rx.counts.undecodable += 1
+                errors += 1
+                if errors >= MAX_RECV_ERRORS:
+                    return n
+                continue
+            if msg is None:
+                return n
+            errors = 0
             on_frame(msg)
             n += 1
-        return n
 
     # -- transmit ----------------------------------------------------------------------------
     def send(self, name: str, values: Mapping[str, float]) -> None:

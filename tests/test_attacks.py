@@ -82,8 +82,8 @@ def test_replayed_motor_requests_are_rejected_by_their_stale_freshness():
     assert len(attacker.recorded) == 16 and attacker.sent >= 140  # a counter-aligned frame for every tick
     inv = run.nodes["inverter"].rx.per_message["TCU_MotorRequest"]
     assert inv.auth == attacker.sent - 1 and inv.ok == run.tcu.steps - 1  # every real frame but the last, no replay
-    # the TCU sees copies of its own frames it did not send (each frame excuses one copy, its echo): a masquerade
-    assert run.tcu.masquerades["TCU_MotorRequest"] >= attacker.sent - 16 - 1
+    # the TCU sees copies of its own frames it did not send (on a bus that does not hear itself): a masquerade each
+    assert run.tcu.masquerades["TCU_MotorRequest"] == attacker.sent - 1
     assert run.commands[-1].phase == 3 and run.commands[-1].invalid_inputs == ("TCU_MotorRequest",)
 
 
