@@ -235,22 +235,12 @@ class BusNode:
 
     def poll(self) -> int:
         """Handle every frame already waiting on the bus; return how many there were."""
-        n = errors = 0
-        recv, on_frame = self.bus.recv, self.on_frame
-        while True:  # drain(), inline: this runs once per node and tick
-            try:
-                msg = recv(0.0)
-            except Exception:  # see receive()
-                self.rx.counts.undecodable += 1
-                errors += 1
-                if errors >= MAX_RECV_ERRORS:
-                    return n
-                continue
-            if msg is None:
-                return n
-            errors = 0
+        n = 0
+        on_frame = self.on_frame
+        for msg in drain(self.bus, self.rx.counts):
             on_frame(msg)
             n += 1
+        return n
 
     # -- transmit ----------------------------------------------------------------------------
     def send(self, name: str, values: Mapping[str, float]) -> None:
