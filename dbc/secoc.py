@@ -20,7 +20,7 @@ checks every secured message against it), but the hot path does not call cantool
 ``bitstruct`` packing and its lookup of ARXML-only properties (a DBC message has no
 ``autosar.secoc``) cost more than the CMAC itself. The CMAC is ``cryptography``'s, one key's
 ``CMAC`` object set up once and copied per frame (0.3 µs); a frame that reaches several nodes of
-one process is authenticated once (:class:`Cmac`'s memo, as the codec's decode memo).
+one process is authenticated once (:class:`Cmac`'s memos, as the codec's decode memo).
 
 Freshness across restarts (no persisted state, no replay window)
 ------------------------------------------------------------------
@@ -32,18 +32,20 @@ downtime; if it is, the restarted sender's frames are rejected as stale: lost in
 never a replay. A production ECU takes a trip counter from non-volatile memory instead.)
 
 *A receiver* that starts (or restarts) knows no FV: it cannot rebuild 64 bits from the 8 in a frame,
-and taking the first frame it sees would accept a replay. It asks: ``SEC_FvChallenge`` with a
-random 64-bit nonce; every sender answers with one ``<sender>_FvSync`` frame per secured message
-it sends: the full FV of its last frame of that message, the nonce, and a 64-bit truncated CMAC
-with that message's key. The receiver takes the FV (its last accepted := FV − 1, so it takes the
+and taking the first frame it sees would accept a replay. It asks each sender it receives from:
+``SEC_FvChallenge`` with a random 64-bit nonce, authenticated (64-bit truncated CMAC) with the key
+of one of that sender's messages, so only a holder of that key, a receiver, can ask. The sender
+answers each nonce once with one ``<sender>_FvSync`` frame per secured message it sends: the full
+FV of its last frame of that message, the nonce, and a 64-bit truncated CMAC with that message's
+key. The receiver takes the FV (its last accepted := FV − 1, so it takes the
 sender's current frame once, e.g. the lockstep master's re-send, and nothing older) only from a
 sync that carries *its own* nonce: an old sync, replayed, carries an old nonce. A receiver that
 already holds an FV takes any authentic sync as ``max(held, FV − 1)``: a replayed sync can never
 move it back. A sender announces its FVs unasked (nonce 0) at start-up, for the receivers that
 kept their state across its restart. A receiver that loses track (a sender's announcement lost,
 more than 255 frames missed) sees its frames fail authentication and asks again. Answers and
-challenges are paced (:class:`Pacer`): a flood of challenges costs at most a few sync frames a
-second per node.
+challenges are paced (:class:`Pacer`), and a forged or replayed challenge is answered never or once:
+a flood of them starves no joining node.
 
 A listen-only node (the bus monitor) may not transmit a challenge: it takes the first authentic
 sync of each message it sees (``trust_first_sync``). A replayed old sync can then make it accept

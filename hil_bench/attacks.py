@@ -19,7 +19,7 @@ from typing import Callable, Mapping
 
 import can
 
-from dbc.codec import Codec, Transmitter, profile2_crc
+from dbc.codec import Codec, Transmitter
 from dbc.secoc import KeyRing, SecOC
 
 __all__ = ["Attacker", "Malformed", "Spoofer", "Replayer", "SyncSpoofer", "SecondMaster", "WrongKey", "AttackCase",

@@ -5,7 +5,6 @@ from __future__ import annotations
 import subprocess
 import sys
 
-import can
 import pytest
 from cantools.autosar.secoc import apply_authenticator
 from cantools.database.can import Message
