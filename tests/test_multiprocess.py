@@ -197,3 +197,11 @@ def test_lockstep_waits_for_a_late_tcu_and_a_restarted_one_rejoins(tmp_path):
     # frames, dropped by who has them) and with authentication on across the restart
     assert steps == [150, 250], steps
     assert run["constraint_violations"] == 0
+    # the second TCU authenticated its inputs (it asked for their freshness; nothing replayed got in) and the
+    # actuators took its requests (the first TCU's last freshness is below the second's)
+    tcu2 = (tmp_path / "tcu2.err").read_text()
+    assert "SecOC on" in tcu2 and int(re.search(r"control steps .*; rx ok (\d+)", tcu2).group(1)) >= 6 * 249
+    assert " auth " not in tcu2, tcu2
+    ecm = re.search(r"^  ecm .*$", r.stderr, re.M).group(0)
+    # its crank speed and tick frames (800) and the requests of both TCUs (all but the few of the hand-over)
+    assert int(re.search(r"rx ok (\d+)", ecm).group(1)) >= 3 * 400 - 5 and " auth " not in ecm, ecm
