@@ -9,12 +9,14 @@ from pathlib import Path
 
 import pytest
 
+from dbc.codec import REJECT_KINDS
+
 from netns import netns_available
 
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 NODES = ("plant", "ecm", "clutch", "inverter", "tcu")
 GROUPS = ("plant", "ecm", "clutch", "inverter", "tcu", "monitor_recording", "scheduler")
-LAYERS = ("dbc.encode", "dbc.check", "bus.send", "bus.recv", "tcu.control", "models", "record.buffer",
+LAYERS = ("dbc.encode", "dbc.check", "dbc.secoc", "bus.send", "bus.recv", "tcu.control", "models", "record.buffer",
           "record.flush", "other")
 
 
@@ -41,10 +43,12 @@ def test_loop_json_keys(loop):
     assert r["config"]["interfaces"] == ["virtual", "inproc"] == list(r["by_interface"])
     assert "loadavg_before_after" in r["machine"]
     for iface, res in r["by_interface"].items():
-        for key in ("logging_on", "logging_off", "logging_cost_us_per_tick", "split_by_node", "split_by_layer"):
+        for key in ("logging_on", "logging_off", "logging_cost_us_per_tick", "split_by_node", "split_by_layer",
+                    "secoc_off", "secoc_cost_pct"):
             assert key in res, (iface, key)
-        for mode in ("logging_on", "logging_off"):
-            f = res[mode]
+        for mode, f in (*((m, res[m]) for m in ("logging_on", "logging_off")),
+                        *((m, res["secoc_off"][m]) for m in ("logging_on", "logging_off"))):
+            assert set(res["secoc_cost_pct"][mode]) == {"from_median_rtf", "from_median_tick", "median_of_pairs"}
             assert f["ticks"] == 50 == r["config"]["ticks_expected"]
             for key in ("rtf", "rtf_loop", "us_per_tick_loop", "run_wall_s", "loop_wall_s", "rtf_from_median_tick"):
                 assert f[key] > 0.0, (iface, mode, key)
@@ -113,7 +117,7 @@ def test_realtime_json_keys(realtime):
     assert r["nodes"]["plant"]["ticks"] == r["nodes"]["baseline"]["ticks"] == 200
     assert set(r["rx"]) == set(NODES)
     for c in r["rx"].values():
-        assert set(c) == {"ok", "lost", "crc", "counter", "dlc", "range", "unknown_id", "invalid"} and c["ok"] > 0
+        assert set(c) == {"ok", "lost", "repeat", *REJECT_KINDS, "invalid"} and c["ok"] > 0
     assert r["frames"]["plant_ticks"] == 200 and r["frames"]["tcu_control_steps"] > 0
     for key in ("stall_events", "late_starts", "stalls_over_2ms", "stalls_over_2ms_n"):
         assert key in r["baseline"]
