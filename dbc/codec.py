@@ -158,6 +158,9 @@ class MessageSpec:
     accept: tuple[tuple[str, float, float], ...] = field(default=(), repr=False, compare=False)
     #: the ``SafeValue`` of each signal that has one
     safe: Mapping[str, float] = field(default_factory=dict, compare=False)
+    #: profile 2's DataIDList: the data id the CRC covers for each alive counter value 0..15
+    #: (``E2EDataIDList``; the shipped matrix repeats ``E2EDataID`` 16 times)
+    data_ids: tuple[int, ...] = field(default=(), repr=False, compare=False)
     #: how a transmitter sends each payload signal (:class:`EncodeRule`)
     rules: Mapping[str, EncodeRule] = field(default_factory=dict, repr=False, compare=False)
     #: CAN FD in the DBC (``VFrameFormat``), with bit-rate switch (``CANFD_BRS``)
@@ -175,6 +178,26 @@ class MessageSpec:
         if self.secoc is not None and not secoc:
             return self.secoc.payload_length, False
         return self.length, self.is_fd
+
+
+def _data_id_list(path, message, data_id: int) -> tuple[int, ...]:
+    """AUTOSAR E2E profile 2's DataIDList of ``message``: its ``E2EDataIDList`` attribute (16 data ids,
+    comma-separated, one per alive counter value) or, without one, ``E2EDataID`` for every counter.
+
+    :raises DbcError: for a list that is not 16 integers 0..255.
+    """
+    attr = message.dbc.attributes.get("E2EDataIDList") if message.dbc else None
+    text = str(attr.value).strip() if attr is not None else ""
+    if not text:
+        return (data_id,) * 16
+    try:
+        ids = tuple(int(x, 0) for x in text.split(","))
+    except ValueError:
+        ids = ()
+    if len(ids) != 16 or not all(0 <= i <= 255 for i in ids):
+        raise DbcError(f"{path}: {message.name}: E2EDataIDList {text!r}: expected 16 data ids 0..255, one per alive "
+                       f"counter value, comma-separated")
+    return ids
 
 
 class Codec:
@@ -225,6 +248,7 @@ class Codec:
                 cycle_time_s=(m.cycle_time or 0) / 1000.0,
                 timeout_s=cycles * (m.cycle_time or 0) / 1000.0,
                 data_id=None if attr is None else int(attr.value),
+                data_ids=() if attr is None else _data_id_list(self.path, m, int(attr.value)),
                 payload=tuple(s.name for s in m.signals if s.name not in E2E_SIGNALS),
                 limits={s.name: (float(s.minimum), float(s.maximum)) for s in m.signals},
                 resolution={s.name: float(s.scale) for s in m.signals},
@@ -317,7 +341,7 @@ class Codec:
             data["AliveCounter"] = counter & 0xF
         raw = spec.message.encode(data, scaling=True, strict=strict)
         if spec.data_id is not None:
-            raw = bytes((profile2_crc(raw, spec.data_id),)) + raw[1:]
+            raw = bytes((profile2_crc(raw, spec.data_ids[counter & 0xF]),)) + raw[1:]
         return raw
 
 
@@ -490,10 +514,10 @@ class Receiver:
             pdu = raw[:sec.payload_length]
         lost = 0
         if spec.data_id is not None:
-            if pdu[0] != profile2_crc(pdu, spec.data_id):
+            counter = pdu[1] & 0xF
+            if pdu[0] != profile2_crc(pdu, spec.data_ids[counter]):
                 self._reject(spec, "crc")
                 return None
-            counter = pdu[1] & 0xF
             last = self.last_counter.get(name)
             self.last_counter[name] = counter
             if last is not None:

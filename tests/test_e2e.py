@@ -137,3 +137,45 @@ def test_receivers_sharing_a_codec_get_the_same_signals_and_each_their_own_dict(
     raw[0] = profile2_crc(raw, spec.data_id)
     assert a.check(fid, bytes(raw)) is None and b.check(fid, bytes(raw)) is None
     assert a.counts.range == b.counts.range == 1
+
+
+def test_the_dbc_says_its_e2e_convention_in_attributes_a_tool_can_read():
+    """E2EProfile names the profile; E2EDataIDList gives profile 2's DataIDList in full (for this
+    matrix E2EDataID for every counter value): an outside checker needs nothing but the DBC."""
+    codec = Codec()
+    protected = [s for s in codec.by_name.values() if s.data_id is not None]
+    assert protected
+    for spec in protected:
+        attrs = spec.message.dbc.attributes
+        assert attrs["E2EProfile"].value == "AUTOSAR_P02"
+        listed = [int(x) for x in attrs["E2EDataIDList"].value.split(",")]
+        assert listed == [attrs["E2EDataID"].value] * 16 == list(spec.data_ids)
+
+
+def _matrix_with(tmp_path, message_id: int, id_list: str):
+    from dbc import DBC_PATH
+    text = DBC_PATH.read_text()
+    old = next(line for line in text.splitlines() if line.startswith(f'BA_ "E2EDataIDList" BO_ {message_id} '))
+    f = tmp_path / "m.dbc"
+    f.write_text(text.replace(old, f'BA_ "E2EDataIDList" BO_ {message_id} "{id_list}";'))
+    return f
+
+
+def test_a_real_per_counter_data_id_list_is_what_the_crc_covers(tmp_path):
+    ids = [0x40 + 3 * k for k in range(16)]
+    codec = Codec(str(_matrix_with(tmp_path, 0x101, ",".join(map(str, ids)))))
+    spec = codec.by_name["TCU_ClutchRequest"]
+    rx = Receiver(codec, ["TCU_ClutchRequest"])
+    for counter in range(16):
+        data = codec.encode("TCU_ClutchRequest", {"ThrowoutPosRequest": 3.0, "ClutchTorqueRef": 0.0}, counter)
+        pdu = data[:8]
+        assert pdu[0] == compute_profile2_crc(pdu, ids[counter])  # cantools, with this counter's data id
+        assert pdu[0] != compute_profile2_crc(pdu, spec.data_id) or ids[counter] == spec.data_id
+        assert rx.check(spec.frame_id, data) is not None
+
+
+@pytest.mark.parametrize("bad", ["1,2,3", "300," * 15 + "300", "a," * 15 + "a"])
+def test_a_data_id_list_that_is_not_16_bytes_is_refused_naming_the_message(tmp_path, bad):
+    from dbc.codec import DbcError
+    with pytest.raises(DbcError, match=r"TCU_ClutchRequest: E2EDataIDList .* expected 16 data ids 0\.\.255"):
+        Codec(str(_matrix_with(tmp_path, 0x101, bad)))
