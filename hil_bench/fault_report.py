@@ -91,8 +91,9 @@ CASES = (
               SAFE_STATE, 40.0, ("gear_speeds",)),
     FaultCase(f"stuck:VEH_Speeds.VehicleSpeed@{F}", "stuck vehicle speed: against 3.6 R_w omega_w, SafeState",
               SAFE_STATE, 300.0, ("vehicle_speed",)),
-    FaultCase(f"stuck:ECM_Status.EngineSpeed@{F}", "stuck engine speed: the torques move the engine, SafeState, "
-              "clutch opened (no over-speed)", SAFE_STATE, 150.0, ("engine_acceleration",)),
+    FaultCase(f"stuck:ECM_Status.EngineSpeed@{F}", "stuck engine speed: unchanged while the clutch slips, or the "
+              "torques move the engine; SafeState, clutch opened (no over-speed)", SAFE_STATE, 150.0,
+              ("engine_speed_frozen", "engine_acceleration")),
     FaultCase(f"stuck:ECM_Status.EngineSpeed@{F},value=510", "engine speed above 500 rad/s: over-speed, pedal to 0 "
               "(SafeState)", SAFE_STATE, 20.0, ("engine_overspeed",)),
     FaultCase(f"offset:CLU_Status.ThrowoutPosActual@{F},offset=-2.5", "clutch clamps 2.5 mm further than asked: the "
@@ -123,6 +124,7 @@ def run_case(case: FaultCase, vehicle=None, tcu_params=None, scenario: str = "pa
     phase = [(t, v["LaunchPhase"]) for t, n, v in run.frames if n == "TCU_EngineRequest"]
     motor = [(t, v["MotorTorqueActual"]) for t, n, v in run.frames if n == "INV_Status"]
     slip = {round(t, 6): v["SlipSpeed"] for t, n, v in run.frames if n == "HIL_ClutchTorque"}
+    omega_e = {round(t, 6): v["CrankSpeed"] for t, n, v in run.frames if n == "HIL_EngineShaft"}
     x_to = {round(t, 6): v["ThrowoutPosActual"] for t, n, v in run.frames if n == "CLU_Status"}
     safe = next((t for t, p in phase if t >= t0 and p == LaunchPhase.SafeState), None)
     cmds = [(k * 0.01, c) for k, c in enumerate(run.commands)]
@@ -159,6 +161,7 @@ def run_case(case: FaultCase, vehicle=None, tcu_params=None, scenario: str = "pa
         "bus_unknown_id": run.monitor.rx.counts.unknown_id,
         "phases": phase,
         "slip": slip,
+        "omega_e": omega_e,
         "x_to": x_to,
     }
 

@@ -243,6 +243,8 @@ class PlausibilityParams:
     omega_e_margin: float = param("rad/s", 0.0, 100.0, "rounding margin of the engine speed change over a window")
     omega_w_margin: float = param("rad/s", 0.0, 10.0, "rounding margin of the wheel speed change over a window")
     speed_limit_debounce: float = param("s", 0.0, 10.0, "over-speed / no-kill this long is a fault")
+    frozen_window: float = param("s", 0.01, 1.0, "omega_e unchanged this long while slipping engaged is suspect")
+    frozen_debounce: float = param("s", 0.01, 10.0, "omega_e unchanged this long while slipping engaged is a fault")
 
 
 @dataclass(frozen=True)

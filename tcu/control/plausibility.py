@@ -28,6 +28,9 @@ engine_acceleration    the change of ω_e over 50 ms outside what eq. (1) allows
                        with the engine and clutch torques (0.03 s)                   clutch opened
 wheel_acceleration     the change of ω_w over 100 ms outside what eq. (2) (or the   SafeState
                        locked driveline) allows (0.03 s)
+engine_speed_frozen    ω_e unchanged, to its resolution, for 30 ms while Slipping    SafeState, the
+                       with the clutch past its kiss point (suspect: lock-up         clutch opened
+                       refused); 80 ms is a fault
 engine_overspeed       ω_e > ω_e,max = 500 rad/s, eq. (10) (0.02 s)                 SafeState: pedal 0
 engine_underspeed      ω_e below ω_e,min = 80 rad/s (no-kill, eq. (10)), now or     SafeState, the
                        at its present deceleration before a clutch released now      clutch opened
@@ -66,9 +69,14 @@ Bands (the numbers and their reasons are in ``tcu/data/tcu.toml``, ``[plausibili
   (the hill holder of eq. (3)).
 
 Lock-up needs two independent paths ([P19]'s threshold on each): |ω_e − ω_c| < ε_lock *and*
-|ω_e − r₁r_d ω_w| < ε_lock, and nothing suspect (but the EM: it is off, the launch goes on). What it cannot see: a constant offset of ω_e alone (ω_e
-has no second sensor while the clutch slips; its derivative is right): the TCU then locks up with the
-offset in its slip, and the locked_slip check sees it once locked.
+|ω_e − r₁r_d ω_w| < ε_lock, and nothing suspect (but the EM: it is off, the launch goes on). Both
+paths share ω_e, which has no second sensor while the clutch slips. What they cannot see: a constant
+offset of ω_e alone (its derivative is right): the TCU then locks up with the offset in its slip, and
+the locked_slip check sees it once locked. A stuck ω_e is refused once it has not moved for
+``frozen_window`` (30 ms): near the end of the slip the engine is nearly balanced, its acceleration
+(≈ 40 rad/s²) lies well inside eq. (1)'s band, so the acceleration check alone does not see it; stuck
+in the last 30 ms before lock-up, the TCU locks up with the slip the engine moved meanwhile (at most
+|dω_e/dt| × 30 ms, ≈ 1.5 rad/s) and locked_slip sees it 30 ms after.
 """
 from __future__ import annotations
 
@@ -107,6 +115,7 @@ CHECKS: dict[str, Check] = {c.name: c for c in (
     Check("locked_slip", SAFE_STATE, "|omega_e - omega_c| against eps_lock while Locked, the clutch clamped"),
     Check("engine_acceleration", OPEN_CLUTCH, "the change of omega_e against eq. (1) with the measured torques"),
     Check("wheel_acceleration", SAFE_STATE, "the change of omega_w against eq. (2) with the measured torques"),
+    Check("engine_speed_frozen", OPEN_CLUTCH, "omega_e unchanged while the clutch slips engaged"),
     Check("engine_overspeed", SAFE_STATE, "omega_e against omega_e_max of eq. (10)"),
     Check("engine_underspeed", OPEN_CLUTCH, "omega_e, and where its deceleration takes it before the clutch can "
                                             "open, against the no-kill omega_e_min of eq. (10), clutch closed"),
@@ -248,17 +257,20 @@ class Plausibility:
         n = lambda t: round(t / Ts)  # noqa: E731 - cycles of a duration
         self.win_e, self.win_w = Window(n(pl.window_e)), Window(n(pl.window_w))
         self.q_e, self.q_w = pl.omega_e_margin, pl.omega_w_margin  # the speeds' rounding over a window
+        self.n_frozen = max(1, n(pl.frozen_window))
+        self._hist_n = max(self.win_e.n, self.n_frozen) + 1
         self._deb = {
             "actuator_fault": Debounce(1), "inverter_fault": Debounce(1),
             "clutch_position": Debounce(n(pl.x_to_debounce)), "motor_torque": Debounce(n(pl.T_m_debounce)),
             "engine_torque": Debounce(n(pl.T_e_debounce)), "gear_speeds": Debounce(n(pl.gear_debounce)),
             "vehicle_speed": Debounce(n(pl.v_debounce)), "locked_slip": Debounce(n(pl.locked_debounce)),
             "engine_acceleration": Debounce(n(pl.accel_debounce)), "wheel_acceleration": Debounce(n(pl.accel_debounce)),
+            "engine_speed_frozen": Debounce(n(pl.frozen_debounce - pl.frozen_window) + 1),
             "engine_overspeed": Debounce(n(pl.speed_limit_debounce)),
             "engine_underspeed": Debounce(n(pl.speed_limit_debounce)),
         }
         self._prev: TcuMeasurement | None = None
-        self._omega_e_hist: list[float] = []  # the last window_e + 1 engine speeds, rad/s
+        self._omega_e_hist: list[float] = []  # the last max(window_e, frozen_window) + 1 engine speeds, rad/s
         self._cmds: tuple[TcuCommand | None, TcuCommand | None] = (None, None)  # last, before
         #: bands of the last update, for recording and tests: name -> (low, high)
         self.bands: dict[str, tuple[float, float]] = {}
@@ -333,7 +345,7 @@ class Plausibility:
 
     def _push_omega_e(self, omega_e: float) -> None:
         self._omega_e_hist.append(omega_e)
-        if len(self._omega_e_hist) > self.win_e.n + 1:
+        if len(self._omega_e_hist) > self._hist_n:
             del self._omega_e_hist[0]
 
     def _underspeed(self, m: TcuMeasurement) -> bool:
@@ -380,8 +392,18 @@ class Plausibility:
         # it closes (the engine may flare while the clutch's capacity builds up)
         out["locked_slip"] = (phase is LaunchPhase.Locked and m.x_to_actual_mm <= self.clutch.x_full_clamp_mm
                               and abs(m.omega_e - m.omega_c) > self.eps_lock)
+        out["engine_speed_frozen"] = phase is LaunchPhase.Slipping and self._frozen(m)
         out["engine_overspeed"] = m.omega_e > lim.omega_e_max
         out["engine_underspeed"] = self._underspeed(m)
+
+    def _frozen(self, m: TcuMeasurement) -> bool:
+        """ω_e the same sample after sample over ``frozen_window`` with the clutch past its kiss point: an
+        engine the clutch drags and the TCU pushes moves by more than the EngineSpeed resolution every
+        10 ms. Both lock-up paths share ω_e, so a stuck ω_e would let ω_c rise to its frozen value and
+        lock up with the slip the engine moved since; refused while suspect, a fault after
+        ``frozen_debounce``."""
+        h = self._omega_e_hist[-(self.n_frozen + 1):]
+        return m.x_to_actual_mm < self.clutch.x_kiss_mm and len(h) == self.n_frozen + 1 and max(h) == min(h)
 
     def _omega_e_rate(self) -> float:
         """The engine's deceleration over the last ``window_e`` (0 when accelerating or unknown), rad/s²."""

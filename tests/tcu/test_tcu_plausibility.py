@@ -83,7 +83,8 @@ def test_window_and_debounce():
 def test_every_check_has_a_reaction_and_only_the_em_ones_leave_the_launch_running():
     assert {c.reaction for c in CHECKS.values()} == {SAFE_STATE, OPEN_CLUTCH, EM_OFF}
     assert {n for n, c in CHECKS.items() if c.reaction == EM_OFF} == {"inverter_fault", "motor_torque"}
-    assert {n for n, c in CHECKS.items() if c.reaction == OPEN_CLUTCH} == {"engine_underspeed", "engine_acceleration"}
+    assert {n for n, c in CHECKS.items() if c.reaction == OPEN_CLUTCH} == {"engine_underspeed", "engine_acceleration",
+                                                                             "engine_speed_frozen"}
 
 
 def test_an_implausible_measurement_is_safe_state_from_every_phase_power_up_included():
@@ -265,3 +266,25 @@ def test_an_engine_speed_offset_shows_once_locked_with_the_clutch_clamped():
     assert t_det is not None and t_lock < t_det <= t_lock + 0.2
     slip_at_lock = next(s for t, m, c, we, s in rows if t == t_lock)
     assert abs(slip_at_lock) <= PRM.launch.eps_lock + abs(off)
+
+
+@pytest.mark.parametrize("ahead_s", [0.5, 0.1, 0.02])
+def test_a_stuck_engine_speed_is_refused_for_lock_up_and_a_fault_within_its_debounce(ahead_s):
+    # both lock-up paths share omega_e: stuck, omega_c would rise to its frozen value. Refused once it
+    # has not moved for frozen_window; stuck less than that before the lock-up, the TCU locks up with
+    # the slip the engine moved meanwhile and the Locked slip check sees it
+    t_lock0 = first(launch(), lambda m, c: c.phase is P.Locked)
+    t0, held = round(t_lock0 - ahead_s, 2), {}
+    rows = launch(hook=_at(t0, lambda p, m: dataclasses.replace(m, omega_e=held.setdefault("w", m.omega_e))))
+    t_lock = first(rows, lambda m, c: c.phase is P.Locked)
+    if ahead_s > PL.frozen_window + TS:
+        t_det = first(rows, lambda m, c: "engine_speed_frozen" in c.plausibility_faults)
+        assert t_lock is None and t_det is not None and t_det - t0 <= PL.frozen_debounce + TS
+        assert all(c.phase is P.SafeState for t, m, c, *_ in rows if t >= t_det)
+    else:
+        assert t_lock is not None and t_lock - t0 <= PL.frozen_window + TS
+        engine = {round(t, 2): we for t, m, c, we, _ in rows}
+        slip = next(s for t, m, c, we, s in rows if t == t_lock)
+        assert abs(slip) <= PRM.launch.eps_lock + abs(engine[round(t_lock, 2)] - engine[t0])
+        assert first(rows, lambda m, c: c.plausibility_faults and m.t > t_lock) <= t_lock + 0.2
+    assert min(we for *_, we, _ in rows) > PRM.limits.omega_e_min  # never a stall
