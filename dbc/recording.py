@@ -103,6 +103,9 @@ class ColumnRecorder:
                 columns=rr.Scalars.columns(scalars=np.asarray(vs, dtype=np.float64)),
             )
             self.sent += len(ts)
+        # start Rerun's own batcher-to-sink flush now (not waited for: its writer is not ours), rather
+        # than when its batcher's thresholds next fire
+        self.rec.flush(timeout_sec=0.0)
 
 
 #: recording id shared by default by every process of one bench run, so their streams and

@@ -160,7 +160,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         nodes = build_nodes(names, vehicle, scenario, lambda _n: open_bus(cfg), codec, faults, keys)
         rec = open_recording(args, args.recording_id or DEFAULT_RECORDING_ID, prog="ecu_emulators")
-        recorder = ColumnRecorder(rec, background=True) if rec is not None else None
+        # lockstep has no deadline: hand each batch over in the loop, so a SIGKILL loses at most the last
+        # 0.2 s; real time keeps the 10 ms task free of it (a worker thread)
+        recorder = ColumnRecorder(rec, background=not args.lockstep) if rec is not None else None
         plant = nodes.get("plant")
         if args.log or args.json or recorder is not None:
             extra_buses.append(open_bus(cfg))

@@ -187,7 +187,7 @@ def test_emulators_killed_mid_run_leave_a_recording_trace_and_summary_up_to_the_
         $PY -m ecu_emulators $BUS --scenario paper-2 --duration 30 --save emu.rrd --log trace.log \\
             --json emu.json 2> emu.err & E=$!
         for i in $(seq 200); do grep -q "t=  3.00" emu.err && break; sleep 0.1; done
-        sleep 0.5  # the recording's writer thread lags the loop (more with SecOC's work in it): let it write t < 3
+        sleep 0.5  # Rerun's own writer thread (its batcher, the file sink) gets what was handed over up to t = 3
         kill -KILL $E; wait $E || true
         kill -TERM $T; wait $T || true
         cat emu.err tcu.err >&2
@@ -198,7 +198,7 @@ def test_emulators_killed_mid_run_leave_a_recording_trace_and_summary_up_to_the_
     frames = list(can.LogReader(str(tmp_path / "trace.log")))
     assert frames[-1].timestamp - frames[0].timestamp >= 2.8  # the last 0.2 s flush before t = 3.0
     theta = read_scalars(str(tmp_path / "emu.rrd"), "/plant/theta_cm")
-    assert theta and theta[-1][0] >= 2.5
+    assert theta and theta[-1][0] >= 2.8  # the same flush: handed over in the loop, written by Rerun
 
 
 # --- bad options ------------------------------------------------------------------------------------
