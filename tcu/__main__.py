@@ -81,7 +81,7 @@ def serve(node: TcuNode, bus: can.BusABC, should_stop: Callable[[], bool],
     waiting_since = last_report = clock()  # no trigger frame since, and when that was last said
     # what queued while the TCU was setting up is stale (a step on it would run late: SafeState at
     # power-up); it starts from the frames that come once it is ready (a lockstep master resends its tick)
-    for _ in iter(lambda: bus.recv(timeout=0.0), None):
+    for _ in drain(bus, node.rx.counts):  # through the node's safe path: a malformed datagram is counted, not raised
         pass
 
     trigger = node.codec.by_name[TRIGGER]
@@ -242,10 +242,11 @@ def main(argv: list[str] | None = None) -> int:
         t_done = time.monotonic()
         phase = node.last_command.phase
         if phase is LaunchPhase.SafeState and last_phase[0] is not LaunchPhase.SafeState:
-            meas = node.last_measurement
+            meas, cmd = node.last_measurement, node.last_command
             why = ", ".join([f"lost {n}" for n in meas.lost_inputs]
                             + [f"masquerade of {n}" if n in node.masquerade_t else f"E2E-bad {n}" for n in meas.bad_inputs]
-                            + [f"awaited {n}" for n in meas.awaiting_inputs]) or "invalid measurement"
+                            + [f"awaited {n}" for n in meas.awaiting_inputs]
+                            + [f"implausible: {n}" for n in cmd.plausibility_faults]) or "invalid measurement"
             print(f"tcu: SafeState at t={meas.t:.2f} s ({'watchdog' if msg is None else 'frame'} step): {why}",
                   file=sys.stderr)
         last_phase[0] = phase

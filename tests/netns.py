@@ -13,7 +13,15 @@ import sys
 import pytest
 
 GROUP = "239.74.163.2"
-SETUP = "set -e; ip link set lo up; ip route add 224.0.0.0/4 dev lo; export RERUN_TELEMETRY_ENABLED=false; "
+#: ``stop PID ERRFILE``: SIGTERM, then up to 10 s for it to exit; still running, its Python stacks (faulthandler,
+#: on SIGABRT) are appended to the script's stderr with ERRFILE, so a hang is a failure that says where, not a
+#: subprocess timeout minutes later
+SETUP = ("set -e; ip link set lo up; ip route add 224.0.0.0/4 dev lo; export RERUN_TELEMETRY_ENABLED=false "
+         "PYTHONFAULTHANDLER=1; "
+         "stop() { kill -TERM $1 2> /dev/null || true; "
+         "for _ in $(seq 100); do kill -0 $1 2> /dev/null || return 0; sleep 0.1; done; "
+         "echo \"pid $1 still running 10 s after SIGTERM; its stacks:\" >&2; "
+         "kill -ABRT $1; sleep 1; cat $2 >&2; return 1; }; ")
 
 
 @functools.cache

@@ -78,3 +78,19 @@ def test_engine_falls_back_to_idle_when_its_request_is_lost(rig):
         tick(ecm, tester, k, tx=tx)
     assert ecm.model.out.pedal_pct == 0.0  # above idle speed the governor adds nothing
     assert ecm.model.out.T_e < 0.0  # motoring: the engine falls toward idle
+
+
+def test_a_real_time_ecm_sends_no_status_before_its_crank_speed(rig):
+    # the plant's first crank speed may come after the ECM's first real-time task: a status then would say
+    # 0 rad/s, a stalled engine, which the TCU's plausibility took for a jump to idle (a bus flood showed it)
+    ecm, tester, _ = rig("ecm")
+    ecm.enter_realtime()
+    ecm.task(0.01, 0.01)
+    assert tester.recv(0.05) is None
+    fid, data = Transmitter(CODEC, ["HIL_EngineShaft"]).encode("HIL_EngineShaft", {"CrankSpeed": 84.5})
+    tester.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+    ecm.poll()
+    ecm.task(0.01, 0.02)
+    msg = tester.recv(0.5)
+    assert msg is not None and CODEC.by_id[msg.arbitration_id].name == "ECM_Status"
+    assert CODEC.by_name["ECM_Status"].message.decode(bytes(msg.data[:8]))["EngineSpeed"] == pytest.approx(84.5)

@@ -185,8 +185,9 @@ def test_lockstep_waits_for_a_late_tcu_and_a_restarted_one_rejoins(tmp_path):
         {TCU} --max-steps 150 2> tcu1.err        # the TCU goes away mid-launch ...
         sleep 1.5
         {TCU} 2> tcu2.err & T=$!                 # ... and a new one takes its place
-        wait $E
-        kill -TERM $T; wait $T || test $? -eq 143  # stopped by SIGTERM, cleanly
+        trap 'kill $(jobs -p) 2> /dev/null || true' EXIT    # nothing left running (holding our pipes), whatever fails
+        wait $E || {{ echo "emulators exit $?" >&2; cat emu.err tcu1.err tcu2.err >&2; exit 1; }}
+        stop $T tcu2.err; wait $T || test $? -eq 143  # stopped by SIGTERM, cleanly
         cat emu.err tcu1.err tcu2.err >&2
     """, tmp_path)
     assert r.returncode == 0, r.stderr

@@ -63,14 +63,19 @@ def test_no_datagram_kills_a_node_spoofed_syncs_are_not_read_in_real_time_and_gr
         engine = codec.by_name["TCU_EngineRequest"].message
         phases = [engine.decode(bytes(m.data[:8]), decode_choices=False)["LaunchPhase"] for _, n, m in frames
                   if n == "TCU_EngineRequest"]
-        if phases[-1] != 3:
+        t_dead = max(t for t, n, _ in frames if n.startswith("TCU_"))
+        motor = [codec.by_name[n].message.decode(bytes(m.data[:8]))["MotorTorqueActual"] for t, n, m in frames
+                 if n == "INV_Status" and t > t_dead]
+        if phases[-1] == 1 and motor and motor[0] > 20.0:  # Slipping, the EM assisting: what the test is about
             break
         # a stall of this VM longer than 3 cycles (benchmarks/bench_realtime.py) is a lost plant to the TCU: it went
-        # to SafeState before it was killed, and what follows its death would say nothing
-        warnings.warn(f"real-time attempt {attempt} of {ATTEMPTS} repeated: the TCU was in SafeState before it was "
-                      f"killed", RetriedOnPlatformStall)
+        # to SafeState (and back to Standby, the request held) before it was killed, and what follows its death
+        # would say nothing of the emulators' fallback of an assisting EM
+        warnings.warn(f"real-time attempt {attempt} of {ATTEMPTS} repeated: the TCU was in phase {phases[-1]} with "
+                      f"the EM at {motor[:1]} N*m when it was killed, not Slipping with the EM assisting",
+                      RetriedOnPlatformStall)
     else:
-        pytest.fail(f"every one of {ATTEMPTS} real-time runs had the TCU in SafeState before it was killed")
+        pytest.fail(f"in none of {ATTEMPTS} real-time runs was the TCU Slipping with the EM assisting when killed")
     tmp_path = d
     assert r.returncode == 0, r.stderr
     codes = dict(line.split() for line in (tmp_path / "codes").read_text().splitlines())
@@ -88,11 +93,9 @@ def test_no_datagram_kills_a_node_spoofed_syncs_are_not_read_in_real_time_and_gr
     # the other group heard nothing: not a frame, not a datagram
     assert re.search(r"^tcu: 0 control steps .*rx ok 0, lost 0, repeats 0, dropped: none$", r.stderr, re.M), r.stderr
     # the TCU's death: from its last frame on, each emulator's fallback, whatever HIL_Sync says
-    t_dead = max(t for t, n, _ in frames if n.startswith("TCU_"))
     after = lambda name, sig, dt: [(t - t_dead, codec.by_name[name].message.decode(bytes(m.data[:8]))[sig])
                                    for t, n, m in frames if n == name and t > t_dead + dt]
-    torque = after("INV_Status", "MotorTorqueActual", 0.0)
-    assert torque[0][1] > 20.0, torque[:3]  # the EM was assisting when the TCU died
+    torque = after("INV_Status", "MotorTorqueActual", 0.0)  # from the EM assisting (the attempt's condition)
     ramp_s = 140.0 / load_vehicle().inverter.ramp_out_rate
     assert all(m == 0.0 for t, m in torque if t > 0.03 + ramp_s + 0.05)  # the inverter ramped out
     # the ECM's request lost: its pedal drops to 0 after the timeout, then its idle governor holds the engine at idle

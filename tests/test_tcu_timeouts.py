@@ -544,3 +544,34 @@ def test_a_pause_of_the_tcu_is_lateness_in_real_time_not_in_lockstep(open_virtua
           lambda m, t: phases.append((m is None, node.last_command.phase)), clock=clock)
     assert bus.paused and not any(wd for wd, _ in phases)
     assert any(p is P.SafeState for _, p in phases) is safe
+
+
+class GarbledBus(can.BusABC):
+    """A bus whose ``recv()`` raises as python-can's ``udp_multicast`` does on a malformed datagram, ``n`` times."""
+
+    def __init__(self, n: int) -> None:
+        super().__init__(channel="garbled")
+        self.n = n
+
+    def _recv_internal(self, timeout):
+        if self.n:
+            self.n -= 1
+            raise can.CanOperationError("could not unpack a received datagram (13 bytes): extra data")
+        if timeout:
+            time.sleep(min(timeout, 0.001))
+        return None, False
+
+    def send(self, msg, timeout=None) -> None:
+        pass
+
+
+def test_malformed_datagrams_queued_at_start_up_and_later_are_counted_not_raised():
+    # CI found the TCU's start-up drain reading the raw bus: a datagram arriving while it set up killed it
+    bus = GarbledBus(5)
+    node = TcuNode(bus, CODEC, TcuController(PRM, "hev", 210.0, plausibility=False))
+    serve(node, bus, lambda: False, max_steps=0)  # the start-up drain only
+    assert bus.n == 0 and node.rx.counts.undecodable == 5
+    bus.n, calls = 7, iter(range(50))
+    serve(node, bus, lambda: next(calls, None) is None)  # the loop as well, until told to stop
+    assert bus.n == 0 and node.rx.counts.undecodable == 12
+    bus.shutdown()

@@ -17,6 +17,13 @@ class EcmNode(EmulatorNode):
             omega_e=self.signal("HIL_EngineShaft", "CrankSpeed", 0.0),
         ))
 
+    def task(self, dt: float, now: float) -> None:
+        # real time: the plant's first crank speed may come after the first task; without it the status
+        # would say 0 rad/s (a stalled engine), so the ECM waits for its sensor (lockstep: the plant's
+        # tick comes first)
+        if "HIL_EngineShaft" in self.latest:
+            super().task(dt, now)
+
     def publish(self) -> None:
         out = self.model.out
         self.send("ECM_Status", {"EngineSpeed": out.omega_e, "EngineTorqueActual": out.T_e,

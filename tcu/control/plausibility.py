@@ -66,7 +66,9 @@ Bands (the numbers and their reasons are in ``tcu/data/tcu.toml``, ``[plausibili
   clutch is clearly slipping (|slip| > ε_lock) or open. The same for ω_w over ``window_w`` with eq. (2),
   J_v dω_w/dt = r₁r_d T_fc + s r₂r_d T_m − b_g (r₁r_d)² ω_w − T_w, J_v ± ``J_v_rel`` and T_w ±
   ``T_w_tol``, or the locked driveline when Locked (§1.2 of parameters.md); a wheel at rest stays at rest
-  (the hill holder of eq. (3)).
+  (the hill holder of eq. (3)). Each actual is taken between its values of the last two steps: in real
+  time the bus does not order the ECUs' frames, so an actual may be a tick older or newer than the
+  speeds (a 10 N·m-per-tick EM ramp one tick early tripped the wheel check under a bus flood).
 
 Lock-up needs two independent paths ([P19]'s threshold on each): |ω_e − ω_c| < ε_lock *and*
 |ω_e − r₁r_d ω_w| < ε_lock, and nothing suspect (but the EM: it is off, the launch goes on). Both
@@ -270,6 +272,7 @@ class Plausibility:
             "engine_underspeed": Debounce(n(pl.speed_limit_debounce)),
         }
         self._prev: TcuMeasurement | None = None
+        self._prev2: TcuMeasurement | None = None  # the measurement before _prev
         self._omega_e_hist: list[float] = []  # the last max(window_e, frozen_window) + 1 engine speeds, rad/s
         self._cmds: tuple[TcuCommand | None, TcuCommand | None] = (None, None)  # last, before
         #: bands of the last update, for recording and tests: name -> (low, high)
@@ -277,7 +280,7 @@ class Plausibility:
 
     def reset(self) -> None:
         """Forget the history (after invalid inputs): the next update starts the predictions afresh."""
-        self._prev = None
+        self._prev = self._prev2 = None
         self._omega_e_hist = []
         self._cmds = (None, None)
         self.win_e.clear()
@@ -311,7 +314,7 @@ class Plausibility:
         else:
             self.win_e.clear()
             self.win_w.clear()
-        self._prev = meas
+        self._prev, self._prev2 = meas, prev
         lock_ok = (abs(meas.omega_e - meas.omega_c) < self.eps_lock
                    and abs(meas.omega_e - self.r1rd * meas.omega_w) < self.eps_lock)
         return self._verdict(out, lock_ok)
@@ -425,22 +428,27 @@ class Plausibility:
     def _accelerations(self, m: TcuMeasurement, prev: TcuMeasurement, phase: LaunchPhase,
                        out: dict[str, bool]) -> None:
         """One step of eq. (1) and eq. (2) from the previous step's actuals (what the plant integrated
-        over the step with), against the measured change of ω_e and ω_w."""
+        over the step with), against the measured change of ω_e and ω_w. In real time the bus does not
+        order the ECUs' frames: an actual may be a 10 ms tick older or newer than the speeds it is
+        checked with, so each torque is taken between its values of the last two steps."""
         p, mdl, Ts = self.p, self.mdl, self.Ts
+        q = self._prev2 if self._prev2 is not None else prev
         slip = prev.omega_e - prev.omega_c
-        T_nom = self.clutch.torque(prev.x_to_actual_mm)
-        is_open = T_nom <= 0.0
+        T_nom_lo = self.clutch.torque(max(prev.x_to_actual_mm, q.x_to_actual_mm))  # the more open position
+        T_nom_hi = self.clutch.torque(min(prev.x_to_actual_mm, q.x_to_actual_mm))
+        is_open = T_nom_hi <= 0.0
         locked = phase is LaunchPhase.Locked and abs(slip) <= self.eps_lock
         if is_open:
             fc_lo = fc_hi = 0.0
         elif abs(slip) > self.eps_lock:
-            fc_lo = max(0.0, p.T_fc_ratio_lo * T_nom - p.T_fc_tol)
-            fc_hi = p.T_fc_ratio_hi * T_nom + p.T_fc_tol
+            fc_lo = max(0.0, p.T_fc_ratio_lo * T_nom_lo - p.T_fc_tol)
+            fc_hi = p.T_fc_ratio_hi * T_nom_hi + p.T_fc_tol
             if slip < 0.0:
                 fc_lo, fc_hi = -fc_hi, -fc_lo
         else:  # near lock-up the clutch may carry anything up to its capacity: the slipping model does not hold
             fc_lo = fc_hi = math.nan
-        te_lo, te_hi = prev.T_e_actual - p.T_e_tol, prev.T_e_actual + p.T_e_tol
+        te_lo = min(prev.T_e_actual, q.T_e_actual) - p.T_e_tol
+        te_hi = max(prev.T_e_actual, q.T_e_actual) + p.T_e_tol
         # engine shaft, eq. (1): slipping or open
         if math.isnan(fc_lo) or locked:
             self.win_e.clear()
@@ -455,8 +463,8 @@ class Plausibility:
             out["engine_acceleration"] = win.push(m.omega_e - prev.omega_e, lo - self.q_e / win.n, hi + self.q_e / win.n)
             self.bands["engine_acceleration"] = (win.low, win.high)
         # wheel shaft, eq. (2), or the locked driveline of parameters.md 1.2
-        tm = prev.T_m_actual if self.hev else 0.0
-        tm_lo, tm_hi = self.r2rd * (tm - p.T_m_tol), self.r2rd * (tm + p.T_m_tol)
+        tm_a, tm_b = (prev.T_m_actual, q.T_m_actual) if self.hev else (0.0, 0.0)
+        tm_lo, tm_hi = self.r2rd * (min(tm_a, tm_b) - p.T_m_tol), self.r2rd * (max(tm_a, tm_b) + p.T_m_tol)
         tw_lo, tw_hi = prev.T_w - p.T_w_tol, prev.T_w + p.T_w_tol
         if locked:
             J = self.J_lock
