@@ -63,7 +63,7 @@ def test_real_time_separate_processes_lock_up_and_the_trace_decodes(tmp_path):
         {TCU} --save tcu.rrd 2> tcu.err & T=$!
         sleep 1
         {EMU} --realtime --duration 4 --log trace.blf --json emu.json 2> emu.err
-        kill -TERM $T; wait $T || test $? -eq 143  # stopped by SIGTERM, cleanly
+        stop $T tcu.err; wait $T || test $? -eq 143  # stopped by SIGTERM, cleanly
         cat emu.err tcu.err >&2
     """, check_real_time_run, run_end_s=4.0)
 
@@ -117,9 +117,9 @@ def test_sigterm_mid_launch_leaves_a_complete_recording_and_trace(tmp_path):
         # mid-launch by the plant's own clock (its progress line), not a fixed sleep: on a loaded
         # machine the emulators take 1-2 s to start
         for i in $(seq 300); do grep -q "t=  2.00" emu.err && break; sleep 0.1; done
-        kill -TERM $T; wait $T || test $? -eq 143  # stopped by SIGTERM, cleanly
+        stop $T tcu.err; wait $T || test $? -eq 143  # stopped by SIGTERM, cleanly
         sleep 0.3
-        kill -TERM $E; wait $E || echo "emulators exited with $?" >&2
+        stop $E emu.err; wait $E || echo "emulators exited with $?" >&2
         cat emu.err tcu.err >&2
     """, check_sigterm_run, run_end_s=30.0)
 
@@ -157,7 +157,7 @@ def test_a_flood_at_the_bus_limit_leaves_the_launch_completing_in_real_time(tmp_
         {TCU} 2> tcu.err & T=$!
         sleep 1
         {EMU} --realtime --duration 6 --json emu.json --fault babble:0x001@0+6,rate=4000 2> emu.err
-        kill -TERM $T; wait $T || test $? -eq 143  # stopped by SIGTERM, cleanly
+        stop $T tcu.err; wait $T || test $? -eq 143  # stopped by SIGTERM, cleanly
         cat emu.err tcu.err >&2
     """, check_flood_run, run_end_s=6.0)
 

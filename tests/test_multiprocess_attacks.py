@@ -141,7 +141,7 @@ def test_a_second_time_master_stops_the_lockstep_run(tmp_path):
         {EMU} --lockstep --nodes plant --join-timeout 5 2> emu2.err & E2=$!
         rc=0; wait $E || rc=$?; echo "emu $rc" >> codes
         rc=0; wait $E2 || rc=$?; echo "emu2 $rc" >> codes
-        kill -TERM $T; wait $T || true
+        stop $T tcu.err; wait $T || true
         cat emu.err emu2.err >&2
     """, tmp_path)
     assert r.returncode == 0, r.stderr

@@ -189,7 +189,7 @@ def test_emulators_killed_mid_run_leave_a_recording_trace_and_summary_up_to_the_
         for i in $(seq 200); do grep -q "t=  3.00" emu.err && break; sleep 0.1; done
         sleep 0.5  # Rerun's own writer thread (its batcher, the file sink) gets what was handed over up to t = 3
         kill -KILL $E; wait $E || true
-        kill -TERM $T; wait $T || true
+        stop $T tcu.err; wait $T || true
         cat emu.err tcu.err >&2
     """, tmp_path)
     assert r.returncode == 0, r.stderr
