@@ -17,7 +17,7 @@ from .inverter.model import InverterParams
 from .plant.params import DEFAULT_VEHICLE, PlantParams
 from .registry import NODES
 
-__all__ = ["DEFAULT_VEHICLE", "VehicleParams", "load_vehicle", "load_sigmas"]
+__all__ = ["DEFAULT_VEHICLE", "VehicleParams", "load_vehicle", "vehicle_from_doc", "load_sigmas"]
 
 
 @dataclass(frozen=True)
@@ -35,7 +35,15 @@ def load_vehicle(path: str | Path = DEFAULT_VEHICLE) -> VehicleParams:
 
     :raises ConfigError: naming the file, the section and key, and what was expected.
     """
-    doc = read_toml(path)
+    return vehicle_from_doc(read_toml(path), path)
+
+
+def vehicle_from_doc(doc: dict, path: str | Path) -> VehicleParams:
+    """The vehicle parameters of an already read vehicle file ``doc`` (see :func:`load_vehicle`;
+    campaigns set a run's values in the read file and check them with the same loaders).
+
+    :param path: the file's name (or what the values come from), the prefix of every error.
+    """
     known = [s for n in NODES for s in n.sections]
     unknown = sorted(set(doc) - set(known))
     if unknown:

@@ -35,7 +35,14 @@ def load_scenarios(path: str | Path = DEFAULT_SCENARIOS) -> dict[str, Scenario]:
 
     :raises ConfigError: naming the file, the scenario and the key at fault.
     """
-    doc = read_toml(path)
+    return scenarios_from_doc(read_toml(path), path)
+
+
+def scenarios_from_doc(doc: dict, path: str | Path) -> dict[str, Scenario]:
+    """The scenarios of an already read scenario file ``doc`` (see :func:`load_scenarios`).
+
+    :param path: the file's name (or what the values come from), the prefix of every error.
+    """
     if not doc:
         raise ConfigError(f"{path}: no scenario defined")
     out = {}
