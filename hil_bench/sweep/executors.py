@@ -1,0 +1,214 @@
+"""Where a campaign's runs go: a local process pool, or a Dask distributed cluster.
+
+Both run :func:`~hil_bench.sweep.run.run_one` on each :class:`~hil_bench.sweep.spec.RunTask` and
+hand back its :class:`~hil_bench.sweep.run.RunResult` as it finishes; a run's row depends only on
+its task, never on where or in which order it ran. :func:`execute` keeps a bounded number of runs
+in flight (two per worker), so a stop request waits for little, and it turns a lost worker into a
+row: a pool whose process died (``BrokenProcessPool``) is restarted and the runs that were in flight
+are run again one by one, so only the run that kills its worker again gets status ``worker_lost``;
+Dask retries a run whose worker died on another one itself and reports ``KilledWorker`` at last.
+"""
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+import queue
+import signal
+import threading
+from collections import deque
+from concurrent.futures import CancelledError, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any, Callable, Iterator, Sequence
+
+from .run import RunResult, run_one
+from .spec import RunTask
+
+__all__ = ["DaskMissing", "PoolBackend", "DaskBackend", "execute", "lost_row"]
+
+#: runs kept in flight per worker: one running, one queued, so no worker waits for the next
+IN_FLIGHT_PER_WORKER = 2
+
+
+class DaskMissing(RuntimeError):
+    """``--scheduler`` needs Dask's distributed package; the message says what to install."""
+
+
+def lost_row(task: RunTask, why: str) -> RunResult:
+    """The row of a run whose worker died under it."""
+    return RunResult({**task.row(), "status": "worker_lost", "error": why, "wall_time_s": None})
+
+
+def _error_row(task: RunTask, exc: BaseException) -> RunResult:
+    return RunResult({**task.row(), "status": "error", "error": f"{type(exc).__name__}: {exc}", "wall_time_s": None})
+
+
+def _worker_init() -> None:
+    # the campaign (the parent) decides what SIGINT means: finish the runs in flight, then stop
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+class PoolBackend:
+    """A local pool of worker processes (``concurrent.futures.ProcessPoolExecutor``).
+
+    Workers start from a fork server that has imported the bench once (``forkserver``: no fork of
+    a process with threads, and each worker costs a fork, not an import).
+    """
+
+    name = "pool"
+
+    def __init__(self, workers: int) -> None:
+        self.workers = workers
+        self.window = IN_FLIGHT_PER_WORKER * workers
+        methods = multiprocessing.get_all_start_methods()
+        self._ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+        if "forkserver" in methods:
+            self._ctx.set_forkserver_preload(["hil_bench.sweep.run"])
+        self._pool: ProcessPoolExecutor | None = None
+
+    def start(self) -> None:
+        self._pool = ProcessPoolExecutor(self.workers, mp_context=self._ctx, initializer=_worker_init)
+
+    def submit(self, fn: Callable[[RunTask], RunResult], task: RunTask, done: Callable[[Any], None]) -> Any:
+        fut = self._pool.submit(fn, task)
+        fut.add_done_callback(done)
+        return fut
+
+    def outcome(self, fut: Any, task: RunTask) -> RunResult | str | None:
+        """The run's result; ``"broken"`` when the pool lost a process; ``None`` when cancelled."""
+        try:
+            return fut.result()
+        except BrokenProcessPool:
+            return "broken"
+        except CancelledError:
+            return None
+        except Exception as exc:  # e.g. a result that cannot be sent back
+            return _error_row(task, exc)
+
+    def restart(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+        self.start()
+
+    def close(self, abandon: bool = False) -> None:
+        if self._pool is None:
+            return
+        if abandon:  # our own worker processes, by their pids
+            for p in list(getattr(self._pool, "_processes", {}).values()):
+                p.terminate()
+        self._pool.shutdown(wait=not abandon, cancel_futures=True)
+        self._pool = None
+
+
+class DaskBackend:
+    """A Dask distributed cluster: an existing scheduler's address, or ``"local"`` for a
+    ``LocalCluster`` of ``workers`` single-threaded worker processes started here.
+
+    :raises DaskMissing: when ``distributed`` is not installed.
+    """
+
+    name = "dask"
+
+    def __init__(self, address: str, workers: int) -> None:
+        try:
+            import distributed
+        except ImportError:
+            raise DaskMissing("--scheduler needs Dask's distributed package: pip install -e '.[sweep]' "
+                              "(or pip install 'dask[distributed]')") from None
+        self._distributed = distributed
+        self.address, self.workers = address, workers
+        self._cluster = None
+        self.client = None
+        self.window = 0
+
+    def start(self) -> None:
+        d = self._distributed
+        if self.address == "local":
+            self._cluster = d.LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
+                                           dashboard_address=None, silence_logs=logging.ERROR)
+            self.client = d.Client(self._cluster)
+        else:
+            self.client = d.Client(self.address)
+        threads = sum(self.client.nthreads().values()) or 1
+        self.window = IN_FLIGHT_PER_WORKER * threads
+
+    def submit(self, fn: Callable[[RunTask], RunResult], task: RunTask, done: Callable[[Any], None]) -> Any:
+        fut = self.client.submit(fn, task, pure=False, key=f"hil-sweep-{task.key}-{os.urandom(4).hex()}")
+        fut.add_done_callback(done)
+        return fut
+
+    def outcome(self, fut: Any, task: RunTask) -> RunResult | str | None:
+        if fut.status == "cancelled":
+            return None
+        if fut.status == "error":
+            exc = fut.exception()
+            if isinstance(exc, self._distributed.KilledWorker):
+                return lost_row(task, f"its Dask worker died under it, on every retry ({exc})")
+            return _error_row(task, exc)
+        return fut.result()
+
+    def restart(self) -> None:  # a cluster replaces lost workers itself
+        pass
+
+    def close(self, abandon: bool = False) -> None:
+        if self.client is not None:
+            self.client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+        self.client = self._cluster = None
+
+
+def execute(tasks: Sequence[RunTask], backend: PoolBackend | DaskBackend, stop: threading.Event,
+            abandon: threading.Event | None = None, fn: Callable[[RunTask], RunResult] = run_one
+            ) -> Iterator[RunResult]:
+    """Run ``tasks`` on ``backend``, yielding each result as it finishes (in no fixed order).
+
+    :param stop: once set, no run is started; the runs in flight finish and are yielded.
+    :param abandon: once set, the runs in flight are given up too.
+    :param fn: what a worker runs on a task (tests: one that kills its worker).
+    """
+    abandon = abandon or threading.Event()
+    pending = deque(tasks)
+    finished: queue.Queue = queue.Queue()
+    inflight: dict[Any, RunTask] = {}
+    suspects: list[RunTask] = []  # in flight when a pool process died
+    isolate = 0  # the next runs go one at a time, to find the one that kills its worker
+    broken = False
+    backend.start()
+    try:
+        while True:
+            limit = 1 if isolate else backend.window
+            while pending and not broken and not stop.is_set() and len(inflight) < limit:
+                task = pending.popleft()
+                inflight[backend.submit(fn, task, finished.put)] = task
+            if not inflight:
+                if broken:  # every run in flight has come back: a fresh pool, the suspects one by one
+                    backend.restart()
+                    broken = False
+                    pending.extendleft(reversed(suspects))
+                    isolate, suspects = len(suspects), []
+                    continue
+                return
+            try:
+                fut = finished.get(timeout=0.2)
+            except queue.Empty:
+                if abandon.is_set():
+                    return
+                continue
+            task = inflight.pop(fut)
+            out = backend.outcome(fut, task)
+            if out == "broken":
+                if isolate and not broken and not inflight:  # alone in the pool, and it died
+                    isolate -= 1
+                    if not stop.is_set():
+                        yield lost_row(task, "its worker process died under it (BrokenProcessPool), run alone twice")
+                else:
+                    suspects.append(task)
+                broken = True
+                continue
+            if isolate:
+                isolate -= 1
+            if out is not None and not (stop.is_set() and out.row.get("status") == "worker_lost"):
+                yield out
+    finally:
+        backend.close(abandon=abandon.is_set() or bool(inflight))
