@@ -24,14 +24,10 @@ import time
 from pathlib import Path
 
 from dbc.config import ConfigError
-from ecu_emulators.params import DEFAULT_VEHICLE
-from ecu_emulators.scenario import DEFAULT_SCENARIOS
-from tcu.params import DEFAULT_TCU_PARAMS
-
 from .executors import DaskBackend, DaskMissing, PoolBackend, execute
 from .report import campaign_summary, markdown, plot
 from .run import RunResult
-from .spec import MODES, RunTask, campaign_id, load_spec, options_spec, plan
+from .spec import DEFAULT_FILES, MODES, PAPER_SCENARIOS, RunTask, campaign_id, load_spec, options_spec, plan
 
 __all__ = ["main", "Progress", "run_campaign"]
 
@@ -104,9 +100,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="no FILE.png (matplotlib not needed)")
     p.add_argument("-i", "--interface", default="inproc", choices=INTERFACES, help="python-can in-process interface "
                    "of each run's own channel (default inproc, twice as fast as virtual, frame for frame the same)")
-    p.add_argument("--params", default=str(DEFAULT_VEHICLE), metavar="FILE", help="nominal vehicle parameter file")
-    p.add_argument("--tcu-params", default=str(DEFAULT_TCU_PARAMS), metavar="FILE", help="TCU parameter file")
-    p.add_argument("--scenarios", default=str(DEFAULT_SCENARIOS), metavar="FILE", help="scenario file")
+    p.add_argument("--params", default=DEFAULT_FILES["vehicle"], metavar="FILE",
+                   help="nominal vehicle parameter file (a spec's [files] takes precedence)")
+    p.add_argument("--tcu-params", default=DEFAULT_FILES["tcu"], metavar="FILE", help="TCU parameter file")
+    p.add_argument("--scenarios", default=DEFAULT_FILES["scenarios"], metavar="FILE", help="scenario file")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     return p
 
@@ -139,7 +136,7 @@ def _spec(args: argparse.Namespace):
     if args.seed is not None:
         over["seed"] = args.seed
     if args.scenario:
-        names = ["paper-1", "paper-2"] if args.scenario == "all" else [n.strip() for n in args.scenario.split(",")]
+        names = list(PAPER_SCENARIOS) if args.scenario == "all" else [n.strip() for n in args.scenario.split(",")]
         for n in names:
             if n not in inputs.scenario_doc:
                 raise ConfigError(f"--scenario: unknown scenario {n!r} (expected one of {', '.join(inputs.scenario_doc)} "

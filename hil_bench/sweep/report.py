@@ -134,7 +134,8 @@ def plot(rows: Sequence[dict], summary: Sequence[dict], path: str | Path, grid: 
         ax.set_title(_name(e), fontsize=10)
         ax.set_xlabel("clutch material temperature rise, K")
         ax.set_ylabel("runs")
-        ax.legend(fontsize=8)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
         if paired:
             ax = axes[1][j]
             s = e.get("rise_reduction_pct", {"n": 0})

@@ -47,20 +47,22 @@ import numpy as np
 from dbc.codec import Codec
 from dbc.config import ConfigError, read_toml
 from ecu_emulators.faults import parse_faults
-from ecu_emulators.params import vehicle_from_doc, vehicle_sigmas
+from ecu_emulators.params import DEFAULT_VEHICLE, vehicle_from_doc, vehicle_sigmas
 from ecu_emulators.registry import NODES
-from ecu_emulators.scenario import Scenario, scenarios_from_doc
-from tcu.params import TcuParams, load_tcu_params
+from ecu_emulators.scenario import DEFAULT_SCENARIOS, Scenario, scenarios_from_doc
+from tcu.params import DEFAULT_TCU_PARAMS, TcuParams, load_tcu_params
 
-__all__ = ["MODES", "PAPER_SCENARIOS", "Distribution", "Inputs", "Spec", "RunTask", "variables", "load_spec",
+from ..hil_launch import MODES, PAPER_SCENARIOS
+
+__all__ = ["DEFAULT_FILES", "MODES", "PAPER_SCENARIOS", "Distribution", "Inputs", "Spec", "RunTask", "variables", "load_spec",
            "options_spec", "plan", "campaign_id", "FRICTION_SCALE", "STOCHASTIC_FAULTS"]
 
-MODES = ("ice", "hev")
-PAPER_SCENARIOS = ("paper-1", "paper-2")
 #: the derived variable: a factor on the plant's friction coefficient clutch.mu_0
 FRICTION_SCALE = "friction_scale"
 #: fault kinds that draw random numbers: a run gives them its own seed unless the spec gives one
 STOCHASTIC_FAULTS = ("noise", "flip-bits")
+#: the nominal parameter files, as ``[files]`` of a spec names them
+DEFAULT_FILES = {"vehicle": str(DEFAULT_VEHICLE), "tcu": str(DEFAULT_TCU_PARAMS), "scenarios": str(DEFAULT_SCENARIOS)}
 _TOP_KEYS = ("seed", "scenarios", "modes", "duration_s", "faults", "files", "grid", "monte_carlo")
 _FILE_KEYS = ("vehicle", "tcu", "scenarios")
 _DISTS = {"normal": ("mean", "sigma"), "uniform": ("low", "high")}
@@ -317,7 +319,7 @@ def _spec_from_doc(doc: dict, where: str, inputs: Inputs, files: dict[str, str],
     return Spec(where, seed, scenarios, modes, duration, tuple(faults), grid, samples, vary, files)
 
 
-def load_spec(path: str | Path, files: dict[str, str]) -> tuple[Spec, Inputs]:
+def load_spec(path: str | Path, files: dict[str, str] = DEFAULT_FILES) -> tuple[Spec, Inputs]:
     """Read a spec file and the parameter files it names (``[files]``, relative to the spec; else ``files``).
 
     :raises ConfigError: naming the spec (or parameter) file, the key and what was expected.

@@ -1,0 +1,97 @@
+"""hil-sweep's spec: bad specs refused (file, key, expectation; status 2; no traceback), seeds and keys."""
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+
+from hil_bench.sweep.cli import main
+from hil_bench.sweep.spec import load_spec, plan
+
+BAD = [
+    ("[grid]\nslop_deg = [5.0]\n", "[grid].slop_deg: unknown variable 'slop_deg' (expected a scenario variable"),
+    ("[grid]\n\"road.mass\" = [1500.0]\n", "[grid].road.mass: unknown variable 'road.mass'"),
+    ("[monte_carlo]\nsamples = 3\n[monte_carlo.vary]\n\"road.m\" = { dist = \"normal\" }\n",
+     "[monte_carlo.vary].\"road.m\".sigma: missing (a normal distribution needs sigma, a number >= 0 in kg"),
+    ("[monte_carlo]\nsamples = 3\n[monte_carlo.vary]\n\"road.m\" = { dist = \"uniform\", low = 1400.0 }\n",
+     "[monte_carlo.vary].\"road.m\".high: missing (a uniform distribution needs low and high, in kg)"),
+    ("[monte_carlo]\nsamples = 3\n[monte_carlo.vary]\nfriction_scale = { dist = \"normal\", sigma = -0.1 }\n",
+     "[monte_carlo.vary].friction_scale.sigma: expected a standard deviation >= 0 (in -), got -0.1"),
+    ("[monte_carlo]\nsamples = 3\n[monte_carlo.vary]\n\"road.m\" = { dist = \"normal\", sigma = \"file\" }\n",
+     "\"file\", but the vehicle file gives road.m no sigma"),
+    ("[monte_carlo]\nsamples = 3\n[monte_carlo.vary]\n\"road.m\" = { dist = \"gamma\", k = 2 }\n",
+     ".dist: unknown distribution 'gamma' (expected one of normal, uniform)"),
+    ("[monte_carlo]\nsamples = 3\n[monte_carlo.vary]\n\"thermal.beta_*\" = { dist = \"normal\", sigma = 1 }\n",
+     "pattern 'thermal.beta_*' matches no variable"),
+    ("modes = [\"ice\", \"phev\"]\n", "modes: unknown mode 'phev' (expected one of ice, hev)"),
+    ("samples = 3\n", "unknown key 'samples' (expected seed, scenarios"),
+]
+
+
+@pytest.mark.parametrize("text, expected", BAD)
+def test_a_bad_spec_is_refused_with_file_key_and_expectation(tmp_path, capsys, text, expected):
+    spec = tmp_path / "bad.toml"
+    spec.write_text(text)
+    out = tmp_path / "out.parquet"
+    assert main([str(spec), "--out", str(out), "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert f"hil-sweep: error: {spec}: " in err and expected in err, err
+    assert "Traceback" not in err and not out.exists()
+
+
+def test_a_bad_option_is_refused_naming_it(tmp_path, capsys):
+    assert main(["--scenario", "paper-9", "--out", str(tmp_path / "o.parquet")]) == 2
+    err = capsys.readouterr().err
+    assert "--scenario: unknown scenario 'paper-9' (expected one of paper-1, paper-2" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("module, dist", [("pyarrow", "pyarrow"), ("matplotlib", "matplotlib")])
+def test_a_missing_extra_says_what_to_install(tmp_path, capsys, monkeypatch, module, dist):
+    monkeypatch.setitem(sys.modules, module, None)  # import fails as if not installed
+    assert main(["--samples", "1", "--out", str(tmp_path / "o.parquet")]) == 2
+    err = capsys.readouterr().err
+    assert f"missing {dist}" in err and "pip install -e '.[sweep]'" in err and "Traceback" not in err
+
+
+def test_scheduler_without_distributed_says_what_to_install(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    assert main(["--samples", "1", "--scheduler", "local", "--no-plots", "--out", str(tmp_path / "o.parquet")]) == 2
+    err = capsys.readouterr().err
+    assert "dask[distributed] (for --scheduler)" in err and "Traceback" not in err
+
+
+def _spec(tmp_path, text: str):
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    return load_spec(p)
+
+
+MC = "seed = {seed}\nscenarios = [\"paper-1\", \"paper-2\"]\n[monte_carlo]\nsamples = 3\n[monte_carlo.vary]\n{vary}"
+ALPHAS = "\"thermal.alpha_*\" = { dist = \"normal\", sigma = \"file\" }\n"
+
+
+def test_plan_is_reproducible_paired_and_stable_under_added_variables(tmp_path):
+    a = plan(*_spec(tmp_path, MC.format(seed=5, vary=ALPHAS)))
+    again = plan(*_spec(tmp_path, MC.format(seed=5, vary=ALPHAS)))
+    other = plan(*_spec(tmp_path, MC.format(seed=6, vary=ALPHAS)))
+    more = plan(*_spec(tmp_path, MC.format(seed=5, vary=ALPHAS + "\"road.m\" = { dist = \"uniform\", low = 1500, high = 1700 }\n")))
+    assert [t.key for t in a] == [t.key for t in again] and [t.values for t in a] == [t.values for t in again]
+    assert len({t.key for t in a}) == len(a) == 2 * 3 * 2  # scenarios x samples x modes, every key its own
+    assert all(x.values != y.values for x, y in zip(a, other))
+    # the modes and scenarios of one sample share its draws (paired comparisons)
+    by_sample = {}
+    for t in a:
+        by_sample.setdefault(t.sample, []).append(t.values)
+    assert all(all(v == vs[0] for v in vs) for vs in by_sample.values())
+    # adding a variable does not change the draws of the others
+    assert all({k: y.values[k] for k in x.values} == x.values for x, y in zip(a, more))
+    assert all(1500 <= t.values["road.m"] <= 1700 for t in more)
+
+
+def test_draws_follow_the_vehicle_files_mean_and_sigma(tmp_path):
+    text = MC.format(seed=1, vary=ALPHAS).replace("samples = 3", "samples = 400").replace('"paper-1", ', "")
+    tasks = [t for t in plan(*_spec(tmp_path, text)) if t.mode == "ice"]
+    for name, mean, sigma in (("thermal.alpha_4", 0.175, 0.035), ("thermal.alpha_7", 4.0e-3, 4.0e-4)):
+        x = np.array([t.values[name] for t in tasks])
+        assert abs(x.mean() - mean) < 4 * sigma / np.sqrt(x.size) and abs(x.std(ddof=1) / sigma - 1) < 0.15
