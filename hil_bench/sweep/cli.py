@@ -180,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     if missing:
         err(missing)
         return 2
-    from .store import ResultStore
+    from .store import ResultStore, check_target
 
     try:
         if args.workers < 1:
@@ -197,16 +197,25 @@ def main(argv: list[str] | None = None) -> int:
         if record_dir is not None:
             record_dir.mkdir(parents=True, exist_ok=True)
         tasks = plan(spec, inputs, args.interface, record=record_dir is not None)
-        store = ResultStore(out, campaign_id(spec, inputs), resume=args.resume, overwrite=args.overwrite)
+        check_target(out, args.resume, args.overwrite)  # before a cluster is started for nothing
         backend = DaskBackend(args.scheduler, args.workers) if args.scheduler else PoolBackend(args.workers)
     except (ConfigError, DaskMissing, OSError) as exc:
         err(exc)
         return 2
+    where = (f"Dask scheduler {args.scheduler}" if args.scheduler and args.scheduler != "local" else
+             f"{'a Dask LocalCluster of' if args.scheduler else 'a pool of'} {args.workers} worker process(es)")
+    try:
+        if args.scheduler and not args.quiet:
+            print(f"hil-sweep: connecting to {where} ...", file=sys.stderr, flush=True)
+        backend.start()
+        store = ResultStore(out, campaign_id(spec, inputs), resume=args.resume, overwrite=args.overwrite)
+    except (ConfigError, OSError) as exc:
+        backend.close()
+        err(f"{where}: {exc}" if isinstance(exc, OSError) else exc)
+        return 2
 
     skipped = sum(t.key in store for t in tasks)
     progress = Progress(len(tasks) - skipped, skipped, args.quiet)
-    where = (f"Dask scheduler {args.scheduler}" if args.scheduler and args.scheduler != "local" else
-             f"{'a Dask LocalCluster of' if args.scheduler else 'a pool of'} {args.workers} worker process(es)")
     if not args.quiet:
         print(f"hil-sweep: {len(tasks)} runs ({skipped} already in {out}), on {where}", file=sys.stderr)
     stop, abandon = threading.Event(), threading.Event()
@@ -225,8 +234,8 @@ def main(argv: list[str] | None = None) -> int:
     status = 0
     try:
         run_campaign(tasks, backend, store, progress, stop, abandon, record_dir)
-    except OSError as exc:  # e.g. a scheduler that cannot be reached
-        err(f"{where}: {exc}")
+    except OSError as exc:  # e.g. the connection to the scheduler lost for good
+        err(f"{where}: {exc}; every finished row is kept (--resume continues)")
         status = 2
     finally:
         for s, h in previous.items():

@@ -68,7 +68,9 @@ class PoolBackend:
         self._pool: ProcessPoolExecutor | None = None
 
     def start(self) -> None:
-        self._pool = ProcessPoolExecutor(self.workers, mp_context=self._ctx, initializer=_worker_init)
+        """Start the pool (once; again after :meth:`close`)."""
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(self.workers, mp_context=self._ctx, initializer=_worker_init)
 
     def submit(self, fn: Callable[[RunTask], RunResult], task: RunTask, done: Callable[[Any], None]) -> Any:
         fut = self._pool.submit(fn, task)
@@ -88,6 +90,7 @@ class PoolBackend:
 
     def restart(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
+        self._pool = None
         self.start()
 
     def close(self, abandon: bool = False) -> None:
@@ -122,6 +125,12 @@ class DaskBackend:
         self.window = 0
 
     def start(self) -> None:
+        """Connect (once; again after :meth:`close`), starting the LocalCluster for ``"local"``.
+
+        :raises OSError: when the scheduler cannot be reached.
+        """
+        if self.client is not None:
+            return
         d = self._distributed
         if self.address == "local":
             self._cluster = d.LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,

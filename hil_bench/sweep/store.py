@@ -18,7 +18,7 @@ from typing import Any, Iterable
 
 from dbc.config import ConfigError
 
-__all__ = ["ResultStore", "read_rows", "CHECKPOINT_S", "LEADING", "TRAILING", "RERUN_STATUSES"]
+__all__ = ["ResultStore", "check_target", "read_rows", "CHECKPOINT_S", "LEADING", "TRAILING", "RERUN_STATUSES"]
 
 CHECKPOINT_S = 10.0
 #: columns first and last in every file; between them the parameters, then the launch's figures
@@ -48,6 +48,22 @@ def read_rows(path: str | Path) -> tuple[list[dict], str | None]:
     return table.to_pylist(), campaign.decode() if campaign else None
 
 
+def _journal(path: Path) -> Path:
+    return path.with_name(path.name + ".journal")
+
+
+def check_target(path: str | Path, resume: bool = False, overwrite: bool = False) -> bool:
+    """Whether a campaign's file (or its journal) exists.
+
+    :raises ConfigError: it exists and neither ``resume`` nor ``overwrite`` is given.
+    """
+    path = Path(path)
+    exists = path.exists() or _journal(path).exists()
+    if exists and not (resume or overwrite):
+        raise ConfigError(f"{path}: exists (pass --resume to continue its campaign, --overwrite to replace it)")
+    return exists
+
+
 class ResultStore:
     """The rows of one campaign, kept on disk as they come.
 
@@ -62,12 +78,10 @@ class ResultStore:
         import pyarrow  # noqa: F401  (the caller checked it is installed; fail here, not at the end)
 
         self.path = Path(path)
-        self.journal = self.path.with_name(self.path.name + ".journal")
+        self.journal = _journal(self.path)
         self.campaign = campaign
         self.rows: dict[str, dict] = {}
-        exists = self.path.exists() or self.journal.exists()
-        if exists and not (resume or overwrite):
-            raise ConfigError(f"{self.path}: exists (pass --resume to continue its campaign, --overwrite to replace it)")
+        exists = check_target(self.path, resume, overwrite)
         if resume and exists:
             self._load()
         else:
