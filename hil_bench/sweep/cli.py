@@ -247,12 +247,15 @@ def main(argv: list[str] | None = None) -> int:
     rows = [store.rows[k] for k in order if k in store.rows] + [r for k, r in store.rows.items() if k not in set(order)]
     summary = campaign_summary(rows, list(spec.grid))
     text = markdown(summary, f"Campaign {out.name}: {len(rows)} runs")
-    print(text)
     out.with_suffix(".md").write_text(text)
     out.with_suffix(".summary.json").write_text(json.dumps({"campaign": store.campaign, "runs": len(rows),
                                                             "groups": summary}, indent=2) + "\n")
     if not args.no_plots and rows:
         plot(rows, summary, out.with_suffix(".png"), list(spec.grid))
+    try:
+        print(text, flush=True)
+    except BrokenPipeError:  # stdout closed early (| head): the files are written
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     if not args.quiet:
         print(f"hil-sweep: {out} ({len(rows)} rows), {out.with_suffix('.md')}, {out.with_suffix('.summary.json')}"
               + ("" if args.no_plots else f", {out.with_suffix('.png')}"), file=sys.stderr)

@@ -2,12 +2,13 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from hil_bench.sweep.cli import main
-from hil_bench.sweep.spec import load_spec, plan
+from hil_bench.sweep.spec import DEFAULT_FILES, load_spec, options_spec, plan
 
 BAD = [
     ("[grid]\nslop_deg = [5.0]\n", "[grid].slop_deg: unknown variable 'slop_deg' (expected a scenario variable"),
@@ -95,3 +96,13 @@ def test_draws_follow_the_vehicle_files_mean_and_sigma(tmp_path):
     for name, mean, sigma in (("thermal.alpha_4", 0.175, 0.035), ("thermal.alpha_7", 4.0e-3, 4.0e-4)):
         x = np.array([t.values[name] for t in tasks])
         assert abs(x.mean() - mean) < 4 * sigma / np.sqrt(x.size) and abs(x.std(ddof=1) / sigma - 1) < 0.15
+
+
+def test_the_documented_specs_plan_what_they_say():
+    docs = Path(__file__).resolve().parents[2] / "docs" / "campaigns"
+    example = plan(*load_spec(docs / "example.toml"))
+    assert len(example) == 2 * 3 * 50 * 2
+    assert {"road.m", "friction_scale", "clutch_actuator.tau_c", "thermal.alpha_9"} <= set(example[0].values)
+    alphas = plan(*load_spec(docs / "paper-alphas.toml"))
+    same = plan(*options_spec("all", "ice,hev", 500, 2019, None, DEFAULT_FILES))
+    assert len(alphas) == 2000 and [t.key for t in alphas] == [t.key for t in same]
