@@ -5,6 +5,10 @@ The campaign is the options-only one of ``hil-sweep``: ``paper-2``, ICE and HEV,
 Monte Carlo samples of the plant's thermal alphas (the sigma of the vehicle file), each run one
 in-process lockstep :class:`hil_bench.launch.LaunchRun` on ``-i inproc`` with logging off.
 
+The runs are split into ``--rounds`` rounds (default 4); each round is timed on every configuration
+in turn, so a change of the machine's load (it is shared) hits them alike. Pools and the cluster
+are started once, before the rounds (their start-up is reported apart).
+
 1. **bare**: the same runs' ``LaunchRun.run()`` one after the other in this process, each built
    from already loaded parameters (the build is not timed): what a run costs with no campaign.
 2. **pool, 1 worker** and **pool, N workers** (``--workers``, default the CPU count):
@@ -18,7 +22,7 @@ in-process lockstep :class:`hil_bench.launch.LaunchRun` on ``-i inproc`` with lo
    or without ``distributed``): ``cluster_start_s`` (LocalCluster and Client), then the campaign as
    in 2. ``rows_identical``: the pool's and the cluster's rows equal (but wall times).
 
-Run: ``python benchmarks/bench_sweep.py [--runs N] [--workers N] [--duration S] [--no-dask] [--table]``;
+Run: ``python benchmarks/bench_sweep.py [--runs N] [--rounds K] [--workers N] [--duration S] [--no-dask] [--table]``;
 prints one JSON object on stdout (the table, with ``--table``, on stderr). Targets (reported, not
 asserted): speed-up >= 1.8 on 2 workers; overhead per run < 10 %.
 """
@@ -45,37 +49,45 @@ def _loadavg() -> list[float]:
     return [round(x, 2) for x in os.getloadavg()]
 
 
-def bare(tasks) -> dict:
-    """Each run's ``LaunchRun.run()`` alone, in this process."""
+def bare(tasks) -> tuple[float, list[float]]:
+    """Each run's ``LaunchRun.run()`` alone, in this process: (wall s, each run's s)."""
     walls = []
     for t in tasks:
         launch = build_launch(t)
         t0 = time.perf_counter()
         launch.run()
         walls.append(time.perf_counter() - t0)
-    total = sum(walls)
-    return {"runs": len(walls), "wall_s": round(total, 3), "runs_per_s": round(len(walls) / total, 3),
-            "s_per_run_mean": round(statistics.fmean(walls), 4), "s_per_run_median": round(statistics.median(walls), 4)}
+    return sum(walls), walls
 
 
-def campaign(tasks, backend, bare_s: float) -> tuple[dict, list[dict]]:
-    """The tasks on ``backend`` through :func:`execute`; throughput, start-up and overhead per run."""
+def campaign(tasks, backend) -> tuple[float, float, list[dict]]:
+    """The tasks on a started ``backend`` through :func:`execute`: (wall s, start-up s, rows)."""
     t0 = time.perf_counter()
     first = None
     rows = []
-    for result in execute(tasks, backend, threading.Event()):
+    for result in execute(tasks, backend, threading.Event(), close=False):
         if first is None:
             first = time.perf_counter() - t0 - (result.row["wall_time_s"] or 0.0)
         rows.append(result.row)
-    wall = time.perf_counter() - t0
-    n = len(rows)
-    steady = (wall - first) / n
-    return {"runs": n, "wall_s": round(wall, 3), "runs_per_s": round(n / wall, 3), "startup_s": round(first, 3),
-            "s_per_run": round(wall / n, 4), "s_per_run_steady": round(steady, 4),
+    return time.perf_counter() - t0, first, rows
+
+
+def figures(walls: list[float], startups: list[float], rows: list[dict], workers: int, bare_s_per_run: float) -> dict:
+    """Throughput and overhead of one configuration over every round."""
+    n, wall = len(rows), sum(walls)
+    steady = (wall - sum(startups)) / n
+    return {"runs": n, "wall_s": round(wall, 3), "runs_per_s": round(n / wall, 3), "s_per_run": round(wall / n, 4),
+            "startup_s": round(statistics.fmean(startups), 3), "s_per_run_steady": round(steady, 4),
             "run_wall_s_mean_in_worker": round(statistics.fmean(r["wall_time_s"] for r in rows), 4),
-            "overhead_pct_per_run": round(100.0 * (steady * backend.workers / bare_s - 1.0), 1),
-            "overhead_pct_incl_startup": round(100.0 * (wall / n * backend.workers / bare_s - 1.0), 1),
-            "not_ok": sum(r["status"] != "ok" for r in rows)}, rows
+            "overhead_pct_per_run": round(100.0 * (steady * workers / bare_s_per_run - 1.0), 1),
+            "overhead_pct_incl_startup": round(100.0 * (wall / n * workers / bare_s_per_run - 1.0), 1),
+            "runs_per_s_each_round": [round(len(r) / w, 3) for r, w in zip(_chunks_of(rows, len(walls)), walls)],
+            "not_ok": sum(r["status"] != "ok" for r in rows)}
+
+
+def _chunks_of(rows: list, k: int) -> list[list]:
+    size = -(-len(rows) // k)
+    return [rows[i:i + size] for i in range(0, len(rows), size)]
 
 
 def _key(rows: list[dict]) -> list[dict]:
@@ -85,14 +97,19 @@ def _key(rows: list[dict]) -> list[dict]:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--runs", type=int, default=100, help="runs per configuration, an even number (default 100)")
+    p.add_argument("--rounds", type=int, default=None, help="the runs are split into this many rounds, each timed on "
+                   "every configuration in turn, so a change of the machine's load hits all alike (default 4, at most "
+                   "runs / 2)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="N (default: the CPU count)")
     p.add_argument("--duration", type=float, default=None, help="simulated seconds per run (default: paper-2's, 4 s)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--no-dask", action="store_true", help="skip the Dask LocalCluster")
     p.add_argument("--table", action="store_true", help="also print a readable table (on stderr)")
     args = p.parse_args(argv)
-    if args.runs < 2 or args.runs % 2 or args.workers < 1:
-        p.error("--runs must be an even number >= 2 and --workers >= 1")
+    if args.rounds is None:
+        args.rounds = max(1, min(4, args.runs // 2))
+    if args.runs < 2 or args.runs % 2 or args.workers < 1 or not 1 <= args.rounds <= args.runs // 2:
+        p.error("--runs must be an even number >= 2, --workers >= 1, 1 <= --rounds <= runs / 2")
     os.environ.setdefault("RERUN_TELEMETRY_ENABLED", "false")
     log = lambda msg: print(f"bench_sweep: {msg}", file=sys.stderr, flush=True)
     spec, inputs = options_spec("paper-2", "ice,hev", args.runs // 2, args.seed, args.duration, DEFAULT_FILES)
@@ -100,31 +117,58 @@ def main(argv: list[str] | None = None) -> int:
     result: dict = {"benchmark": "bench_sweep", "machine": {**machine(), "dask": version("dask"),
                                                              "distributed": version("distributed")},
                     "config": {"scenario": "paper-2", "modes": ["ice", "hev"], "runs": len(tasks),
-                               "samples": args.runs // 2, "workers": args.workers, "interface": "inproc",
-                               "duration_s": tasks[0].scenario_values["duration_s"], "logging": "off"}}
+                               "samples": args.runs // 2, "rounds": args.rounds, "workers": args.workers,
+                               "interface": "inproc", "duration_s": tasks[0].scenario_values["duration_s"],
+                               "logging": "off"}}
     load_before = _loadavg()
-    log(f"bare LaunchRun, {len(tasks)} runs in this process ...")
-    result["bare"] = b = bare(tasks)
-    rows = {}
-    log("warm-up: the pool's fork server (started once per campaign process, not in the figures below) ...")
-    result["fork_server_start_s"] = campaign(tasks[:1], PoolBackend(1), b["s_per_run_mean"])[0]["startup_s"]
-    for n in dict.fromkeys((1, args.workers)):
-        log(f"pool, {n} worker(s) ...")
-        result[f"pool_{n}"], rows[f"pool_{n}"] = campaign(tasks, PoolBackend(n), b["s_per_run_mean"])
-    one, many = result["pool_1"], result[f"pool_{args.workers}"]
-    result["speedup"] = round(many["runs_per_s"] / one["runs_per_s"], 3)
+    backends = {"pool_1": PoolBackend(1)}
+    if args.workers != 1:
+        backends[f"pool_{args.workers}"] = PoolBackend(args.workers)
+    log("start-up: the pool's fork server (once per campaign process), the pools, the LocalCluster ...")
+    t0 = time.perf_counter()
+    backends["pool_1"].start()
+    result["fork_server_start_s"] = round(campaign(tasks[:1], backends["pool_1"])[1], 3)  # untimed warm-up run
+    cluster_start = None
     if not args.no_dask:
         try:
-            backend = DaskBackend("local", args.workers)
-            log(f"dask LocalCluster, {args.workers} worker(s) ...")
+            backends["dask"] = DaskBackend("local", args.workers)
             t0 = time.perf_counter()
-            backend.start()
-            start = time.perf_counter() - t0  # execute() finds it started
-            result["dask"], rows["dask"] = campaign(tasks, backend, b["s_per_run_mean"])
-            result["dask"]["cluster_start_s"] = round(start, 3)
-            result["dask"]["speedup_vs_pool_1"] = round(result["dask"]["runs_per_s"] / one["runs_per_s"], 3)
+            backends["dask"].start()
+            cluster_start = round(time.perf_counter() - t0, 3)
         except DaskMissing as exc:
             result["dask"] = {"skipped": str(exc)}
+            del backends["dask"]
+    bare_walls: list[float] = []
+    walls = {k: [] for k in backends}
+    startups = {k: [] for k in backends}
+    rows = {k: [] for k in backends}
+    chunks = _chunks_of(tasks, args.rounds)
+    try:
+        for i, chunk in enumerate(chunks, 1):
+            log(f"round {i}/{len(chunks)}: {len(chunk)} runs bare, then on {', '.join(backends)} ...")
+            bare_walls.append(bare(chunk)[0])
+            for k, b in backends.items():
+                b.start()
+                w, first, r = campaign(chunk, b)
+                walls[k].append(w)
+                startups[k].append(first)
+                rows[k] += r
+    finally:
+        for b in backends.values():
+            b.close()
+    bare_mean = sum(bare_walls) / len(tasks)
+    result["bare"] = {"runs": len(tasks), "wall_s": round(sum(bare_walls), 3), "runs_per_s": round(len(tasks) / sum(bare_walls), 3),
+                      "s_per_run_mean": round(bare_mean, 4),
+                      "runs_per_s_each_round": [round(len(c) / w, 3) for c, w in zip(chunks, bare_walls)]}
+    for k, b in backends.items():
+        result[k] = figures(walls[k], startups[k], rows[k], b.workers, bare_mean)
+    one, many = result["pool_1"], result[f"pool_{args.workers}"]
+    result["speedup"] = round(many["runs_per_s"] / one["runs_per_s"], 3)
+    result["speedup_each_round"] = [round(a / b, 3) for a, b in zip(many["runs_per_s_each_round"],
+                                                                     one["runs_per_s_each_round"])]
+    if "dask" in backends:
+        result["dask"]["cluster_start_s"] = cluster_start
+        result["dask"]["speedup_vs_pool_1"] = round(result["dask"]["runs_per_s"] / one["runs_per_s"], 3)
     ref = _key(rows["pool_1"])
     result["rows_identical"] = {k: _key(v) == ref for k, v in rows.items()}
     result["machine"]["loadavg_before_after"] = [load_before, _loadavg()]
@@ -151,6 +195,7 @@ def _table(r: dict) -> str:
         rows.append([f"dask LocalCluster, {cfg['workers']} worker(s)", d["runs_per_s"], d["s_per_run"], d["startup_s"],
                      d["overhead_pct_per_run"], d["overhead_pct_incl_startup"], d["speedup_vs_pool_1"]])
     out = [format_table(head, rows, decimals=(0, 2, 3, 2, 1, 1, 2)),
+           f"speed-up of each round: {r['speedup_each_round']}",
            f"{cfg['runs']} runs ({cfg['scenario']}, ICE and HEV, {cfg['samples']} samples of the thermal alphas, "
            f"{cfg['duration_s']:g} s each, -i {cfg['interface']}, logging off); overhead: against the bare run's mean, "
            f"per worker; fork server start (once per campaign, not above) {r['fork_server_start_s']} s"]

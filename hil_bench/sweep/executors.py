@@ -168,13 +168,15 @@ class DaskBackend:
 
 
 def execute(tasks: Sequence[RunTask], backend: PoolBackend | DaskBackend, stop: threading.Event,
-            abandon: threading.Event | None = None, fn: Callable[[RunTask], RunResult] = run_one
-            ) -> Iterator[RunResult]:
+            abandon: threading.Event | None = None, fn: Callable[[RunTask], RunResult] = run_one,
+            close: bool = True) -> Iterator[RunResult]:
     """Run ``tasks`` on ``backend``, yielding each result as it finishes (in no fixed order).
 
     :param stop: once set, no run is started; the runs in flight finish and are yielded.
     :param abandon: once set, the runs in flight are given up too.
     :param fn: what a worker runs on a task (tests: one that kills its worker).
+    :param close: close the backend at the end (else it stays started for more, unless runs were
+        given up).
     """
     abandon = abandon or threading.Event()
     pending = deque(tasks)
@@ -220,4 +222,5 @@ def execute(tasks: Sequence[RunTask], backend: PoolBackend | DaskBackend, stop: 
             if out is not None and not (stop.is_set() and out.row.get("status") == "worker_lost"):
                 yield out
     finally:
-        backend.close(abandon=abandon.is_set() or bool(inflight))
+        if close or abandon.is_set() or inflight:
+            backend.close(abandon=abandon.is_set() or bool(inflight))
