@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 from dbc.config import ConfigError
-from .executors import DaskBackend, DaskMissing, PoolBackend, execute
+from .executors import DaskBackend, DaskMissing, PoolBackend, WorkersDying, execute
 from .report import campaign_summary, markdown, plot
 from .run import RunResult
 from .spec import DEFAULT_FILES, MODES, PAPER_SCENARIOS, RunTask, campaign_id, load_spec, options_spec, plan
@@ -234,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
     status = 0
     try:
         run_campaign(tasks, backend, store, progress, stop, abandon, record_dir)
-    except OSError as exc:  # e.g. the connection to the scheduler lost for good
+    except (OSError, WorkersDying) as exc:  # the connection to the scheduler lost for good; workers that cannot run
         err(f"{where}: {exc}; every finished row is kept (--resume continues)")
         status = 2
     finally:

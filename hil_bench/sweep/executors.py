@@ -24,10 +24,18 @@ from typing import Any, Callable, Iterator, Sequence
 from .run import RunResult, run_one
 from .spec import RunTask
 
-__all__ = ["DaskMissing", "PoolBackend", "DaskBackend", "execute", "lost_row"]
+__all__ = ["DaskMissing", "WorkersDying", "PoolBackend", "DaskBackend", "execute", "lost_row"]
 
 #: runs kept in flight per worker: one running, one queued, so no worker waits for the next
 IN_FLIGHT_PER_WORKER = 2
+
+
+#: runs in a row that each killed its worker alone: the workers cannot run at all, the campaign stops
+LOST_IN_A_ROW = 3
+
+
+class WorkersDying(RuntimeError):
+    """Worker processes die whatever they run (e.g. they cannot start): the campaign cannot go on."""
 
 
 class DaskMissing(RuntimeError):
@@ -184,6 +192,7 @@ def execute(tasks: Sequence[RunTask], backend: PoolBackend | DaskBackend, stop: 
     inflight: dict[Any, RunTask] = {}
     suspects: list[RunTask] = []  # in flight when a pool process died
     isolate = 0  # the next runs go one at a time, to find the one that kills its worker
+    lost_in_a_row = 0
     broken = False
     backend.start()
     try:
@@ -191,7 +200,11 @@ def execute(tasks: Sequence[RunTask], backend: PoolBackend | DaskBackend, stop: 
             limit = 1 if isolate else backend.window
             while pending and not broken and not stop.is_set() and len(inflight) < limit:
                 task = pending.popleft()
-                inflight[backend.submit(fn, task, finished.put)] = task
+                try:
+                    inflight[backend.submit(fn, task, finished.put)] = task
+                except BrokenProcessPool:  # a process died before this run was handed over
+                    suspects.append(task)
+                    broken = True
             if not inflight:
                 if broken:  # every run in flight has come back: a fresh pool, the suspects one by one
                     backend.restart()
@@ -211,12 +224,17 @@ def execute(tasks: Sequence[RunTask], backend: PoolBackend | DaskBackend, stop: 
             if out == "broken":
                 if isolate and not broken and not inflight:  # alone in the pool, and it died
                     isolate -= 1
+                    lost_in_a_row += 1
+                    if lost_in_a_row >= LOST_IN_A_ROW:
+                        raise WorkersDying(f"{lost_in_a_row} runs in a row killed their worker process, each run alone: "
+                                           "the worker processes cannot run (every finished row is kept)")
                     if not stop.is_set():
                         yield lost_row(task, "its worker process died under it (BrokenProcessPool), run alone twice")
                 else:
                     suspects.append(task)
                 broken = True
                 continue
+            lost_in_a_row = 0
             if isolate:
                 isolate -= 1
             if out is not None and not (stop.is_set() and out.row.get("status") == "worker_lost"):

@@ -198,3 +198,19 @@ def test_record_failures_writes_the_recording_and_trace_of_failed_runs(tmp_path)
     assert Path(f"{stem}.rrd").stat().st_size > 10_000
     frames = list(can.BLFReader(f"{stem}.blf"))
     assert len(frames) > 50 * 10 and not Path(f"{stem}.txt").exists()  # 50 ticks of 10+ frames; summary matched
+
+
+def _always_dies(task):
+    os._exit(4)
+
+
+def test_workers_that_cannot_run_stop_the_campaign_with_an_error(tmp_path):
+    from hil_bench.sweep.executors import LOST_IN_A_ROW, WorkersDying
+
+    spec, inputs = load_spec(_write(tmp_path / "s.toml", SPEC.replace("[0.08, 0.13]", "[0.08]")
+                                    .replace("samples = 2", "samples = 3")))
+    got = []
+    with pytest.raises(WorkersDying, match=f"{LOST_IN_A_ROW} runs in a row killed their worker process"):
+        for r in execute(plan(spec, inputs), PoolBackend(2), threading.Event(), fn=_always_dies):
+            got.append(r.row["status"])
+    assert got == ["worker_lost"] * (LOST_IN_A_ROW - 1)
