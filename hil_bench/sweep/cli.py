@@ -4,7 +4,7 @@ Without SPEC, the options give the common case: ``--samples N`` draws of the pla
 alphas with the sigma of the vehicle parameter file (the TCU keeps its nominal observer), each run
 in each mode of ``--modes`` for each scenario of ``--scenario``. With SPEC (a TOML file: scenarios,
 modes, a grid of variables, a Monte Carlo part; see hil_bench/sweep/spec.py and the README), the
-options given override the spec's seed, scenarios, modes and sample count.
+options given override the spec's seed, scenarios, modes, controllers and sample count.
 
 Each run is one in-process lockstep launch of the four emulators and the TCU (E2E on every frame)
 on a bus channel of its own, logging off; its row (key, parameters, seeds, every figure of the
@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 from dbc.config import ConfigError
+from tcu.control import CONTROLLERS
 from .executors import DaskBackend, DaskMissing, PoolBackend, WorkersDying, execute
 from .report import campaign_summary, markdown, plot
 from .run import RunResult
@@ -79,6 +80,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", metavar="NAME[,NAME]|all", help="scenarios of the scenario file, or 'all' for the "
                    "paper's two (default: the spec's, else paper-2)")
     p.add_argument("--modes", help="comma-separated: ice, hev (default: the spec's, else ice,hev)")
+    p.add_argument("--controllers", help=f"the TCU's Slipping-phase laws, comma-separated: {', '.join(CONTROLLERS)} "
+                   "(default: the spec's, else mpc)")
     p.add_argument("--samples", type=int, metavar="N", help="Monte Carlo samples (default: the spec's, else 20; "
                    "0: the nominal plant only)")
     p.add_argument("--seed", type=int, metavar="S", help="campaign seed (default: the spec's, else 0)")
@@ -130,7 +133,8 @@ def _spec(args: argparse.Namespace):
     files = {"vehicle": args.params, "tcu": args.tcu_params, "scenarios": args.scenarios}
     if args.spec is None:
         return options_spec(args.scenario or "paper-2", args.modes or ",".join(MODES),
-                            20 if args.samples is None else args.samples, args.seed or 0, args.duration, files)
+                            20 if args.samples is None else args.samples, args.seed or 0, args.duration, files,
+                            args.controllers or "mpc")
     spec, inputs = load_spec(args.spec, files)
     over = {}
     if args.seed is not None:
@@ -147,6 +151,12 @@ def _spec(args: argparse.Namespace):
         if not modes or any(m not in MODES for m in modes):
             raise ConfigError(f"--modes: expected a comma-separated list of {', '.join(MODES)}, got {args.modes!r}")
         over["modes"] = modes
+    if args.controllers:
+        names = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+        if not names or any(c not in CONTROLLERS for c in names):
+            raise ConfigError(f"--controllers: expected a comma-separated list of {', '.join(CONTROLLERS)}, "
+                              f"got {args.controllers!r}")
+        over["controllers"] = names
     if args.samples is not None:
         if args.samples and not spec.vary:
             raise ConfigError(f"--samples: {args.spec} has no [monte_carlo.vary] to draw from")

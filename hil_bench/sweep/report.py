@@ -1,7 +1,7 @@
 """A campaign's summary from its rows: distributions per scenario and mode, the paired HEV-vs-ICE
 reduction, failures; as a dict (JSON), as Markdown and as PNG distribution plots.
 
-Groups are a scenario and a point of the grid. Statistics: mean, σ (sample standard deviation,
+Groups are a scenario, a controller (the TCU's Slipping-phase law) and a point of the grid. Statistics: mean, σ (sample standard deviation,
 n - 1), the 5th, 50th and 95th percentiles (linear interpolation between order statistics), min and
 max. The reduction is paired by sample: the ICE and the HEV run of one sample (same draws, same
 grid point) give ``100 (rise_ICE - rise_HEV) / rise_ICE``, for every sample where both ran.
@@ -49,18 +49,18 @@ def paired_reductions(rows: Iterable[dict]) -> list[float]:
 
 
 def _group(row: dict, grid: Sequence[str]) -> tuple:
-    return (row["scenario"], *(row.get(f"param.{g}") for g in grid))
+    return (row["scenario"], row.get("controller"), *(row.get(f"param.{g}") for g in grid))
 
 
 def campaign_summary(rows: Sequence[dict], grid: Sequence[str] = ()) -> list[dict]:
-    """One entry per scenario and grid point: per mode the figures' statistics and the failures by
+    """One entry per scenario, controller and grid point: per mode the figures' statistics and the failures by
     status, and the paired HEV-vs-ICE reduction of the rise (``rise_reduction_pct``)."""
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
         groups.setdefault(_group(r, grid), []).append(r)
     out = []
     for g, members in groups.items():
-        entry: dict = {"scenario": g[0], "grid": dict(zip(grid, g[1:])), "modes": {}}
+        entry: dict = {"scenario": g[0], "controller": g[1], "grid": dict(zip(grid, g[2:])), "modes": {}}
         for mode in dict.fromkeys(r["mode"] for r in members):
             mine = [r for r in members if r["mode"] == mode]
             ran = [r for r in mine if _launched(r)]
@@ -78,7 +78,7 @@ def _f(x, spec: str = ".2f") -> str:
 
 def _name(entry: dict) -> str:
     grid = ", ".join(f"{k} = {v:g}" for k, v in entry["grid"].items())
-    return entry["scenario"] + (f" ({grid})" if grid else "")
+    return f"{entry['scenario']} {entry['controller']}" + (f" ({grid})" if grid else "")
 
 
 def markdown(summary: Sequence[dict], title: str = "Campaign summary") -> str:
@@ -86,7 +86,7 @@ def markdown(summary: Sequence[dict], title: str = "Campaign summary") -> str:
     out = [f"## {title}", "", "Temperature rise of the clutch material (plant truth), lock-up time after the "
            "launch request, and the largest |TCU estimate - truth| of the thermal observer, over the runs that "
            "launched (not those with status error or worker_lost).", "",
-           "| scenario | mode | runs | statuses | rise mean K | σ | p5 | p50 | p95 | lock-up mean s | σ | p95 "
+           "| scenario, controller | mode | runs | statuses | rise mean K | σ | p5 | p50 | p95 | lock-up mean s | σ | p95 "
            "| observer err max mean K | p95 |",
            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for e in summary:
@@ -100,7 +100,7 @@ def markdown(summary: Sequence[dict], title: str = "Campaign summary") -> str:
     paired = [e for e in summary if "rise_reduction_pct" in e]
     if paired:
         out += ["", "HEV-vs-ICE reduction of the rise, paired by sample: 100 (rise ICE - rise HEV) / rise ICE, %.", "",
-                "| scenario | pairs | mean % | σ | p5 | p50 | p95 | min | max |", "|---|---|---|---|---|---|---|---|---|"]
+                "| scenario, controller | pairs | mean % | σ | p5 | p50 | p95 | min | max |", "|---|---|---|---|---|---|---|---|---|"]
         for e in paired:
             s = e["rise_reduction_pct"]
             out.append(f"| {_name(e)} | {s['n']} | {_f(s.get('mean'))} | {_f(s.get('std'))} | {_f(s.get('p5'))} | "
@@ -124,7 +124,7 @@ def plot(rows: Sequence[dict], summary: Sequence[dict], path: str | Path, grid: 
     paired = any("rise_reduction_pct" in e for e in summary)
     fig, axes = plt.subplots(2 if paired else 1, n, figsize=(4.2 * n, 6.4 if paired else 3.4), squeeze=False)
     for j, e in enumerate(summary):
-        members = [r for r in rows if _group(r, grid) == (e["scenario"], *e["grid"].values())]
+        members = [r for r in rows if _group(r, grid) == (e["scenario"], e["controller"], *e["grid"].values())]
         ax = axes[0][j]
         for mode in e["modes"]:
             rise = [r["theta_cm_rise_C"] for r in members if r["mode"] == mode and r.get("theta_cm_rise_C") is not None]

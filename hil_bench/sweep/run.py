@@ -72,7 +72,8 @@ def build_launch(task: RunTask, **kw: Any) -> LaunchRun:
     codec = Codec()
     faults = tuple(parse_faults((*scenario.faults, *task.faults), codec, "faults:"))
     bus = {"interface": task.interface, "channel": f"hil-sweep-{uuid.uuid4().hex}", "preserve_timestamps": True}
-    return LaunchRun(scenario, task.mode, vehicle, inputs.tcu_params, bus=bus, faults=faults, **kw)
+    return LaunchRun(scenario, task.mode, vehicle, inputs.tcu_params, bus=bus, faults=faults,
+                     controller=task.controller, **kw)
 
 
 def observer_error(frames: Iterable[Frame]) -> dict[str, float | None]:

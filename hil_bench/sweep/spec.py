@@ -5,6 +5,7 @@ A spec is a TOML file (or the options of ``hil-sweep`` alone)::
     seed = 16                       # the whole campaign follows from it
     scenarios = ["paper-1", "paper-2"]
     modes = ["ice", "hev"]
+    controllers = ["mpc"]           # optional: the TCU's Slipping-phase laws (mpc, pi)
     duration_s = 4.0                # optional: simulated seconds per run (default: the scenario's)
     faults = []                     # optional: fault specs injected in every run
 
@@ -47,9 +48,10 @@ import numpy as np
 from dbc.codec import Codec
 from dbc.config import ConfigError, read_toml
 from ecu_emulators.faults import parse_faults
-from ecu_emulators.params import DEFAULT_VEHICLE, vehicle_from_doc, vehicle_sigmas
+from ecu_emulators.params import DEFAULT_VEHICLE, load_sigmas, vehicle_from_doc
 from ecu_emulators.registry import NODES
 from ecu_emulators.scenario import DEFAULT_SCENARIOS, Scenario, scenarios_from_doc
+from tcu.control import CONTROLLERS
 from tcu.params import DEFAULT_TCU_PARAMS, TcuParams, load_tcu_params
 
 from ..hil_launch import MODES, PAPER_SCENARIOS
@@ -63,7 +65,7 @@ FRICTION_SCALE = "friction_scale"
 STOCHASTIC_FAULTS = ("noise", "flip-bits")
 #: the nominal parameter files, as ``[files]`` of a spec names them
 DEFAULT_FILES = {"vehicle": str(DEFAULT_VEHICLE), "tcu": str(DEFAULT_TCU_PARAMS), "scenarios": str(DEFAULT_SCENARIOS)}
-_TOP_KEYS = ("seed", "scenarios", "modes", "duration_s", "faults", "files", "grid", "monte_carlo")
+_TOP_KEYS = ("seed", "scenarios", "modes", "controllers", "duration_s", "faults", "files", "grid", "monte_carlo")
 _FILE_KEYS = ("vehicle", "tcu", "scenarios")
 _DISTS = {"normal": ("mean", "sigma"), "uniform": ("low", "high")}
 
@@ -131,7 +133,7 @@ def variables(inputs: Inputs) -> dict[str, Variable]:
     """Every variable a spec may name, from the scenario dataclass and the vehicle file's sections."""
     out = {f.name: Variable(f.name, f.metadata["unit"], "scenario") for f in dataclasses.fields(Scenario)
            if f.metadata.get("unit")}
-    sigmas = vehicle_sigmas(inputs.vehicle_doc, inputs.vehicle_path)
+    sigmas = {f"{sec}.{k}": v for sec, table in load_sigmas(inputs.vehicle_path).items() for k, v in table.items()}
     for node in NODES:
         for section, cls in node.sections.items():
             for f in dataclasses.fields(cls):
@@ -151,6 +153,7 @@ class Spec:
     seed: int
     scenarios: tuple[str, ...]
     modes: tuple[str, ...]
+    controllers: tuple[str, ...]
     duration_s: float | None
     faults: tuple[str, ...]
     grid: dict[str, tuple[float, ...]]
@@ -161,7 +164,8 @@ class Spec:
     def identity(self) -> dict:
         """What the rows of a campaign depend on besides their own key (not the sample count:
         a campaign may be extended by more samples with ``--resume``)."""
-        return {"seed": self.seed, "scenarios": self.scenarios, "modes": self.modes, "duration_s": self.duration_s,
+        return {"seed": self.seed, "scenarios": self.scenarios, "modes": self.modes, "controllers": self.controllers,
+                "duration_s": self.duration_s,
                 "faults": self.faults, "grid": self.grid, "vary": {k: dataclasses.astuple(d) for k, d in self.vary.items()}}
 
 
@@ -172,6 +176,7 @@ class RunTask:
     key: str
     scenario: str
     mode: str
+    controller: str
     sample: int | None
     seed: int
     sample_seed: int | None
@@ -189,7 +194,8 @@ class RunTask:
         """The leading columns of this run's row: its key, seeds and parameters."""
         params = {f"param.{k}": v for k, v in self.scenario_values.items()}
         params.update({f"param.{k}": v for k, v in self.values.items()})
-        return {"run_key": self.key, "scenario": self.scenario, "mode": self.mode, "sample": self.sample,
+        return {"run_key": self.key, "scenario": self.scenario, "mode": self.mode, "controller": self.controller,
+                "sample": self.sample,
                 "seed": self.seed, "sample_seed": self.sample_seed, "run_seed": self.run_seed, **params}
 
 
@@ -269,6 +275,7 @@ def _spec_from_doc(doc: dict, where: str, inputs: Inputs, files: dict[str, str],
     scenarios = _names(at("scenarios"), doc.get("scenarios", list(PAPER_SCENARIOS)), list(inputs.scenario_doc),
                        "scenarios")
     modes = _names(at("modes"), doc.get("modes", list(MODES)), MODES, "modes")
+    controllers = _names(at("controllers"), doc.get("controllers", ["mpc"]), CONTROLLERS, "controllers")
     duration = None
     if "duration_s" in doc:
         duration = _number(at("duration_s"), doc["duration_s"])
@@ -316,7 +323,7 @@ def _spec_from_doc(doc: dict, where: str, inputs: Inputs, files: dict[str, str],
                     raise ConfigError(f"{key}: {n} is already a [grid] variable (a variable is either in the grid "
                                       f"or drawn)")
                 vary[n] = _distribution(key, table, known[n])
-    return Spec(where, seed, scenarios, modes, duration, tuple(faults), grid, samples, vary, files)
+    return Spec(where, seed, scenarios, modes, controllers, duration, tuple(faults), grid, samples, vary, files)
 
 
 def load_spec(path: str | Path, files: dict[str, str] = DEFAULT_FILES) -> tuple[Spec, Inputs]:
@@ -339,19 +346,20 @@ def load_spec(path: str | Path, files: dict[str, str] = DEFAULT_FILES) -> tuple[
 
 
 def options_spec(scenarios: str, modes: str, samples: int, seed: int, duration_s: float | None,
-                 files: dict[str, str]) -> tuple[Spec, Inputs]:
+                 files: dict[str, str], controllers: str = "mpc") -> tuple[Spec, Inputs]:
     """The options-only campaign: ``samples`` draws of the thermal α's with the σ of the vehicle file.
 
     :raises ConfigError: naming the option and what was expected.
     """
     inputs = Inputs.read(files["vehicle"], files["scenarios"], files["tcu"])
     names = list(PAPER_SCENARIOS) if scenarios == "all" else scenarios
-    doc: dict[str, Any] = {"seed": seed, "scenarios": names, "modes": modes}
+    doc: dict[str, Any] = {"seed": seed, "scenarios": names, "modes": modes, "controllers": controllers}
     if duration_s is not None:
         doc["duration_s"] = duration_s
     if samples:
         doc["monte_carlo"] = {"samples": samples, "vary": {"thermal.alpha_*": {"dist": "normal", "sigma": "file"}}}
-    labels = {"scenarios": "--scenario", "modes": "--modes", "seed": "--seed", "duration_s": "--duration"}
+    labels = {"scenarios": "--scenario", "modes": "--modes", "controllers": "--controllers", "seed": "--seed",
+              "duration_s": "--duration"}
     return _spec_from_doc(doc, "options", inputs, files, labels), inputs
 
 
@@ -389,11 +397,11 @@ def _with_seed(fault: str, seed: int) -> str:
 
 
 def plan(spec: Spec, inputs: Inputs, interface: str = "inproc", record: bool = False) -> list[RunTask]:
-    """Every run of the campaign, in a fixed order: scenario, grid point, sample, mode.
+    """Every run of the campaign, in a fixed order: scenario, grid point, sample, controller, mode.
 
     Seeds: sample ``i`` draws each variable from its own stream, seeded by (campaign seed, i, the
     variable's name), so a variable's draws do not change when another is added; all modes and
-    grid points of a sample share its draws (the HEV-vs-ICE comparison is paired). A run's own
+    grid points and controllers of a sample share its draws (the HEV-vs-ICE comparison is paired). A run's own
     seed (for faults that draw random numbers and name no seed) follows from the campaign seed,
     the sample and the grid point, shared by the modes. The key hashes what the run does: its
     scenario, mode, values, sample, seed, duration and faults.
@@ -417,10 +425,10 @@ def plan(spec: Spec, inputs: Inputs, interface: str = "inproc", record: bool = F
                     scenario_values["duration_s"] = spec.duration_s
                 run_seed = _seed(spec.seed, 0 if sample is None else sample + 1, _crc(_digest(point)), _crc(name))
                 faults = tuple(_with_seed(f, run_seed) for f in spec.faults)
-                for mode in spec.modes:
-                    key = _digest({"scenario": name, "mode": mode, "sample": sample, "seed": spec.seed,
-                                   "values": values, "duration_s": scenario_values["duration_s"],
+                for controller, mode in itertools.product(spec.controllers, spec.modes):
+                    key = _digest({"scenario": name, "mode": mode, "controller": controller, "sample": sample,
+                                   "seed": spec.seed, "values": values, "duration_s": scenario_values["duration_s"],
                                    "faults": faults})[:16]
-                    tasks.append(RunTask(key, name, mode, sample, spec.seed, sample_seed, run_seed, values,
+                    tasks.append(RunTask(key, name, mode, controller, sample, spec.seed, sample_seed, run_seed, values,
                                          scenario_values, faults, inputs, interface, record))
     return tasks

@@ -27,6 +27,7 @@ BAD = [
      "pattern 'thermal.beta_*' matches no variable"),
     ("modes = [\"ice\", \"phev\"]\n", "modes: unknown mode 'phev' (expected one of ice, hev)"),
     ("samples = 3\n", "unknown key 'samples' (expected seed, scenarios"),
+    ("controllers = [\"mpc\", \"lqr\"]\n", "controllers: unknown controller 'lqr' (expected one of mpc, pi)"),
 ]
 
 
@@ -106,3 +107,14 @@ def test_the_documented_specs_plan_what_they_say():
     alphas = plan(*load_spec(docs / "paper-alphas.toml"))
     same = plan(*options_spec("all", "ice,hev", 500, 2019, None, DEFAULT_FILES))
     assert len(alphas) == 2000 and [t.key for t in alphas] == [t.key for t in same]
+
+
+def test_controllers_multiply_the_runs_and_share_the_draws(tmp_path):
+    one = plan(*_spec(tmp_path, MC.format(seed=5, vary=ALPHAS)))
+    both = plan(*_spec(tmp_path, "controllers = [\"mpc\", \"pi\"]\n" + MC.format(seed=5, vary=ALPHAS)))
+    assert len(both) == 2 * len(one) and {t.controller for t in both} == {"mpc", "pi"}
+    assert {t.key for t in one} < {t.key for t in both}  # adding a controller keeps the others' keys
+    by = {}
+    for t in both:
+        by.setdefault((t.scenario, t.sample), set()).add(tuple(sorted(t.values.items())))
+    assert all(len(v) == 1 for v in by.values())
