@@ -23,6 +23,7 @@ import threading
 import time
 from pathlib import Path
 
+from dbc.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE, Stopped, add_version, exit_status, plain, positive_seconds
 from dbc.config import ConfigError
 from tcu.control import CONTROLLERS
 from .executors import DaskBackend, DaskMissing, PoolBackend, WorkersDying, execute
@@ -71,11 +72,14 @@ class Progress:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="hil-sweep", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+    p = argparse.ArgumentParser(prog="hil-sweep", description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="examples:\n"
                                 "  hil-sweep --scenario paper-2 --modes ice,hev --samples 500 --seed 1 --out alphas.parquet\n"
                                 "  hil-sweep campaign.toml --scheduler tcp://10.0.0.5:8786 --out campaign.parquet\n"
-                                "  hil-sweep campaign.toml --resume --out campaign.parquet   # after a stop")
+                                "  hil-sweep campaign.toml --resume --out campaign.parquet   # after a stop\n\n"
+                                "exit status: 0 done (runs that failed are rows, not errors), 1 the workers or the "
+                                "scheduler were lost, 2 usage error (nothing run or written), 130/143 stopped by "
+                                "SIGINT/SIGTERM (every finished row kept)")
     p.add_argument("spec", nargs="?", metavar="SPEC.toml", help="campaign spec (default: the campaign the options give)")
     p.add_argument("--scenario", metavar="NAME[,NAME]|all", help="scenarios of the scenario file, or 'all' for the "
                    "paper's two (default: the spec's, else paper-2)")
@@ -85,7 +89,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, metavar="N", help="Monte Carlo samples (default: the spec's, else 20; "
                    "0: the nominal plant only)")
     p.add_argument("--seed", type=int, metavar="S", help="campaign seed (default: the spec's, else 0)")
-    p.add_argument("--duration", type=float, metavar="SECONDS", help="simulated seconds per run (default: the "
+    p.add_argument("--duration", type=positive_seconds, metavar="SECONDS", help="simulated seconds per run (default: the "
                    "spec's, else the scenario's)")
     p.add_argument("--out", default="sweep.parquet", metavar="FILE.parquet", help="results, a row per run (default "
                    "sweep.parquet); the summary goes to FILE.md and FILE.summary.json, the plots to FILE.png")
@@ -108,6 +112,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--tcu-params", default=DEFAULT_FILES["tcu"], metavar="FILE", help="TCU parameter file")
     p.add_argument("--scenarios", default=DEFAULT_FILES["scenarios"], metavar="FILE", help="scenario file")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    add_version(p)
     return p
 
 
@@ -189,14 +194,12 @@ def main(argv: list[str] | None = None) -> int:
     missing = _missing(args)
     if missing:
         err(missing)
-        return 2
+        return EXIT_USAGE
     from .store import ResultStore, check_target
 
     try:
         if args.workers < 1:
             raise ConfigError(f"--workers: expected a number of processes >= 1, got {args.workers}")
-        if args.duration is not None and not args.duration > 0:
-            raise ConfigError(f"--duration: expected a positive number of seconds, got {args.duration:g}")
         if args.samples is not None and args.samples < 0:
             raise ConfigError(f"--samples: expected a number of samples >= 0, got {args.samples}")
         spec, inputs = _spec(args)
@@ -211,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
         backend = DaskBackend(args.scheduler, args.workers) if args.scheduler else PoolBackend(args.workers)
     except (ConfigError, DaskMissing, OSError) as exc:
         err(exc)
-        return 2
+        return EXIT_USAGE
     where = (f"Dask scheduler {args.scheduler}" if args.scheduler and args.scheduler != "local" else
              f"{'a Dask LocalCluster of' if args.scheduler else 'a pool of'} {args.workers} worker process(es)")
     try:
@@ -219,10 +222,12 @@ def main(argv: list[str] | None = None) -> int:
             print(f"hil-sweep: connecting to {where} ...", file=sys.stderr, flush=True)
         backend.start()
         store = ResultStore(out, campaign_id(spec, inputs), resume=args.resume, overwrite=args.overwrite)
-    except (ConfigError, OSError) as exc:
+    except (ConfigError, OSError, KeyboardInterrupt) as exc:
         backend.close()
+        if isinstance(exc, KeyboardInterrupt):  # Ctrl-C while a cluster starts: nothing ran, nothing written
+            return exit_status(exc)
         err(f"{where}: {exc}" if isinstance(exc, OSError) else exc)
-        return 2
+        return EXIT_USAGE
 
     skipped = sum(t.key in store for t in tasks)
     progress = Progress(len(tasks) - skipped, skipped, args.quiet)
@@ -241,20 +246,21 @@ def main(argv: list[str] | None = None) -> int:
               f"(again to give them up); every finished row is kept", file=sys.stderr, flush=True)
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    status = 0
+    status = EXIT_OK
     try:
         run_campaign(tasks, backend, store, progress, stop, abandon, record_dir)
     except (OSError, WorkersDying) as exc:  # the connection to the scheduler lost for good; workers that cannot run
         err(f"{where}: {exc}; every finished row is kept (--resume continues)")
-        status = 2
+        status = EXIT_FAILED
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
         order = [t.key for t in tasks]
         store.close(order)
     if "got" in signals:
-        status = 128 + signals["got"]
-    rows = [store.rows[k] for k in order if k in store.rows] + [r for k, r in store.rows.items() if k not in set(order)]
+        status = exit_status(Stopped(signals["got"]))
+    planned = set(order)
+    rows = [store.rows[k] for k in order if k in store.rows] + [r for k, r in store.rows.items() if k not in planned]
     summary = campaign_summary(rows, list(spec.grid))
     text = markdown(summary, f"Campaign {out.name}: {len(rows)} runs")
     out.with_suffix(".md").write_text(text)

@@ -1,6 +1,8 @@
 """hil-sweep's spec: bad specs refused (file, key, expectation; status 2; no traceback), seeds and keys."""
 from __future__ import annotations
 
+import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -118,3 +120,11 @@ def test_controllers_multiply_the_runs_and_share_the_draws(tmp_path):
     for t in both:
         by.setdefault((t.scenario, t.sample), set()).add(tuple(sorted(t.values.items())))
     assert all(len(v) == 1 for v in by.values())
+
+
+def test_version_and_help_follow_the_programs_conventions():
+    env = {**os.environ, "RERUN_TELEMETRY_ENABLED": "false"}
+    v = subprocess.run([sys.executable, "-m", "hil_bench.sweep", "--version"], capture_output=True, text=True, env=env)
+    assert v.returncode == 0 and "mhev-launch-hil" in v.stdout
+    h = subprocess.run([sys.executable, "-m", "hil_bench.sweep", "--help"], capture_output=True, text=True, env=env)
+    assert h.returncode == 0 and "``" not in h.stdout and ":mod:" not in h.stdout and "exit status" in h.stdout
