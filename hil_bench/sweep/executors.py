@@ -160,7 +160,7 @@ class DaskBackend:
         if fut.status == "error":
             exc = fut.exception()
             if isinstance(exc, self._distributed.KilledWorker):
-                return lost_row(task, f"its Dask worker died under it, on every retry ({exc})")
+                return lost_row(task, f"its Dask worker died under it, on every retry ({type(exc).__name__}: {exc})")
             return _error_row(task, exc)
         return fut.result()
 

@@ -214,3 +214,20 @@ def test_workers_that_cannot_run_stop_the_campaign_with_an_error(tmp_path):
         for r in execute(plan(spec, inputs), PoolBackend(2), threading.Event(), fn=_always_dies):
             got.append(r.row["status"])
     assert got == ["worker_lost"] * (LOST_IN_A_ROW - 1)
+
+
+def test_a_dask_worker_that_dies_is_a_row_and_the_campaign_goes_on(tmp_path):
+    import dask
+
+    from hil_bench.sweep.executors import DaskBackend
+
+    spec, inputs = load_spec(_write(tmp_path / "s.toml", SPEC.replace("[0.08, 0.13]", "[0.08]")
+                                    .replace("samples = 2", "samples = 3").replace("3.0", "0.5")))
+    tasks = plan(spec, inputs)
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):  # no retry on another worker: quick
+        results = list(execute(tasks, DaskBackend("local", 2), threading.Event(), fn=_dies_on_one_run))
+    status = {(r.row["sample"], r.row["mode"]): r.row for r in results}
+    assert len(results) == len(tasks) == 6
+    lost = status.pop((1, "hev"))
+    assert lost["status"] == "worker_lost" and "KilledWorker" in lost["error"]
+    assert {r["status"] for r in status.values()} == {"no_lockup"}
