@@ -9,8 +9,9 @@ The runs are split into ``--rounds`` rounds (default 4); each round is timed on 
 in turn, so a change of the machine's load (it is shared) hits them alike. Pools and the cluster
 are started once, before the rounds (their start-up is reported apart).
 
-1. **bare**: the same runs' ``LaunchRun.run()`` one after the other in this process, each built
-   from already loaded parameters (the build is not timed): what a run costs with no campaign.
+1. **bare**: the same runs' ``LaunchRun.run()`` one after the other in a process of their own
+   (started like the pools' workers, not the benchmark's, which holds the cluster's scheduler), each
+   built beforehand (not timed): what a run costs with no campaign around it.
 2. **pool, 1 worker** and **pool, N workers** (``--workers``, default the CPU count):
    :func:`hil_bench.sweep.executors.execute` on a :class:`PoolBackend` (fork server started, worker
    processes, every task pickled there and every row back), from the call to the last row.
@@ -19,8 +20,9 @@ are started once, before the rounds (their start-up is reported apart).
    untimed warm-up run before, ``fork_server_start_s``). ``overhead_pct_per_run``: (wall - startup) / runs against the bare mean, in %
    of it; ``overhead_pct_incl_startup``: wall / runs against it. ``speedup``: runs/s on N over 1.
 3. **dask LocalCluster, N workers** (single-threaded worker processes; skipped with ``--no-dask``
-   or without ``distributed``): ``cluster_start_s`` (LocalCluster and Client), then the campaign as
-   in 2. ``rows_identical``: the pool's and the cluster's rows equal (but wall times).
+   or without ``distributed``), started for its part of each round and closed after it, so its
+   scheduler's threads do not share this process with the others: ``cluster_start_s`` (LocalCluster
+   and Client, mean of the rounds, not in its runs/s), then the campaign as in 2. ``rows_identical``: the pool's and the cluster's rows equal (but wall times).
 
 Run: ``python benchmarks/bench_sweep.py [--runs N] [--rounds K] [--workers N] [--duration S] [--no-dask] [--table]``;
 prints one JSON object on stdout (the table, with ``--table``, on stderr). Targets (reported, not
@@ -29,11 +31,13 @@ asserted): speed-up >= 1.8 on 2 workers; overhead per run < 10 %.
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import os
 import statistics
 import sys
 import threading
 import time
+from concurrent.futures import ProcessPoolExecutor
 
 from _common import emit, format_table, machine, version
 
@@ -49,15 +53,23 @@ def _loadavg() -> list[float]:
     return [round(x, 2) for x in os.getloadavg()]
 
 
-def bare(tasks) -> tuple[float, list[float]]:
-    """Each run's ``LaunchRun.run()`` alone, in this process: (wall s, each run's s)."""
+def bare(tasks) -> list[float]:
+    """Each run's ``LaunchRun.run()`` alone, one after the other (each built beforehand): its wall s.
+
+    Run in a worker process of its own (:func:`bare_in_worker`), so that it shares nothing with
+    the benchmark's process (the LocalCluster's scheduler and the client's threads live there)."""
     walls = []
     for t in tasks:
         launch = build_launch(t)
         t0 = time.perf_counter()
         launch.run()
         walls.append(time.perf_counter() - t0)
-    return sum(walls), walls
+    return walls
+
+
+def bare_in_worker(pool: ProcessPoolExecutor, tasks) -> float:
+    """:func:`bare` on ``tasks`` in ``pool``'s one process: the wall time of the runs, s."""
+    return sum(pool.submit(bare, tasks).result())
 
 
 def campaign(tasks, backend) -> tuple[float, float, list[dict]]:
@@ -124,17 +136,16 @@ def main(argv: list[str] | None = None) -> int:
     backends = {"pool_1": PoolBackend(1)}
     if args.workers != 1:
         backends[f"pool_{args.workers}"] = PoolBackend(args.workers)
-    log("start-up: the pool's fork server (once per campaign process), the pools, the LocalCluster ...")
-    t0 = time.perf_counter()
+    log("start-up: the pool's fork server (once per campaign process) and the pools ...")
     backends["pool_1"].start()
     result["fork_server_start_s"] = round(campaign(tasks[:1], backends["pool_1"])[1], 3)  # untimed warm-up run
-    cluster_start = None
+    ctx = multiprocessing.get_context("forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn")
+    bare_pool = ProcessPoolExecutor(1, mp_context=ctx)
+    bare_in_worker(bare_pool, tasks[:1])  # its process started and warm, as the pools' are
+    cluster_starts: list[float] = []
     if not args.no_dask:
         try:
             backends["dask"] = DaskBackend("local", args.workers)
-            t0 = time.perf_counter()
-            backends["dask"].start()
-            cluster_start = round(time.perf_counter() - t0, 3)
         except DaskMissing as exc:
             result["dask"] = {"skipped": str(exc)}
             del backends["dask"]
@@ -146,14 +157,20 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for i, chunk in enumerate(chunks, 1):
             log(f"round {i}/{len(chunks)}: {len(chunk)} runs bare, then on {', '.join(backends)} ...")
-            bare_walls.append(bare(chunk)[0])
+            bare_walls.append(bare_in_worker(bare_pool, chunk))
             for k, b in backends.items():
-                b.start()
+                t0 = time.perf_counter()
+                b.start()  # the pools are up already; the LocalCluster lives only for its own part
+                if k == "dask":
+                    cluster_starts.append(time.perf_counter() - t0)
                 w, first, r = campaign(chunk, b)
                 walls[k].append(w)
                 startups[k].append(first)
                 rows[k] += r
+                if k == "dask":
+                    b.close()
     finally:
+        bare_pool.shutdown()
         for b in backends.values():
             b.close()
     bare_mean = sum(bare_walls) / len(tasks)
@@ -167,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     result["speedup_each_round"] = [round(a / b, 3) for a, b in zip(many["runs_per_s_each_round"],
                                                                      one["runs_per_s_each_round"])]
     if "dask" in backends:
-        result["dask"]["cluster_start_s"] = cluster_start
+        result["dask"]["cluster_start_s"] = round(statistics.fmean(cluster_starts), 3)
         result["dask"]["speedup_vs_pool_1"] = round(result["dask"]["runs_per_s"] / one["runs_per_s"], 3)
     ref = _key(rows["pool_1"])
     result["rows_identical"] = {k: _key(v) == ref for k, v in rows.items()}
@@ -184,7 +201,7 @@ def _table(r: dict) -> str:
     cfg = r["config"]
     head = ["configuration", "runs/s", "s/run", "startup s", "overhead/run %", "incl. startup %", "speed-up"]
     b = r["bare"]
-    rows = [["bare LaunchRun, this process", b["runs_per_s"], b["s_per_run_mean"], None, None, None, None]]
+    rows = [["bare LaunchRun, a process of its own", b["runs_per_s"], b["s_per_run_mean"], None, None, None, None]]
     for key in (k for k in r if k.startswith("pool_")):
         e = r[key]
         rows.append([f"pool, {key[5:]} worker(s)", e["runs_per_s"], e["s_per_run"], e["startup_s"],
@@ -200,7 +217,7 @@ def _table(r: dict) -> str:
            f"{cfg['duration_s']:g} s each, -i {cfg['interface']}, logging off); overhead: against the bare run's mean, "
            f"per worker; fork server start (once per campaign, not above) {r['fork_server_start_s']} s"]
     if "cluster_start_s" in d:
-        out.append(f"dask: LocalCluster + Client start {d['cluster_start_s']} s (not in its runs/s)")
+        out.append(f"dask: LocalCluster + Client start {d['cluster_start_s']} s per round (not in its runs/s)")
     elif d:
         out.append(f"dask: {d.get('skipped')}")
     t = r["targets"]
