@@ -15,7 +15,9 @@ are started once, before the rounds (their start-up is reported apart).
 2. **pool, 1 worker** and **pool, N workers** (``--workers``, default the CPU count):
    :func:`hil_bench.sweep.executors.execute` on a :class:`PoolBackend` (fork server started, worker
    processes, every task pickled there and every row back), from the call to the last row.
-   ``startup_s``: the time to the first row minus that run's own wall time (worker start, the
+   ``machine_speedup``: in each round, before the runs, fixed pure-Python work on 1 and on N
+   processes: the speed-up the (shared) machine gives at that moment, against which the campaign's
+   is to be read (``speedup_over_machine_speedup``). ``startup_s``: the time to the first row minus that run's own wall time (worker start, the
    task's way there; the fork server, which imports the bench once per campaign, is started by an
    untimed warm-up run before, ``fork_server_start_s``). ``overhead_pct_per_run``: (wall - startup) / runs against the bare mean, in %
    of it; ``overhead_pct_incl_startup``: wall / runs against it. ``speedup``: runs/s on N over 1.
@@ -46,6 +48,9 @@ from hil_bench.sweep.run import build_launch
 from hil_bench.sweep.spec import DEFAULT_FILES, options_spec, plan
 
 SPEEDUP_TARGET = 1.8
+#: the calibration: a task of ~0.15 s of pure Python, 4 per worker
+BURN_ITERATIONS = 2_000_000
+BURN_TASKS_PER_WORKER = 4
 OVERHEAD_TARGET_PCT = 10.0
 
 
@@ -65,6 +70,26 @@ def bare(tasks) -> list[float]:
         launch.run()
         walls.append(time.perf_counter() - t0)
     return walls
+
+
+def burn(n: int) -> int:
+    """Pure-Python work of a fixed size (no I/O, no allocation to speak of): the calibration task."""
+    x = 0
+    for i in range(n):
+        x += i * i
+    return x
+
+
+def machine_speedup(one: ProcessPoolExecutor, many: ProcessPoolExecutor, workers: int) -> float:
+    """What this machine gives now: the same fixed work (``BURN_TASKS_PER_WORKER`` x ``workers`` tasks)
+    on 1 process over on ``workers``; below ``workers`` when the (shared) cores are busy."""
+    tasks = [BURN_ITERATIONS] * (BURN_TASKS_PER_WORKER * workers)
+    times = []
+    for pool in (one, many):
+        t0 = time.perf_counter()
+        list(pool.map(burn, tasks))
+        times.append(time.perf_counter() - t0)
+    return times[0] / times[1]
 
 
 def bare_in_worker(pool: ProcessPoolExecutor, tasks) -> float:
@@ -142,6 +167,9 @@ def main(argv: list[str] | None = None) -> int:
     ctx = multiprocessing.get_context("forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn")
     bare_pool = ProcessPoolExecutor(1, mp_context=ctx)
     bare_in_worker(bare_pool, tasks[:1])  # its process started and warm, as the pools' are
+    burn_many = ProcessPoolExecutor(args.workers, mp_context=ctx)
+    list(burn_many.map(burn, [1] * args.workers))
+    machine_each: list[float] = []
     cluster_starts: list[float] = []
     if not args.no_dask:
         try:
@@ -157,6 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for i, chunk in enumerate(chunks, 1):
             log(f"round {i}/{len(chunks)}: {len(chunk)} runs bare, then on {', '.join(backends)} ...")
+            machine_each.append(machine_speedup(bare_pool, burn_many, args.workers))
             bare_walls.append(bare_in_worker(bare_pool, chunk))
             for k, b in backends.items():
                 t0 = time.perf_counter()
@@ -171,6 +200,7 @@ def main(argv: list[str] | None = None) -> int:
                     b.close()
     finally:
         bare_pool.shutdown()
+        burn_many.shutdown()
         for b in backends.values():
             b.close()
     bare_mean = sum(bare_walls) / len(tasks)
@@ -183,6 +213,9 @@ def main(argv: list[str] | None = None) -> int:
     result["speedup"] = round(many["runs_per_s"] / one["runs_per_s"], 3)
     result["speedup_each_round"] = [round(a / b, 3) for a, b in zip(many["runs_per_s_each_round"],
                                                                      one["runs_per_s_each_round"])]
+    result["machine_speedup_each_round"] = [round(x, 3) for x in machine_each]
+    result["machine_speedup"] = round(statistics.median(machine_each), 3)
+    result["speedup_over_machine_speedup"] = round(result["speedup"] / result["machine_speedup"], 3)
     if "dask" in backends:
         result["dask"]["cluster_start_s"] = round(statistics.fmean(cluster_starts), 3)
         result["dask"]["speedup_vs_pool_1"] = round(result["dask"]["runs_per_s"] / one["runs_per_s"], 3)
@@ -212,7 +245,9 @@ def _table(r: dict) -> str:
         rows.append([f"dask LocalCluster, {cfg['workers']} worker(s)", d["runs_per_s"], d["s_per_run"], d["startup_s"],
                      d["overhead_pct_per_run"], d["overhead_pct_incl_startup"], d["speedup_vs_pool_1"]])
     out = [format_table(head, rows, decimals=(0, 2, 3, 2, 1, 1, 2)),
-           f"speed-up of each round: {r['speedup_each_round']}",
+           f"speed-up of each round: {r['speedup_each_round']}; what the machine gave in each round (fixed pure-Python "
+           f"work on 1 and {cfg['workers']} processes): {r['machine_speedup_each_round']}, median "
+           f"{r['machine_speedup']}; campaign over machine: {r['speedup_over_machine_speedup']}",
            f"{cfg['runs']} runs ({cfg['scenario']}, ICE and HEV, {cfg['samples']} samples of the thermal alphas, "
            f"{cfg['duration_s']:g} s each, -i {cfg['interface']}, logging off); overhead: against the bare run's mean, "
            f"per worker; fork server start (once per campaign, not above) {r['fork_server_start_s']} s"]

@@ -24,3 +24,4 @@ def test_bench_sweep_runs_and_reports():
     assert r["rows_identical"] == {"pool_1": True, "pool_2": True, "dask": True}
     assert r["speedup"] == round(r["pool_2"]["runs_per_s"] / r["pool_1"]["runs_per_s"], 3)
     assert set(r["targets"]) == {"speedup_ge_1_8", "overhead_lt_10_pct"}
+    assert len(r["machine_speedup_each_round"]) == r["config"]["rounds"] and r["machine_speedup"] > 0
