@@ -15,7 +15,9 @@ are started once, before the rounds (their start-up is reported apart).
 2. **pool, 1 worker** and **pool, N workers** (``--workers``, default the CPU count):
    :func:`hil_bench.sweep.executors.execute` on a :class:`PoolBackend` (fork server started, worker
    processes, every task pickled there and every row back), from the call to the last row.
-   ``machine_speedup``: in each round, before the runs, fixed pure-Python work on 1 and on N
+   ``bare_parallel``: the bare runs of a round split into N shares run at once in N processes (no
+   campaign around them): the most N processes can do with these launches here; the campaign's
+   speed-up over its speed-up is ``speedup_over_bare_parallel_speedup``. ``machine_speedup``: in each round, before the runs, fixed pure-Python work on 1 and on N
    processes: the speed-up the (shared) machine gives at that moment, against which the campaign's
    is to be read (``speedup_over_machine_speedup``). ``startup_s``: the time to the first row minus that run's own wall time (worker start, the
    task's way there; the fork server, which imports the bench once per campaign, is started by an
@@ -95,6 +97,16 @@ def machine_speedup(one: ProcessPoolExecutor, many: ProcessPoolExecutor, workers
 def bare_in_worker(pool: ProcessPoolExecutor, tasks) -> float:
     """:func:`bare` on ``tasks`` in ``pool``'s one process: the wall time of the runs, s."""
     return sum(pool.submit(bare, tasks).result())
+
+
+def bare_parallel(pool: ProcessPoolExecutor, tasks, workers: int) -> float:
+    """:func:`bare` on ``workers`` equal shares of ``tasks`` at once, one per process of ``pool``: the wall
+    time until all are done, s. The most N processes can do with these launches on this machine, with
+    no campaign around them (no task handed over, no row sent back, no scheduling)."""
+    t0 = time.perf_counter()
+    for f in [pool.submit(bare, tasks[i::workers]) for i in range(workers)]:
+        f.result()
+    return time.perf_counter() - t0
 
 
 def campaign(tasks, backend) -> tuple[float, float, list[dict]]:
@@ -178,6 +190,7 @@ def main(argv: list[str] | None = None) -> int:
             result["dask"] = {"skipped": str(exc)}
             del backends["dask"]
     bare_walls: list[float] = []
+    bare_n_walls: list[float] = []
     walls = {k: [] for k in backends}
     startups = {k: [] for k in backends}
     rows = {k: [] for k in backends}
@@ -187,6 +200,7 @@ def main(argv: list[str] | None = None) -> int:
             log(f"round {i}/{len(chunks)}: {len(chunk)} runs bare, then on {', '.join(backends)} ...")
             machine_each.append(machine_speedup(bare_pool, burn_many, args.workers))
             bare_walls.append(bare_in_worker(bare_pool, chunk))
+            bare_n_walls.append(bare_parallel(burn_many, chunk, args.workers))
             for k, b in backends.items():
                 t0 = time.perf_counter()
                 b.start()  # the pools are up already; the LocalCluster lives only for its own part
@@ -213,6 +227,11 @@ def main(argv: list[str] | None = None) -> int:
     result["speedup"] = round(many["runs_per_s"] / one["runs_per_s"], 3)
     result["speedup_each_round"] = [round(a / b, 3) for a, b in zip(many["runs_per_s_each_round"],
                                                                      one["runs_per_s_each_round"])]
+    result["bare_parallel"] = {"runs": len(tasks), "processes": args.workers, "wall_s": round(sum(bare_n_walls), 3),
+                               "runs_per_s": round(len(tasks) / sum(bare_n_walls), 3),
+                               "speedup_over_bare": round(sum(bare_walls) / sum(bare_n_walls), 3),
+                               "runs_per_s_each_round": [round(len(c) / w, 3) for c, w in zip(chunks, bare_n_walls)]}
+    result["speedup_over_bare_parallel_speedup"] = round(result["speedup"] / result["bare_parallel"]["speedup_over_bare"], 3)
     result["machine_speedup_each_round"] = [round(x, 3) for x in machine_each]
     result["machine_speedup"] = round(statistics.median(machine_each), 3)
     result["speedup_over_machine_speedup"] = round(result["speedup"] / result["machine_speedup"], 3)
@@ -234,7 +253,10 @@ def _table(r: dict) -> str:
     cfg = r["config"]
     head = ["configuration", "runs/s", "s/run", "startup s", "overhead/run %", "incl. startup %", "speed-up"]
     b = r["bare"]
-    rows = [["bare LaunchRun, a process of its own", b["runs_per_s"], b["s_per_run_mean"], None, None, None, None]]
+    bp = r["bare_parallel"]
+    rows = [["bare LaunchRun, a process of its own", b["runs_per_s"], b["s_per_run_mean"], None, None, None, None],
+            [f"bare LaunchRun, {bp['processes']} processes at once", bp["runs_per_s"], round(1 / bp["runs_per_s"], 3), None,
+             None, None, bp["speedup_over_bare"]]]
     for key in (k for k in r if k.startswith("pool_")):
         e = r[key]
         rows.append([f"pool, {key[5:]} worker(s)", e["runs_per_s"], e["s_per_run"], e["startup_s"],
@@ -247,7 +269,8 @@ def _table(r: dict) -> str:
     out = [format_table(head, rows, decimals=(0, 2, 3, 2, 1, 1, 2)),
            f"speed-up of each round: {r['speedup_each_round']}; what the machine gave in each round (fixed pure-Python "
            f"work on 1 and {cfg['workers']} processes): {r['machine_speedup_each_round']}, median "
-           f"{r['machine_speedup']}; campaign over machine: {r['speedup_over_machine_speedup']}",
+           f"{r['machine_speedup']}; campaign over machine: {r['speedup_over_machine_speedup']}; campaign over "
+           f"bare launches on {cfg['workers']} processes: {r['speedup_over_bare_parallel_speedup']}",
            f"{cfg['runs']} runs ({cfg['scenario']}, ICE and HEV, {cfg['samples']} samples of the thermal alphas, "
            f"{cfg['duration_s']:g} s each, -i {cfg['interface']}, logging off); overhead: against the bare run's mean, "
            f"per worker; fork server start (once per campaign, not above) {r['fork_server_start_s']} s"]

@@ -17,7 +17,7 @@ def test_bench_sweep_runs_and_reports():
     r = json.loads(proc.stdout)
     assert "runs/s" in proc.stderr and "dask LocalCluster, 2 worker(s)" in proc.stderr  # the table
     assert r["config"]["runs"] == 4 and r["config"]["workers"] == 2
-    for key in ("bare", "pool_1", "pool_2", "dask"):
+    for key in ("bare", "bare_parallel", "pool_1", "pool_2", "dask"):
         assert r[key]["runs"] == 4 and r[key]["runs_per_s"] > 0, key
     for key in ("pool_1", "pool_2", "dask"):
         assert {"startup_s", "overhead_pct_per_run", "overhead_pct_incl_startup", "s_per_run_steady"} <= set(r[key])
