@@ -28,6 +28,10 @@ __all__ = ["DaskMissing", "WorkersDying", "PoolBackend", "DaskBackend", "execute
 
 #: runs kept in flight per worker: one running, one queued, so no worker waits for the next
 IN_FLIGHT_PER_WORKER = 2
+#: a worker runs one launch on one core: numpy's OpenBLAS otherwise keeps threads of its own spinning
+#: after each of the TCU's small matrix products (a launch took 1.4 cores of CPU for 1 of wall time
+#: here), which the other workers' launches need; Dask's nanny sets the same (pre-spawn-environ)
+SINGLE_THREADED_BLAS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 #: runs in a row that each killed its worker alone: the workers cannot run at all, the campaign stops
@@ -61,7 +65,8 @@ class PoolBackend:
     """A local pool of worker processes (``concurrent.futures.ProcessPoolExecutor``).
 
     Workers start from a fork server that has imported the bench once (``forkserver``: no fork of
-    a process with threads, and each worker costs a fork, not an import).
+    a process with threads, and each worker costs a fork, not an import), with BLAS single-threaded
+    (:data:`SINGLE_THREADED_BLAS`, set in this process's environment unless already set).
     """
 
     name = "pool"
@@ -69,6 +74,10 @@ class PoolBackend:
     def __init__(self, workers: int) -> None:
         self.workers = workers
         self.window = IN_FLIGHT_PER_WORKER * workers
+        # read by OpenBLAS as the fork server imports numpy, so set before the first pool starts it
+        # (the user's own setting wins)
+        for key, value in SINGLE_THREADED_BLAS.items():
+            os.environ.setdefault(key, value)
         methods = multiprocessing.get_all_start_methods()
         self._ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
         if "forkserver" in methods:
