@@ -3,10 +3,11 @@
 Both run :func:`~hil_bench.sweep.run.run_one` on each :class:`~hil_bench.sweep.spec.RunTask` and
 hand back its :class:`~hil_bench.sweep.run.RunResult` as it finishes; a run's row depends only on
 its task, never on where or in which order it ran. :func:`execute` keeps a bounded number of runs
-in flight (two per worker), so a stop request waits for little, and it turns a lost worker into a
-row: a pool whose process died (``BrokenProcessPool``) is restarted and the runs that were in flight
-are run again one by one, so only the run that kills its worker again gets status ``worker_lost``;
-Dask retries a run whose worker died on another one itself and reports ``KilledWorker`` at last.
+in flight (two per worker), so a stop request waits for little, and it turns a lost worker into
+a row: a pool whose process died (``BrokenProcessPool``) is
+restarted and the runs that were in flight are run again one by one, so only the run that kills
+its worker again gets status ``worker_lost``; Dask retries a run whose worker died on another one
+itself and reports ``KilledWorker`` at last.
 """
 from __future__ import annotations
 
@@ -124,19 +125,25 @@ class DaskBackend:
     """A Dask distributed cluster: an existing scheduler's address, or ``"local"`` for a
     ``LocalCluster`` of ``workers`` single-threaded worker processes started here.
 
+    :param in_flight: runs in flight per worker thread. Two keep the workers busy (with one, each
+        waits for the round trip of its result and next run: ~15 % of a 0.2 s launch here); but Dask
+        holds a worker's death against every run assigned to it, so a run queued behind one that
+        kills its worker is suspect too, and lost only after ``distributed.scheduler.allowed-failures``
+        (default 3) such deaths.
+
     :raises DaskMissing: when ``distributed`` is not installed.
     """
 
     name = "dask"
 
-    def __init__(self, address: str, workers: int) -> None:
+    def __init__(self, address: str, workers: int, in_flight: int = IN_FLIGHT_PER_WORKER) -> None:
         try:
             import distributed
         except ImportError:
             raise DaskMissing("--scheduler needs Dask's distributed package: pip install -e '.[sweep]' "
                               "(or pip install 'dask[distributed]')") from None
         self._distributed = distributed
-        self.address, self.workers = address, workers
+        self.address, self.workers, self.in_flight = address, workers, in_flight
         self._cluster = None
         self.client = None
         self.window = 0
@@ -155,8 +162,7 @@ class DaskBackend:
             self.client = d.Client(self._cluster)
         else:
             self.client = d.Client(self.address)
-        threads = sum(self.client.nthreads().values()) or 1
-        self.window = IN_FLIGHT_PER_WORKER * threads
+        self.window = self.in_flight * (sum(self.client.nthreads().values()) or 1)
 
     def submit(self, fn: Callable[[RunTask], RunResult], task: RunTask, done: Callable[[Any], None]) -> Any:
         fut = self.client.submit(fn, task, pure=False, key=f"hil-sweep-{task.key}-{os.urandom(4).hex()}")

@@ -224,10 +224,10 @@ def test_a_dask_worker_that_dies_is_a_row_and_the_campaign_goes_on(tmp_path):
     spec, inputs = load_spec(_write(tmp_path / "s.toml", SPEC.replace("[0.08, 0.13]", "[0.08]")
                                     .replace("samples = 2", "samples = 3").replace("3.0", "0.5")))
     tasks = plan(spec, inputs)
-    # no retry on another worker (quick), and one run at a time per worker: a worker's death makes only
-    # the run it was running suspect (Dask counts a death against every run assigned to that worker)
-    with dask.config.set({"distributed.scheduler.allowed-failures": 0, "distributed.scheduler.worker-saturation": 1.0}):
-        results = list(execute(tasks, DaskBackend("local", 2), threading.Event(), fn=_dies_on_one_run))
+    # no retry on another worker, so the run that kills its worker is lost at its first death; the others
+    # must not be: one run in flight per worker, the only one Dask holds the death against
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+        results = list(execute(tasks, DaskBackend("local", 2, in_flight=1), threading.Event(), fn=_dies_on_one_run))
     status = {(r.row["sample"], r.row["mode"]): r.row for r in results}
     assert len(results) == len(tasks) == 6
     lost = status.pop((1, "hev"))
