@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from dbc.config import read_toml
+from ecu_emulators.params import DEFAULT_VEHICLE, load_sigmas
 from hil_bench.sweep.cli import main
 from hil_bench.sweep.spec import DEFAULT_FILES, load_spec, options_spec, plan
 
@@ -96,8 +98,10 @@ def test_plan_is_reproducible_paired_and_stable_under_added_variables(tmp_path):
 def test_draws_follow_the_vehicle_files_mean_and_sigma(tmp_path):
     text = MC.format(seed=1, vary=ALPHAS).replace("samples = 3", "samples = 400").replace('"paper-1", ', "")
     tasks = [t for t in plan(*_spec(tmp_path, text)) if t.mode == "ice"]
-    for name, mean, sigma in (("thermal.alpha_4", 0.175, 0.035), ("thermal.alpha_7", 4.0e-3, 4.0e-4)):
-        x = np.array([t.values[name] for t in tasks])
+    doc, sigmas = read_toml(DEFAULT_VEHICLE), load_sigmas(DEFAULT_VEHICLE)["thermal"]
+    for key in ("alpha_4", "alpha_7"):
+        mean, sigma = doc["thermal"][key]["value"], sigmas[key]
+        x = np.array([t.values[f"thermal.{key}"] for t in tasks])
         assert abs(x.mean() - mean) < 4 * sigma / np.sqrt(x.size) and abs(x.std(ddof=1) / sigma - 1) < 0.15
 
 
