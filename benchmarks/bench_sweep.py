@@ -3,7 +3,8 @@ and its overhead per run against a bare ``LaunchRun``.
 
 The campaign is the options-only one of ``hil-sweep``: ``paper-2``, ICE and HEV, ``--runs / 2``
 Monte Carlo samples of the plant's thermal alphas (the sigma of the vehicle file), each run one
-in-process lockstep :class:`hil_bench.launch.LaunchRun` on ``-i inproc`` with logging off.
+in-process lockstep :class:`hil_bench.launch.LaunchRun` on ``-i inproc`` with logging off and
+SecOC on (the demo keys; ``--no-secoc``: off), as ``hil-sweep`` runs them.
 
 The runs are split into ``--rounds`` rounds (default 4); each round is timed on every configuration
 in turn, so a change of the machine's load (it is shared) hits them alike. Pools and the cluster
@@ -45,6 +46,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 from _common import emit, format_table, machine, version
 
+from dbc.secoc import KeyRing
 from hil_bench.sweep.executors import DaskBackend, DaskMissing, PoolBackend, execute
 from hil_bench.sweep.run import build_launch
 from hil_bench.sweep.spec import DEFAULT_FILES, options_spec, plan
@@ -153,6 +155,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=None, help="simulated seconds per run (default: paper-2's, 4 s)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--no-dask", action="store_true", help="skip the Dask LocalCluster")
+    p.add_argument("--no-secoc", action="store_true", help="runs without SecOC (default: on, the demo keys, as "
+                   "hil-sweep)")
     p.add_argument("--table", action="store_true", help="also print a readable table (on stderr)")
     args = p.parse_args(argv)
     if args.rounds is None:
@@ -161,14 +165,16 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--runs must be an even number >= 2, --workers >= 1, 1 <= --rounds <= runs / 2")
     os.environ.setdefault("RERUN_TELEMETRY_ENABLED", "false")
     log = lambda msg: print(f"bench_sweep: {msg}", file=sys.stderr, flush=True)
-    spec, inputs = options_spec("paper-2", "ice,hev", args.runs // 2, args.seed, args.duration, DEFAULT_FILES)
+    keys = None if args.no_secoc else KeyRing.load()  # hil-sweep's default: the demo keys
+    spec, inputs = options_spec("paper-2", "ice,hev", args.runs // 2, args.seed, args.duration, DEFAULT_FILES,
+                                keys=keys)
     tasks = plan(spec, inputs)
     result: dict = {"benchmark": "bench_sweep", "machine": {**machine(), "dask": version("dask"),
                                                              "distributed": version("distributed")},
                     "config": {"scenario": "paper-2", "modes": ["ice", "hev"], "runs": len(tasks),
                                "samples": args.runs // 2, "rounds": args.rounds, "workers": args.workers,
                                "interface": "inproc", "duration_s": tasks[0].scenario_values["duration_s"],
-                               "logging": "off"}}
+                               "logging": "off", "secoc": keys is not None}}
     load_before = _loadavg()
     backends = {"pool_1": PoolBackend(1)}
     if args.workers != 1:
@@ -272,7 +278,8 @@ def _table(r: dict) -> str:
            f"{r['machine_speedup']}; campaign over machine: {r['speedup_over_machine_speedup']}; campaign over "
            f"bare launches on {cfg['workers']} processes: {r['speedup_over_bare_parallel_speedup']}",
            f"{cfg['runs']} runs ({cfg['scenario']}, ICE and HEV, {cfg['samples']} samples of the thermal alphas, "
-           f"{cfg['duration_s']:g} s each, -i {cfg['interface']}, logging off); overhead: against the bare run's mean, "
+           f"{cfg['duration_s']:g} s each, -i {cfg['interface']}, SecOC {'on' if cfg['secoc'] else 'off'}, logging off); "
+           f"overhead: against the bare run's mean, "
            f"per worker; fork server start (once per campaign, not above) {r['fork_server_start_s']} s"]
     if "cluster_start_s" in d:
         out.append(f"dask: LocalCluster + Client start {d['cluster_start_s']} s per round (not in its runs/s)")

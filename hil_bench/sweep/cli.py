@@ -6,10 +6,11 @@ in each mode of ``--modes`` for each scenario of ``--scenario``. With SPEC (a TO
 modes, a grid of variables, a Monte Carlo part; see hil_bench/sweep/spec.py and the README), the
 options given override the spec's seed, scenarios, modes, controllers and sample count.
 
-Each run is one in-process lockstep launch of the four emulators and the TCU (E2E on every frame)
-on a bus channel of its own, logging off; its row (key, parameters, seeds, every figure of the
-launch summary, the observer's error, status, wall time) goes to FILE.parquet, with a summary
-beside it (FILE.md, FILE.summary.json) and the distribution plots (FILE.png).
+Each run is one in-process lockstep launch of the four emulators and the TCU (E2E on every frame,
+SecOC on the secured ones unless --no-secoc) on a bus channel of its own, logging off; its row (key,
+parameters, seeds, every figure of the launch summary, the observer's error, status, wall time) goes
+to FILE.parquet, with a summary beside it (FILE.md, FILE.summary.json) and the distribution plots
+(FILE.png).
 """
 from __future__ import annotations
 
@@ -25,6 +26,7 @@ from pathlib import Path
 
 from dbc.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE, Stopped, add_version, exit_status, plain, positive_seconds
 from dbc.config import ConfigError
+from dbc.secoc import add_secoc_arguments, keys_from_args
 from tcu.control import CONTROLLERS
 from .executors import DaskBackend, DaskMissing, PoolBackend, WorkersDying, execute
 from .report import campaign_summary, markdown, plot
@@ -112,6 +114,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--tcu-params", default=DEFAULT_FILES["tcu"], metavar="FILE", help="TCU parameter file")
     p.add_argument("--scenarios", default=DEFAULT_FILES["scenarios"], metavar="FILE", help="scenario file")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    add_secoc_arguments(p)
     add_version(p)
     return p
 
@@ -136,11 +139,12 @@ def _missing(args: argparse.Namespace) -> str | None:
 
 def _spec(args: argparse.Namespace):
     files = {"vehicle": args.params, "tcu": args.tcu_params, "scenarios": args.scenarios}
+    keys = keys_from_args(args)
     if args.spec is None:
         return options_spec(args.scenario or "paper-2", args.modes or ",".join(MODES),
                             20 if args.samples is None else args.samples, args.seed or 0, args.duration, files,
-                            args.controllers or "mpc")
-    spec, inputs = load_spec(args.spec, files)
+                            args.controllers or "mpc", keys)
+    spec, inputs = load_spec(args.spec, files, keys)
     over = {}
     if args.seed is not None:
         over["seed"] = args.seed
@@ -232,6 +236,9 @@ def main(argv: list[str] | None = None) -> int:
     skipped = sum(t.key in store for t in tasks)
     progress = Progress(len(tasks) - skipped, skipped, args.quiet)
     if not args.quiet:
+        keys = inputs.keys()
+        print(f"hil-sweep: {keys.banner() if keys is not None else 'SecOC off (--no-secoc): nothing is authenticated'}",
+              file=sys.stderr)
         print(f"hil-sweep: {len(tasks)} runs ({skipped} already in {out}), on {where}", file=sys.stderr)
     stop, abandon = threading.Event(), threading.Event()
     signals = {}

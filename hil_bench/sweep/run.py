@@ -52,7 +52,8 @@ def _overlay(doc: dict, section: str, key: str, value: float) -> None:
 
 def build_launch(task: RunTask, **kw: Any) -> LaunchRun:
     """The run's :class:`LaunchRun`: the nominal files with the run's values set, checked by the
-    same loaders as ``hil-launch``'s, on an in-process channel of its own.
+    same loaders as ``hil-launch``'s, on an in-process channel of its own, SecOC on with the
+    campaign's keys (unless ``--no-secoc``).
 
     :raises ConfigError: when a value makes a model invalid (outside its range, inconsistent).
     """
@@ -73,7 +74,7 @@ def build_launch(task: RunTask, **kw: Any) -> LaunchRun:
     faults = tuple(parse_faults((*scenario.faults, *task.faults), codec, "faults:"))
     bus = {"interface": task.interface, "channel": f"hil-sweep-{uuid.uuid4().hex}", "preserve_timestamps": True}
     return LaunchRun(scenario, task.mode, vehicle, inputs.tcu_params, bus=bus, faults=faults,
-                     controller=task.controller, **kw)
+                     controller=task.controller, keys=inputs.keys(), **kw)
 
 
 def observer_error(frames: Iterable[Frame]) -> dict[str, float | None]:

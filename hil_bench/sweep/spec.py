@@ -47,6 +47,7 @@ import numpy as np
 
 from dbc.codec import Codec
 from dbc.config import ConfigError, read_toml
+from dbc.secoc import KeyRing
 from ecu_emulators.faults import parse_faults
 from ecu_emulators.params import DEFAULT_VEHICLE, load_sigmas, vehicle_from_doc
 from ecu_emulators.registry import NODES
@@ -88,24 +89,38 @@ class Distribution:
 @dataclass(frozen=True)
 class Inputs:
     """The nominal parameter files every run starts from, read once and shipped with each run
-    (so a worker on another machine needs none of the files)."""
+    (so a worker on another machine needs none of the files), and the SecOC keys."""
 
     vehicle_doc: dict
     vehicle_path: str
     scenario_doc: dict
     scenario_path: str
     tcu_params: TcuParams
+    #: the key ring's (keys, source, demo), or None for a bus without SecOC (a key ring holds
+    #: CMAC objects once used: a run makes its own from these)
+    secoc: tuple[dict[str, bytes], str, bool] | None = None
 
     @classmethod
-    def read(cls, vehicle: str | Path, scenarios: str | Path, tcu: str | Path) -> "Inputs":
-        """Read and check the three files.
+    def read(cls, vehicle: str | Path, scenarios: str | Path, tcu: str | Path,
+             keys: KeyRing | None = None) -> "Inputs":
+        """Read and check the three files; ``keys``: the SecOC keys of every run, checked against
+        the DBC (``None``: SecOC off).
 
         :raises ConfigError: naming the file and the key.
         """
         vdoc, sdoc = read_toml(vehicle), read_toml(scenarios)
         vehicle_from_doc(vdoc, vehicle)
         scenarios_from_doc(sdoc, scenarios)
-        return cls(vdoc, str(vehicle), sdoc, str(scenarios), load_tcu_params(tcu))
+        secoc = None
+        if keys is not None:
+            codec = Codec()
+            keys.require(codec, codec.by_name)
+            secoc = (dict(keys.keys), keys.source, keys.demo)
+        return cls(vdoc, str(vehicle), sdoc, str(scenarios), load_tcu_params(tcu), secoc)
+
+    def keys(self) -> KeyRing | None:
+        """A key ring of the run's own (``None``: SecOC off)."""
+        return None if self.secoc is None else KeyRing(*self.secoc)
 
     def scenario(self, name: str) -> Scenario:
         return scenarios_from_doc({name: self.scenario_doc[name]}, self.scenario_path)[name]
@@ -195,7 +210,7 @@ class RunTask:
         params = {f"param.{k}": v for k, v in self.scenario_values.items()}
         params.update({f"param.{k}": v for k, v in self.values.items()})
         return {"run_key": self.key, "scenario": self.scenario, "mode": self.mode, "controller": self.controller,
-                "sample": self.sample,
+                "secoc": self.inputs.secoc is not None, "sample": self.sample,
                 "seed": self.seed, "sample_seed": self.sample_seed, "run_seed": self.run_seed, **params}
 
 
@@ -326,8 +341,10 @@ def _spec_from_doc(doc: dict, where: str, inputs: Inputs, files: dict[str, str],
     return Spec(where, seed, scenarios, modes, controllers, duration, tuple(faults), grid, samples, vary, files)
 
 
-def load_spec(path: str | Path, files: dict[str, str] = DEFAULT_FILES) -> tuple[Spec, Inputs]:
-    """Read a spec file and the parameter files it names (``[files]``, relative to the spec; else ``files``).
+def load_spec(path: str | Path, files: dict[str, str] = DEFAULT_FILES, keys: KeyRing | None = None
+              ) -> tuple[Spec, Inputs]:
+    """Read a spec file and the parameter files it names (``[files]``, relative to the spec; else ``files``);
+    ``keys``: the runs' SecOC keys (:class:`Inputs`).
 
     :raises ConfigError: naming the spec (or parameter) file, the key and what was expected.
     """
@@ -341,17 +358,18 @@ def load_spec(path: str | Path, files: dict[str, str] = DEFAULT_FILES) -> tuple[
         if not isinstance(v, str):
             raise ConfigError(f"{where}: [files].{k}: expected a path (a string), got {v!r}")
         files[k] = str(Path(path).parent / v)
-    inputs = Inputs.read(files["vehicle"], files["scenarios"], files["tcu"])
+    inputs = Inputs.read(files["vehicle"], files["scenarios"], files["tcu"], keys)
     return _spec_from_doc(doc, where, inputs, files), inputs
 
 
 def options_spec(scenarios: str, modes: str, samples: int, seed: int, duration_s: float | None,
-                 files: dict[str, str], controllers: str = "mpc") -> tuple[Spec, Inputs]:
+                 files: dict[str, str], controllers: str = "mpc", keys: KeyRing | None = None
+                 ) -> tuple[Spec, Inputs]:
     """The options-only campaign: ``samples`` draws of the thermal α's with the σ of the vehicle file.
 
     :raises ConfigError: naming the option and what was expected.
     """
-    inputs = Inputs.read(files["vehicle"], files["scenarios"], files["tcu"])
+    inputs = Inputs.read(files["vehicle"], files["scenarios"], files["tcu"], keys)
     names = list(PAPER_SCENARIOS) if scenarios == "all" else scenarios
     doc: dict[str, Any] = {"seed": seed, "scenarios": names, "modes": modes, "controllers": controllers}
     if duration_s is not None:
@@ -380,12 +398,13 @@ def _crc(text: str) -> int:
 
 
 def campaign_id(spec: Spec, inputs: Inputs) -> str:
-    """What a campaign's rows depend on besides their keys: the spec (but its sample count) and the
-    nominal parameter files' contents. ``--resume`` refuses a file of another campaign."""
+    """What a campaign's rows depend on besides their keys: the spec (but its sample count), the
+    nominal parameter files' contents and whether SecOC is on (not its keys). ``--resume`` refuses a
+    file of another campaign."""
     tcu = dataclasses.asdict(inputs.tcu_params)
     tcu.pop("path", None)
     return _digest({"spec": spec.identity(), "vehicle": inputs.vehicle_doc, "scenarios": inputs.scenario_doc,
-                    "tcu": tcu})[:16]
+                    "tcu": tcu, "secoc": inputs.secoc is not None})[:16]
 
 
 def _with_seed(fault: str, seed: int) -> str:

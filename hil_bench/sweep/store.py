@@ -22,7 +22,7 @@ __all__ = ["ResultStore", "check_target", "read_rows", "CHECKPOINT_S", "LEADING"
 
 CHECKPOINT_S = 10.0
 #: columns first and last in every file; between them the parameters, then the launch's figures
-LEADING = ("run_key", "scenario", "mode", "controller", "sample", "status", "seed", "sample_seed", "run_seed")
+LEADING = ("run_key", "scenario", "mode", "controller", "secoc", "sample", "status", "seed", "sample_seed", "run_seed")
 TRAILING = ("error", "wall_time_s")
 #: rows that ``--resume`` runs again: their worker died, the run itself said nothing
 RERUN_STATUSES = ("worker_lost",)

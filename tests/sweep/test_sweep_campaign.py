@@ -233,3 +233,23 @@ def test_a_dask_worker_that_dies_is_a_row_and_the_campaign_goes_on(tmp_path):
     lost = status.pop((1, "hev"))
     assert lost["status"] == "worker_lost" and "KilledWorker" in lost["error"]
     assert {r["status"] for r in status.values()} == {"no_lockup"}
+
+
+def test_secoc_is_on_by_default_and_changes_no_figure(tmp_path, capsys):
+    common = ["--scenario", "paper-2", "--modes", "hev", "--samples", "1", "--duration", "0.5", "--workers", "1",
+              "--no-plots"]
+    assert main([*common, "--out", str(tmp_path / "on.parquet")]) == 0
+    assert "hil-sweep: SecOC on with the DEMO keys" in capsys.readouterr().err
+    assert main([*common, "--no-secoc", "--out", str(tmp_path / "off.parquet")]) == 0
+    assert "SecOC off (--no-secoc)" in capsys.readouterr().err
+    (on,), (off,) = _rows(tmp_path / "on.parquet"), _rows(tmp_path / "off.parquet")
+    assert on.pop("secoc") is True and off.pop("secoc") is False
+    assert on == off  # authenticated frames carry the same signals
+
+
+def test_a_bad_key_file_is_refused(tmp_path, capsys):
+    keys = _write(tmp_path / "keys.toml", "[keys]\nTCU = \"00112233\"\n")
+    assert main(["--samples", "1", "--secoc-keys", str(keys), "--out", str(tmp_path / "k.parquet")]) == 2
+    err = capsys.readouterr().err
+    assert f"{keys}: [keys] TCU: expected an AES-128 key as 32 hex digits" in err and "Traceback" not in err
+    assert not (tmp_path / "k.parquet").exists()
