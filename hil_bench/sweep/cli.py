@@ -123,7 +123,7 @@ def _missing(args: argparse.Namespace) -> str | None:
     """What to install for the options given, or None."""
     need = [("pyarrow", "pyarrow", "to write Parquet")]
     if not args.no_plots:
-        need.append(("matplotlib", "matplotlib", "for the plots (or pass --no-plots)"))
+        need.append(("matplotlib", "matplotlib", "for the plots; or pass --no-plots"))
     if args.scheduler:
         need.append(("distributed", "dask[distributed]", "for --scheduler"))
     missing = []
