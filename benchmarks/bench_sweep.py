@@ -7,31 +7,34 @@ in-process lockstep :class:`hil_bench.launch.LaunchRun` on ``-i inproc`` with lo
 SecOC on (the demo keys; ``--no-secoc``: off), as ``hil-sweep`` runs them.
 
 The runs are split into ``--rounds`` rounds (default 4); each round is timed on every configuration
-in turn, so a change of the machine's load (it is shared) hits them alike. Pools and the cluster
-are started once, before the rounds (their start-up is reported apart).
+in turn, so a change of the machine's load (it is shared) hits them alike. The pools are started
+once, before the rounds (their start-up is reported apart). In each round:
 
-1. **bare**: the same runs' ``LaunchRun.run()`` one after the other in a process of their own
-   (started like the pools' workers, not the benchmark's, which holds the cluster's scheduler), each
-   built beforehand (not timed): what a run costs with no campaign around it.
+0. **machine**: fixed pure-Python work on 1 and on N processes: the speed-up the (shared) machine
+   gives at that moment (``machine_speedup``, median of the rounds), against which the campaign's
+   is to be read (``speedup_over_machine_speedup``).
+1. **bare**: the round's ``LaunchRun.run()`` one after the other in a process of their own (started
+   like the pools' workers, not the benchmark's), each built beforehand (not timed): what a run
+   costs with no campaign around it. ``bare_parallel``: the same runs in N equal shares at once in N
+   processes: the most N processes do with these launches here (``speedup_over_bare``); the
+   campaign's speed-up over it is ``speedup_over_bare_parallel_speedup``.
 2. **pool, 1 worker** and **pool, N workers** (``--workers``, default the CPU count):
-   :func:`hil_bench.sweep.executors.execute` on a :class:`PoolBackend` (fork server started, worker
-   processes, every task pickled there and every row back), from the call to the last row.
-   ``bare_parallel``: the bare runs of a round split into N shares run at once in N processes (no
-   campaign around them): the most N processes can do with these launches here; the campaign's
-   speed-up over its speed-up is ``speedup_over_bare_parallel_speedup``. ``machine_speedup``: in each round, before the runs, fixed pure-Python work on 1 and on N
-   processes: the speed-up the (shared) machine gives at that moment, against which the campaign's
-   is to be read (``speedup_over_machine_speedup``). ``startup_s``: the time to the first row minus that run's own wall time (worker start, the
-   task's way there; the fork server, which imports the bench once per campaign, is started by an
-   untimed warm-up run before, ``fork_server_start_s``). ``overhead_pct_per_run``: (wall - startup) / runs against the bare mean, in %
-   of it; ``overhead_pct_incl_startup``: wall / runs against it. ``speedup``: runs/s on N over 1.
+   :func:`hil_bench.sweep.executors.execute` on a :class:`PoolBackend` (every task pickled to a
+   worker process and every row back), from the call to the last row. ``startup_s``: the time to
+   the first row minus that run's own wall time (the fork server, which imports the bench once per
+   campaign, is started by an untimed warm-up run before: ``fork_server_start_s``).
+   ``overhead_pct_per_run``: (wall - start-up) / runs x workers against the bare mean, in % of it;
+   ``overhead_pct_incl_startup``: the same with the start-up. ``speedup``: runs/s on N over 1.
 3. **dask LocalCluster, N workers** (single-threaded worker processes; skipped with ``--no-dask``
-   or without ``distributed``), started for its part of each round and closed after it, so its
-   scheduler's threads do not share this process with the others: ``cluster_start_s`` (LocalCluster
-   and Client, mean of the rounds, not in its runs/s), then the campaign as in 2. ``rows_identical``: the pool's and the cluster's rows equal (but wall times).
+   or without ``distributed``), started for its part of the round and closed after it, so its
+   scheduler's threads do not share this process with the others: ``cluster_start_s`` (mean, not
+   in its runs/s), then the campaign as in 2.
 
-Run: ``python benchmarks/bench_sweep.py [--runs N] [--rounds K] [--workers N] [--duration S] [--no-dask] [--table]``;
-prints one JSON object on stdout (the table, with ``--table``, on stderr). Targets (reported, not
-asserted): speed-up >= 1.8 on 2 workers; overhead per run < 10 %.
+``rows_identical``: every configuration's rows equal the 1-worker pool's but the wall times.
+
+Run: ``python benchmarks/bench_sweep.py [--runs N] [--rounds K] [--workers N] [--duration S]
+[--no-dask] [--no-secoc] [--table]``; prints one JSON object on stdout (the table, with ``--table``,
+on stderr). Targets (reported, not asserted): speed-up >= 1.8 on 2 workers; overhead per run < 10 %.
 """
 from __future__ import annotations
 
@@ -182,7 +185,8 @@ def main(argv: list[str] | None = None) -> int:
     log("start-up: the pool's fork server (once per campaign process) and the pools ...")
     backends["pool_1"].start()
     result["fork_server_start_s"] = round(campaign(tasks[:1], backends["pool_1"])[1], 3)  # untimed warm-up run
-    ctx = multiprocessing.get_context("forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn")
+    methods = multiprocessing.get_all_start_methods()
+    ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
     bare_pool = ProcessPoolExecutor(1, mp_context=ctx)
     bare_in_worker(bare_pool, tasks[:1])  # its process started and warm, as the pools' are
     burn_many = ProcessPoolExecutor(args.workers, mp_context=ctx)
@@ -224,7 +228,8 @@ def main(argv: list[str] | None = None) -> int:
         for b in backends.values():
             b.close()
     bare_mean = sum(bare_walls) / len(tasks)
-    result["bare"] = {"runs": len(tasks), "wall_s": round(sum(bare_walls), 3), "runs_per_s": round(len(tasks) / sum(bare_walls), 3),
+    result["bare"] = {"runs": len(tasks), "wall_s": round(sum(bare_walls), 3),
+                      "runs_per_s": round(len(tasks) / sum(bare_walls), 3),
                       "s_per_run_mean": round(bare_mean, 4),
                       "runs_per_s_each_round": [round(len(c) / w, 3) for c, w in zip(chunks, bare_walls)]}
     for k, b in backends.items():
@@ -237,7 +242,8 @@ def main(argv: list[str] | None = None) -> int:
                                "runs_per_s": round(len(tasks) / sum(bare_n_walls), 3),
                                "speedup_over_bare": round(sum(bare_walls) / sum(bare_n_walls), 3),
                                "runs_per_s_each_round": [round(len(c) / w, 3) for c, w in zip(chunks, bare_n_walls)]}
-    result["speedup_over_bare_parallel_speedup"] = round(result["speedup"] / result["bare_parallel"]["speedup_over_bare"], 3)
+    result["speedup_over_bare_parallel_speedup"] = round(
+        result["speedup"] / result["bare_parallel"]["speedup_over_bare"], 3)
     result["machine_speedup_each_round"] = [round(x, 3) for x in machine_each]
     result["machine_speedup"] = round(statistics.median(machine_each), 3)
     result["speedup_over_machine_speedup"] = round(result["speedup"] / result["machine_speedup"], 3)
@@ -250,7 +256,8 @@ def main(argv: list[str] | None = None) -> int:
     result["targets"] = {
         "speedup_ge_1_8": {"value": result["speedup"], "workers": args.workers,
                            "met": result["speedup"] >= SPEEDUP_TARGET if args.workers == 2 else None},
-        "overhead_lt_10_pct": {"value": one["overhead_pct_per_run"], "met": one["overhead_pct_per_run"] < OVERHEAD_TARGET_PCT}}
+        "overhead_lt_10_pct": {"value": one["overhead_pct_per_run"],
+                               "met": one["overhead_pct_per_run"] < OVERHEAD_TARGET_PCT}}
     emit(result, _table(result) if args.table else None)
     return 0
 
@@ -261,7 +268,8 @@ def _table(r: dict) -> str:
     b = r["bare"]
     bp = r["bare_parallel"]
     rows = [["bare LaunchRun, a process of its own", b["runs_per_s"], b["s_per_run_mean"], None, None, None, None],
-            [f"bare LaunchRun, {bp['processes']} processes at once", bp["runs_per_s"], round(1 / bp["runs_per_s"], 3), None,
+            [f"bare LaunchRun, {bp['processes']} processes at once", bp["runs_per_s"],
+             round(1 / bp["runs_per_s"], 3), None,
              None, None, bp["speedup_over_bare"]]]
     for key in (k for k in r if k.startswith("pool_")):
         e = r[key]
@@ -278,7 +286,8 @@ def _table(r: dict) -> str:
            f"{r['machine_speedup']}; campaign over machine: {r['speedup_over_machine_speedup']}; campaign over "
            f"bare launches on {cfg['workers']} processes: {r['speedup_over_bare_parallel_speedup']}",
            f"{cfg['runs']} runs ({cfg['scenario']}, ICE and HEV, {cfg['samples']} samples of the thermal alphas, "
-           f"{cfg['duration_s']:g} s each, -i {cfg['interface']}, SecOC {'on' if cfg['secoc'] else 'off'}, logging off); "
+           f"{cfg['duration_s']:g} s each, -i {cfg['interface']}, SecOC {'on' if cfg['secoc'] else 'off'}, "
+           f"logging off); "
            f"overhead: against the bare run's mean, "
            f"per worker; fork server start (once per campaign, not above) {r['fork_server_start_s']} s"]
     if "cluster_start_s" in d:

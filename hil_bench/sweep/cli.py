@@ -74,15 +74,18 @@ class Progress:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="hil-sweep", description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter,
+    p = argparse.ArgumentParser(prog="hil-sweep", description=plain(__doc__),
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="examples:\n"
-                                "  hil-sweep --scenario paper-2 --modes ice,hev --samples 500 --seed 1 --out alphas.parquet\n"
+                                "  hil-sweep --scenario paper-2 --modes ice,hev --samples 500 --seed 1 "
+                                "--out alphas.parquet\n"
                                 "  hil-sweep campaign.toml --scheduler tcp://10.0.0.5:8786 --out campaign.parquet\n"
                                 "  hil-sweep campaign.toml --resume --out campaign.parquet   # after a stop\n\n"
                                 "exit status: 0 done (runs that failed are rows, not errors), 1 the workers or the "
                                 "scheduler were lost, 2 usage error (nothing run or written), 130/143 stopped by "
                                 "SIGINT/SIGTERM (every finished row kept)")
-    p.add_argument("spec", nargs="?", metavar="SPEC.toml", help="campaign spec (default: the campaign the options give)")
+    p.add_argument("spec", nargs="?", metavar="SPEC.toml",
+                   help="campaign spec (default: the campaign the options give)")
     p.add_argument("--scenario", metavar="NAME[,NAME]|all", help="scenarios of the scenario file, or 'all' for the "
                    "paper's two (default: the spec's, else paper-2)")
     p.add_argument("--modes", help="comma-separated: ice, hev (default: the spec's, else ice,hev)")
@@ -91,7 +94,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, metavar="N", help="Monte Carlo samples (default: the spec's, else 20; "
                    "0: the nominal plant only)")
     p.add_argument("--seed", type=int, metavar="S", help="campaign seed (default: the spec's, else 0)")
-    p.add_argument("--duration", type=positive_seconds, metavar="SECONDS", help="simulated seconds per run (default: the "
+    p.add_argument("--duration", type=positive_seconds, metavar="SECONDS",
+                   help="simulated seconds per run (default: the "
                    "spec's, else the scenario's)")
     p.add_argument("--out", default="sweep.parquet", metavar="FILE.parquet", help="results, a row per run (default "
                    "sweep.parquet); the summary goes to FILE.md and FILE.summary.json, the plots to FILE.png")
@@ -152,8 +156,8 @@ def _spec(args: argparse.Namespace):
         names = list(PAPER_SCENARIOS) if args.scenario == "all" else [n.strip() for n in args.scenario.split(",")]
         for n in names:
             if n not in inputs.scenario_doc:
-                raise ConfigError(f"--scenario: unknown scenario {n!r} (expected one of {', '.join(inputs.scenario_doc)} "
-                                  "or all)")
+                raise ConfigError(f"--scenario: unknown scenario {n!r} (expected one of "
+                                  f"{', '.join(inputs.scenario_doc)} or all)")
         over["scenarios"] = tuple(names)
     if args.modes:
         modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())

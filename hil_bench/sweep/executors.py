@@ -241,8 +241,8 @@ def execute(tasks: Sequence[RunTask], backend: PoolBackend | DaskBackend, stop: 
                     isolate -= 1
                     lost_in_a_row += 1
                     if lost_in_a_row >= LOST_IN_A_ROW:
-                        raise WorkersDying(f"{lost_in_a_row} runs in a row killed their worker process, each run alone: "
-                                           "the worker processes cannot run (every finished row is kept)")
+                        raise WorkersDying(f"{lost_in_a_row} runs in a row killed their worker process, each run "
+                                           "alone: the worker processes cannot run (every finished row is kept)")
                     if not stop.is_set():
                         yield lost_row(task, "its worker process died under it (BrokenProcessPool), run alone twice")
                 else:

@@ -1,10 +1,11 @@
 """A campaign's summary from its rows: distributions per scenario and mode, the paired HEV-vs-ICE
 reduction, failures; as a dict (JSON), as Markdown and as PNG distribution plots.
 
-Groups are a scenario, a controller (the TCU's Slipping-phase law) and a point of the grid. Statistics: mean, σ (sample standard deviation,
-n - 1), the 5th, 50th and 95th percentiles (linear interpolation between order statistics), min and
-max. The reduction is paired by sample: the ICE and the HEV run of one sample (same draws, same
-grid point) give ``100 (rise_ICE - rise_HEV) / rise_ICE``, for every sample where both ran.
+Groups are a scenario, a controller (the TCU's Slipping-phase law) and a point of the grid.
+Statistics: mean, σ (sample standard deviation, n - 1), the 5th, 50th and 95th percentiles (linear
+interpolation between order statistics), min and max. The reduction is paired by sample: the ICE
+and the HEV run of one sample (same draws, same grid point, same controller) give
+``100 (rise_ICE - rise_HEV) / rise_ICE``, for every sample where both launched.
 """
 from __future__ import annotations
 
@@ -64,7 +65,8 @@ def campaign_summary(rows: Sequence[dict], grid: Sequence[str] = ()) -> list[dic
         for mode in dict.fromkeys(r["mode"] for r in members):
             mine = [r for r in members if r["mode"] == mode]
             ran = [r for r in mine if _launched(r)]
-            entry["modes"][mode] = {"runs": len(mine), "statuses": dict(sorted(Counter(r["status"] for r in mine).items())),
+            statuses = dict(sorted(Counter(r["status"] for r in mine).items()))
+            entry["modes"][mode] = {"runs": len(mine), "statuses": statuses,
                                     **{col: stats(r.get(col) for r in ran) for col, _, _ in FIGURES}}
         if "ice" in entry["modes"] and "hev" in entry["modes"]:
             entry["rise_reduction_pct"] = stats(paired_reductions(members))
@@ -86,7 +88,8 @@ def markdown(summary: Sequence[dict], title: str = "Campaign summary") -> str:
     out = [f"## {title}", "", "Temperature rise of the clutch material (plant truth), lock-up time after the "
            "launch request, and the largest |TCU estimate - truth| of the thermal observer, over the runs that "
            "launched (not those with status error or worker_lost).", "",
-           "| scenario, controller | mode | runs | statuses | rise mean K | σ | p5 | p50 | p95 | lock-up mean s | σ | p95 "
+           "| scenario, controller | mode | runs | statuses | rise mean K | σ | p5 | p50 | p95 "
+           "| lock-up mean s | σ | p95 "
            "| observer err max mean K | p95 |",
            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for e in summary:
@@ -94,13 +97,15 @@ def markdown(summary: Sequence[dict], title: str = "Campaign summary") -> str:
             rise, lock, obs = (m[c] for c, _, _ in FIGURES)
             statuses = ", ".join(f"{k} {v}" for k, v in m["statuses"].items())
             out.append(f"| {_name(e)} | {mode} | {m['runs']} | {statuses} | {_f(rise.get('mean'))} | "
-                       f"{_f(rise.get('std'))} | {_f(rise.get('p5'))} | {_f(rise.get('p50'))} | {_f(rise.get('p95'))} | "
+                       f"{_f(rise.get('std'))} | {_f(rise.get('p5'))} | {_f(rise.get('p50'))} | "
+                       f"{_f(rise.get('p95'))} | "
                        f"{_f(lock.get('mean'), '.3f')} | {_f(lock.get('std'), '.3f')} | {_f(lock.get('p95'), '.3f')} | "
                        f"{_f(obs.get('mean'))} | {_f(obs.get('p95'))} |")
     paired = [e for e in summary if "rise_reduction_pct" in e]
     if paired:
         out += ["", "HEV-vs-ICE reduction of the rise, paired by sample: 100 (rise ICE - rise HEV) / rise ICE, %.", "",
-                "| scenario, controller | pairs | mean % | σ | p5 | p50 | p95 | min | max |", "|---|---|---|---|---|---|---|---|---|"]
+                "| scenario, controller | pairs | mean % | σ | p5 | p50 | p95 | min | max |",
+                "|---|---|---|---|---|---|---|---|---|"]
         for e in paired:
             s = e["rise_reduction_pct"]
             out.append(f"| {_name(e)} | {s['n']} | {_f(s.get('mean'))} | {_f(s.get('std'))} | {_f(s.get('p5'))} | "
@@ -130,7 +135,8 @@ def plot(rows: Sequence[dict], summary: Sequence[dict], path: str | Path, grid: 
             rise = [r["theta_cm_rise_C"] for r in members if r["mode"] == mode and r.get("theta_cm_rise_C") is not None]
             if rise:
                 ax.hist(rise, bins=max(5, min(40, int(math.sqrt(len(rise))) * 2)), alpha=0.6,
-                        color=[c / 255 for c in MODE_COLOURS.get(mode, (90, 90, 90))], label=f"{mode.upper()} (n={len(rise)})")
+                        color=[c / 255 for c in MODE_COLOURS.get(mode, (90, 90, 90))],
+                        label=f"{mode.upper()} (n={len(rise)})")
         ax.set_title(_name(e), fontsize=10)
         ax.set_xlabel("clutch material temperature rise, K")
         ax.set_ylabel("runs")

@@ -69,7 +69,8 @@ def build_launch(task: RunTask, **kw: Any) -> LaunchRun:
     table = dict(inputs.scenario_doc[task.scenario])
     for name, value in task.scenario_values.items():
         table[name] = {**table[name], "value": value}
-    scenario = scenarios_from_doc({task.scenario: table}, f"{inputs.scenario_path} with this run's values")[task.scenario]
+    where = f"{inputs.scenario_path} with this run's values"
+    scenario = scenarios_from_doc({task.scenario: table}, where)[task.scenario]
     codec = Codec()
     faults = tuple(parse_faults((*scenario.faults, *task.faults), codec, "faults:"))
     bus = {"interface": task.interface, "channel": f"hil-sweep-{uuid.uuid4().hex}", "preserve_timestamps": True}
@@ -144,7 +145,8 @@ def run_one(task: RunTask) -> RunResult:
         row["status"], row["error"] = "error", f"ConfigError: {exc}"
     except Exception as exc:  # the run's failure is its row, never the campaign's
         frame = traceback.extract_tb(exc.__traceback__)[-1]
-        row["status"], row["error"] = "error", f"{type(exc).__name__}: {exc} ({Path(frame.filename).name}:{frame.lineno})"
+        at = f"{Path(frame.filename).name}:{frame.lineno}"
+        row["status"], row["error"] = "error", f"{type(exc).__name__}: {exc} ({at})"
     row["wall_time_s"] = round(time.perf_counter() - t0, 4)
     if task.record and row["status"] in ("constraint_violated", "no_lockup"):
         try:

@@ -57,7 +57,8 @@ from tcu.params import DEFAULT_TCU_PARAMS, TcuParams, load_tcu_params
 
 from ..hil_launch import MODES, PAPER_SCENARIOS
 
-__all__ = ["DEFAULT_FILES", "MODES", "PAPER_SCENARIOS", "Distribution", "Inputs", "Spec", "RunTask", "variables", "load_spec",
+__all__ = ["DEFAULT_FILES", "MODES", "PAPER_SCENARIOS", "Distribution", "Inputs", "Spec", "RunTask", "variables",
+           "load_spec",
            "options_spec", "plan", "campaign_id", "FRICTION_SCALE", "STOCHASTIC_FAULTS"]
 
 #: the derived variable: a factor on the plant's friction coefficient clutch.mu_0
@@ -181,7 +182,8 @@ class Spec:
         a campaign may be extended by more samples with ``--resume``)."""
         return {"seed": self.seed, "scenarios": self.scenarios, "modes": self.modes, "controllers": self.controllers,
                 "duration_s": self.duration_s,
-                "faults": self.faults, "grid": self.grid, "vary": {k: dataclasses.astuple(d) for k, d in self.vary.items()}}
+                "faults": self.faults, "grid": self.grid,
+                "vary": {k: dataclasses.astuple(d) for k, d in self.vary.items()}}
 
 
 @dataclass(frozen=True)
@@ -252,7 +254,8 @@ def _distribution(where: str, table: Any, var: Variable) -> Distribution:
     allowed = ("dist", *_DISTS[kind])
     extra = sorted(set(table) - set(allowed))
     if extra:
-        raise ConfigError(f"{where}: unknown key {extra[0]!r} for a {kind} distribution (expected {', '.join(allowed)})")
+        raise ConfigError(f"{where}: unknown key {extra[0]!r} for a {kind} distribution "
+                          f"(expected {', '.join(allowed)})")
     if kind == "uniform":
         for k in ("low", "high"):
             if k not in table:

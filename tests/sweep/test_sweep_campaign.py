@@ -20,7 +20,6 @@ from hil_bench.sweep.cli import main
 from hil_bench.sweep.executors import PoolBackend, execute
 from hil_bench.sweep.run import run_one
 from hil_bench.sweep.spec import load_spec, plan
-from hil_bench.sweep.store import ResultStore
 
 # 2 grid points x 2 samples x 2 modes; R_i = 0.13 m >= R_o = 0.12 m: an invalid clutch, each such run raises.
 # 3 s: the launch locks up (2.4 s after the request at 0.2 s), so every figure of the summary is there
@@ -148,7 +147,8 @@ def test_resume_after_a_killed_campaign_gives_the_rows_of_an_uninterrupted_one(t
     assert main([*SHORT, "--out", str(whole), "--quiet"]) == 0
     assert _rows(part) == _rows(whole) and len(_rows(whole)) == 16
     # the rows finished before the kill were kept, not run again
-    assert {json.loads(line)["wall_time_s"] for line in journal[1:]} <= set(pq.read_table(part)["wall_time_s"].to_pylist())
+    walls = set(pq.read_table(part)["wall_time_s"].to_pylist())
+    assert {json.loads(line)["wall_time_s"] for line in journal[1:]} <= walls
     assert not part.with_name(part.name + ".journal").exists()
 
 

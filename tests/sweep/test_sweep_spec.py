@@ -81,7 +81,8 @@ def test_plan_is_reproducible_paired_and_stable_under_added_variables(tmp_path):
     a = plan(*_spec(tmp_path, MC.format(seed=5, vary=ALPHAS)))
     again = plan(*_spec(tmp_path, MC.format(seed=5, vary=ALPHAS)))
     other = plan(*_spec(tmp_path, MC.format(seed=6, vary=ALPHAS)))
-    more = plan(*_spec(tmp_path, MC.format(seed=5, vary=ALPHAS + "\"road.m\" = { dist = \"uniform\", low = 1500, high = 1700 }\n")))
+    mass = "\"road.m\" = { dist = \"uniform\", low = 1500, high = 1700 }\n"
+    more = plan(*_spec(tmp_path, MC.format(seed=5, vary=ALPHAS + mass)))
     assert [t.key for t in a] == [t.key for t in again] and [t.values for t in a] == [t.values for t in again]
     assert len({t.key for t in a}) == len(a) == 2 * 3 * 2  # scenarios x samples x modes, every key its own
     assert all(x.values != y.values for x, y in zip(a, other))
