@@ -172,6 +172,8 @@ PROGRAMS = {
                                 ["-i", "virtual", "-c", "x", "--realtime", "--duration", "0.05"]),
     "hil-launch": ("from hil_bench.cli import main", ["--scenario", "flat", "--modes", "hev", "--duration", "0.05",
                                                       "--save", "x.rrd"]),
+    "hil-sweep": ("from hil_bench.sweep import main", ["--samples", "1", "--duration", "0.05", "--no-plots",
+                                                       "--out", "x.parquet"]),
 }
 
 
@@ -202,7 +204,7 @@ BAD_DBC = {
 
 
 #: every kind of broken DBC in tcu (which reads it as its modules are imported), two in the others
-DBC_CASES = [("tcu", d) for d in BAD_DBC] + [(p, d) for p in ("python -m ecu_emulators", "hil-launch")
+DBC_CASES = [("tcu", d) for d in BAD_DBC] + [(p, d) for p in ("python -m ecu_emulators", "hil-launch", "hil-sweep")
                                              for d in ("missing", "without its attributes")]
 
 
