@@ -46,6 +46,20 @@ def test_a_bad_spec_is_refused_with_file_key_and_expectation(tmp_path, capsys, t
     assert "Traceback" not in err and not out.exists()
 
 
+@pytest.mark.parametrize("text, expected", [BAD[0], BAD[4]])
+def test_the_console_script_refuses_a_bad_spec_in_one_line(tmp_path, text, expected):
+    """Through the installed entry point (dbc.cli.guarded around the CLI), in a process of its own."""
+    spec = tmp_path / "bad.toml"
+    spec.write_text(text)
+    out = tmp_path / "out.parquet"
+    env = {**os.environ, "RERUN_TELEMETRY_ENABLED": "false"}
+    r = subprocess.run([sys.executable, "-m", "hil_bench.sweep", str(spec), "--out", str(out), "--no-plots"],
+                       capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.startswith(f"hil-sweep: error: {spec}: ") and expected in r.stderr, r.stderr
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr and not out.exists(), r.stderr
+
+
 def test_a_bad_option_is_refused_naming_it(tmp_path, capsys):
     assert main(["--scenario", "paper-9", "--out", str(tmp_path / "o.parquet")]) == 2
     err = capsys.readouterr().err
