@@ -174,9 +174,7 @@ def _dies_on_one_run(task):
 
 
 def test_a_worker_that_dies_is_a_row_and_the_campaign_goes_on(tmp_path):
-    spec, inputs = load_spec(_write(tmp_path / "s.toml", SPEC.replace("[0.08, 0.13]", "[0.08]")
-                                    .replace("samples = 2", "samples = 3").replace("3.0", "0.5")))
-    tasks = plan(spec, inputs)
+    tasks = _valid_tasks(tmp_path, duration="0.5")
     results = list(execute(tasks, PoolBackend(2), threading.Event(), fn=_dies_on_one_run))
     status = {(r.row["sample"], r.row["mode"]): r.row["status"] for r in results}
     assert len(results) == len(tasks) == 6
@@ -186,6 +184,12 @@ def test_a_worker_that_dies_is_a_row_and_the_campaign_goes_on(tmp_path):
 def _write(p: Path, text: str) -> Path:
     p.write_text(text)
     return p
+
+
+def _valid_tasks(tmp_path: Path, duration: str = "3.0") -> list:
+    """SPEC's runs with the valid clutch only, 3 samples: 6 runs of ``duration`` s."""
+    text = SPEC.replace("[0.08, 0.13]", "[0.08]").replace("samples = 2", "samples = 3")
+    return plan(*load_spec(_write(tmp_path / "s.toml", text.replace("duration_s = 3.0", f"duration_s = {duration}"))))
 
 
 def test_record_failures_writes_the_recording_and_trace_of_failed_runs(tmp_path):
@@ -207,11 +211,9 @@ def _always_dies(task):
 def test_workers_that_cannot_run_stop_the_campaign_with_an_error(tmp_path):
     from hil_bench.sweep.executors import LOST_IN_A_ROW, WorkersDying
 
-    spec, inputs = load_spec(_write(tmp_path / "s.toml", SPEC.replace("[0.08, 0.13]", "[0.08]")
-                                    .replace("samples = 2", "samples = 3")))
     got = []
     with pytest.raises(WorkersDying, match=f"{LOST_IN_A_ROW} runs in a row killed their worker process"):
-        for r in execute(plan(spec, inputs), PoolBackend(2), threading.Event(), fn=_always_dies):
+        for r in execute(_valid_tasks(tmp_path), PoolBackend(2), threading.Event(), fn=_always_dies):
             got.append(r.row["status"])
     assert got == ["worker_lost"] * (LOST_IN_A_ROW - 1)
 
@@ -221,9 +223,7 @@ def test_a_dask_worker_that_dies_is_a_row_and_the_campaign_goes_on(tmp_path):
 
     from hil_bench.sweep.executors import DaskBackend
 
-    spec, inputs = load_spec(_write(tmp_path / "s.toml", SPEC.replace("[0.08, 0.13]", "[0.08]")
-                                    .replace("samples = 2", "samples = 3").replace("3.0", "0.5")))
-    tasks = plan(spec, inputs)
+    tasks = _valid_tasks(tmp_path, duration="0.5")
     # no retry on another worker, so the run that kills its worker is lost at its first death; the others
     # must not be: one run in flight per worker, the only one Dask holds the death against
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
