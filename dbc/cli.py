@@ -1,6 +1,6 @@
 """Conventions every command line of the project shares: help text, version, argument types, signals.
 
-Exit status, the same in ``tcu``, ``python -m ecu_emulators`` and ``hil-launch``:
+Exit status, the same in ``tcu``, ``python -m ecu_emulators``, ``hil-launch`` and ``hil-sweep``:
 
 * 0: the job ran to its end;
 * 1: it failed while running (a node stayed silent in lockstep, a run raised);
