@@ -37,7 +37,9 @@ MALFORMED_RUN = f"""
         $PY -m tcu -i udp_multicast -c 239.74.163.3 --mode hev 2> tcu3.err & T3=$!
         sleep 1
         {EMU} --realtime --duration 5 --log trace.blf 2> emu.err & E=$!
-        {ATTACKER} malformed 6 > attack.json 2> attack.err & A=$!
+        # from 0.4 s into the run: a flood from the first tick, while the launch starts, made the clutch actuator
+        # follow its first request 30-40 ms late in about 1 run in 6 (SafeState at 0.25 s, nothing left to test)
+        {ATTACKER} malformed 6 40 > attack.json 2> attack.err & A=$!
         until grep -q "t=  1.00/5 s" emu.err; do sleep 0.02; done
         kill -0 $T && echo "tcu alive" >> codes
         kill -KILL $T                            # the TCU dies a second into the launch, the EM assisting

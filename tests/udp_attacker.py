@@ -7,6 +7,8 @@ msgpack list, a frame's fields with wrong types), 20 seeded random frames (any i
 inputs', random data, length, DLC and flags), a unicast datagram to the port; and after every ``INV_Status`` it hears, a ``HIL_Sync`` with a huge ``SimTick`` (E2E valid, freshness
 and authenticator guessed), as the issue's attacker sent to keep the emulators' requests from timing out.
 
+``python udp_attacker.py malformed SECONDS AFTER``: the same from the AFTER-th ``INV_Status`` it hears on.
+
 ``python udp_attacker.py syncs SECONDS``: after every ``HIL_Sync`` it hears (lockstep), five forged ones with
 the next ``SimTick``. Prints what it sent as JSON on stdout.
 """
@@ -41,7 +43,8 @@ def forged_sync(codec: Codec, rng: random.Random, tick: int, counter: int) -> by
                           data=pdu + rng.randbytes(4))
 
 
-def main(mode: str, seconds: float) -> int:
+def main(mode: str, seconds: float, after: int = 0) -> int:
+    """Attack for ``seconds``, from the ``after``-th ``INV_Status`` heard on (0: at once)."""
     codec = Codec()
     rng = random.Random(11)
     out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -61,6 +64,13 @@ def main(mode: str, seconds: float) -> int:
     fuzz_ids = sorted(set(codec.by_id) - tcu)
     counter, next_burst = 0, 0.0
     forged: set[bytes] = set()
+    heard = 0
+    while heard < after:  # the run under way: the nodes up, their freshness synced, the launch started
+        try:
+            msg = listen.recv(0.1)
+        except can.CanOperationError:
+            continue
+        heard += msg is not None and msg.arbitration_id == inv
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         try:
@@ -105,4 +115,4 @@ def main(mode: str, seconds: float) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1], float(sys.argv[2])))
+    sys.exit(main(sys.argv[1], float(sys.argv[2]), int(sys.argv[3]) if len(sys.argv) > 3 else 0))
