@@ -66,9 +66,10 @@ Bands (the numbers and their reasons are in ``tcu/data/tcu.toml``, ``[plausibili
   clutch is clearly slipping (|slip| > ε_lock) or open. The same for ω_w over ``window_w`` with eq. (2),
   J_v dω_w/dt = r₁r_d T_fc + s r₂r_d T_m − b_g (r₁r_d)² ω_w − T_w, J_v ± ``J_v_rel`` and T_w ±
   ``T_w_tol``, or the locked driveline when Locked (§1.2 of parameters.md); a wheel at rest stays at rest
-  (the hill holder of eq. (3)). Each actual is taken between its values of the last two steps: in real
-  time the bus does not order the ECUs' frames, so an actual may be a tick older or newer than the
-  speeds (a 10 N·m-per-tick EM ramp one tick early tripped the wheel check under a bus flood).
+  (the hill holder of eq. (3)). Each actual (and the road load) is taken between its values of the last
+  two steps: in real time the bus does not order the ECUs' frames, so an actual may be a tick older or
+  newer than the speeds (a 10 N·m-per-tick EM ramp, or the hill holder's reaction in T_w rising 90 N·m
+  a tick, one tick off tripped the wheel check under a bus flood).
 
 Lock-up needs two independent paths ([P19]'s threshold on each): |ω_e − ω_c| < ε_lock *and*
 |ω_e − r₁r_d ω_w| < ε_lock, and nothing suspect (but the EM: it is off, the launch goes on). Both
@@ -465,7 +466,7 @@ class Plausibility:
         # wheel shaft, eq. (2), or the locked driveline of parameters.md 1.2
         tm_a, tm_b = (prev.T_m_actual, q.T_m_actual) if self.hev else (0.0, 0.0)
         tm_lo, tm_hi = self.r2rd * (min(tm_a, tm_b) - p.T_m_tol), self.r2rd * (max(tm_a, tm_b) + p.T_m_tol)
-        tw_lo, tw_hi = prev.T_w - p.T_w_tol, prev.T_w + p.T_w_tol
+        tw_lo, tw_hi = min(prev.T_w, q.T_w) - p.T_w_tol, max(prev.T_w, q.T_w) + p.T_w_tol
         if locked:
             J = self.J_lock
             damp = (mdl.b_e + mdl.b_g) * self.r1rd ** 2 * prev.omega_w
