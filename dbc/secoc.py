@@ -76,7 +76,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from .codec import Codec, MessageSpec
 
 __all__ = ["SECOC_SIGNALS", "SecOCSpec", "secoc_spec", "management_role", "KeyRing", "DEMO_KEY_FILE",
-           "Cmac", "Pacer", "SecOC", "freshness_candidate", "add_secoc_arguments", "keys_from_args"]
+           "Cmac", "Pacer", "SecOC", "freshness_candidate", "add_secoc_arguments", "banner", "keys_from_args"]
 
 #: the trailer signals of a secured message (not payload: the SecOC layer fills and strips them)
 SECOC_SIGNALS = ("FreshnessValue", "Authenticator")
@@ -481,6 +481,12 @@ def add_secoc_arguments(parser) -> None:
     x.add_argument("--no-secoc", action="store_true",
                    help="a bus without SecOC (a real car's matrix): secured messages as their authentic PDU "
                         "alone, classic 8-byte frames, nothing authenticated")
+
+
+def banner(keys: KeyRing | None) -> str:
+    """What a program says at start-up about authentication: its keys (:meth:`KeyRing.banner`), or that
+    nothing is authenticated (``keys`` ``None``: ``--no-secoc``)."""
+    return keys.banner() if keys is not None else "SecOC off (--no-secoc): nothing is authenticated"
 
 
 def keys_from_args(args) -> KeyRing | None:

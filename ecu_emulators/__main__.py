@@ -24,7 +24,7 @@ from dbc.monitor import BusMonitor, CanTrace
 from dbc.realtime import RtStats
 from dbc.recording import (DEFAULT_RECORDING_ID, ColumnRecorder, RecordingError, add_recording_arguments,
                             close_recording, open_recording, record_rx_counts, viewer_address)
-from dbc.secoc import add_secoc_arguments, keys_from_args
+from dbc.secoc import add_secoc_arguments, banner as secoc_banner, keys_from_args
 from dbc.summary import paper_constraints, summarize
 
 from .faults import __doc__ as _FAULTS_DOC, check_within_run, parse_faults
@@ -173,8 +173,7 @@ def main(argv: list[str] | None = None) -> int:
         mode = "lockstep" if args.lockstep else "real time"
         print(f"ecu_emulators: {','.join(nodes)} on {cfg['interface']} {cfg.get('channel')}, "
               f"scenario {scenario.name}, {mode}, {duration:g} s", file=sys.stderr)
-        print(f"ecu_emulators: {keys.banner() if keys is not None else 'SecOC off (--no-secoc): nothing is authenticated'}",
-              file=sys.stderr)
+        print(f"ecu_emulators: {secoc_banner(keys)}", file=sys.stderr)
         progress = _progress(nodes, duration)
         dt = next(iter(nodes.values())).dt
 

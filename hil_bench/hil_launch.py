@@ -23,7 +23,7 @@ from dbc.cli import (EXIT_FAILED, EXIT_USAGE, add_version, exit_status, plain, p
 from dbc.codec import Codec
 from dbc.config import ConfigError
 from dbc.recording import ColumnRecorder, RecordingError, add_recording_arguments, close_recording, open_recording
-from dbc.secoc import add_secoc_arguments, keys_from_args
+from dbc.secoc import add_secoc_arguments, banner as secoc_banner, keys_from_args
 from dbc.summary import compare
 from ecu_emulators.faults import check_within_run, parse_faults
 from ecu_emulators.params import DEFAULT_VEHICLE, load_vehicle
@@ -190,8 +190,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, BusOpenError, RecordingError) as exc:
         print(f"hil-launch: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    print(f"hil-launch: {keys.banner() if keys is not None else 'SecOC off (--no-secoc): nothing is authenticated'}",
-          file=sys.stderr)
+    print(f"hil-launch: {secoc_banner(keys)}", file=sys.stderr)
 
     stop_on_signals()
     runs: list[dict] = []

@@ -25,7 +25,7 @@ from dbc.node import drain, receive
 from dbc.realtime import RealtimeGc, RtStats
 from dbc.recording import (DEFAULT_RECORDING_ID, ColumnRecorder, RecordingError, add_recording_arguments,
                             close_recording, open_recording, record_rx_counts, viewer_address)
-from dbc.secoc import add_secoc_arguments, keys_from_args
+from dbc.secoc import add_secoc_arguments, banner as secoc_banner, keys_from_args
 
 from .budget import check_step_budget
 from .bus_io import TRIGGER, TcuNode, bus_filter_kwargs
@@ -226,8 +226,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"tcu: {args.controller} controller, {args.mode} mode on {cfg['interface']} {cfg.get('channel')}; "
           f"initial clutch estimate {origin}",
           file=sys.stderr)
-    print(f"tcu: {keys.banner() if keys is not None else 'SecOC off (--no-secoc): nothing is authenticated'}",
-          file=sys.stderr)
+    print(f"tcu: {secoc_banner(keys)}", file=sys.stderr)
     node.announce()
     gc_rt = RealtimeGc().__enter__()
 

@@ -26,7 +26,7 @@ from pathlib import Path
 
 from dbc.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE, Stopped, add_version, exit_status, plain, positive_seconds
 from dbc.config import ConfigError
-from dbc.secoc import add_secoc_arguments, keys_from_args
+from dbc.secoc import add_secoc_arguments, banner as secoc_banner, keys_from_args
 from tcu.control import CONTROLLERS
 from .executors import DaskBackend, DaskMissing, PoolBackend, WorkersDying, execute
 from .report import campaign_summary, markdown, plot
@@ -241,8 +241,7 @@ def main(argv: list[str] | None = None) -> int:
     progress = Progress(len(tasks) - skipped, skipped, args.quiet)
     if not args.quiet:
         keys = inputs.keys()
-        print(f"hil-sweep: {keys.banner() if keys is not None else 'SecOC off (--no-secoc): nothing is authenticated'}",
-              file=sys.stderr)
+        print(f"hil-sweep: {secoc_banner(keys)}", file=sys.stderr)
         print(f"hil-sweep: {len(tasks)} runs ({skipped} already in {out}), on {where}", file=sys.stderr)
     stop, abandon = threading.Event(), threading.Event()
     signals = {}
