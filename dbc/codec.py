@@ -170,8 +170,6 @@ class MessageSpec:
     secoc: SecOCSpec | None = None
     #: ``"Challenge"``/``"FvSync"`` for the SecOC management messages (not the application's), else ``None``
     management: str | None = None
-    #: every node the DBC lets send it (``BO_TX_BU_``); :attr:`sender` is the first
-    senders: tuple[str, ...] = ()
 
     def wire(self, secoc: bool) -> tuple[int, bool]:
         """``(length, is_fd)`` of this message's frames on a bus with SecOC on or off."""
@@ -264,7 +262,6 @@ class Codec:
                 brs=full.is_fd and (brs is None or str(brs.value) not in ("0", "False")),
                 secoc=sec,
                 management=management_role(full, defaults),
-                senders=tuple(full.senders),
             )
             self.by_name[m.name] = spec
             self.by_id[m.frame_id] = spec

@@ -321,7 +321,6 @@ class SecOC:
         self._auth_len = {n: s.secoc.auth_tx_bits // 8 for n, s in self.tx_specs.items()}
         self.challenge_spec = next(s for s in codec.by_name.values() if s.management == "Challenge")
         syncs = [s for s in codec.by_name.values() if s.management == "FvSync"]
-        self.sync_ids = {s.frame_id for s in syncs}
         self.own_sync = next((s for s in syncs if s.sender == node), None)
         self._mgmt = {s.frame_id: s for s in (self.challenge_spec, *syncs)}
         self._mgmt_data_id = {fid: int(s.message.dbc.attributes["SecOCDataID"].value).to_bytes(2, "big")

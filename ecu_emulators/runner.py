@@ -108,13 +108,14 @@ def run_lockstep(nodes: dict[str, BusNode], duration_s: float, extra: Sequence[P
 
 def silent_inputs(nodes: dict[str, BusNode]) -> list[str]:
     """What the local nodes wait for in real time: ``'<node>: no <message> from <sender> (<since>)'`` for
-    each message a node receives that has no valid frame within its timeout (``HIL_Sync`` aside: the
-    lockstep tick is not sent in real time)."""
+    each message a node receives that has no valid frame within its timeout (of what it reads in real
+    time: ``HIL_Sync`` is out of its receive set, :meth:`~ecu_emulators.emulator.EmulatorNode.enter_realtime`)."""
     out = []
     for name, n in nodes.items():
         rx = n.rx
-        for msg, spec in rx.specs_by_name.items():
-            if msg == SYNC or not rx.timed_out(msg, n.now):
+        for spec in rx.specs.values():
+            msg = spec.name
+            if n.fresh(msg):
                 continue
             last = rx.last_ok_t.get(msg)
             since = "never heard" if last is None else f"none for {n.now - last:.1f} s"
