@@ -197,8 +197,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             backends["dask"] = DaskBackend("local", args.workers)
         except DaskMissing as exc:
-            result["dask"] = {"skipped": str(exc)}
-            del backends["dask"]
+            result["dask"] = {"skipped": str(exc)}  # never added to backends
     bare_walls: list[float] = []
     bare_n_walls: list[float] = []
     walls = {k: [] for k in backends}

@@ -31,7 +31,7 @@ from tcu.control import CONTROLLERS
 from .executors import DaskBackend, DaskMissing, PoolBackend, WorkersDying, execute
 from .report import campaign_summary, markdown, plot
 from .run import RunResult
-from .spec import DEFAULT_FILES, MODES, PAPER_SCENARIOS, RunTask, campaign_id, load_spec, options_spec, plan
+from .spec import DEFAULT_FILES, MODES, PAPER_SCENARIOS, RunTask, _names, campaign_id, load_spec, options_spec, plan
 
 __all__ = ["main", "Progress", "run_campaign"]
 
@@ -150,26 +150,18 @@ def _spec(args: argparse.Namespace):
                             args.controllers or "mpc", keys)
     spec, inputs = load_spec(args.spec, files, keys)
     over = {}
+    # the options over the spec's values, checked as the options-only campaign checks them (repeats dropped)
     if args.seed is not None:
+        if args.seed < 0:
+            raise ConfigError(f"--seed: expected an integer >= 0, got {args.seed!r}")
         over["seed"] = args.seed
     if args.scenario:
-        names = list(PAPER_SCENARIOS) if args.scenario == "all" else [n.strip() for n in args.scenario.split(",")]
-        for n in names:
-            if n not in inputs.scenario_doc:
-                raise ConfigError(f"--scenario: unknown scenario {n!r} (expected one of "
-                                  f"{', '.join(inputs.scenario_doc)} or all)")
-        over["scenarios"] = tuple(names)
+        over["scenarios"] = _names("--scenario", list(PAPER_SCENARIOS) if args.scenario == "all" else args.scenario,
+                                   list(inputs.scenario_doc), "scenarios")
     if args.modes:
-        modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
-        if not modes or any(m not in MODES for m in modes):
-            raise ConfigError(f"--modes: expected a comma-separated list of {', '.join(MODES)}, got {args.modes!r}")
-        over["modes"] = modes
+        over["modes"] = _names("--modes", args.modes, MODES, "modes")
     if args.controllers:
-        names = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
-        if not names or any(c not in CONTROLLERS for c in names):
-            raise ConfigError(f"--controllers: expected a comma-separated list of {', '.join(CONTROLLERS)}, "
-                              f"got {args.controllers!r}")
-        over["controllers"] = names
+        over["controllers"] = _names("--controllers", args.controllers, CONTROLLERS, "controllers")
     if args.samples is not None:
         if args.samples and not spec.vary:
             raise ConfigError(f"--samples: {args.spec} has no [monte_carlo.vary] to draw from")
