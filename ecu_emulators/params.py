@@ -17,7 +17,7 @@ from .inverter.model import InverterParams
 from .plant.params import DEFAULT_VEHICLE, PlantParams
 from .registry import NODES
 
-__all__ = ["DEFAULT_VEHICLE", "VehicleParams", "load_vehicle", "vehicle_from_doc", "load_sigmas"]
+__all__ = ["DEFAULT_VEHICLE", "VehicleParams", "load_vehicle", "vehicle_from_doc", "load_sigmas", "sigmas_from_doc"]
 
 
 @dataclass(frozen=True)
@@ -58,8 +58,15 @@ def load_sigmas(path: str | Path = DEFAULT_VEHICLE) -> dict[str, dict[str, float
 
     :raises ConfigError: naming the file, the key and what was expected.
     """
-    doc = read_toml(path)
-    load_vehicle(path)  # the file as a whole is valid first
+    return sigmas_from_doc(read_toml(path), path)
+
+
+def sigmas_from_doc(doc: dict, path: str | Path) -> dict[str, dict[str, float]]:
+    """The sigmas of an already read vehicle file ``doc`` (see :func:`load_sigmas`).
+
+    :param path: the file's name (or what the values come from), the prefix of every error.
+    """
+    vehicle_from_doc(doc, path)  # the file as a whole is valid first
     out = {}
     for node in NODES:
         for section, cls in node.sections.items():

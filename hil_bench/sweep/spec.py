@@ -49,7 +49,7 @@ from dbc.codec import Codec
 from dbc.config import ConfigError, read_toml
 from dbc.secoc import KeyRing
 from ecu_emulators.faults import parse_faults
-from ecu_emulators.params import DEFAULT_VEHICLE, load_sigmas, vehicle_from_doc
+from ecu_emulators.params import DEFAULT_VEHICLE, sigmas_from_doc, vehicle_from_doc
 from ecu_emulators.registry import NODES
 from ecu_emulators.scenario import DEFAULT_SCENARIOS, Scenario, scenarios_from_doc
 from tcu.control import CONTROLLERS
@@ -149,7 +149,8 @@ def variables(inputs: Inputs) -> dict[str, Variable]:
     """Every variable a spec may name, from the scenario dataclass and the vehicle file's sections."""
     out = {f.name: Variable(f.name, f.metadata["unit"], "scenario") for f in dataclasses.fields(Scenario)
            if f.metadata.get("unit")}
-    sigmas = {f"{sec}.{k}": v for sec, table in load_sigmas(inputs.vehicle_path).items() for k, v in table.items()}
+    sigmas = {f"{sec}.{k}": v for sec, table in sigmas_from_doc(inputs.vehicle_doc, inputs.vehicle_path).items()
+              for k, v in table.items()}
     for node in NODES:
         for section, cls in node.sections.items():
             for f in dataclasses.fields(cls):
