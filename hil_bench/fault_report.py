@@ -112,6 +112,15 @@ CASES = (
 )
 
 
+#: the per-frame series :func:`run_case` returns beside its figures (for checks on the whole run)
+SERIES = ("phases", "slip", "omega_e", "x_to")
+
+
+def table_row(r: dict) -> dict:
+    """A :func:`run_case` result without its per-frame :data:`SERIES`: the table's row."""
+    return {k: v for k, v in r.items() if k not in SERIES}
+
+
 def run_case(case: FaultCase, vehicle=None, tcu_params=None, scenario: str = "paper-2", mode: str = "hev",
              controller: str = "mpc") -> dict:
     """Run one case (the table's launch, or ``scenario`` in ``mode`` with the TCU's law ``controller``);
@@ -204,9 +213,7 @@ def main(argv: list[str] | None = None) -> int:
     rows, attacks = [], []
     for i, case in enumerate(CASES, 1):
         print(f"[{i}/{len(CASES) + len(ATTACKS)}] {case.spec} ...", file=sys.stderr, flush=True)
-        r = run_case(case)
-        del r["phases"], r["slip"], r["x_to"]
-        rows.append(r)
+        rows.append(table_row(run_case(case)))
     for i, case in enumerate(ATTACKS, len(CASES) + 1):
         print(f"[{i}/{len(CASES) + len(ATTACKS)}] {case.name} ...", file=sys.stderr, flush=True)
         r = run_attack(case)

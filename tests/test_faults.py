@@ -6,7 +6,7 @@ import pytest
 from cantools.autosar.end_to_end import compute_profile2_crc
 
 from dbc.codec import Codec
-from hil_bench.fault_report import CASES, EM_OFF, SAFE_STATE, run_case
+from hil_bench.fault_report import CASES, EM_OFF, SAFE_STATE, run_case, table_row
 from ecu_emulators.faults import parse_fault
 from hil_bench.launch import LaunchRun
 from ecu_emulators.params import load_vehicle
@@ -47,7 +47,7 @@ def locked_with_slip_ticks(r) -> int:
                                              for c in CASES])
 def test_fault_reaction(case):
     r = run_case(case, VEHICLE, TCU)
-    summary = {k: v for k, v in r.items() if k not in ("phases", "slip", "x_to")}
+    summary = table_row(r)
     if case.detected:
         assert r["detected"], summary
         assert r["reaction_after_ms"] <= case.bound_ms, summary

@@ -83,3 +83,13 @@ def test_a_random_sensor_or_actuator_fault_never_locks_up_with_slip_nor_stalls(s
         assert abs(r["tcu_lockup_slip_rad_s"]) <= bound, summary  # lock-up declared without slip
     assert locked_with_slip_ticks(r) <= LOCKED_SLIP_BOUND_TICKS, summary  # a clutch that slips is not Locked
     assert r["omega_e_min_rad_s"] > OMEGA_STALL, summary  # never a stall
+
+
+@pytest.mark.xfail(strict=True, reason="open (issue 12): an actuator that clamps 2 mm deeper at once, with the PI law's "
+                   "engine 11 rad/s above no-kill, drags the engine to 31.8 rad/s before the clutch, opened one tick "
+                   "later, can follow its 0.1 s lag; found by the property test above when its source changed")
+def test_a_clutch_clamping_2_mm_deeper_at_once_near_no_kill_does_not_stall_the_engine():
+    r = run_case(FaultCase("offset:CLU_Status.ThrowoutPosActual@1.0,offset=-2.000", "", "x"), VEHICLE, TCU,
+                 "paper-1", "ice", "pi")
+    assert "engine_underspeed" in r["detected_by"] and r["reaction_after_ms"] <= 20.0  # the reaction is there
+    assert r["omega_e_min_rad_s"] > OMEGA_STALL  # but the engine falls below the stall speed first
