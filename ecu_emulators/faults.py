@@ -17,7 +17,9 @@ stuck            MESSAGE.SIGNAL       the signal is sent at ``value`` (default: 
                                       the fault's start)
 noise            MESSAGE.SIGNAL       Gaussian noise of std ``sigma`` (signal units) is added
                                       (``seed``)
-offset           MESSAGE.SIGNAL       ``offset`` (signal units, default 1) is added
+offset           MESSAGE.SIGNAL       ``offset`` (signal units, default 1) is added, at once or
+                                      ramped in at ``slew`` signal units/s (an actuator whose
+                                      actual is the plant's input moves no faster than it can)
 delay            MESSAGE              every frame goes out ``delay`` s late (default 0.03)
 babble           ID (e.g. 0x001)      a babbling node floods the bus with that id at ``rate``
                                       frames/s (default 2000) and random payloads
@@ -56,9 +58,10 @@ _OPTION_RANGES = {
     "sigma": (lambda x: x > 0, "a standard deviation > 0 in the signal's unit"),
     "delay": (lambda x: 0 < x <= 10, "a delay in (0, 10] s"),
     "rate": (lambda x: 0 < x <= 20000, "a rate in (0, 20000] frames/s"),
+    "slew": (lambda x: x > 0, "a slew rate > 0 in the signal's unit per second"),
 }
 _PARAMS = {"corrupt-crc": {"mask"}, "flip-bits": {"bits", "seed"}, "stuck": {"value"}, "noise": {"sigma", "seed"},
-           "offset": {"offset"}, "delay": {"delay"}, "babble": {"rate"}}
+           "offset": {"offset", "slew"}, "delay": {"delay"}, "babble": {"rate"}}
 
 
 @dataclass(frozen=True, eq=False)
@@ -79,6 +82,13 @@ class Fault:
     @property
     def signal(self) -> str | None:
         return self.target.split(".")[1] if "." in self.target else None
+
+    def offset_at(self, t: float) -> float:
+        """An ``offset`` fault's offset at sim time ``t``: ``offset`` at once, or ramped in from the start at
+        ``slew`` (signal units/s)."""
+        off = self.params.get("offset", 1.0)
+        slew = self.params.get("slew")
+        return off if slew is None else math.copysign(min(abs(off), slew * max(0.0, t - self.start_s)), off)
 
     def active(self, t: float) -> bool:
         """Active over [start, start + duration) of sim time ``t``, s (with a half-tick margin)."""
@@ -223,7 +233,7 @@ class FaultInjector:
             elif f.kind == "noise":
                 values[f.signal] = values[f.signal] + self._rng[f].gauss(0.0, f.params.get("sigma", 1.0))
             elif f.kind == "offset":
-                values[f.signal] = values[f.signal] + f.params.get("offset", 1.0)
+                values[f.signal] = values[f.signal] + f.offset_at(t)
         if any(f.kind == "drop" for f in active):
             tx.encode(name, values)  # the counter (and freshness) still advance: a lost frame, not a paused sender
             return out

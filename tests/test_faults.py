@@ -151,3 +151,20 @@ def test_flood_of_foreign_frames_keeps_every_tcu_deadline_in_lockstep():
     assert run.monitor.rx.counts.unknown_id >= 8000 - 50  # 2000 foreign frames per second on the bus
     assert run.tcu.rx.counts.unknown_id == 0  # filtered out before the TCU's receive path
     assert summary["lockup_time_s"] is not None and summary["theta_cm_rise_C"] < 25.0
+
+
+def test_an_offset_ramped_in_at_a_slew_rate_moves_the_signal_no_faster():
+    from dbc.config import ConfigError
+    ramp = parse_fault("offset:CLU_Status.ThrowoutPosActual@1.0,offset=-3,slew=95", Codec())
+    assert [round(ramp.offset_at(t), 6) for t in (1.0, 1.01, 1.02, 1.03, 1.04, 2.0)] == [0.0, -0.95, -1.9, -2.85, -3.0,
+                                                                                         -3.0]
+    assert parse_fault("offset:CLU_Status.ThrowoutPosActual@1.0,offset=-3", Codec()).offset_at(1.0) == -3.0
+    with pytest.raises(ConfigError, match="option slew=0: expected a slew rate > 0"):
+        parse_fault("offset:CLU_Status.ThrowoutPosActual@1.0,offset=-3,slew=0", Codec())
+    # on the bus: the actuator's actual (the plant's clutch position) leaves the healthy launch's by the ramp
+    x = {}
+    for name, faults in (("healthy", ()), ("ramp", (ramp,))):
+        run = LaunchRun(get_scenario("paper-1"), "ice", VEHICLE, TCU, faults=faults, duration_s=1.03)
+        run.run()
+        x[name] = {round(t, 2): v["ThrowoutPosActual"] for t, n, v in run.frames if n == "CLU_Status"}
+    assert [round(x["ramp"][t] - x["healthy"][t], 2) for t in (0.99, 1.0, 1.01)] == [0.0, 0.0, -0.95]
