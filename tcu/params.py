@@ -242,7 +242,8 @@ class PlausibilityParams:
     accel_debounce: float = param("s", 0.0, 10.0, "an acceleration window out of band this long is a fault")
     omega_e_margin: float = param("rad/s", 0.0, 100.0, "rounding margin of the engine speed change over a window")
     omega_w_margin: float = param("rad/s", 0.0, 10.0, "rounding margin of the wheel speed change over a window")
-    speed_limit_debounce: float = param("s", 0.0, 10.0, "over-speed / no-kill this long is a fault")
+    speed_limit_debounce: float = param("s", 0.0, 10.0, "over-speed this long is a fault")
+    underspeed_debounce: float = param("s", 0.0, 10.0, "a no-kill violation, now or predicted, this long is a fault")
     frozen_window: float = param("s", 0.01, 1.0, "omega_e unchanged this long while slipping engaged is suspect")
     frozen_debounce: float = param("s", 0.01, 10.0, "omega_e unchanged this long while slipping engaged is a fault")
 

@@ -237,6 +237,11 @@ class TcuController:
         feeding the observer with the last valid speeds."""
         x_to, T_fc, held = self._safe_clutch(self._last_valid)
         out = dict(self._idle_fields(), x_to_ref_mm=x_to, T_fc_ref=T_fc, clutch_held=held, _clamped=held and T_fc > 0.0)
+        last = self._last_cmd
+        if "engine_underspeed" in self.last_verdict.suspects and last is not None:
+            # anti-stall: while the clutch drags the engine towards no-kill, the engine keeps the torque it
+            # was asked for (pedal 0 would take it away for the ECM's idle governor to give back later)
+            out.update(accel_pedal_pct=last.accel_pedal_pct, T_e_ref=last.T_e_ref)
         if held:
             out["_obs_speeds"] = (self._last_valid.omega_e, self._last_valid.omega_c)
         return out

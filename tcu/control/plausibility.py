@@ -33,13 +33,15 @@ engine_speed_frozen    ω_e unchanged, to its resolution, for 30 ms while Slippi
                        refused); 80 ms is a fault
 engine_overspeed       ω_e > ω_e,max = 500 rad/s, eq. (10) (0.02 s)                 SafeState: pedal 0
 engine_underspeed      ω_e below ω_e,min = 80 rad/s (no-kill, eq. (10)), now or     SafeState, the
-                       at its present deceleration before a clutch released now      clutch opened
-                       stops dragging it (debounce, a cycle, the lag τ_c to the
-                       kiss point); with the clutch closed beyond the kiss point
-                       (0.02 s)
+                       before a clutch released now stops dragging it (a cycle       clutch opened,
+                       and the lag τ_c to the kiss point), at the faster of its      the engine's
+                       measured deceleration and eq. (1)'s with the actual clutch    torque kept
+                       position; with the clutch closed beyond the kiss point
+                       (0.01 s)
 =====================  ===========================================================  ==============
 
-*SafeState* is the TCU's (:mod:`tcu.control.controller`): EM off, pedal 0 (idle governor), the clutch
+*SafeState* is the TCU's (:mod:`tcu.control.controller`): EM off, pedal 0 (idle governor; the last
+pedal while ``engine_underspeed`` is out: the engine keeps its torque while the clutch drags it), the clutch
 held or opened by its rule, which uses the last measurement nothing was suspect in, and which never
 holds a clutch that drags the engine below the no-kill limit, or while the engine speed that would
 show it is implausible. *EM off* is the degraded mode: EM request
@@ -270,7 +272,7 @@ class Plausibility:
             "engine_acceleration": Debounce(n(pl.accel_debounce)), "wheel_acceleration": Debounce(n(pl.accel_debounce)),
             "engine_speed_frozen": Debounce(n(pl.frozen_debounce - pl.frozen_window) + 1),
             "engine_overspeed": Debounce(n(pl.speed_limit_debounce)),
-            "engine_underspeed": Debounce(n(pl.speed_limit_debounce)),
+            "engine_underspeed": Debounce(n(pl.underspeed_debounce)),
         }
         self._prev: TcuMeasurement | None = None
         self._prev2: TcuMeasurement | None = None  # the measurement before _prev
@@ -354,10 +356,29 @@ class Plausibility:
 
     def _underspeed(self, m: TcuMeasurement) -> bool:
         """The engine below the no-kill limit, now or before a clutch released now stops dragging it,
-        with the clutch closed beyond its kiss point."""
+        with the clutch closed beyond its kiss point. The deceleration is the faster of the measured one
+        and the one eq. (1) gives with this step's actuals (:meth:`_omega_e_rate_eq1`): a clutch that
+        clamps deeper at once is seen in the step its position arrives, a cycle before its first effect
+        on ω_e, and a clutch only opens through its lag."""
         w_min = self.lim.omega_e_min
-        return m.x_to_actual_mm < self.clutch.x_kiss_mm and (
-            m.omega_e < w_min or m.omega_e + self._omega_e_rate() * self._t_release(m) < w_min)
+        if not m.x_to_actual_mm < self.clutch.x_kiss_mm:
+            return False
+        rate = min(self._omega_e_rate(), self._omega_e_rate_eq1(m))
+        return m.omega_e < w_min or m.omega_e + rate * self._t_release(m) < w_min
+
+    def _omega_e_rate_eq1(self, m: TcuMeasurement) -> float:
+        """The engine's deceleration eq. (1) gives at least, J_ef dω_e/dt = T_e − b_e ω_e − T_fc, with the
+        clutch slipping (ω_e > ω_c + ε_lock: locked, the clutch carries what the driveline asks, not its
+        capacity), the engine torque at its actual + ``T_e_tol`` and the clutch torque at the low end of
+        its band at the actual position (``T_fc_ratio_lo``, ``T_fc_tol``, as ``engine_acceleration``);
+        0 when that is no deceleration, rad/s²."""
+        if not m.omega_e - m.omega_c > self.eps_lock:
+            return 0.0
+        p, x = self.p, m.x_to_actual_mm
+        if self._prev is not None:  # a clutch closing goes on closing until a release reaches it
+            x += min(0.0, x - self._prev.x_to_actual_mm) * (self._deb["engine_underspeed"].n + 1)
+        fc_lo = max(0.0, p.T_fc_ratio_lo * self.clutch.torque(x) - p.T_fc_tol)
+        return min(0.0, (m.T_e_actual + p.T_e_tol - self.mdl.b_e * m.omega_e - fc_lo) / self.J_ef)
 
     # ------------------------------------------------------------------ actuators
     def _actuators(self, m: TcuMeasurement, prev: TcuMeasurement | None, c1: TcuCommand | None,

@@ -241,6 +241,27 @@ def test_no_kill_opens_the_clutch_in_safe_state_even_where_the_rule_would_hold_i
     assert w_e[round(t_det, 2)] > PRM.limits.omega_e_min
 
 
+def test_a_clutch_that_clamps_deeper_at_once_is_opened_in_the_step_its_position_arrives():
+    # the clutch slams 2.5 mm deeper at 0.9 s (and stays, with the request, 2.5 mm deeper): eq. (1) with the
+    # actual position predicts the engine below no-kill before omega_e has moved, so the clutch is opened in
+    # that step, and the engine keeps its torque while the clutch drags it (pedal 0 would take it away)
+    t0, off = 0.9, 2.5
+
+    def clamping(plant, meas):
+        plant.x_to = max(0.0, plant.x_to - off) if not clamping.done else plant.x_to
+        clamping.done = True
+        return dataclasses.replace(meas, x_to_actual_mm=plant.x_to)
+
+    clamping.done = False
+    rows = launch("ice", hook=_at(t0, clamping), t_end=1.3)
+    (t, m, c, *_), (_, m_before, c_before, *_) = [r for r in rows if r[0] >= t0 - 1e-9][0], rows[round(t0 / TS) - 1]
+    assert "engine_underspeed" in c.plausibility_faults and c.phase is P.SafeState  # the step the position arrives
+    assert m.omega_e >= m_before.omega_e > PRM.limits.omega_e_min  # omega_e still rises: the prediction saw it
+    assert c.x_to_ref_mm == PRM.clutch_model.x_stroke and c.accel_pedal_pct == c_before.accel_pedal_pct > 0.0
+    # once the engine is no longer dragged towards no-kill, SafeState idles it (pedal 0)
+    assert [c for t, m, c, *_ in rows][-1].accel_pedal_pct == 0.0
+
+
 def test_lock_up_needs_the_wheel_path_too():
     # omega_c says synchronised, the wheel speed (r1 rd omega_w) does not: no lock-up, and out of gear
     t0 = 1.0
