@@ -17,13 +17,13 @@ import argparse
 import json
 import math
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from dbc.codec import Codec
 from ecu_emulators.faults import parse_fault
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
-from tcu.interface import LaunchPhase
+from tcu.interface import Controller, LaunchPhase, TcuCommand, TcuMeasurement
 from tcu.params import load_tcu_params
 
 from .attacks import ATTACKS, run_attack
@@ -96,8 +96,9 @@ CASES = (
               ("engine_speed_frozen", "engine_acceleration")),
     FaultCase(f"stuck:ECM_Status.EngineSpeed@{F},value=510", "engine speed above 500 rad/s: over-speed, pedal to 0 "
               "(SafeState)", SAFE_STATE, 20.0, ("engine_overspeed",)),
-    FaultCase(f"offset:CLU_Status.ThrowoutPosActual@{F},offset=-2.5", "clutch clamps 2.5 mm further than asked: the "
-              "engine falls towards no-kill, clutch opened before a stall", SAFE_STATE, 40.0,
+    FaultCase(f"offset:CLU_Status.ThrowoutPosActual@{F},offset=-2.5", "clutch clamps 2.5 mm further than asked: eq. "
+              "(1) with its position sees the engine fall towards no-kill in the step it arrives, clutch opened",
+              SAFE_STATE, 10.0,
               ("engine_underspeed", "clutch_position")),
     FaultCase(f"stuck:CLU_Status.ThrowoutPosActual@{F},value=9.5", "clutch actuator stuck open: does not follow "
               "its request, SafeState", SAFE_STATE, 60.0, ("clutch_position",)),
@@ -121,13 +122,44 @@ def table_row(r: dict) -> dict:
     return {k: v for k, v in r.items() if k not in SERIES}
 
 
+class ClutchOpenedFrom:
+    """A reference reaction to compare the TCU's with: the TCU as it is, with its clutch request fully
+    open from ``t_s`` on (the first step a fault shows in the frames, :func:`first_shown_s`), whatever
+    its checks say. A TCU that reads the bus cannot open the clutch earlier, and the clutch then opens
+    only as fast as its actuator: where this reference stalls the engine, no clutch reaction saves it."""
+
+    def __init__(self, controller: Controller, t_s: float, x_open_mm: float) -> None:
+        self._controller, self._t_s, self._x_open = controller, t_s, x_open_mm
+
+    def step(self, meas: TcuMeasurement) -> TcuCommand:
+        cmd = self._controller.step(meas)
+        return replace(cmd, x_to_ref_mm=self._x_open) if meas.t >= self._t_s - 1e-6 else cmd
+
+    def __getattr__(self, name: str):
+        return getattr(self._controller, name)
+
+
+def first_shown_s(spec: str, dt: float = 0.01) -> float:
+    """The first step at which the fault ``spec`` shows in a frame, s: its start, or a cycle later for an
+    offset ramped in at ``slew`` (zero at the start)."""
+    fault = parse_fault(spec, Codec())
+    return fault.start_s + (dt if "slew" in fault.params else 0.0)
+
+
 def run_case(case: FaultCase, vehicle=None, tcu_params=None, scenario: str = "paper-2", mode: str = "hev",
-             controller: str = "mpc") -> dict:
+             controller: str = "mpc", open_clutch_at: float | None = None) -> dict:
     """Run one case (the table's launch, or ``scenario`` in ``mode`` with the TCU's law ``controller``);
-    measure the reaction from the frames as they crossed the bus."""
+    measure the reaction from the frames as they crossed the bus.
+
+    :param open_clutch_at: run the reference reaction :class:`ClutchOpenedFrom` from this time, s,
+        instead of the TCU as it is.
+    """
     fault = parse_fault(case.spec, Codec())
-    run = LaunchRun(get_scenario(scenario), mode, vehicle or load_vehicle(), tcu_params or load_tcu_params(),
-                    faults=(fault,), controller=controller)
+    tcu_params = tcu_params or load_tcu_params()
+    x_open = tcu_params.clutch_model.x_stroke
+    wrap = None if open_clutch_at is None else (lambda c: ClutchOpenedFrom(c, open_clutch_at, x_open))
+    run = LaunchRun(get_scenario(scenario), mode, vehicle or load_vehicle(), tcu_params,
+                    faults=(fault,), controller=controller, wrap_controller=wrap)
     summary = run.run()
     t0, t1 = fault.start_s, fault.start_s + fault.duration_s
     phase = [(t, v["LaunchPhase"]) for t, n, v in run.frames if n == "TCU_EngineRequest"]

@@ -9,7 +9,7 @@ import time
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import can
 
@@ -26,6 +26,7 @@ from ecu_emulators.runner import build_nodes, run_lockstep
 from ecu_emulators.scenario import Scenario
 from tcu.bus_io import TcuNode, bus_filter_kwargs
 from tcu.control import make_controller
+from tcu.interface import Controller
 from tcu.params import TcuParams
 from tcu.recording import record_command
 
@@ -70,6 +71,9 @@ class LaunchRun:
     duration_s: float | None = None
     #: the TCU's Slipping-phase law (``tcu --controller``)
     controller: str = "mpc"
+    #: wraps the TCU's controller (a reference reaction to compare the TCU with:
+    #: :class:`hil_bench.fault_report.ClutchOpenedFrom`); None: the TCU as it is
+    wrap_controller: Callable[[Controller], Controller] | None = None
     #: the SecOC keys of every node (default: the bench's demo keys); ``None``: no SecOC
     keys: KeyRing | None = field(default_factory=KeyRing.load)
     summary: dict | None = None
@@ -93,9 +97,10 @@ class LaunchRun:
             if self.suppress:
                 send = plant.send
                 plant.send = lambda name, values: None if name in self.suppress else send(name, values)
-            tcu = TcuNode(new_bus(**bus_filter_kwargs(cfg["interface"], codec)), codec,
-                          make_controller(self.controller, self.tcu_params, self.mode, self.scenario.theta_0_C),
-                          keys=self.keys)
+            controller = make_controller(self.controller, self.tcu_params, self.mode, self.scenario.theta_0_C)
+            if self.wrap_controller is not None:
+                controller = self.wrap_controller(controller)
+            tcu = TcuNode(new_bus(**bus_filter_kwargs(cfg["interface"], codec)), codec, controller, keys=self.keys)
             monitor = BusMonitor(new_bus(), codec, lambda: plant.tick * plant.dt, self.recorder, trace, keys=self.keys)
             rec = self.recorder
 

@@ -1,6 +1,7 @@
 """Plausibility on the whole bench (issue 12): no healthy launch trips a check, in any scenario, mode or
 control law; a random stuck, offset or noisy speed or actuator actual, at a random time of a random
-launch, never makes the TCU lock up with slip and never stalls the engine."""
+launch, never makes the TCU lock up with slip and never stalls the engine where opening the clutch in the
+first step the fault shows would have saved it."""
 from __future__ import annotations
 
 import pytest
@@ -9,7 +10,7 @@ from hypothesis import strategies as st
 
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import load_scenarios
-from hil_bench.fault_report import FaultCase, run_case
+from hil_bench.fault_report import FaultCase, first_shown_s, run_case
 from hil_bench.launch import LaunchRun
 from tcu.interface import LaunchPhase
 from tcu.params import load_tcu_params
@@ -19,6 +20,8 @@ VEHICLE, TCU = load_vehicle(), load_tcu_params()
 SCENARIOS = load_scenarios()
 EPS_LOCK = TCU.launch.eps_lock
 FROZEN_S = TCU.plausibility.frozen_window
+#: the clutch actuator's top speed, mm/s: its lag on a full-stroke step starts at x_max / tau_c
+X_TO_TOP_SPEED = VEHICLE.clutch_actuator.x_max / VEHICLE.clutch_actuator.tau_c
 
 
 @pytest.mark.parametrize("controller", ["mpc", "pi"])
@@ -39,6 +42,8 @@ SIGNALS = {
     "VEH_Speeds.VehicleSpeed": (30.0, 5.0), "CLU_Status.ThrowoutPosActual": (3.0, 0.5),
     "INV_Status.MotorTorqueActual": (60.0, 10.0), "ECM_Status.EngineTorqueActual": (80.0, 20.0),
 }
+#: CLU_Status.ThrowoutPosActual is also the plant's clutch position: an offset of it moves the clutch, at
+#: once or, as the actuator can, ramped in at its top speed (X_TO_TOP_SPEED)
 #: ECM_Status.EngineSpeed is drawn only stuck: ω_e has no second sensor while the clutch slips, so an
 #: offset or a noise of it shifts the lock-up by itself (both slip paths share it) and is seen only once
 #: locked (tests/tcu/test_tcu_plausibility.py shows both)
@@ -56,7 +61,16 @@ def faults(draw) -> str:
     opt = {"stuck": "",
            "offset": f",offset={draw(st.floats(-o, o)):.3f}",
            "noise": f",sigma={draw(st.floats(0.05, n)):.3f},seed={draw(st.integers(0, 99))}"}[kind]
+    if kind == "offset" and sig == "CLU_Status.ThrowoutPosActual":
+        opt += draw(st.sampled_from(["", f",slew={X_TO_TOP_SPEED:g}"]))
     return f"{kind}:{sig}@{start}{duration}{opt}"
+
+
+def stall_beyond_any_clutch_reaction(spec: str, scenario: str, mode: str, controller: str) -> bool:
+    """The engine stalls also with the clutch request fully open from the first step the fault shows:
+    the clutch only opens as fast as its actuator, and no TCU that reads the bus knows sooner."""
+    ref = run_case(FaultCase(spec, "", "x"), VEHICLE, TCU, scenario, mode, controller, open_clutch_at=first_shown_s(spec))
+    return ref["omega_e_min_rad_s"] <= OMEGA_STALL
 
 
 @settings(max_examples=30, deadline=None)
@@ -67,6 +81,9 @@ def faults(draw) -> str:
 @example(spec="stuck:ECM_Status.EngineSpeed@2.3", scenario="paper-1", mode="ice", controller="mpc")
 @example(spec="offset:VEH_Speeds.ClutchSpeed@2.4,offset=-4.0", scenario="flat", mode="hev", controller="pi")
 @example(spec="stuck:ECM_Status.EngineSpeed@2.5", scenario="paper-1", mode="ice", controller="pi")  # CI found it
+@example(spec="offset:CLU_Status.ThrowoutPosActual@1.0,offset=-2.000", scenario="paper-1", mode="ice", controller="pi")
+@example(spec="offset:CLU_Status.ThrowoutPosActual@0.9,offset=-3.0,slew=95", scenario="paper-1", mode="ice",
+         controller="pi")  # a stall no clutch reaction saves (the test below)
 def test_a_random_sensor_or_actuator_fault_never_locks_up_with_slip_nor_stalls(spec, scenario, mode, controller):
     r = run_case(FaultCase(spec, "", "x"), VEHICLE, TCU, scenario, mode, controller)
     summary = {k: v for k, v in r.items() if k not in ("phases", "slip", "omega_e", "x_to")}
@@ -82,14 +99,31 @@ def test_a_random_sensor_or_actuator_fault_never_locks_up_with_slip_nor_stalls(s
             bound += abs(at(t_lock) - at(t0))
         assert abs(r["tcu_lockup_slip_rad_s"]) <= bound, summary  # lock-up declared without slip
     assert locked_with_slip_ticks(r) <= LOCKED_SLIP_BOUND_TICKS, summary  # a clutch that slips is not Locked
-    assert r["omega_e_min_rad_s"] > OMEGA_STALL, summary  # never a stall
+    # never a stall that opening the clutch as soon as the fault shows would have saved
+    assert r["omega_e_min_rad_s"] > OMEGA_STALL or stall_beyond_any_clutch_reaction(spec, scenario, mode, controller), \
+        summary
 
 
-@pytest.mark.xfail(strict=True, reason="open (issue 12): an actuator that clamps 2 mm deeper at once, with the PI law's "
-                   "engine 11 rad/s above no-kill, drags the engine to 31.8 rad/s before the clutch, opened one tick "
-                   "later, can follow its 0.1 s lag; found by the property test above when its source changed")
-def test_a_clutch_clamping_2_mm_deeper_at_once_near_no_kill_does_not_stall_the_engine():
+def test_a_clutch_clamping_2_mm_deeper_at_once_near_no_kill_is_opened_in_the_step_it_shows():
+    # the PI law runs the engine 11 rad/s above no-kill at 1.0 s; the clutch clamps 2 mm deeper at once. Eq. (1)
+    # with the actual position sees the deceleration before omega_e shows it: the clutch is opened in the step
+    # the position arrives, and the engine keeps its torque while it is dragged (it fell to 31.6 rad/s when
+    # the TCU waited for omega_e and went to pedal 0)
     r = run_case(FaultCase("offset:CLU_Status.ThrowoutPosActual@1.0,offset=-2.000", "", "x"), VEHICLE, TCU,
                  "paper-1", "ice", "pi")
-    assert "engine_underspeed" in r["detected_by"] and r["reaction_after_ms"] <= 20.0  # the reaction is there
-    assert r["omega_e_min_rad_s"] > OMEGA_STALL  # but the engine falls below the stall speed first
+    assert r["detected_by"] == ["engine_underspeed"] and r["reaction_after_ms"] == 0.0
+    assert r["omega_e_min_rad_s"] > OMEGA_STALL
+
+
+def test_a_clutch_closing_3_mm_beyond_its_request_at_the_actuators_top_speed_is_beyond_any_clutch_reaction():
+    # paper-1 under the PI law at 0.9 s: the TCU opens the clutch in the first step the ramp shows (10 ms), as
+    # the reference does, and the engine still falls below the stall speed: the clutch opens through its lag.
+    # A step earlier than any bus reader can know, the same reaction would have saved it.
+    spec = f"offset:CLU_Status.ThrowoutPosActual@0.9,offset=-3.0,slew={X_TO_TOP_SPEED:g}"
+    case, t_show = FaultCase(spec, "", "x"), first_shown_s(spec)
+    r = run_case(case, VEHICLE, TCU, "paper-1", "ice", "pi")
+    ref = run_case(case, VEHICLE, TCU, "paper-1", "ice", "pi", open_clutch_at=t_show)
+    sooner = run_case(case, VEHICLE, TCU, "paper-1", "ice", "pi", open_clutch_at=t_show - TCU.mpc.Ts)
+    assert t_show == pytest.approx(0.91) and r["reaction_after_ms"] == 10.0
+    assert r["omega_e_min_rad_s"] <= OMEGA_STALL and ref["omega_e_min_rad_s"] == pytest.approx(r["omega_e_min_rad_s"])
+    assert sooner["omega_e_min_rad_s"] > OMEGA_STALL + 10.0
