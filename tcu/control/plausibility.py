@@ -359,12 +359,15 @@ class Plausibility:
         with the clutch closed beyond its kiss point. The deceleration is the faster of the measured one
         and the one eq. (1) gives with this step's actuals (:meth:`_omega_e_rate_eq1`): a clutch that
         clamps deeper at once is seen in the step its position arrives, a cycle before its first effect
-        on ω_e, and a clutch only opens through its lag."""
+        on ω_e, and a clutch only opens through its lag. A slipping clutch drags the engine down to the
+        clutch's speed at most (then it locks): eq. (1)'s prediction stops at ω_c, so a locked clutch
+        whose two speeds a jitter moves ε_lock apart predicts nothing."""
         w_min = self.lim.omega_e_min
         if not m.x_to_actual_mm < self.clutch.x_kiss_mm:
             return False
-        rate = min(self._omega_e_rate(), self._omega_e_rate_eq1(m))
-        return m.omega_e < w_min or m.omega_e + rate * self._t_release(m) < w_min
+        t = self._t_release(m)
+        eq1 = max(m.omega_c, m.omega_e + self._omega_e_rate_eq1(m) * t)
+        return m.omega_e < w_min or m.omega_e + self._omega_e_rate() * t < w_min or eq1 < w_min
 
     def _omega_e_rate_eq1(self, m: TcuMeasurement) -> float:
         """The engine's deceleration eq. (1) gives at least, J_ef dω_e/dt = T_e − b_e ω_e − T_fc, with the

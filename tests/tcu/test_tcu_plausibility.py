@@ -262,6 +262,19 @@ def test_a_clutch_that_clamps_deeper_at_once_is_opened_in_the_step_its_position_
     assert [c for t, m, c, *_ in rows][-1].accel_pedal_pct == 0.0
 
 
+def test_eq1s_prediction_drags_the_engine_no_lower_than_the_clutch_speed():
+    # a clamped clutch drags the engine to the clutch's speed at most: locked at 110 rad/s with the two speeds a
+    # jitter apart (0.3 rad/s > eps_lock), its full capacity predicts nothing; the same clutch at 20 rad/s does
+    from tcu.control.plausibility import Plausibility
+    base = SimplePlant(s=0).measure(1.0, True)
+    locked = dataclasses.replace(base, x_to_actual_mm=0.5, T_e_actual=150.0, omega_e=110.3, omega_c=110.0,
+                                 omega_w=110.0 / R1RD)
+    assert locked.omega_e - locked.omega_c > PRM.launch.eps_lock
+    assert "engine_underspeed" not in Plausibility(PRM, "ice").update(locked, None, P.Locked).suspects
+    slipping = dataclasses.replace(locked, omega_e=110.0, omega_c=20.0, omega_w=20.0 / R1RD)
+    assert "engine_underspeed" in Plausibility(PRM, "ice").update(slipping, None, P.Slipping).suspects
+
+
 def test_lock_up_needs_the_wheel_path_too():
     # omega_c says synchronised, the wheel speed (r1 rd omega_w) does not: no lock-up, and out of gear
     t0 = 1.0
