@@ -8,6 +8,8 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
+from dbc.codec import Codec
+from ecu_emulators.faults import parse_fault
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import load_scenarios
 from hil_bench.fault_report import FaultCase, first_shown_s, run_case
@@ -32,6 +34,22 @@ def test_no_check_trips_on_a_healthy_launch(scenario, mode, controller):
     summary = run.run()
     tripped = [(k * 0.01, c.plausibility_faults) for k, c in enumerate(run.commands) if c.plausibility_faults]
     assert tripped == [] and not any(c.em_inhibited for c in run.commands)
+    assert summary["lockup_time_s"] is not None
+
+
+@pytest.mark.parametrize("controller", ["mpc", "pi"])
+@pytest.mark.parametrize("mode", ["ice", "hev"])
+@pytest.mark.parametrize("scenario", list(SCENARIOS))
+def test_no_check_trips_with_the_engine_speed_a_sample_older_than_the_clutch_speed(scenario, mode, controller):
+    # in real time the ECM samples the engine a task before the plant sends the clutch speed (a CAN trace of
+    # paper-1, ICE, PI over udp_multicast: EngineSpeed a tick older, ~0.09 rad/s of slip once locked, beyond
+    # eps_lock): delaying ECM_Status by a tick in lockstep makes the same skew. The Locked checks allow a
+    # sample of it (without: 6 of these 12 launches went to SafeState after the lock-up)
+    skewed = parse_fault("delay:ECM_Status@0,delay=0.01", Codec())
+    run = LaunchRun(SCENARIOS[scenario], mode, VEHICLE, TCU, controller=controller, faults=(skewed,))
+    summary = run.run()
+    assert [(k * 0.01, c.plausibility_faults) for k, c in enumerate(run.commands) if c.plausibility_faults] == []
+    assert not any(c.invalid_inputs for c in run.commands[1:])  # only the first step misses the late frame
     assert summary["lockup_time_s"] is not None
 
 

@@ -21,7 +21,8 @@ engine_torque          ``EngineTorqueActual`` outside the band of the pedal     
                        requests through the nominal map and turbo build-up (0.1 s)
 gear_speeds            ω_c ≠ r₁ r_d ω_w (first gear; 0.03 s)                        SafeState
 vehicle_speed          ``VehicleSpeed`` ≠ 3.6 R_w ω_w (0.03 s)                      SafeState
-locked_slip            |ω_e − ω_c| > ε_lock while Locked with the clutch clamped    SafeState
+locked_slip            |ω_e − ω_c| > ε_lock (+ a sample of skew between the two     SafeState
+                       speeds) while Locked with the clutch clamped
                        in full (the actual past the cushion spring's full
                        compression; 0.03 s)
 engine_acceleration    the change of ω_e over 50 ms outside what eq. (1) allows     SafeState, the
@@ -419,10 +420,21 @@ class Plausibility:
         # once the clutch is clamped in full (the cushion spring compressed: its whole capacity), not while
         # it closes (the engine may flare while the clutch's capacity builds up)
         out["locked_slip"] = (phase is LaunchPhase.Locked and m.x_to_actual_mm <= self.clutch.x_full_clamp_mm
-                              and abs(m.omega_e - m.omega_c) > self.eps_lock)
+                              and abs(m.omega_e - m.omega_c) > self.eps_lock + self._skew(m, self._prev))
         out["engine_speed_frozen"] = phase is LaunchPhase.Slipping and self._frozen(m)
         out["engine_overspeed"] = m.omega_e > lim.omega_e_max
         out["engine_underspeed"] = self._underspeed(m)
+
+    @staticmethod
+    def _skew(m: TcuMeasurement, before: TcuMeasurement | None) -> float:
+        """What a sample of skew between ``EngineSpeed`` and ``ClutchSpeed`` makes of a locked clutch's slip,
+        rad/s: the larger change of either over the last step. In real time the ECM samples the engine a
+        task before the plant sends the clutch speed (its ω_e is a tick older: ≈ 0.09 rad/s of slip after
+        paper-1's lock-up under the PI law, beyond ε_lock = 0.06). Only the Locked checks allow it; the
+        lock-up decision does not."""
+        if before is None:
+            return 0.0
+        return max(abs(m.omega_e - before.omega_e), abs(m.omega_c - before.omega_c))
 
     def _frozen(self, m: TcuMeasurement) -> bool:
         """ω_e the same sample after sample over ``frozen_window`` with the clutch past its kiss point: an
@@ -462,10 +474,11 @@ class Plausibility:
         T_nom_lo = self.clutch.torque(max(prev.x_to_actual_mm, q.x_to_actual_mm))  # the more open position
         T_nom_hi = self.clutch.torque(min(prev.x_to_actual_mm, q.x_to_actual_mm))
         is_open = T_nom_hi <= 0.0
-        locked = phase is LaunchPhase.Locked and abs(slip) <= self.eps_lock
+        eps = self.eps_lock + self._skew(prev, q)  # a locked clutch's slip may show a sample of skew
+        locked = phase is LaunchPhase.Locked and abs(slip) <= eps
         if is_open:
             fc_lo = fc_hi = 0.0
-        elif abs(slip) > self.eps_lock:
+        elif abs(slip) > eps:
             fc_lo = max(0.0, p.T_fc_ratio_lo * T_nom_lo - p.T_fc_tol)
             fc_hi = p.T_fc_ratio_hi * T_nom_hi + p.T_fc_tol
             if slip < 0.0:
