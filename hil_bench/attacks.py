@@ -36,7 +36,8 @@ class Attacker:
         self.tick = -1
         self.sent = 0
         self.rng = random.Random(seed)
-        self._sync = codec.by_name["HIL_Sync"].frame_id
+        sync = codec.by_name["HIL_Sync"]
+        self._sync, self._tick_s = sync.frame_id, sync.cycle_time_s  # the lockstep tick, s
 
     def attach(self, bus: can.BusABC) -> "Attacker":
         """The factory :class:`~hil_bench.launch.LaunchRun` calls with the attacker's own bus."""
@@ -44,8 +45,13 @@ class Attacker:
         return self
 
     @property
+    def t_s(self) -> float:
+        """Sim time of the last ``HIL_Sync`` tick seen, s."""
+        return self.tick * self._tick_s
+
+    @property
     def active(self) -> bool:
-        return self.start_s - 1e-9 <= self.tick * 0.01 < self.stop_s - 1e-9
+        return self.start_s - 1e-9 <= self.t_s < self.stop_s - 1e-9
 
     def poll(self) -> int:
         n = 0
@@ -135,7 +141,7 @@ class Replayer(Attacker):
         self.recorded: dict[int, bytes] = {}
 
     def observe(self, msg: can.Message) -> None:
-        if msg.arbitration_id == self.fid and self.record_s - 1e-9 <= self.tick * 0.01 < self.start_s - 1e-9:
+        if msg.arbitration_id == self.fid and self.record_s - 1e-9 <= self.t_s < self.start_s - 1e-9:
             self.recorded[msg.data[1] & 0xF] = bytes(msg.data)  # the latest frame of each E2E counter value
 
     def on_frame(self, msg: can.Message) -> None:

@@ -261,8 +261,7 @@ def main(argv: list[str] | None = None) -> int:
         store.close(order)
     if "got" in signals:
         status = exit_status(Stopped(signals["got"]))
-    planned = set(order)
-    rows = [store.rows[k] for k in order if k in store.rows] + [r for k, r in store.rows.items() if k not in planned]
+    rows = store.ordered(order)
     summary = campaign_summary(rows, list(spec.grid))
     text = markdown(summary, f"Campaign {out.name}: {len(rows)} runs")
     out.with_suffix(".md").write_text(text)

@@ -125,14 +125,17 @@ class ResultStore:
         if time.monotonic() - self._written > CHECKPOINT_S:
             self.write()
 
+    def ordered(self, order: list[str] | None = None) -> list[dict[str, Any]]:
+        """Every row, in ``order`` of run keys (the others after them, in the order they came)."""
+        rank = {k: i for i, k in enumerate(order or ())}
+        return sorted(self.rows.values(), key=lambda r: rank.get(r["run_key"], len(rank)))
+
     def write(self, order: list[str] | None = None) -> None:
-        """Rewrite the Parquet file atomically with every row, in ``order`` of run keys (the
-        others after them, in the order they came)."""
+        """Rewrite the Parquet file atomically with every row, in :meth:`ordered` ``order``."""
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        rank = {k: i for i, k in enumerate(order or ())}
-        rows = sorted(self.rows.values(), key=lambda r: rank.get(r["run_key"], len(rank)))
+        rows = self.ordered(order)
         cols = _columns(rows)
         table = pa.Table.from_pylist([{c: r.get(c) for c in cols} for r in rows])
         table = table.replace_schema_metadata({_META_KEY: self.campaign.encode()})
