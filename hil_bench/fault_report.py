@@ -139,11 +139,15 @@ class ClutchOpenedFrom:
         return getattr(self._controller, name)
 
 
-def first_shown_s(spec: str, dt: float = 0.01) -> float:
-    """The first step at which the fault ``spec`` shows in a frame, s: its start, or a cycle later for an
-    offset ramped in at ``slew`` (zero at the start)."""
-    fault = parse_fault(spec, Codec())
-    return fault.start_s + (dt if "slew" in fault.params else 0.0)
+def first_shown_s(spec: str) -> float:
+    """The first step at which the fault ``spec`` shows in a frame, s: its start, or its message's next
+    cycle for an offset ramped in at ``slew`` (:meth:`~ecu_emulators.faults.Fault.offset_at`: zero at the
+    start)."""
+    codec = Codec()
+    fault = parse_fault(spec, codec)
+    if fault.kind == "offset" and fault.offset_at(fault.start_s) == 0.0:
+        return fault.start_s + codec.by_name[fault.message].cycle_time_s
+    return fault.start_s
 
 
 def run_case(case: FaultCase, vehicle=None, tcu_params=None, scenario: str = "paper-2", mode: str = "hev",

@@ -6,6 +6,7 @@ import pytest
 from cantools.autosar.end_to_end import compute_profile2_crc
 
 from dbc.codec import Codec
+from dbc.config import ConfigError
 from hil_bench.fault_report import CASES, EM_OFF, SAFE_STATE, run_case, table_row
 from ecu_emulators.faults import parse_fault
 from hil_bench.launch import LaunchRun
@@ -154,7 +155,6 @@ def test_flood_of_foreign_frames_keeps_every_tcu_deadline_in_lockstep():
 
 
 def test_an_offset_ramped_in_at_a_slew_rate_moves_the_signal_no_faster():
-    from dbc.config import ConfigError
     ramp = parse_fault("offset:CLU_Status.ThrowoutPosActual@1.0,offset=-3,slew=95", Codec())
     assert [round(ramp.offset_at(t), 6) for t in (1.0, 1.01, 1.02, 1.03, 1.04, 2.0)] == [0.0, -0.95, -1.9, -2.85, -3.0,
                                                                                          -3.0]

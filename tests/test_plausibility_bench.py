@@ -26,30 +26,25 @@ FROZEN_S = TCU.plausibility.frozen_window
 X_TO_TOP_SPEED = VEHICLE.clutch_actuator.x_max / VEHICLE.clutch_actuator.tau_c
 
 
+#: in real time the ECM samples the engine a task before the plant sends the clutch speed (a CAN trace of
+#: paper-1, ICE, PI over udp_multicast: EngineSpeed a tick older, ~0.09 rad/s of slip once locked, beyond
+#: eps_lock): delaying ECM_Status by a tick in lockstep makes the same skew. The Locked checks allow a
+#: sample of it (without: 6 of the 12 skewed launches went to SafeState after the lock-up)
+SKEWED = "delay:ECM_Status@0,delay=0.01"
+
+
+@pytest.mark.parametrize("skew", [None, SKEWED], ids=["in-step", "engine-speed-a-sample-older"])
 @pytest.mark.parametrize("controller", ["mpc", "pi"])
 @pytest.mark.parametrize("mode", ["ice", "hev"])
 @pytest.mark.parametrize("scenario", list(SCENARIOS))
-def test_no_check_trips_on_a_healthy_launch(scenario, mode, controller):
-    run = LaunchRun(SCENARIOS[scenario], mode, VEHICLE, TCU, controller=controller)
+def test_no_check_trips_on_a_healthy_launch(scenario, mode, controller, skew):
+    injected = () if skew is None else (parse_fault(skew, Codec()),)
+    run = LaunchRun(SCENARIOS[scenario], mode, VEHICLE, TCU, controller=controller, faults=injected)
     summary = run.run()
     tripped = [(k * 0.01, c.plausibility_faults) for k, c in enumerate(run.commands) if c.plausibility_faults]
     assert tripped == [] and not any(c.em_inhibited for c in run.commands)
-    assert summary["lockup_time_s"] is not None
-
-
-@pytest.mark.parametrize("controller", ["mpc", "pi"])
-@pytest.mark.parametrize("mode", ["ice", "hev"])
-@pytest.mark.parametrize("scenario", list(SCENARIOS))
-def test_no_check_trips_with_the_engine_speed_a_sample_older_than_the_clutch_speed(scenario, mode, controller):
-    # in real time the ECM samples the engine a task before the plant sends the clutch speed (a CAN trace of
-    # paper-1, ICE, PI over udp_multicast: EngineSpeed a tick older, ~0.09 rad/s of slip once locked, beyond
-    # eps_lock): delaying ECM_Status by a tick in lockstep makes the same skew. The Locked checks allow a
-    # sample of it (without: 6 of these 12 launches went to SafeState after the lock-up)
-    skewed = parse_fault("delay:ECM_Status@0,delay=0.01", Codec())
-    run = LaunchRun(SCENARIOS[scenario], mode, VEHICLE, TCU, controller=controller, faults=(skewed,))
-    summary = run.run()
-    assert [(k * 0.01, c.plausibility_faults) for k, c in enumerate(run.commands) if c.plausibility_faults] == []
-    assert not any(c.invalid_inputs for c in run.commands[1:])  # only the first step misses the late frame
+    if skew is not None:
+        assert not any(c.invalid_inputs for c in run.commands[1:])  # only the first step misses the late frame
     assert summary["lockup_time_s"] is not None
 
 
@@ -87,7 +82,8 @@ def faults(draw) -> str:
 def stall_beyond_any_clutch_reaction(spec: str, scenario: str, mode: str, controller: str) -> bool:
     """The engine stalls also with the clutch request fully open from the first step the fault shows:
     the clutch only opens as fast as its actuator, and no TCU that reads the bus knows sooner."""
-    ref = run_case(FaultCase(spec, "", "x"), VEHICLE, TCU, scenario, mode, controller, open_clutch_at=first_shown_s(spec))
+    ref = run_case(FaultCase(spec, "", "x"), VEHICLE, TCU, scenario, mode, controller,
+                   open_clutch_at=first_shown_s(spec))
     return ref["omega_e_min_rad_s"] <= OMEGA_STALL
 
 

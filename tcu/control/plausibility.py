@@ -378,11 +378,19 @@ class Plausibility:
         0 when that is no deceleration, rad/s²."""
         if not m.omega_e - m.omega_c > self.eps_lock:
             return 0.0
-        p, x = self.p, m.x_to_actual_mm
+        x = m.x_to_actual_mm
         if self._prev is not None:  # a clutch closing goes on closing until a release reaches it
             x += min(0.0, x - self._prev.x_to_actual_mm) * (self._deb["engine_underspeed"].n + 1)
-        fc_lo = max(0.0, p.T_fc_ratio_lo * self.clutch.torque(x) - p.T_fc_tol)
-        return min(0.0, (m.T_e_actual + p.T_e_tol - self.mdl.b_e * m.omega_e - fc_lo) / self.J_ef)
+        fc_lo, _ = self._clutch_band(x, x)
+        return min(0.0, (m.T_e_actual + self.p.T_e_tol - self.mdl.b_e * m.omega_e - fc_lo) / self.J_ef)
+
+    def _clutch_band(self, x_open_mm: float, x_closed_mm: float) -> tuple[float, float]:
+        """The slipping clutch's torque band, N·m: ``T_fc_ratio_lo`` × the nominal model's torque at the more
+        open position − ``T_fc_tol`` (not below 0) to ``T_fc_ratio_hi`` × it at the more closed one +
+        ``T_fc_tol``."""
+        p = self.p
+        return (max(0.0, p.T_fc_ratio_lo * self.clutch.torque(x_open_mm) - p.T_fc_tol),
+                p.T_fc_ratio_hi * self.clutch.torque(x_closed_mm) + p.T_fc_tol)
 
     # ------------------------------------------------------------------ actuators
     def _actuators(self, m: TcuMeasurement, prev: TcuMeasurement | None, c1: TcuCommand | None,
@@ -471,16 +479,14 @@ class Plausibility:
         p, mdl, Ts = self.p, self.mdl, self.Ts
         q = self._prev2 if self._prev2 is not None else prev
         slip = prev.omega_e - prev.omega_c
-        T_nom_lo = self.clutch.torque(max(prev.x_to_actual_mm, q.x_to_actual_mm))  # the more open position
-        T_nom_hi = self.clutch.torque(min(prev.x_to_actual_mm, q.x_to_actual_mm))
-        is_open = T_nom_hi <= 0.0
+        x_open, x_closed = max(prev.x_to_actual_mm, q.x_to_actual_mm), min(prev.x_to_actual_mm, q.x_to_actual_mm)
+        is_open = self.clutch.torque(x_closed) <= 0.0
         eps = self.eps_lock + self._skew(prev, q)  # a locked clutch's slip may show a sample of skew
         locked = phase is LaunchPhase.Locked and abs(slip) <= eps
         if is_open:
             fc_lo = fc_hi = 0.0
         elif abs(slip) > eps:
-            fc_lo = max(0.0, p.T_fc_ratio_lo * T_nom_lo - p.T_fc_tol)
-            fc_hi = p.T_fc_ratio_hi * T_nom_hi + p.T_fc_tol
+            fc_lo, fc_hi = self._clutch_band(x_open, x_closed)
             if slip < 0.0:
                 fc_lo, fc_hi = -fc_hi, -fc_lo
         else:  # near lock-up the clutch may carry anything up to its capacity: the slipping model does not hold
