@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import dataclasses
 import fnmatch
+import functools
 import hashlib
 import itertools
 import json
@@ -125,6 +126,15 @@ class Inputs:
 
     def scenario(self, name: str) -> Scenario:
         return scenarios_from_doc({name: self.scenario_doc[name]}, self.scenario_path)[name]
+
+    @functools.cached_property
+    def variables(self) -> dict[str, Variable]:
+        """:func:`variables` of these files, worked out once (checking a spec and planning it both ask)."""
+        return variables(self)
+
+    def __getstate__(self) -> dict:
+        # every run ships its Inputs to a worker: not the cached variables, which only the planning needs
+        return {k: v for k, v in self.__dict__.items() if k != "variables"}
 
 
 @dataclass(frozen=True)
@@ -304,7 +314,7 @@ def _spec_from_doc(doc: dict, where: str, inputs: Inputs, files: dict[str, str],
     if not isinstance(faults, list) or not all(isinstance(f, str) for f in faults):
         raise ConfigError(f"{at('faults')}: expected a list of fault specs (strings), got {faults!r}")
     parse_faults(faults, Codec(), f"{at('faults')}:")
-    known = variables(inputs)
+    known = inputs.variables
     grid_doc = doc.get("grid", {})
     if not isinstance(grid_doc, dict):
         raise ConfigError(f"{where}: [grid]: expected a table of variable = [values], got {grid_doc!r}")
@@ -429,7 +439,7 @@ def plan(spec: Spec, inputs: Inputs, interface: str = "inproc", record: bool = F
     the sample and the grid point, shared by the modes. The key hashes what the run does: its
     scenario, mode, values, sample, seed, duration and faults.
     """
-    known = variables(inputs)
+    known = inputs.variables
     grid_names = list(spec.grid)
     points = [dict(zip(grid_names, combo)) for combo in itertools.product(*spec.grid.values())]
     tasks = []
