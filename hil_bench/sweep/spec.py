@@ -176,7 +176,6 @@ def variables(inputs: Inputs) -> dict[str, Variable]:
 class Spec:
     """A checked campaign: what runs, before any run is planned."""
 
-    where: str  # the spec file, or "options"
     seed: int
     scenarios: tuple[str, ...]
     modes: tuple[str, ...]
@@ -186,7 +185,6 @@ class Spec:
     grid: dict[str, tuple[float, ...]]
     samples: int  # 0: no Monte Carlo, the nominal plant
     vary: dict[str, Distribution]
-    files: dict[str, str]
 
     def identity(self) -> dict:
         """What the rows of a campaign depend on besides their own key (not the sample count:
@@ -291,8 +289,7 @@ def _distribution(where: str, table: Any, var: Variable) -> Distribution:
     return Distribution(kind, mean, sigma)
 
 
-def _spec_from_doc(doc: dict, where: str, inputs: Inputs, files: dict[str, str],
-                   labels: dict[str, str] | None = None) -> Spec:
+def _spec_from_doc(doc: dict, where: str, inputs: Inputs, labels: dict[str, str] | None = None) -> Spec:
     """:param labels: how errors name a top-level key (the options' names), default ``"<where>: <key>"``."""
     at = lambda key: (labels or {}).get(key) or f"{where}: {key}"
     unknown = sorted(set(doc) - set(_TOP_KEYS))
@@ -352,7 +349,7 @@ def _spec_from_doc(doc: dict, where: str, inputs: Inputs, files: dict[str, str],
                     raise ConfigError(f"{key}: {n} is already a [grid] variable (a variable is either in the grid "
                                       f"or drawn)")
                 vary[n] = _distribution(key, table, known[n])
-    return Spec(where, seed, scenarios, modes, controllers, duration, tuple(faults), grid, samples, vary, files)
+    return Spec(seed, scenarios, modes, controllers, duration, tuple(faults), grid, samples, vary)
 
 
 def load_spec(path: str | Path, files: dict[str, str] = DEFAULT_FILES, keys: KeyRing | None = None
@@ -373,7 +370,7 @@ def load_spec(path: str | Path, files: dict[str, str] = DEFAULT_FILES, keys: Key
             raise ConfigError(f"{where}: [files].{k}: expected a path (a string), got {v!r}")
         files[k] = str(Path(path).parent / v)
     inputs = Inputs.read(files["vehicle"], files["scenarios"], files["tcu"], keys)
-    return _spec_from_doc(doc, where, inputs, files), inputs
+    return _spec_from_doc(doc, where, inputs), inputs
 
 
 def options_spec(scenarios: str, modes: str, samples: int, seed: int, duration_s: float | None,
@@ -392,7 +389,7 @@ def options_spec(scenarios: str, modes: str, samples: int, seed: int, duration_s
         doc["monte_carlo"] = {"samples": samples, "vary": {"thermal.alpha_*": {"dist": "normal", "sigma": "file"}}}
     labels = {"scenarios": "--scenario", "modes": "--modes", "controllers": "--controllers", "seed": "--seed",
               "duration_s": "--duration"}
-    return _spec_from_doc(doc, "options", inputs, files, labels), inputs
+    return _spec_from_doc(doc, "options", inputs, labels), inputs
 
 
 # --- planning the runs ------------------------------------------------------------------------
