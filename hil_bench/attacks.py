@@ -151,14 +151,9 @@ class Replayer(Attacker):
                 self.put(self.fid, old)
 
 
-class FdFlagger(Attacker):
+class FdFlagger(Spoofer):
     """After each real frame of ``message``, its authentic PDU with ``values``, counter and CRC valid,
     flagged CAN FD (an 8-byte frame: where the matrix has a classic frame, or the secured 12 bytes)."""
-
-    def __init__(self, codec: Codec, message: str, values: Mapping[str, float], **kw) -> None:
-        super().__init__(codec, **kw)
-        self.message, self.values = message, dict(values)
-        self.fid = codec.by_name[message].frame_id
 
     def on_frame(self, msg: can.Message) -> None:
         if msg.arbitration_id == self.fid:
