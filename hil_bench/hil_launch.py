@@ -211,8 +211,9 @@ def main(argv: list[str] | None = None) -> int:
             runs.append(summary)
             if args.figures and c == controllers[0]:
                 drawn[(s, m)] = run.frames
+            t_lock = summary["lockup_time_s"]
             print(f" done in {time.monotonic() - t0:.1f} s: rise {summary['theta_cm_rise_C']:.1f} K, "
-                  f"lock-up {summary['lockup_time_s']} s", file=sys.stderr)
+                  + ("no lock-up" if t_lock is None else f"lock-up {t_lock} s"), file=sys.stderr)
     except KeyboardInterrupt as exc:
         print(f" interrupted ({exc}): keeping the {len(runs)} finished run(s)", file=sys.stderr)
         status = exit_status(exc)

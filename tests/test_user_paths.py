@@ -262,3 +262,9 @@ def test_tcu_and_emulators_stopped_by_sigint_leave_complete_recordings(tmp_path)
     motor = db.get_message_by_name("TCU_MotorRequest")
     last = [m for m in can.LogReader(str(tmp_path / "trace.asc")) if m.arbitration_id == motor.frame_id][-1]
     assert motor.decode(bytes(last.data))["MotorTorqueRequest"] == 0.0  # the TCU's last word: EM torque 0
+
+
+def test_a_run_that_never_locks_up_says_so_in_its_progress_line(tmp_path):
+    r = hil_launch("--scenario", "paper-1", "--modes", "ice", "--duration", "0.5", "--save", "n.rrd", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "no lock-up" in r.stderr and "None" not in r.stderr, r.stderr
