@@ -15,6 +15,8 @@ from __future__ import annotations
 import math
 from typing import Iterable, Mapping, NamedTuple
 
+from dbc.codec import signal_choices
+
 
 class Constraint(NamedTuple):
     """A limit of [P19] checked on one signal of one message, in its DBC unit."""
@@ -49,6 +51,10 @@ EM_ON_NM = 1.0
 LOCK_SLIP_RAD_S = 0.02
 
 Frame = tuple[float, str, Mapping[str, float]]
+#: ``TCU_EngineRequest.LaunchPhase`` and ``TCU_Status.SafeStateCause`` by raw value (the DBC's ``VAL_`` tables)
+_PHASES = {v: k for k, v in signal_choices("TCU_EngineRequest", "LaunchPhase").items()}
+_CAUSES = {v: k for k, v in signal_choices("TCU_Status", "SafeStateCause").items()}
+SAFE_STATE = signal_choices("TCU_EngineRequest", "LaunchPhase")["SafeState"]
 #: sample period of the car frames the comfort figures are computed from (``VEH_Speeds``), s
 _DT_S = 0.01
 #: moving-average window of the vehicle acceleration and jerk (issue 13: "filtered over 50 ms"), samples
@@ -126,6 +132,9 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
     v_kmh: list[float] = []
     w_c: list[float] = []
     slip_t: list[tuple[float, float]] = []
+    phase_end = None
+    t_safe = None
+    safe_cause = None
     limits: dict[str, list[Constraint]] = {}
     for c in constraints:
         limits.setdefault(c.message, []).append(c)
@@ -147,6 +156,12 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
                 lockup = t - t_launch
         elif name == "HIL_EngineShaft":
             omega_e_min = min(omega_e_min, v["CrankSpeed"])
+        elif name == "TCU_EngineRequest":
+            phase_end = int(v["LaunchPhase"])
+            if t_safe is None and t_launch is not None and phase_end == SAFE_STATE:
+                t_safe = t - t_launch
+        elif name == "TCU_Status" and t_safe is not None and safe_cause is None and v.get("SafeStateCause", 0):
+            safe_cause = int(v["SafeStateCause"])
         elif name == "INV_Status":
             em_max = max(em_max, v["MotorTorqueActual"])
             if em_on is None and t_launch is not None and v["MotorTorqueActual"] > em_on_nm:
@@ -155,6 +170,9 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
             tol = 1e-6 + c.tol
             if not (c.low - tol <= v[c.signal] <= c.high + tol):
                 violations += 1
+    lockup_s = None if lockup is None else round(lockup, 3)
+    t_end = max(t_v) - t_launch if t_v and t_launch is not None else None
+    safe_name = None if t_safe is None else _CAUSES.get(safe_cause, "unknown" if safe_cause is None else str(safe_cause))
     return {
         "scenario": scenario,
         "mode": mode,
@@ -163,7 +181,7 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
         "theta_cm_peak_C": round(max(theta), 2) if theta else None,
         "theta_cm_rise_C": round(max(theta) - theta[0], 2) if theta else None,
         "em_on_time_s": None if em_on is None else round(em_on, 3),
-        "lockup_time_s": None if lockup is None else round(lockup, 3),
+        "lockup_time_s": lockup_s,
         "slip_energy_kJ": round(slip_energy_kJ, 3),
         "omega_e_min_rad_s": round(omega_e_min, 2),
         "constraint_violations": violations,
@@ -172,21 +190,52 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
         "engagement_time_s": (None if lockup is None or t_contact is None
                               else round(lockup + t_launch - t_contact, 3)),
         **comfort(t_v, v_kmh, None if lockup is None else lockup + t_launch, t_launch, slip_t, w_c),
+        # the TCU's first SafeState after the launch request, s, and why (TCU_Status.SafeStateCause)
+        "safe_state_time_s": None if t_safe is None else round(t_safe, 3),
+        "safe_state_cause": safe_name,
+        "final_phase": None if phase_end is None else _PHASES.get(phase_end, str(phase_end)),
+        "failure": failure(lockup_s, None if t_safe is None else round(t_safe, 3), safe_name,
+                           _PHASES.get(phase_end) if phase_end is not None else None, t_end, t_launch is not None),
     }
 
 
+def failure(lockup_s: float | None, safe_s: float | None, cause: str | None, final_phase: str | None,
+            t_end_s: float | None, launched: bool = True) -> str | None:
+    """Why a launch failed, in words (None when it locked up without a SafeState): ``SafeState at 0.53 s:
+    engine_acceleration``, ``no lock-up within 0.80 s of the launch request (Slipping at the end)``,
+    ``no launch request``."""
+    if not launched:
+        return "no launch request"
+    if safe_s is not None:
+        return f"SafeState at {safe_s:.2f} s: {cause}"
+    if lockup_s is None:
+        where = f" within {t_end_s:.2f} s of the launch request" if t_end_s is not None else ""
+        return f"no lock-up{where}" + (f" ({final_phase} at the end)" if final_phase else "")
+    return None
+
+
 def compare(runs: list[dict]) -> list[dict]:
-    """ICE against HEV per scenario: how much less the clutch heats with the EM."""
+    """ICE against HEV per scenario: how much less the clutch heats with the EM. Only launches that both
+    locked up without a SafeState are compared; otherwise the figures are None and ``no_comparison``
+    says which run did not (``the ICE run did not lock up``)."""
     out = []
     by = {(r["scenario"], r["mode"]): r for r in runs}
     for scenario in dict.fromkeys(r["scenario"] for r in runs):
         ice, hev = by.get((scenario, "ice")), by.get((scenario, "hev"))
         if ice is None or hev is None:
             continue
+        failed = [m.upper() for m, r in (("ice", ice), ("hev", hev)) if r.get("failure") or r["lockup_time_s"] is None]
         rise = ice["theta_cm_rise_C"]
+        ok = not failed and rise is not None and hev["theta_cm_rise_C"] is not None
+        why = None
+        if failed:
+            why = f"the {' and the '.join(failed)} run{'s' if len(failed) > 1 else ''} did not lock up"
+        elif not ok:
+            why = "no clutch temperature crossed the bus"
         out.append({
             "scenario": scenario,
-            "rise_reduction_pct": round(100.0 * (rise - hev["theta_cm_rise_C"]) / rise, 1) if rise > 0 else None,
-            "peak_reduction_C": round(ice["theta_cm_peak_C"] - hev["theta_cm_peak_C"], 2),
+            "rise_reduction_pct": round(100.0 * (rise - hev["theta_cm_rise_C"]) / rise, 1) if ok and rise > 0 else None,
+            "peak_reduction_C": round(ice["theta_cm_peak_C"] - hev["theta_cm_peak_C"], 2) if ok else None,
+            "no_comparison": why,
         })
     return out

@@ -86,8 +86,15 @@ def format_table(runs: list[dict], comparisons: list[dict], controllers: list[di
                      f"{r['omega_e_min_rad_s']:7.1f} {r['constraint_violations']:4d} "
                      f"{fmt(r['lockup_jerk_m_s3'], '6.1f'):>6s} {fmt(r['lurch_m_s2'], '5.2f'):>5s} "
                      f"{fmt(r['jerk_max_slip_m_s3'], '6.1f'):>6s}")
+    for r in runs:
+        if r.get("failure"):
+            lines.append(f"{r['scenario']} {r.get('controller', 'mpc')} {r['mode']}: {r['failure']}")
     for c in comparisons:
         tag = "" if c.get("controller", "mpc") == "mpc" else f" ({c['controller']})"
+        if c.get("no_comparison"):
+            lines.append(f"{c['scenario']}{tag}: no comparison: {c['no_comparison']}   [P19]: "
+                         f"{PAPER.get(c['scenario'], '-')}")
+            continue
         lines.append(f"{c['scenario']}{tag}: HEV heats {fmt(c['rise_reduction_pct'], '.1f')} % less than ICE, peak "
                      f"{c['peak_reduction_C']:.1f} K lower   [P19]: {PAPER.get(c['scenario'], '-')}")
     for c in controllers:
@@ -99,11 +106,17 @@ def format_table(runs: list[dict], comparisons: list[dict], controllers: list[di
     return "\n".join(lines)
 
 
+def fmt_rise(rise: float | None) -> str:
+    """The clutch temperature rise for a progress line, K."""
+    return "-" if rise is None else f"{rise:.1f} K"
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="hil-launch", description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="example: hil-launch --scenario paper-2 --json out.json --save out.rrd && rerun out.rrd\n\n"
-               "exit status: 0 done, 1 a run failed, 2 usage error, 130/143 stopped by SIGINT/SIGTERM (the "
+               "exit status: 0 done, 1 a run failed (it raised, or without --fault a launch did not lock up or went to "
+               "SafeState: the table says why), 2 usage error, 130/143 stopped by SIGINT/SIGTERM (the "
                "finished runs' table, JSON and recording are complete)")
     add_version(p)
     p.add_argument("--scenario", default="all", metavar="NAME|all",
@@ -211,9 +224,11 @@ def main(argv: list[str] | None = None) -> int:
             runs.append(summary)
             if args.figures and c == controllers[0]:
                 drawn[(s, m)] = run.frames
-            t_lock = summary["lockup_time_s"]
-            print(f" done in {time.monotonic() - t0:.1f} s: rise {summary['theta_cm_rise_C']:.1f} K, "
-                  + ("no lock-up" if t_lock is None else f"lock-up {t_lock} s"), file=sys.stderr)
+            t_lock, why = summary["lockup_time_s"], summary["failure"]
+            print(f" done in {time.monotonic() - t0:.1f} s: rise {fmt_rise(summary['theta_cm_rise_C'])}, "
+                  + (why if why else f"lock-up {t_lock} s"), file=sys.stderr)
+            if why and not (faults or scenarios[s].faults):
+                status = EXIT_FAILED  # a healthy car that did not launch: the run failed
     except KeyboardInterrupt as exc:
         print(f" interrupted ({exc}): keeping the {len(runs)} finished run(s)", file=sys.stderr)
         status = exit_status(exc)

@@ -23,7 +23,7 @@ from typing import Callable, Mapping
 
 import can
 
-from dbc.codec import Codec
+from dbc.codec import Codec, signal_choices
 from dbc.config import ConfigError
 from dbc.node import BusNode
 from dbc.secoc import KeyRing
@@ -45,6 +45,8 @@ REQUIRED = ("ECM_Status", "CLU_Status", "VEH_Speeds", "VEH_RoadLoad", "DRV_Reque
 MAX_STAMP_AGE_S = 5.0
 #: inputs required in HEV mode only (the EM feedback)
 REQUIRED_HEV = ("INV_Status",)
+#: raw values of ``TCU_Status.SafeStateCause`` by name (the DBC's ``VAL_`` table)
+SAFE_STATE_CAUSES = signal_choices("TCU_Status", "SafeStateCause")
 
 
 def required_inputs(mode: str) -> tuple[str, ...]:
@@ -117,7 +119,8 @@ def command_frames(cmd: TcuCommand) -> list[tuple[str, dict[str, float]]]:
         ("TCU_ClutchRequest", {"ThrowoutPosRequest": cmd.x_to_ref_mm, "ClutchTorqueRef": cmd.T_fc_ref}),
         ("TCU_MotorRequest", {"MotorTorqueRequest": cmd.T_m_ref, "MotorEnable": int(cmd.motor_enable)}),
         ("TCU_Status", {"ClutchTempEstimate": cmd.theta_cm_hat, "EmAssistActive": int(cmd.em_assist_active),
-                        "MpcSolveTime": min(65535.0, cmd.mpc_solve_time_us), "MpcStatus": int(cmd.mpc_status)}),
+                        "MpcSolveTime": min(65535.0, cmd.mpc_solve_time_us), "MpcStatus": int(cmd.mpc_status),
+                        "SafeStateCause": SAFE_STATE_CAUSES.get(cmd.safe_state_cause, 0)}),
     ]
 
 

@@ -109,6 +109,9 @@ class TcuCommand:
             off), names of :data:`tcu.control.plausibility.CHECKS`.
         em_inhibited: the EM is off for the rest of the launch (an inverter fault or an EM that does
             not follow its requests): the launch goes on as in ICE mode.
+        safe_state_cause: why the TCU is in SafeState, held from the step it entered it until it leaves
+            ("" outside SafeState): a name of ``TCU_Status.SafeStateCause``'s ``VAL_`` table (the
+            plausibility check, ``<input>_lost``/``_bad``/``_missing``, ``measurement_nonfinite``).
     """
 
     phase: LaunchPhase
@@ -132,6 +135,7 @@ class TcuCommand:
     invalid_inputs: tuple[str, ...] = ()
     plausibility_faults: tuple[str, ...] = ()
     em_inhibited: bool = False
+    safe_state_cause: str = ""
 
 
 class Controller(Protocol):

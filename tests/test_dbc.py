@@ -16,7 +16,7 @@ MATRIX = {
     0x100: ("TCU_EngineRequest", "TCU", {"AccelPedalRequest", "EngineTorqueRef", "LaunchPhase"}),
     0x101: ("TCU_ClutchRequest", "TCU", {"ThrowoutPosRequest", "ClutchTorqueRef"}),
     0x102: ("TCU_MotorRequest", "TCU", {"MotorTorqueRequest", "MotorEnable"}),
-    0x103: ("TCU_Status", "TCU", {"ClutchTempEstimate", "EmAssistActive", "MpcSolveTime", "MpcStatus"}),
+    0x103: ("TCU_Status", "TCU", {"ClutchTempEstimate", "EmAssistActive", "MpcSolveTime", "MpcStatus", "SafeStateCause"}),
     0x200: ("ECM_Status", "ECM", {"EngineSpeed", "EngineTorqueActual", "AccelPedalActual"}),
     0x201: ("CLU_Status", "CLUTCH_ACT", {"ThrowoutPosActual", "ActuatorFault"}),
     0x202: ("INV_Status", "EM_INV", {"MotorTorqueActual", "MotorSpeed", "InverterFault"}),

@@ -19,7 +19,8 @@ from tcu.params import load_tcu_params
 
 RUN_KEYS = {"scenario", "mode", "theta_cm_initial_C", "theta_cm_peak_C", "theta_cm_rise_C", "em_on_time_s",
             "lockup_time_s", "slip_energy_kJ", "omega_e_min_rad_s", "constraint_violations", "em_torque_max_Nm",
-            "engagement_time_s", "lockup_jerk_m_s3", "lurch_m_s2", "jerk_max_slip_m_s3", "controller"}
+            "engagement_time_s", "lockup_jerk_m_s3", "lurch_m_s2", "jerk_max_slip_m_s3", "controller",
+            "safe_state_time_s", "safe_state_cause", "final_phase", "failure"}
 
 
 def read_scalars(rrd, entity):
@@ -54,10 +55,12 @@ def test_summary_json_has_every_key_and_reproduces_the_paper(cli_run):
         assert run["lockup_time_s"] is not None
         assert run["omega_e_min_rad_s"] >= 80.0
         assert run["constraint_violations"] == 0
+        assert run["failure"] is None and run["safe_state_time_s"] is None and run["final_phase"] == "Locked"
     ice, hev = doc["runs"]
     assert ice["em_on_time_s"] is None and hev["em_on_time_s"] is not None
     (cmp,) = doc["comparisons"]
-    assert set(cmp) == {"scenario", "rise_reduction_pct", "peak_reduction_C", "controller"}
+    assert set(cmp) == {"scenario", "rise_reduction_pct", "peak_reduction_C", "no_comparison", "controller"}
+    assert cmp["no_comparison"] is None
     assert cmp["rise_reduction_pct"] >= 40.0
     # progress lines and the table
     assert "[1/2] paper-2 ice" in r.stderr and "[2/2] paper-2 hev" in r.stderr
@@ -153,6 +156,39 @@ def test_figures_without_matplotlib_is_a_usage_error_before_any_run(tmp_path):
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert r.returncode == 2 and "--figures needs matplotlib" in r.stderr and "[1/" not in r.stderr
     assert not (tmp_path / "x.rrd").exists() and not (tmp_path / "figs").exists()
+
+
+def _hil(tmp_path, *args):
+    env = {**os.environ, "RERUN_TELEMETRY_ENABLED": "false"}
+    return subprocess.run([sys.executable, "-m", "hil_bench.hil_launch", "--save", "", *args], capture_output=True,
+                          text=True, timeout=300, env=env, cwd=tmp_path)
+
+
+def test_a_run_too_short_to_lock_up_fails_and_says_why(tmp_path):
+    """Without --fault, a launch that never locks up is a failed run (status 1): the progress line and
+    the table say why, and the scenario's comparison gives no percentage."""
+    r = _hil(tmp_path, "--scenario", "paper-2", "--duration", "1.0", "--json", str(tmp_path / "s.json"))
+    assert r.returncode == 1, r.stderr
+    assert "no lock-up within 0.79 s of the launch request (Slipping at the end)" in r.stderr
+    assert "paper-2 mpc ice: no lock-up within" in r.stdout and "paper-2 mpc hev: no lock-up within" in r.stdout
+    assert "paper-2: no comparison: the ICE and the HEV runs did not lock up" in r.stdout
+    assert "HEV heats" not in r.stdout and "Traceback" not in r.stderr
+    doc = json.loads((tmp_path / "s.json").read_text())
+    assert [c["rise_reduction_pct"] for c in doc["comparisons"]] == [None]
+    assert all(run["failure"].startswith("no lock-up") and run["final_phase"] == "Slipping" for run in doc["runs"])
+
+
+def test_a_fault_that_takes_the_tcu_to_safe_state_is_reported_with_its_cause_and_status_0(tmp_path):
+    """With --fault the same table and reason, and the exit status stays 0 (the fault was asked for);
+    the cause comes off the bus (TCU_Status.SafeStateCause), as a logger sees it."""
+    r = _hil(tmp_path, "--scenario", "paper-2", "--modes", "hev", "--fault", "stuck:VEH_Speeds.WheelSpeed@1.0",
+             "--json", str(tmp_path / "f.json"))
+    assert r.returncode == 0, r.stderr
+    (run,) = json.loads((tmp_path / "f.json").read_text())["runs"]
+    assert run["safe_state_cause"] == "gear_speeds" and run["final_phase"] == "SafeState"
+    assert 0.8 <= run["safe_state_time_s"] <= 1.0 and run["lockup_time_s"] is None
+    assert f"SafeState at {run['safe_state_time_s']:.2f} s: gear_speeds" in r.stderr
+    assert f"paper-2 mpc hev: SafeState at {run['safe_state_time_s']:.2f} s: gear_speeds" in r.stdout
 
 
 @pytest.mark.parametrize("args, needle", [

@@ -24,7 +24,7 @@ import numpy as np
 from tcu.control.inversions import ClutchModelInverse, EngineMapInverse
 from tcu.control.launch import LaunchInputs, next_phase
 from tcu.control.laws import LAWS, SlipLaw, make_law
-from tcu.control.plausibility import Plausibility, Verdict
+from tcu.control.plausibility import CHECKS, OPEN_CLUTCH, SAFE_STATE, Plausibility, Verdict
 from tcu.control.setpoints import setpoints
 from tcu.control.thermal_observer import ThermalObserver
 from tcu.interface import Controller, LaunchPhase, MpcStatus, TcuCommand, TcuMeasurement
@@ -87,6 +87,7 @@ class TcuController:
         self._last_cmd: TcuCommand | None = None
         self._em_off = False  # the EM is off for the rest of the launch
         self._force_open = False  # SafeState must open the clutch, never hold it
+        self._safe_cause = ""  # why SafeState was entered, held while in it
 
     @property
     def theta_cm_hat(self) -> float:
@@ -135,7 +136,8 @@ class TcuController:
         held = out["clutch_held"]
         self._obs_in = (out["T_fc_ref"], obs_we, obs_wc, clamped) if valid or held else (0.0, 0.0, 0.0, False)
         self._last_cmd = TcuCommand(phase=phase, invalid_inputs=meas.invalid_inputs,
-                                    plausibility_faults=self.last_verdict.faults, em_inhibited=self._em_off, **out)
+                                    plausibility_faults=self.last_verdict.faults, em_inhibited=self._em_off,
+                                    safe_state_cause=self._safe_cause, **out)
         return self._last_cmd
 
     def _advance_observer(self, t: float) -> tuple[float, float]:
@@ -187,12 +189,28 @@ class TcuController:
                                               self._armed, plausible))
         if phase is LaunchPhase.SafeState:
             self._armed = False  # a request held through the fault must be released first
+            if prev is not LaunchPhase.SafeState:
+                self._safe_cause = self._cause(meas, valid, verdict)
+        else:
+            self._safe_cause = ""
         self.phase = phase
         if valid and plausible and not verdict.suspects:
             self._last_valid = meas
         if valid:
             self._ever_valid = True
         return valid, phase, prev
+
+    @staticmethod
+    def _cause(meas: TcuMeasurement, valid: bool, verdict: Verdict) -> str:
+        """Why this step enters SafeState (``TCU_Status.SafeStateCause``): with the measurement invalid, the
+        first input lost, bad or missing (or a non-finite value); else the first plausibility fault whose
+        reaction is SafeState."""
+        if not valid:
+            for kind, names in (("lost", meas.lost_inputs), ("bad", meas.bad_inputs), ("missing", meas.awaiting_inputs)):
+                if names:
+                    return f"{names[0]}_{kind}"
+            return "measurement_nonfinite"
+        return next((f for f in verdict.faults if CHECKS[f].reaction in (SAFE_STATE, OPEN_CLUTCH)), "")
 
     # ------------------------------------------------------------------ phases
     def _slipping(self, meas: TcuMeasurement, theta: float, starting: bool) -> dict[str, Any]:
