@@ -31,7 +31,8 @@ class Constraint(NamedTuple):
 
 def paper_constraints(T_e: tuple[float, float], T_fc: tuple[float, float], T_m: tuple[float, float],
                       omega_e: tuple[float, float], omega_c_min: float) -> tuple[Constraint, ...]:
-    """Constraints (7)-(9) of [P19] on the TCU's requests, (10)-(11) on the plant's speeds.
+    """Constraints (7)-(9) of [P19] on the TCU's requests, (10)-(11) on the plant's true speeds (a sensor's
+    bias on ``VEH_Speeds.ClutchSpeed`` is no reverse motion).
 
     :param T_e, T_fc, T_m: (low, high) of the engine, clutch and EM torque requests, N·m.
     :param omega_e: (low, high) of the crank speed, rad/s (the no-kill limit and the over-speed).
@@ -42,7 +43,7 @@ def paper_constraints(T_e: tuple[float, float], T_fc: tuple[float, float], T_m: 
         Constraint("TCU_ClutchRequest", "ClutchTorqueRef", *T_fc, 0.02),    # (8)
         Constraint("TCU_MotorRequest", "MotorTorqueRequest", *T_m, 0.02),   # (9)
         Constraint("HIL_EngineShaft", "CrankSpeed", *omega_e),              # (10)
-        Constraint("VEH_Speeds", "ClutchSpeed", omega_c_min, math.inf, 0.02),  # (11)
+        Constraint("HIL_EngineShaft", "ClutchShaftSpeed", omega_c_min, math.inf, 0.02),  # (11)
     )
 
 #: EM counted as running above this torque, N·m

@@ -22,7 +22,7 @@ from dbc.config import ConfigError, load_section, param, read_toml
 __all__ = [
     "DEFAULT_TCU_PARAMS", "ConfigError", "TcuParams", "ModelParams", "LimitParams", "MpcParams",
     "ThermalParams", "EngineMapParams", "ClutchModelParams", "SetpointParams", "LaunchParams",
-    "SafeStateParams", "PiParams", "PlausibilityParams", "load_tcu_params", "check_horizons", "check_against_dbc",
+    "SafeStateParams", "PiParams", "PlausibilityParams", "EnvelopeParams", "load_tcu_params", "check_horizons", "check_against_dbc",
 ]
 
 DEFAULT_TCU_PARAMS = Path(__file__).with_name("data") / "tcu.toml"
@@ -173,6 +173,8 @@ class SetpointParams:
     t_lock: float = param("s", 0.05, 60.0)
     A_s: float = param(_RADS, 0.0, 1e4)
     T_sync: float = param("s", 1e-3, 10.0, "time constant of the slip's final approach (no-lurch lock-up)")
+    T_sync_max: float = param("s", 1e-3, 10.0, "the final approach's slowest time constant: it starts once the slip, "
+                              "at the rate it closes, is gone within this time")
 
 
 @dataclass(frozen=True)
@@ -182,6 +184,7 @@ class LaunchParams:
     eps_lock: float = param(_RADS, 0.0, 100.0, "lock-up detection threshold")
     em_rampout_rate: float = param("N*m/s", 1e-3, 1e5, "EM ramp-out after lock")
     K_hold: float = param("N*m*s/rad", 0.0, 100.0, "locked-phase speed-hold gain")
+    T_accel: float = param("s", 1e-3, 10.0, "the acceleration at lock-up fades out with this time constant")
     theta_on: float = param("degC", -40.0, 600.0, "EM assist threshold on the estimate (both control laws)")
     theta_hyst: float = param("K", 0.0, 100.0, "switch-off hysteresis of the EM assist")
 
@@ -214,14 +217,11 @@ class SafeStateParams:
 class PlausibilityParams:
     """Plausibility checks of the measurements (issue 12; :mod:`tcu.control.plausibility`)."""
 
-    tau_spread: float = param("-", 0.0, 0.9, "relative spread of the actuator lags the band allows")
     x_to_tol: float = param("mm", 0.0, 10.0, "throwout position tolerance on the lag band")
     x_to_debounce: float = param("s", 0.0, 10.0, "throwout position out of band this long is a fault")
     T_m_tol: float = param("N*m", 0.0, 1000.0, "EM torque tolerance on the lag band")
     T_m_debounce: float = param("s", 0.0, 10.0, "EM torque out of band this long is a fault")
     T_e_tol: float = param("N*m", 0.0, 1000.0, "engine torque tolerance on the map and turbo band")
-    tau_tb_min: float = param("s", 1e-3, 10.0, "fastest turbo torque build-up")
-    tau_tb_max: float = param("s", 1e-3, 10.0, "slowest turbo torque build-up")
     omega_governor: float = param("rad/s", 0.0, 1000.0, "idle governor's reach above omega_idle")
     T_e_debounce: float = param("s", 0.0, 10.0, "engine torque out of band this long is a fault")
     gear_tol: float = param("rad/s", 0.0, 1000.0, "omega_c - r_1 r_d omega_w tolerance")
@@ -232,10 +232,7 @@ class PlausibilityParams:
     v_rel: float = param("-", 0.0, 1.0, "relative part of the vehicle speed tolerance")
     v_debounce: float = param("s", 0.0, 10.0, "vehicle speed out of band this long is a fault")
     locked_debounce: float = param("s", 0.0, 10.0, "slip above eps_lock in Locked this long is a fault")
-    T_fc_ratio_lo: float = param("-", 0.0, 1.0, "lowest true / nominal clutch torque")
-    T_fc_ratio_hi: float = param("-", 1.0, 10.0, "highest true / nominal clutch torque")
     T_fc_tol: float = param("N*m", 0.0, 1000.0, "absolute clutch torque margin")
-    J_v_rel: float = param("-", 0.0, 0.9, "relative uncertainty of J_v")
     T_w_tol: float = param("N*m", 0.0, 1e5, "road-load torque tolerance at the wheels")
     window_e: float = param("s", 1e-3, 10.0, "window of the engine acceleration check")
     window_w: float = param("s", 1e-3, 10.0, "window of the wheel acceleration check")
@@ -246,6 +243,63 @@ class PlausibilityParams:
     underspeed_debounce: float = param("s", 0.0, 10.0, "a no-kill violation, now or predicted, this long is a fault")
     frozen_window: float = param("s", 0.01, 1.0, "omega_e unchanged this long while slipping engaged is suspect")
     frozen_debounce: float = param("s", 0.01, 10.0, "omega_e unchanged this long while slipping engaged is a fault")
+
+
+@dataclass(frozen=True)
+class EnvelopeParams:
+    """The cars and conditions the TCU launches without retuning (``docs/envelope.md``): the plausibility
+    bands are derived from these ranges (:mod:`tcu.control.plausibility`), the adaptation is bounded by
+    them (:mod:`tcu.control.adaptation`), and the envelope campaign draws its cars from them. The
+    nominal models of the other sections are one point inside."""
+
+    T_NA_min: float = param(_NM, 0.0, 2000.0, "lowest torque the engine delivers at once, without boost")
+    T_NA_max: float = param(_NM, 0.0, 2000.0, "highest torque the engine delivers at once, without boost")
+    tau_tb_min: float = param("s", 1e-3, 10.0, "fastest turbo torque build-up")
+    tau_tb_max: float = param("s", 1e-3, 10.0, "slowest turbo torque build-up")
+    T_fl_rel: float = param("-", 0.0, 0.9, "full-load curve: +- this fraction of [engine_map].T_fl")
+    J_ef_rel: float = param("-", 0.0, 0.9, "engine and flywheel inertia: +- this fraction of [model] J_e + J_f")
+    mu_level_rel: float = param("-", 0.0, 0.9, "the clutch's friction level: +- this fraction (mu_min, mu_max "
+                                "include it)")
+    mu_min: float = param("-", 0.01, 1.0, "lowest friction coefficient of the clutch up to theta_fade_C[0]")
+    mu_max: float = param("-", 0.01, 1.0, "highest friction coefficient of the clutch")
+    theta_fade_C: tuple[float, ...] = param("degC", -40.0, 600.0, "facing temperatures of the fade table")
+    fade: tuple[float, ...] = param("-", 0.0, 1.0, "lowest friction at theta_fade_C, a fraction of mu_min")
+    theta_fade_margin: float = param("K", 0.0, 200.0, "the fade is read at the estimate + this margin")
+    F_max_rel: float = param("-", 0.0, 0.9, "the clamp load's scale: +- this fraction (clamp_lo, clamp_hi include it)")
+    clamp_lo: float = param("-", 0.0, 1.0, "lowest clamp load at a cushion-spring deflection, x the nominal curve")
+    clamp_hi: float = param("-", 1.0, 10.0, "highest clamp load at a cushion-spring deflection, x the nominal curve")
+    kiss_mm: float = param("mm", 0.0, 5.0, "kiss point: +- this bearing travel from [clutch_model]'s")
+    kiss_hot_mm: float = param("mm", 0.0, 5.0, "and a hot cushion spring's earlier contact")
+    tau_c_rel: float = param("-", 0.0, 0.9, "clutch actuator lag: +- this fraction of [model].tau_c")
+    tau_m_rel: float = param("-", 0.0, 0.9, "EM lag: +- this fraction of [model].tau_m")
+    m_nominal: float = param("kg", 1.0, 1e5, "the vehicle mass [model].J_w holds (as m R_w^2)")
+    m_min: float = param("kg", 1.0, 1e5, "lightest vehicle")
+    m_max: float = param("kg", 1.0, 1e5, "heaviest vehicle")
+    slope_min_deg: float = param("deg", -30.0, 30.0, "road slope, lowest")
+    slope_max_deg: float = param("deg", -30.0, 30.0, "road slope, highest")
+    theta_0_min_C: float = param("degC", -40.0, 400.0, "clutch temperature at the launch, lowest")
+    theta_0_max_C: float = param("degC", -40.0, 400.0, "clutch temperature at the launch, highest")
+    alpha_n_sigma: float = param("-", 0.0, 10.0, "thermal alphas: +- this many of their standard deviations")
+    offset_omega_e: float = param(_RADS, 0.0, 100.0, "sensor offset of ECM_Status.EngineSpeed, +-")
+    offset_omega_c: float = param(_RADS, 0.0, 100.0, "sensor offset of VEH_Speeds.ClutchSpeed, +-")
+    offset_omega_w: float = param(_RADS, 0.0, 10.0, "sensor offset of VEH_Speeds.WheelSpeed, +-")
+    offset_x_to: float = param("mm", 0.0, 10.0, "sensor offset of CLU_Status.ThrowoutPosActual, +-")
+    offset_T_e: float = param(_NM, 0.0, 100.0, "estimate offset of ECM_Status.EngineTorqueActual, +-")
+    offset_T_m: float = param(_NM, 0.0, 100.0, "estimate offset of INV_Status.MotorTorqueActual, +-")
+    offset_T_w: float = param(_NM, 0.0, 1000.0, "estimate offset of VEH_RoadLoad.RoadLoadTorque, +-")
+
+    def fade_at(self, theta_C: float) -> float:
+        """The fade table's factor at ``theta_C`` + ``theta_fade_margin`` (linear, held beyond its ends)."""
+        th, f = self.theta_fade_C, self.fade
+        x = theta_C + self.theta_fade_margin
+        if math.isnan(x):  # no estimate: the hottest, lowest factor
+            return f[-1]
+        if x <= th[0]:
+            return f[0]
+        if x >= th[-1]:
+            return f[-1]
+        i = next(k for k in range(1, len(th)) if x < th[k])
+        return f[i - 1] + (f[i] - f[i - 1]) * (x - th[i - 1]) / (th[i] - th[i - 1])
 
 
 @dataclass(frozen=True)
@@ -263,6 +317,7 @@ class TcuParams:
     safe_state: SafeStateParams
     pi: PiParams
     plausibility: PlausibilityParams
+    envelope: EnvelopeParams
     path: str = ""
 
 
@@ -270,6 +325,7 @@ _SECTIONS = {
     "model": ModelParams, "limits": LimitParams, "mpc": MpcParams, "observer": ThermalParams,
     "engine_map": EngineMapParams, "clutch_model": ClutchModelParams, "setpoints": SetpointParams,
     "launch": LaunchParams, "safe_state": SafeStateParams, "pi": PiParams, "plausibility": PlausibilityParams,
+    "envelope": EnvelopeParams,
 }
 _INTEGERS = {"mpc": ("p", "m", "max_iter", "check_termination", "polish", "scaling"), "safe_state": ("max_bad",)}
 
@@ -311,13 +367,36 @@ def _check_semantics(prm: dict, path: Path) -> None:
            f"at the start when above omega_idle = {sp.omega_idle:g} rad/s), got {eps:g} rad/s")
     lim: LimitParams = prm["limits"]
     eng: EngineMapParams = prm["engine_map"]
-    pl: PlausibilityParams = prm["plausibility"]
-    _check(pl.tau_tb_min <= pl.tau_tb_max, f"{path}: [plausibility].tau_tb_min",
-           f"tau_tb_min <= tau_tb_max = {pl.tau_tb_max:g} s, got {pl.tau_tb_min:g} s")
+    _check_envelope(prm, path)
     _check(max(eng.T_fl) >= lim.T_e_max, f"{path}: [engine_map].T_fl",
            f"a full-load curve that reaches the engine torque limit [limits].T_e_max = {lim.T_e_max:g} N*m (eq. "
            f"(7) of [P19]: the limits are the engine map's extremes; below it the MPC plans torque the engine "
            f"cannot give), got a maximum of {max(eng.T_fl):g} N*m")
+
+
+def _check_envelope(prm: dict, path: Path) -> None:
+    """The envelope's ranges in order, the nominal models inside them, its fade table a table."""
+    env: EnvelopeParams = prm["envelope"]
+    where = f"{path}: [envelope]"
+    for lo, hi in (("T_NA_min", "T_NA_max"), ("tau_tb_min", "tau_tb_max"), ("mu_min", "mu_max"), ("m_min", "m_max"),
+                   ("slope_min_deg", "slope_max_deg"), ("theta_0_min_C", "theta_0_max_C")):
+        _check(getattr(env, lo) <= getattr(env, hi), f"{where}.{lo}",
+               f"{lo} <= {hi} = {getattr(env, hi):g}, got {getattr(env, lo):g}")
+    eng: EngineMapParams = prm["engine_map"]
+    cl: ClutchModelParams = prm["clutch_model"]
+    for key, v, lo, hi in (("T_NA", eng.T_NA, env.T_NA_min, env.T_NA_max),
+                           ("tau_tb", eng.tau_tb, env.tau_tb_min, env.tau_tb_max)):
+        _check(lo <= v <= hi, f"{path}: [engine_map].{key}",
+               f"the nominal engine inside the envelope, [envelope] {lo:g}..{hi:g}, got {v:g}")
+    _check(env.mu_min <= cl.mu_nom <= env.mu_max, f"{path}: [clutch_model].mu_nom",
+           f"the nominal friction inside the envelope, [envelope] mu_min..mu_max = {env.mu_min:g}..{env.mu_max:g}, "
+           f"got {cl.mu_nom:g}")
+    _check(env.m_min <= env.m_nominal <= env.m_max, f"{where}.m_nominal",
+           f"m_min <= m_nominal <= m_max, got {env.m_nominal:g} kg")
+    th, f = env.theta_fade_C, env.fade
+    _check(len(th) == len(f) >= 1, f"{where}.fade", f"as many entries as theta_fade_C (>= 1), got {len(f)} and {len(th)}")
+    _check(all(b > a for a, b in zip(th, th[1:])), f"{where}.theta_fade_C", "strictly increasing temperatures")
+    _check(all(b <= a for a, b in zip(f, f[1:])), f"{where}.fade", "a factor that does not rise with the temperature")
 
 
 def check_against_dbc(prm: TcuParams, codec: Codec) -> None:

@@ -60,7 +60,7 @@ class PlantNode(BusNode):
         """Phase A: the HIL frames (crank speed for the ECM, truth for the recording)."""
         o = self.model.outputs
         self.now = o.t
-        self.send("HIL_EngineShaft", {"CrankSpeed": o.omega_e})
+        self.send("HIL_EngineShaft", {"CrankSpeed": o.omega_e, "ClutchShaftSpeed": o.omega_c})
         self.send("HIL_ClutchThermal", {"ClutchMaterialTemp": o.theta_cm, "ClutchBodyTemp": o.theta_b,
                                         "CushionSpringTemp": o.theta_fs})
         self.send("HIL_ClutchTorque", {"ClutchTorqueTrue": o.T_fc, "SlipSpeed": o.omega_sl,

@@ -27,7 +27,7 @@ from ecu_emulators.scenario import scenarios_from_doc
 
 from ..blueprint import launch_blueprint, series_styles
 from ..launch import LaunchRun
-from .spec import FRICTION_SCALE, RunTask
+from .spec import FRICTION_SCALE, FULL_LOAD_SCALE, KISS_SHIFT, OFFSET_PREFIX, RunTask
 
 __all__ = ["RunResult", "run_one", "build_launch", "observer_error", "status_of", "STATUSES", "TRACE_SUFFIX"]
 
@@ -60,9 +60,17 @@ def build_launch(task: RunTask, **kw: Any) -> LaunchRun:
     inputs = task.inputs
     where = f"{inputs.vehicle_path} with this run's values"
     vdoc = dict(inputs.vehicle_doc)
+    nominal = lambda section, key: inputs.vehicle_doc[section][key]["value"]  # noqa: E731
+    offsets = []
     for name, value in task.values.items():
         if name == FRICTION_SCALE:
-            _overlay(vdoc, "clutch", "mu_0", inputs.vehicle_doc["clutch"]["mu_0"]["value"] * value)
+            _overlay(vdoc, "clutch", "mu_0", nominal("clutch", "mu_0") * value)
+        elif name == FULL_LOAD_SCALE:
+            _overlay(vdoc, "engine", "T_fl", [t * value for t in nominal("engine", "T_fl")])
+        elif name == KISS_SHIFT:  # the kiss point at x_stroke - i_lev g_0: moved by value, mm of bearing travel
+            _overlay(vdoc, "clutch", "g_0", nominal("clutch", "g_0") - value / nominal("clutch", "i_lev"))
+        elif name.startswith(OFFSET_PREFIX):
+            offsets.append(f"offset:{name[len(OFFSET_PREFIX):]}@0,offset={value!r}")
         elif "." in name:
             _overlay(vdoc, *name.split(".", 1), value)
     vehicle = vehicle_from_doc(vdoc, where)
@@ -72,7 +80,7 @@ def build_launch(task: RunTask, **kw: Any) -> LaunchRun:
     where = f"{inputs.scenario_path} with this run's values"
     scenario = scenarios_from_doc({task.scenario: table}, where)[task.scenario]
     codec = Codec()
-    faults = tuple(parse_faults((*scenario.faults, *task.faults), codec, "faults:"))
+    faults = tuple(parse_faults((*scenario.faults, *task.faults, *offsets), codec, "faults:"))
     bus = {"interface": task.interface, "channel": f"hil-sweep-{uuid.uuid4().hex}", "preserve_timestamps": True}
     return LaunchRun(scenario, task.mode, vehicle, inputs.tcu_params, bus=bus, faults=faults,
                      controller=task.controller, keys=inputs.keys(), **kw)

@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.special import ndtr, ndtri
 
 from dbc.codec import Codec
 from dbc.config import ConfigError, read_toml
@@ -57,35 +58,63 @@ from tcu.control import CONTROLLERS
 from tcu.params import DEFAULT_TCU_PARAMS, TcuParams, load_tcu_params
 
 from ..hil_launch import MODES, PAPER_SCENARIOS
+from .envelope import envelope_ranges
 
 __all__ = ["DEFAULT_FILES", "MODES", "PAPER_SCENARIOS", "Distribution", "Inputs", "Spec", "RunTask", "variables",
-           "load_spec",
-           "options_spec", "plan", "campaign_id", "FRICTION_SCALE", "STOCHASTIC_FAULTS"]
+           "load_spec", "options_spec", "plan", "campaign_id", "envelope_vary", "FRICTION_SCALE", "FULL_LOAD_SCALE",
+           "KISS_SHIFT", "OFFSET_PREFIX", "OFFSET_SIGNALS", "STOCHASTIC_FAULTS", "DESIGNS"]
 
-#: the derived variable: a factor on the plant's friction coefficient clutch.mu_0
+#: the derived variables: a factor on the plant's friction coefficient clutch.mu_0, a factor on its engine's
+#: full-load curve engine.T_fl, the shift of its clutch's kiss point (bearing travel, mm; positive: the
+#: clutch touches at a larger travel, earlier), and a sensor offset of each signal of OFFSET_SIGNALS
 FRICTION_SCALE = "friction_scale"
+FULL_LOAD_SCALE = "full_load_scale"
+KISS_SHIFT = "kiss_shift_mm"
+#: the signals a spec may offset (``offset.<MESSAGE>.<SIGNAL>``: an ``offset`` fault for the whole run)
+OFFSET_SIGNALS = ("ECM_Status.EngineSpeed", "ECM_Status.EngineTorqueActual", "CLU_Status.ThrowoutPosActual",
+                  "INV_Status.MotorTorqueActual", "VEH_Speeds.ClutchSpeed", "VEH_Speeds.WheelSpeed",
+                  "VEH_RoadLoad.RoadLoadTorque")
+OFFSET_PREFIX = "offset."
 #: fault kinds that draw random numbers: a run gives them its own seed unless the spec gives one
 STOCHASTIC_FAULTS = ("noise", "flip-bits")
 #: the nominal parameter files, as ``[files]`` of a spec names them
 DEFAULT_FILES = {"vehicle": str(DEFAULT_VEHICLE), "tcu": str(DEFAULT_TCU_PARAMS), "scenarios": str(DEFAULT_SCENARIOS)}
-_TOP_KEYS = ("seed", "scenarios", "modes", "controllers", "duration_s", "faults", "files", "grid", "monte_carlo")
+_TOP_KEYS = ("seed", "scenarios", "modes", "controllers", "duration_s", "faults", "files", "grid", "monte_carlo",
+             "envelope", "launches")
 _FILE_KEYS = ("vehicle", "tcu", "scenarios")
-_DISTS = {"normal": ("mean", "sigma"), "uniform": ("low", "high")}
+_DISTS = {"normal": ("mean", "sigma"), "uniform": ("low", "high"), "truncnormal": ("mean", "sigma", "n_sigma")}
+#: how a campaign draws its samples: independent draws, or a Latin hypercube (each variable's range cut in
+#: as many strata as samples, each stratum drawn once, the strata of different variables paired at random)
+DESIGNS = ("monte_carlo", "lhs")
 
 
 @dataclass(frozen=True)
 class Distribution:
-    """A Monte Carlo variable's law: ``normal`` (``a`` mean or None for the nominal, ``b`` σ) or
-    ``uniform`` (``a`` low, ``b`` high)."""
+    """A Monte Carlo variable's law: ``normal`` (``a`` mean or None for the nominal, ``b`` σ), ``uniform``
+    (``a`` low, ``b`` high) or ``truncnormal`` (a normal cut at ± ``k`` σ)."""
 
     kind: str
     a: float | None
     b: float
+    k: float | None = None
 
     def draw(self, rng: np.random.Generator, nominal: float) -> float:
+        """One independent draw (Monte Carlo)."""
         if self.kind == "normal":
             return float((nominal if self.a is None else self.a) + self.b * rng.standard_normal())
+        if self.kind == "truncnormal":
+            return self.ppf(float(rng.random()), nominal)
         return float(self.a + (self.b - self.a) * rng.random())
+
+    def ppf(self, u: float, nominal: float) -> float:
+        """The value at the cumulative probability ``u`` in (0, 1) (a Latin hypercube's draw)."""
+        if self.kind == "uniform":
+            return float(self.a + (self.b - self.a) * u)
+        mean = nominal if self.a is None else self.a
+        if self.kind == "normal":
+            return float(mean + self.b * ndtri(u))
+        lo = ndtr(-self.k)
+        return float(mean + self.b * ndtri(lo + u * (1.0 - 2.0 * lo)))
 
 
 @dataclass(frozen=True)
@@ -143,7 +172,7 @@ class Variable:
 
     name: str
     unit: str
-    kind: str  # "scenario", "vehicle" or "derived"
+    kind: str  # "scenario", "vehicle", "derived" (a factor, nominal 1) or "shift" (nominal 0)
     sigma: float | None = None
 
     def nominal(self, inputs: Inputs, scenario: Scenario) -> float:
@@ -152,7 +181,7 @@ class Variable:
         if self.kind == "vehicle":
             section, key = self.name.split(".", 1)
             return float(inputs.vehicle_doc[section][key]["value"])
-        return 1.0
+        return 1.0 if self.kind == "derived" else 0.0
 
 
 def variables(inputs: Inputs) -> dict[str, Variable]:
@@ -169,6 +198,13 @@ def variables(inputs: Inputs) -> dict[str, Variable]:
                     name = f"{section}.{f.name}"
                     out[name] = Variable(name, f.metadata["unit"], "vehicle", sigmas.get(name))
     out[FRICTION_SCALE] = Variable(FRICTION_SCALE, "-", "derived")
+    out[FULL_LOAD_SCALE] = Variable(FULL_LOAD_SCALE, "-", "derived")
+    out[KISS_SHIFT] = Variable(KISS_SHIFT, "mm", "shift")
+    codec = Codec()
+    for target in OFFSET_SIGNALS:
+        msg, sig = target.split(".")
+        unit = codec.by_name[msg].message.get_signal_by_name(sig).unit or "-"
+        out[OFFSET_PREFIX + target] = Variable(OFFSET_PREFIX + target, unit, "shift")
     return out
 
 
@@ -185,14 +221,24 @@ class Spec:
     grid: dict[str, tuple[float, ...]]
     samples: int  # 0: no Monte Carlo, the nominal plant
     vary: dict[str, Distribution]
+    #: how the samples are drawn (:data:`DESIGNS`)
+    design: str = "monte_carlo"
+    #: launches of each run, one after the other on the same car, the TCU's learnt state carried
+    launches: int = 1
 
     def identity(self) -> dict:
-        """What the rows of a campaign depend on besides their own key (not the sample count:
-        a campaign may be extended by more samples with ``--resume``)."""
-        return {"seed": self.seed, "scenarios": self.scenarios, "modes": self.modes, "controllers": self.controllers,
-                "duration_s": self.duration_s,
-                "faults": self.faults, "grid": self.grid,
-                "vary": {k: dataclasses.astuple(d) for k, d in self.vary.items()}}
+        """What the rows of a campaign depend on besides their own key (not the sample count of a Monte
+        Carlo campaign: it may be extended by more samples with ``--resume``; a Latin hypercube's strata
+        depend on it)."""
+        out = {"seed": self.seed, "scenarios": self.scenarios, "modes": self.modes, "controllers": self.controllers,
+               "duration_s": self.duration_s,
+               "faults": self.faults, "grid": self.grid,
+               "vary": {k: dataclasses.astuple(d) for k, d in self.vary.items()}}
+        if self.design != "monte_carlo":
+            out.update(design=self.design, samples=self.samples)
+        if self.launches != 1:
+            out["launches"] = self.launches
+        return out
 
 
 @dataclass(frozen=True)
@@ -215,6 +261,8 @@ class RunTask:
     inputs: Inputs
     interface: str = "inproc"
     record: bool = False
+    #: launches on the same car, the TCU's learnt state carried from one to the next
+    launches: int = 1
 
     def row(self) -> dict[str, Any]:
         """The leading columns of this run's row: its key, seeds and parameters."""
@@ -250,12 +298,15 @@ def _unknown_variable(where: str, name: str, known: dict[str, Variable]) -> Conf
     sections = ", ".join(dict.fromkeys(n.split(".")[0] for n, v in known.items() if v.kind == "vehicle"))
     what = f"pattern {name!r} matches no variable" if any(c in name for c in "*?[") else f"unknown variable {name!r}"
     return ConfigError(f"{where}: {what} (expected a scenario variable ({scen}), a vehicle "
-                       f"parameter SECTION.KEY of the vehicle file (sections {sections}), or {FRICTION_SCALE})")
+                       f"parameter SECTION.KEY of the vehicle file (sections {sections}), {FRICTION_SCALE}, "
+                       f"{FULL_LOAD_SCALE}, {KISS_SHIFT} or {OFFSET_PREFIX}MESSAGE.SIGNAL of "
+                       f"{', '.join(OFFSET_SIGNALS)})")
 
 
 def _distribution(where: str, table: Any, var: Variable) -> Distribution:
     if not isinstance(table, dict) or "dist" not in table:
-        raise ConfigError(f"{where}: expected {{ dist = \"normal\", sigma = ... [, mean = ...] }} or "
+        raise ConfigError(f"{where}: expected {{ dist = \"normal\", sigma = ... [, mean = ...] }}, "
+                          f"{{ dist = \"truncnormal\", sigma = ..., n_sigma = ... [, mean = ...] }} or "
                           f"{{ dist = \"uniform\", low = ..., high = ... }}, got {table!r}")
     kind = table["dist"]
     if kind not in _DISTS:
@@ -265,6 +316,15 @@ def _distribution(where: str, table: Any, var: Variable) -> Distribution:
     if extra:
         raise ConfigError(f"{where}: unknown key {extra[0]!r} for a {kind} distribution "
                           f"(expected {', '.join(allowed)})")
+    if kind == "truncnormal":
+        if "n_sigma" not in table:
+            raise ConfigError(f"{where}.n_sigma: missing (a truncated normal needs n_sigma, the cut at +- n_sigma "
+                              f"standard deviations, > 0)")
+        k = _number(f"{where}.n_sigma", table["n_sigma"])
+        if k <= 0:
+            raise ConfigError(f"{where}.n_sigma: expected a cut > 0 standard deviations, got {k:g}")
+        normal = _distribution(where, {kk: v for kk, v in table.items() if kk != "n_sigma"} | {"dist": "normal"}, var)
+        return Distribution(kind, normal.a, normal.b, k)
     if kind == "uniform":
         for k in ("low", "high"):
             if k not in table:
@@ -349,7 +409,30 @@ def _spec_from_doc(doc: dict, where: str, inputs: Inputs, labels: dict[str, str]
                     raise ConfigError(f"{key}: {n} is already a [grid] variable (a variable is either in the grid "
                                       f"or drawn)")
                 vary[n] = _distribution(key, table, known[n])
-    return Spec(seed, scenarios, modes, controllers, duration, tuple(faults), grid, samples, vary)
+    design = "monte_carlo"
+    env = doc.get("envelope")
+    if env is not None:
+        key = f"{where}: [envelope]"
+        if mc:
+            raise ConfigError(f"{key}: a campaign draws its cars from the envelope or from [monte_carlo], not both")
+        if not isinstance(env, dict) or sorted(set(env) - {"samples", "design"}):
+            raise ConfigError(f"{key}: expected a table of samples = N and design = "
+                              f"{' or '.join(map(json.dumps, DESIGNS))}, got {env!r}")
+        samples = env.get("samples")
+        if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
+            raise ConfigError(f"{key}.samples: expected an integer >= 1, got {samples!r}")
+        design = env.get("design", "lhs")
+        if design not in DESIGNS:
+            raise ConfigError(f"{key}.design: expected one of {', '.join(DESIGNS)}, got {design!r}")
+        for n in envelope_vary(inputs):
+            if n in grid:
+                raise ConfigError(f"{key}: {n} is drawn from the envelope and a [grid] variable (either, not both)")
+        vary = envelope_vary(inputs)
+    launches = doc.get("launches", 1)
+    if isinstance(launches, bool) or not isinstance(launches, int) or not 1 <= launches <= 100:
+        raise ConfigError(f"{at('launches')}: expected an integer 1..100 (launches of each run on the same car, the "
+                          f"TCU's learnt state carried), got {launches!r}")
+    return Spec(seed, scenarios, modes, controllers, duration, tuple(faults), grid, samples, vary, design, launches)
 
 
 def load_spec(path: str | Path, files: dict[str, str] = DEFAULT_FILES, keys: KeyRing | None = None
@@ -418,6 +501,26 @@ def campaign_id(spec: Spec, inputs: Inputs) -> str:
                     "tcu": tcu, "secoc": inputs.secoc is not None})[:16]
 
 
+def envelope_vary(inputs: Inputs) -> dict[str, Distribution]:
+    """The variables of an envelope campaign and their laws, from the TCU file's ``[envelope]``
+    (:mod:`hil_bench.sweep.envelope`)."""
+    sigmas = {n: v.sigma for n, v in inputs.variables.items() if v.sigma is not None}
+    return {n: Distribution(*law) for n, law in
+            envelope_ranges(inputs.tcu_params.envelope, inputs.vehicle_doc, sigmas).items()}
+
+
+def _latin_hypercube(spec: Spec) -> dict[str, np.ndarray]:
+    """A Latin hypercube of ``spec.samples`` points: per variable, the cumulative probabilities of its
+    samples, one in each of ``samples`` equal strata, the strata in a random order of the variable's own
+    (seeded by the campaign seed and the variable's name, so adding a variable leaves the others alone)."""
+    n = spec.samples
+    out = {}
+    for var in spec.vary:
+        rng = np.random.default_rng([spec.seed, _crc(var), n])
+        out[var] = (rng.permutation(n) + rng.random(n)) / n
+    return out
+
+
 def _with_seed(fault: str, seed: int) -> str:
     kind = fault.split(":", 1)[0]
     opts = fault.split(",")[1:]
@@ -439,6 +542,7 @@ def plan(spec: Spec, inputs: Inputs, interface: str = "inproc", record: bool = F
     known = inputs.variables
     grid_names = list(spec.grid)
     points = [dict(zip(grid_names, combo)) for combo in itertools.product(*spec.grid.values())]
+    strata = _latin_hypercube(spec) if spec.design == "lhs" else {}
     tasks = []
     for name in spec.scenarios:
         sc = inputs.scenario(name)
@@ -447,8 +551,11 @@ def plan(spec: Spec, inputs: Inputs, interface: str = "inproc", record: bool = F
                 sample_seed = None if sample is None else _seed(spec.seed, sample)
                 values = dict(point)
                 for var, dist in spec.vary.items():
-                    rng = np.random.default_rng([sample_seed, _crc(var)])
-                    values[var] = dist.draw(rng, known[var].nominal(inputs, sc))
+                    nominal = known[var].nominal(inputs, sc)
+                    if strata:
+                        values[var] = dist.ppf(float(strata[var][sample]), nominal)
+                    else:
+                        values[var] = dist.draw(np.random.default_rng([sample_seed, _crc(var)]), nominal)
                 scenario_values = {f.name: float(values.get(f.name, getattr(sc, f.name)))
                                    for f in dataclasses.fields(Scenario) if f.metadata.get("unit")}
                 if spec.duration_s is not None and "duration_s" not in values:
@@ -456,9 +563,12 @@ def plan(spec: Spec, inputs: Inputs, interface: str = "inproc", record: bool = F
                 run_seed = _seed(spec.seed, 0 if sample is None else sample + 1, _crc(_digest(point)), _crc(name))
                 faults = tuple(_with_seed(f, run_seed) for f in spec.faults)
                 for controller, mode in itertools.product(spec.controllers, spec.modes):
-                    key = _digest({"scenario": name, "mode": mode, "controller": controller, "sample": sample,
-                                   "seed": spec.seed, "values": values, "duration_s": scenario_values["duration_s"],
-                                   "faults": faults})[:16]
-                    tasks.append(RunTask(key, name, mode, controller, sample, spec.seed, sample_seed, run_seed, values,
-                                         scenario_values, faults, inputs, interface, record))
+                    what = {"scenario": name, "mode": mode, "controller": controller, "sample": sample,
+                            "seed": spec.seed, "values": values, "duration_s": scenario_values["duration_s"],
+                            "faults": faults}
+                    if spec.launches != 1:
+                        what["launches"] = spec.launches
+                    tasks.append(RunTask(_digest(what)[:16], name, mode, controller, sample, spec.seed, sample_seed,
+                                         run_seed, values, scenario_values, faults, inputs, interface, record,
+                                         spec.launches))
     return tasks

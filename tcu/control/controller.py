@@ -16,11 +16,14 @@ suspect).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
 import numpy as np
 
+from tcu.control.adaptation import ClutchCharacteristic, EngineMapOffset, Learnt
+from tcu.control.final_approach import FinalApproach
 from tcu.control.inversions import ClutchModelInverse, EngineMapInverse
 from tcu.control.launch import LaunchInputs, next_phase
 from tcu.control.laws import LAWS, SlipLaw, make_law
@@ -47,11 +50,13 @@ class TcuController:
     :param law: the Slipping-phase law, or its name (``'mpc'``, default, or ``'pi'``).
     :param plausibility: run the plausibility checks (default); False only for unit tests of the control
         law fed with synthetic measurements that no plant could produce.
+    :param learnt: what an earlier TCU learnt of this car (:class:`tcu.control.adaptation.Learnt`, the
+        ``--state`` file's); default: nothing, the nominal models.
     :raises ConfigError: (ValueError) on an unknown mode or law.
     """
 
     def __init__(self, params: TcuParams, mode: str = "hev", theta_cm_0: float | tuple[float, float, float] = 40.0,
-                 law: SlipLaw | str = "mpc", plausibility: bool = True):
+                 law: SlipLaw | str = "mpc", plausibility: bool = True, learnt: Learnt | None = None):
         self.law = make_law(law, params, mode) if isinstance(law, str) else law
         self.params = params
         self.mode = mode
@@ -61,7 +66,17 @@ class TcuController:
         self.observer = ThermalObserver(params.observer, theta_cm_0, dt_nominal=params.mpc.Ts,
                                         tau_c=params.model.tau_c)
         self.engine = EngineMapInverse(params.engine_map)
+        #: the engine's torque beyond the nominal map, learnt every step of a launch (tcu.control.adaptation)
+        self.engine_offset = EngineMapOffset(self.engine, params.envelope,
+                                             params.setpoints.omega_idle + params.plausibility.omega_governor)
         self.clutch = ClutchModelInverse(params.clutch_model)
+        #: what was learnt of the car (bounded by the envelope), carried from launch to launch
+        self.learnt = (learnt or Learnt.nominal(params)).bounded(params)
+        self.clutch_fit = ClutchCharacteristic(self.clutch, params)
+        #: the end of every launch's slip, whatever the law (tcu.control.final_approach)
+        self.final = FinalApproach(params)
+        self._lock: tuple[float, float, float] | None = None  # (t, ω_e, ω̇_c) at lock-up, while Locked
+        self._prev_meas: TcuMeasurement | None = None  # the last step's measurement, when trusted
         self.phase = LaunchPhase.Standby
         self.nonfinite_count = 0  #: command fields replaced by the NaN/inf guard, cumulative
         mdl = params.model
@@ -118,6 +133,9 @@ class TcuController:
         """One 10 ms step; never raises on bad data (an invalid measurement leads to SafeState)."""
         dt, theta = self._advance_observer(meas.t)
         valid, phase, prev = self._transition(meas)
+        self._learn(meas, valid, phase, prev)
+        if phase is not LaunchPhase.Locked:
+            self._lock = None
         if phase is LaunchPhase.Slipping:
             out = self._slipping(meas, theta, prev is not LaunchPhase.Slipping)
         elif phase is LaunchPhase.Locked:
@@ -151,12 +169,38 @@ class TcuController:
             self.observer.update(dt, *self._obs_in)
         return dt, self.observer.theta_cm
 
+    def _learn(self, meas: TcuMeasurement, valid: bool, phase: LaunchPhase, prev: LaunchPhase) -> None:
+        """Adaptation (:mod:`tcu.control.adaptation`), from valid measurements nothing is suspect in: at a
+        launch's start the models take what was learnt before; while it slips, the engine's answer to the
+        last pedal and the clutch's characteristic from eq. (1); at its lock-up, the launch's lesson is
+        kept in :attr:`learnt`."""
+        launching = (LaunchPhase.Slipping, LaunchPhase.Locked)
+        trusted = valid and not self.last_verdict.suspects
+        last, self._prev_meas = self._prev_meas, meas if trusted else None
+        if phase is LaunchPhase.Slipping and prev is not LaunchPhase.Slipping:
+            self.engine_offset.reset()
+            self.clutch.adapt(self.learnt.clutch_scale, self.learnt.kiss_shift_mm)
+            self.clutch_fit.reset(self.learnt.clutch_scale, self.learnt.kiss_shift_mm)
+            self.law.adapt(self.learnt.engine_map(self.params.engine_map))
+            return
+        if not (trusted and phase in launching and prev in launching and self._last_cmd is not None):
+            return
+        self.engine_offset.observe(meas.T_e_actual, meas.omega_e, self._last_cmd.accel_pedal_pct)
+        if phase is LaunchPhase.Slipping and last is not None:
+            self.clutch_fit.observe(last, meas)
+            self.clutch.adapt(*self.clutch_fit.estimate())
+        elif phase is LaunchPhase.Locked and prev is LaunchPhase.Slipping:
+            scale, shift = self.clutch_fit.estimate()
+            self.learnt = dataclasses.replace(self.learnt, clutch_scale=scale, kiss_shift_mm=shift,
+                                              launches=self.learnt.launches + 1)
+
     def _plausibility(self, meas: TcuMeasurement) -> Verdict:
         """The plausibility hook: this measurement's :class:`Verdict` against the last command; keeps
         the EM off for the rest of a launch once a check switched it off."""
         if self.checks is None:
             v = Verdict(lock_ok=abs(meas.omega_e - meas.omega_c) < self.params.launch.eps_lock)
         else:
+            self.checks.theta_hat = self.observer.theta_cm  # the clutch's fade is read at the estimate
             v = self.checks.update(meas, self._last_cmd, self.phase)
         self.last_verdict = v
         self._force_open = v.open_clutch
@@ -221,33 +265,61 @@ class TcuController:
             self._t_launch = meas.t
             u_prev = (meas.T_e_actual if math.isfinite(meas.T_e_actual) else 0.0, 0.0, 0.0)
             self.law.start(meas)
+            self.final.reset()
         em_on = not self._em_off
-        o = self.law.step(meas, meas.t - self._t_launch, theta, u_prev, em_on)
+        ts = meas.t - self._t_launch
+        if self.final.update(ts, meas) and not starting:
+            return self._final_approach(meas, em_on)
+        o = self.law.step(meas, ts, theta, u_prev, em_on)
         T_m = o.T_m if em_on else 0.0
-        return dict(accel_pedal_pct=self.engine.pedal(o.T_e, meas.omega_e), T_e_ref=o.T_e,
+        return dict(accel_pedal_pct=self.engine_offset.pedal(o.T_e, meas.omega_e), T_e_ref=o.T_e,
                     x_to_ref_mm=self.clutch.position(o.T_fc), T_fc_ref=o.T_fc, T_m_ref=T_m,
                     motor_enable=self._s == 1 and em_on and (o.em_assist or T_m > 0.0), em_assist_active=o.em_assist,
                     mpc_status=o.status, mpc_solve_time_us=o.solve_time_us, omega_e_ref=o.omega_e_ref,
                     omega_c_ref=o.omega_c_ref, omega_e_pred=o.omega_e_pred, omega_c_pred=o.omega_c_pred,
                     mpc_iterations=o.iterations, mpc_slack=o.slack, clutch_held=False, _clamped=o.T_fc > 0.0)
 
+    def _final_approach(self, meas: TcuMeasurement, em_on: bool) -> dict[str, Any]:
+        """The end of the slip (:mod:`tcu.control.final_approach`): the clutch and the EM held at their last
+        requests, the engine alone bringing ω_e onto ω_c along the plan."""
+        lim, last = self.limits, self._last_cmd
+        T_e = min(max(self.final.engine_torque(meas), lim.T_e_min), lim.T_e_max)
+        T_m = last.T_m_ref if em_on and last is not None else 0.0
+        x, T_fc = (last.x_to_ref_mm, last.T_fc_ref) if last is not None else (self.clutch.position(0.0), 0.0)
+        slip = meas.omega_e - meas.omega_c
+        if last is not None and math.isfinite(meas.T_e_actual):
+            # the pedal moved by the torque still missing, through the map's slope: the engine's own answer to
+            # the last pedal is the base, not the nominal map (which misses another engine by up to 10 %)
+            pedal = self.engine.pedal_step(last.accel_pedal_pct, T_e - meas.T_e_actual, meas.omega_e)
+        else:
+            pedal = self.engine_offset.pedal(T_e, meas.omega_e)
+        return dict(accel_pedal_pct=pedal, T_e_ref=T_e, x_to_ref_mm=x,
+                    T_fc_ref=T_fc, T_m_ref=T_m, motor_enable=self._s == 1 and em_on and T_m > 0.0,
+                    em_assist_active=last.em_assist_active if last is not None else False,
+                    mpc_status=MpcStatus.Solved, mpc_solve_time_us=0.0, omega_c_ref=meas.omega_c,
+                    omega_e_ref=meas.omega_c + slip + self.final.slip_rate(slip) * self._Ts, omega_e_pred=(),
+                    omega_c_pred=(), mpc_iterations=0, mpc_slack=0.0, clutch_held=False, _clamped=T_fc > 0.0)
+
     def _locked(self, meas: TcuMeasurement, dt: float) -> dict[str, Any]:
         """Clutch to rest (fully engaged: T_fc^ref = T_fc,max, the actuator's lag is the observer's), EM
-        ramped out, engine torque for the locked driveline: the set points' clutch acceleration (so the
-        acceleration goes on through lock-up), the road load, and a slow pull to ω_lock (docs/tcu.md,
-        "Locked")."""
+        ramped out, engine torque for the locked driveline (parameters.md §1.2): the road load and an
+        acceleration that goes on from the one the car had at lock-up and fades out with ``T_accel``,
+        held to the speed that acceleration leads to by a slow ``K_hold`` (docs/tcu.md, "Locked"): the
+        driver gets the engine back without a torque step at the lock-up."""
         prm, lim, mdl = self.params, self.params.limits, self.params.model
         we, u_prev = meas.omega_e, self._u_prev
+        if self._lock is None:  # the first Locked step: the acceleration and speed at lock-up
+            self._lock = (meas.t, we, self.final.clutch_acceleration())
+        t_L, w_L, a_L = self._lock
+        T_a = prm.launch.T_accel
+        fade = math.exp(-max(meas.t - t_L, 0.0) / T_a)
+        a_cmd, w_ref = a_L * fade, w_L + a_L * T_a * (1.0 - fade)
         T_m = max(0.0, u_prev[2] - prm.launch.em_rampout_rate * dt) if self._s and not self._em_off else 0.0
-        ts = meas.t - self._t_launch
-        w_c = setpoints(np.array((ts, ts + self._Ts)), prm.setpoints)[1]
-        T_e = (self._J_lock * float(w_c[1] - w_c[0]) / self._Ts + meas.T_w / self._r1rd + (mdl.b_e + mdl.b_g) * we
-               - self._s * self._r2_r1 * T_m + prm.launch.K_hold * (prm.setpoints.omega_lock - we))
+        T_e = (self._J_lock * a_cmd + meas.T_w / self._r1rd + (mdl.b_e + mdl.b_g) * we
+               - self._s * self._r2_r1 * T_m + prm.launch.K_hold * (w_ref - we))
         T_e = min(max(T_e, lim.T_e_min), lim.T_e_max)
-        T_fc = lim.T_fc_max
-        w_lock = prm.setpoints.omega_lock
-        return dict(self._idle_fields(), accel_pedal_pct=self.engine.pedal(T_e, we), T_e_ref=T_e, x_to_ref_mm=0.0,
-                    T_fc_ref=T_fc, T_m_ref=T_m, motor_enable=T_m > 0.0, omega_e_ref=w_lock, omega_c_ref=w_lock,
+        return dict(self._idle_fields(), accel_pedal_pct=self.engine_offset.pedal(T_e, we), T_e_ref=T_e, x_to_ref_mm=0.0,
+                    T_fc_ref=lim.T_fc_max, T_m_ref=T_m, motor_enable=T_m > 0.0, omega_e_ref=w_ref, omega_c_ref=w_ref,
                     _clamped=True)
 
     def _safe_state(self) -> dict[str, Any]:

@@ -23,6 +23,8 @@ from __future__ import annotations
 import bisect
 import math
 
+import numpy as np
+
 from tcu.params import ClutchModelParams, EngineMapParams
 
 __all__ = ["EngineMapInverse", "ClutchModelInverse"]
@@ -68,8 +70,22 @@ class EngineMapInverse:
         return 100.0 * min(max(a, 0.0), 1.0)
 
 
+    def pedal_step(self, pedal_pct: float, dT: float, omega_e: float) -> float:
+        """The pedal (%) that changes the engine's torque by ``dT`` N·m from what ``pedal_pct`` gives, at
+        ``omega_e`` rad/s: the map's slope (T_fl − T_0)/100 per %, clipped to 0..100 %."""
+        slope = (self.full_load(omega_e) - self.motoring(omega_e)) / 100.0
+        p = pedal_pct + dT / slope if slope > 0.0 else pedal_pct
+        return min(max(p, 0.0), 100.0) if math.isfinite(p) else 0.0
+
+
 class ClutchModelInverse:
-    """Simplified (nominal, thermally blind) clutch model and its inverse, parameters.md §1.4."""
+    """Simplified (nominal, thermally blind) clutch model and its inverse, parameters.md §1.4.
+
+    With an adapted characteristic (:meth:`adapt`: what :mod:`tcu.control.adaptation` learnt of the
+    car's clutch) the model is ``T(x) = scale · T_nom(x − shift)``: the friction level ``scale`` times
+    the nominal curve moved by ``shift`` mm of bearing travel (positive: the clutch touches at a larger
+    travel, earlier); :meth:`torque_nominal` stays the nominal curve.
+    """
 
     def __init__(self, prm: ClutchModelParams):
         self._gain = prm.n * prm.mu_nom * prm.R_m  # N·m per N of clamp load
@@ -77,27 +93,44 @@ class ClutchModelInverse:
         self._ek1 = math.expm1(prm.kappa)
         self._x_stroke, self._i_lev, self._g0 = prm.x_stroke, prm.i_lev, prm.g_0
         self.x_open_mm = prm.x_stroke
-        self.x_kiss_mm = prm.x_stroke - prm.i_lev * prm.g_0
+        self.x_kiss_nominal_mm = prm.x_stroke - prm.i_lev * prm.g_0
+        self.x_kiss_mm = self.x_kiss_nominal_mm
         self.x_full_clamp_mm = prm.x_stroke - prm.i_lev * (prm.g_0 + prm.delta_max)
         self.T_capacity = self._gain * prm.F_max
+        self.scale, self.shift_mm = 1.0, 0.0
+
+    def adapt(self, scale: float, shift_mm: float) -> None:
+        """Use the characteristic ``scale · T_nom(x − shift_mm)`` (1, 0: the nominal model)."""
+        self.scale, self.shift_mm = float(scale), float(shift_mm)
+        self.x_kiss_mm = self.x_kiss_nominal_mm + self.shift_mm
 
     def position(self, T_fc_ref: float) -> float:
         """Throwout-bearing position request (mm from rest) for a clutch torque reference (N·m).
 
         T_fc_ref ≤ 0 (or non-finite) gives the kiss point; the result lies in
-        [x_full_clamp_mm, x_kiss_mm] ⊂ [0, x_stroke] and decreases monotonically with T_fc_ref.
+        [x_full_clamp_mm, x_kiss_mm] ⊂ [0, x_stroke] (the adapted shift added) and decreases
+        monotonically with T_fc_ref.
         """
         if not T_fc_ref > 0.0:  # also catches NaN
-            return self.x_kiss_mm
-        f = min(T_fc_ref / self._gain, self._F_max) / self._F_max
+            return min(max(self.x_kiss_mm, 0.0), self._x_stroke)
+        f = min(T_fc_ref / (self._gain * self.scale), self._F_max) / self._F_max
         delta = self._d_max / self._k * math.log1p(f * self._ek1)
-        return min(max(self._x_stroke - self._i_lev * (self._g0 + delta), 0.0), self._x_stroke)
+        return min(max(self._x_stroke - self._i_lev * (self._g0 + delta) + self.shift_mm, 0.0), self._x_stroke)
 
     def torque(self, x_to_mm: float) -> float:
-        """Forward nominal model: clutch torque capacity (N·m) at a throwout-bearing position (mm)."""
+        """Forward model: clutch torque capacity (N·m) at a throwout-bearing position (mm), adapted."""
+        return self.scale * self.torque_nominal(x_to_mm - self.shift_mm)
+
+    def torque_nominal(self, x_to_mm: float) -> float:
+        """The nominal curve (no adaptation): torque capacity (N·m) at a bearing position (mm)."""
         delta = (self._x_stroke - x_to_mm) / self._i_lev - self._g0
         if delta <= 0.0:
             return 0.0
         if delta >= self._d_max:
             return self.T_capacity
         return self._gain * self._F_max * math.expm1(self._k * delta / self._d_max) / self._ek1
+
+    def torque_nominal_array(self, x_to_mm: np.ndarray) -> np.ndarray:
+        """:meth:`torque_nominal` of an array of positions, N·m."""
+        delta = np.clip((self._x_stroke - x_to_mm) / self._i_lev - self._g0, 0.0, self._d_max)
+        return self._gain * self._F_max * np.expm1(self._k * delta / self._d_max) / self._ek1

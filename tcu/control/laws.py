@@ -18,7 +18,7 @@ from tcu.control.launch import EmSwitch
 from tcu.control.mpc import LaunchMpc, MpcResult
 from tcu.control.setpoints import SetpointTable
 from tcu.interface import MpcStatus, TcuMeasurement
-from tcu.params import TcuParams
+from tcu.params import EngineMapParams, TcuParams
 
 __all__ = ["SlipOutput", "SlipLaw", "MpcLaw", "PiLaw", "LAWS", "make_law"]
 
@@ -64,6 +64,10 @@ class SlipLaw(Protocol):
         ``em_available`` False while the EM is off (a fault): T_m = 0, as in ICE mode."""
         ...
 
+    def adapt(self, engine_map: EngineMapParams) -> None:
+        """The engine as learnt (its torque build-up, :mod:`tcu.control.adaptation`), from the next launch."""
+        ...
+
 
 class MpcLaw:
     """The MPC of eq. (6) of [P19] (:class:`tcu.control.mpc.LaunchMpc`) on the launch set points, with
@@ -75,7 +79,7 @@ class MpcLaw:
 
     def __init__(self, params: TcuParams, mode: str):
         self.mpc = LaunchMpc(params, mode)
-        self._sp = SetpointTable(params.setpoints, params.mpc.Ts, self.mpc.p, params.launch.eps_lock)
+        self._sp = SetpointTable(params.setpoints, params.mpc.Ts, self.mpc.p)
         self._lim = params.limits
         self.engine = EngineTorqueModel(params.engine_map, params.mpc.Ts)
         #: the last solve's full result (prediction, disturbance estimate, raw move)
@@ -84,44 +88,23 @@ class MpcLaw:
     def start(self, meas: TcuMeasurement) -> None:
         self.mpc.reset(0.0, 0.0)
         self.engine.reset()
-        self._sp.reset()
+
+    def adapt(self, engine_map: EngineMapParams) -> None:
+        self.engine = EngineTorqueModel(engine_map, self.mpc.Ts)
 
     def step(self, meas, ts, theta_cm_hat, u_prev, em_available=True) -> SlipOutput:
-        r_e, r_c = self._sp.window(ts, meas.omega_e, meas.omega_c)
+        r_e, r_c = self._sp.window(ts)
         eng, we = self.engine, meas.omega_e
         eng.observe(meas.T_e_actual, we)
         res = self.mpc.solve((we, meas.omega_w), u_prev, meas.T_w, r_e[1:], r_c[1:], theta_cm_hat,
                              meas.T_e_actual, em_available, engine_cap=lambda T: eng.available(T, we))
-        T_e = self._synchronise(res, r_e, r_c, we) if self._sp.final else res.T_e_request
+        T_e = res.T_e_request
         eng.commit(T_e)
         self.last = res
         return SlipOutput(
             T_e, float(res.u[1]), float(res.u[2]), float(r_e[0]), float(r_c[0]), res.em_assist,
             res.status, res.solve_time_us, res.iterations, res.slack,
             tuple(res.y_pred[:, 0].tolist()), tuple(res.y_pred[:, 1].tolist()))
-
-
-    def _synchronise(self, res: MpcResult, r_e, r_c, omega_e: float) -> float:
-        """Final approach: the engine move that brings the MPC's own prediction of ω_e, ``_SYNC_STEPS``
-        samples ahead, onto the re-planned reference (ω_c predicted plus the planned slip).
-
-        With one move held over the p steps (m = 1) the MPC weighs the whole horizon: near lock-up its
-        optimum closes the slip within a few samples and lets it go negative later in the prediction
-        (the linear model of eq. (6) does not know the clutch then locks), so the last rad/s of slip
-        closed at 20-40 rad/s² (the lurch). The engine is the fast actuator: its move alone is corrected
-        along the prediction's sensitivity ∂ω_e,j/∂T_e (the clutch and EM moves stay the MPC's), within
-        (7) and the engine cap.
-        """
-        j = _SYNC_STEPS
-        target = float(res.y_pred[j - 1, 1]) + float(r_e[j] - r_c[j])
-        T_e = float(res.u[0]) + (target - float(res.y_pred[j - 1, 0])) / self.mpc.Gamma[2 * (j - 1), 0]
-        cap = min(self._lim.T_e_max, self.engine.available(T_e, omega_e))
-        return min(max(T_e, self._lim.T_e_min), cap)
-
-
-#: the final approach aims the engine move this many samples ahead: the ECM answers the request of the
-#: previous step (docs/tcu.md, "Input validity and frame timing"), so a request acts from the next sample
-_SYNC_STEPS = 2
 
 
 class PiLaw:
@@ -157,6 +140,9 @@ class PiLaw:
     def start(self, meas: TcuMeasurement) -> None:
         self._i_e = self._i_s = 0.0
         self.em.reset()
+
+    def adapt(self, engine_map: EngineMapParams) -> None:
+        """The PI law has no engine model: nothing to adapt."""
 
     def step(self, meas, ts, theta_cm_hat, u_prev, em_available=True) -> SlipOutput:
         t0 = time.perf_counter()

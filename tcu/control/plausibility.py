@@ -184,13 +184,18 @@ class LagBand:
 
 
 class EngineBand:
-    """Where the engine torque can be for the pedal requests: the nominal map at the measured ω_e, the
-    part above T_NA built up by a turbo lag between ``tau_min`` and ``tau_max`` (parameters.md §1.6)."""
+    """Where the engine torque can be for the pedal requests, for any engine of the envelope: the nominal
+    map at the measured ω_e with its full-load curve ± ``T_fl_rel``, the part above T_NA built up by a
+    turbo lag (parameters.md §1.6); the low bound with the envelope's lowest T_NA, slowest lag and
+    lowest full-load curve, the high bound with the highest T_NA, quickest lag and highest curve."""
 
-    def __init__(self, engine: EngineMapInverse, T_NA: float, tau_min: float, tau_max: float, Ts: float) -> None:
-        self.engine, self.T_NA = engine, T_NA
-        self.a_fast = 1.0 - math.exp(-Ts / tau_min)
-        self.a_slow = 1.0 - math.exp(-Ts / tau_max)
+    def __init__(self, engine: EngineMapInverse, T_NA: tuple[float, float], tau_tb: tuple[float, float],
+                 T_fl_rel: float, Ts: float) -> None:
+        self.engine = engine
+        self.T_NA_lo, self.T_NA_hi = T_NA
+        self.k_lo, self.k_hi = 1.0 - T_fl_rel, 1.0 + T_fl_rel
+        self.a_fast = 1.0 - math.exp(-Ts / tau_tb[0])
+        self.a_slow = 1.0 - math.exp(-Ts / tau_tb[1])
         self.reset()
 
     def reset(self) -> None:
@@ -200,16 +205,24 @@ class EngineBand:
     def step(self, pedal_last: float, pedal_before: float, omega_e: float) -> tuple[float, float]:
         """Advance one step; return ``(low, high)`` of the engine torque, N·m."""
         e = self.engine
-        t_a, t_b = e.torque(pedal_last, omega_e), e.torque(pedal_before, omega_e)
-        t_hi, t_lo = max(t_a, t_b), min(t_a, t_b)
-        t_fl = e.full_load(omega_e)
-        t_na = min(self.T_NA, t_fl)
+        t0, fl = e.motoring(omega_e), e.full_load(omega_e)
+        a_hi, a_lo = (min(max(x, 0.0), 100.0) / 100.0 for x in (max(pedal_last, pedal_before),
+                                                                 min(pedal_last, pedal_before)))
+        fl_lo, fl_hi = self.k_lo * fl, self.k_hi * fl
+        t_hi, t_lo = t0 + a_hi * (fl_hi - t0), t0 + a_lo * (fl_lo - t0)
+        return (self._lagged(t_lo, fl_lo, self.T_NA_lo, "z_slow", self.a_slow),
+                self._lagged(t_hi, fl_hi, self.T_NA_hi, "z_fast", self.a_fast))
+
+    def _lagged(self, t_cmd: float, t_fl: float, T_NA: float, z: str, a: float) -> float:
+        """The torque an engine of full load ``t_fl`` and naturally aspirated level ``T_NA`` delivers for
+        ``t_cmd``, its boost state ``z`` (an attribute) advanced by the lag ``a``."""
+        t_na = min(T_NA, t_fl)
         span = t_fl - t_na
         if span <= 1e-9:
-            return t_lo, t_hi
-        self.z_fast += self.a_fast * (min(max((t_hi - t_na) / span, 0.0), 1.0) - self.z_fast)
-        self.z_slow += self.a_slow * (min(max((t_lo - t_na) / span, 0.0), 1.0) - self.z_slow)
-        return min(t_lo, t_na + self.z_slow * span), min(t_hi, t_na + self.z_fast * span)
+            return t_cmd
+        zz = getattr(self, z) + a * (min(max((t_cmd - t_na) / span, 0.0), 1.0) - getattr(self, z))
+        setattr(self, z, zz)
+        return min(t_cmd, t_na + zz * span)
 
 
 class Window:
@@ -250,16 +263,37 @@ class Plausibility:
         self.Ts = Ts = params.mpc.Ts
         self.hev = mode == "hev"
         self.eps_lock = params.launch.eps_lock
+        env = params.envelope
+        #: the lock-up's second path, ω_e − r₁r_d ω_w, seen through the wheel speed: ε_lock plus what the
+        #: envelope's wheel-speed bias and half its rounding (half of ``omega_w_margin``) make of it at the clutch
+        self.eps_lock_wheel = self.eps_lock + params.model.r_1 * params.model.r_d * (
+            env.offset_omega_w + 0.5 * pl.omega_w_margin)
         self.omega_gov = params.setpoints.omega_idle + pl.omega_governor
         self.clutch = ClutchModelInverse(params.clutch_model)
         self.engine = EngineMapInverse(params.engine_map)
         self.r1rd = mdl.r_1 * mdl.r_d
         self.r2rd = mdl.r_2 * mdl.r_d if self.hev else 0.0
+        self.env = env
         self.J_ef, self.J_v = mdl.J_ef, mdl.J_v(1 if self.hev else 0)
-        self.J_lock = self.J_v + mdl.J_ef * self.r1rd ** 2
-        self.x_band = LagBand(mdl.tau_c, pl.tau_spread, Ts)
-        self.m_band = LagBand(mdl.tau_m, pl.tau_spread, Ts)
-        self.e_band = EngineBand(self.engine, params.engine_map.T_NA, pl.tau_tb_min, pl.tau_tb_max, Ts)
+        #: J_ef and J_v of the envelope's lightest and heaviest car (J_v: its mass as m R_w² at the wheels)
+        self.J_ef_range = (mdl.J_ef * (1.0 - env.J_ef_rel), mdl.J_ef * (1.0 + env.J_ef_rel))
+        dJ = lambda m: (m - env.m_nominal) * pl.R_w ** 2  # noqa: E731
+        self.J_v_range = (self.J_v + dJ(env.m_min), self.J_v + dJ(env.m_max))
+        self.J_lock_range = tuple(J + J_ef * self.r1rd ** 2 for J, J_ef in zip(self.J_v_range, self.J_ef_range))
+        self.x_band = LagBand(mdl.tau_c, env.tau_c_rel, Ts)
+        self.m_band = LagBand(mdl.tau_m, env.tau_m_rel, Ts)
+        self.e_band = EngineBand(self.engine, (env.T_NA_min, env.T_NA_max), (env.tau_tb_min, env.tau_tb_max),
+                                 env.T_fl_rel, Ts)
+        mu = params.clutch_model.mu_nom
+        #: the true clutch torque against the nominal model's, at most and at least (before the fade)
+        self.T_fc_ratio = (env.mu_min / mu * env.clamp_lo, env.mu_max / mu * env.clamp_hi)
+        self.theta_hat = math.nan  # the thermal estimate the fade is read at, °C (set by the controller)
+        c = self.clutch
+        #: the kiss point of the envelope's earliest-touching clutch (hot), the latest one's, and where the
+        #: latest one is clamped in full, mm of bearing travel
+        self.x_kiss_early = c.x_kiss_mm + env.kiss_mm + env.kiss_hot_mm
+        self.x_kiss_late = c.x_kiss_mm - env.kiss_mm
+        self.x_full_clamp_late = c.x_full_clamp_mm - env.kiss_mm
         n = lambda t: round(t / Ts)  # noqa: E731 - cycles of a duration
         self.win_e, self.win_w = Window(n(pl.window_e)), Window(n(pl.window_w))
         self.q_e, self.q_w = pl.omega_e_margin, pl.omega_w_margin  # the speeds' rounding over a window
@@ -320,7 +354,7 @@ class Plausibility:
             self.win_w.clear()
         self._prev, self._prev2 = meas, prev
         lock_ok = (abs(meas.omega_e - meas.omega_c) < self.eps_lock
-                   and abs(meas.omega_e - self.r1rd * meas.omega_w) < self.eps_lock)
+                   and abs(meas.omega_e - self.r1rd * meas.omega_w) < self.eps_lock_wheel)
         return self._verdict(out, lock_ok)
 
     def _verdict(self, out: dict[str, bool], lock_ok: bool) -> Verdict:
@@ -357,14 +391,14 @@ class Plausibility:
 
     def _underspeed(self, m: TcuMeasurement) -> bool:
         """The engine below the no-kill limit, now or before a clutch released now stops dragging it,
-        with the clutch closed beyond its kiss point. The deceleration is the faster of the measured one
+        with the clutch closed beyond the envelope's earliest kiss point. The deceleration is the faster of the measured one
         and the one eq. (1) gives with this step's actuals (:meth:`_omega_e_rate_eq1`): a clutch that
         clamps deeper at once is seen in the step its position arrives, a cycle before its first effect
         on ω_e, and a clutch only opens through its lag. A slipping clutch drags the engine down to the
         clutch's speed at most (then it locks): eq. (1)'s prediction stops at ω_c, so a locked clutch
         whose two speeds a jitter moves ε_lock apart predicts nothing."""
         w_min = self.lim.omega_e_min
-        if not m.x_to_actual_mm < self.clutch.x_kiss_mm:
+        if not m.x_to_actual_mm < self.x_kiss_early:
             return False
         t = self._t_release(m)
         eq1 = max(m.omega_c, m.omega_e + self._omega_e_rate_eq1(m) * t)
@@ -373,24 +407,26 @@ class Plausibility:
     def _omega_e_rate_eq1(self, m: TcuMeasurement) -> float:
         """The engine's deceleration eq. (1) gives at least, J_ef dω_e/dt = T_e − b_e ω_e − T_fc, with the
         clutch slipping (ω_e > ω_c + ε_lock: locked, the clutch carries what the driveline asks, not its
-        capacity), the engine torque at its actual + ``T_e_tol`` and the clutch torque at the low end of
-        its band at the actual position (``T_fc_ratio_lo``, ``T_fc_tol``, as ``engine_acceleration``);
-        0 when that is no deceleration, rad/s²."""
+        capacity), the engine torque at its actual + ``T_e_tol``, the clutch torque at the low end of its
+        band at the actual position (:meth:`_clutch_band`, as ``engine_acceleration``) and the envelope's
+        heaviest engine; 0 when that is no deceleration, rad/s²."""
         if not m.omega_e - m.omega_c > self.eps_lock:
             return 0.0
         x = m.x_to_actual_mm
         if self._prev is not None:  # a clutch closing goes on closing until a release reaches it
             x += min(0.0, x - self._prev.x_to_actual_mm) * (self._deb["engine_underspeed"].n + 1)
         fc_lo, _ = self._clutch_band(x, x)
-        return min(0.0, (m.T_e_actual + self.p.T_e_tol - self.mdl.b_e * m.omega_e - fc_lo) / self.J_ef)
+        return min(0.0, (m.T_e_actual + self.p.T_e_tol - self.mdl.b_e * m.omega_e - fc_lo) / self.J_ef_range[1])
 
     def _clutch_band(self, x_open_mm: float, x_closed_mm: float) -> tuple[float, float]:
-        """The slipping clutch's torque band, N·m: ``T_fc_ratio_lo`` × the nominal model's torque at the more
-        open position − ``T_fc_tol`` (not below 0) to ``T_fc_ratio_hi`` × it at the more closed one +
-        ``T_fc_tol``."""
-        p = self.p
-        return (max(0.0, p.T_fc_ratio_lo * self.clutch.torque(x_open_mm) - p.T_fc_tol),
-                p.T_fc_ratio_hi * self.clutch.torque(x_closed_mm) + p.T_fc_tol)
+        """The slipping clutch's torque band over the envelope, N·m: the nominal model's torque at the more
+        open position with the kiss point ``kiss_mm`` later, times the lowest friction and clamp load
+        (``mu_min`` faded at the thermal estimate, ``clamp_lo``), − ``T_fc_tol`` (not below 0), to the
+        torque at the more closed position with the kiss point ``kiss_mm`` + ``kiss_hot_mm`` earlier,
+        times the highest (``mu_max``, ``clamp_hi``), + ``T_fc_tol``."""
+        p, env, (r_lo, r_hi) = self.p, self.env, self.T_fc_ratio
+        lo = r_lo * env.fade_at(self.theta_hat) * self.clutch.torque_nominal(x_open_mm + env.kiss_mm) - p.T_fc_tol
+        return max(0.0, lo), r_hi * self.clutch.torque_nominal(x_closed_mm - env.kiss_mm - env.kiss_hot_mm) + p.T_fc_tol
 
     # ------------------------------------------------------------------ actuators
     def _actuators(self, m: TcuMeasurement, prev: TcuMeasurement | None, c1: TcuCommand | None,
@@ -427,7 +463,7 @@ class Plausibility:
             out["vehicle_speed"] = abs(m.v_kmh - v_w) > p.v_tol + p.v_rel * abs(v_w)
         # once the clutch is clamped in full (the cushion spring compressed: its whole capacity), not while
         # it closes (the engine may flare while the clutch's capacity builds up)
-        out["locked_slip"] = (phase is LaunchPhase.Locked and m.x_to_actual_mm <= self.clutch.x_full_clamp_mm
+        out["locked_slip"] = (phase is LaunchPhase.Locked and m.x_to_actual_mm <= self.x_full_clamp_late
                               and abs(m.omega_e - m.omega_c) > self.eps_lock + self._skew(m, self._prev))
         out["engine_speed_frozen"] = phase is LaunchPhase.Slipping and self._frozen(m)
         out["engine_overspeed"] = m.omega_e > lim.omega_e_max
@@ -451,7 +487,7 @@ class Plausibility:
         lock up with the slip the engine moved since; refused while suspect, a fault after
         ``frozen_debounce``."""
         h = self._omega_e_hist[-(self.n_frozen + 1):]
-        return m.x_to_actual_mm < self.clutch.x_kiss_mm and len(h) == self.n_frozen + 1 and max(h) == min(h)
+        return m.x_to_actual_mm < self.x_kiss_late and len(h) == self.n_frozen + 1 and max(h) == min(h)
 
     def _omega_e_rate(self) -> float:
         """The engine's deceleration over the last ``window_e`` (0 when accelerating or unknown), rad/s²."""
@@ -462,11 +498,12 @@ class Plausibility:
 
     def _t_release(self, m: TcuMeasurement) -> float:
         """Time from now until a clutch released now stops dragging the engine, s: this check's debounce
-        and one cycle for the request to reach the actuator, then the lag τ_c from the actual position
-        to the kiss point, x(t) = x_open − (x_open − x) e^(−t/τ_c)."""
+        and one cycle for the request to reach the actuator, then the envelope's slowest lag τ_c from the
+        actual position to its earliest kiss point, x(t) = x_open − (x_open − x) e^(−t/τ_c)."""
         c = self.clutch
-        gap, travel = c.x_open_mm - m.x_to_actual_mm, c.x_open_mm - c.x_kiss_mm
-        lag = self.mdl.tau_c * math.log(gap / travel) if gap > travel > 0.0 else 0.0
+        gap, travel = c.x_open_mm - m.x_to_actual_mm, c.x_open_mm - self.x_kiss_early
+        tau = self.mdl.tau_c * (1.0 + self.env.tau_c_rel)
+        lag = tau * math.log(gap / travel) if gap > travel > 0.0 else 0.0
         return (self._deb["engine_underspeed"].n + 1) * self.Ts + lag
 
     # ------------------------------------------------------------------ accelerations
@@ -480,7 +517,7 @@ class Plausibility:
         q = self._prev2 if self._prev2 is not None else prev
         slip = prev.omega_e - prev.omega_c
         x_open, x_closed = max(prev.x_to_actual_mm, q.x_to_actual_mm), min(prev.x_to_actual_mm, q.x_to_actual_mm)
-        is_open = self.clutch.torque(x_closed) <= 0.0
+        is_open = x_closed >= self.x_kiss_early  # open for every clutch of the envelope
         eps = self.eps_lock + self._skew(prev, q)  # a locked clutch's slip may show a sample of skew
         locked = phase is LaunchPhase.Locked and abs(slip) <= eps
         if is_open:
@@ -493,14 +530,13 @@ class Plausibility:
             fc_lo = fc_hi = math.nan
         te_lo = min(prev.T_e_actual, q.T_e_actual) - p.T_e_tol
         te_hi = max(prev.T_e_actual, q.T_e_actual) + p.T_e_tol
-        # engine shaft, eq. (1): slipping or open
+        # engine shaft, eq. (1): slipping or open, for the envelope's lightest and heaviest engine
         if math.isnan(fc_lo) or locked:
             self.win_e.clear()
             out["engine_acceleration"] = False
         else:
-            k = Ts / self.J_ef
             damp = mdl.b_e * prev.omega_e
-            lo, hi = k * (te_lo - damp - fc_hi), k * (te_hi - damp - fc_lo)
+            lo, hi = _accel_band(te_lo - damp - fc_hi, te_hi - damp - fc_lo, self.J_ef_range, Ts)
             lo = max(lo, -prev.omega_e)  # the engine does not turn backwards
             hi = max(hi, lo)
             win = self.win_e
@@ -511,7 +547,7 @@ class Plausibility:
         tm_lo, tm_hi = self.r2rd * (min(tm_a, tm_b) - p.T_m_tol), self.r2rd * (max(tm_a, tm_b) + p.T_m_tol)
         tw_lo, tw_hi = min(prev.T_w, q.T_w) - p.T_w_tol, max(prev.T_w, q.T_w) + p.T_w_tol
         if locked:
-            J = self.J_lock
+            J = self.J_lock_range
             damp = (mdl.b_e + mdl.b_g) * self.r1rd ** 2 * prev.omega_w
             n_lo = self.r1rd * te_lo + tm_lo - damp - tw_hi
             n_hi = self.r1rd * te_hi + tm_hi - damp - tw_lo
@@ -520,15 +556,22 @@ class Plausibility:
             out["wheel_acceleration"] = False
             return
         else:
-            J = self.J_v
+            J = self.J_v_range
             damp = mdl.b_g * self.r1rd ** 2 * prev.omega_w
             n_lo = self.r1rd * fc_lo + tm_lo - damp - tw_hi
             n_hi = self.r1rd * fc_hi + tm_hi - damp - tw_lo
-        j_lo, j_hi = J * (1.0 - p.J_v_rel), J * (1.0 + p.J_v_rel)
-        lo = Ts * min(n_lo / j_lo, n_lo / j_hi)
-        hi = Ts * max(n_hi / j_lo, n_hi / j_hi)
-        lo = max(lo, -prev.omega_w)  # the hill holder of eq. (3): no roll-back
-        hi = max(hi, lo)
+        lo, hi = _accel_band(n_lo, n_hi, J, Ts)
+        # the hill holder of eq. (3): the true speed (the shown one ± the envelope's bias) rolls back no further
+        # than to rest, and a wheel that may be at rest may stay there
+        off = self.env.offset_omega_w
+        lo = max(lo, -(prev.omega_w + off))
+        hi = max(hi, lo, min(0.0, -(prev.omega_w - off)))
         win = self.win_w
         out["wheel_acceleration"] = win.push(m.omega_w - prev.omega_w, lo - self.q_w / win.n, hi + self.q_w / win.n)
         self.bands["wheel_acceleration"] = (win.low, win.high)
+
+
+def _accel_band(n_lo: float, n_hi: float, J: tuple[float, float], Ts: float) -> tuple[float, float]:
+    """The speed change over one step ``Ts`` of a shaft of inertia in ``J`` = (lightest, heaviest), kg·m²,
+    under a net torque between ``n_lo`` and ``n_hi``, N·m: (low, high), rad/s."""
+    return (Ts * min(n_lo / J[0], n_lo / J[1]), Ts * max(n_hi / J[0], n_hi / J[1]))
