@@ -233,6 +233,8 @@ class PlausibilityParams:
     v_debounce: float = param("s", 0.0, 10.0, "vehicle speed out of band this long is a fault")
     locked_debounce: float = param("s", 0.0, 10.0, "slip above eps_lock in Locked this long is a fault")
     T_fc_tol: float = param("N*m", 0.0, 1000.0, "absolute clutch torque margin")
+    adapted_T_fc_lo: float = param("-", 0.0, 1.0, "the no-kill prediction trusts a learnt clutch down to this x its model")
+    adapted_kiss_mm: float = param("mm", 0.0, 5.0, "and its kiss point this much later")
     T_w_tol: float = param("N*m", 0.0, 1e5, "road-load torque tolerance at the wheels")
     window_e: float = param("s", 1e-3, 10.0, "window of the engine acceleration check")
     window_w: float = param("s", 1e-3, 10.0, "window of the wheel acceleration check")

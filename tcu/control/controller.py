@@ -201,6 +201,8 @@ class TcuController:
             v = Verdict(lock_ok=abs(meas.omega_e - meas.omega_c) < self.params.launch.eps_lock)
         else:
             self.checks.theta_hat = self.observer.theta_cm  # the clutch's fade is read at the estimate
+            learnt = self.clutch_fit.samples >= self.clutch_fit.N_MIN or self.learnt.launches > 0
+            self.checks.adapted = self.clutch if learnt else None
             v = self.checks.update(meas, self._last_cmd, self.phase)
         self.last_verdict = v
         self._force_open = v.open_clutch

@@ -21,8 +21,10 @@ no-lurch condition of Glielmo and Vasca missed). So the end of every launch is t
 
       T_e = T_fc + b_e ω_e + J_ef (ω̇_c + ṡ_plan),   T_fc = T_e,actual − b_e ω_e − J_ef ω̇_e (measured)
 
-  the clutch torque read off the engine's own balance over the last steps, so a bias of the models
-  (J_ef ±20 %, the clutch's friction) only scales the correction of the next step.
+  the clutch torque read off the engine's own balance over the last ``_RATE_N`` steps, so a bias of the
+  models (J_ef ±20 %, the clutch's friction) only scales the correction of the next step, and an
+  engine torque report a step older or newer than the speeds (real time, another ECM's timing) leaves
+  the loop stable (over one step its error, the last change of T_e, made the loop oscillate).
 """
 from __future__ import annotations
 
@@ -103,9 +105,12 @@ class FinalApproach:
     def engine_torque(self, meas: TcuMeasurement) -> float:
         """The engine torque that follows the plan, N·m (module doc): eq. (1) with the clutch torque
         measured over the last samples."""
-        if len(self._hist) < 2 or not math.isfinite(meas.T_e_actual):
+        h = self._hist
+        if len(h) < 2 or not math.isfinite(meas.T_e_actual):
             return meas.T_e_actual if math.isfinite(meas.T_e_actual) else 0.0
-        (we0, _, te0), (we1, _, _) = self._hist[-2], self._hist[-1]
-        T_fc = te0 - self._b_e * we0 - self._J_ef * (we1 - we0) / self._Ts
+        n = len(h) - 1  # the balance over the window: a report a tick older or newer than the speeds (real time,
+        T_e = sum(x[2] for x in h[:-1]) / n  # another ECM's timing) only errs by a step's change / n: stable
+        w_e = sum(x[0] for x in h[:-1]) / n
+        T_fc = T_e - self._b_e * w_e - self._J_ef * (h[-1][0] - h[0][0]) / (n * self._Ts)
         a_c = self.clutch_acceleration()
         return T_fc + self._b_e * meas.omega_e + self._J_ef * (a_c + self.slip_rate(meas.omega_e - meas.omega_c))

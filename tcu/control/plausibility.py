@@ -288,6 +288,8 @@ class Plausibility:
         #: the true clutch torque against the nominal model's, at most and at least (before the fade)
         self.T_fc_ratio = (env.mu_min / mu * env.clamp_lo, env.mu_max / mu * env.clamp_hi)
         self.theta_hat = math.nan  # the thermal estimate the fade is read at, °C (set by the controller)
+        #: the clutch model as learnt of this car (:mod:`tcu.control.adaptation`), once learnt; None: not yet
+        self.adapted: ClutchModelInverse | None = None
         c = self.clutch
         #: the kiss point of the envelope's earliest-touching clutch (hot), the latest one's, and where the
         #: latest one is clamped in full, mm of bearing travel
@@ -408,14 +410,19 @@ class Plausibility:
         """The engine's deceleration eq. (1) gives at least, J_ef dω_e/dt = T_e − b_e ω_e − T_fc, with the
         clutch slipping (ω_e > ω_c + ε_lock: locked, the clutch carries what the driveline asks, not its
         capacity), the engine torque at its actual + ``T_e_tol``, the clutch torque at the low end of its
-        band at the actual position (:meth:`_clutch_band`, as ``engine_acceleration``) and the envelope's
-        heaviest engine; 0 when that is no deceleration, rad/s²."""
+        band at the actual position (:meth:`_clutch_band`, as ``engine_acceleration``; once the TCU has
+        learnt this clutch, :attr:`adapted`, no lower than ``adapted_T_fc_lo`` × the learnt model with its
+        kiss point ``adapted_kiss_mm`` later) and the envelope's heaviest engine; 0 when that is no
+        deceleration, rad/s²."""
         if not m.omega_e - m.omega_c > self.eps_lock:
             return 0.0
         x = m.x_to_actual_mm
         if self._prev is not None:  # a clutch closing goes on closing until a release reaches it
             x += min(0.0, x - self._prev.x_to_actual_mm) * (self._deb["engine_underspeed"].n + 1)
         fc_lo, _ = self._clutch_band(x, x)
+        if self.adapted is not None:  # what was learnt of this clutch, its own spread around it, within the envelope
+            p = self.p
+            fc_lo = max(fc_lo, p.adapted_T_fc_lo * self.adapted.torque(x + p.adapted_kiss_mm) - p.T_fc_tol)
         return min(0.0, (m.T_e_actual + self.p.T_e_tol - self.mdl.b_e * m.omega_e - fc_lo) / self.J_ef_range[1])
 
     def _clutch_band(self, x_open_mm: float, x_closed_mm: float) -> tuple[float, float]:

@@ -161,24 +161,22 @@ def test_set_points_start_at_the_launch_request():
 
 
 def test_locked_phase_hands_back_and_ramps_the_em_out():
-    c = TcuController(PRM, "hev", 230.0, plausibility=False)
-    c.step(_meas(0.0))
-    for k in range(1, 20):  # the measured speeds follow the set points
-        we, wc = (float(x) for x in setpoints((k - 1) * 0.01, PRM.setpoints))
-        cmd = c.step(_meas(k * 0.01, launch_request=True, omega_e=we, omega_c=wc, omega_w=wc / 14.82))
-    T_m0 = cmd.T_m_ref
-    assert T_m0 > 50.0
-    w_c = 170.0 - PRM.launch.eps_lock / 2  # slip inside the lock-up threshold
-    cmd = c.step(_meas(0.20, launch_request=True, omega_e=170.0, omega_c=w_c, omega_w=w_c / 14.82))
-    assert cmd.phase is LaunchPhase.Locked and cmd.x_to_ref_mm == 0.0
-    assert cmd.T_m_ref == pytest.approx(T_m0 - PRM.launch.em_rampout_rate * 0.01)
-    assert cmd.mpc_status is MpcStatus.Inactive and cmd.omega_e_ref == PRM.setpoints.omega_lock
-    # below omega_lock the engine torque exceeds the steady road-load share: it pulls up to omega_lock
-    mdl = PRM.model
-    ff = 902.0 / (mdl.r_1 * mdl.r_d) + (mdl.b_e + mdl.b_g) * 170.0 - mdl.r_2 / mdl.r_1 * cmd.T_m_ref
-    assert cmd.T_e_ref > ff
-    assert cmd.T_fc_ref > c.law.last.u[1]  # expected clutch capacity rises while the actuator closes
-    assert c.step(_meas(0.21, omega_e=170.0, omega_c=170.0)).phase is LaunchPhase.Standby
+    """At lock-up the engine goes on with the acceleration the car had (the final approach's measured clutch
+    acceleration) over the locked driveline, without a torque step; that acceleration fades with T_accel, the
+    EM is ramped out at em_rampout_rate and the clutch goes to rest (fully engaged)."""
+    c, L = _run("hev", 210.0)
+    k = int(np.flatnonzero(L["phase"] == LaunchPhase.Locked)[0])
+    a_c = (L["omega_c"][k - 1] - L["omega_c"][k - 4]) / 0.03  # the clutch acceleration the final approach saw
+    assert a_c > 5.0 and L["x_to_ref"][k] == 0.0
+    assert L["T_m_ref"][k] == pytest.approx(L["T_m_ref"][k - 1] - PRM.launch.em_rampout_rate * 0.01)
+    assert L["omega_e_ref"][k] == pytest.approx(L["omega_e"][k])  # the speed it holds starts where it is
+    # no torque step: the first Locked request within 10 % of the last final-approach one
+    assert abs(L["T_e_ref"][k] - L["T_e_ref"][k - 1]) < 0.1 * L["T_e_ref"][k - 1]
+    # the acceleration fades: T_accel later the car's acceleration is about a third (1/e) of what it was
+    n = int(round(PRM.launch.T_accel / 0.01))
+    a_later = (L["omega_c"][k + n + 2] - L["omega_c"][k + n - 1]) / 0.03
+    assert 0.15 * a_c < a_later < 0.6 * a_c
+    assert c.step(_meas(10.0, omega_e=170.0, omega_c=170.0)).phase is LaunchPhase.Standby  # released: hand back
 
 
 def test_nan_guard_replaces_non_finite_outputs_and_counts_them(monkeypatch):

@@ -37,7 +37,7 @@ def test_lag_band_spans_a_faster_lag_on_the_last_request_and_a_slower_one_on_the
 
 def test_an_actuator_with_the_nominal_lag_stays_in_its_band_and_a_twice_slower_one_leaves_it():
     tau = PRM.model.tau_c
-    band = LagBand(tau, PL.tau_spread, TS)
+    band = LagBand(tau, PRM.envelope.tau_c_rel, TS)
     requests = [9.5] * 5 + [3.0] * 40 + [6.0] * 30 + [0.0] * 40 + [9.5] * 40
     for tau_true, inside in ((tau, True), (2 * tau, False)):
         x = 9.5
@@ -53,22 +53,24 @@ def test_an_actuator_with_the_nominal_lag_stays_in_its_band_and_a_twice_slower_o
 
 
 def test_engine_band_builds_the_torque_above_the_na_level_between_the_two_turbo_lags():
-    eng = EngineMapInverse(PRM.engine_map)
-    T_NA = PRM.engine_map.T_NA  # the nominal engine's, the band's naturally aspirated level
-    band = EngineBand(eng, T_NA, PL.tau_tb_min, PL.tau_tb_max, TS)
+    """The band spans every engine of the envelope: the low bound is the weakest (lowest T_NA, slowest
+    turbo, full-load curve 10 % low), the high bound the strongest (highest T_NA, quickest, 10 % high)."""
+    eng, env = EngineMapInverse(PRM.engine_map), PRM.envelope
+    band = EngineBand(eng, (env.T_NA_min, env.T_NA_max), (env.tau_tb_min, env.tau_tb_max), env.T_fl_rel, TS)
     w = 183.0  # on the full-load plateau: T_fl = 334 N m (parameters.md 1.6)
     assert eng.full_load(w) == pytest.approx(334.0)
+    fl_lo, fl_hi = 334.0 * (1 - env.T_fl_rel), 334.0 * (1 + env.T_fl_rel)
     band.step(0.0, 0.0, w)  # from a closed throttle
     for n in range(1, 31):
         lo, hi = band.step(100.0, 100.0, w)  # full pedal
-        z_slow = 1.0 - math.exp(-n * TS / PL.tau_tb_max)
-        assert lo == pytest.approx(T_NA + z_slow * (334.0 - T_NA))
-        assert hi <= 334.0 + 1e-9
+        z_slow = 1.0 - math.exp(-n * TS / env.tau_tb_max)
+        assert lo == pytest.approx(env.T_NA_min + z_slow * (fl_lo - env.T_NA_min))
+        assert hi <= fl_hi + 1e-9
     # the high bound starts fully built up (the widest band after a reset), falls for the one closed-throttle
     # step and builds up again with the fast lag
-    a_f = 1.0 - math.exp(-TS / PL.tau_tb_min)
+    a_f = 1.0 - math.exp(-TS / env.tau_tb_min)
     z_fast = 1.0 - a_f * (1.0 - a_f) ** 30
-    assert hi == pytest.approx(T_NA + z_fast * (334.0 - T_NA), abs=1e-6)
+    assert hi == pytest.approx(env.T_NA_max + z_fast * (fl_hi - env.T_NA_max), abs=1e-6)
 
 
 def test_window_and_debounce():
@@ -192,10 +194,14 @@ def test_an_em_that_gives_nothing_is_switched_off_within_its_lag_band_and_deboun
 def test_an_engine_torque_report_above_the_pedal_request_is_safe_state():
     # the ECM reports 60 N m more than it gives: out of the map's band, and the engine does not
     # accelerate as that torque would make it (whichever check is first)
+    # (the band spans every engine of the envelope: one that gives up to 160 N m at once and builds its boost
+    # in 0.2 s, full load +10 %; the report leaves it once the engine's true torque plus 60 N m is above what
+    # the quickest engine of the envelope could give for the pedal requests: 0.4 s here, 0.1 s with the
+    # nominal engine's band before the envelope)
     t0 = 1.0
     rows = launch(hook=_at(t0, lambda p, m: dataclasses.replace(m, T_e_actual=m.T_e_actual + 60.0)))
     t_det = first(rows, lambda m, c: {"engine_torque", "engine_acceleration"} & set(c.plausibility_faults))
-    assert t_det is not None and t_det - t0 <= PL.T_e_debounce + 2 * TS
+    assert t_det is not None and t_det - t0 <= 0.45
     assert first(rows, lambda m, c: c.phase is P.SafeState) == t_det
     assert first(rows, lambda m, c: "engine_torque" in c.plausibility_faults) is not None  # and the map's band
 
@@ -271,7 +277,9 @@ def test_eq1s_prediction_drags_the_engine_no_lower_than_the_clutch_speed():
                                  omega_w=110.0 / R1RD)
     assert locked.omega_e - locked.omega_c > PRM.launch.eps_lock
     assert "engine_underspeed" not in Plausibility(PRM, "ice").update(locked, None, P.Locked).suspects
-    slipping = dataclasses.replace(locked, omega_e=110.0, omega_c=20.0, omega_w=20.0 / R1RD)
+    # slipping at 20 rad/s, the clutch clamped in full against an engine giving 30 N m: even the envelope's
+    # weakest clutch (0.51 x the nominal capacity, faded as at 350 degC: no estimate given) drags it below no-kill
+    slipping = dataclasses.replace(locked, omega_e=110.0, omega_c=20.0, omega_w=20.0 / R1RD, T_e_actual=30.0)
     assert "engine_underspeed" in Plausibility(PRM, "ice").update(slipping, None, P.Slipping).suspects
 
 
@@ -305,18 +313,23 @@ def test_an_engine_speed_offset_shows_once_locked_with_the_clutch_clamped():
 @pytest.mark.parametrize("ahead_s", [0.5, 0.1, 0.02])
 def test_a_stuck_engine_speed_is_refused_for_lock_up_and_a_fault_within_its_debounce(ahead_s):
     # both lock-up paths share omega_e: stuck, omega_c would rise to its frozen value. Refused once it
-    # has not moved for frozen_window; stuck less than that before the lock-up, the TCU locks up with
-    # the slip the engine moved meanwhile and the Locked slip check sees it
+    # has not moved for frozen_window, a fault after frozen_debounce; stuck in the final approach (20 ms before
+    # the lock-up), its engine law sees a stuck engine as one that does not decelerate and the real engine
+    # flares: no lock-up either. Should a lock-up come before the check (within frozen_window of the fault:
+    # the final approach's timing is the faulty run's own), it is with no more slip than the engine moved
+    # since, and a check sees it once locked
     t_lock0 = first(launch(), lambda m, c: c.phase is P.Locked)
     t0, held = round(t_lock0 - ahead_s, 2), {}
     rows = launch(hook=_at(t0, lambda p, m: dataclasses.replace(m, omega_e=held.setdefault("w", m.omega_e))))
     t_lock = first(rows, lambda m, c: c.phase is P.Locked)
-    if ahead_s > PL.frozen_window + TS:
+    t_safe = first(rows, lambda m, c: c.phase is P.SafeState)
+    if t_lock is None:
         t_det = first(rows, lambda m, c: "engine_speed_frozen" in c.plausibility_faults)
-        assert t_lock is None and t_det is not None and t_det - t0 <= PL.frozen_debounce + TS
-        assert all(c.phase is P.SafeState for t, m, c, *_ in rows if t >= t_det)
+        assert t_det is not None and t_safe - t0 <= PL.frozen_debounce + TS
+        if ahead_s > PL.frozen_window + TS:
+            assert t_det == t_safe and all(c.phase is P.SafeState for t, m, c, *_ in rows if t >= t_det)
     else:
-        assert t_lock is not None and t_lock - t0 <= PL.frozen_window + TS
+        assert t_lock - t0 <= PL.frozen_window + TS  # the lock-up came before the stuck speed could show
         engine = {round(t, 2): we for t, m, c, we, _ in rows}
         slip = next(s for t, m, c, we, s in rows if t == t_lock)
         assert abs(slip) <= PRM.launch.eps_lock + abs(engine[round(t_lock, 2)] - engine[t0])
