@@ -30,6 +30,7 @@ from ecu_emulators.params import DEFAULT_VEHICLE, load_vehicle
 from ecu_emulators.scenario import DEFAULT_SCENARIOS, load_scenarios
 from tcu.control import CONTROLLERS, make_controller
 from tcu.params import DEFAULT_TCU_PARAMS, load_tcu_params
+from tcu.state import load_state, save_state
 
 from . import figures
 from .blueprint import launch_blueprint, series_styles
@@ -137,6 +138,10 @@ def _parser() -> argparse.ArgumentParser:
                    "missing; its parent must exist): per scenario the speeds with their set points, the torques "
                    "reduced to the engine shaft and the clutch temperature, ICE and HEV overlaid, of the first "
                    "controller; needs matplotlib (pip install -e '.[figures]')")
+    p.add_argument("--tcu-state", metavar="FILE", help="what the TCU learnt of the car (tcu --state's file: the "
+                   "engine's torque build-up, the clutch's friction level and kiss point): read before the first "
+                   "run if it exists, carried from each run to the next in the order they run, written after "
+                   "each; without it every run's TCU starts from its nominal models")
     p.add_argument("--params", default=str(DEFAULT_VEHICLE), metavar="FILE", help="vehicle parameter file of the emulators")
     p.add_argument("--tcu-params", default=str(DEFAULT_TCU_PARAMS), metavar="FILE", help="TCU parameter file")
     p.add_argument("--scenarios", default=str(DEFAULT_SCENARIOS), metavar="FILE", help="scenario file")
@@ -183,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
             open_bus(bus).shutdown()  # fails here, before a recording file exists, if it cannot open
         if args.log:
             check_log_path(args.log, fd=not args.no_secoc)
-        for out in (args.save, args.json, args.figures):
+        for out in (args.save, args.json, args.figures, args.tcu_state):
             if out and not Path(out).resolve().parent.exists():
                 raise ConfigError(f"{out}: directory {Path(out).resolve().parent} does not exist")
         if args.figures:
@@ -197,6 +202,8 @@ def main(argv: list[str] | None = None) -> int:
             keys.require(codec, codec.by_name)
             if bus is not None:
                 bus.setdefault("fd", True)  # the secured frames are CAN FD
+        saved = load_state(args.tcu_state) if args.tcu_state else None
+        learnt = saved.learnt if saved is not None else None
         plan = [(s, m, c) for s in names for c in controllers for m in modes]
         rec = open_recording(args, args.recording_id or f"hil-launch-{uuid.uuid4().hex[:8]}",
                              launch_blueprint([(s, m) for s, m, c in plan if c == controllers[0]]), prog="hil-launch")
@@ -219,8 +226,11 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.monotonic()
             run = LaunchRun(scenarios[s], m, vehicle, tcu_params, ColumnRecorder(rec, prefix), bus=bus, faults=faults,
                             trace_path=_run_paths(args.log, s, m, len(plan) > 1, c), duration_s=args.duration,
-                            controller=c, keys=keys)
+                            controller=c, keys=keys, tcu_learnt=learnt)
             summary = {**run.run(), "controller": c}
+            if args.tcu_state:
+                learnt = run.learnt
+                save_state(args.tcu_state, run.tcu.controller.observer.state, time.time(), learnt)
             runs.append(summary)
             if args.figures and c == controllers[0]:
                 drawn[(s, m)] = run.frames

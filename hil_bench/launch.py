@@ -26,6 +26,7 @@ from ecu_emulators.runner import build_nodes, run_lockstep
 from ecu_emulators.scenario import Scenario
 from tcu.bus_io import TcuNode, bus_filter_kwargs
 from tcu.control import make_controller
+from tcu.control.adaptation import Learnt
 from tcu.interface import Controller
 from tcu.params import TcuParams
 from tcu.recording import record_command
@@ -76,6 +77,9 @@ class LaunchRun:
     wrap_controller: Callable[[Controller], Controller] | None = None
     #: the SecOC keys of every node (default: the bench's demo keys); ``None``: no SecOC
     keys: KeyRing | None = field(default_factory=KeyRing.load)
+    #: what an earlier TCU learnt of this car (:class:`tcu.control.adaptation.Learnt`); None: nothing yet.
+    #: After the run, :attr:`learnt` holds what this run's TCU knows
+    tcu_learnt: Learnt | None = None
     summary: dict | None = None
     commands: list = field(default_factory=list)
 
@@ -97,7 +101,8 @@ class LaunchRun:
             if self.suppress:
                 send = plant.send
                 plant.send = lambda name, values: None if name in self.suppress else send(name, values)
-            controller = make_controller(self.controller, self.tcu_params, self.mode, self.scenario.theta_0_C)
+            controller = make_controller(self.controller, self.tcu_params, self.mode, self.scenario.theta_0_C,
+                                         self.tcu_learnt)
             if self.wrap_controller is not None:
                 controller = self.wrap_controller(controller)
             tcu = TcuNode(new_bus(**bus_filter_kwargs(cfg["interface"], codec)), codec, controller, keys=self.keys)
@@ -123,6 +128,7 @@ class LaunchRun:
             self.summary = summarize(monitor.frames, self.scenario.name, self.mode, tcu_constraints(self.tcu_params))
             self.frames = monitor.frames
             self.tcu = tcu
+            self.learnt = controller.learnt
             self.nodes = nodes
             self.monitor = monitor
             return self.summary

@@ -33,7 +33,7 @@ from .control.controller import CONTROLLERS, make_controller
 from .interface import LaunchPhase
 from .params import DEFAULT_TCU_PARAMS, load_tcu_params
 from .recording import record_command
-from .state import cooled, load_state, save_state
+from .state import SavedEstimate, cooled, load_state, save_state
 
 #: the watchdog runs a step when no step ran for this many periods of wall time
 WATCHDOG_PERIODS = 3
@@ -165,15 +165,11 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def initial_estimate(args, params) -> tuple[float | tuple[float, float, float], str]:
-    """The observer's initial estimate and where it came from: ``--theta-0``, the ``--state`` file
-    (cooled for the time the TCU was off) or the parameter file's ambient.
-
-    :raises ConfigError: for a state file that exists but cannot be read.
-    """
+def initial_estimate(args, params, saved: SavedEstimate | None) -> tuple[float | tuple[float, float, float], str]:
+    """The observer's initial estimate and where it came from: ``--theta-0``, the ``--state`` file's
+    (``saved``, cooled for the time the TCU was off) or the parameter file's ambient."""
     if args.theta_0 is not None:
         return args.theta_0, f"{args.theta_0:g} degC from --theta-0"
-    saved = load_state(args.state) if args.state else None
     if saved is not None:
         now = time.time()
         theta = cooled(saved, now, params.observer)
@@ -190,7 +186,9 @@ def main(argv: list[str] | None = None) -> int:
         codec = Codec()
         params = load_tcu_params(args.params, codec)
         cfg = bus_config(args)
-        theta_0, origin = initial_estimate(args, params)
+        saved = load_state(args.state) if args.state else None
+        theta_0, origin = initial_estimate(args, params, saved)
+        learnt = saved.learnt if saved is not None else None
         if args.connect:
             viewer_address(args.connect)
         keys = keys_from_args(args)
@@ -206,7 +204,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"tcu: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     try:
-        controller = make_controller(args.controller, params, args.mode, theta_0)
+        controller = make_controller(args.controller, params, args.mode, theta_0, learnt)
         node = TcuNode(bus, codec, controller, clock=time.monotonic, keys=keys)  # input ages on the monotonic clock
         check_step_budget(params, args.controller, args.mode, node.period_s)
     except ConfigError as exc:
@@ -234,7 +232,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def keep_state() -> None:
         if args.state:
-            save_state(args.state, controller.observer.state, time.time())
+            save_state(args.state, controller.observer.state, time.time(), controller.learnt)
 
     def _on_step(msg: can.Message | None, t_start: float) -> None:
         # a control step ran: from the speed frame's arrival (or the watchdog) to the command frames sent

@@ -109,6 +109,9 @@ class TcuCommand:
             off), names of :data:`tcu.control.plausibility.CHECKS`.
         em_inhibited: the EM is off for the rest of the launch (an inverter fault or an EM that does
             not follow its requests): the launch goes on as in ICE mode.
+        adaptation: what the TCU knows of the car at this step (:mod:`tcu.control.adaptation`), by name:
+            ``T_NA`` N·m, ``tau_tb`` s, ``clutch_scale``, ``kiss_shift_mm`` (the clutch model in use, learnt
+            within the launch), ``engine_offset_Nm`` (the engine map's offset).
         safe_state_cause: why the TCU is in SafeState, held from the step it entered it until it leaves
             ("" outside SafeState): a name of ``TCU_Status.SafeStateCause``'s ``VAL_`` table (the
             plausibility check, ``<input>_lost``/``_bad``/``_missing``, ``measurement_nonfinite``).
@@ -136,6 +139,7 @@ class TcuCommand:
     plausibility_faults: tuple[str, ...] = ()
     em_inhibited: bool = False
     safe_state_cause: str = ""
+    adaptation: tuple[tuple[str, float], ...] = ()
 
 
 class Controller(Protocol):

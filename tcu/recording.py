@@ -26,6 +26,8 @@ def record_command(rec: ColumnRecorder, t: float, c: TcuCommand, period_s: float
     rec.scalar("/tcu/mpc/iterations", t, c.mpc_iterations)
     rec.scalar("/tcu/mpc/slack", t, c.mpc_slack)
     rec.scalar("/tcu/em_inhibited", t, float(c.em_inhibited))
+    for name, value in c.adaptation:  # what the TCU knows of the car (tcu.control.adaptation)
+        rec.scalar(f"/tcu/adapt/{name}", t, value)
     for name in CHECKS:  # 1 while the plausibility check is failing
         rec.scalar(f"/tcu/plausibility/{name}", t, float(name in c.plausibility_faults))
     for q, pred in (("omega_e", c.omega_e_pred), ("omega_c", c.omega_c_pred)):

@@ -1,4 +1,5 @@
-"""The TCU's clutch temperature estimate carried across key cycles (``tcu --state FILE``).
+"""What the TCU carries across key cycles (``tcu --state FILE``): its clutch temperature estimate and
+what it learnt of the car.
 
 A real TCU keeps its clutch thermal estimate when it is switched off and, at the next start,
 lets it cool for the time it was off: a clutch heated by a launch a minute ago is still hot. The
@@ -6,7 +7,9 @@ file holds the observer's three nodes (θ̂_b, θ̂_cm, θ̂_fs of eq. (5) of [P
 time they were saved; at start-up the estimate is cooled over the time since with the observer's
 own model of eq. (5) with the clutch open (β = 0: convection to the bell housing only), exact for
 any length of time (:class:`tcu.control.thermal_observer.ThermalObserver` steps by the matrix
-exponential).
+exponential). It also holds the adaptation (:class:`tcu.control.adaptation.Learnt`: the engine's torque
+build-up, the clutch's friction level and kiss point), kept as learnt and bounded by the envelope when
+read (a file of version 1, before adaptation, has none: the nominal models).
 """
 from __future__ import annotations
 
@@ -18,22 +21,27 @@ from pathlib import Path
 
 from dbc.config import ConfigError
 
+from .control.adaptation import Learnt
 from .control.thermal_observer import ThermalObserver
 from .params import ThermalParams
 
 __all__ = ["SavedEstimate", "load_state", "save_state", "cooled"]
 
-_VERSION = 1
+_VERSION = 2
+#: the adaptation's keys in the file (:class:`tcu.control.adaptation.Learnt`'s fields)
+_LEARNT = ("T_NA", "tau_tb", "clutch_scale", "kiss_shift_mm", "launches")
 #: temperatures a saved estimate may hold, °C: the DBC range of ``TCU_Status.ClutchTempEstimate``
 _THETA_RANGE = (-40.0, 400.0)
 
 
 @dataclass(frozen=True)
 class SavedEstimate:
-    """θ̂_b, θ̂_cm, θ̂_fs (°C) as saved at ``saved_at`` (Unix time, s)."""
+    """θ̂_b, θ̂_cm, θ̂_fs (°C) as saved at ``saved_at`` (Unix time, s), and what was learnt (None: nothing, a
+    version 1 file)."""
 
     theta: tuple[float, float, float]
     saved_at: float
+    learnt: Learnt | None = None
 
 
 def load_state(path: str | Path) -> SavedEstimate | None:
@@ -49,25 +57,36 @@ def load_state(path: str | Path) -> SavedEstimate | None:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ConfigError(f"{path}: not a TCU state file ({exc}); delete it to start from the ambient estimate") from None
     try:
-        if doc["version"] != _VERSION:
-            raise ValueError(f"version {doc['version']!r}, expected {_VERSION}")
+        if doc["version"] not in (1, _VERSION):
+            raise ValueError(f"version {doc['version']!r}, expected 1 or {_VERSION}")
         theta = tuple(float(doc[k]) for k in ("theta_b_C", "theta_cm_C", "theta_fs_C"))
         saved_at = float(doc["saved_at_unix_s"])
         lo, hi = _THETA_RANGE
         if not all(math.isfinite(x) and lo <= x <= hi for x in theta) or not math.isfinite(saved_at):
             raise ValueError(f"temperatures must be finite within [{lo:g}, {hi:g}] degC and the time finite")
+        learnt = None
+        if doc["version"] >= 2:
+            got = doc["learnt"]
+            values = [float(got[k]) for k in _LEARNT]
+            if not all(map(math.isfinite, values)):
+                raise ValueError("learnt values must be finite")
+            learnt = Learnt(*values[:4], launches=int(values[4]))
     except (KeyError, TypeError, ValueError) as exc:
         raise ConfigError(f"{path}: not a TCU state file ({exc}); expected keys version, theta_b_C, theta_cm_C, "
-                          f"theta_fs_C, saved_at_unix_s") from None
-    return SavedEstimate(theta, saved_at)  # type: ignore[arg-type]
+                          f"theta_fs_C, saved_at_unix_s and (version 2) learnt with {', '.join(_LEARNT)}") from None
+    return SavedEstimate(theta, saved_at, learnt)  # type: ignore[arg-type]
 
 
-def save_state(path: str | Path, theta: tuple[float, float, float], now_unix_s: float) -> None:
-    """Write the estimate atomically (a TCU killed while writing leaves the previous file)."""
+def save_state(path: str | Path, theta: tuple[float, float, float], now_unix_s: float,
+               learnt: Learnt | None = None) -> None:
+    """Write the estimate and what was learnt atomically (a TCU killed while writing leaves the previous file)."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps({"version": _VERSION, "theta_b_C": theta[0], "theta_cm_C": theta[1],
-                               "theta_fs_C": theta[2], "saved_at_unix_s": now_unix_s}, indent=2) + "\n")
+    doc = {"version": _VERSION, "theta_b_C": theta[0], "theta_cm_C": theta[1], "theta_fs_C": theta[2],
+           "saved_at_unix_s": now_unix_s}
+    if learnt is not None:
+        doc["learnt"] = {k: getattr(learnt, k) for k in _LEARNT}
+    tmp.write_text(json.dumps(doc, indent=2) + "\n")
     os.replace(tmp, path)
 
 

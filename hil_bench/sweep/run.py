@@ -8,6 +8,7 @@ with status ``error`` and the message.
 """
 from __future__ import annotations
 
+import dataclasses
 import tempfile
 import time
 import traceback
@@ -120,8 +121,13 @@ def status_of(summary: dict) -> str:
 
 
 def _record(task: RunTask) -> tuple[dict[str, bytes], dict]:
-    """Run ``task`` again with a Rerun recording and a CAN trace (lockstep: the same launch) and
-    return both files' bytes, so a run on another machine hands them back to the campaign."""
+    """Run ``task`` again with a Rerun recording and a CAN trace of its last launch (lockstep: the same
+    launches) and return both files' bytes, so a run on another machine hands them back to the campaign."""
+    learnt = None
+    for _ in range(task.launches - 1):
+        first = build_launch(task, tcu_learnt=learnt)
+        first.run()
+        learnt = first.learnt
     with tempfile.TemporaryDirectory(prefix="hil-sweep-") as tmp:
         rrd, trace = Path(tmp) / "run.rrd", Path(tmp) / f"run{TRACE_SUFFIX}"
         rec = open_recording(types.SimpleNamespace(save=str(rrd)), f"hil-sweep-{task.key}",
@@ -130,7 +136,8 @@ def _record(task: RunTask) -> tuple[dict[str, bytes], dict]:
         for path, style in series_styles(prefix, task.mode):
             rec.log(path, style, static=True)
         try:
-            summary = build_launch(task, recorder=ColumnRecorder(rec, prefix), trace_path=trace).run()
+            summary = build_launch(task, recorder=ColumnRecorder(rec, prefix), trace_path=trace,
+                                   tcu_learnt=learnt).run()
         finally:
             rec.flush()
             rec.disconnect()
@@ -144,11 +151,19 @@ def run_one(task: RunTask) -> RunResult:
     row = task.row()
     files: dict[str, bytes] = {}
     try:
-        launch = build_launch(task)
-        summary = launch.run()
+        learnt, statuses = None, []
+        for i in range(task.launches):  # the same car again, the TCU's learnt state carried
+            launch = build_launch(task, tcu_learnt=learnt)
+            summary = launch.run()
+            learnt = launch.learnt
+            statuses.append(status_of(summary))
+            if i == 0 and task.launches > 1:  # before adaptation: the first launch's figures
+                row.update({f"first.{k}": v for k, v in {**summary, **observer_error(launch.frames)}.items()
+                            if k not in ("scenario", "mode")})
         row.update({k: v for k, v in summary.items() if k not in ("scenario", "mode")})
         row.update(observer_error(launch.frames))
-        row["status"], row["error"] = status_of(summary), None
+        row.update({f"adapt.{k}": v for k, v in dataclasses.asdict(learnt).items()})
+        row["status"], row["error"] = next((st for st in statuses if st != "ok"), "ok"), None
     except ConfigError as exc:  # a value that makes a model invalid: the message names it
         row["status"], row["error"] = "error", f"ConfigError: {exc}"
     except Exception as exc:  # the run's failure is its row, never the campaign's

@@ -22,7 +22,7 @@ from tcu.control.inversions import ClutchModelInverse, EngineMapInverse
 from tcu.interface import TcuMeasurement
 from tcu.params import EngineMapParams, EnvelopeParams, TcuParams
 
-__all__ = ["EngineMapOffset", "Learnt", "ClutchCharacteristic", "clutch_scale_range", "shift_range"]
+__all__ = ["EngineMapOffset", "Learnt", "ClutchCharacteristic", "BuildUpFit", "clutch_scale_range", "shift_range"]
 
 
 class EngineMapOffset:
@@ -190,3 +190,53 @@ class ClutchCharacteristic:
         resid = np.where(ok, self._syy - 2.0 * scale * self._sxy + scale * scale * self._sxx, np.inf)
         i = int(np.argmin(resid))
         return float(scale[i]), float(self.shifts[i])
+
+
+class BuildUpFit:
+    """The engine's torque build-up (parameters.md §1.6: the torque without boost T_NA at once, the rest
+    through the turbo lag τ_tb), fitted to one launch: the torque the TCU asked for each step (its
+    ``EngineTorqueRef``, which the pedal delivers once :class:`EngineMapOffset` has learnt the map) against
+    the ``EngineTorqueActual`` the ECM answered with, the boost state of every candidate simulated over the
+    launch as the TCU's own model does it (:class:`tcu.control.engine_torque.EngineTorqueModel`), on a grid
+    of T_NA and τ_tb over the envelope; the candidate with the smallest squared error wins. A launch in
+    which the engine never delivered less than asked (``MIN_LIMITED`` steps) says nothing of its build-up:
+    the fit keeps what it had.
+
+    :param engine: the TCU's nominal engine map (its full-load curve).
+    :param env: the envelope (the grid's ranges).
+    :param Ts: control period, s.
+    :param tol: the engine counts as boost-limited when it gives this much less than asked, N·m.
+    """
+
+    MIN_LIMITED = 5
+    N_T_NA, N_TAU = 51, 40
+
+    def __init__(self, engine: EngineMapInverse, env: EnvelopeParams, Ts: float, tol: float):
+        self._map, self._Ts, self._tol = engine, Ts, tol
+        self.T_NA = np.linspace(env.T_NA_min, env.T_NA_max, self.N_T_NA)[:, None]
+        self.tau = np.geomspace(env.tau_tb_min, env.tau_tb_max, self.N_TAU)[None, :]
+        self.reset()
+
+    def reset(self) -> None:
+        """A new launch: no samples."""
+        self._rows: list[tuple[float, float, float]] = []  # (asked, answered, full load at ω_e), N·m
+
+    def observe(self, T_asked: float, T_e_actual: float, omega_e: float) -> None:
+        """One step: the ECM's answer ``T_e_actual`` to the torque asked last step, at ``omega_e``."""
+        if all(map(math.isfinite, (T_asked, T_e_actual, omega_e))):
+            self._rows.append((T_asked, T_e_actual, self._map.full_load(omega_e)))
+
+    def fit(self) -> tuple[float, float] | None:
+        """``(T_NA, tau_tb)`` of the launch, or None when it says nothing of the build-up."""
+        if sum(1 for a, y, _ in self._rows if y < a - self._tol) < self.MIN_LIMITED:
+            return None
+        a = 1.0 - np.exp(-self._Ts / self.tau)
+        z = np.zeros((self.N_T_NA, self.N_TAU))
+        err = np.zeros_like(z)
+        for asked, answered, t_fl in self._rows:
+            t_na = np.minimum(self.T_NA, t_fl)
+            span = np.maximum(t_fl - t_na, 1e-9)
+            z = z + a * (np.clip((asked - t_na) / span, 0.0, 1.0) - z)
+            err += (np.minimum(asked, t_na + z * span) - answered) ** 2
+        i, j = np.unravel_index(int(np.argmin(err)), err.shape)
+        return float(self.T_NA[i, 0]), float(self.tau[0, j])

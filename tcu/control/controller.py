@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from tcu.control.adaptation import ClutchCharacteristic, EngineMapOffset, Learnt
+from tcu.control.adaptation import BuildUpFit, ClutchCharacteristic, EngineMapOffset, Learnt
 from tcu.control.final_approach import FinalApproach
 from tcu.control.inversions import ClutchModelInverse, EngineMapInverse
 from tcu.control.launch import LaunchInputs, next_phase
@@ -73,6 +73,7 @@ class TcuController:
         #: what was learnt of the car (bounded by the envelope), carried from launch to launch
         self.learnt = (learnt or Learnt.nominal(params)).bounded(params)
         self.clutch_fit = ClutchCharacteristic(self.clutch, params)
+        self.buildup_fit = BuildUpFit(self.engine, params.envelope, params.mpc.Ts, params.engine_map.T_limit_tol)
         #: the end of every launch's slip, whatever the law (tcu.control.final_approach)
         self.final = FinalApproach(params)
         self._lock: tuple[float, float, float] | None = None  # (t, ω_e, ω̇_c) at lock-up, while Locked
@@ -155,7 +156,7 @@ class TcuController:
         self._obs_in = (out["T_fc_ref"], obs_we, obs_wc, clamped) if valid or held else (0.0, 0.0, 0.0, False)
         self._last_cmd = TcuCommand(phase=phase, invalid_inputs=meas.invalid_inputs,
                                     plausibility_faults=self.last_verdict.faults, em_inhibited=self._em_off,
-                                    safe_state_cause=self._safe_cause, **out)
+                                    safe_state_cause=self._safe_cause, adaptation=self._adaptation(), **out)
         return self._last_cmd
 
     def _advance_observer(self, t: float) -> tuple[float, float]:
@@ -169,6 +170,11 @@ class TcuController:
             self.observer.update(dt, *self._obs_in)
         return dt, self.observer.theta_cm
 
+    def _adaptation(self) -> tuple[tuple[str, float], ...]:
+        """What the TCU knows of the car now (:attr:`TcuCommand.adaptation`)."""
+        return (("T_NA", self.learnt.T_NA), ("tau_tb", self.learnt.tau_tb), ("clutch_scale", self.clutch.scale),
+                ("kiss_shift_mm", self.clutch.shift_mm), ("engine_offset_Nm", self.engine_offset.dT))
+
     def _learn(self, meas: TcuMeasurement, valid: bool, phase: LaunchPhase, prev: LaunchPhase) -> None:
         """Adaptation (:mod:`tcu.control.adaptation`), from valid measurements nothing is suspect in: at a
         launch's start the models take what was learnt before; while it slips, the engine's answer to the
@@ -181,6 +187,7 @@ class TcuController:
             self.engine_offset.reset()
             self.clutch.adapt(self.learnt.clutch_scale, self.learnt.kiss_shift_mm)
             self.clutch_fit.reset(self.learnt.clutch_scale, self.learnt.kiss_shift_mm)
+            self.buildup_fit.reset()
             self.law.adapt(self.learnt.engine_map(self.params.engine_map))
             return
         if not (trusted and phase in launching and prev in launching and self._last_cmd is not None):
@@ -189,10 +196,11 @@ class TcuController:
         if phase is LaunchPhase.Slipping and last is not None:
             self.clutch_fit.observe(last, meas)
             self.clutch.adapt(*self.clutch_fit.estimate())
+            self.buildup_fit.observe(self._last_cmd.T_e_ref, meas.T_e_actual, meas.omega_e)
         elif phase is LaunchPhase.Locked and prev is LaunchPhase.Slipping:
             scale, shift = self.clutch_fit.estimate()
-            self.learnt = dataclasses.replace(self.learnt, clutch_scale=scale, kiss_shift_mm=shift,
-                                              launches=self.learnt.launches + 1)
+            T_NA, tau = self.buildup_fit.fit() or (self.learnt.T_NA, self.learnt.tau_tb)
+            self.learnt = Learnt(T_NA, tau, scale, shift, self.learnt.launches + 1).bounded(self.params)
 
     def _plausibility(self, meas: TcuMeasurement) -> Verdict:
         """The plausibility hook: this measurement's :class:`Verdict` against the last command; keeps
@@ -385,9 +393,11 @@ _PRED = ("omega_e_pred", "omega_c_pred")
 _TOGETHER = {f: g for g in (_ENGINE, _CLUTCH, _EM, _PRED) for f in g}
 
 
-def make_controller(name: str, params: TcuParams, mode: str = "hev", theta_0: float = 40.0) -> Controller:
-    """The TCU controller with the Slipping-phase law ``name`` (one of :data:`CONTROLLERS`).
+def make_controller(name: str, params: TcuParams, mode: str = "hev", theta_0: float = 40.0,
+                    learnt: Learnt | None = None) -> Controller:
+    """The TCU controller with the Slipping-phase law ``name`` (one of :data:`CONTROLLERS`), starting from
+    what an earlier TCU learnt of the car (``learnt``; default: nothing).
 
     :raises ConfigError: (ValueError) on an unknown name or mode.
     """
-    return TcuController(params, mode, theta_0, law=name)
+    return TcuController(params, mode, theta_0, law=name, learnt=learnt)

@@ -1,0 +1,139 @@
+"""Issue 20: the TCU launches any car of its declared envelope (tcu.toml [envelope], docs/envelope.md), and
+learns the car it drives.
+
+Every car here is the emulators' truth moved inside the envelope (hil_bench.sweep.envelope: the same table
+the envelope campaign draws from); the TCU keeps its nominal parameter file.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from ecu_emulators.params import load_vehicle, vehicle_from_doc
+from ecu_emulators.plant.clutch import torque_capacity
+from ecu_emulators.scenario import get_scenario
+from hil_bench.launch import LaunchRun
+from hil_bench.sweep.run import build_launch, observer_error
+from hil_bench.sweep.spec import DEFAULT_FILES, Inputs, RunTask, envelope_vary
+from dbc.config import read_toml
+from dbc.secoc import KeyRing
+from tcu.control.adaptation import Learnt
+from tcu.control.inversions import ClutchModelInverse
+from tcu.params import load_tcu_params
+from tcu.state import load_state, save_state
+
+TCU = load_tcu_params()
+INPUTS = Inputs.read(DEFAULT_FILES["vehicle"], DEFAULT_FILES["scenarios"], DEFAULT_FILES["tcu"], KeyRing.load())
+VARY = envelope_vary(INPUTS)
+
+
+def _task(values: dict[str, float], mode: str, controller: str = "mpc", scenario: str = "paper-2",
+          duration_s: float = 4.5) -> RunTask:
+    sc = INPUTS.scenario(scenario)
+    sv = {f.name: float(values.get(f.name, getattr(sc, f.name))) for f in dataclasses.fields(sc)
+          if f.metadata.get("unit")}
+    sv["duration_s"] = duration_s
+    return RunTask("test", scenario, mode, controller, 0, 0, 0, 0, values, sv, (), INPUTS)
+
+
+def _vehicle(**changes: float):
+    """The bench's vehicle file with ``SECTION__KEY=value`` changes."""
+    doc = read_toml(DEFAULT_FILES["vehicle"])
+    for k, v in changes.items():
+        section, key = k.split("__")
+        doc[section] = dict(doc[section])
+        doc[section][key] = {**doc[section][key], "value": v}
+    return vehicle_from_doc(doc, "test vehicle")
+
+
+def test_the_parameter_sheets_engine_launches_in_all_four_and_saves_in_scenario_2():
+    """parameters.md 1.6's own engine (T_NA 135 N m, tau_tb 0.4 s: quicker and stronger than the calibrated one):
+    before issue 20 three of the four launches went to SafeState (engine_torque) and never locked up."""
+    veh = _vehicle(engine__T_NA=135.0, engine__tau_tb=0.4)
+    runs = {(s, m): LaunchRun(get_scenario(s), m, veh, TCU).run() for s in ("paper-1", "paper-2") for m in ("ice", "hev")}
+    for run in runs.values():
+        assert run["failure"] is None and run["lockup_time_s"] is not None
+        assert run["omega_e_min_rad_s"] >= 80.0 and run["constraint_violations"] == 0
+    ice, hev = runs[("paper-2", "ice")], runs[("paper-2", "hev")]
+    assert 100 * (ice["theta_cm_rise_C"] - hev["theta_cm_rise_C"]) / ice["theta_cm_rise_C"] >= 30.0
+
+
+@settings(max_examples=10, deadline=None)
+@given(u=st.fixed_dictionaries({n: st.floats(0.001, 0.999) for n in VARY}), mode=st.sampled_from(["ice", "hev"]),
+       controller=st.sampled_from(["mpc", "pi"]))
+def test_a_healthy_car_anywhere_in_the_envelope_trips_no_check_and_locks_up_comfortably(u, mode, controller):
+    """Any car of the envelope (every range at once: engine, clutch, actuators, mass, slope, the clutch's
+    temperature, the thermal alphas, the sensors' biases): no plausibility check trips, the launch locks up
+    without stalling, inside (7)-(11), with the comfort of item 4 (jerk <= 10 m/s^3, lurch <= 0.1 m/s^2)."""
+    values = {n: d.ppf(u[n], INPUTS.variables[n].nominal(INPUTS, INPUTS.scenario("paper-2"))) for n, d in VARY.items()}
+    launch = build_launch(_task(values, mode, controller))
+    s = launch.run()
+    assert not [c.plausibility_faults for c in launch.commands if c is not None and c.plausibility_faults]
+    assert s["failure"] is None and s["lockup_time_s"] is not None, s["failure"]
+    assert s["omega_e_min_rad_s"] >= 80.0 and s["constraint_violations"] == 0
+    assert s["lockup_jerk_m_s3"] <= 10.0 and s["lurch_m_s2"] <= 0.1
+
+
+def _launches(vehicle, n: int, tmp_path, mode: str = "ice"):
+    """``n`` paper-2 launches of one car, the TCU's learnt state carried through its --state file:
+    [(learnt, summary, observer error, the true clutch torques while it slipped)]."""
+    path, out = tmp_path / "tcu-state.json", []
+    for _ in range(n):
+        saved = load_state(path)
+        run = LaunchRun(get_scenario("paper-2"), mode, vehicle, TCU, tcu_learnt=saved.learnt if saved else None)
+        summary = run.run()
+        save_state(path, run.tcu.controller.observer.state, 0.0, run.learnt)
+        used = sorted(v["ClutchTorqueTrue"] for _, name, v in run.frames
+                      if name == "HIL_ClutchTorque" and v["SlipSpeed"] > 2.0 and v["ClutchTorqueTrue"] > 1.0)
+        out.append((load_state(path).learnt, summary, observer_error(run.frames), used))
+    return out
+
+
+def _clutch_error(learnt: Learnt, vehicle, theta_C: float, used: list[float]) -> float:
+    """The largest relative error of the learnt clutch model against the plant's clutch (eq. (4) at the
+    launch's temperature, 20 rad/s of slip) over the torques the launch transmitted while slipping (its
+    10th to 90th percentile)."""
+    lo, hi = used[len(used) // 10], used[9 * len(used) // 10]
+    model = ClutchModelInverse(TCU.clutch_model)
+    model.adapt(learnt.clutch_scale, learnt.kiss_shift_mm)
+    cp = vehicle.plant.clutch
+    errs = []
+    for i in range(400):
+        x = 1.5 + i * 0.01
+        true = torque_capacity(20.0, x, theta_C, theta_C, cp)
+        if lo <= true <= hi:
+            errs.append(abs(model.torque(x) / true - 1.0))
+    assert len(errs) > 20
+    return max(errs)
+
+
+def test_a_clutch_with_20_percent_less_friction_is_learnt_within_two_launches(tmp_path):
+    veh = _vehicle(clutch__mu_0=0.8 * load_vehicle().plant.clutch.mu_0)
+    runs = _launches(veh, 2, tmp_path)
+    assert all(summary["failure"] is None for _, summary, _, _ in runs)
+    learnt, used = runs[1][0], runs[1][3]
+    assert learnt.launches == 2
+    assert _clutch_error(learnt, veh, 220.0, used) <= 0.10  # the learnt model within 10 % of the plant's torque
+    assert _clutch_error(Learnt.nominal(TCU), veh, 220.0, used) > 0.10  # the nominal model was not
+    assert runs[1][2]["observer_error_max_K"] <= 3.0  # the observer fed with the learnt clutch's torque
+
+
+def test_an_engine_with_150_Nm_without_boost_is_learnt_within_two_launches(tmp_path):
+    veh = _vehicle(engine__T_NA=150.0)
+    runs = _launches(veh, 2, tmp_path)
+    learnt = runs[1][0]
+    assert all(summary["failure"] is None for _, summary, _, _ in runs)
+    assert learnt.T_NA == pytest.approx(150.0, rel=0.10) and TCU.engine_map.T_NA == 70.0
+    assert learnt.tau_tb == pytest.approx(veh.engine.tau_tb, rel=0.10)
+    assert runs[1][2]["observer_error_max_K"] <= 3.0
+
+
+def test_what_was_learnt_is_bounded_by_the_envelope_when_read():
+    env = TCU.envelope
+    wild = Learnt(1e4, -1.0, 50.0, 9.0, 3).bounded(TCU)
+    assert (wild.T_NA, wild.tau_tb) == (env.T_NA_max, env.tau_tb_min)
+    assert wild.kiss_shift_mm == pytest.approx(env.kiss_mm + env.kiss_hot_mm) and wild.launches == 3
+    assert math.isfinite(wild.clutch_scale) and wild.clutch_scale < 2.0
