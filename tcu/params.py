@@ -185,6 +185,7 @@ class LaunchParams:
     em_rampout_rate: float = param("N*m/s", 1e-3, 1e5, "EM ramp-out after lock")
     K_hold: float = param("N*m*s/rad", 0.0, 100.0, "locked-phase speed-hold gain")
     T_accel: float = param("s", 1e-3, 10.0, "the acceleration at lock-up fades out with this time constant")
+    jerk_max: float = param("m/s^3", 0.1, 100.0, "or slower: the car's jerk while it fades stays under this")
     theta_on: float = param("degC", -40.0, 600.0, "EM assist threshold on the estimate (both control laws)")
     theta_hyst: float = param("K", 0.0, 100.0, "switch-off hysteresis of the EM assist")
 
@@ -198,6 +199,8 @@ class PiParams:
     K_p_slip: float = param("N*m*s/rad", 0.0, 1e3, "slip-speed PI, proportional")
     K_i_slip: float = param("N*m/rad", 0.0, 1e4, "slip-speed PI, integral")
     T_e_follow: float = param("N*m", 0.0, 1e3, "engine counted as saturated when it delivers this much less than asked")
+    omega_floor: float = param("rad/s", 0.0, 100.0, "the no-kill floor lies this far above omega_e_min")
+    K_floor: float = param("1/s", 0.0, 1e3, "the engine approaches the floor at most as exp(-K_floor t)")
 
 
 @dataclass(frozen=True)

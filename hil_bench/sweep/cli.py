@@ -29,7 +29,7 @@ from dbc.config import ConfigError
 from dbc.secoc import add_secoc_arguments, banner as secoc_banner, keys_from_args
 from tcu.control import CONTROLLERS
 from .executors import DaskBackend, DaskMissing, PoolBackend, WorkersDying, execute
-from .report import campaign_summary, markdown, plot
+from .report import campaign_summary, envelope_markdown, envelope_plot, envelope_summary, markdown, plot
 from .run import RunResult
 from .spec import DEFAULT_FILES, MODES, PAPER_SCENARIOS, RunTask, _names, campaign_id, load_spec, options_spec, plan
 
@@ -264,18 +264,25 @@ def main(argv: list[str] | None = None) -> int:
     rows = store.ordered(order)
     summary = campaign_summary(rows, list(spec.grid))
     text = markdown(summary, f"Campaign {out.name}: {len(rows)} runs")
+    doc = {"campaign": store.campaign, "runs": len(rows), "groups": summary}
+    if spec.envelope and rows:  # the envelope campaign's own tables (issue 20)
+        doc["envelope"] = envelope_summary(rows)
+        text += envelope_markdown(doc["envelope"])
     out.with_suffix(".md").write_text(text)
-    out.with_suffix(".summary.json").write_text(json.dumps({"campaign": store.campaign, "runs": len(rows),
-                                                            "groups": summary}, indent=2) + "\n")
+    out.with_suffix(".summary.json").write_text(json.dumps(doc, indent=2) + "\n")
     if not args.no_plots and rows:
         plot(rows, summary, out.with_suffix(".png"), list(spec.grid))
+        if spec.envelope:
+            envelope_plot(rows, out.with_name(out.stem + "-envelope.png"))
     try:
         print(text, flush=True)
     except BrokenPipeError:  # stdout closed early (| head): the files are written
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     if not args.quiet:
         print(f"hil-sweep: {out} ({len(rows)} rows), {out.with_suffix('.md')}, {out.with_suffix('.summary.json')}"
-              + ("" if args.no_plots else f", {out.with_suffix('.png')}"), file=sys.stderr)
+              + ("" if args.no_plots else f", {out.with_suffix('.png')}")
+              + (f", {out.with_name(out.stem + '-envelope.png')}" if spec.envelope and not args.no_plots else ""),
+              file=sys.stderr)
     return status
 
 

@@ -16,7 +16,8 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-__all__ = ["stats", "paired_reductions", "campaign_summary", "markdown", "plot", "FIGURES"]
+__all__ = ["stats", "paired_reductions", "campaign_summary", "markdown", "plot", "FIGURES", "envelope_summary",
+           "envelope_markdown", "envelope_plot"]
 
 #: the distributions reported per group and mode: (row column, label, unit)
 FIGURES = (("theta_cm_rise_C", "rise", "K"), ("lockup_time_s", "lock-up", "s"),
@@ -154,6 +155,126 @@ def plot(rows: Sequence[dict], summary: Sequence[dict], path: str | Path, grid: 
                              f"p95 {s['p95']:.1f})", fontsize=9)
             ax.set_xlabel("rise reduction HEV vs ICE, paired by sample, %")
             ax.set_ylabel("samples")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# --- the envelope campaign (issue 20) ------------------------------------------------------------------
+
+#: the regions of the HEV saving's table: (label, low, high) of the clutch's temperature at the launch and
+#: of the slope; the bounds split the envelope's ranges (20-240 degC, 0-15 deg) in three
+THETA_BANDS = (("20-100 degC", -math.inf, 100.0), ("100-170 degC", 100.0, 170.0), ("170-240 degC", 170.0, math.inf))
+SLOPE_BANDS = (("0-5 deg", -math.inf, 5.0), ("5-10 deg", 5.0, 10.0), ("10-15 deg", 10.0, math.inf))
+#: the comfort limits of issue 20 item 4
+JERK_MAX_M_S3, LURCH_MAX_M_S2 = 10.0, 0.1
+OMEGA_E_MIN_RAD_S = 80.0
+
+
+def envelope_summary(rows: Sequence[dict]) -> dict:
+    """What the envelope campaign must show, per controller and mode: false SafeStates (a healthy car: no fault
+    was injected, so every SafeState is false), launches without lock-up, stalls (ω_e below the no-kill 80 rad/s),
+    runs with a constraint violated, the comfort at lock-up and the observer's error before adaptation (the
+    first launch, ``first.*``) and after (the last); and the HEV saving by region (θ_0 × slope)."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r.get("controller"), r["mode"]), []).append(r)
+    out: dict = {"groups": [], "saving_by_region": []}
+    for (ctl, mode), mine in groups.items():
+        ran = [r for r in mine if _launched(r)]
+        first = lambda r, k: r.get(f"first.{k}", r.get(k))  # noqa: E731 - a one-launch campaign has no first.*
+        out["groups"].append({
+            "controller": ctl, "mode": mode, "runs": len(mine), "launched": len(ran),
+            "false_safe_states": sum(1 for r in ran if r.get("safe_state_cause") or first(r, "safe_state_cause")),
+            "no_lockup": sum(1 for r in ran if r.get("lockup_time_s") is None or first(r, "lockup_time_s") is None),
+            "stalls": sum(1 for r in ran if min(r["omega_e_min_rad_s"], first(r, "omega_e_min_rad_s"))
+                          < OMEGA_E_MIN_RAD_S),
+            "constraint_violated": sum(1 for r in ran if r["constraint_violations"]
+                                       or first(r, "constraint_violations")),
+            "jerk_m_s3": stats(x for r in ran for x in (r.get("lockup_jerk_m_s3"), first(r, "lockup_jerk_m_s3"))),
+            "lurch_m_s2": stats(x for r in ran for x in (r.get("lurch_m_s2"), first(r, "lurch_m_s2"))),
+            "observer_error_before_K": stats(first(r, "observer_error_max_K") for r in ran),
+            "observer_error_after_K": stats(r.get("observer_error_max_K") for r in ran),
+        })
+    for ctl in dict.fromkeys(r.get("controller") for r in rows):
+        mine = [r for r in rows if r.get("controller") == ctl]
+        for tl, t0, t1 in THETA_BANDS:
+            for sl, s0, s1 in SLOPE_BANDS:
+                region = [r for r in mine if t0 <= r["param.theta_0_C"] < t1 and s0 <= r["param.slope_deg"] < s1]
+                out["saving_by_region"].append({"controller": ctl, "theta_0": tl, "slope": sl,
+                                                "reduction_pct": stats(paired_reductions(region))})
+    return out
+
+
+def envelope_markdown(env: dict) -> str:
+    """The envelope summary as Markdown: the failures and comfort table, the saving by region."""
+    out = ["", "### Over the envelope", "",
+           "Every car is healthy (no fault injected): a SafeState is a false one. Counts over the runs that launched, "
+           "each launch of a run counted (before and after adaptation); jerk within ±0.1 s of lock-up, lurch the "
+           "slip deceleration of the last 50 ms; the observer's largest |estimate - truth| before adaptation (the "
+           "first launch) and after (the last).", "",
+           "| controller | mode | runs | false SafeStates | no lock-up | ω_e < 80 rad/s | constraint violated "
+           "| jerk p50 / p95 / max m/s³ | lurch p50 / p95 / max m/s² | observer error before p50 / p95 / max K "
+           "| after p50 / p95 / max K |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
+    three = lambda s: f"{_f(s.get('p50'))} / {_f(s.get('p95'))} / {_f(s.get('max'))}"  # noqa: E731
+    for g in env["groups"]:
+        out.append(f"| {g['controller']} | {g['mode']} | {g['runs']} | {g['false_safe_states']} | {g['no_lockup']} | "
+                   f"{g['stalls']} | {g['constraint_violated']} | {three(g['jerk_m_s3'])} | "
+                   f"{_f(g['lurch_m_s2'].get('p50'), '.3f')} / {_f(g['lurch_m_s2'].get('p95'), '.3f')} / "
+                   f"{_f(g['lurch_m_s2'].get('max'), '.3f')} | {three(g['observer_error_before_K'])} | "
+                   f"{three(g['observer_error_after_K'])} |")
+    ctls = list(dict.fromkeys(e["controller"] for e in env["saving_by_region"]))
+    out += ["", "HEV-vs-ICE reduction of the rise by region (clutch temperature at the launch × slope), paired by "
+            "car: mean % (pairs).", "",
+            "| controller | θ_0 | " + " | ".join(s for s, _, _ in SLOPE_BANDS) + " |",
+            "|---|---|" + "---|" * len(SLOPE_BANDS)]
+    for ctl in ctls:
+        for tl, _, _ in THETA_BANDS:
+            cells = [e["reduction_pct"] for e in env["saving_by_region"] if e["controller"] == ctl and e["theta_0"] == tl]
+            out.append(f"| {ctl} | {tl} | " + " | ".join(f"{_f(c.get('mean'), '.1f')} ({c['n']})" for c in cells) + " |")
+    return "\n".join(out) + "\n"
+
+
+def envelope_plot(rows: Sequence[dict], path: str | Path) -> None:
+    """The envelope campaign's figure: the HEV saving against the clutch's temperature at the launch (colour:
+    the slope), and the lurch and jerk at lock-up against their limits, per controller.
+
+    :raises ImportError: when matplotlib is missing.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ctls = list(dict.fromkeys(r.get("controller") for r in rows))
+    fig, axes = plt.subplots(len(ctls), 3, figsize=(13.5, 3.6 * len(ctls)), squeeze=False)
+    for i, ctl in enumerate(ctls):
+        mine = [r for r in rows if r.get("controller") == ctl and _launched(r)]
+        by: dict = {}
+        for r in mine:
+            by.setdefault(r["sample"], {})[r["mode"]] = r
+        pairs = [(p["ice"], p["hev"]) for p in by.values() if "ice" in p and "hev" in p
+                 and (p["ice"].get("theta_cm_rise_C") or 0) > 0 and p["hev"].get("theta_cm_rise_C") is not None]
+        ax = axes[i][0]
+        sc = ax.scatter([a["param.theta_0_C"] for a, _ in pairs],
+                        [100 * (a["theta_cm_rise_C"] - b["theta_cm_rise_C"]) / a["theta_cm_rise_C"] for a, b in pairs],
+                        c=[a["param.slope_deg"] for a, _ in pairs], cmap="viridis", s=10)
+        fig.colorbar(sc, ax=ax, label="slope, deg")
+        ax.axvline(200.0, color="0.5", linestyle=":", linewidth=1)
+        ax.set_xlabel("clutch temperature at the launch, degC")
+        ax.set_ylabel("HEV saving of the rise, %")
+        ax.set_title(f"{ctl}: HEV vs ICE, paired by car", fontsize=10)
+        for ax, col, lim, label in ((axes[i][1], "lurch_m_s2", LURCH_MAX_M_S2, "lurch at lock-up, m/s²"),
+                                    (axes[i][2], "lockup_jerk_m_s3", JERK_MAX_M_S3, "jerk at lock-up, m/s³")):
+            vals = [r[col] for r in mine if r.get(col) is not None]
+            if vals:
+                ax.hist(vals, bins=30, color="0.35")
+            ax.axvline(lim, color="r", linewidth=1, label=f"limit {lim:g}")
+            ax.set_xlabel(label)
+            ax.set_ylabel("runs")
+            ax.legend(fontsize=8)
+            ax.set_title(f"{ctl}, ICE and HEV", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

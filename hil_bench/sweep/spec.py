@@ -225,6 +225,8 @@ class Spec:
     design: str = "monte_carlo"
     #: launches of each run, one after the other on the same car, the TCU's learnt state carried
     launches: int = 1
+    #: the cars are drawn from the TCU's envelope (``[envelope]`` of the spec)
+    envelope: bool = False
 
     def identity(self) -> dict:
         """What the rows of a campaign depend on besides their own key (not the sample count of a Monte
@@ -432,7 +434,8 @@ def _spec_from_doc(doc: dict, where: str, inputs: Inputs, labels: dict[str, str]
     if isinstance(launches, bool) or not isinstance(launches, int) or not 1 <= launches <= 100:
         raise ConfigError(f"{at('launches')}: expected an integer 1..100 (launches of each run on the same car, the "
                           f"TCU's learnt state carried), got {launches!r}")
-    return Spec(seed, scenarios, modes, controllers, duration, tuple(faults), grid, samples, vary, design, launches)
+    return Spec(seed, scenarios, modes, controllers, duration, tuple(faults), grid, samples, vary, design, launches,
+                env is not None)
 
 
 def load_spec(path: str | Path, files: dict[str, str] = DEFAULT_FILES, keys: KeyRing | None = None

@@ -76,7 +76,8 @@ class TcuController:
         self.buildup_fit = BuildUpFit(self.engine, params.envelope, params.mpc.Ts, params.engine_map.T_limit_tol)
         #: the end of every launch's slip, whatever the law (tcu.control.final_approach)
         self.final = FinalApproach(params)
-        self._lock: tuple[float, float, float] | None = None  # (t, ω_e, ω̇_c) at lock-up, while Locked
+        # (t, ω_e, ω̇_c, the locked model's miss of the last request, N·m) at lock-up, while Locked
+        self._lock: tuple[float, float, float, float] | None = None
         self._prev_meas: TcuMeasurement | None = None  # the last step's measurement, when trusted
         self.phase = LaunchPhase.Standby
         self.nonfinite_count = 0  #: command fields replaced by the NaN/inf guard, cumulative
@@ -313,20 +314,26 @@ class TcuController:
     def _locked(self, meas: TcuMeasurement, dt: float) -> dict[str, Any]:
         """Clutch to rest (fully engaged: T_fc^ref = T_fc,max, the actuator's lag is the observer's), EM
         ramped out, engine torque for the locked driveline (parameters.md §1.2): the road load and an
-        acceleration that goes on from the one the car had at lock-up and fades out with ``T_accel``,
+        acceleration that goes on from the one the car had at lock-up and fades out with ``T_accel`` (or
+        slower, so the car's jerk stays under ``jerk_max``), with what this model missed of the last
+        Slipping request at lock-up (another car's mass, engine, road load estimate) fading as well,
         held to the speed that acceleration leads to by a slow ``K_hold`` (docs/tcu.md, "Locked"): the
         driver gets the engine back without a torque step at the lock-up."""
         prm, lim, mdl = self.params, self.params.limits, self.params.model
         we, u_prev = meas.omega_e, self._u_prev
-        if self._lock is None:  # the first Locked step: the acceleration and speed at lock-up
-            self._lock = (meas.t, we, self.final.clutch_acceleration())
-        t_L, w_L, a_L = self._lock
-        T_a = prm.launch.T_accel
-        fade = math.exp(-max(meas.t - t_L, 0.0) / T_a)
-        a_cmd, w_ref = a_L * fade, w_L + a_L * T_a * (1.0 - fade)
         T_m = max(0.0, u_prev[2] - prm.launch.em_rampout_rate * dt) if self._s and not self._em_off else 0.0
-        T_e = (self._J_lock * a_cmd + meas.T_w / self._r1rd + (mdl.b_e + mdl.b_g) * we
-               - self._s * self._r2_r1 * T_m + prm.launch.K_hold * (w_ref - we))
+        locked = lambda a, w_ref: (self._J_lock * a + meas.T_w / self._r1rd + (mdl.b_e + mdl.b_g) * we  # noqa: E731
+                                   - self._s * self._r2_r1 * T_m + prm.launch.K_hold * (w_ref - we))
+        if self._lock is None:  # the first Locked step: the acceleration and speed at lock-up, and what the
+            a_L = self.final.clutch_acceleration()  # model of the locked driveline misses of the last request
+            T_off = u_prev[0] - locked(a_L, we) if math.isfinite(u_prev[0]) else 0.0
+            self._lock = (meas.t, we, a_L, T_off)
+        t_L, w_L, a_L, T_off = self._lock
+        # no faster than the jerk limit: the vehicle's acceleration a_L R_w/(r_1 r_d) fades within T_a
+        T_a = max(prm.launch.T_accel, abs(a_L) * prm.plausibility.R_w / self._r1rd / prm.launch.jerk_max)
+        fade = math.exp(-max(meas.t - t_L, 0.0) / T_a)
+        w_ref = w_L + a_L * T_a * (1.0 - fade)
+        T_e = locked(a_L * fade, w_ref) + T_off * fade  # the model's miss fades with the acceleration: no step
         T_e = min(max(T_e, lim.T_e_min), lim.T_e_max)
         return dict(self._idle_fields(), accel_pedal_pct=self.engine_offset.pedal(T_e, we), T_e_ref=T_e, x_to_ref_mm=0.0,
                     T_fc_ref=lim.T_fc_max, T_m_ref=T_m, motor_enable=T_m > 0.0, omega_e_ref=w_ref, omega_c_ref=w_ref,

@@ -7,9 +7,9 @@ or slow engine: the envelope, ``docs/envelope.md``) closes tens of rad/s in its 
 no-lurch condition of Glielmo and Vasca missed). So the end of every launch is this one law:
 
 * **When.** Once the set points' slip closes faster than e^(−t/T_sync) (about 2 T_sync before
-  t_lock), once the measured slip is below the set points' slip there, or, wherever the set points
-  are, once the measured slip at the rate it closes (over ``_RATE_N`` samples) would be gone within
-  ``T_sync_max``. Latched until the launch ends.
+  t_lock) with the measured slip near theirs, once the measured slip is below the set points' slip
+  there, or, wherever the set points are, once the measured slip at the rate it closes (over
+  ``_RATE_N`` samples) would be gone within ``T_sync_max``. Latched until the launch ends.
 * **The plan.** The slip decays from where it is towards −ε_lock (+ε_lock for a negative slip, the
   clutch overtaking the engine) with the time constant T = (|s| + ε_lock)/|ṡ| at the trigger, within
   T_sync..T_sync_max: it goes on closing at the rate it had, ever slower, and crosses ε_lock at
@@ -41,6 +41,10 @@ __all__ = ["FinalApproach"]
 #: the slip rate and the clutch's acceleration are measured over this many samples (the speeds'
 #: rounding, 0.01 and 0.02 rad/s, is 2-3 rad/s² over one sample, under 1 rad/s² over three)
 _RATE_N = 3
+#: at t_final the approach starts only with the slip within this many of the set points' there (≈ 1 rad/s):
+#: a launch far behind (a heavy car under the PI law: 90 rad/s of slip at t_final) goes on with its law
+#: until its slip closes, instead of being asked to close it at thousands of rad/s²
+_DUE_SLIPS = 10.0
 
 
 class FinalApproach:
@@ -82,7 +86,8 @@ class FinalApproach:
             return self.active
         slip, rate = meas.omega_e - meas.omega_c, self._rate(0) - self._rate(1)
         closing = rate * slip < 0.0 and abs(slip) < abs(rate) * self._T_max
-        if ts >= self.t_final - 1e-9 or slip < self.slip_final or closing:
+        due = ts >= self.t_final - 1e-9 and abs(slip) < _DUE_SLIPS * self.slip_final
+        if due or slip < self.slip_final or closing:
             self.active = True
             T = (abs(slip) + self._eps) / abs(rate) if rate * slip < 0.0 else self._T_max
             self.T = min(max(T, self._T_min), self._T_max)

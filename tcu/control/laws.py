@@ -119,7 +119,10 @@ class PiLaw:
         T_fc = T_e,actual − J_ef ω̇_e^ref − b_e ω_e + K_p,s e_s + K_i,s ∫e_s       (engine torque as feed-forward)
         T_m  = T_m,max while the EM-assist switch is on (HEV), else 0
 
-    clipped to (7)-(9). An integrator does not integrate further into a saturated output
+    and T_fc ≤ T_e,actual − b_e ω_e + J_ef K_floor (ω_e − ω_e,min − omega_floor) (eq. (1)): the clutch drags
+    the engine towards a floor ``omega_floor`` above the no-kill limit of eq. (10) no faster than
+    e^(−K_floor t) (an envelope car too heavy for its weak, slow engine was otherwise dragged at 100 rad/s²
+    onto it); clipped to (7)-(9). An integrator does not integrate further into a saturated output
     (conditional integration, anti-windup), and the engine's does not while the engine delivers
     more than ``T_e_follow`` less than was asked (its turbo build-up).
     """
@@ -157,6 +160,8 @@ class PiLaw:
         on = self.em.update(theta_cm_hat, em_available)
         T_m = lim.T_m_max if on else lim.T_m_min
         T_fc_raw = T_e_act - J_ef * dre - b_e * we + g.K_p_slip * e_s + g.K_i_slip * self._i_s
+        # the clutch never drags the engine towards its floor faster than exp(-K_floor t) (eq. (1))
+        T_fc_raw = min(T_fc_raw, T_e_act - b_e * we + J_ef * g.K_floor * (we - lim.omega_e_min - g.omega_floor))
         T_fc = min(max(T_fc_raw, lim.T_fc_min), lim.T_fc_max)
         T_m_act = meas.T_m_actual if math.isfinite(meas.T_m_actual) else u_prev[2]
         r1rd = self._r1rd
