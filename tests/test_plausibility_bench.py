@@ -129,15 +129,17 @@ def test_a_clutch_clamping_2_mm_deeper_at_once_near_no_kill_is_opened_in_the_ste
     assert r["omega_e_min_rad_s"] > OMEGA_STALL
 
 
-def test_a_clutch_closing_3_mm_beyond_its_request_at_the_actuators_top_speed_is_beyond_any_clutch_reaction():
+def test_a_clutch_closing_3_mm_beyond_its_request_at_the_actuators_top_speed_is_opened_as_the_reference_does():
     # paper-1 under the PI law at 0.9 s: the TCU opens the clutch in the first step the ramp shows (10 ms), as
-    # the reference does, and the engine still falls below the stall speed: the clutch opens through its lag.
-    # A step earlier than any bus reader can know, the same reaction would have saved it.
+    # the reference does, and the clutch opens through its lag. Before issue 20 the engine fell below the stall
+    # speed there (37 rad/s: beyond any clutch reaction); the PI law's floor (its clutch drags the engine towards
+    # 85 rad/s no faster than exp(-4 t)) keeps it 10 rad/s further from no-kill, and the engine now stays above
+    # the stall speed, as the reference's does, and a step sooner adds margin
     spec = f"offset:CLU_Status.ThrowoutPosActual@0.9,offset=-3.0,slew={X_TO_TOP_SPEED:g}"
     case, t_show = FaultCase(spec, "", "x"), first_shown_s(spec)
     r = run_case(case, VEHICLE, TCU, "paper-1", "ice", "pi")
     ref = run_case(case, VEHICLE, TCU, "paper-1", "ice", "pi", open_clutch_at=t_show)
     sooner = run_case(case, VEHICLE, TCU, "paper-1", "ice", "pi", open_clutch_at=t_show - TCU.mpc.Ts)
     assert t_show == pytest.approx(0.91) and r["reaction_after_ms"] == 10.0
-    assert r["omega_e_min_rad_s"] <= OMEGA_STALL and ref["omega_e_min_rad_s"] == pytest.approx(r["omega_e_min_rad_s"])
-    assert sooner["omega_e_min_rad_s"] > OMEGA_STALL + 10.0
+    assert ref["omega_e_min_rad_s"] == pytest.approx(r["omega_e_min_rad_s"]) and r["omega_e_min_rad_s"] > OMEGA_STALL
+    assert sooner["omega_e_min_rad_s"] > r["omega_e_min_rad_s"]
