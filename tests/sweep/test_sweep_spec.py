@@ -26,7 +26,14 @@ BAD = [
     ("[monte_carlo]\nsamples = 3\n[monte_carlo.vary]\n\"road.m\" = { dist = \"normal\", sigma = \"file\" }\n",
      "\"file\", but the vehicle file gives road.m no sigma"),
     ("[monte_carlo]\nsamples = 3\n[monte_carlo.vary]\n\"road.m\" = { dist = \"gamma\", k = 2 }\n",
-     ".dist: unknown distribution 'gamma' (expected one of normal, uniform)"),
+     ".dist: unknown distribution 'gamma' (expected one of normal, uniform, truncnormal)"),
+    ("[monte_carlo]\nsamples = 3\n[monte_carlo.vary]\n\"road.m\" = { dist = \"truncnormal\", sigma = 50 }\n",
+     ".n_sigma: missing (a truncated normal needs n_sigma"),
+    ("[envelope]\nsamples = 0\n", "[envelope].samples: expected an integer >= 1, got 0"),
+    ("[envelope]\nsamples = 3\ndesign = \"grid\"\n", "[envelope].design: expected one of monte_carlo, lhs, got 'grid'"),
+    ("[envelope]\nsamples = 3\n[monte_carlo]\nsamples = 3\n[monte_carlo.vary]\n\"road.m\" = { dist = \"normal\", "
+     "sigma = 5 }\n", "[envelope]: a campaign draws its cars from the envelope or from [monte_carlo], not both"),
+    ("launches = 0\n", "launches: expected an integer 1..100"),
     ("[monte_carlo]\nsamples = 3\n[monte_carlo.vary]\n\"thermal.beta_*\" = { dist = \"normal\", sigma = 1 }\n",
      "pattern 'thermal.beta_*' matches no variable"),
     ("modes = [\"ice\", \"phev\"]\n", "modes: unknown mode 'phev' (expected one of ice, hev)"),
@@ -120,11 +127,64 @@ def test_draws_follow_the_vehicle_files_mean_and_sigma(tmp_path):
         assert abs(x.mean() - mean) < 4 * sigma / np.sqrt(x.size) and abs(x.std(ddof=1) / sigma - 1) < 0.15
 
 
+def test_an_envelope_campaign_draws_every_range_of_the_tcus_envelope_as_a_latin_hypercube(tmp_path):
+    """[envelope]: every variable of hil_bench.sweep.envelope, uniform ones one draw in each of n equal strata
+    of their range (a Latin hypercube), the alphas within +-alpha_n_sigma of the file's sigma, every car its
+    own draws and shared by its modes and laws; the sensor biases become offset faults for the whole run, the
+    full-load and kiss-point variables move the vehicle file's curve and gap."""
+    from hil_bench.sweep.run import build_launch
+    from hil_bench.sweep.spec import envelope_vary
+    from tcu.params import load_tcu_params
+
+    n = 8
+    spec, inputs = _spec(tmp_path, f"scenarios = [\"paper-2\"]\ncontrollers = [\"mpc\", \"pi\"]\n[envelope]\nsamples = {n}\n")
+    tasks = plan(spec, inputs)
+    assert spec.envelope and spec.design == "lhs" and len(tasks) == n * 2 * 2
+    env, vary = load_tcu_params().envelope, envelope_vary(inputs)
+    assert set(tasks[0].values) == set(vary)
+    cars = {t.sample: t.values for t in tasks}
+    assert all(t.values == cars[t.sample] for t in tasks)  # a car's modes and laws share its draws
+    for name, d in vary.items():
+        x = np.array([cars[i][name] for i in range(n)])
+        if d.kind == "uniform":
+            strata = np.floor((x - d.a) / (d.b - d.a) * n).astype(int)
+            assert sorted(strata) == list(range(n)), name  # one draw in each stratum
+        else:
+            nominal = inputs.variables[name].nominal(inputs, inputs.scenario("paper-2"))
+            assert np.all(np.abs(x - nominal) <= env.alpha_n_sigma * d.b + 1e-12), name
+    assert all(env.m_min <= cars[i]["road.m"] <= env.m_max for i in range(n))
+    launch = build_launch(tasks[0])
+    offsets = {f.target: f.params["offset"] for f in launch.faults if f.kind == "offset"}
+    assert offsets == {k[len("offset."):]: v for k, v in tasks[0].values.items() if k.startswith("offset.")}
+    assert all(f.start_s == 0.0 for f in launch.faults)
+    nominal = read_toml(DEFAULT_VEHICLE)
+    cp, eng = launch.vehicle.plant.clutch, launch.vehicle.engine
+    assert eng.T_fl[4] == pytest.approx(nominal["engine"]["T_fl"]["value"][4] * tasks[0].values["full_load_scale"])
+    kiss = cp.x_stroke - cp.i_lev * cp.g_0  # the plant's kiss point moved by kiss_shift_mm
+    assert kiss == pytest.approx(5.0 + tasks[0].values["kiss_shift_mm"])
+    assert launch.vehicle.plant.road.m == tasks[0].values["road.m"]
+
+
+def test_a_run_of_several_launches_carries_what_the_tcu_learnt_and_reports_both(tmp_path):
+    from hil_bench.sweep.run import run_one
+
+    spec, inputs = _spec(tmp_path, "scenarios = [\"paper-2\"]\nmodes = [\"ice\"]\nlaunches = 2\n")
+    (task,) = plan(spec, inputs)
+    row = run_one(task).row
+    assert row["status"] == "ok" and row["first.lockup_time_s"] is not None and row["adapt.launches"] == 2
+    assert row["adapt.T_NA"] != inputs.tcu_params.engine_map.T_NA or row["adapt.clutch_scale"] != 1.0
+    single = run_one(plan(*_spec(tmp_path, "scenarios = [\"paper-2\"]\nmodes = [\"ice\"]\n"))[0]).row
+    assert "first.lockup_time_s" not in single and single["adapt.launches"] == 1
+    assert single["theta_cm_rise_C"] == row["first.theta_cm_rise_C"]  # the first of two is the launch alone
+
+
 def test_the_documented_specs_plan_what_they_say():
     docs = Path(__file__).resolve().parents[2] / "docs" / "campaigns"
     example = plan(*load_spec(docs / "example.toml"))
     assert len(example) == 2 * 3 * 50 * 2
     assert {"road.m", "friction_scale", "clutch_actuator.tau_c", "thermal.alpha_9"} <= set(example[0].values)
+    envelope = plan(*load_spec(docs / "envelope.toml"))
+    assert len(envelope) == 500 * 2 * 2 and envelope[0].launches == 2 and envelope[0].scenario_values["duration_s"] == 6
     alphas = plan(*load_spec(docs / "paper-alphas.toml"))
     same = plan(*options_spec("all", "ice,hev", 500, 2019, None, DEFAULT_FILES))
     assert len(alphas) == 2000 and [t.key for t in alphas] == [t.key for t in same]
