@@ -42,7 +42,7 @@ import cantools
 from cantools.autosar.end_to_end import compute_profile2_crc
 
 from . import DBC_PATH
-from .config import ConfigError
+from .config import ConfigError, MissingFile, read_text
 from .secoc import SECOC_SIGNALS, SecOC, SecOCSpec, management_role, secoc_spec
 
 __all__ = [
@@ -51,6 +51,8 @@ __all__ = [
 ]
 
 E2E_SIGNALS = ("CRC", "AliveCounter")
+#: the largest DBC the programs read, bytes: a whole car's matrix runs to a few MB, more than a parameter file
+MAX_DBC_BYTES = 16 << 20
 #: A counter step of 2..MAX_COUNTER_DELTA means frames were lost but this one is
 #: accepted (AUTOSAR profile 2 "MaxDeltaCounter"); a larger jump is rejected.
 MAX_COUNTER_DELTA = 3
@@ -87,12 +89,14 @@ def load_database(path: str | None = None) -> cantools.database.can.Database:
     :raises DbcError: naming the file, when it is missing, unreadable or not a valid DBC.
     """
     path = str(path or DBC_PATH)
-    try:
-        return cantools.database.load_file(path, database_format="dbc", strict=True)
-    except FileNotFoundError:
+    try:  # read as cantools' load_file would (cp1252, a DBC's usual encoding), but only a regular file, bounded
+        text = read_text(path, encoding="cp1252", limit=MAX_DBC_BYTES)
+    except MissingFile:
         raise DbcError(f"{path}: DBC file not found") from None
-    except OSError as exc:
-        raise DbcError(f"{path}: cannot read the DBC file ({exc.strerror})") from None
+    except ConfigError as exc:
+        raise DbcError(str(exc)) from None
+    try:
+        return cantools.database.load_string(text, database_format="dbc", strict=True)
     except Exception as exc:  # cantools raises ParseError, UnsupportedDatabaseFormatError, Error, ValueError...
         reason = " ".join(str(exc).split())[:300] or type(exc).__name__
         raise DbcError(f"{path}: not a valid DBC file ({reason})") from None

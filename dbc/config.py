@@ -14,17 +14,27 @@ deviation of its value, ``sigma``, in the same unit (a parameter's uncertainty, 
 identified coefficient); :func:`load_sigmas` reads them for campaigns that sample the truth.
 
 This module is the one place that reads parameter files; ``tcu`` and
-``ecu_emulators`` both build on it and never parse TOML themselves.
+``ecu_emulators`` both build on it and never parse TOML themselves. Every file a program reads
+(parameter, scenario, campaign and key files, the DBC, the TCU's ``--state``) goes through
+:func:`read_text`: a regular file of at most :data:`MAX_FILE_BYTES`, decoded, or one line naming the
+file and what was wrong (a FIFO or a device is refused before it is opened: it would block, or never end).
 """
 from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import stat
 import tomllib
 from pathlib import Path
 from typing import Any, TypeVar, get_type_hints
 
-__all__ = ["ConfigError", "param", "text", "read_toml", "load_section", "load_sigmas", "shown"]
+__all__ = ["ConfigError", "MissingFile", "MAX_FILE_BYTES", "param", "text", "read_text", "read_toml", "load_section",
+           "load_sigmas", "shown"]
+
+#: the largest file a program reads, bytes (the shipped ones are 2-40 kB): a larger one is refused, not read
+#: until memory runs out
+MAX_FILE_BYTES = 1 << 20
 
 T = TypeVar("T")
 
@@ -47,18 +57,60 @@ def text(doc: str = "") -> Any:
     return dataclasses.field(metadata={"unit": None, "doc": doc})
 
 
-def read_toml(path: str | Path) -> dict[str, Any]:
-    """Read a TOML file, turning I/O and syntax errors into :class:`ConfigError`."""
+class MissingFile(ConfigError):
+    """The file does not exist (:func:`read_text`), for a reader to which that is no error."""
+
+
+def _kind(mode: int) -> str:
+    """What a file that is not a regular one is, for an error message."""
+    for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def read_text(path: str | Path, encoding: str = "utf-8", limit: int = MAX_FILE_BYTES) -> str:
+    """The text of the regular file ``path``, of at most ``limit`` bytes, decoded from ``encoding``.
+
+    A FIFO, a device, a socket or a directory is refused from its ``stat``, before it is opened (a FIFO
+    would block the program until a writer came, ``/dev/zero`` never ends); the file is then opened
+    without blocking and checked again (it may have been replaced meanwhile) and read up to ``limit``.
+
+    :raises MissingFile: (a :class:`ConfigError`) it does not exist.
+    :raises ConfigError: naming the file: not a regular file, larger than ``limit``, unreadable, or not
+        ``encoding`` text (the offset of the first bad byte).
+    """
     path = Path(path)
     try:
-        with path.open("rb") as f:
-            return tomllib.load(f)
+        st = os.stat(path)
+        if stat.S_ISREG(st.st_mode):
+            fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+            with os.fdopen(fd, "rb") as f:
+                st = os.fstat(f.fileno())
+                data = f.read(limit + 1) if stat.S_ISREG(st.st_mode) else b""
     except FileNotFoundError:
-        raise ConfigError(f"{path}: file not found") from None
+        raise MissingFile(f"{path}: file not found") from None
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise ConfigError(f"{path}: {_kind(st.st_mode)}, expected a regular file")
+    if len(data) > limit:
+        raise ConfigError(f"{path}: larger than {limit} bytes, expected a file of at most {limit} bytes")
+    try:
+        return data.decode(encoding)
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: byte {exc.start} (0x{data[exc.start]:02x}) is not {encoding.upper()}, expected a "
+                          f"{encoding.upper()} text file") from None
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """Read a TOML file (:func:`read_text`: UTF-8, as TOML must be), turning I/O and syntax errors into
+    :class:`ConfigError`."""
+    try:
+        return tomllib.loads(read_text(path))
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+        raise ConfigError(f"{Path(path)}: not valid TOML ({exc})") from None
 
 
 def shown(x: Any, limit: int = 80) -> str:

@@ -16,7 +16,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from dbc.config import ConfigError
+from dbc.config import ConfigError, MissingFile, read_text
 
 from .control.thermal_observer import ThermalObserver
 from .params import ThermalParams
@@ -43,10 +43,10 @@ def load_state(path: str | Path) -> SavedEstimate | None:
     """
     path = Path(path)
     try:
-        doc = json.loads(path.read_text())
-    except FileNotFoundError:
+        doc = json.loads(read_text(path))
+    except MissingFile:
         return None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except json.JSONDecodeError as exc:
         raise ConfigError(f"{path}: not a TCU state file ({exc}); delete it to start from the ambient estimate") from None
     try:
         if doc["version"] != _VERSION:

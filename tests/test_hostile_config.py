@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import re
 import subprocess
 import sys
@@ -18,7 +19,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from dbc import DBC_PATH
-from dbc.config import ConfigError
+from dbc.config import MAX_FILE_BYTES, ConfigError, MissingFile, read_text
+from dbc.secoc import DEMO_KEY_FILE
 from ecu_emulators.clutch_actuator.model import ClutchActuator
 from ecu_emulators.ecm.model import EngineEcu, EngineInputs
 from ecu_emulators.inverter.model import Inverter
@@ -29,8 +31,8 @@ from tcu.control import TcuController
 from tcu.interface import TcuMeasurement
 from tcu.params import DEFAULT_TCU_PARAMS, load_tcu_params
 
-TCU_TEXT, VEHICLE_TEXT, SCENARIOS_TEXT = (p.read_text() for p in (DEFAULT_TCU_PARAMS, DEFAULT_VEHICLE,
-                                                                   DEFAULT_SCENARIOS))
+TCU_TEXT, VEHICLE_TEXT, SCENARIOS_TEXT, DEMO_KEYS_TEXT = (p.read_text() for p in (DEFAULT_TCU_PARAMS, DEFAULT_VEHICLE,
+                                                                                   DEFAULT_SCENARIOS, DEMO_KEY_FILE))
 
 
 def set_value(text: str, section: str, key: str, value: str) -> str:
@@ -370,3 +372,83 @@ def test_a_fuzzed_scenario_file_is_refused_naming_it_or_runs(tmp_path, text):
         plant = VehiclePlant(v.plant, sc)
         for k in range(round(min(sc.duration_s, 0.3) / 0.01)):
             plant.step(0.01, PlantInputs(T_e=50.0, x_to_mm=4.0, T_m=0.0))
+
+
+# ------------------------------------------------------------------------------- files that are not text files
+#: every file option of every program: (program, option; None for hil-sweep's SPEC argument, the file it holds)
+FILE_OPTIONS = [("tcu", "--params", TCU_TEXT), ("tcu", "--state", None),
+                ("python -m ecu_emulators", "--params", VEHICLE_TEXT), ("python -m ecu_emulators", "--scenarios", SCENARIOS_TEXT),
+                ("hil-launch", "--params", VEHICLE_TEXT), ("hil-launch", "--tcu-params", TCU_TEXT),
+                ("hil-launch", "--scenarios", SCENARIOS_TEXT), ("hil-sweep", None, "[runs]\nsamples = 1\n"),
+                ("hil-sweep", "--params", VEHICLE_TEXT)] + \
+               [(p, "--secoc-keys", None) for p in PROGRAMS]
+
+
+def _program(prog: str, argv: list[str], tmp_path: Path, timeout: float = 60.0) -> subprocess.CompletedProcess:
+    """``prog`` with ``argv`` before its usual arguments (:data:`PROGRAMS`), in a fresh interpreter: a program
+    that blocked on a FIFO fails the test by the timeout instead of hanging it."""
+    imp, base = PROGRAMS[prog]
+    code = f"import sys\n{imp}\nsys.exit(main({argv + base!r}))"
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout, cwd=tmp_path)
+
+
+def _one_line_refusal(r: subprocess.CompletedProcess, path, what: str) -> None:
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr and r.stderr.count("\n") == 1 and "error:" in r.stderr, r.stderr
+    assert f"{path}: {what}" in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("prog,option,text", FILE_OPTIONS, ids=[f"{p} {o or 'SPEC'}" for p, o, _ in FILE_OPTIONS])
+def test_a_file_that_is_not_utf8_is_refused_in_one_line_naming_it(tmp_path, prog, option, text):
+    """A byte that is not UTF-8 (a Latin-1 'é' in a comment) in a file that is otherwise the shipped one: a
+    UnicodeDecodeError traceback, status 1, before; now one line with the file and the byte, status 2."""
+    path = tmp_path / "latin1.toml"
+    body = (text or (DEMO_KEYS_TEXT if option == "--secoc-keys" else '{"version": 1}')).encode()
+    path.write_bytes(b"# r\xe9glages\n" + body)
+    r = _program(prog, [str(path)] if option is None else [option, str(path)], tmp_path)
+    _one_line_refusal(r, path, "byte 3 (0xe9) is not UTF-8, expected a UTF-8 text file")
+
+
+@pytest.mark.parametrize("prog", PROGRAMS)
+def test_dev_zero_as_the_key_file_is_refused_at_once(tmp_path, prog):
+    """``--secoc-keys /dev/zero`` read until memory ran out (MemoryError); a device is refused from its stat."""
+    r = _program(prog, ["--secoc-keys", "/dev/zero"], tmp_path)
+    _one_line_refusal(r, "/dev/zero", "a character device, expected a regular file")
+
+
+@pytest.mark.parametrize("prog,option", [(p, o) for p, o, _ in FILE_OPTIONS if o is not None] + [("hil-sweep", None)])
+def test_a_fifo_is_refused_at_once_not_waited_on(tmp_path, prog, option):
+    """A FIFO with no writer blocked the program in open() for ever, silently."""
+    fifo = tmp_path / "pipe.toml"
+    os.mkfifo(fifo)
+    r = _program(prog, [str(fifo)] if option is None else [option, str(fifo)], tmp_path)
+    _one_line_refusal(r, fifo, "a FIFO, expected a regular file")
+
+
+def test_a_fifo_or_a_device_as_the_dbc_is_refused(tmp_path):
+    fifo = tmp_path / "launch_hil.dbc"
+    os.mkfifo(fifo)
+    for path, what in ((fifo, "a FIFO"), ("/dev/zero", "a character device")):
+        code = f"import dbc, sys; dbc.DBC_PATH = {str(path)!r}\nfrom tcu.cli import main\nsys.exit(main({PROGRAMS['tcu'][1]!r}))"
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=tmp_path)
+        _one_line_refusal(r, path, f"{what}, expected a regular file")
+
+
+def test_a_file_beyond_the_size_limit_is_refused_unread(tmp_path, capsys):
+    """A 2 MiB parameter file (a comment, then the shipped file): refused by its size, not parsed."""
+    path = tmp_path / "tcu.toml"
+    path.write_text("#" * (2 << 20) + "\n" + TCU_TEXT)
+    status, err = _run(hil_launch_main(tmp_path), ["--tcu-params", str(path)], capsys)
+    assert status == 2 and f"{path}: larger than {MAX_FILE_BYTES} bytes" in err, err
+
+
+def test_read_text_refuses_what_is_not_a_regular_file_and_reads_what_is(tmp_path):
+    (tmp_path / "ok.toml").write_text("a = 'ü'\n")
+    assert read_text(tmp_path / "ok.toml") == "a = 'ü'\n"
+    assert read_text(tmp_path / "ok.toml", limit=9) == "a = 'ü'\n"  # 9 bytes: at the limit
+    with pytest.raises(ConfigError, match="larger than 8 bytes"):
+        read_text(tmp_path / "ok.toml", limit=8)
+    with pytest.raises(ConfigError, match="a directory, expected a regular file"):
+        read_text(tmp_path)
+    with pytest.raises(MissingFile, match="file not found"):
+        read_text(tmp_path / "nope.toml")
