@@ -382,8 +382,8 @@ class Transmitter:
 
 
 #: why a received frame was dropped, the fields of :class:`RxCounters` that :attr:`RxCounters.invalid` sums
-REJECT_KINDS = ("bad_id", "dlc", "fd", "undecodable", "unknown_id", "masquerade", "unsynced", "auth", "crc",
-                "counter", "range", "tick")
+REJECT_KINDS = ("bad_id", "dlc", "fd", "undecodable", "unknown_id", "masquerade", "unsynced", "auth", "replay",
+                "crc", "counter", "range", "tick")
 
 
 @dataclass
@@ -399,8 +399,10 @@ class RxCounters:
     switch or error state on a classic frame), ``undecodable`` (what the interface received could not
     be made a frame, e.g. a malformed ``udp_multicast`` datagram, or cantools could not decode it),
     ``unknown_id`` (no message of the matrix), ``masquerade`` (a frame on an id only this node sends,
-    not sent by it), ``unsynced`` (secured, but no freshness value known yet), ``auth`` (SecOC:
-    forged, replayed, or another key), ``crc`` and ``counter`` (E2E), ``range`` (a value outside its
+    not sent by it, that its receivers would take: authentic and fresh, or without SecOC of the right
+    format with a valid CRC), ``unsynced`` (secured, but no freshness value known yet), ``auth`` (SecOC:
+    forged, replayed, or another key), ``replay`` (SecOC: authentic but stale, a replayed freshness sync,
+    challenge or announcement), ``crc`` and ``counter`` (E2E), ``range`` (a value outside its
     DBC range), ``tick`` (a lockstep ``HIL_Sync`` that does not advance the tick by one).
     """
 
@@ -416,6 +418,7 @@ class RxCounters:
     masquerade: int = 0
     unsynced: int = 0
     auth: int = 0
+    replay: int = 0
     crc: int = 0
     counter: int = 0
     range: int = 0
@@ -459,7 +462,10 @@ class Receiver:
         self.last_ok_t: dict[str, float] = {}
         #: the bytes of the last valid frame of each message (a re-send is the same bytes)
         self.last_frame: dict[str, bytes] = {}
-        #: rejected frames of each message since its last valid one
+        #: frames of each message that failed E2E (CRC, counter, range) since its last valid one: the sender's
+        #: own frames gone bad. A frame of the wrong format or length, or that fails SecOC, is dropped and
+        #: counted but not here: anyone on the bus can send one, and it says nothing of the sender (without
+        #: SecOC a forged CRC cannot be told from the sender's, so E2E failures count whoever sent them)
         self.consecutive_bad: dict[str, int] = {s.name: 0 for s in self.specs.values()}
         self.counts = RxCounters()
         self.per_message = {s.name: RxCounters() for s in self.specs.values()}
@@ -493,10 +499,10 @@ class Receiver:
             return None
         length, fd = self.wire[frame_id]
         if is_fd != fd:
-            self._reject(spec, "fd")
+            self._reject(spec, "fd", bad=False)
             return None
         if len(data) != length:
-            self._reject(spec, "dlc")
+            self._reject(spec, "dlc", bad=False)
             return None
         name = spec.name
         raw = bytes(data)
@@ -510,7 +516,7 @@ class Receiver:
         if sec is not None and self.secoc is not None:
             why = self.secoc.verify(name, raw, sec.payload_length)
             if why is not None:
-                self._reject(spec, why, bad=why != "unsynced")  # unsynced is "no data yet", not a failure
+                self._reject(spec, why, bad=False)  # not the sender's frame (or no freshness yet): no failure of it
                 return None
             pdu = raw[:sec.payload_length]
         lost = 0

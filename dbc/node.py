@@ -17,10 +17,10 @@ from typing import Iterable, Iterator, Mapping
 import can
 from can.interfaces.udp_multicast import UdpMulticastBus
 
-from .codec import Codec, Receiver, RxCounters, Transmitter
+from .codec import Codec, Receiver, RxCounters, Transmitter, profile2_crc
 from .secoc import KeyRing, SecOC
 
-__all__ = ["BusNode", "frame_fault", "receive", "drain"]
+__all__ = ["BusNode", "frame_fault", "receive", "drain", "SECURITY_EVENTS"]
 
 #: frames a node keeps of each id it sends, to recognise their echoes on a bus that hears itself
 #: (udp_multicast returns them late, after a burst: the freshness syncs answering several challenges
@@ -29,6 +29,11 @@ __all__ = ["BusNode", "frame_fault", "receive", "drain"]
 ECHOES = 64
 #: receive errors in a row after which a poll gives up until the next one (a bus that is gone)
 MAX_RECV_ERRORS = 64
+#: the drop kinds (:data:`dbc.codec.REJECT_KINDS`) that are security events: a frame that failed
+#: verification (format, length, authenticator, freshness, E2E, range) or a masquerade. Not: an id foreign
+#: to the matrix (any bus carries those), a secured frame before its freshness is known (``unsynced``)
+SECURITY_EVENTS = frozenset(("bad_id", "dlc", "fd", "masquerade", "auth", "replay", "crc", "counter", "range",
+                             "undecodable", "tick"))
 
 
 def frame_fault(msg: can.Message) -> str | None:
@@ -135,6 +140,11 @@ class BusNode:
         self.outbox: list[tuple[int, bytes]] | None = None
         #: the latest valid signals of each received message (stale once it times out)
         self.latest: dict[str, Mapping[str, float]] = {}
+        #: security events (:data:`SECURITY_EVENTS`) by (frame id, kind), and in all
+        self.events: dict[tuple[int, str], int] = {}
+        self.event_count = 0
+        #: the kind of the last security event ("" before the first)
+        self.last_event = ""
 
     def signal(self, message: str, signal: str, default: float) -> float:
         """The latest valid value of ``message.signal``, or ``default`` before the first one."""
@@ -173,13 +183,14 @@ class BusNode:
             fault = frame_fault(msg)  # which fault (or a valid extended frame)
             if fault is not None:
                 setattr(rx.counts, fault, getattr(rx.counts, fault) + 1)
+                self._event(fid, fault)
                 return
             if msg.is_extended_id:
                 rx.counts.unknown_id += 1
                 return
         own = self._own.get(fid)
         if own is not None:
-            self._own_id(fid, own, bytes(msg.data))
+            self._own_id(fid, own, bytes(msg.data), msg.is_fd)
             return
         if fid not in rx.specs:
             role = self._management.get(fid)
@@ -193,14 +204,33 @@ class BusNode:
         checked = rx.check(fid, msg.data, self.now, msg.is_fd)
         if checked is not None:
             self.on_message(checked[0], checked[1], self.now)
-        elif rx.rejected == "repeat":
+            return
+        why = rx.rejected
+        if why == "repeat":
             self.on_repeat(rx.specs[fid].name)
-        elif self.secoc is not None and (rx.rejected == "unsynced" or (
-                rx.rejected == "auth" and rx.consecutive_bad[rx.specs[fid].name] >= 3)):
-            for frame in self.secoc.challenge():  # no freshness yet, or lost track of it: ask (paced)
+            return
+        if why in SECURITY_EVENTS:
+            self._event(fid, why)
+        # no freshness yet, or lost track of it (frames fail authentication and none has passed within the
+        # message's timeout: not while the sender's frames get through, whatever else fails): ask (paced)
+        if self.secoc is not None and (why == "unsynced" or (why == "auth" and rx.timed_out(rx.specs[fid].name,
+                                                                                           self.now))):
+            for frame in self.secoc.challenge():
                 self._put(*frame)
 
-    def _own_id(self, fid: int, name: str, data: bytes) -> None:
+    def security_events(self) -> dict[tuple[str, str], int]:
+        """:attr:`events` by (message name, or the id in hex for one outside the matrix, kind)."""
+        by_id = self.codec.by_id
+        return {(by_id[fid].name if fid in by_id else f"0x{fid:03X}", kind): n for (fid, kind), n in self.events.items()}
+
+    def _event(self, fid: int, kind: str) -> None:
+        """Count one security event: a frame on ``fid`` dropped for ``kind`` (:data:`SECURITY_EVENTS`)."""
+        key = (fid, kind)
+        self.events[key] = self.events.get(key, 0) + 1
+        self.event_count += 1
+        self.last_event = kind
+
+    def _own_id(self, fid: int, name: str, data: bytes, is_fd: bool) -> None:
         sent = self._sent.get(fid)
         copies = sent.get(data) if sent else None
         if copies:  # our own echo (udp_multicast hears itself): each frame sent excuses one copy of itself
@@ -210,12 +240,36 @@ class BusNode:
                 sent[data] = copies - 1
             self.ignored += 1
             return
-        self.rx.counts.masquerade += 1
+        kind = self._own_kind(fid, name, data, is_fd)
+        counts = self.rx.counts
+        setattr(counts, kind, getattr(counts, kind) + 1)
+        self._event(fid, kind)
+        if kind != "masquerade":
+            return  # a frame no receiver of ours takes: forged, malformed, or our own played again
         self.masquerades[name] = self.masquerades.get(name, 0) + 1
         self.masquerade_t[name] = self.now
-        if self.secoc is not None and self._management.get(fid) == "FvSync":
-            self.secoc.on_sync(fid, data)  # authentic: another holder of our keys (sets secoc.rival)
         self.on_masquerade(name)
+
+    def _own_kind(self, fid: int, name: str, data: bytes, is_fd: bool) -> str:
+        """What a frame on one of our ids that we did not send is: ``"masquerade"`` when our receivers would
+        take it (with SecOC: authentic and fresh, a holder of our key, :attr:`dbc.secoc.SecOC.rival`; without:
+        of the right format with a valid CRC), else why they would not (``fd``, ``dlc``, ``auth``, ``replay``,
+        ``crc``): a keyless node can send those, and they move nothing."""
+        spec = self.codec.by_name[name]
+        secoc = self.secoc
+        if spec.management == "FvSync":  # only with SecOC: ours are the only management ids we own
+            outcome = secoc.on_sync(fid, data)
+            return "masquerade" if outcome == "rival" else outcome if outcome in ("auth", "replay") else "auth"
+        length, fd = spec.wire(secoc is not None)
+        if is_fd != fd:
+            return "fd"
+        if len(data) != length:
+            return "dlc"
+        if secoc is not None and spec.secoc is not None:
+            return "masquerade" if secoc.fresh_own(name, data) else "auth"
+        if spec.data_id is not None and data[0] != profile2_crc(data, spec.data_ids[data[1] & 0xF]):
+            return "crc"
+        return "masquerade"
 
     def _management_frame(self, fid: int, role: str, data: bytes) -> None:
         if role == "Challenge":
@@ -224,8 +278,9 @@ class BusNode:
                 self._put(*frame)
         else:
             outcome = self.secoc.on_sync(fid, data)
-        if outcome == "auth":
-            self.rx.counts.auth += 1
+        if outcome in ("auth", "replay"):
+            setattr(self.rx.counts, outcome, getattr(self.rx.counts, outcome) + 1)
+            self._event(fid, outcome)
         else:
             self.rx.counts.secoc += 1
 

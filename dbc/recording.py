@@ -209,7 +209,11 @@ def close_recording(rec: rr.RecordingStream | None, timeout_s: float = 10.0) -> 
     rec.disconnect()
 
 
-def record_rx_counts(rec: ColumnRecorder, t: float, node: str, counts) -> None:
-    """The frames one node has received so far, by outcome, under ``/rx/<node>/<kind>``."""
+def record_rx_counts(rec: ColumnRecorder, t: float, node: str, counts, events=None) -> None:
+    """The frames one node has received so far, by outcome, under ``/rx/<node>/<kind>``, and its security
+    events by message and kind (``events``: :meth:`dbc.node.BusNode.security_events`) under
+    ``/rx/<node>/events/<message>/<kind>``."""
     for kind, n in counts.as_dict().items():
         rec.scalar(f"/rx/{node}/{kind}", t, float(n))
+    for (message, kind), n in (events or {}).items():
+        rec.scalar(f"/rx/{node}/events/{message}/{kind}", t, float(n))

@@ -290,20 +290,31 @@ class SecOC:
     :param tx, rx: the messages the node sends and receives (secured ones are handled).
     :param trust_first_sync: listen-only: take the first authentic sync of a message without a nonce.
     :param clock_us: the FV start of the messages it sends (wall clock, µs).
+    :param now_us: the clock challenges are stamped with and judged on (wall clock, µs).
+    :param monotonic: the clock of the pacers (s).
     """
 
-    #: answers to challenges per second, and at once
+    #: answers to challenges per second, and at once, for each challenger
     ANSWER_RATE, ANSWER_BURST = 10.0, 8
     #: own challenges per second, and at once
     CHALLENGE_RATE, CHALLENGE_BURST = 5.0, 2
+    #: a challenge is answered only within this much of the sender's clock (``ChallengeTime``), s: a bus
+    #: carries it in well under a millisecond, a node polls it within its 10 ms task
+    CHALLENGE_WINDOW_S = 2.0
+    #: challenge nonces answered, remembered (each answered once)
+    ANSWERED = 64
 
     def __init__(self, codec: "Codec", keys: KeyRing, node: str, tx: Iterable["MessageSpec"],
                  rx: Iterable["MessageSpec"], trust_first_sync: bool = False,
                  clock_us: Callable[[], int] = lambda: time.time_ns() // 1000,
-                 nonce: Callable[[], int] = lambda: secrets.randbits(64)) -> None:
+                 nonce: Callable[[], int] = lambda: secrets.randbits(64),
+                 now_us: Callable[[], int] = lambda: time.time_ns() // 1000,
+                 monotonic: Callable[[], float] = time.monotonic) -> None:
         self.node = node
         self.trust_first_sync = trust_first_sync
         self._nonce = nonce
+        #: the clock a challenge is stamped with and judged on (``ChallengeTime``), µs since the Unix epoch
+        self.now_us = now_us
         start = clock_us()
         self.tx_specs = {s.name: s for s in tx if s.secoc is not None}
         self.rx_specs = {s.name: s for s in rx if s.secoc is not None}
@@ -334,11 +345,20 @@ class SecOC:
         self._ask = list({s.sender: s.name for s in reversed(list(self.rx_specs.values()))}.values())
         self._answered: dict[int, None] = {}
         self.nonces: list[int] = []  # own outstanding challenges, newest last
-        self.answers = Pacer(self.ANSWER_RATE, self.ANSWER_BURST)
-        self.challenges = Pacer(self.CHALLENGE_RATE, self.CHALLENGE_BURST)
-        #: (message, freshness value) of the last authentic FvSync of this node's own messages that it did
-        #: not send: another holder of its keys on the bus (a second plant)
-        self.rival: tuple[str, int] | None = None
+        #: ``Challenger`` raw value of each node name (the DBC's ``VAL_`` table; 255 "Other" for any other)
+        choices = {str(v): k for k, v in self.challenge_spec.message.get_signal_by_name("Challenger").choices.items()}
+        self._me = choices.get(node, choices.get("Other", 255))
+        #: the answer budget of each challenger (:class:`Pacer` by ``Challenger`` value), made on its first question
+        self.answers: dict[int, Pacer] = {}
+        #: the ``ChallengeTime`` of the last challenge answered of each challenger, µs
+        self._asked_at: dict[int, int] = {}
+        self._last_asked = 0  # the ChallengeTime of this node's own last challenge, µs
+        self._monotonic = monotonic  # the pacers' clock
+        self.challenges = Pacer(self.CHALLENGE_RATE, self.CHALLENGE_BURST, monotonic)
+        #: (frame, message, freshness value) of the last authentic and fresh frame of this node's own that it
+        #: did not send (a data frame, or an FvSync of one of its messages with a freshness value above its
+        #: own): another holder of its keys on the bus, e.g. a second plant
+        self.rival: tuple[str, str, int] | None = None
 
     # -- data frames -------------------------------------------------------------------------
     def protect(self, name: str, pdu: bytes) -> bytes:
@@ -373,6 +393,21 @@ class SecOC:
         self.rx_fv[name] = fv
         return None
 
+    def fresh_own(self, name: str, frame: bytes) -> bool:
+        """Is ``frame``, on the id of ``name`` (a secured message this node sends) but not sent by it, one its
+        receivers would take: authentic, with a freshness value above the node's own last one (within the
+        256 its 8 bits reach)? Then it is another holder of the key's (:attr:`rival`). Otherwise it is forged,
+        or a replay of the node's own frames, which no receiver that has them takes."""
+        spec = self.tx_specs[name].secoc
+        n = spec.payload_length
+        if len(frame) != n + spec.trailer_length:
+            return False
+        fv = freshness_candidate(self.tx_fv[name], frame[n], 8)
+        if not self._mac[name].tag(self._auth_data[name](frame[:n], fv)).startswith(frame[n + 1:]):
+            return False
+        self.rival = (name, name, fv)
+        return True
+
     @property
     def synced(self) -> bool:
         """Every secured message it receives has a known FV."""
@@ -393,7 +428,7 @@ class SecOC:
         it is about no message this node has a key for; raises ``ValueError`` when it is not authentic."""
         spec = self._mgmt[frame_id]
         try:
-            sig = {k: int(v) for k, v in spec.message.decode(bytes(data), scaling=False).items()}
+            sig = {k: int(v) for k, v in spec.message.decode(bytes(data), decode_choices=False, scaling=False).items()}
         except Exception:  # cantools raises several types on malformed data
             raise ValueError("undecodable") from None
         name = self._by_id.get(sig["SyncedId"])
@@ -411,8 +446,13 @@ class SecOC:
             return []
         nonce = self._nonce() or 1
         self.nonces = [*self.nonces[-3:], nonce]
+        at = self.now_us()
+        if self._last_asked < at + int(self.CHALLENGE_WINDOW_S * 1e6):  # (else our clock went back: start anew)
+            at = max(at, self._last_asked + 1)  # strictly increasing
+        self._last_asked = at
         spec = self.challenge_spec
-        return [(spec.frame_id, self._signed(spec, name, {"Nonce": nonce})) for name in self._ask]
+        fields = {"Nonce": nonce, "ChallengeTime": at, "Challenger": self._me}
+        return [(spec.frame_id, self._signed(spec, name, fields)) for name in self._ask]
 
     def sync_frames(self, nonce: int = 0) -> list[tuple[int, bytes]]:
         """One ``<node>_FvSync`` per secured message sent: the FV of its last frame, ``nonce``, the MAC."""
@@ -424,32 +464,45 @@ class SecOC:
 
     def on_challenge(self, data: bytes) -> tuple[str, list[tuple[int, bytes]]]:
         """``(outcome, frames to send)`` for a received challenge. Outcome ``"ok"`` (answered, or already
-        answered: each nonce once), ``"paced"`` (not now), ``"ignored"`` (for another sender, or our own heard
-        back) or ``"auth"`` (forged: only a holder of the key of the message it names can ask). A node that
-        lacks an FV itself also asks (the node that appears may be the sender it waits for)."""
+        answered: each nonce once), ``"paced"`` (not now: its challenger's budget is spent), ``"ignored"`` (for
+        another sender, or our own heard back), ``"replay"`` (authentic, but answered already, or more than
+        :data:`CHALLENGE_WINDOW_S` from this node's clock, or not later than the last one answered of its
+        challenger: a recorded challenge played again) or ``"auth"`` (forged: only a holder of the key of the message it
+        names can ask). A replayed challenge costs one CMAC and nothing else: no answer, no budget. A node
+        that lacks an FV itself also asks (the node that appears may be the sender it waits for)."""
         try:
             name, sig = self._verified(self.challenge_spec.frame_id, data)
         except ValueError:
             return "auth", []
-        out: list[tuple[int, bytes]] = []
-        if name is not None and not self.synced and not self.trust_first_sync:
-            out += self.challenge()
-        if name is None or sig["Nonce"] in self.nonces or name not in self.tx_specs:
-            return "ignored", out
-        nonce = sig["Nonce"]
-        if nonce in self._answered:
-            return "ok", out  # a replay of a challenge already answered costs nothing
-        if not self.answers.take():
+        if name is None or sig["Nonce"] in self.nonces:
+            return "ignored", []
+        nonce, at, who = sig["Nonce"], sig["ChallengeTime"], sig["Challenger"]
+        now, window = self.now_us(), int(self.CHALLENGE_WINDOW_S * 1e6)
+        if abs(at - now) > window:
+            return "replay", []
+        if name not in self.tx_specs:  # to another sender (of a message we receive too)
+            return "ignored", self.challenge() if not self.synced and not self.trust_first_sync else []
+        last = self._asked_at.get(who)
+        if nonce in self._answered or (last is not None and at <= last <= now + window):  # (beyond: our clock went back)
+            return "replay", []
+        out = self.challenge() if not self.synced and not self.trust_first_sync else []
+        budget = self.answers.get(who)
+        if budget is None:
+            budget = self.answers[who] = Pacer(self.ANSWER_RATE, self.ANSWER_BURST, self._monotonic)
+        if not budget.take():
             return "paced", out
+        self._asked_at[who] = at
         self._answered[nonce] = None
-        if len(self._answered) > 64:
+        if len(self._answered) > self.ANSWERED:
             del self._answered[next(iter(self._answered))]
         return "ok", self.sync_frames(nonce) + out
 
     def on_sync(self, frame_id: int, data: bytes) -> str:
         """Take a received ``*_FvSync`` frame: ``"ok"`` (an FV taken or confirmed), ``"ignored"`` (not
         for a message this node receives, or an old nonce before it knew an FV), ``"auth"``
-        (forged or another key) or ``"rival"`` (an authentic sync of this node's own message)."""
+        (forged or another key); about one of this node's own messages, ``"rival"`` (authentic, with a
+        freshness value above its own: another holder of its keys, :attr:`rival`) or ``"replay"``
+        (authentic, not above: a sync or announcement of its own, or of an earlier run, played again)."""
         try:
             name, sig = self._verified(frame_id, data)
         except ValueError:
@@ -458,7 +511,9 @@ class SecOC:
             return "ignored"
         nonce, fv = sig["Nonce"], sig["FreshnessValue"]
         if name in self.tx_specs:
-            self.rival = (name, fv)
+            if fv <= self.tx_fv[name]:
+                return "replay"
+            self.rival = (self._mgmt[frame_id].name, name, fv)
             return "rival"
         last = self.rx_fv.get(name, 0)
         if last is not None:

@@ -188,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
                         recorder.scalar(f"/rt/{name}/exec_us", t, st.exec_time[-1] * 1e6)
                 if k % 10 == 9:
                     for name, n in nodes.items():
-                        record_rx_counts(recorder, t, name, n.rx.counts)
+                        record_rx_counts(recorder, t, name, n.rx.counts, n.security_events())
             if k % FLUSH_TICKS == FLUSH_TICKS - 1:  # a killed process loses at most 0.2 s
                 if recorder is not None:
                     recorder.flush()

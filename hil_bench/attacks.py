@@ -22,8 +22,8 @@ import can
 from dbc.codec import Codec, Transmitter
 from dbc.secoc import KeyRing, SecOC
 
-__all__ = ["Attacker", "Malformed", "Spoofer", "Replayer", "SyncSpoofer", "SecondMaster", "WrongKey", "AttackCase",
-           "ATTACKS", "run_attack"]
+__all__ = ["Attacker", "Malformed", "Spoofer", "Replayer", "Flood", "Previous", "SyncReplayer", "SyncSpoofer",
+           "SecondMaster", "WrongKey", "AttackCase", "ATTACKS", "run_attack"]
 
 
 class Attacker:
@@ -151,6 +151,74 @@ class Replayer(Attacker):
                 self.put(self.fid, old)
 
 
+class Flood(Attacker):
+    """``per_tick`` bad frames a tick on each of ``ids`` (issue 24: 3 of them stopped a launch): ``how`` is
+    ``"classic"`` (random 8-byte classic frames, as the ``babble`` fault sends) or ``"forged"`` (the message's
+    own format, 12-byte FD with a valid E2E CRC on the counter after the real one's and a random authenticator:
+    the best a node without the key can do)."""
+
+    def __init__(self, codec: Codec, ids: tuple[int, ...], per_tick: int = 3, how: str = "classic", **kw) -> None:
+        super().__init__(codec, **kw)
+        self.ids, self.per_tick, self.how = ids, per_tick, how
+        self._last: dict[int, bytes] = {}
+
+    def on_frame(self, msg: can.Message) -> None:
+        if msg.arbitration_id in self.ids:
+            self._last[msg.arbitration_id] = bytes(msg.data)
+
+    def on_tick(self) -> None:
+        for fid in self.ids:
+            for _ in range(self.per_tick):
+                if self.how == "classic":
+                    self.put(fid, self.rng.randbytes(8), fd=False)
+                    continue
+                spec = self.codec.by_id[fid]
+                real = self._last.get(fid, bytes(spec.length))
+                values = {k: self.rng.uniform(*spec.limits[k]) for k in spec.payload}
+                self.put(fid, self.forge(spec.name, values, (real[1] + 1) & 0xF, real[8] + 1 if len(real) > 8 else 0))
+
+
+class Previous(Attacker):
+    """After each real frame of ``ids``, the previous real frame of that id again (authentic, one frame old)."""
+
+    def __init__(self, codec: Codec, ids: tuple[int, ...], **kw) -> None:
+        super().__init__(codec, **kw)
+        self.ids = ids
+        self._last: dict[int, bytes] = {}
+
+    def on_frame(self, msg: can.Message) -> None:
+        fid = msg.arbitration_id
+        if fid in self.ids:
+            data = bytes(msg.data)
+            if data == self._last.get(fid):
+                return  # our own copy, or the master's re-send
+            previous, self._last[fid] = self._last.get(fid), data
+            if previous is not None:
+                self.put(fid, previous)
+
+
+class SyncReplayer(Attacker):
+    """Replays authentic freshness syncs of the time master, ``per_tick`` a tick: those it recorded off the bus
+    in this run (the plant's announcement and its answers at start-up) and an announcement recorded in an
+    earlier run with the same keys (a plant started before this one)."""
+
+    def __init__(self, codec: Codec, keys: KeyRing, per_tick: int = 10, **kw) -> None:
+        super().__init__(codec, **kw)
+        plant = codec.by_name["HIL_Sync"].sender
+        earlier = SecOC(codec, keys, plant, codec.sent_by(plant), [])  # made before this run's plant: behind it
+        self.recorded = list(earlier.sync_frames(0))
+        self.per_tick = per_tick
+        self._sync_id = earlier.own_sync.frame_id
+
+    def observe(self, msg: can.Message) -> None:
+        if msg.arbitration_id == self._sync_id and len(self.recorded) < 64:
+            self.recorded.append((self._sync_id, bytes(msg.data)))
+
+    def on_tick(self) -> None:
+        for i in range(self.per_tick):
+            self.put(*self.recorded[(self.tick * self.per_tick + i) % len(self.recorded)])
+
+
 class FdFlagger(Spoofer):
     """After each real frame of ``message``, its authentic PDU with ``values``, counter and CRC valid,
     flagged CAN FD (an 8-byte frame: where the matrix has a classic frame, or the secured 12 bytes)."""
@@ -183,16 +251,20 @@ class SyncSpoofer(Attacker):
 
 class SecondMaster(Attacker):
     """A second plant that holds the plant's keys (two benches on one bus by mistake, or a stolen key):
-    it announces its freshness and sends ``HIL_Sync`` ticks of its own."""
+    it announces its freshness and sends ``HIL_Sync`` ticks of its own. It starts when it joins (its
+    freshness from the clock then: ahead of the running plant's), or, ``earlier``, when it is made, before
+    the run's plant: then every frame of it is behind the plant's freshness, stale for every node."""
 
-    def __init__(self, codec: Codec, keys: KeyRing, **kw) -> None:
+    def __init__(self, codec: Codec, keys: KeyRing, earlier: bool = False, **kw) -> None:
         super().__init__(codec, **kw)
+        self._make = lambda: Transmitter(codec, ["HIL_Sync"], SecOC(codec, keys, spec.sender, [spec], []))
         spec = codec.by_name["HIL_Sync"]
-        self.tx = Transmitter(codec, ["HIL_Sync"], SecOC(codec, keys, spec.sender, [spec], []))
+        self.tx = self._make() if earlier else None
         self.announced = False
 
     def on_tick(self) -> None:
         if not self.announced:
+            self.tx = self.tx or self._make()
             for fid, data in self.tx.secoc.sync_frames(0):
                 self.put(fid, data)
             self.announced = True
@@ -235,19 +307,23 @@ def _wrong_keys() -> KeyRing:
     return KeyRing({n: bytes(16) for n in ("TCU", "ECM", "CLUTCH_ACT", "EM_INV", "PLANT")}, "<all-zero keys>")
 
 
+_STATUS = (0x200, 0x201, 0x202)  # ECM_Status, CLU_Status, INV_Status: the actuators' answers to the TCU
+_REQUESTS = (0x100, 0x101, 0x102)  # TCU_EngineRequest, TCU_ClutchRequest, TCU_MotorRequest
+
 ATTACKS = (
     AttackCase("malformed frames (id > 0x7FF, DLC != data, 64-byte classic, BRS on classic, FD on classic, ...)",
                "every node alive, each frame counted by kind; launch unchanged", lambda c: Malformed(c), target="all"),
     AttackCase("TCU_MotorRequest 140 N*m, CRC valid, counter and freshness one ahead, ICE mode",
-               "inverter rejects it (auth), EM stays at 0; TCU sees its id masqueraded: SafeState",
+               "inverter rejects it (auth), EM stays at 0; the TCU counts the forged frames on its id (auth), "
+               "no SafeState: no receiver takes them",
                lambda c: Spoofer(c, "TCU_MotorRequest", {"MotorTorqueRequest": 140.0, "MotorEnable": 1}, start_s=0.5),
                mode="ice", target="inverter"),
     AttackCase("TCU_ClutchRequest 0 mm in Standby (0-0.4 s, launch at 1.0 s)",
-               "clutch actuator rejects it, clutch stays open; TCU: SafeState, Standby again, then the launch",
+               "clutch actuator rejects it, clutch stays open; the TCU counts them, the launch as without them",
                lambda c: Spoofer(c, "TCU_ClutchRequest", {"ThrowoutPosRequest": 0.0, "ClutchTorqueRef": 400.0},
                                  stop_s=0.4), launch_s=1.0, target="clutch"),
     AttackCase("TCU_EngineRequest 100 % in Standby (0-0.4 s, launch at 1.0 s)",
-               "ECM rejects it, engine idles; TCU: SafeState, Standby again, then the launch",
+               "ECM rejects it, engine idles; the TCU counts them, the launch as without them",
                lambda c: Spoofer(c, "TCU_EngineRequest", {"AccelPedalRequest": 100.0, "EngineTorqueRef": 334.0,
                                                           "LaunchPhase": 1}, stop_s=0.4), launch_s=1.0, target="ecm"),
     AttackCase("VEH_Speeds clutch speed = engine speed, 10 frames from 1.0 s",
@@ -255,18 +331,42 @@ ATTACKS = (
                lambda c: Spoofer(c, "VEH_Speeds", {"ClutchSpeed": 150.0, "WheelSpeed": 13.0, "VehicleSpeed": 15.0},
                                  start_s=1.0, stop_s=1.1)),
     AttackCase("1 s of real TCU_MotorRequest (EM assisting) replayed from 2.5 s, counters aligned",
-               "inverter rejects every replay (stale freshness): the EM follows the TCU's own requests only "
-               "(it sees its id masqueraded: SafeState, EM 0)",
+               "inverter rejects every replay (stale freshness): the EM follows the TCU's own requests only; the TCU "
+               "counts them on its id (auth), no SafeState",
                lambda c: Replayer(c, "TCU_MotorRequest", record_s=0.5, start_s=2.5), target="inverter"),
     AttackCase("8-byte TCU_MotorRequest flagged CAN FD, without SecOC (--no-secoc), ICE mode",
                "inverter rejects it (FD on a classic message), EM stays at 0",
                lambda c: FdFlagger(c, "TCU_MotorRequest", {"MotorTorqueRequest": 140.0, "MotorEnable": 1}, start_s=0.5),
                mode="ice", secoc=False, target="inverter"),
+    AttackCase("random 8-byte classic frames on ECM_Status, CLU_Status and INV_Status, 3 a tick each (300/s, the "
+               "babble fault's frames), from 0.5 s",
+               "dropped and counted by the TCU and the plant (fd: a classic frame on a secured id), no input bad; "
+               "launch unchanged", lambda c: Flood(c, _STATUS, start_s=0.5)),
+    AttackCase("the same on TCU_EngineRequest, TCU_ClutchRequest and TCU_MotorRequest",
+               "dropped by the actuators and counted by the TCU on its ids (fd), no masquerade; launch unchanged",
+               lambda c: Flood(c, _REQUESTS, start_s=0.5)),
+    AttackCase("forged ECM_Status, CLU_Status and INV_Status (12-byte FD, CRC and counter valid, random "
+               "authenticator), 3 a tick each, from 0.5 s",
+               "TCU and plant reject them (auth), no input bad; launch unchanged",
+               lambda c: Flood(c, _STATUS, how="forged", start_s=0.5)),
+    AttackCase("the previous genuine ECM_Status, CLU_Status and INV_Status again after each real one, from 0.5 s",
+               "TCU and plant reject them (auth: stale freshness), no input bad; launch unchanged",
+               lambda c: Previous(c, _STATUS, start_s=0.5)),
     AttackCase("HIL_Sync with the next SimTick, 20 a tick (2000/s), lockstep",
-               "every emulator rejects them (auth); the plant counts a masquerade; launch unchanged",
+               "every emulator rejects them (auth); the plant counts them on its id (auth); launch unchanged",
                lambda c: SyncSpoofer(c, per_tick=20), target="ecm"),
-    AttackCase("a second time master holding the plant's key", "the run stops with a clear error (LockstepError)",
+    AttackCase("VEH_FvSync replayed, 10 a tick from 1.0 s: this run's own, recorded off the bus, and an "
+               "announcement of a plant started earlier with the same keys",
+               "the plant counts a replay (authentic, not above its freshness), not a second master; the other nodes "
+               "take a sync only forward; launch unchanged",
+               lambda c: SyncReplayer(c, KeyRing.load(), start_s=1.0), target="plant"),
+    AttackCase("a second time master holding the plant's key, joining at 1.0 s",
+               "the run stops with a clear error (LockstepError)",
                lambda c: SecondMaster(c, KeyRing.load(), start_s=1.0), target="plant"),
+    AttackCase("a holder of the plant's key started before this run, joining at 1.0 s",
+               "its announcement and ticks are behind the plant's freshness: stale for every node (replay, auth); "
+               "launch unchanged", lambda c: SecondMaster(c, KeyRing.load(), earlier=True, start_s=1.0),
+               target="all"),
     AttackCase("a node with another key file", "it rejects every secured frame: counters auth (syncs) and "
                "unsynced (data); the bench is not disturbed", lambda c: WrongKey(c, _wrong_keys()), target="tcu"),
 )

@@ -110,7 +110,7 @@ class LaunchRun:
                 record_plant(rec, plant)
                 if k % 10 == 9:
                     for name, n in (*nodes.items(), ("tcu", tcu)):
-                        record_rx_counts(rec, k * plant.dt, name, n.rx.counts)
+                        record_rx_counts(rec, k * plant.dt, name, n.rx.counts, n.security_events())
                 if k % FLUSH_TICKS == FLUSH_TICKS - 1:
                     rec.flush()
                 if trace is not None and k % TRACE_FLUSH_TICKS == TRACE_FLUSH_TICKS - 1:

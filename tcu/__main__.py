@@ -269,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
                         else 1 if name in meas.awaiting_inputs else 0)
                 recorder.scalar(f"/tcu/inputs/{name}", t, float(code))
             if node.steps % 10 == 0:
-                record_rx_counts(recorder, t, "tcu", node.rx.counts)
+                record_rx_counts(recorder, t, "tcu", node.rx.counts, node.security_events())
             if node.steps % FLUSH_STEPS == 0:
                 recorder.flush()
         if node.steps % STATE_STEPS == 0:

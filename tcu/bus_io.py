@@ -3,9 +3,14 @@
 Only this module and :mod:`tcu.__main__` touch the bus. What the TCU receives and sends, its
 period and its trigger come from the DBC; input validity (lost, bad, awaited) and the frame timing
 of a step are described in ``docs/tcu.md``. A frame on one of the TCU's own ids that it did not send
-(a masquerade: another node impersonating it toward the actuators) makes that message a *bad input*
-for its timeout (3 cycles) from the last one seen: the TCU goes to SafeState and recovers as from
-any bad input.
+that its receivers would take (a masquerade: another holder of its key impersonating it toward the
+actuators; without SecOC, any frame of the right format with a valid CRC) makes that message a *bad
+input* for its timeout (3 cycles) from the last one seen: the TCU goes to SafeState and recovers as
+from any bad input. A frame that fails verification (format, length, authenticator, freshness; E2E
+where it is not authentic) is dropped and counted as a security event (:attr:`dbc.node.BusNode.events`,
+by id and kind; the count and the last kind on ``TCU_Status``): it makes no input bad, so a node
+without a key can do no more than a flood. An input is bad only when no authentic frame of it has
+arrived within its timeout (*lost*), or its authentic frames fail E2E (``max_bad`` in a row).
 
 In real time (:class:`TcuNode` given a ``clock``) the TCU also knows how late it is, on the
 monotonic clock: a step runs on its trigger frame, and how long ago that frame reached the bus
@@ -23,7 +28,7 @@ from typing import Callable, Mapping
 
 import can
 
-from dbc.codec import Codec
+from dbc.codec import Codec, signal_choices
 from dbc.config import ConfigError
 from dbc.node import BusNode
 from dbc.secoc import KeyRing
@@ -109,15 +114,24 @@ def measurement(latest: Mapping[str, Mapping[str, float]], t: float, lost: tuple
     )
 
 
-def command_frames(cmd: TcuCommand) -> list[tuple[str, dict[str, float]]]:
-    """The four TCU frames for one command, as (message, signals)."""
+#: ``TCU_Status.SecEventKind`` (the DBC's ``VAL_`` table) of each security event kind (:data:`dbc.node.SECURITY_EVENTS`)
+_KIND = signal_choices("TCU_Status", "SecEventKind")
+SEC_EVENT_KIND = {**dict.fromkeys(("bad_id", "dlc", "fd", "undecodable", "tick"), _KIND["Format"]),
+                  "auth": _KIND["Auth"], "replay": _KIND["Replay"], "crc": _KIND["E2E"], "counter": _KIND["E2E"],
+                  "range": _KIND["Range"], "masquerade": _KIND["Masquerade"]}
+
+
+def command_frames(cmd: TcuCommand, events: tuple[str, int] = ("", 0)) -> list[tuple[str, dict[str, float]]]:
+    """The four TCU frames for one command, as (message, signals); ``events``: the kind of the last security
+    event and how many there were (:attr:`dbc.node.BusNode.last_event`, ``event_count``), for ``TCU_Status``."""
     return [
         ("TCU_EngineRequest", {"AccelPedalRequest": cmd.accel_pedal_pct, "EngineTorqueRef": cmd.T_e_ref,
                                "LaunchPhase": int(cmd.phase)}),
         ("TCU_ClutchRequest", {"ThrowoutPosRequest": cmd.x_to_ref_mm, "ClutchTorqueRef": cmd.T_fc_ref}),
         ("TCU_MotorRequest", {"MotorTorqueRequest": cmd.T_m_ref, "MotorEnable": int(cmd.motor_enable)}),
         ("TCU_Status", {"ClutchTempEstimate": cmd.theta_cm_hat, "EmAssistActive": int(cmd.em_assist_active),
-                        "MpcSolveTime": min(65535.0, cmd.mpc_solve_time_us), "MpcStatus": int(cmd.mpc_status)}),
+                        "MpcSolveTime": min(65535.0, cmd.mpc_solve_time_us), "MpcStatus": int(cmd.mpc_status),
+                        "SecEventKind": SEC_EVENT_KIND.get(events[0], 0), "SecEventCount": events[1] % 256}),
     ]
 
 
@@ -158,6 +172,8 @@ class TcuNode(BusNode):
         self.latest: dict[str, Mapping[str, float]] = {}
         #: how long a masquerade of one of its ids keeps the TCU in SafeState: its messages' timeout, s
         self._masquerade_s = max(codec.by_name[n].timeout_s for n in TX_MESSAGES)
+        #: its messages that a node acts on (not TCU_Status, for the logger): a masquerade of them is a bad input
+        self._commanding = frozenset(n for n in self._own.values() if codec.by_name[n].receivers)
         self.steps = 0
         #: steps run on a ``DRV_Request`` because the tick's ``VEH_Speeds`` was missed
         self.fallback_steps = 0
@@ -201,7 +217,8 @@ class TcuNode(BusNode):
         lost = tuple(m for m in self.required if m in rx.last_ok_t and rx.timed_out(m, now))
         bad = tuple(m for m in self.required if rx.consecutive_bad[m] >= self.max_bad)
         if self.masquerade_t:  # our own ids sent by someone else, lately: as bad as a bad input
-            bad += tuple(m for m, t in self.masquerade_t.items() if now - t <= self._masquerade_s + 1e-9)
+            bad += tuple(m for m, t in self.masquerade_t.items()
+                         if now - t <= self._masquerade_s + 1e-9 and m in self._commanding)
         awaiting = tuple(m for m in self.required if m not in rx.last_ok_t)
         return lost, bad, awaiting
 
@@ -227,7 +244,7 @@ class TcuNode(BusNode):
     def send_command(self, cmd: TcuCommand, t: float) -> None:
         """Send the four frames of ``cmd``, stamped with the TCU's time ``t`` (s)."""
         self.now = t
-        for name, values in command_frames(cmd):
+        for name, values in command_frames(cmd, (self.last_event, self.event_count)):
             self.send(name, values)
 
     def leave_safe(self) -> None:

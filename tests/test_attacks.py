@@ -4,11 +4,16 @@ car did. The same cases make the README's attack table (``python -m hil_bench.fa
 across processes over ``udp_multicast`` they are in ``tests/test_multiprocess.py``."""
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import time
 
 import pytest
+from test_hil_launch import read_scalars
 
 from dbc.codec import Codec
+from ecu_emulators.faults import parse_fault
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.runner import build_nodes, run_lockstep
 from ecu_emulators.scenario import get_scenario
@@ -21,6 +26,7 @@ from tcu.control import TcuController
 from tcu.params import load_tcu_params
 
 VEHICLE, TCU = load_vehicle(), load_tcu_params()
+CODEC_ = Codec()
 CASES = {c.name.split(",")[0].split(" (")[0]: c for c in ATTACKS}
 TICKS = 400
 
@@ -43,20 +49,22 @@ def test_malformed_frames_kill_no_node_and_are_counted_by_kind(clean):
     # each tick, to each of the 4 emulators (the TCU's acceptance filter, a CAN controller's on the in-process bus,
     # passes its own ids only): 2 bad ids, a DLC that is not the data's (on ECM_Status: the TCU's too) and a classic
     # frame of 64 bytes, a bit-rate switch on a classic frame; then, to whom the message is for: an FD
-    # HIL_EngineShaft (the ECM: FD on a classic message; the plant, its sender: a masquerade), a classic ECM_Status
-    # (the TCU and the plant: a secured message as a classic frame; the ECM, its sender: a masquerade)
+    # HIL_EngineShaft (the ECM, and the plant, its sender: FD on a classic message), a classic ECM_Status (the TCU,
+    # the plant and the ECM, its sender: a secured message as a classic frame). None is a masquerade: no receiver
+    # would take it
     n = 4 * TICKS
-    assert r["rejected"] == {"bad_id": 2 * n, "dlc": 2 * n + TICKS, "fd": n + 3 * TICKS, "masquerade": 2 * TICKS}, \
-        r["rejected"]
+    assert r["rejected"] == {"bad_id": 2 * n, "dlc": 2 * n + TICKS, "fd": n + 5 * TICKS}, r["rejected"]
     assert r["summary"] == clean["hev"]
 
 
-def test_spoofed_motor_request_never_moves_the_em_and_the_tcu_sees_the_masquerade():
+def test_spoofed_motor_request_never_moves_the_em_and_the_tcu_counts_it_without_stopping(clean):
     r = attack("TCU_MotorRequest 140")
     assert r["attacker_sent"] >= 340
     assert r["rejected"] == {"auth": r["attacker_sent"] - 1}  # all but the last one, sent after the run's end
     assert r["em_max_nm"] == 0.0  # ICE mode: the real TCU never asks for torque, and no forged frame got in
-    assert r["safe_state"]  # its own id from another node: SafeState while it lasts
+    # its own id from a node without the key: no receiver takes the frames, so no masquerade; before issue 24 it
+    # was SafeState for as long as it lasted, a launch lost to a keyless node
+    assert not r["safe_state"] and r["summary"] == clean["ice"]
 
 
 @pytest.mark.parametrize("prefix", ["TCU_ClutchRequest", "TCU_EngineRequest"])
@@ -65,7 +73,7 @@ def test_spoofed_requests_in_standby_move_no_actuator(prefix):
     assert r["rejected"] == {"auth": r["attacker_sent"]} and r["attacker_sent"] == 40
     assert r["x_to_min_mm"] == pytest.approx(9.5)  # the clutch stayed released (a 0 mm request would close it)
     assert r["omega_e_max_rad_s"] < 90.0  # the engine idled (a 100 % pedal would rev it past 300 rad/s)
-    assert r["safe_state"] and r["lockup_time_s"] is not None  # recovered to Standby, then launched at 1.0 s
+    assert not r["safe_state"] and r["lockup_time_s"] is not None  # the launch at 1.0 s as without them
 
 
 def test_spoofed_speeds_are_rejected_and_change_nothing(clean):
@@ -82,9 +90,11 @@ def test_replayed_motor_requests_are_rejected_by_their_stale_freshness():
     assert len(attacker.recorded) == 16 and attacker.sent >= 140  # a counter-aligned frame for every tick
     inv = run.nodes["inverter"].rx.per_message["TCU_MotorRequest"]
     assert inv.auth == attacker.sent - 1 and inv.ok == run.tcu.steps - 1  # every real frame but the last, no replay
-    # the TCU sees copies of its own frames it did not send (on a bus that does not hear itself): a masquerade each
-    assert run.tcu.masquerades["TCU_MotorRequest"] == attacker.sent - 1
-    assert run.commands[-1].phase == 3 and run.commands[-1].invalid_inputs == ("TCU_MotorRequest",)
+    # the TCU sees copies of its own frames it did not send (on a bus that does not hear itself): stale, so no
+    # receiver takes them, counted (auth), no masquerade and no SafeState
+    fid = CODEC_.by_name["TCU_MotorRequest"].frame_id
+    assert run.tcu.events == {(fid, "auth"): attacker.sent - 1} and not run.tcu.masquerades
+    assert all(c.phase != 3 for c in run.commands) and run.summary["lockup_time_s"] is not None
 
 
 def test_fd_flagged_classic_frame_is_rejected_without_secoc():
@@ -113,7 +123,38 @@ def test_spoofed_syncs_leave_the_lockstep_result_unchanged(clean):
 def test_a_second_time_master_stops_the_run_with_a_clear_error():
     r = attack("a second time master")
     assert r["error"] is not None and "a second time master on the bus" in r["error"]
-    assert "VEH_FvSync" in r["error"] and "that this plant did not send" in r["error"]
+    assert "an authentic VEH_FvSync for HIL_Sync that this plant did not send" in r["error"]
+
+
+def test_replayed_syncs_of_the_time_master_are_replays_not_a_second_master(clean):
+    """Issue 24: one authentic VEH_FvSync replayed off the bus (this run's or an earlier one's) stopped every
+    lockstep run as a second time master. Its freshness value is not above the plant's own: a replay."""
+    r = attack("VEH_FvSync replayed")
+    assert r["error"] is None and r["rejected"] == {"replay": r["attacker_sent"]}
+    assert r["summary"] == clean["hev"]
+
+
+def test_a_key_holder_behind_the_plant_is_stale_for_every_node(clean):
+    """A second plant with the keys, started before this one: its announcement and ticks are behind the plant's
+    freshness, so no node takes them (the plant counts its announcement a replay, itself and every emulator its
+    ticks auth; the emulators take the announcement only forward, so not at all)
+    and the run goes on, unchanged: only a fresher master, which the nodes would follow, is a second one."""
+    r = attack("a holder of the plant's key started before")
+    ticks = r["attacker_sent"] - 1  # after its announcement (one sync: of HIL_Sync, the one message it sends)
+    assert r["error"] is None and r["rejected"] == {"replay": 1, "auth": 4 * ticks}  # the plant and the 3 emulators
+    assert r["summary"] == clean["hev"]
+
+
+@pytest.mark.parametrize("prefix", ["random 8-byte classic frames on ECM_Status", "the same on TCU_EngineRequest",
+                                    "forged ECM_Status", "the previous genuine ECM_Status"])
+def test_bad_frames_on_the_status_and_request_ids_make_no_input_bad(clean, prefix):
+    """Issue 24: three bad frames between two real ones (a wrong MAC, the wrong FD flag, the wrong length, the
+    previous frame again) made that input bad and lost the launch. Now they are dropped, counted by id and
+    kind, and the launch is the one without them to the last digit."""
+    r = attack(prefix)
+    kind = "auth" if prefix.startswith(("forged", "the previous")) else "fd"
+    assert r["error"] is None and set(r["rejected"]) == {kind} and r["rejected"][kind] >= 3 * 340
+    assert not r["safe_state"] and r["summary"] == clean["hev"]
 
 
 def test_a_node_with_another_key_rejects_every_secured_frame_and_says_why(clean):
@@ -153,3 +194,38 @@ def test_the_tcu_steps_exactly_once_per_tick_while_the_master_resends(open_virtu
     assert tcu.steps == ticks  # one step per tick: on main (re-encoded re-sends) it stepped once per re-send
     assert tcu.rx.per_message["VEH_Speeds"].repeat >= 10 * 2  # re-sends it dropped, 2 or more at each late tick
     assert nodes["inverter"].rx.per_message["VEH_Speeds"].repeat >= 10 * 2  # a node that had them dropped them too
+
+
+BABBLE_IDS = ("0x200", "0x201", "0x202", "0x100", "0x101", "0x102")  # the status ids, the TCU's request ids
+
+
+@pytest.mark.parametrize("fid", BABBLE_IDS)
+def test_babble_at_300_frames_a_second_on_a_status_or_request_id_leaves_a_clean_lock_up(clean, fid):
+    """Issue 24's done-criterion, as ``hil-launch --scenario paper-2 --modes hev --fault babble:ID@0.5+6,rate=300``:
+    before, no lock-up, ω_e down to 63.8 rad/s and 69 constraint violations on 0x200. The babbler's frames are
+    classic 8-byte frames on a secured id: dropped by every receiver (fd), counted by the TCU as security
+    events on that id (a frame on its own request id that no receiver would take is no masquerade)."""
+    run = LaunchRun(get_scenario("paper-2"), "hev", VEHICLE, TCU,
+                    faults=(parse_fault(f"babble:{fid}@0.5+6,rate=300", CODEC_),))
+    s = run.run()
+    assert s["lockup_time_s"] is not None and s["omega_e_min_rad_s"] >= 80.0 and s["constraint_violations"] == 0
+    assert s == clean["hev"]  # the launch without the babbler, to the last digit
+    n = 300 * (4.0 - 0.5)
+    assert run.tcu.events == {(int(fid, 16), "fd"): n} and not run.tcu.masquerades
+    assert all(not c.invalid_inputs for c in run.commands)
+    # TCU_Status says so: the kind of the last event and the count modulo 256, on the frames as they crossed the bus
+    status = [v for _, name, v in run.frames if name == "TCU_Status"]
+    assert status[10]["SecEventCount"] == 0 and status[-1]["SecEventKind"] == 1  # Format
+    assert status[-1]["SecEventCount"] == run.tcu.event_count % 256 == 1050 % 256
+
+
+def test_security_events_are_recorded_by_node_message_and_kind(tmp_path):
+    rrd = tmp_path / "b.rrd"
+    r = subprocess.run([sys.executable, "-m", "hil_bench.hil_launch", "--scenario", "paper-2", "--modes", "hev",
+                        "--fault", "babble:0x200@0.5+6,rate=300", "--save", str(rrd)],
+                       capture_output=True, text=True, timeout=300, cwd=tmp_path,
+                       env={**os.environ, "RERUN_TELEMETRY_ENABLED": "false"})
+    assert r.returncode == 0, r.stderr
+    for node in ("tcu", "plant"):  # the receivers of ECM_Status
+        events = read_scalars(str(rrd), f"/paper-2/hev/rx/{node}/events/ECM_Status/fd")
+        assert events and 1000 <= events[-1][1] <= 1050 and events[0][1] < events[-1][1]

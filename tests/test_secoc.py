@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import can
 import pytest
 from cantools.autosar.secoc import apply_authenticator
 from cantools.database.can import Message
@@ -18,7 +19,7 @@ from hypothesis import strategies as st
 from dbc.codec import Codec, Receiver, Transmitter
 from dbc.config import ConfigError
 from dbc.node import BusNode
-from dbc.secoc import DEMO_KEY_FILE, KeyRing, Pacer, SecOC, freshness_candidate
+from dbc.secoc import DEMO_KEY_FILE, KeyRing, SecOC, freshness_candidate
 
 CODEC = Codec()
 KEYS = KeyRing.load()
@@ -146,29 +147,95 @@ def test_a_restarted_receiver_takes_freshness_only_from_an_answer_to_its_own_cha
     assert all(rx2.check(fid, f, is_fd=True) is None for f in recorded) and rx2.counts.auth == len(recorded)
 
 
+class Clock:
+    """A hand-set clock: ``now_us`` for challenges, ``monotonic`` for the pacers (the same time)."""
+
+    def __init__(self, t_s: float = 1.7e9) -> None:
+        self.t = t_s
+
+    def now_us(self) -> int:
+        return int(self.t * 1e6)
+
+    def monotonic(self) -> float:
+        return self.t
+
+
+def layers(clock: Clock):
+    """The plant's SecOC layer (it sends the car's frames), and the TCU's and the ECM's, which receive one."""
+    clocks = {"now_us": clock.now_us, "monotonic": clock.monotonic}
+    plant = SecOC(CODEC, KEYS, "PLANT", [CODEC.by_name[n] for n in ("VEH_Speeds", "VEH_RoadLoad", "DRV_Request")], [],
+                  **clocks)
+    tcu = SecOC(CODEC, KEYS, "TCU", [], [CODEC.by_name["VEH_Speeds"]], **clocks)
+    ecm = SecOC(CODEC, KEYS, "ECM", [], [CODEC.by_name["VEH_Speeds"]], **clocks)
+    return plant, tcu, ecm
+
+
+def asked(node: SecOC) -> bytes:
+    ((_, frame),) = node.challenge(paced=False)
+    return frame
+
+
 def test_only_a_key_holder_can_ask_each_question_is_answered_once_and_at_a_paced_rate():
-    t = [0.0]
-    plant = SecOC(CODEC, KEYS, "PLANT", [CODEC.by_name[n] for n in ("VEH_Speeds", "VEH_RoadLoad", "DRV_Request")], [])
-    plant.answers = Pacer(SecOC.ANSWER_RATE, SecOC.ANSWER_BURST, clock=lambda: t[0])
-    tcu = SecOC(CODEC, KEYS, "TCU", [], [CODEC.by_name["VEH_Speeds"]])
-    ((_, asked),) = tcu.challenge(paced=False)
-    assert plant.on_challenge(asked)[0] == "ok" and len(plant.on_challenge(asked)[1]) == 0  # a replay: answered once
-    forged = bytearray(asked)
+    clock = Clock()
+    plant, tcu, ecm = layers(clock)
+    question = asked(tcu)
+    assert plant.on_challenge(question)[0] == "ok" and plant.on_challenge(question) == ("replay", [])  # answered once
+    forged = bytearray(question)
     forged[5] ^= 1  # another nonce, the authenticator kept
     assert plant.on_challenge(bytes(forged)) == ("auth", [])
     outsider = SecOC(CODEC, KeyRing({"PLANT": bytes(16)}), "TCU", [], [CODEC.by_name["VEH_Speeds"]])
-    assert plant.on_challenge(outsider.challenge(paced=False)[0][1]) == ("auth", [])  # no key, no answer
+    assert plant.on_challenge(asked(outsider)) == ("auth", [])  # no key, no answer
     sent = 0
-    for i in range(4000):  # one second of authentic challenges, each a new nonce, at the bus's limit
-        t[0] = i / 4000
-        sent += len(plant.on_challenge(tcu.challenge(paced=False)[0][1])[1])
-    # 3 messages each: the burst of 8 (one taken above), then 10/s for the 0.99975 s of the flood
-    assert sent == 3 * (SecOC.ANSWER_BURST - 1 + int(SecOC.ANSWER_RATE * 3999 / 4000)) == 48
+    for i in range(4000):  # one second of authentic challenges of one node, each a new nonce, at the bus's limit
+        clock.t += 1 / 4000
+        sent += len(plant.on_challenge(asked(tcu))[1])
+    # 3 messages each: the burst of 8 (one taken above), then 10/s for the second of the flood
+    assert sent == 3 * (SecOC.ANSWER_BURST - 1 + int(SecOC.ANSWER_RATE * 1.0)) == 51
+    # each challenger has its own budget: the TCU's flood leaves the ECM's question answered at once
+    outcome, frames = plant.on_challenge(asked(ecm))
+    assert outcome == "ok" and len(frames) == 3
+
+
+def test_recorded_challenges_replayed_cost_nothing_and_starve_no_one():
+    """Issue 24: 874 authentic challenges recorded over 24 s, replayed at 400/s, used up the senders' shared
+    answer budget. Now each carries its challenger's time: older than 2 s by the sender's clock, or not later
+    than the last one answered of its challenger, it is a replay (no answer, no budget), and a node that asks
+    in the middle of the replay is answered at once."""
+    clock = Clock()
+    plant, tcu, ecm = layers(clock)
+    recorded = []
+    for i in range(874):  # the TCU asking every ~27 ms for 24 s (a node that keeps losing track)
+        clock.t += 24 / 874
+        recorded.append(asked(tcu))
+        plant.on_challenge(recorded[-1])
+    for start in (0.0, 10.0):  # replayed at once after the last one, and 10 s later
+        clock.t += start
+        outcomes = []
+        for i, frame in enumerate(recorded[-400:] + recorded[:400]):  # the newest first, then the oldest
+            clock.t += 1 / 400
+            outcomes.append(plant.on_challenge(frame)[0])
+            if i == 200:  # a starting node asks in the middle of it: answered at once
+                assert plant.on_challenge(asked(ecm))[0] == "ok"
+                assert plant.on_challenge(asked(tcu))[0] == "ok"  # and the challenger itself, asking anew
+        assert outcomes == ["replay"] * 800
+
+
+def test_a_challenge_is_judged_on_its_time_not_a_memory_that_a_clock_step_would_break():
+    clock = Clock()
+    plant, tcu, _ = layers(clock)
+    late = asked(tcu)
+    clock.t += 2.5  # carried 2.5 s late: out of the window
+    assert plant.on_challenge(late) == ("replay", [])
+    clock.t -= 3600.0  # the host clock stepped back an hour (both nodes share it): the TCU asks anew
+    assert plant.on_challenge(asked(tcu))[0] == "ok"
+    clock.t += 0.2
+    assert plant.on_challenge(asked(tcu))[0] == "ok"
 
 
 def test_nodes_sync_on_a_bus_and_a_node_that_misses_frames_asks_again(open_virtual):
-    """Two nodes on a virtual bus: the receiver asks at start-up, then loses 300 frames (more than 8 bits of
-    freshness tell): its frames fail authentication, it asks again and takes the sender back."""
+    """Two nodes on a virtual bus: the receiver asks at start-up, takes 3 frames, then loses 300 (more than 8
+    bits of freshness tell, 3 s): the next frame fails authentication with nothing authentic within the
+    message's timeout, so it asks again at once and takes the sender back from the frame after."""
     sender = BusNode("TCU", open_virtual(), CODEC, rx_names=(), tx_names=["TCU_MotorRequest"], keys=KEYS)
     receiver = BusNode("EM_INV", open_virtual(), CODEC, rx_names=["TCU_MotorRequest"], tx_names=(), keys=KEYS)
     receiver.on_message = lambda name, values, t: receiver.latest.__setitem__(name, values)
@@ -176,14 +243,61 @@ def test_nodes_sync_on_a_bus_and_a_node_that_misses_frames_asks_again(open_virtu
     sender.poll()
     receiver.poll()
     assert receiver.secoc.synced
+    for k in range(3):  # noqa: B007
+        sender.send("TCU_MotorRequest", {"MotorTorqueRequest": 1.0, "MotorEnable": 1})
+        receiver.now += 0.01
+        receiver.poll()
     for k in range(300):
         sender.tx.encode("TCU_MotorRequest", {"MotorTorqueRequest": 1.0, "MotorEnable": 1})  # never arrive
+        receiver.now += 0.01
     for k in range(6):
         sender.send("TCU_MotorRequest", {"MotorTorqueRequest": 2.0 + k, "MotorEnable": 1})
+        receiver.now += 0.01
         receiver.poll()
         sender.poll()  # answers the challenge
     c = receiver.rx.counts
-    assert c.auth == 3 and c.ok == 3 and receiver.latest["TCU_MotorRequest"]["MotorTorqueRequest"] == 7.0
+    # the E2E alive counter jumped 301 steps meanwhile: one counter error, then the counter is followed again
+    assert c.auth == 1 and c.counter == 1 and c.ok == 3 + 4
+    assert receiver.latest["TCU_MotorRequest"]["MotorTorqueRequest"] == 7.0
+    fid = CODEC.by_name["TCU_MotorRequest"].frame_id
+    assert receiver.events == {(fid, "auth"): 1, (fid, "counter"): 1}
+
+
+def test_forged_frames_between_authentic_ones_make_no_input_bad_and_ask_nothing(open_virtual):
+    """Three forged frames (a wrong authenticator, the wrong FD flag, the wrong length) and the previous genuine
+    frame again after each authentic one: each is dropped and counted as a security event by id and kind, none
+    counts toward the message's failures in a row, and none makes the receiver ask for the freshness again
+    (its sender's frames get through). The sender, which sees them on its own id, takes none for a masquerade:
+    none is a frame its receiver would take."""
+    sender = BusNode("TCU", open_virtual(), CODEC, rx_names=(), tx_names=["TCU_MotorRequest"], keys=KEYS)
+    receiver = BusNode("EM_INV", open_virtual(), CODEC, rx_names=["TCU_MotorRequest"], tx_names=(), keys=KEYS)
+    attacker = open_virtual()
+    receiver.announce()
+    sender.poll()
+    receiver.poll()
+    asked = sender.rx.counts.secoc
+    fid = CODEC.by_name["TCU_MotorRequest"].frame_id
+    previous = None
+    for k in range(20):
+        sender.outbox = []
+        sender.send("TCU_MotorRequest", {"MotorTorqueRequest": float(k), "MotorEnable": 1})
+        (_, frame), = sender.outbox
+        receiver.now += 0.01
+        forged = bytearray(frame)
+        forged[9] ^= 0x01
+        # a wrong authenticator; the authentic PDU alone as an FD frame (the wrong length) and as a classic
+        # one (the wrong format: the frame of the matrix without SecOC); the previous genuine frame
+        bad = [(bytes(forged), True), (frame[:8], True), (frame[:8], False)] + ([(previous, True)] if previous else [])
+        for data, fd in bad:
+            attacker.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=fd,
+                                      bitrate_switch=fd, check=False))
+        receiver.poll()
+        assert receiver.rx.consecutive_bad["TCU_MotorRequest"] == 0
+        sender.poll()
+        previous = frame
+    assert sender.rx.counts.secoc == asked and receiver.rx.counts.ok == 20  # no challenge came
+    assert receiver.events == {(fid, "auth"): 20 + 19, (fid, "dlc"): 20, (fid, "fd"): 20}
+    assert sender.events == receiver.events and not sender.masquerades
 
 
 # --- key files ----------------------------------------------------------------------------------------

@@ -157,11 +157,15 @@ BAD = {
 @pytest.mark.parametrize("kind", sorted(BAD))
 @pytest.mark.parametrize("name", ["ECM_Status", "VEH_RoadLoad"])
 def test_three_bad_frames_in_a_row_give_safe_state(open_virtual, name, kind):
+    """Every frame of the message bad for 3 cycles: CRC errors (the sender's frames gone bad) make the input
+    bad; frames of the wrong length, which anyone could send, make nothing bad, but then no valid frame has
+    come for the input's timeout: lost, at the same step."""
     b = launched(open_virtual)
     last = b.k - 1
     b.run(3, mangle={name: BAD[kind]})
     assert b.phase(b.k - 1) is P.SafeState and b.phase(b.k - 2) is P.Slipping
-    assert b.tcu.last_measurement.bad_inputs == (name,)
+    m = b.tcu.last_measurement
+    assert m.bad_inputs == ((name,) if kind == "crc" else ()) and m.lost_inputs == (name,)
     assert b.log[-1]["TCU_MotorRequest"]["MotorTorqueRequest"] == 0.0
     print(f"\n{name} {kind} x3: SafeState {b.k - 1 - last} cycles after the last valid frame")
 

@@ -34,10 +34,15 @@ class PlantNode(BusNode):
 
     @property
     def rival(self) -> str | None:
-        """Why another plant is on the bus (an authentic freshness sync of this plant's own messages
-        that it did not send: a holder of its keys), or ``None``."""
+        """Why another plant is on the bus (an authentic frame of this plant's own, a freshness sync of its
+        messages or one of them, fresher than its own and not sent by it: a holder of its keys), or ``None``.
+        A replayed one is not fresher (:meth:`dbc.secoc.SecOC.on_sync`): counted, not a rival."""
         r = self.secoc.rival if self.secoc is not None else None
-        return None if r is None else f"an authentic {self.secoc.own_sync.name} for {r[0]} that this plant did not send"
+        if r is None:
+            return None
+        frame, message, _ = r
+        return (f"an authentic {frame}{'' if frame == message else f' for {message}'} that this plant did not send, "
+                f"with a freshness value above its own")
 
     def on_frame(self, msg: can.Message) -> None:
         self.seen.add(msg.arbitration_id)
