@@ -168,3 +168,25 @@ def test_an_offset_ramped_in_at_a_slew_rate_moves_the_signal_no_faster():
         run.run()
         x[name] = {round(t, 2): v["ThrowoutPosActual"] for t, n, v in run.frames if n == "CLU_Status"}
     assert [round(x["ramp"][t] - x["healthy"][t], 2) for t in (0.99, 1.0, 1.01)] == [0.0, 0.0, -0.95]
+
+
+@pytest.mark.parametrize("scenario", ["paper-1", "paper-2"])
+@pytest.mark.parametrize("kind", ["drop", "corrupt-crc"])
+def test_safe_state_never_lets_the_engine_below_no_kill_for_want_of_its_speed(scenario, kind):
+    """Issue 24: with ECM_Status lost or bad mid-launch, SafeState took the pedal to 0 and held (uphill) or opened
+    (flat) the clutch: the clutch dragged the idling engine down, to 63 rad/s under the PI law (12 of 80 such runs
+    below the 80 rad/s no-kill limit). Now the clutch is opened and the engine keeps its torque request until
+    the clutch has passed its kiss point: the plant's true crank speed stays at or above no-kill, every mode and
+    law, the fault at any time of the slipping phase."""
+    no_kill = TCU.limits.omega_e_min
+    worst = []
+    for mode in ("ice", "hev"):
+        for law in ("mpc", "pi"):
+            for t0 in (0.6, 0.8, 1.0, 1.2, 1.5):
+                run = LaunchRun(get_scenario(scenario), mode, VEHICLE, TCU, controller=law,
+                                faults=(parse_fault(f"{kind}:ECM_Status@{t0}+0.3", Codec()),))
+                s = run.run()
+                assert any(c.phase == P.SafeState for c in run.commands), (mode, law, t0)
+                worst.append((s["omega_e_min_rad_s"], mode, law, t0))
+    assert min(worst)[0] >= no_kill, min(worst)
+    print(f"\n{scenario} {kind}:ECM_Status: omega_e min {min(worst)}")

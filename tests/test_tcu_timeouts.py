@@ -10,6 +10,7 @@ plausibility checks, which tests/tcu/test_tcu_plausibility.py covers.
 """
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections import defaultdict
@@ -29,6 +30,14 @@ CODEC = Codec()
 ORDER = ("ECM_Status", "CLU_Status", "INV_Status", "VEH_RoadLoad", "DRV_Request", "VEH_Speeds")
 TX_NAMES = ("TCU_EngineRequest", "TCU_ClutchRequest", "TCU_MotorRequest", "TCU_Status")
 SETTLE_TICKS = round(PRM.safe_state.t_settle / 0.01)
+
+
+def kept_ticks(x_to_mm: float) -> int:
+    """SafeState steps in which the engine keeps its request when its speed is lost with the clutch asked at
+    ``x_to_mm``: a cycle for the request to reach the actuator, then τ_c ln((x_open − x)/(x_open − x_kiss))
+    to the kiss point (9.5 and 5.0 mm, parameters.md §1.4)."""
+    t_out = 0.01 + PRM.model.tau_c * math.log(max(1.0, (9.5 - x_to_mm) / (9.5 - 5.0)))
+    return math.floor(t_out / 0.01 + 1e-9) + 1
 #: a launch starting uphill: engine at idle speed, car at standstill, 10 deg, clutch slipping
 VALUES = {
     "ECM_Status": {"EngineSpeed": 85.0, "EngineTorqueActual": 20.0, "AccelPedalActual": 0.0},
@@ -113,11 +122,14 @@ def test_a_lost_input_gives_safe_state_within_3_cycles_of_its_timeout_and_em_off
     print(f"\n{name} lost: SafeState {react} cycles after its last frame (timeout: 3 cycles)")
     assert 3 <= react <= 6  # not before its 3-cycle timeout, within 3 cycles after it
     assert all(b.phase(k) is P.Slipping for k in range(last, s))
-    for k in range(s, b.k):  # every tick answered, SafeState, EM 0, pedal 0
+    # pedal 0, but without the engine speed the engine keeps its request while the clutch is being opened
+    kept = kept_ticks(b.log[s - 1]["TCU_ClutchRequest"]["ThrowoutPosRequest"]) if name == "ECM_Status" else 0
+    for k in range(s, b.k):  # every tick answered, SafeState, EM 0
         assert b.phase(k) is P.SafeState
         assert b.log[k]["TCU_MotorRequest"]["MotorTorqueRequest"] == 0.0
         assert b.log[k]["TCU_MotorRequest"]["MotorEnable"] == 0
-        assert b.log[k]["TCU_EngineRequest"]["AccelPedalRequest"] == 0.0
+        pedal = b.log[s - 1]["TCU_EngineRequest"]["AccelPedalRequest"] if k < s + kept else 0.0
+        assert b.log[k]["TCU_EngineRequest"]["AccelPedalRequest"] == pedal
     assert b.tcu.last_measurement.lost_inputs == (name,) and not b.tcu.last_measurement.valid
     assert b.tcu.last_command.invalid_inputs == (name,)
 
@@ -133,7 +145,7 @@ def test_the_required_inputs_and_inv_status_only_in_hev_mode(open_virtual):
 def test_safe_state_holds_the_clutch_uphill_and_opens_it_on_the_flat(open_virtual):
     b = launched(open_virtual, n=25)
     last = b.k - 1
-    b.run(8, drop=("ECM_Status",))
+    b.run(8, drop=("VEH_RoadLoad",))
     s = b.first(P.SafeState, last)
     x_last = b.log[s - 1]["TCU_ClutchRequest"]["ThrowoutPosRequest"]  # the last command before SafeState
     assert x_last < 4.5  # engaging, well past the kiss point (5 mm)
@@ -142,9 +154,30 @@ def test_safe_state_holds_the_clutch_uphill_and_opens_it_on_the_flat(open_virtua
     flat = Bench(open_virtual)
     flat.values["VEH_RoadLoad"]["RoadSlope"] = 0.0
     flat.run(25)
-    flat.run(6, drop=("ECM_Status",))
+    flat.run(6, drop=("VEH_RoadLoad",))
     assert flat.phase(flat.k - 1) is P.SafeState
     assert flat.log[-1]["TCU_ClutchRequest"]["ThrowoutPosRequest"] == 9.5
+
+
+def test_without_the_engine_speed_safe_state_opens_the_clutch_uphill_and_keeps_the_engine_torque(open_virtual):
+    """Issue 24: SafeState held the slipping clutch uphill with the pedal at 0 while the TCU could not see
+    the engine speed, and the clutch dragged the engine below no-kill (80 rad/s). Without ECM_Status the
+    clutch is opened, never held, and the engine keeps the torque it was asked for until the clutch,
+    released from where it was through its actuator's lag, has passed the kiss point; then idle."""
+    b = launched(open_virtual, n=25)
+    b.run(8, drop=("ECM_Status",))
+    s = b.first(P.SafeState, 25)
+    before = b.log[s - 1]
+    x = before["TCU_ClutchRequest"]["ThrowoutPosRequest"]
+    assert x < 4.5 and before["TCU_EngineRequest"]["AccelPedalRequest"] > 0.0  # engaging, the engine pushed
+    for k in range(s, b.k):
+        assert b.log[k]["TCU_ClutchRequest"]["ThrowoutPosRequest"] == 9.5  # opened at once: the actuator's lag is its rate
+    kept = [k for k in range(s, b.k) if b.log[k]["TCU_EngineRequest"]["AccelPedalRequest"] > 0.0]
+    assert kept == list(range(s, s + len(kept))) and len(kept) == kept_ticks(x) >= 3
+    for k in kept:
+        assert b.log[k]["TCU_EngineRequest"]["AccelPedalRequest"] == before["TCU_EngineRequest"]["AccelPedalRequest"]
+        assert b.log[k]["TCU_EngineRequest"]["EngineTorqueRef"] == before["TCU_EngineRequest"]["EngineTorqueRef"]
+    assert b.log[-1]["TCU_EngineRequest"]["AccelPedalRequest"] == 0.0  # then idle: an open clutch drags nothing
 
 
 # ------------------------------------------------------------------------------- E2E failures

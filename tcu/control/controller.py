@@ -87,6 +87,10 @@ class TcuController:
         self._last_cmd: TcuCommand | None = None
         self._em_off = False  # the EM is off for the rest of the launch
         self._force_open = False  # SafeState must open the clutch, never hold it
+        self._engine_blind = False  # this step's engine speed is not known (ECM_Status lost, bad or awaited)
+        #: while SafeState opens a clutch with the engine speed unknown: (until when, s; the pedal, %, and
+        #: T_e^ref, N·m, kept until then)
+        self._kept: tuple[float, float, float] | None = None
 
     @property
     def theta_cm_hat(self) -> float:
@@ -99,7 +103,7 @@ class TcuController:
         hold on a slope while slipping slowly, else open (docs/tcu.md, "SafeState")."""
         sp, eps = self._safe, self.params.launch.eps_lock
         hold = (ref is not None and abs(ref.slope_deg) >= sp.slope_hold and abs(ref.omega_e - ref.omega_c) > eps
-                and ref.omega_c < sp.omega_c_safe and not self._force_open)
+                and ref.omega_c < sp.omega_c_safe and not self._force_open and not self._engine_blind)
         if hold:
             return self._x_prev, self._u_prev[1], True
         return self.clutch.x_open_mm, 0.0, False
@@ -122,7 +126,7 @@ class TcuController:
         elif phase is LaunchPhase.Locked:
             out = self._locked(meas, dt)
         elif phase is LaunchPhase.SafeState:
-            out = self._safe_state()
+            out = self._safe_state(meas.t)
         else:
             out = self._standby()
         out["theta_cm_hat"] = theta
@@ -169,6 +173,9 @@ class TcuController:
         t = meas.t
         finite = all(map(math.isfinite, (t, meas.omega_e, meas.omega_c, meas.omega_w, meas.T_w)))
         valid = bool(meas.valid) and finite
+        self._engine_blind = not valid and ("ECM_Status" in meas.invalid_inputs or not math.isfinite(meas.omega_e))
+        if not self._engine_blind:
+            self._kept = None
         verdict = self._plausibility(meas)
         plausible = not verdict.safe_state
         slip_locked = valid and verdict.lock_ok
@@ -232,12 +239,23 @@ class TcuController:
                     T_fc_ref=T_fc, T_m_ref=T_m, motor_enable=T_m > 0.0, omega_e_ref=w_lock, omega_c_ref=w_lock,
                     _clamped=True)
 
-    def _safe_state(self) -> dict[str, Any]:
+    def _safe_state(self, t: float) -> dict[str, Any]:
         """EM off, engine to idle, clutch held or opened by the SafeState rule; a held clutch keeps
-        feeding the observer with the last valid speeds."""
+        feeding the observer with the last valid speeds. With the engine speed unknown the clutch is
+        opened, never held, and the engine keeps the torque it was asked for until the clutch, released
+        through its actuator's lag, stops dragging it (docs/tcu.md, "SafeState")."""
         x_to, T_fc, held = self._safe_clutch(self._last_valid)
         out = dict(self._idle_fields(), x_to_ref_mm=x_to, T_fc_ref=T_fc, clutch_held=held, _clamped=held and T_fc > 0.0)
         last = self._last_cmd
+        if self._engine_blind and last is not None:
+            if self._kept is None:  # from the last position the clutch was seen at (or asked for), a cycle late
+                ref = self._last_valid
+                x = ref.x_to_actual_mm if ref is not None and math.isfinite(ref.x_to_actual_mm) else self._x_prev
+                until = t + self._Ts + self.clutch.t_to_kiss(min(x, self._x_prev), self.params.model.tau_c)
+                self._kept = (until, last.accel_pedal_pct, last.T_e_ref)
+            until, pedal, T_e = self._kept
+            if t <= until + 1e-9:
+                out.update(accel_pedal_pct=pedal, T_e_ref=T_e)
         if "engine_underspeed" in self.last_verdict.suspects and last is not None:
             # anti-stall: while the clutch drags the engine towards no-kill, the engine keeps the torque it
             # was asked for (pedal 0 would take it away for the ECM's idle governor to give back later)

@@ -93,6 +93,12 @@ class ClutchModelInverse:
         delta = self._d_max / self._k * math.log1p(f * self._ek1)
         return min(max(self._x_stroke - self._i_lev * (self._g0 + delta), 0.0), self._x_stroke)
 
+    def t_to_kiss(self, x_to_mm: float, tau_c: float) -> float:
+        """How long a clutch at ``x_to_mm`` (mm), released now, still transmits torque, s: its actuator's
+        first-order lag τ_c (s) to the kiss point, x(t) = x_open − (x_open − x) e^(−t/τ_c); 0 past it."""
+        gap, travel = self.x_open_mm - x_to_mm, self.x_open_mm - self.x_kiss_mm
+        return tau_c * math.log(gap / travel) if gap > travel > 0.0 else 0.0
+
     def torque(self, x_to_mm: float) -> float:
         """Forward nominal model: clutch torque capacity (N·m) at a throwout-bearing position (mm)."""
         delta = (self._x_stroke - x_to_mm) / self._i_lev - self._g0
