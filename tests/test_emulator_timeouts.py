@@ -52,15 +52,30 @@ def test_inverter_ramps_to_zero_when_its_request_is_lost(rig):
     assert inv.rx.counts.invalid == 0
 
 
-def test_clutch_actuator_holds_its_position_when_its_request_is_lost(rig):
+def test_clutch_actuator_holds_then_opens_slowly_when_its_request_is_lost(rig):
+    """Loss of command, as a real actuator's limp-home: the position held for ``hold_s`` after the request's
+    timeout (a TCU that resets may be back), then the clutch released towards the end of stroke at
+    ``open_rate``, a ramp, never a jump (issue 24: it held for ever, the clutch slipping with the engine at
+    idle, heating without bound)."""
     act, tester, tx = rig("clutch")
+    p = V.clutch_actuator
     for k in range(1, 40):
         tick(act, tester, k, ("TCU_ClutchRequest", {"ThrowoutPosRequest": 3.0, "ClutchTorqueRef": 80.0}), tx)
-    x = act.model.x_to_mm
-    for k in range(40, 100):
+    x0 = act.model.x_to_mm
+    assert 3.0 < x0 < 4.0
+    xs = []
+    for k in range(40, 400):  # the TCU is gone
         tick(act, tester, k, tx=tx)
-    assert act.model.x_to_mm == pytest.approx(x, abs=0.05)  # held, not released nor engaged
-    assert 3.0 < x < 4.0
+        xs.append(act.model.x_to_mm)
+    lost_at = 2  # the requests of ticks 39 (its last), 40, 41 missing: lost at the third tick
+    opens_at = lost_at + round(p.hold_s / 0.01)
+    assert all(x == pytest.approx(x0, abs=0.05) for x in xs[:opens_at + 1])  # held
+    steps = [b - a for a, b in zip(xs[opens_at:], xs[opens_at + 1:])]
+    assert all(0.0 <= d <= p.open_rate * 0.01 + 1e-9 for d in steps)  # released, never faster than open_rate
+    assert max(steps) == pytest.approx(p.open_rate * 0.01)
+    assert xs[-1] == pytest.approx(p.x_max, abs=0.05)  # open, in the end
+    kiss = next(i for i, x in enumerate(xs) if x >= 5.0)  # past the kiss point: no torque any more
+    assert (kiss - opens_at) * 0.01 == pytest.approx((5.0 - x0) / p.open_rate, abs=0.02)
 
 
 def test_engine_falls_back_to_idle_when_its_request_is_lost(rig):
@@ -94,3 +109,58 @@ def test_a_real_time_ecm_sends_no_status_before_its_crank_speed(rig):
     msg = tester.recv(0.5)
     assert msg is not None and CODEC.by_id[msg.arbitration_id].name == "ECM_Status"
     assert CODEC.by_name["ECM_Status"].message.decode(bytes(msg.data[:8]))["EngineSpeed"] == pytest.approx(84.5)
+
+
+def _tcu_dies(vehicle, t_die: float, duration_s: float, open_bus) -> list:
+    """``paper-2`` in HEV mode in lockstep with the TCU gone from ``t_die`` on (no frame of it after: a TCU
+    whose power failed); the plant's outputs and the clutch actuator's position at every tick."""
+    from ecu_emulators.lockstep import Lockstep
+    from ecu_emulators.registry import NODE_NAMES
+    from tcu.bus_io import TX_MESSAGES, TcuNode
+    from tcu.control import make_controller
+    from tcu.params import load_tcu_params
+
+    scenario = get_scenario("paper-2")
+    nodes = build_nodes(NODE_NAMES, vehicle, scenario, lambda _n: open_bus(), CODEC)
+    tcu = TcuNode(open_bus(), CODEC, make_controller("mpc", load_tcu_params(), "hev", scenario.theta_0_C))
+    plant = nodes["plant"]
+
+    class Until:  # the TCU, polled until it dies
+        def poll(self) -> int:
+            return tcu.poll() if plant.model.outputs.t < t_die - 1e-9 else 0
+
+    gone = lambda message, t: message in TX_MESSAGES and t >= t_die - 1e-9  # noqa: E731 (waited for no more)
+    ls = Lockstep(plant, [n for k, n in nodes.items() if k != "plant"] + [Until()], silenced=gone)
+    ls.start()
+    out = []
+    for _ in range(round(duration_s / 0.01)):
+        ls.tick()
+        out.append((plant.model.outputs, nodes["clutch"].model.x_to_mm))
+    return out
+
+
+def test_after_the_tcu_dies_mid_launch_the_clutch_stops_heating(open_virtual):
+    """Issue 24: the TCU gone while the clutch slips uphill, the actuator held 3.4 mm, partly engaged, the
+    engine's governor held idle: the clutch slipped on at ~5 kW, heating without bound. Now it is held
+    ``hold_s`` and opened at ``open_rate``: the slip power is 0 once it has passed its kiss point, and the
+    clutch temperature rise after the TCU's death is bounded; the old hold, for the same time, keeps heating."""
+    import dataclasses
+
+    p = V.clutch_actuator
+    t_die, duration = 1.0, 8.0
+    now = _tcu_dies(V, t_die, duration, open_virtual)
+    held = _tcu_dies(dataclasses.replace(V, clutch_actuator=dataclasses.replace(p, hold_s=10.0)), t_die, duration,
+                     open_virtual)
+    k_die = round(t_die / 0.01)
+    x_die = held[k_die][1]
+    assert 3.0 < x_die < 4.5 and held[k_die][0].P_sl > 2000.0  # slipping when it died
+    # out of the kiss point after the timeout (3 cycles), hold_s and (5 mm - x) / open_rate; no slip after
+    t_out = t_die + 0.03 + p.hold_s + (5.0 - x_die) / p.open_rate + 0.05
+    assert all(o.P_sl < 1.0 for o, _ in now if o.t > t_out)
+    assert now[-1][1] == pytest.approx(p.x_max, abs=0.01)
+    rise = max(o.theta_cm for o, _ in now) - now[k_die][0].theta_cm
+    rise_held = held[-1][0].theta_cm - held[k_die][0].theta_cm
+    assert rise < 5.0 and rise_held > 4 * rise and held[-1][0].P_sl > 2000.0  # held: still slipping at the end
+    print(f"\nTCU dead at {t_die} s (clutch at {x_die:.2f} mm): clutch temperature +{rise:.2f} K after, slip ends "
+          f"at {max(o.t for o, _ in now if o.P_sl >= 1.0):.2f} s (held for ever: +{rise_held:.2f} K in "
+          f"{duration - t_die:g} s and still {held[-1][0].P_sl / 1000:.1f} kW)")

@@ -104,8 +104,18 @@ def test_no_datagram_kills_a_node_spoofed_syncs_are_not_read_in_real_time_and_gr
     assert min(p for t, p in after("ECM_Status", "AccelPedalActual", 0.03) if t < 0.1) == 0.0
     idle = [w for t, w in after("ECM_Status", "EngineSpeed", 1.0)]
     assert idle and all(abs(w - load_vehicle().engine.omega_idle) < 10.0 for w in idle), idle[:5]
-    held = [x for t, x in after("CLU_Status", "ThrowoutPosActual", 0.3)]
-    assert held and max(held) - min(held) < 0.01  # the clutch actuator holds where it was
+    # the clutch actuator holds where it was for hold_s after the timeout, then opens, no faster than open_rate
+    # (its timeout is judged on its own task clock, which stamps a frame up to a task before it came: 0.1 s margin)
+    act = load_vehicle().clutch_actuator
+    position = after("CLU_Status", "ThrowoutPosActual", 0.05)
+    held = [x for t, x in position if t < act.hold_s - 0.1]
+    assert held and max(held) - min(held) < 0.01
+    opening = [(t, x) for t, x in position if t > 0.03 + act.hold_s + 0.05]
+    assert all(x >= held[-1] - 0.01 for _, x in opening)
+    assert all(x1 - x0 <= act.open_rate * 0.01 + 1e-3 for (_, x0), (_, x1) in zip(opening, opening[1:]))  # a task's step
+    if len(opening) > 20:  # and over the whole of it (the trace's stamps jitter by a few ms frame to frame)
+        (t0, x0), (t1, x1) = opening[0], opening[-1]
+        assert x1 - x0 <= act.open_rate * (t1 - t0) * 1.1 + 0.05
 
 
 def test_the_udp_bus_hears_only_its_own_group_and_no_unicast(tmp_path):
