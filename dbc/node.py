@@ -318,10 +318,11 @@ class BusNode:
 
     def announce(self) -> None:
         """SecOC at start-up: the freshness of what this node sends, unasked (for receivers that kept
-        theirs across its restart), and a challenge for what it receives."""
+        theirs across its restart), a challenge for what it receives, and a question to its receivers
+        for the freshness they hold of what it sends (a restart with the clock gone back)."""
         if self.secoc is None:
             return
-        for frame in self.secoc.sync_frames(0) + self.secoc.challenge(paced=False):
+        for frame in self.secoc.sync_frames(0) + self.secoc.challenge(paced=False) + self.secoc.ask_receivers():
             self._put(*frame)
 
     def _put(self, fid: int, data: bytes) -> None:

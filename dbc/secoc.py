@@ -27,25 +27,43 @@ Freshness across restarts (no persisted state, no replay window)
 *A sender* starts each message's FV at the wall clock in microseconds since the Unix epoch and
 counts +1 per frame. A node sends far fewer than one frame per microsecond, so a restarted sender's
 FVs are above every FV it sent before; receivers that kept their state accept it and keep
-rejecting its old frames. (The host clock must not be stepped back by more than the node's
-downtime; if it is, the restarted sender's frames are rejected as stale: lost inputs, SafeState,
-never a replay. A production ECU takes a trip counter from non-volatile memory instead.)
+rejecting its old frames. The rule, as measured (``tests/test_secoc.py``): a restarted sender is
+taken at once while its clock is behind by less than the old instance's uptime plus its downtime
+(less the frames the old one sent), else only once it has sent as many frames as the microseconds
+it is short (60 s: 6 million frames) - rejected meanwhile as stale, never a replay. *The way back*:
+at start-up a sender also asks its receivers what they hold of its messages (:meth:`SecOC.ask_receivers`,
+a ``SEC_FvChallenge`` about its own message); each receiver answers with a *report* on its own
+``*_FvSync`` id (the FV it holds, the nonce, the message's key) and the sender moves above it. A
+report is taken only with the sender's own outstanding nonce, so a replayed one moves nothing, and
+a report never makes a second sender. (A production ECU takes a trip counter from non-volatile
+memory instead.)
 
 *A receiver* that starts (or restarts) knows no FV: it cannot rebuild 64 bits from the 8 in a frame,
 and taking the first frame it sees would accept a replay. It asks each sender it receives from:
-``SEC_FvChallenge`` with a random 64-bit nonce, authenticated (64-bit truncated CMAC) with the key
-of one of that sender's messages, so only a holder of that key, a receiver, can ask. The sender
-answers each nonce once with one ``<sender>_FvSync`` frame per secured message it sends: the full
-FV of its last frame of that message, the nonce, and a 64-bit truncated CMAC with that message's
-key. The receiver takes the FV (its last accepted := FV − 1, so it takes the
-sender's current frame once, e.g. the lockstep master's re-send, and nothing older) only from a
-sync that carries *its own* nonce: an old sync, replayed, carries an old nonce. A receiver that
-already holds an FV takes any authentic sync as ``max(held, FV − 1)``: a replayed sync can never
-move it back. A sender announces its FVs unasked (nonce 0) at start-up, for the receivers that
-kept their state across its restart. A receiver that loses track (a sender's announcement lost,
-more than 255 frames missed) sees its frames fail authentication and asks again. Answers and
-challenges are paced (:class:`Pacer`), and a forged or replayed challenge is answered never or once:
-a flood of them starves no joining node.
+``SEC_FvChallenge`` with a random 64-bit nonce, its own clock (``ChallengeTime``, µs, increasing)
+and its name (``Challenger``), authenticated (64-bit truncated CMAC) with the key of one of that
+sender's messages, so only a holder of that key, a receiver, can ask. The sender answers with one
+``<sender>_FvSync`` frame per secured message it sends: the full FV of its last frame of that
+message, the nonce, and a 64-bit truncated CMAC with that message's key; it answers a challenge
+only within :data:`SecOC.CHALLENGE_WINDOW_S` of its own clock, not older than the newest one it
+has seen of that challenger, each nonce once, and on an answer budget of the challenger's own
+(:class:`Pacer`): a recorded challenge replayed (issue 24: 874 of them at 400/s starved a starting
+node) costs one CMAC and nothing else, and no challenger's flood spends another's budget. (The
+window needs the nodes' clocks to agree within it, as they do on one host; a car would take the
+time base of AUTOSAR's time synchronisation.) The receiver takes the FV (its last accepted :=
+FV − 1, so it takes the sender's current frame once, e.g. the lockstep master's re-send, and
+nothing older) only from a sync that carries *its own* nonce: an old sync, replayed, carries an
+old nonce. A receiver that already holds an FV takes any authentic sync of the message's sender as
+``max(held, FV − 1)``: a replayed sync can never move it back. A sender announces its FVs unasked
+(nonce 0) at start-up, for the receivers that kept their state across its restart. A receiver
+that loses track (a sender's announcement lost, more than 255 frames missed) sees its frames fail
+authentication with none authentic within the message's timeout, and asks again (paced).
+
+*Its own frames* from someone else: an authentic sync of one of its messages with an FV above its
+own is another holder of its keys (:attr:`SecOC.rival`: for the lockstep master, a second time
+master), one not above is a replay of its own or an earlier run's (counted, nothing else); a data
+frame on its id is another holder's only when authentic with an FV above its own
+(:meth:`SecOC.fresh_own`), what its receivers would take.
 
 A listen-only node (the bus monitor) may not transmit a challenge: it takes the first authentic
 sync of each message it sees (``trust_first_sync``). A replayed old sync can then make it accept
@@ -343,14 +361,16 @@ class SecOC:
         self._id_of = {s.name: s.frame_id for s in mine.values()}
         #: a message of each sender it receives from, whose key signs the challenge to that sender
         self._ask = list({s.sender: s.name for s in reversed(list(self.rx_specs.values()))}.values())
-        self._answered: dict[int, None] = {}
+        #: (nonce, message) of the challenges answered (each once)
+        self._answered: dict[tuple[int, str], None] = {}
         self.nonces: list[int] = []  # own outstanding challenges, newest last
         #: ``Challenger`` raw value of each node name (the DBC's ``VAL_`` table; 255 "Other" for any other)
         choices = {str(v): k for k, v in self.challenge_spec.message.get_signal_by_name("Challenger").choices.items()}
+        self._node_value = choices
         self._me = choices.get(node, choices.get("Other", 255))
         #: the answer budget of each challenger (:class:`Pacer` by ``Challenger`` value), made on its first question
         self.answers: dict[int, Pacer] = {}
-        #: the ``ChallengeTime`` of the last challenge answered of each challenger, µs
+        #: the ``ChallengeTime`` of the newest challenge seen of each challenger (to this node), µs
         self._asked_at: dict[int, int] = {}
         self._last_asked = 0  # the ChallengeTime of this node's own last challenge, µs
         self._monotonic = monotonic  # the pacers' clock
@@ -446,13 +466,18 @@ class SecOC:
             return []
         nonce = self._nonce() or 1
         self.nonces = [*self.nonces[-3:], nonce]
-        at = self.now_us()
-        if self._last_asked < at + int(self.CHALLENGE_WINDOW_S * 1e6):  # (else our clock went back: start anew)
-            at = max(at, self._last_asked + 1)  # strictly increasing
-        self._last_asked = at
         spec = self.challenge_spec
-        fields = {"Nonce": nonce, "ChallengeTime": at, "Challenger": self._me}
+        fields = {"Nonce": nonce, "ChallengeTime": self._stamp(), "Challenger": self._me}
         return [(spec.frame_id, self._signed(spec, name, fields)) for name in self._ask]
+
+    def _stamp(self) -> int:
+        """The ``ChallengeTime`` of a new challenge: the clock, µs, strictly increasing (unless the clock went
+        back by more than the window: then from the clock again)."""
+        at = self.now_us()
+        if self._last_asked < at + int(self.CHALLENGE_WINDOW_S * 1e6):
+            at = max(at, self._last_asked + 1)
+        self._last_asked = at
+        return at
 
     def sync_frames(self, nonce: int = 0) -> list[tuple[int, bytes]]:
         """One ``<node>_FvSync`` per secured message sent: the FV of its last frame, ``nonce``, the MAC."""
@@ -462,14 +487,40 @@ class SecOC:
         return [(spec.frame_id, self._signed(spec, name, {"Nonce": nonce, "FreshnessValue": self.tx_fv[name]}))
                 for name in self.tx_specs]
 
+    def ask_receivers(self) -> list[tuple[int, bytes]]:
+        """A restarted sender's question to the receivers of its secured messages, what freshness they hold
+        of them: a ``SEC_FvChallenge`` about each of its own secured messages (signed with that message's key,
+        which its receivers hold), with one new nonce (``[]`` when it sends none). Each receiver that holds a
+        freshness value of the message answers with its own ``*_FvSync`` about it (:meth:`on_challenge`), and
+        the sender moves its freshness above it (:meth:`on_sync`): the way back for a sender whose clock went
+        back by more than its previous uptime and downtime."""
+        if not self.tx_specs:
+            return []
+        nonce = self._nonce() or 1
+        self.nonces = [*self.nonces[-3:], nonce]
+        spec = self.challenge_spec
+        fields = {"Nonce": nonce, "ChallengeTime": self._stamp(), "Challenger": self._me}
+        return [(spec.frame_id, self._signed(spec, name, fields)) for name in self.tx_specs]
+
+    def _report(self, name: str, nonce: int) -> list[tuple[int, bytes]]:
+        """This node's ``*_FvSync`` about ``name``, a message it receives: the freshness value it holds, for its
+        sender's question ``nonce`` (:meth:`ask_receivers`); none when it holds none."""
+        fv = self.rx_fv.get(name)
+        if self.own_sync is None or fv is None:
+            return []
+        return [(self.own_sync.frame_id, self._signed(self.own_sync, name, {"Nonce": nonce, "FreshnessValue": fv}))]
+
     def on_challenge(self, data: bytes) -> tuple[str, list[tuple[int, bytes]]]:
-        """``(outcome, frames to send)`` for a received challenge. Outcome ``"ok"`` (answered, or already
-        answered: each nonce once), ``"paced"`` (not now: its challenger's budget is spent), ``"ignored"`` (for
-        another sender, or our own heard back), ``"replay"`` (authentic, but answered already, or more than
-        :data:`CHALLENGE_WINDOW_S` from this node's clock, or not later than the last one answered of its
-        challenger: a recorded challenge played again) or ``"auth"`` (forged: only a holder of the key of the message it
-        names can ask). A replayed challenge costs one CMAC and nothing else: no answer, no budget. A node
-        that lacks an FV itself also asks (the node that appears may be the sender it waits for)."""
+        """``(outcome, frames to send)`` for a received challenge: to this node as the sender of the message it
+        names (its ``*_FvSync`` frames), or, from the sender of a message this node receives, a question what
+        it holds of it (its report, :meth:`ask_receivers`). Outcome ``"ok"`` (answered), ``"paced"`` (not now:
+        its challenger's budget is spent), ``"ignored"`` (for another node, or our own heard back),
+        ``"replay"`` (authentic, but answered already (each nonce and message once), more than
+        :data:`CHALLENGE_WINDOW_S` from this node's clock, or older than the newest one it has seen of its
+        challenger: a recorded challenge played again) or ``"auth"`` (forged: only a holder of the key of the
+        message it names can ask). A replayed challenge costs one CMAC and nothing else: no answer, no
+        budget. A node that lacks an FV itself also asks (the node that appears may be the sender it waits
+        for)."""
         try:
             name, sig = self._verified(self.challenge_spec.frame_id, data)
         except ValueError:
@@ -480,21 +531,24 @@ class SecOC:
         now, window = self.now_us(), int(self.CHALLENGE_WINDOW_S * 1e6)
         if abs(at - now) > window:
             return "replay", []
-        if name not in self.tx_specs:  # to another sender (of a message we receive too)
-            return "ignored", self.challenge() if not self.synced and not self.trust_first_sync else []
+        asker = self.rx_specs[name].sender if name in self.rx_specs else None
+        if name not in self.tx_specs and who != self._node_value.get(asker):  # to another sender (of a message
+            return "ignored", self.challenge() if not self.synced and not self.trust_first_sync else []  # we receive)
         last = self._asked_at.get(who)
-        if nonce in self._answered or (last is not None and at <= last <= now + window):  # (beyond: our clock went back)
+        if (nonce, name) in self._answered or (last is not None and at < last <= now + window):  # (beyond: clock went back)
             return "replay", []
+        self._asked_at[who] = at  # the newest seen, answered or not: anything older is a replay
         out = self.challenge() if not self.synced and not self.trust_first_sync else []
         budget = self.answers.get(who)
         if budget is None:
             budget = self.answers[who] = Pacer(self.ANSWER_RATE, self.ANSWER_BURST, self._monotonic)
         if not budget.take():
             return "paced", out
-        self._asked_at[who] = at
-        self._answered[nonce] = None
+        self._answered[(nonce, name)] = None
         if len(self._answered) > self.ANSWERED:
             del self._answered[next(iter(self._answered))]
+        if name not in self.tx_specs:  # the sender of one of our inputs asks what we hold of its messages
+            return "ok", self._report(name, nonce) + out
         return "ok", self.sync_frames(nonce) + out
 
     def on_sync(self, frame_id: int, data: bytes) -> str:
@@ -511,10 +565,17 @@ class SecOC:
             return "ignored"
         nonce, fv = sig["Nonce"], sig["FreshnessValue"]
         if name in self.tx_specs:
+            if self.own_sync is None or frame_id != self.own_sync.frame_id:  # a receiver's report (ask_receivers)
+                if nonce and nonce in self.nonces:
+                    self.tx_fv[name] = max(self.tx_fv[name], fv)  # the next frame is above what it holds
+                    return "ok"
+                return "replay"  # not an answer to a question of ours
             if fv <= self.tx_fv[name]:
                 return "replay"
             self.rival = (self._mgmt[frame_id].name, name, fv)
             return "rival"
+        if self._mgmt[frame_id].sender != self.rx_specs[name].sender:
+            return "ignored"  # a receiver's report to the sender of the message, not the sender's sync
         last = self.rx_fv.get(name, 0)
         if last is not None:
             self.rx_fv[name] = max(last, fv - 1)

@@ -227,6 +227,7 @@ def main(argv: list[str] | None = None) -> int:
           f"initial clutch estimate {origin}",
           file=sys.stderr)
     print(f"tcu: {secoc_banner(keys)}", file=sys.stderr)
+    announced = time.monotonic()
     node.announce()
     gc_rt = RealtimeGc().__enter__()
 
@@ -288,6 +289,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"tcu: {node.steps} control steps ({node.fallback_steps} on DRV_Request, {watchdog_steps} by the "
               f"watchdog); {node.rx.counts.line()}", file=sys.stderr)
         print(stats.report_line(), file=sys.stderr)
+        if keys is not None:
+            print("tcu: SecOC: " + (f"the freshness of every input known {1000 * (node.synced_at - announced):.0f} ms "
+                                    f"after start-up" if node.synced_at is not None else
+                                    "the freshness of some input never known"), file=sys.stderr)
         if recorder is not None:
             recorder.close()
         close_recording(rec)

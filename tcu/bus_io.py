@@ -186,6 +186,8 @@ class TcuNode(BusNode):
         self._origin: float | None = None  # ``clock`` when the step clock was 0 (from the first trigger)
         #: how late the last step ran behind its trigger frame, s (real time; 0 in lockstep)
         self.lateness_s = 0.0
+        #: real time: when (on ``clock``) the freshness of every secured input was first known, else None
+        self.synced_at: float | None = None
 
     def on_frame(self, msg: can.Message) -> None:
         if self._clock is not None:
@@ -194,6 +196,8 @@ class TcuNode(BusNode):
             self._arrived = now - age if 0.0 <= age < MAX_STAMP_AGE_S else now
         super().on_frame(msg)
         self._arrived = None
+        if self.synced_at is None and self._clock is not None and self.secoc is not None and self.secoc.synced:
+            self.synced_at = self._clock()
 
     def on_message(self, name: str, values: Mapping[str, float], t: float) -> None:
         self.latest[name] = values

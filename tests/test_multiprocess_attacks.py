@@ -12,11 +12,15 @@ import pytest
 
 from dbc.codec import Codec
 from ecu_emulators.params import load_vehicle
+from ecu_emulators.scenario import get_scenario
+from hil_bench.launch import LaunchRun
+from tcu.params import load_tcu_params
 
 from netns import run_in_netns
 from test_multiprocess import ATTEMPTS, EMU, TCU, RetriedOnPlatformStall
 
 ATTACKER = f"$PY {Path(__file__).with_name('udp_attacker.py')}"
+CHALLENGE_ID = Codec().by_name["SEC_FvChallenge"].frame_id
 
 
 def rx_line(text: str, node: str) -> dict[str, int]:
@@ -162,3 +166,73 @@ def test_a_second_time_master_stops_the_lockstep_run(tmp_path):
     err = (tmp_path / "emu.err").read_text()
     assert "error: a second time master on the bus: an authentic VEH_FvSync" in err, err
     assert "Traceback" not in err
+
+
+def test_replayed_syncs_of_the_time_master_leave_the_lockstep_run_as_it_is(tmp_path):
+    """Issue 24: one authentic VEH_FvSync recorded off the bus (in this run or an earlier one) and replayed was
+    taken for a second time master: "error: a second time master on the bus", status 1. Here a rogue process
+    records every freshness frame of a first run (the plant's announcement, its answers, the challenges),
+    then replays them, with the second run's own VEH_FvSync frames as it hears them, 1000 a second: the plant
+    counts them as replays, no node moves back, and the run is the in-process one to the last digit."""
+    r = run_in_netns(f"""
+        trap 'kill $(jobs -p) 2> /dev/null || true' EXIT
+        {ATTACKER} record 60 rec.txt > rec.json 2> rec.err & R=$!
+        {TCU} 2> tcu1.err & T=$!
+        {EMU} --lockstep --duration 1 2> emu1.err
+        kill -TERM $T; wait $T || true
+        kill -TERM $R; wait $R || true
+        test -s rec.txt
+        {TCU} 2> tcu.err & T=$!
+        {ATTACKER} replay 60 rec.txt 1000 live > replay.json 2> replay.err & A=$!
+        {EMU} --lockstep --json emu.json 2> emu.err
+        kill -TERM $T $A; wait $T || test $? -eq 143; wait $A || true
+        cat emu.err tcu.err >&2
+    """, tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "second time master" not in r.stderr
+    recorded = (tmp_path / "rec.txt").read_text().split()
+    assert str(Codec().by_name["VEH_FvSync"].frame_id) in recorded[::2]  # the plant's syncs were recorded
+    (across,) = json.loads((tmp_path / "emu.json").read_text())["runs"]
+    inproc = LaunchRun(get_scenario("paper-2"), "hev", load_vehicle(), load_tcu_params()).run()
+    assert {k: v for k, v in across.items() if k != "mode"} == {k: v for k, v in inproc.items() if k != "mode"}
+    plant = rx_line(r.stderr, "plant")
+    assert plant.get("replay", 0) > 1000, r.stderr  # its own syncs played again: replays, counted
+    print(f"\nsync replay: plant {plant}")
+
+
+def test_replayed_challenges_starve_no_starting_node(tmp_path):
+    """Issue 24: 874 distinct authentic SEC_FvChallenge frames recorded in 24 s, replayed at 400/s, passed the
+    64-nonce replay memory and used up the senders' shared answer budget: a starting TCU was not synchronised in
+    3 of 4 runs. Here a TCU that keeps losing track asks every 27 ms for 3 s (the key holder, its challenges
+    authentic) while a rogue process records them; replayed at 400/s from then on, round and round, every sender
+    refuses them (older than the newest it has seen of that challenger, then out of its 2 s window), and each of
+    10 TCUs started one after the other knows the freshness of every input within 1 s of its start-up."""
+    r = run_in_netns(f"""
+        trap 'kill $(jobs -p) 2> /dev/null || true' EXIT
+        {EMU} --realtime --duration 90 2> emu.err & E=$!
+        until grep -q "t=  1.00" emu.err; do sleep 0.05; done
+        {ATTACKER} record 4 rec.txt > rec.json 2> rec.err & R=$!
+        sleep 0.3
+        {ATTACKER} ask 3 27 > ask.json 2> ask.err
+        wait $R
+        grep "^{CHALLENGE_ID} " rec.txt > challenges.txt
+        {ATTACKER} replay 80 challenges.txt 400 > replay.json 2> replay.err & A=$!
+        sleep 1
+        for i in $(seq 10); do {TCU} --max-steps 30 2> tcu$i.err || true; done
+        kill -TERM $A; wait $A || true
+        stop $E emu.err; wait $E || true
+        cat emu.err tcu*.err replay.json ask.json >&2
+    """, tmp_path, timeout=400.0)
+    assert r.returncode == 0, r.stderr
+    challenges = (tmp_path / "challenges.txt").read_text().splitlines()
+    asked = json.loads((tmp_path / "ask.json").read_text())["asked"]
+    assert len(set(challenges)) >= 0.9 * asked >= 0.9 * 4 * 100, (len(challenges), asked)  # ~110 questions x 4 senders
+    synced = [re.search(r"tcu: SecOC: the freshness of every input known (\d+) ms after start-up",
+                        (tmp_path / f"tcu{i}.err").read_text()) for i in range(1, 11)]
+    assert all(synced), r.stderr
+    ms = [int(m.group(1)) for m in synced]
+    assert max(ms) < 1000, ms
+    replays = sum(rx_line(r.stderr, n).get("replay", 0) for n in ("plant", "ecm", "clutch", "inverter"))
+    assert replays > 1000, r.stderr  # the replayed challenges arrived and were refused as replays
+    print(f"\nchallenge replay: {len(challenges)} recorded, replayed at 400/s; 10 TCUs synchronised after {ms} ms; "
+          f"the senders refused {replays} as replays")

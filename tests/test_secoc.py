@@ -127,6 +127,64 @@ def test_a_restarted_sender_is_taken_again_and_its_old_frames_stay_rejected():
     assert sync(tx, layer, 0) == ["ok"] and layer.rx_fv["TCU_MotorRequest"] == before
 
 
+def _restart(start_us: int, uptime_us: int, frames: int, downtime_us: int, behind_us: int):
+    """A sender (the TCU) that ran ``uptime_us`` of its clock from ``start_us`` and sent ``frames`` frames, all
+    taken by a receiver that kept its state, then restarted ``downtime_us`` later with its clock ``behind_us``
+    behind, and its announcement taken: ``(restarted transmitter, receiver, receiver's layer, old frames)``."""
+    spec, tx, rx, layer = pair(start=start_us)
+    layer.challenge(paced=False)
+    sync(tx, layer, layer.nonces[-1])
+    old = [request(tx, 100.0)[1] for _ in range(frames)]
+    assert all(rx.check(spec.frame_id, f, is_fd=True) for f in old)
+    clock = start_us + uptime_us + downtime_us - behind_us
+    restarted = Transmitter(CODEC, [spec.name], SecOC(CODEC, KEYS, "TCU", [spec], [], clock_us=lambda: clock))
+    sync(restarted, layer, 0)  # its start-up announcement
+    return restarted, rx, layer, old
+
+
+def test_the_restart_rule_as_measured_behind_by_less_than_uptime_plus_downtime():
+    """A restarted sender's freshness starts at its clock (µs) and counts one a frame; its receivers, which kept
+    their state, take its frames once that passes what they hold: at once while its clock is behind by less
+    than the old instance's uptime plus the downtime (less the frames it sent: each took one value), else
+    only after as many frames as the µs it is short (60 s short: 6 million frames, 17 h at 100 a second).
+    The docs said "behind by more than the downtime": a clock 1 s behind after a 0.5 s downtime, 5 s up, is
+    taken at once."""
+    start, up, n, down = 1_700_000_000_000_000, 5_000_000, 500, 500_000
+    fid = CODEC.by_name["TCU_MotorRequest"].frame_id
+    margin = up + down - n
+    for behind, expected in ((margin, [False, True, True, True]), (margin + 1, [False, False, True, True]),
+                             (margin + 2, [False, False, False, True]), (1_000_000, [False, True, True, True]),
+                             (60_000_000, [False] * 4)):
+        restarted, rx, _, _ = _restart(start, up, n, down, behind)
+        # the first frame taken by SecOC fails E2E once: the alive counter restarted, a jump
+        ok = [rx.check(fid, request(restarted, 5.0 + k)[1], is_fd=True) is not None for k in range(4)]
+        assert ok == expected, behind
+
+
+def test_a_restarted_sender_behind_asks_its_receivers_and_comes_back():
+    """The way back: at start-up a sender asks its receivers what freshness they hold of its messages
+    (``ask_receivers``, a challenge about its own message); each answers with a report on its own sync id,
+    and the sender moves above it. A TCU 60 s behind (it never came back before, until its receivers
+    restarted) is taken from its next frame; the old instance's frames stay rejected; a report replayed
+    later moves nothing (not an answer to a question of its own)."""
+    restarted, rx, layer, old = _restart(1_700_000_000_000_000, 5_000_000, 500, 500_000, 60_000_000)
+    fid = CODEC.by_name["TCU_MotorRequest"].frame_id
+    assert rx.check(fid, request(restarted, 1.0)[1], is_fd=True) is None  # stale: 60 s behind
+    ((_, question),) = restarted.secoc.ask_receivers()
+    outcome, reports = layer.on_challenge(question)
+    assert outcome == "ok" and len(reports) == 1 and reports[0][0] == CODEC.by_name["INV_FvSync"].frame_id
+    assert restarted.secoc.on_sync(*reports[0]) == "ok"
+    assert restarted.secoc.tx_fv["TCU_MotorRequest"] == layer.rx_fv["TCU_MotorRequest"]
+    ok = [rx.check(fid, request(restarted, 5.0 + k)[1], is_fd=True) is not None for k in range(3)]
+    assert ok == [False, True, True]  # the first: the E2E counter's jump
+    assert all(rx.check(fid, f, is_fd=True) is None for f in old)  # the old instance's frames: stale still
+    assert layer.on_challenge(question) == ("replay", [])  # the question asked again: answered once
+    before = restarted.secoc.tx_fv["TCU_MotorRequest"]
+    restarted.secoc.nonces.clear()  # later: the question is no longer outstanding
+    assert restarted.secoc.on_sync(*reports[0]) == "replay" and restarted.secoc.tx_fv["TCU_MotorRequest"] == before
+    assert restarted.secoc.rival is None  # a receiver's report is never a second sender
+
+
 def test_a_restarted_receiver_takes_freshness_only_from_an_answer_to_its_own_challenge():
     spec, tx, rx, layer = pair()
     fid = spec.frame_id
@@ -199,7 +257,7 @@ def test_only_a_key_holder_can_ask_each_question_is_answered_once_and_at_a_paced
 def test_recorded_challenges_replayed_cost_nothing_and_starve_no_one():
     """Issue 24: 874 authentic challenges recorded over 24 s, replayed at 400/s, used up the senders' shared
     answer budget. Now each carries its challenger's time: older than 2 s by the sender's clock, or not later
-    than the last one answered of its challenger, it is a replay (no answer, no budget), and a node that asks
+    than the newest one seen of its challenger, it is a replay (no answer, no budget), and a node that asks
     in the middle of the replay is answered at once."""
     clock = Clock()
     plant, tcu, ecm = layers(clock)
@@ -298,6 +356,34 @@ def test_forged_frames_between_authentic_ones_make_no_input_bad_and_ask_nothing(
     assert sender.rx.counts.secoc == asked and receiver.rx.counts.ok == 20  # no challenge came
     assert receiver.events == {(fid, "auth"): 20 + 19, (fid, "dlc"): 20, (fid, "fd"): 20}
     assert sender.events == receiver.events and not sender.masquerades
+
+
+def test_a_node_restarted_with_its_clock_behind_is_taken_again_over_the_bus(open_virtual):
+    """The same through the nodes' receive path: the TCU restarted with its freshness 60 s behind announces
+    itself and asks its receiver; the inverter reports what it holds (INV_FvSync) and takes the TCU's frames
+    from the next one on."""
+    receiver = BusNode("EM_INV", open_virtual(), CODEC, rx_names=["TCU_MotorRequest"], tx_names=["INV_Status"],
+                       keys=KEYS)
+    first = BusNode("TCU", open_virtual(), CODEC, rx_names=(), tx_names=["TCU_MotorRequest"], keys=KEYS)
+    receiver.announce()
+    first.announce()
+    for _ in range(3):
+        first.poll(), receiver.poll()
+    for k in range(50):
+        first.send("TCU_MotorRequest", {"MotorTorqueRequest": 10.0, "MotorEnable": 1})
+    receiver.poll()
+    assert receiver.rx.counts.ok == 50
+    first.bus.shutdown()
+    restarted = BusNode("TCU", open_virtual(), CODEC, rx_names=(), tx_names=["TCU_MotorRequest"], keys=KEYS)
+    restarted.secoc.tx_fv["TCU_MotorRequest"] -= 60_000_000  # its clock 60 s behind the first one's start
+    restarted.announce()
+    receiver.poll()  # the announcement (not above what it holds: kept) and the question: answered
+    assert restarted.poll() >= 1  # the report
+    for k in range(3):
+        restarted.send("TCU_MotorRequest", {"MotorTorqueRequest": 20.0 + k, "MotorEnable": 1})
+    receiver.poll()
+    # the first one back fails E2E once (its alive counter restarted: a jump), then it is taken
+    assert receiver.rx.counts.ok == 52 and receiver.rx.counts.counter == 1 and receiver.rx.counts.auth == 0
 
 
 # --- key files ----------------------------------------------------------------------------------------

@@ -11,6 +11,16 @@ and authenticator guessed), as the issue's attacker sent to keep the emulators' 
 
 ``python udp_attacker.py syncs SECONDS``: after every ``HIL_Sync`` it hears (lockstep), five forged ones with
 the next ``SimTick``. Prints what it sent as JSON on stdout.
+
+``python udp_attacker.py record SECONDS FILE``: records every SecOC management frame it hears (freshness
+challenges and syncs: authentic, sent by the nodes) to FILE, one ``id hex`` a line; no key needed.
+
+``python udp_attacker.py replay SECONDS FILE RATE [live]``: plays the frames recorded in FILE again, RATE a
+second, round and round; with ``live``, also every ``VEH_FvSync`` it hears meanwhile (this run's own).
+
+``python udp_attacker.py ask SECONDS PERIOD_MS``: not an attacker but a key holder (the demo keys): a TCU that
+keeps losing track, asking every sender for its freshness every PERIOD_MS, as the bad frames of issue 24 made
+the real one do: authentic challenges for the recorder to record.
 """
 from __future__ import annotations
 
@@ -41,6 +51,67 @@ def forged_sync(codec: Codec, rng: random.Random, tick: int, counter: int) -> by
     pdu = codec.encode("HIL_Sync", {"SimTick": tick}, counter)
     return frame_datagram(arbitration_id=codec.by_name["HIL_Sync"].frame_id, dlc=12, is_fd=True, bitrate_switch=True,
                           data=pdu + rng.randbytes(4))
+
+
+def record(seconds: float, path: str) -> int:
+    codec = Codec()
+    management = {s.frame_id for s in codec.by_name.values() if s.management}
+    listen = open_bus({"interface": "udp_multicast", "channel": GROUP, "fd": True})
+    n, end = 0, time.monotonic() + seconds
+    with open(path, "a") as f:
+        while time.monotonic() < end:
+            try:
+                msg = listen.recv(0.05)
+            except can.CanOperationError:
+                continue
+            if msg is not None and msg.arbitration_id in management:
+                f.write(f"{msg.arbitration_id} {bytes(msg.data).hex()}\n")
+                n += 1
+    listen.shutdown()
+    print(json.dumps({"recorded": n}))
+    return 0
+
+
+def replay(seconds: float, path: str, rate: float, live: bool) -> int:
+    codec = Codec()
+    frames = [(int(i), bytes.fromhex(d)) for i, d in (line.split() for line in open(path) if line.strip())]
+    veh_sync = codec.by_name["VEH_FvSync"].frame_id
+    bus = open_bus({"interface": "udp_multicast", "channel": GROUP, "fd": True})
+    sent, k, end = 0, 0, time.monotonic() + seconds
+    due = time.monotonic()
+    while time.monotonic() < end:
+        try:
+            msg = bus.recv(max(0.0, due - time.monotonic()))
+        except can.CanOperationError:
+            msg = None
+        if live and msg is not None and msg.arbitration_id == veh_sync and len(frames) < 10000:
+            frames.append((veh_sync, bytes(msg.data)))
+        if time.monotonic() >= due and frames:
+            fid, data = frames[k % len(frames)]
+            bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=True, bitrate_switch=True))
+            k, sent, due = k + 1, sent + 1, due + 1.0 / rate
+    bus.shutdown()
+    print(json.dumps({"replayed": sent, "distinct": len(frames)}))
+    return 0
+
+
+def ask(seconds: float, period_ms: float) -> int:
+    from dbc.secoc import KeyRing, SecOC
+
+    codec = Codec()
+    tcu = SecOC(codec, KeyRing.load(), "TCU", [], codec.received_by("TCU"))
+    bus = open_bus({"interface": "udp_multicast", "channel": GROUP, "fd": True})
+    n, end = 0, time.monotonic() + seconds
+    while time.monotonic() < end:
+        for fid, data in tcu.challenge(paced=False):
+            bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=True, bitrate_switch=True))
+            n += 1
+        time.sleep(period_ms / 1000)
+        while bus.recv(0) is not None:
+            pass
+    bus.shutdown()
+    print(json.dumps({"asked": n}))
+    return 0
 
 
 def main(mode: str, seconds: float, after: int = 0) -> int:
@@ -115,4 +186,11 @@ def main(mode: str, seconds: float, after: int = 0) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1], float(sys.argv[2]), int(sys.argv[3]) if len(sys.argv) > 3 else 0))
+    a = sys.argv[1:]
+    if a[0] == "record":
+        sys.exit(record(float(a[1]), a[2]))
+    if a[0] == "replay":
+        sys.exit(replay(float(a[1]), a[2], float(a[3]), a[4:] == ["live"]))
+    if a[0] == "ask":
+        sys.exit(ask(float(a[1]), float(a[2])))
+    sys.exit(main(a[0], float(a[1]), int(a[2]) if len(a) > 2 else 0))
