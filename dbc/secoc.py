@@ -464,11 +464,16 @@ class SecOC:
         of one of that sender's messages (``[]`` when the pacer says not now)."""
         if not self.rx_specs or (paced and not self.challenges.take()):
             return []
+        return self._questions(self._ask)
+
+    def _questions(self, names: Iterable[str]) -> list[tuple[int, bytes]]:
+        """One ``SEC_FvChallenge`` about each of ``names``, signed with its key: one new nonce (kept among the
+        outstanding :attr:`nonces`), this node's clock and name."""
         nonce = self._nonce() or 1
         self.nonces = [*self.nonces[-3:], nonce]
         spec = self.challenge_spec
         fields = {"Nonce": nonce, "ChallengeTime": self._stamp(), "Challenger": self._me}
-        return [(spec.frame_id, self._signed(spec, name, fields)) for name in self._ask]
+        return [(spec.frame_id, self._signed(spec, name, fields)) for name in names]
 
     def _stamp(self) -> int:
         """The ``ChallengeTime`` of a new challenge: the clock, µs, strictly increasing (unless the clock went
@@ -494,13 +499,7 @@ class SecOC:
         freshness value of the message answers with its own ``*_FvSync`` about it (:meth:`on_challenge`), and
         the sender moves its freshness above it (:meth:`on_sync`): the way back for a sender whose clock went
         back by more than its previous uptime and downtime."""
-        if not self.tx_specs:
-            return []
-        nonce = self._nonce() or 1
-        self.nonces = [*self.nonces[-3:], nonce]
-        spec = self.challenge_spec
-        fields = {"Nonce": nonce, "ChallengeTime": self._stamp(), "Challenger": self._me}
-        return [(spec.frame_id, self._signed(spec, name, fields)) for name in self.tx_specs]
+        return self._questions(self.tx_specs) if self.tx_specs else []
 
     def _report(self, name: str, nonce: int) -> list[tuple[int, bytes]]:
         """This node's ``*_FvSync`` about ``name``, a message it receives: the freshness value it holds, for its

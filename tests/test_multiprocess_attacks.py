@@ -17,7 +17,7 @@ from hil_bench.launch import LaunchRun
 from tcu.params import load_tcu_params
 
 from netns import run_in_netns
-from test_multiprocess import ATTEMPTS, EMU, TCU, RetriedOnPlatformStall
+from test_multiprocess import ATTEMPTS, EMU, TCU, RetriedOnPlatformStall, figures, real_time
 
 ATTACKER = f"$PY {Path(__file__).with_name('udp_attacker.py')}"
 CHALLENGE_ID = Codec().by_name["SEC_FvChallenge"].frame_id
@@ -236,3 +236,43 @@ def test_replayed_challenges_starve_no_starting_node(tmp_path):
     assert replays > 1000, r.stderr  # the replayed challenges arrived and were refused as replays
     print(f"\nchallenge replay: {len(challenges)} recorded, replayed at 400/s; 10 TCUs synchronised after {ms} ms; "
           f"the senders refused {replays} as replays")
+
+
+def test_bad_frames_at_the_bus_limit_on_the_status_and_request_ids_leave_the_launch_completing(tmp_path):
+    """4000 bad frames a second on the ids the TCU reads and sends, in real time from 0.5 s (as the malformed
+    flood above: from the first tick, the nodes' own start-up, 4 emulators in one process, falls 30-40 ms
+    late): the emulators' babbler sends 2000 random classic frames a second on ECM_Status (dropped as fd by
+    the TCU and the plant), a rogue process 2000 frames a second in the messages' own format, CRC valid,
+    authenticator random, round CLU_Status, INV_Status and the TCU's three requests (each costs its receivers
+    a CMAC: auth). No input turns bad: the launch locks up as without them, and the TCU never overruns in
+    CPU time (the machine's load is printed)."""
+    ids = ",".join(hex(Codec().by_name[n].frame_id) for n in ("CLU_Status", "INV_Status", "TCU_EngineRequest",
+                                                               "TCU_ClutchRequest", "TCU_MotorRequest"))
+    real_time(tmp_path, f"""
+        {TCU} 2> tcu.err & T=$!
+        sleep 1
+        cat /proc/loadavg > load.before
+        {ATTACKER} forge 5.5 2000 {ids} 50 > forge.json 2> forge.err & A=$!
+        {EMU} --realtime --duration 6 --json emu.json --fault babble:0x200@0.5+5.5,rate=2000 2> emu.err
+        cat /proc/loadavg > load.after
+        stop $T tcu.err; wait $T || test $? -eq 143
+        wait $A || true
+        cat emu.err tcu.err forge.json >&2
+    """, check_bad_frames_run, run_end_s=6.0)
+
+
+def check_bad_frames_run(tmp_path, r):
+    (run,) = json.loads((tmp_path / "emu.json").read_text())["runs"]
+    assert run["lockup_time_s"] is not None and run["lockup_time_s"] < 3.0 and run["omega_e_min_rad_s"] >= 80.0
+    assert run["constraint_violations"] == 0
+    m = re.search(r"tcu: (\d+) ticks, (\d+) overruns \((\d+) in CPU time\)", r.stderr)
+    assert m and int(m.group(3)) == 0, r.stderr
+    tcu = rx_line(r.stderr, "tcu")
+    assert tcu.get("fd", 0) > 10000 and tcu.get("auth", 0) > 4000, tcu  # the babble on ECM_Status, the forged frames
+    safe = [float(t) for t in re.findall(r"tcu: SafeState at t=([\d.]+) s", r.stderr)]
+    assert all(t > 5.9 for t in safe), safe  # only once the plant has stopped
+    load = [(tmp_path / f).read_text().split()[:3] for f in ("load.before", "load.after")]
+    cpu = figures("task CPU", r.stderr[r.stderr.index("tcu: "):])
+    print(f"\nbad frames at 4000/s: lock-up {run['lockup_time_s']} s, omega_e min {run['omega_e_min_rad_s']} rad/s; TCU "
+          f"{m.group(1)} ticks, {m.group(2)} overruns ({m.group(3)} in CPU time), task CPU p50/p99/max {cpu} us; "
+          f"dropped by the TCU: fd {tcu.get('fd')}, auth {tcu.get('auth')}; load average before/after {load}")

@@ -18,6 +18,11 @@ challenges and syncs: authentic, sent by the nodes) to FILE, one ``id hex`` a li
 ``python udp_attacker.py replay SECONDS FILE RATE [live]``: plays the frames recorded in FILE again, RATE a
 second, round and round; with ``live``, also every ``VEH_FvSync`` it hears meanwhile (this run's own).
 
+``python udp_attacker.py forge SECONDS RATE ID[,ID...] [AFTER]``: RATE frames a second, round the ids, each in
+its message's own format (a secured one: 12-byte FD, bit-rate switch) with a valid E2E CRC and a random
+authenticator: the most a node without the key can make a receiver check (its CMAC); from the AFTER-th
+``INV_Status`` it hears on (default 0: at once).
+
 ``python udp_attacker.py ask SECONDS PERIOD_MS``: not an attacker but a key holder (the demo keys): a TCU that
 keeps losing track, asking every sender for its freshness every PERIOD_MS, as the bad frames of issue 24 made
 the real one do: authentic challenges for the recorder to record.
@@ -92,6 +97,39 @@ def replay(seconds: float, path: str, rate: float, live: bool) -> int:
             k, sent, due = k + 1, sent + 1, due + 1.0 / rate
     bus.shutdown()
     print(json.dumps({"replayed": sent, "distinct": len(frames)}))
+    return 0
+
+
+def forge(seconds: float, rate: float, ids: list[int], after: int = 0) -> int:
+    codec = Codec()
+    rng = random.Random(24)
+    if after:
+        listen = open_bus({"interface": "udp_multicast", "channel": GROUP, "fd": True})
+        inv, heard = codec.by_name["INV_Status"].frame_id, 0
+        while heard < after:
+            try:
+                msg = listen.recv(0.1)
+            except can.CanOperationError:
+                continue
+            heard += msg is not None and msg.arbitration_id == inv
+        listen.shutdown()
+    out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # sends only: no receive load of its own
+    out.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 1)
+    sent, end, due = 0, time.monotonic() + seconds, time.monotonic()
+    while time.monotonic() < end:
+        now = time.monotonic()
+        if now < due:
+            time.sleep(due - now)
+            continue
+        for _ in range(int((now - due) * rate) + 1):  # the frames due since (a sleep overslept)
+            spec = codec.by_id[ids[sent % len(ids)]]
+            values = {k: rng.uniform(*spec.limits[k]) for k in spec.payload}
+            pdu = codec.encode(spec.name, values, sent & 0xF, strict=False)
+            data = pdu + rng.randbytes(spec.length - len(pdu))
+            out.sendto(frame_datagram(arbitration_id=spec.frame_id, dlc=len(data), data=data, is_fd=spec.is_fd,
+                                      bitrate_switch=spec.brs), (GROUP, PORT))
+            sent, due = sent + 1, due + 1.0 / rate
+    print(json.dumps({"forged": sent}))
     return 0
 
 
@@ -191,6 +229,8 @@ if __name__ == "__main__":
         sys.exit(record(float(a[1]), a[2]))
     if a[0] == "replay":
         sys.exit(replay(float(a[1]), a[2], float(a[3]), a[4:] == ["live"]))
+    if a[0] == "forge":
+        sys.exit(forge(float(a[1]), float(a[2]), [int(x, 0) for x in a[3].split(",")], int(a[4]) if a[4:] else 0))
     if a[0] == "ask":
         sys.exit(ask(float(a[1]), float(a[2])))
     sys.exit(main(a[0], float(a[1]), int(a[2]) if len(a) > 2 else 0))
