@@ -17,7 +17,7 @@ from typing import Iterable, Iterator, Mapping
 import can
 from can.interfaces.udp_multicast import UdpMulticastBus
 
-from .codec import Codec, Receiver, RxCounters, Transmitter, profile2_crc
+from .codec import MAX_COUNTER_DELTA, Codec, Receiver, RxCounters, Transmitter, profile2_crc
 from .secoc import KeyRing, SecOC
 
 __all__ = ["BusNode", "frame_fault", "receive", "drain", "SECURITY_EVENTS"]
@@ -253,8 +253,9 @@ class BusNode:
     def _own_kind(self, fid: int, name: str, data: bytes, is_fd: bool) -> str:
         """What a frame on one of our ids that we did not send is: ``"masquerade"`` when our receivers would
         take it (with SecOC: authentic and fresh, a holder of our key, :attr:`dbc.secoc.SecOC.rival`; without:
-        of the right format with a valid CRC), else why they would not (``fd``, ``dlc``, ``auth``, ``replay``,
-        ``crc``): a keyless node can send those, and they move nothing."""
+        of the right format with a valid CRC and an alive counter 1..MAX_COUNTER_DELTA after our last frame's),
+        else why they would not (``fd``, ``dlc``, ``auth``, ``replay``, ``crc``, ``counter``): those move
+        nothing."""
         spec = self.codec.by_name[name]
         secoc = self.secoc
         if spec.management == "FvSync":  # only with SecOC: ours are the only management ids we own
@@ -267,8 +268,11 @@ class BusNode:
             return "dlc"
         if secoc is not None and spec.secoc is not None:
             return "masquerade" if secoc.fresh_own(name, data) else "auth"
-        if spec.data_id is not None and data[0] != profile2_crc(data, spec.data_ids[data[1] & 0xF]):
-            return "crc"
+        if spec.data_id is not None:  # without SecOC: what E2E lets through, after the frame we sent last
+            if data[0] != profile2_crc(data, spec.data_ids[data[1] & 0xF]):
+                return "crc"
+            if not 1 <= ((data[1] & 0xF) - self.tx.counters.get(name, 0) + 1) & 0xF <= MAX_COUNTER_DELTA:
+                return "counter"
         return "masquerade"
 
     def _management_frame(self, fid: int, role: str, data: bytes) -> None:

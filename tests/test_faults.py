@@ -139,10 +139,13 @@ def test_spoofed_motor_request_never_moves_the_em_in_ice_mode_even_without_secoc
     assert max(motor) == 0.0
     inv = run.nodes["inverter"].rx.per_message["TCU_MotorRequest"]
     assert (inv.crc if kind == "crc" else inv.counter) >= spoofer.sent - 2
-    # the TCU sees its own id sent by another node: a masquerade, SafeState for as long as it lasts
-    assert run.tcu.masquerades["TCU_MotorRequest"] >= spoofer.sent - 2
-    assert {v["LaunchPhase"] for _, n, v in run.frames if n == "TCU_EngineRequest"} == {0, 3}
-    assert summary["lockup_time_s"] is None
+    # the TCU sees its own id sent by another node, but no frame its receiver takes (a wrong CRC, or the alive
+    # counter of the frame it sent last): counted by kind, no masquerade, and the launch goes on (before issue
+    # 24 a masquerade each: SafeState for as long as it lasted, no lock-up)
+    fid = Codec().by_name["TCU_MotorRequest"].frame_id
+    assert run.tcu.events.get((fid, "crc" if kind == "crc" else "counter"), 0) >= spoofer.sent - 2
+    assert not run.tcu.masquerades and 3 not in {v["LaunchPhase"] for _, n, v in run.frames if n == "TCU_EngineRequest"}
+    assert summary["lockup_time_s"] is not None
 
 
 def test_flood_of_foreign_frames_keeps_every_tcu_deadline_in_lockstep():
