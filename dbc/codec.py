@@ -42,7 +42,7 @@ import cantools
 from cantools.autosar.end_to_end import compute_profile2_crc
 
 from . import DBC_PATH
-from .config import ConfigError
+from .config import ConfigError, MissingFile, read_text
 from .secoc import SECOC_SIGNALS, SecOC, SecOCSpec, management_role, secoc_spec
 
 __all__ = [
@@ -51,6 +51,8 @@ __all__ = [
 ]
 
 E2E_SIGNALS = ("CRC", "AliveCounter")
+#: the largest DBC the programs read, bytes: a whole car's matrix runs to a few MB, more than a parameter file
+MAX_DBC_BYTES = 16 << 20
 #: A counter step of 2..MAX_COUNTER_DELTA means frames were lost but this one is
 #: accepted (AUTOSAR profile 2 "MaxDeltaCounter"); a larger jump is rejected.
 MAX_COUNTER_DELTA = 3
@@ -87,12 +89,14 @@ def load_database(path: str | None = None) -> cantools.database.can.Database:
     :raises DbcError: naming the file, when it is missing, unreadable or not a valid DBC.
     """
     path = str(path or DBC_PATH)
-    try:
-        return cantools.database.load_file(path, database_format="dbc", strict=True)
-    except FileNotFoundError:
+    try:  # read as cantools' load_file would (cp1252, a DBC's usual encoding), but only a regular file, bounded
+        text = read_text(path, encoding="cp1252", limit=MAX_DBC_BYTES)
+    except MissingFile:
         raise DbcError(f"{path}: DBC file not found") from None
-    except OSError as exc:
-        raise DbcError(f"{path}: cannot read the DBC file ({exc.strerror})") from None
+    except ConfigError as exc:
+        raise DbcError(str(exc)) from None
+    try:
+        return cantools.database.load_string(text, database_format="dbc", strict=True)
     except Exception as exc:  # cantools raises ParseError, UnsupportedDatabaseFormatError, Error, ValueError...
         reason = " ".join(str(exc).split())[:300] or type(exc).__name__
         raise DbcError(f"{path}: not a valid DBC file ({reason})") from None
@@ -378,8 +382,8 @@ class Transmitter:
 
 
 #: why a received frame was dropped, the fields of :class:`RxCounters` that :attr:`RxCounters.invalid` sums
-REJECT_KINDS = ("bad_id", "dlc", "fd", "undecodable", "unknown_id", "masquerade", "unsynced", "auth", "crc",
-                "counter", "range", "tick")
+REJECT_KINDS = ("bad_id", "dlc", "fd", "undecodable", "unknown_id", "masquerade", "unsynced", "auth", "replay",
+                "crc", "counter", "range", "tick")
 
 
 @dataclass
@@ -395,8 +399,10 @@ class RxCounters:
     switch or error state on a classic frame), ``undecodable`` (what the interface received could not
     be made a frame, e.g. a malformed ``udp_multicast`` datagram, or cantools could not decode it),
     ``unknown_id`` (no message of the matrix), ``masquerade`` (a frame on an id only this node sends,
-    not sent by it), ``unsynced`` (secured, but no freshness value known yet), ``auth`` (SecOC:
-    forged, replayed, or another key), ``crc`` and ``counter`` (E2E), ``range`` (a value outside its
+    not sent by it, that its receivers would take: authentic and fresh, or without SecOC of the right
+    format with a valid CRC and the alive counter after its own), ``unsynced`` (secured, but no freshness
+    value known yet), ``auth`` (SecOC: forged, replayed, or another key), ``replay`` (SecOC: authentic but stale, a replayed freshness sync,
+    challenge or announcement), ``crc`` and ``counter`` (E2E), ``range`` (a value outside its
     DBC range), ``tick`` (a lockstep ``HIL_Sync`` that does not advance the tick by one).
     """
 
@@ -412,6 +418,7 @@ class RxCounters:
     masquerade: int = 0
     unsynced: int = 0
     auth: int = 0
+    replay: int = 0
     crc: int = 0
     counter: int = 0
     range: int = 0
@@ -455,7 +462,10 @@ class Receiver:
         self.last_ok_t: dict[str, float] = {}
         #: the bytes of the last valid frame of each message (a re-send is the same bytes)
         self.last_frame: dict[str, bytes] = {}
-        #: rejected frames of each message since its last valid one
+        #: frames of each message that failed E2E (CRC, counter, range) since its last valid one: the sender's
+        #: own frames gone bad. A frame of the wrong format or length, or that fails SecOC, is dropped and
+        #: counted but not here: anyone on the bus can send one, and it says nothing of the sender (without
+        #: SecOC a forged CRC cannot be told from the sender's, so E2E failures count whoever sent them)
         self.consecutive_bad: dict[str, int] = {s.name: 0 for s in self.specs.values()}
         self.counts = RxCounters()
         self.per_message = {s.name: RxCounters() for s in self.specs.values()}
@@ -489,10 +499,10 @@ class Receiver:
             return None
         length, fd = self.wire[frame_id]
         if is_fd != fd:
-            self._reject(spec, "fd")
+            self._reject(spec, "fd", bad=False)
             return None
         if len(data) != length:
-            self._reject(spec, "dlc")
+            self._reject(spec, "dlc", bad=False)
             return None
         name = spec.name
         raw = bytes(data)
@@ -506,7 +516,7 @@ class Receiver:
         if sec is not None and self.secoc is not None:
             why = self.secoc.verify(name, raw, sec.payload_length)
             if why is not None:
-                self._reject(spec, why, bad=why != "unsynced")  # unsynced is "no data yet", not a failure
+                self._reject(spec, why, bad=False)  # not the sender's frame (or no freshness yet): no failure of it
                 return None
             pdu = raw[:sec.payload_length]
         lost = 0

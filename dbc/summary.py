@@ -52,9 +52,9 @@ EM_ON_NM = 1.0
 LOCK_SLIP_RAD_S = 0.02
 
 Frame = tuple[float, str, Mapping[str, float]]
-#: ``TCU_EngineRequest.LaunchPhase`` and ``TCU_Status.SafeStateCause`` by raw value (the DBC's ``VAL_`` tables)
+#: ``TCU_EngineRequest.LaunchPhase`` and ``SafeStateCause`` by raw value (the DBC's ``VAL_`` tables)
 _PHASES = {v: k for k, v in signal_choices("TCU_EngineRequest", "LaunchPhase").items()}
-_CAUSES = {v: k for k, v in signal_choices("TCU_Status", "SafeStateCause").items()}
+_CAUSES = {v: k for k, v in signal_choices("TCU_EngineRequest", "SafeStateCause").items()}
 SAFE_STATE = signal_choices("TCU_EngineRequest", "LaunchPhase")["SafeState"]
 #: sample period of the car frames the comfort figures are computed from (``VEH_Speeds``), s
 _DT_S = 0.01
@@ -161,8 +161,7 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
             phase_end = int(v["LaunchPhase"])
             if t_safe is None and t_launch is not None and phase_end == SAFE_STATE:
                 t_safe = t - t_launch
-        elif name == "TCU_Status" and t_safe is not None and safe_cause is None and v.get("SafeStateCause", 0):
-            safe_cause = int(v["SafeStateCause"])
+                safe_cause = int(v.get("SafeStateCause", 0)) or None
         elif name == "INV_Status":
             em_max = max(em_max, v["MotorTorqueActual"])
             if em_on is None and t_launch is not None and v["MotorTorqueActual"] > em_on_nm:
@@ -191,7 +190,7 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
         "engagement_time_s": (None if lockup is None or t_contact is None
                               else round(lockup + t_launch - t_contact, 3)),
         **comfort(t_v, v_kmh, None if lockup is None else lockup + t_launch, t_launch, slip_t, w_c),
-        # the TCU's first SafeState after the launch request, s, and why (TCU_Status.SafeStateCause)
+        # the TCU's first SafeState after the launch request, s, and why (TCU_EngineRequest.SafeStateCause)
         "safe_state_time_s": None if t_safe is None else round(t_safe, 3),
         "safe_state_cause": safe_name,
         "final_phase": None if phase_end is None else _PHASES.get(phase_end, str(phase_end)),

@@ -113,7 +113,7 @@ class TcuCommand:
             ``T_NA`` N·m, ``tau_tb`` s, ``clutch_scale``, ``kiss_shift_mm`` (the clutch model in use, learnt
             within the launch), ``engine_offset_Nm`` (the engine map's offset).
         safe_state_cause: why the TCU is in SafeState, held from the step it entered it until it leaves
-            ("" outside SafeState): a name of ``TCU_Status.SafeStateCause``'s ``VAL_`` table (the
+            ("" outside SafeState): a name of ``TCU_EngineRequest.SafeStateCause``'s ``VAL_`` table (the
             plausibility check, ``<input>_lost``/``_bad``/``_missing``, ``measurement_nonfinite``).
     """
 

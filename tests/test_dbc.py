@@ -13,10 +13,11 @@ from dbc.codec import Codec, load_database
 
 # DESIGN.md section 3: the contract outside tools rely on
 MATRIX = {
-    0x100: ("TCU_EngineRequest", "TCU", {"AccelPedalRequest", "EngineTorqueRef", "LaunchPhase"}),
+    0x100: ("TCU_EngineRequest", "TCU", {"AccelPedalRequest", "EngineTorqueRef", "LaunchPhase", "SafeStateCause"}),
     0x101: ("TCU_ClutchRequest", "TCU", {"ThrowoutPosRequest", "ClutchTorqueRef"}),
     0x102: ("TCU_MotorRequest", "TCU", {"MotorTorqueRequest", "MotorEnable"}),
-    0x103: ("TCU_Status", "TCU", {"ClutchTempEstimate", "EmAssistActive", "MpcSolveTime", "MpcStatus", "SafeStateCause"}),
+    0x103: ("TCU_Status", "TCU", {"ClutchTempEstimate", "EmAssistActive", "MpcSolveTime", "MpcStatus", "SecEventKind",
+                                  "SecEventCount"}),
     0x200: ("ECM_Status", "ECM", {"EngineSpeed", "EngineTorqueActual", "AccelPedalActual"}),
     0x201: ("CLU_Status", "CLUTCH_ACT", {"ThrowoutPosActual", "ActuatorFault"}),
     0x202: ("INV_Status", "EM_INV", {"MotorTorqueActual", "MotorSpeed", "InverterFault"}),

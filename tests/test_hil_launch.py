@@ -180,7 +180,7 @@ def test_a_run_too_short_to_lock_up_fails_and_says_why(tmp_path):
 
 def test_a_fault_that_takes_the_tcu_to_safe_state_is_reported_with_its_cause_and_status_0(tmp_path):
     """With --fault the same table and reason, and the exit status stays 0 (the fault was asked for);
-    the cause comes off the bus (TCU_Status.SafeStateCause), as a logger sees it."""
+    the cause comes off the bus (TCU_EngineRequest.SafeStateCause), as a logger sees it."""
     r = _hil(tmp_path, "--scenario", "paper-2", "--modes", "hev", "--fault", "stuck:VEH_Speeds.WheelSpeed@1.0",
              "--json", str(tmp_path / "f.json"))
     assert r.returncode == 0, r.stderr

@@ -12,11 +12,15 @@ import pytest
 
 from dbc.codec import Codec
 from ecu_emulators.params import load_vehicle
+from ecu_emulators.scenario import get_scenario
+from hil_bench.launch import LaunchRun
+from tcu.params import load_tcu_params
 
 from netns import run_in_netns
-from test_multiprocess import ATTEMPTS, EMU, TCU, RetriedOnPlatformStall
+from test_multiprocess import ATTEMPTS, EMU, TCU, RetriedOnPlatformStall, figures, real_time
 
 ATTACKER = f"$PY {Path(__file__).with_name('udp_attacker.py')}"
+CHALLENGE_ID = Codec().by_name["SEC_FvChallenge"].frame_id
 
 
 def rx_line(text: str, node: str) -> dict[str, int]:
@@ -104,8 +108,18 @@ def test_no_datagram_kills_a_node_spoofed_syncs_are_not_read_in_real_time_and_gr
     assert min(p for t, p in after("ECM_Status", "AccelPedalActual", 0.03) if t < 0.1) == 0.0
     idle = [w for t, w in after("ECM_Status", "EngineSpeed", 1.0)]
     assert idle and all(abs(w - load_vehicle().engine.omega_idle) < 10.0 for w in idle), idle[:5]
-    held = [x for t, x in after("CLU_Status", "ThrowoutPosActual", 0.3)]
-    assert held and max(held) - min(held) < 0.01  # the clutch actuator holds where it was
+    # the clutch actuator holds where it was for hold_s after the timeout, then opens, no faster than open_rate
+    # (its timeout is judged on its own task clock, which stamps a frame up to a task before it came: 0.1 s margin)
+    act = load_vehicle().clutch_actuator
+    position = after("CLU_Status", "ThrowoutPosActual", 0.05)
+    held = [x for t, x in position if t < act.hold_s - 0.1]
+    assert held and max(held) - min(held) < 0.01
+    opening = [(t, x) for t, x in position if t > 0.03 + act.hold_s + 0.05]
+    assert all(x >= held[-1] - 0.01 for _, x in opening)
+    assert all(x1 - x0 <= act.open_rate * 0.01 + 1e-3 for (_, x0), (_, x1) in zip(opening, opening[1:]))  # a task's step
+    if len(opening) > 20:  # and over the whole of it (the trace's stamps jitter by a few ms frame to frame)
+        (t0, x0), (t1, x1) = opening[0], opening[-1]
+        assert x1 - x0 <= act.open_rate * (t1 - t0) * 1.1 + 0.05
 
 
 def test_the_udp_bus_hears_only_its_own_group_and_no_unicast(tmp_path):
@@ -152,3 +166,113 @@ def test_a_second_time_master_stops_the_lockstep_run(tmp_path):
     err = (tmp_path / "emu.err").read_text()
     assert "error: a second time master on the bus: an authentic VEH_FvSync" in err, err
     assert "Traceback" not in err
+
+
+def test_replayed_syncs_of_the_time_master_leave_the_lockstep_run_as_it_is(tmp_path):
+    """Issue 24: one authentic VEH_FvSync recorded off the bus (in this run or an earlier one) and replayed was
+    taken for a second time master: "error: a second time master on the bus", status 1. Here a rogue process
+    records every freshness frame of a first run (the plant's announcement, its answers, the challenges),
+    then replays them, with the second run's own VEH_FvSync frames as it hears them, 1000 a second: the plant
+    counts them as replays, no node moves back, and the run is the in-process one to the last digit."""
+    r = run_in_netns(f"""
+        trap 'kill $(jobs -p) 2> /dev/null || true' EXIT
+        {ATTACKER} record 60 rec.txt > rec.json 2> rec.err & R=$!
+        {TCU} 2> tcu1.err & T=$!
+        {EMU} --lockstep --duration 1 2> emu1.err
+        kill -TERM $T; wait $T || true
+        kill -TERM $R; wait $R || true
+        test -s rec.txt
+        {TCU} 2> tcu.err & T=$!
+        {ATTACKER} replay 60 rec.txt 1000 live > replay.json 2> replay.err & A=$!
+        {EMU} --lockstep --json emu.json 2> emu.err
+        kill -TERM $T $A; wait $T || test $? -eq 143; wait $A || true
+        cat emu.err tcu.err >&2
+    """, tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "second time master" not in r.stderr
+    recorded = (tmp_path / "rec.txt").read_text().split()
+    assert str(Codec().by_name["VEH_FvSync"].frame_id) in recorded[::2]  # the plant's syncs were recorded
+    (across,) = json.loads((tmp_path / "emu.json").read_text())["runs"]
+    inproc = LaunchRun(get_scenario("paper-2"), "hev", load_vehicle(), load_tcu_params()).run()
+    assert {k: v for k, v in across.items() if k != "mode"} == {k: v for k, v in inproc.items() if k != "mode"}
+    plant = rx_line(r.stderr, "plant")
+    assert plant.get("replay", 0) > 1000, r.stderr  # its own syncs played again: replays, counted
+    print(f"\nsync replay: plant {plant}")
+
+
+def test_replayed_challenges_starve_no_starting_node(tmp_path):
+    """Issue 24: 874 distinct authentic SEC_FvChallenge frames recorded in 24 s, replayed at 400/s, passed the
+    64-nonce replay memory and used up the senders' shared answer budget: a starting TCU was not synchronised in
+    3 of 4 runs. Here a TCU that keeps losing track asks every 27 ms for 3 s (the key holder, its challenges
+    authentic) while a rogue process records them; replayed at 400/s from then on, round and round, every sender
+    refuses them (older than the newest it has seen of that challenger, then out of its 2 s window), and each of
+    10 TCUs started one after the other knows the freshness of every input within 1 s of its start-up."""
+    r = run_in_netns(f"""
+        trap 'kill $(jobs -p) 2> /dev/null || true' EXIT
+        {EMU} --realtime --duration 90 2> emu.err & E=$!
+        until grep -q "t=  1.00" emu.err; do sleep 0.05; done
+        {ATTACKER} record 4 rec.txt > rec.json 2> rec.err & R=$!
+        sleep 0.3
+        {ATTACKER} ask 3 27 > ask.json 2> ask.err
+        wait $R
+        grep "^{CHALLENGE_ID} " rec.txt > challenges.txt
+        {ATTACKER} replay 80 challenges.txt 400 > replay.json 2> replay.err & A=$!
+        sleep 1
+        for i in $(seq 10); do {TCU} --max-steps 30 2> tcu$i.err || true; done
+        kill -TERM $A; wait $A || true
+        stop $E emu.err; wait $E || true
+        cat emu.err tcu*.err replay.json ask.json >&2
+    """, tmp_path, timeout=400.0)
+    assert r.returncode == 0, r.stderr
+    challenges = (tmp_path / "challenges.txt").read_text().splitlines()
+    asked = json.loads((tmp_path / "ask.json").read_text())["asked"]
+    assert len(set(challenges)) >= 0.9 * asked >= 0.9 * 4 * 100, (len(challenges), asked)  # ~110 questions x 4 senders
+    synced = [re.search(r"tcu: SecOC: the freshness of every input known (\d+) ms after start-up",
+                        (tmp_path / f"tcu{i}.err").read_text()) for i in range(1, 11)]
+    assert all(synced), r.stderr
+    ms = [int(m.group(1)) for m in synced]
+    assert max(ms) < 1000, ms
+    replays = sum(rx_line(r.stderr, n).get("replay", 0) for n in ("plant", "ecm", "clutch", "inverter"))
+    assert replays > 1000, r.stderr  # the replayed challenges arrived and were refused as replays
+    print(f"\nchallenge replay: {len(challenges)} recorded, replayed at 400/s; 10 TCUs synchronised after {ms} ms; "
+          f"the senders refused {replays} as replays")
+
+
+def test_bad_frames_at_the_bus_limit_on_the_status_and_request_ids_leave_the_launch_completing(tmp_path):
+    """4000 bad frames a second on the ids the TCU reads and sends, in real time from 0.5 s (as the malformed
+    flood above: from the first tick, the nodes' own start-up, 4 emulators in one process, falls 30-40 ms
+    late): the emulators' babbler sends 2000 random classic frames a second on ECM_Status (dropped as fd by
+    the TCU and the plant), a rogue process 2000 frames a second in the messages' own format, CRC valid,
+    authenticator random, round CLU_Status, INV_Status and the TCU's three requests (each costs its receivers
+    a CMAC: auth). No input turns bad: the launch locks up as without them, and the TCU never overruns in
+    CPU time (the machine's load is printed)."""
+    ids = ",".join(hex(Codec().by_name[n].frame_id) for n in ("CLU_Status", "INV_Status", "TCU_EngineRequest",
+                                                               "TCU_ClutchRequest", "TCU_MotorRequest"))
+    real_time(tmp_path, f"""
+        {TCU} 2> tcu.err & T=$!
+        sleep 1
+        cat /proc/loadavg > load.before
+        {ATTACKER} forge 5.5 2000 {ids} 50 > forge.json 2> forge.err & A=$!
+        {EMU} --realtime --duration 6 --json emu.json --fault babble:0x200@0.5+5.5,rate=2000 2> emu.err
+        cat /proc/loadavg > load.after
+        stop $T tcu.err; wait $T || test $? -eq 143
+        wait $A || true
+        cat emu.err tcu.err forge.json >&2
+    """, check_bad_frames_run, run_end_s=6.0)
+
+
+def check_bad_frames_run(tmp_path, r):
+    (run,) = json.loads((tmp_path / "emu.json").read_text())["runs"]
+    assert run["lockup_time_s"] is not None and run["lockup_time_s"] < 3.0 and run["omega_e_min_rad_s"] >= 80.0
+    assert run["constraint_violations"] == 0
+    m = re.search(r"tcu: (\d+) ticks, (\d+) overruns \((\d+) in CPU time\)", r.stderr)
+    assert m and int(m.group(3)) == 0, r.stderr
+    tcu = rx_line(r.stderr, "tcu")
+    assert tcu.get("fd", 0) > 10000 and tcu.get("auth", 0) > 4000, tcu  # the babble on ECM_Status, the forged frames
+    safe = [float(t) for t in re.findall(r"tcu: SafeState at t=([\d.]+) s", r.stderr)]
+    assert all(t > 5.9 for t in safe), safe  # only once the plant has stopped
+    load = [(tmp_path / f).read_text().split()[:3] for f in ("load.before", "load.after")]
+    cpu = figures("task CPU", r.stderr[r.stderr.index("tcu: "):])
+    print(f"\nbad frames at 4000/s: lock-up {run['lockup_time_s']} s, omega_e min {run['omega_e_min_rad_s']} rad/s; TCU "
+          f"{m.group(1)} ticks, {m.group(2)} overruns ({m.group(3)} in CPU time), task CPU p50/p99/max {cpu} us; "
+          f"dropped by the TCU: fd {tcu.get('fd')}, auth {tcu.get('auth')}; load average before/after {load}")
