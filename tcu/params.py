@@ -175,6 +175,7 @@ class SetpointParams:
     T_sync: float = param("s", 1e-3, 10.0, "time constant of the slip's final approach (no-lurch lock-up)")
     T_sync_max: float = param("s", 1e-3, 10.0, "the final approach's slowest time constant: it starts once the slip, "
                               "at the rate it closes, is gone within this time")
+    K_plan: float = param("1/s", 0.0, 1e3, "the final approach pulls a slip that lags its plan back at this rate")
 
 
 @dataclass(frozen=True)
@@ -201,6 +202,7 @@ class PiParams:
     T_e_follow: float = param("N*m", 0.0, 1e3, "engine counted as saturated when it delivers this much less than asked")
     omega_floor: float = param("rad/s", 0.0, 100.0, "the no-kill floor lies this far above omega_e_min")
     K_floor: float = param("1/s", 0.0, 1e3, "the engine approaches the floor at most as exp(-K_floor t)")
+    a_climb: float = param("rad/s^2", 0.0, 1e3, "a short engine below its set point is let climb at least this fast")
 
 
 @dataclass(frozen=True)

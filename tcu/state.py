@@ -65,7 +65,7 @@ def load_state(path: str | Path) -> SavedEstimate | None:
         if not all(math.isfinite(x) and lo <= x <= hi for x in theta) or not math.isfinite(saved_at):
             raise ValueError(f"temperatures must be finite within [{lo:g}, {hi:g}] degC and the time finite")
         learnt = None
-        if doc["version"] >= 2:
+        if doc["version"] >= 2 and "learnt" in doc:  # a TCU that has learnt nothing yet writes none
             got = doc["learnt"]
             values = [float(got[k]) for k in _LEARNT]
             if not all(map(math.isfinite, values)):

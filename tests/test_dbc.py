@@ -24,7 +24,7 @@ MATRIX = {
     0x300: ("VEH_Speeds", "PLANT", {"ClutchSpeed", "WheelSpeed", "VehicleSpeed"}),
     0x301: ("VEH_RoadLoad", "PLANT", {"RoadLoadTorque", "RoadSlope"}),
     0x302: ("DRV_Request", "PLANT", {"LaunchRequest", "DriverPedal", "BrakePedal"}),
-    0x400: ("HIL_EngineShaft", "PLANT", {"CrankSpeed"}),
+    0x400: ("HIL_EngineShaft", "PLANT", {"CrankSpeed", "ClutchShaftSpeed"}),
     0x401: ("HIL_ClutchThermal", "PLANT", {"ClutchMaterialTemp", "ClutchBodyTemp", "CushionSpringTemp"}),
     0x402: ("HIL_ClutchTorque", "PLANT", {"ClutchTorqueTrue", "SlipSpeed", "SlipPower"}),
     0x010: ("HIL_Sync", "PLANT", {"SimTick"}),

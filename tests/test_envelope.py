@@ -10,7 +10,7 @@ import dataclasses
 import math
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from ecu_emulators.params import load_vehicle, vehicle_from_doc
 from ecu_emulators.plant.clutch import torque_capacity
@@ -61,7 +61,21 @@ def test_the_parameter_sheets_engine_launches_in_all_four_and_saves_in_scenario_
     assert 100 * (ice["theta_cm_rise_C"] - hev["theta_cm_rise_C"]) / ice["theta_cm_rise_C"] >= 30.0
 
 
+#: a flat hot launch of a heavy car under the PI law whose boost-limited engine could not follow the final approach:
+#: the slip closed at 200 rad/s^2 into the lock-up (lurch 3.7 m/s^2, jerk 15.6 m/s^3) before the clutch gave way
+_PI_FLAT_HOT = {'offset.CLU_Status.ThrowoutPosActual': 0.186, 'thermal.alpha_4': 0.382, 'slope_deg': 0.935,
+                'thermal.alpha_9': 0.382, 'theta_0_C': 0.748, 'engine.tau_tb': 0.835, 'thermal.alpha_8': 0.291,
+                'clutch.F_max': 0.590, 'thermal.alpha_2': 0.711, 'thermal.alpha_3': 0.264,
+                'offset.ECM_Status.EngineTorqueActual': 0.245, 'thermal.alpha_5': 0.336, 'engine.T_NA': 0.5,
+                'inverter.tau_m': 0.895, 'thermal.alpha_1': 0.748, 'clutch_actuator.tau_c': 0.672,
+                'offset.ECM_Status.EngineSpeed': 0.421, 'thermal.alpha_6': 0.333, 'thermal.alpha_7': 0.310,
+                'driveline.J_ef': 0.678, 'kiss_shift_mm': 0.999, 'offset.INV_Status.MotorTorqueActual': 0.174,
+                'road.m': 0.781, 'full_load_scale': 0.906, 'friction_scale': 0.678, 'offset.VEH_Speeds.ClutchSpeed': 0.074,
+                'offset.VEH_Speeds.WheelSpeed': 0.05, 'offset.VEH_RoadLoad.RoadLoadTorque': 0.003}
+
+
 @settings(max_examples=10, deadline=None)
+@example(u=_PI_FLAT_HOT, mode="ice", controller="pi")
 @given(u=st.fixed_dictionaries({n: st.floats(0.001, 0.999) for n in VARY}), mode=st.sampled_from(["ice", "hev"]),
        controller=st.sampled_from(["mpc", "pi"]))
 def test_a_healthy_car_anywhere_in_the_envelope_trips_no_check_and_locks_up_comfortably(u, mode, controller):

@@ -299,11 +299,19 @@ class TcuController:
 
     def _final_approach(self, meas: TcuMeasurement, em_on: bool) -> dict[str, Any]:
         """The end of the slip (:mod:`tcu.control.final_approach`): the clutch and the EM held at their last
-        requests, the engine alone bringing ω_e onto ω_c along the plan."""
+        requests, the engine alone bringing ω_e onto ω_c along the plan; an engine that cannot give what the
+        plan asks (boost-limited: it gave less than the last request) has the clutch released by what it
+        lacks, so the plan still holds (the engine decelerating faster than planned closed the slip at
+        200 rad/s² into the lock-up otherwise)."""
         lim, last = self.limits, self._last_cmd
-        T_e = min(max(self.final.engine_torque(meas), lim.T_e_min), lim.T_e_max)
+        ts = meas.t - self._t_launch
+        T_e = min(max(self.final.engine_torque(ts, meas), lim.T_e_min), lim.T_e_max)
         T_m = last.T_m_ref if em_on and last is not None else 0.0
         x, T_fc = (last.x_to_ref_mm, last.T_fc_ref) if last is not None else (self.clutch.position(0.0), 0.0)
+        tol = self.params.engine_map.T_limit_tol
+        if last is not None and math.isfinite(meas.T_e_actual) and meas.T_e_actual < last.T_e_ref - tol:
+            T_fc = max(0.0, T_fc - max(0.0, T_e - meas.T_e_actual - tol))
+            x = self.clutch.position(T_fc)
         slip = meas.omega_e - meas.omega_c
         if last is not None and math.isfinite(meas.T_e_actual):
             # the pedal moved by the torque still missing, through the map's slope: the engine's own answer to
@@ -315,7 +323,7 @@ class TcuController:
                     T_fc_ref=T_fc, T_m_ref=T_m, motor_enable=self._s == 1 and em_on and T_m > 0.0,
                     em_assist_active=last.em_assist_active if last is not None else False,
                     mpc_status=MpcStatus.Solved, mpc_solve_time_us=0.0, omega_c_ref=meas.omega_c,
-                    omega_e_ref=meas.omega_c + slip + self.final.slip_rate(slip) * self._Ts, omega_e_pred=(),
+                    omega_e_ref=meas.omega_c + self.final.plan(ts)[0], omega_e_pred=(),
                     omega_c_pred=(), mpc_iterations=0, mpc_slack=0.0, clutch_held=False, _clamped=T_fc > 0.0)
 
     def _locked(self, meas: TcuMeasurement, dt: float) -> dict[str, Any]:

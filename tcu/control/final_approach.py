@@ -10,16 +10,19 @@ no-lurch condition of Glielmo and Vasca missed). So the end of every launch is t
   t_lock) with the measured slip near theirs, once the measured slip is below the set points' slip
   there, or, wherever the set points are, once the measured slip at the rate it closes (over
   ``_RATE_N`` samples) would be gone within ``T_sync_max``. Latched until the launch ends.
-* **The plan.** The slip decays from where it is towards −ε_lock (+ε_lock for a negative slip, the
-  clutch overtaking the engine) with the time constant T = (|s| + ε_lock)/|ṡ| at the trigger, within
-  T_sync..T_sync_max: it goes on closing at the rate it had, ever slower, and crosses ε_lock at
-  2 ε_lock/T whatever the tracking before was.
+* **The plan.** The slip decays from where it was at the start towards −ε_lock (+ε_lock for a negative
+  slip, the clutch overtaking the engine) with the time constant T = (|s| + ε_lock)/|ṡ| at the
+  trigger, within T_sync..T_sync_max: it goes on closing at the rate it had, ever slower, and crosses
+  ε_lock at 2 ε_lock/T whatever the tracking before was; a slip that lags the plan is pulled back onto
+  it with ``K_plan`` (re-planned from the measured slip each step instead, the slip followed any bias
+  of the law and crossed ε_lock at 4-8 rad/s² on a PI launch of the envelope).
 * **Who moves.** The clutch and the EM are held where they were (the clutch is the slow, nonlinear
   actuator, τ_c = 0.1 s through the cushion spring; moving it and the engine together let a
   prediction that missed the clutch's torque by a few N·m close the slip at 100 rad/s²), so the car
   keeps its acceleration, and the engine alone follows the plan by eq. (1) of [P19]:
 
-      T_e = T_fc + b_e ω_e + J_ef (ω̇_c + ṡ_plan),   T_fc = T_e,actual − b_e ω_e − J_ef ω̇_e (measured)
+      T_e = T_fc + b_e ω_e + J_ef (ω̇_c + ṡ_plan − K_plan (s − s_plan)),
+      T_fc = T_e,actual − b_e ω_e − J_ef ω̇_e (measured)
 
   the clutch torque read off the engine's own balance over the last ``_RATE_N`` steps, so a bias of the
   models (J_ef ±20 %, the clutch's friction) only scales the correction of the next step, and an
@@ -58,6 +61,7 @@ class FinalApproach:
         self._eps = params.launch.eps_lock
         self._T_min, self._T_max = sp.T_sync, max(sp.T_sync, sp.T_sync_max)
         self._J_ef, self._b_e = params.model.J_ef, params.model.b_e
+        self._K_plan = sp.K_plan
         grid = np.arange(int(math.ceil(sp.t_lock / self._Ts)) + 2) * self._Ts
         w_e, w_c = setpoints(grid, sp)
         slip = w_e - w_c
@@ -77,6 +81,7 @@ class FinalApproach:
         """A new launch: no final approach yet."""
         self.active = False  #: the final approach has started (latched until :meth:`reset`)
         self.T = self._T_min  #: its time constant, s (set when it starts)
+        self._t0, self._s0, self._target = 0.0, 0.0, -self._eps  # the plan's start, size and end (rad/s)
         self._hist: list[tuple[float, float, float]] = []  # the last _RATE_N + 1 (ω_e, ω_c, T_e actual)
 
     def update(self, ts: float, meas: TcuMeasurement) -> bool:
@@ -91,7 +96,14 @@ class FinalApproach:
             self.active = True
             T = (abs(slip) + self._eps) / abs(rate) if rate * slip < 0.0 else self._T_max
             self.T = min(max(T, self._T_min), self._T_max)
+            self._t0, self._target = ts, -self._eps if slip >= 0.0 else self._eps
+            self._s0 = slip - self._target  # the plan: slip = target + s0 e^(-(t - t0)/T)
         return self.active
+
+    def plan(self, ts: float) -> tuple[float, float]:
+        """The plan's slip (rad/s) and slip rate (rad/s²) at ``ts`` s after the launch start."""
+        e = self._s0 * math.exp(-max(ts - self._t0, 0.0) / self.T)
+        return self._target + e, -e / self.T
 
     def _rate(self, i: int) -> float:
         """d/dt of ω_e (i = 0) or ω_c (i = 1) over the last samples, rad/s² (0 before two)."""
@@ -102,14 +114,10 @@ class FinalApproach:
         """ω̇_c over the last samples, rad/s² (0 before two)."""
         return self._rate(1)
 
-    def slip_rate(self, slip: float) -> float:
-        """The plan's slip rate at ``slip`` rad/s: towards −ε_lock (+ε_lock below 0) with time constant T, rad/s²."""
-        target = -self._eps if slip >= 0.0 else self._eps
-        return -(slip - target) / self.T
-
-    def engine_torque(self, meas: TcuMeasurement) -> float:
-        """The engine torque that follows the plan, N·m (module doc): eq. (1) with the clutch torque
-        measured over the last samples."""
+    def engine_torque(self, ts: float, meas: TcuMeasurement) -> float:
+        """The engine torque that follows the plan at ``ts`` s after the launch start, N·m (module doc): eq. (1)
+        with the clutch torque measured over the last samples, the plan's slip rate a step ahead (the ECM
+        answers from the next step) and ``K_plan`` times the slip's lag behind the plan."""
         h = self._hist
         if len(h) < 2 or not math.isfinite(meas.T_e_actual):
             return meas.T_e_actual if math.isfinite(meas.T_e_actual) else 0.0
@@ -118,4 +126,7 @@ class FinalApproach:
         w_e = sum(x[0] for x in h[:-1]) / n
         T_fc = T_e - self._b_e * w_e - self._J_ef * (h[-1][0] - h[0][0]) / (n * self._Ts)
         a_c = self.clutch_acceleration()
-        return T_fc + self._b_e * meas.omega_e + self._J_ef * (a_c + self.slip_rate(meas.omega_e - meas.omega_c))
+        s_plan, _ = self.plan(ts)
+        _, rate = self.plan(ts + self._Ts)
+        lag = (meas.omega_e - meas.omega_c) - s_plan
+        return T_fc + self._b_e * meas.omega_e + self._J_ef * (a_c + rate - self._K_plan * lag)

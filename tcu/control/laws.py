@@ -121,8 +121,9 @@ class PiLaw:
 
     and T_fc ≤ T_e,actual − b_e ω_e + J_ef K_floor (ω_e − ω_e,min − omega_floor) (eq. (1)): the clutch drags
     the engine towards a floor ``omega_floor`` above the no-kill limit of eq. (10) no faster than
-    e^(−K_floor t) (an envelope car too heavy for its weak, slow engine was otherwise dragged at 100 rad/s²
-    onto it); clipped to (7)-(9). An integrator does not integrate further into a saturated output
+    e^(−K_floor t), and while the engine is short of torque below its set point it lets it climb at
+    ``a_climb`` (an envelope car too heavy for its weak, slow engine was otherwise dragged at 100 rad/s²
+    onto the limit, or bogged down where the engine has least torque); clipped to (7)-(9). An integrator does not integrate further into a saturated output
     (conditional integration, anti-windup), and the engine's does not while the engine delivers
     more than ``T_e_follow`` less than was asked (its turbo build-up).
     """
@@ -160,8 +161,13 @@ class PiLaw:
         on = self.em.update(theta_cm_hat, em_available)
         T_m = lim.T_m_max if on else lim.T_m_min
         T_fc_raw = T_e_act - J_ef * dre - b_e * we + g.K_p_slip * e_s + g.K_i_slip * self._i_s
-        # the clutch never drags the engine towards its floor faster than exp(-K_floor t) (eq. (1))
-        T_fc_raw = min(T_fc_raw, T_e_act - b_e * we + J_ef * g.K_floor * (we - lim.omega_e_min - g.omega_floor))
+        # the clutch never drags the engine towards its floor faster than exp(-K_floor t) (eq. (1)), and lets it
+        # climb at a_climb while it is short of torque below its set point (it bogged down where it has least)
+        engine_short = T_e_act < u_prev[0] - self._pi.T_e_follow
+        a = g.K_floor * (we - lim.omega_e_min - g.omega_floor)
+        if engine_short and e_e > 0.0:
+            a = min(a, -g.a_climb)
+        T_fc_raw = min(T_fc_raw, T_e_act - b_e * we + J_ef * a)
         T_fc = min(max(T_fc_raw, lim.T_fc_min), lim.T_fc_max)
         T_m_act = meas.T_m_actual if math.isfinite(meas.T_m_actual) else u_prev[2]
         r1rd = self._r1rd
@@ -172,7 +178,6 @@ class PiLaw:
             self._i_s += e_s * Ts
         # the engine's own limit counts as a saturation too: while it delivers less than asked (turbo
         # build-up), more integral would only be released as a torque spike once it catches up
-        engine_short = T_e_act < u_prev[0] - self._pi.T_e_follow
         if (T_e_raw < lim.T_e_max and not engine_short or e_e < 0.0) and (T_e_raw > lim.T_e_min or e_e > 0.0):
             self._i_e += e_e * Ts
         return SlipOutput(T_e, T_fc, T_m, re0, rc0, on, solve_time_us=(time.perf_counter() - t0) * 1e6)

@@ -64,11 +64,20 @@ def test_a_launch_behind_its_schedule_starts_it_where_the_slip_closes_fast():
 
 
 def test_the_plan_closes_the_slip_towards_minus_eps_and_from_below_towards_plus_eps():
-    fa = FinalApproach(PRM)
-    fa.T = 0.05
-    assert fa.slip_rate(1.0) == pytest.approx(-(1.0 + EPS) / 0.05)
-    assert fa.slip_rate(-1.0) == pytest.approx((1.0 + EPS) / 0.05)  # the clutch ahead of the engine: it catches up
-    assert fa.slip_rate(0.0) == pytest.approx(-EPS / 0.05)  # crosses zero at eps/T: no lurch
+    """From the slip at the start, exponentially with T towards -eps (+eps for a negative slip: the clutch
+    ahead of the engine), crossing zero at eps/T: no lurch."""
+    for s0, target in ((1.0, -EPS), (-1.0, EPS)):
+        fa = FinalApproach(PRM)
+        ts0 = fa.t_final
+        if s0 > 0:  # a steady slip above the set points' is due at t_final; a negative one at once
+            assert not fa.update(ts0 - TS, _m(ts0 - TS, 180.0 + s0, 180.0))
+        assert fa.update(ts0, _m(ts0, 180.0 + s0, 180.0)) and fa.T == SP.T_sync_max
+        for k in range(30):
+            slip, rate = fa.plan(ts0 + k * TS)
+            assert slip == pytest.approx(target + (s0 - target) * math.exp(-k * TS / fa.T))
+            assert rate == pytest.approx(-(slip - target) / fa.T)
+    fa.T, fa._target, fa._s0 = 0.05, -EPS, EPS  # at zero slip the plan closes at eps/T
+    assert fa.plan(fa._t0)[1] == pytest.approx(-EPS / 0.05)
 
 
 @pytest.mark.parametrize("late", [False, True])
@@ -85,13 +94,13 @@ def test_the_engine_law_follows_the_plan_whatever_the_clutch_torque_and_the_engi
     for k in range(3):  # the history the law measures from (the engine accelerating at 30 rad/s²)
         fa.update(t, _m(t, we, wc, te))
         we, wc, t = we + 30.0 * TS, wc + a_c * TS, t + TS
-    fa.active, fa.T = True, 0.08
+    fa.active, fa.T, fa._t0, fa._target, fa._s0 = True, 0.08, t, -EPS, (we - wc) + EPS
     slips = []
     acted = te
     for k in range(200):  # the ECM gives the request from the next step on
         shown = acted if late else te
         fa.update(t, _m(t, we, wc, shown))
-        request = fa.engine_torque(_m(t, we, wc, shown))
+        request = fa.engine_torque(t, _m(t, we, wc, shown))
         we += TS * (te - b_e * we - T_fc_true) / J_true
         wc += TS * a_c
         t, acted, te = t + TS, te, request

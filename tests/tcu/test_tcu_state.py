@@ -42,6 +42,27 @@ def test_state_round_trips_and_a_corrupt_file_is_named(tmp_path):
             load_state(f)
 
 
+def test_what_was_learnt_round_trips_a_version_1_file_has_none_and_a_broken_one_is_named(tmp_path):
+    from tcu.control.adaptation import Learnt
+
+    f = tmp_path / "s.json"
+    learnt = Learnt(142.0, 0.61, 0.93, -0.125, 4)
+    save_state(f, (201.0, 215.5, 199.0), 1234.5, learnt)
+    assert load_state(f) == SavedEstimate((201.0, 215.5, 199.0), 1234.5, learnt)
+    f.write_text(json.dumps({"version": 1, "theta_b_C": 1, "theta_cm_C": 2, "theta_fs_C": 3, "saved_at_unix_s": 0}))
+    assert load_state(f).learnt is None  # before adaptation: the nominal models
+    doc = json.loads(json.dumps({"version": 2, "theta_b_C": 1, "theta_cm_C": 2, "theta_fs_C": 3, "saved_at_unix_s": 0,
+                                 "learnt": {"T_NA": "x", "tau_tb": 1, "clutch_scale": 1, "kiss_shift_mm": 0,
+                                            "launches": 1}}))
+    f.write_text(json.dumps(doc))
+    with pytest.raises(ConfigError, match=f"{f}: not a TCU state file"):
+        load_state(f)
+    doc["learnt"]["T_NA"] = float("inf")
+    f.write_text(json.dumps(doc))
+    with pytest.raises(ConfigError, match="learnt values must be finite"):
+        load_state(f)
+
+
 def test_tcu_refuses_a_corrupt_state_file_with_status_2(tmp_path):
     f = tmp_path / "s.json"
     f.write_text("not json")
