@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import can
 import pyarrow as pa
@@ -17,6 +18,7 @@ from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
 from tcu.params import load_tcu_params
 
+REPO = Path(__file__).resolve().parents[1]
 RUN_KEYS = {"scenario", "mode", "theta_cm_initial_C", "theta_cm_peak_C", "theta_cm_rise_C", "em_on_time_s",
             "lockup_time_s", "slip_energy_kJ", "omega_e_min_rad_s", "constraint_violations", "em_torque_max_Nm",
             "engagement_time_s", "lockup_jerk_m_s3", "lurch_m_s2", "jerk_max_slip_m_s3", "controller",
@@ -164,10 +166,16 @@ def _hil(tmp_path, *args):
                           text=True, timeout=300, env=env, cwd=tmp_path)
 
 
-def test_a_run_too_short_to_lock_up_fails_and_says_why(tmp_path):
-    """Without --fault, a launch that never locks up is a failed run (status 1): the progress line and
-    the table say why, and the scenario's comparison gives no percentage."""
-    r = _hil(tmp_path, "--scenario", "paper-2", "--duration", "1.0", "--json", str(tmp_path / "s.json"))
+def test_a_launch_that_does_not_lock_up_within_its_scenario_fails_and_says_why(tmp_path):
+    """Without --fault, a launch that never locks up within its scenario's duration is a failed run
+    (status 1): the progress line and the table say why, and the scenario's comparison gives no
+    percentage. (Here the scenario file gives paper-2 one second.)"""
+    head, paper_2 = (REPO / "ecu_emulators/data/scenarios.toml").read_text().split("[paper-2]")
+    assert 'duration_s = { value = 4.0,' in paper_2
+    paper_2 = paper_2.replace('duration_s = { value = 4.0,', 'duration_s = { value = 1.0,', 1)
+    (tmp_path / "short.toml").write_text(head + "[paper-2]" + paper_2)
+    r = _hil(tmp_path, "--scenarios", str(tmp_path / "short.toml"), "--scenario", "paper-2",
+             "--json", str(tmp_path / "s.json"))
     assert r.returncode == 1, r.stderr
     assert "no lock-up within 0.79 s of the launch request (Slipping at the end)" in r.stderr
     assert "paper-2 mpc ice: no lock-up within" in r.stdout and "paper-2 mpc hev: no lock-up within" in r.stdout
@@ -176,6 +184,14 @@ def test_a_run_too_short_to_lock_up_fails_and_says_why(tmp_path):
     doc = json.loads((tmp_path / "s.json").read_text())
     assert [c["rise_reduction_pct"] for c in doc["comparisons"]] == [None]
     assert all(run["failure"].startswith("no lock-up") and run["final_phase"] == "Slipping" for run in doc["runs"])
+
+
+def test_a_run_cut_short_by_duration_says_why_but_has_not_failed(tmp_path):
+    """--duration shorter than the scenario's cuts the launch short: the table still says it did not
+    lock up, but the run has not failed (status 0)."""
+    r = _hil(tmp_path, "--scenario", "paper-2", "--modes", "hev", "--duration", "1.0")
+    assert r.returncode == 0, r.stderr
+    assert "paper-2 mpc hev: no lock-up within 0.79 s of the launch request (Slipping at the end)" in r.stdout
 
 
 def test_a_fault_that_takes_the_tcu_to_safe_state_is_reported_with_its_cause_and_status_0(tmp_path):

@@ -15,7 +15,6 @@ import can
 import pytest
 
 from dbc.codec import Codec
-from dbc.codec import Codec
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
 from hil_bench.launch import LaunchRun

@@ -16,11 +16,9 @@ suspect).
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import Any
 
-import numpy as np
 
 from tcu.control.adaptation import BuildUpFit, ClutchCharacteristic, EngineMapOffset, Learnt
 from tcu.control.final_approach import FinalApproach
@@ -28,7 +26,6 @@ from tcu.control.inversions import ClutchModelInverse, EngineMapInverse
 from tcu.control.launch import LaunchInputs, next_phase
 from tcu.control.laws import LAWS, SlipLaw, make_law
 from tcu.control.plausibility import CHECKS, OPEN_CLUTCH, SAFE_STATE, Plausibility, Verdict
-from tcu.control.setpoints import setpoints
 from tcu.control.thermal_observer import ThermalObserver
 from tcu.interface import Controller, LaunchPhase, MpcStatus, TcuCommand, TcuMeasurement
 from tcu.params import TcuParams
@@ -312,7 +309,6 @@ class TcuController:
         if last is not None and math.isfinite(meas.T_e_actual) and meas.T_e_actual < last.T_e_ref - tol:
             T_fc = max(0.0, T_fc - max(0.0, T_e - meas.T_e_actual - tol))
             x = self.clutch.position(T_fc)
-        slip = meas.omega_e - meas.omega_c
         if last is not None and math.isfinite(meas.T_e_actual):
             # the pedal moved by the torque still missing, through the map's slope: the engine's own answer to
             # the last pedal is the base, not the nominal map (which misses another engine by up to 10 %)

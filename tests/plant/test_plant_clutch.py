@@ -1,5 +1,4 @@
 """Clutch torque transmissibility, eq (4) of [P19], against parameters.md §1.4."""
-import math
 
 import pytest
 

@@ -9,7 +9,6 @@ import pytest
 from tcu_simple_plant import run_launch
 
 from tcu.control import TcuController
-from tcu.control.setpoints import setpoints
 from tcu.control.thermal_observer import ThermalObserver
 from tcu.interface import LaunchPhase, MpcStatus, TcuMeasurement
 from tcu.params import load_tcu_params
