@@ -117,7 +117,7 @@ def _parser() -> argparse.ArgumentParser:
         prog="hil-launch", description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="example: hil-launch --scenario paper-2 --json out.json --save out.rrd && rerun out.rrd\n\n"
                "exit status: 0 done, 1 a run failed (it raised, or without --fault a launch went to SafeState or did "
-               "not lock up within its scenario's duration: the table says why), 2 usage error, 130/143 stopped by SIGINT/SIGTERM (the "
+               "not lock up within the run, --duration's included: the table says why), 2 usage error, 130/143 stopped by SIGINT/SIGTERM (the "
                "finished runs' table, JSON and recording are complete)")
     add_version(p)
     p.add_argument("--scenario", default="all", metavar="NAME|all",
@@ -237,9 +237,8 @@ def main(argv: list[str] | None = None) -> int:
             t_lock, why = summary["lockup_time_s"], summary["failure"]
             print(f" done in {time.monotonic() - t0:.1f} s: rise {fmt_rise(summary['theta_cm_rise_C'])}, "
                   + (why if why else f"lock-up {t_lock} s"), file=sys.stderr)
-            cut = args.duration is not None and args.duration < scenarios[s].duration_s and summary["safe_state_time_s"] is None
-            if why and not (faults or scenarios[s].faults or cut):
-                status = EXIT_FAILED  # a healthy car that did not launch: the run failed (not one cut short by --duration)
+            if why and not (faults or scenarios[s].faults):
+                status = EXIT_FAILED  # a healthy car that did not launch: the run failed (--duration too short too)
     except KeyboardInterrupt as exc:
         print(f" interrupted ({exc}): keeping the {len(runs)} finished run(s)", file=sys.stderr)
         status = exit_status(exc)

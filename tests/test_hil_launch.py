@@ -186,12 +186,13 @@ def test_a_launch_that_does_not_lock_up_within_its_scenario_fails_and_says_why(t
     assert all(run["failure"].startswith("no lock-up") and run["final_phase"] == "Slipping" for run in doc["runs"])
 
 
-def test_a_run_cut_short_by_duration_says_why_but_has_not_failed(tmp_path):
-    """--duration shorter than the scenario's cuts the launch short: the table still says it did not
-    lock up, but the run has not failed (status 0)."""
-    r = _hil(tmp_path, "--scenario", "paper-2", "--modes", "hev", "--duration", "1.0")
-    assert r.returncode == 0, r.stderr
+def test_a_run_too_short_to_lock_up_fails_and_says_why(tmp_path):
+    """--duration 1.0 is too short for paper-2 to lock up: the run failed (status 1), with the reason,
+    and no percentage."""
+    r = _hil(tmp_path, "--scenario", "paper-2", "--duration", "1.0")
+    assert r.returncode == 1, r.stderr
     assert "paper-2 mpc hev: no lock-up within 0.79 s of the launch request (Slipping at the end)" in r.stdout
+    assert "paper-2: no comparison: the ICE and the HEV runs did not lock up   [P19]" in r.stdout  # no % of ours
 
 
 def test_a_fault_that_takes_the_tcu_to_safe_state_is_reported_with_its_cause_and_status_0(tmp_path):

@@ -122,7 +122,7 @@ def test_connect_streams_to_a_running_headless_viewer(tmp_path):
                 if s.connect_ex(("127.0.0.1", port)) == 0:
                     break
             time.sleep(0.1)
-        r = hil_launch("--scenario", "paper-2", "--modes", "hev", "--duration", "0.5",
+        r = hil_launch("--scenario", "paper-2", "--modes", "hev", "--duration", "3.2",
                        "--connect", f"rerun+http://127.0.0.1:{port}/proxy", cwd=tmp_path)
         assert r.returncode == 0, r.stderr
         assert "no Rerun viewer" not in r.stderr
@@ -265,5 +265,5 @@ def test_tcu_and_emulators_stopped_by_sigint_leave_complete_recordings(tmp_path)
 
 def test_a_run_that_never_locks_up_says_so_in_its_progress_line(tmp_path):
     r = hil_launch("--scenario", "paper-1", "--modes", "ice", "--duration", "0.5", "--save", "n.rrd", cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 1, r.stderr  # a launch that did not lock up: a failed run
     assert "no lock-up" in r.stderr and "None" not in r.stderr, r.stderr
