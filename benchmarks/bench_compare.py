@@ -1,0 +1,317 @@
+"""bench_compare: a git revision against the working tree, side by side in one run.
+
+The figures of issue 26's table, for a reference revision (default ``844be04``, the first wave's main)
+and for the working tree this script sits in, measured in the same run on the same machine:
+
+* **TCU step** median (``bench_mpc.py --peers none``: ``tcu_step_us``), the OSQP ``solve()`` alone
+  (``qp_alone.osqp_solve_wall_us``) and its iterations (``qp_alone.iterations``);
+* **in-process loop**, real-time factor with logging on (``bench_loop.py --no-split``, each of
+  ``--interface``: ``by_interface.<name>.logging_on.rtf``, and the one from the median tick); the
+  working tree's figures are with SecOC on (as ``hil-launch`` runs), and without it where its
+  ``bench_loop`` reports that (``secoc_off``); a revision without SecOC has only the one figure.
+
+How: the revision is exported with ``git archive`` into a temporary directory (nothing of the
+repository changes: no worktree entry, no checkout), and each side's own benchmark scripts run there
+in a process of their own, with ``PYTHONPATH`` at that side's tree (so its ``tcu``, ``dbc``, ...
+are imported whatever the venv's editable install points at: checked, ``imports_from``).
+The rounds alternate the sides (A B, then B A, ...), benchmark by benchmark, so a change of the
+shared machine's load hits both alike. Each figure is the median over the rounds of each side; the
+ratio is working tree over revision (``ratio``: of the medians; ``ratio_each_round``: of each round's
+pair). Speed-ups are written so that > 1 is better for the working tree (``speedup``: the revision's
+step time over ours; the real-time factor ours over the revision's).
+
+Where a revision's benchmark lacks an option or a key, the figure is ``null`` and ``missing`` says
+which; a benchmark that fails is reported with its exit status and the end of its stderr.
+
+Run from anywhere in the repository: ``python benchmarks/bench_compare.py [--rev 844be04] [--table]``;
+prints one JSON object on stdout (the table, with ``--table``, on stderr).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from _common import emit, format_table, machine
+
+HERE = Path(__file__).resolve().parent
+TREE = HERE.parent  # the working tree measured: the one this script is in
+DEFAULT_REV = "844be04"
+
+
+# --------------------------------------------------------------------------- the two sides
+def _fail(msg: str) -> None:
+    """A clear one-line error, exit status 2."""
+    print(f"bench_compare: {msg}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def export_rev(rev: str, dest: Path) -> str:
+    """Export ``rev`` of the repository this script is in into ``dest``; its full commit id."""
+    try:
+        commit = subprocess.run(["git", "-C", str(TREE), "rev-parse", "--verify", f"{rev}^{{commit}}"],
+                                capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError) as exc:
+        why = (getattr(exc, "stderr", "") or str(exc)).strip().splitlines()
+        _fail(f"--rev {rev}: expected a commit of the repository at {TREE} ({why[0] if why else 'git failed'})")
+    archive = subprocess.Popen(["git", "-C", str(TREE), "archive", "--format=tar", commit], stdout=subprocess.PIPE)
+    untar = subprocess.run(["tar", "-x", "-C", str(dest)], stdin=archive.stdout)
+    archive.stdout.close()
+    if archive.wait() != 0 or untar.returncode != 0:
+        _fail(f"--rev {rev}: could not export {commit[:12]} with git archive")
+    return commit
+
+
+def tree_state() -> dict:
+    """The working tree's HEAD and whether it has uncommitted changes (its figures are the tree's)."""
+    run = lambda *a: subprocess.run(["git", "-C", str(TREE), *a], capture_output=True, text=True).stdout.strip()
+    return {"head": run("rev-parse", "HEAD") or None,
+            "uncommitted_changes": bool(run("status", "--porcelain", "--untracked-files=no"))}
+
+
+def side_env(root: Path) -> dict:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(root), *filter(None, [os.environ.get("PYTHONPATH")])])
+    env.setdefault("RERUN_TELEMETRY_ENABLED", "false")
+    return env
+
+
+def imports_from(root: Path) -> dict:
+    """Where the side's processes import the project's packages from (each must be under ``root``): the
+    top-level packages the tree has (a revision may lack one the installed project has)."""
+    pkgs = sorted(d.name for d in root.iterdir() if d.is_dir() and d.name not in ("tests", "benchmarks")
+                  and ((d / "__init__.py").is_file() or (d / "__main__.py").is_file()))
+    # a namespace package (no __init__.py) has no __file__: the first portion of its __path__
+    code = ("import importlib, json, os, sys; ms = {n: importlib.import_module(n) for n in sys.argv[1:]}; "
+            "print(json.dumps({n: m.__file__ or os.path.join(list(m.__path__)[0], '__init__.py') "
+            "for n, m in ms.items()}))")
+    p = subprocess.run([sys.executable, "-c", code, *pkgs], capture_output=True, text=True, env=side_env(root),
+                       cwd=root)
+    if p.returncode != 0:
+        _fail(f"cannot import the project from {root}: {(p.stderr.strip().splitlines() or ['?'])[-1]}")
+    files = json.loads(p.stdout)
+    bad = {m: f for m, f in files.items() if not Path(f).resolve().is_relative_to(root.resolve())}
+    if bad:
+        _fail(f"{root}: PYTHONPATH did not win, {bad} imported from elsewhere")
+    return {m: str(Path(f).resolve().parent) for m, f in files.items()}
+
+
+def run_bench(root: Path, script: str, args: list[str], timeout: float) -> dict:
+    """Run ``root/benchmarks/script args``; its JSON, or ``{"error": ...}``."""
+    path = root / "benchmarks" / script
+    if not path.exists():
+        return {"error": f"{script} does not exist in this tree"}
+    t0 = time.perf_counter()
+    try:
+        p = subprocess.run([sys.executable, str(path), *args], capture_output=True, text=True, env=side_env(root),
+                           cwd=root, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return {"error": f"{script} timed out after {timeout:g} s"}
+    if p.returncode != 0:
+        return {"error": f"{script} {' '.join(args)}: exit status {p.returncode}: {p.stderr.strip()[-1500:]}"}
+    try:
+        out = json.loads(p.stdout)
+    except json.JSONDecodeError as exc:
+        return {"error": f"{script}: no JSON on stdout ({exc})"}
+    out["_wall_s"] = round(time.perf_counter() - t0, 2)
+    return out
+
+
+def dig(d: dict, *path: str):
+    for k in path:
+        if not isinstance(d, dict) or k not in d:
+            return None
+        d = d[k]
+    return d
+
+
+# --------------------------------------------------------------------------- the figures
+#: figure -> (key path in its JSON, lower is better); the loop's under by_interface.<name>
+MPC_FIGURES = {
+    "tcu_step_median_us": (("tcu_step_us", "median"), True),
+    "tcu_step_p99_us": (("tcu_step_us", "p99"), True),
+    "osqp_solve_alone_median_us": (("qp_alone", "osqp_solve_wall_us", "median"), True),
+    "osqp_iterations_median": (("qp_alone", "iterations", "median"), True),
+    "osqp_iterations_max": (("qp_alone", "iterations", "max"), True),
+}
+LOOP_FIGURES = {
+    "rtf_logging_on": (("logging_on", "rtf"), False),
+    "rtf_logging_on_from_median_tick": (("logging_on", "rtf_from_median_tick"), False),
+    "rtf_logging_on_secoc_off": (("secoc_off", "logging_on", "rtf"), False),
+    "rtf_logging_off": (("logging_off", "rtf"), False),
+    "us_per_tick_logging_on": (("logging_on", "us_per_tick_loop"), True),
+}
+
+
+def figure_specs(interfaces: list[str]) -> dict[str, tuple[str, tuple[str, ...], bool]]:
+    """figure -> (benchmark, key path in its JSON, lower is better)."""
+    out = {name: ("bench_mpc.py", path, low) for name, (path, low) in MPC_FIGURES.items()}
+    for iface in interfaces:
+        for name, (path, low) in LOOP_FIGURES.items():
+            out[f"loop_{iface}_{name}"] = ("bench_loop.py", ("by_interface", iface, *path), low)
+    return out
+
+
+def figures(got: dict[str, dict], interfaces: list[str]) -> dict[str, float | None]:
+    return {name: dig(got.get(bench, {}), *path) for name, (bench, path, _) in figure_specs(interfaces).items()}
+
+
+def _loadavg() -> list[float] | None:
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        return None
+
+
+def compare(rounds: list[dict[str, dict]], interfaces: list[str]) -> dict:
+    """Per figure: each side's values and median, ratio (tree over rev), speed-up (> 1: the tree better)."""
+    specs = figure_specs(interfaces)
+    names = list(specs)
+    out = {}
+    med = lambda xs: round(statistics.median(xs), 3) if xs else None
+    for name in names:
+        a = [r["rev"]["figures"].get(name) for r in rounds]
+        b = [r["tree"]["figures"].get(name) for r in rounds]
+        ma, mb = med([x for x in a if x is not None]), med([x for x in b if x is not None])
+        e = {"rev": ma, "tree": mb, "rev_each_round": a, "tree_each_round": b}
+        if ma is None or mb is None:
+            e["missing"] = [s for s, m in (("rev", ma), ("tree", mb)) if m is None]
+            e["ratio"] = e["speedup"] = None
+        else:
+            e["ratio"] = round(mb / ma, 3) if ma else None
+            pairs = [y / x for x, y in zip(a, b) if x and y is not None]
+            e["ratio_each_round"] = [round(x, 3) for x in pairs]
+            e["ratio_median_of_rounds"] = med(pairs)
+            low = specs[name][2]
+            e["speedup"] = (round(ma / mb, 3) if mb else None) if low else e["ratio"]
+            e["lower_is_better"] = low
+        out[name] = e
+    return out
+
+
+# --------------------------------------------------------------------------- main
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="bench_compare", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--rev", default=DEFAULT_REV, help=f"git revision to compare the working tree with (default "
+                   f"{DEFAULT_REV}, the first wave's main)")
+    p.add_argument("--rounds", type=int, default=3, help="rounds, each running every benchmark once per side, the "
+                   "order of the sides alternating (default 3)")
+    p.add_argument("--steps", type=int, default=2000, help="bench_mpc --steps (default 2000)")
+    p.add_argument("--warmup", type=int, default=200, help="bench_mpc --warmup (default 200)")
+    p.add_argument("--loop-runs", type=int, default=3, help="bench_loop --runs (default 3)")
+    p.add_argument("--duration", type=float, default=5.0, metavar="S", help="bench_loop --duration (default 5)")
+    p.add_argument("--interface", "-i", default="inproc,virtual", metavar="LIST",
+                   help="bench_loop -i: the interfaces, comma-separated (default inproc,virtual)")
+    p.add_argument("--no-loop", action="store_true", help="skip bench_loop (the TCU step only)")
+    p.add_argument("--no-mpc", action="store_true", help="skip bench_mpc (the loop only)")
+    p.add_argument("--table", action="store_true", help="also print a readable table (on stderr)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.rounds < 1 or args.steps < 1 or args.warmup < 0 or args.loop_runs < 1 or not args.duration > 0:
+        parser.error("--rounds, --steps, --loop-runs must be >= 1, --warmup >= 0, --duration > 0")
+    interfaces = [x.strip() for x in args.interface.split(",") if x.strip()]
+    if not interfaces:
+        parser.error("--interface: expected a comma-separated list of interfaces")
+    log = lambda msg: print(f"bench_compare: {msg}", file=sys.stderr, flush=True)
+    mpc_args = ["--peers", "none", "--steps", str(args.steps), "--warmup", str(args.warmup)]
+    loop_args = ["--runs", str(args.loop_runs), "--duration", f"{args.duration:g}", "--no-split",
+                 "-i", ",".join(interfaces)]
+    timeout = 1800.0
+    result: dict = {"benchmark": "bench_compare", "machine": machine(),
+                    "config": {"rev": args.rev, "rounds": args.rounds, "bench_mpc_args": mpc_args,
+                               "bench_loop_args": loop_args, "interfaces": interfaces,
+                               "order": "per benchmark, the sides alternate: rev, tree in even rounds, tree, rev "
+                                        "in odd ones"}}
+    load = [_loadavg()]
+    with tempfile.TemporaryDirectory(prefix="bench_compare-") as tmp:
+        rev_root = Path(tmp) / "rev"
+        rev_root.mkdir()
+        commit = export_rev(args.rev, rev_root)
+        sides = {"rev": rev_root, "tree": TREE}
+        result["sides"] = {"rev": {"rev": args.rev, "commit": commit, "imports_from": imports_from(rev_root)},
+                           "tree": {"path": str(TREE), **tree_state(), "imports_from": imports_from(TREE)}}
+        rounds: list[dict] = []
+        for k in range(args.rounds):
+            order = ("rev", "tree") if k % 2 == 0 else ("tree", "rev")
+            got: dict[str, dict] = {s: {} for s in sides}
+            for bench, bargs, skip in (("bench_mpc.py", mpc_args, args.no_mpc), ("bench_loop.py", loop_args,
+                                                                                  args.no_loop)):
+                if skip:
+                    continue
+                for s in order:
+                    log(f"round {k + 1}/{args.rounds}: {bench} on {s} ...")
+                    got[s][bench] = run_bench(sides[s], bench, bargs, timeout)
+            load.append(_loadavg())
+            rnd = {}
+            for s in sides:
+                mpc, loop = got[s].get("bench_mpc.py", {}), got[s].get("bench_loop.py", {})
+                rnd[s] = {"figures": figures(got[s], interfaces),
+                          "errors": {b: r["error"] for b, r in got[s].items() if "error" in r},
+                          "wall_s": {b: r.get("_wall_s") for b, r in got[s].items()},
+                          "launch_summary_identical_in_every_run": dig(loop, "launch",
+                                                                        "summary_identical_in_every_run"),
+                          "mpc_status": dig(mpc, "tcu_mpc_status")}
+            rounds.append(rnd)
+    result["rounds"] = rounds
+    result["figures"] = compare(rounds, interfaces)
+    result["errors"] = sorted({f"{s}: {e}" for r in rounds for s in r for e in r[s]["errors"].values()})
+    result["machine"]["loadavg_before_each_round_after"] = load
+    emit(result, _table(result) if args.table else None)
+    return 1 if result["errors"] and all(r[s]["errors"] for r in rounds for s in r) else 0
+
+
+#: the table's rows: (figure, label)
+ROWS = [("tcu_step_median_us", "TCU step median, us (bench_mpc --peers none)"),
+        ("tcu_step_p99_us", "TCU step p99, us"),
+        ("osqp_solve_alone_median_us", "OSQP solve() alone median, us"),
+        ("osqp_iterations_median", "OSQP iterations median"),
+        ("osqp_iterations_max", "OSQP iterations max")]
+LOOP_ROWS = [("rtf_logging_on", "real-time factor, logging on"),
+             ("rtf_logging_on_from_median_tick", "  the same from the median tick"),
+             ("rtf_logging_on_secoc_off", "  the same without SecOC"),
+             ("rtf_logging_off", "real-time factor, logging off"),
+             ("us_per_tick_logging_on", "loop us per tick, logging on")]
+
+
+def _table(r: dict) -> str:
+    f = r["figures"]
+    rev = r["sides"]["rev"]
+    tree = r["sides"]["tree"]
+    rows_spec = list(ROWS) + [(f"loop_{i}_{k}", f"-i {i}: {label.strip()}" if not label.startswith("  ")
+                               else f"  {label.strip()}") for i in r["config"]["interfaces"] for k, label in LOOP_ROWS]
+    rows = []
+    for key, label in rows_spec:
+        if key not in f:
+            continue
+        e = f[key]
+        spread = e.get("ratio_each_round")
+        rows.append([label, e["rev"], e["tree"], e["ratio"], e["speedup"],
+                     " ".join(f"{x:.2f}" for x in spread) if spread else "-"])
+    head = ["figure", f"rev {rev['rev']}", "tree", "tree/rev", "speed-up", "ratio each round"]
+    state = f"HEAD {tree['head'][:12] if tree['head'] else '?'}" + (" + uncommitted changes"
+                                                                     if tree["uncommitted_changes"] else "")
+    notes = [f"rev {rev['rev']} = {rev['commit'][:12]}; tree {tree['path']} ({state}); {r['config']['rounds']} "
+             f"round(s), sides alternated; median over the rounds",
+             "speed-up > 1: the working tree is faster (step times: rev over tree; real-time factors: tree over rev); "
+             "the tree's loop figures are with SecOC on unless marked",
+             f"load average (1, 5, 15 min) before, after each round: {r['machine']['loadavg_before_each_round_after']}"]
+    notes += [f"ERROR {e}" for e in r["errors"]]
+    missing = [f"{k}: missing on {', '.join(e['missing'])}" for k, e in f.items() if e.get("missing")]
+    if missing:
+        notes.append("figures a side does not report: " + "; ".join(missing))
+    return format_table(head, rows, decimals=(1, 2, 2, 3, 3)) + "\n" + "\n".join(notes)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
