@@ -196,23 +196,24 @@ def run_qp_alone(ours: OursRun, params: TcuParams, mode: str, warmup: int) -> di
     per step the same vectors (and P at the W_u switch) and the same warm-start resets (slipping start,
     switch, fallback). Times the ``solve()`` calls alone: one, or two where the engine cap bound."""
     mp, T_e_max = params.mpc, params.limits.T_e_max
-    fast = LaunchMpc(params, mode)._fast  # does the TCU call the osqp extension directly (its fast path)?
+    probe = LaunchMpc(params, mode)._qp_free
+    fast = probe.fast is not None  # does the TCU call the osqp extension directly (its fast path)?
     wall, info_us, iters, match, n_capped = [], [], [], True, 0
     mirror = None
     p_on = False
     clock = time.perf_counter_ns
 
-    def solve(prob, q, l, u) -> tuple[float, float, int]:
+    def solve(qp, q, l, u) -> tuple[float, float, int]:
         if fast:  # the call the TCU makes (LaunchMpc's fast path), timed alone
-            res = prob._solver
-            res.update_data_vec(q=q, l=l, u=u)
+            res = qp.fast
+            res.update_data_vec(q, l, u)
             t0 = clock()
             res.solve()
             t1 = clock()
         else:
-            prob.update(q=q, l=l, u=u)
+            qp.prob.update(q=q, l=l, u=u)
             t0 = clock()
-            res = prob.solve(raise_error=False)
+            res = qp.prob.solve(raise_error=False)
             t1 = clock()
         return (t1 - t0) / 1e3, res.info.solve_time * 1e6, int(res.info.iter)
 
@@ -222,15 +223,15 @@ def run_qp_alone(ours: OursRun, params: TcuParams, mode: str, warmup: int) -> di
             mirror = LaunchMpc(params, mode)
             p_on = False
         if s.em_assist != p_on:
-            mirror._prob.update(Px=mirror._Px_on if s.em_assist else mirror._Px_off)
-            mirror._prob_cap.update(Px=mirror._Pkx_on if s.em_assist else mirror._Pkx_off)
+            mirror._qp_free.set_P(s.em_assist)
+            mirror._qp_cap.set_P(s.em_assist)
             p_on = s.em_assist
             mirror._reset_warm_start(s.u_prev)
         u_free = s.u.copy()
         u_free[0:mirror._nu:3] = T_e_max  # the first solve is the QP without the engine cap
-        w, inf, it = solve(mirror._prob, s.q, s.l, u_free)
+        w, inf, it = solve(mirror._qp_free, s.q, s.l, u_free)
         if s.capped:
-            w2, inf2, it2 = solve(mirror._prob_cap, *mirror._capped_vectors(float(s.u[0]), s.q, s.l, s.u))
+            w2, inf2, it2 = solve(mirror._qp_cap, *mirror._capped_vectors(float(s.u[0]), s.q, s.l, s.u))
             w, inf, it = w + w2, inf + inf2, it + it2
         st = ours.status[j]
         if st not in (MpcStatus.Solved, MpcStatus.SolvedInaccurate):  # ours fell back: fresh warm start

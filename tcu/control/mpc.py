@@ -247,13 +247,6 @@ class LaunchMpc:
         GtQ = self.Gamma.T * Q
         wdu2 = np.tile([mp.W_du_e**2, mp.W_du_fc**2, mp.W_du_m**2], m)
         wu_on = self._wu_on()
-        iu = np.triu_indices(n)
-        order = np.lexsort((iu[0], iu[1]))  # column-major upper triangle
-        rows, cols = iu[0][order], iu[1][order]
-        self._Px_off = np.ascontiguousarray(P_off[rows, cols])
-        self._Px_on = np.ascontiguousarray(P_on[rows, cols])
-        indptr = np.concatenate(([0], np.cumsum(np.bincount(cols, minlength=n))))
-        P = sp.csc_matrix((self._Px_off.copy(), rows, indptr), shape=(n, n))
         # one matrix gives q (nu rows) and the free response F = Psi z0 + Theta w (2p rows) from
         # v = [z0 (4), w (3), u_prev (3), R (2p, interleaved r_e, r_c)]; q[nu] = ρ₁ is constant
         KR = 2.0 * GtQ
@@ -265,6 +258,7 @@ class LaunchMpc:
         self._v_prev = np.zeros(10)
         self._nan_out = np.full(nu + 2 * p, np.nan)
         self._G1 = np.ascontiguousarray(np.hstack([self.Ad, self.Ed, self.Bd]))  # z_k = G1 @ [z, w, u]_{k-1}
+        self._Gamma = np.ascontiguousarray(self.Gamma)
         u_t = np.array([0.0, 0.0, lim.T_m_max])
         self._q_on = -2.0 * wu_on * np.tile(u_t, m)
         self._q = np.zeros(n)
@@ -284,39 +278,28 @@ class LaunchMpc:
         self._l[self._rows_ehi] = -_INF
         self._lim = (lim.omega_e_min, lim.omega_e_max, lim.omega_c_min)
         self._n, self._nu = n, nu
-        settings = dict(eps_abs=mp.eps_abs, eps_rel=mp.eps_rel, max_iter=mp.max_iter,
-                        check_termination=mp.check_termination, scaling=mp.scaling, polishing=bool(mp.polish),
-                        warm_starting=True, verbose=False)
-        self._prob = osqp.OSQP()
-        self._prob.setup(P, self._q.copy(), sp.csc_matrix(A), self._l.copy(), self._u.copy(), **settings)
         # the QP with the engine cap (``solve``'s engine_cap): T_e fixed at the cap, its columns moved into
-        # q, l and u, a second OSQP instance over the other variables. Each instance keeps its own warm
+        # q, l and u, a second solver instance over the other variables. Each instance keeps its own warm
         # start: the cap as a bound row of the one instance took 100-350 ADMM iterations (the bound's
         # multiplier rebuilt from the other solve's point), the reduced QP converges like the free one
         te = np.arange(0, nu, 3)
         keep = np.setdiff1d(np.arange(n), te)
         rows_k = np.flatnonzero(np.any(A[:, keep] != 0.0, axis=1))  # the T_e box rows drop out
         self._cap_idx = (te, keep, rows_k)
-        self._cap_Pkt = np.ascontiguousarray(P_off[np.ix_(keep, te)])  # W_u acts on T_m only: the same in P_on
-        self._cap_At = np.ascontiguousarray(A[np.ix_(rows_k, te)])
-        nk = keep.size
-        iuk = np.triu_indices(nk)
-        ok = np.lexsort((iuk[0], iuk[1]))
-        rk, ck = iuk[0][ok], iuk[1][ok]
-        Pk_off, Pk_on = P_off[np.ix_(keep, keep)], P_on[np.ix_(keep, keep)]
-        self._Pkx_off, self._Pkx_on = np.ascontiguousarray(Pk_off[rk, ck]), np.ascontiguousarray(Pk_on[rk, ck])
-        Pk = sp.csc_matrix((self._Pkx_off.copy(), rk, np.concatenate(([0], np.cumsum(np.bincount(ck, minlength=nk))))),
-                           shape=(nk, nk))
-        self._prob_cap = osqp.OSQP()
-        self._prob_cap.setup(Pk, self._q[keep].copy(), sp.csc_matrix(A[np.ix_(rows_k, keep)]), self._l[rows_k].copy(),
-                             self._u[rows_k].copy(), **settings)
+        # with T_e fixed at one value T in every move, its columns contribute T times their row sums (for
+        # m = 1 the one column itself, exactly)
+        self._cap_Pk1 = np.ascontiguousarray(P_off[np.ix_(keep, te)].sum(axis=1))  # W_u acts on T_m only
+        self._cap_At1 = np.ascontiguousarray(A[np.ix_(rows_k, te)].sum(axis=1))
+        # the reduced vectors, written in place every capped step (a slice where the indices are contiguous)
+        self._cap_keep = _as_slice(keep)
+        self._cap_rows = _as_slice(rows_k)
+        self._cap_q, self._cap_pq = np.empty(keep.size), np.empty(keep.size)
+        self._cap_l, self._cap_u, self._cap_shift = np.empty(rows_k.size), np.empty(rows_k.size), np.empty(rows_k.size)
+        self._cap_x = np.empty(n)
+        Pk_off, Pk_on, Ak = P_off[np.ix_(keep, keep)], P_on[np.ix_(keep, keep)], A[np.ix_(rows_k, keep)]
+        self._qp_free = _OsqpQp(P_off, P_on, A, self._q, self._l, self._u, mp)
+        self._qp_cap = _OsqpQp(Pk_off, Pk_on, Ak, self._q[keep], self._l[rows_k], self._u[rows_k], mp)
         self._P_is_on = False
-        # fast path: osqp's wrapper update()/solve() add ~15 µs of Python per step (argument
-        # clamping, derivative cache, a SimpleNamespace of info), so call its extension object
-        # (private ``_solver``) directly when it has the expected methods, else the public API.
-        # Verified on osqp 1.1.3: pyproject.toml pins osqp to 1.1.x for this reason
-        slv = getattr(self._prob, "_solver", None)
-        self._fast = all(hasattr(slv, a) for a in ("update_data_vec", "solve", "info", "solution"))
         self._lo_tiled = np.tile(self._u_lo, m)
         self._hi_tiled_on = np.tile(self._u_hi_on, m)
         self._hi_tiled_off = np.tile(self._u_hi_off, m)
@@ -340,9 +323,9 @@ class LaunchMpc:
         has when no soft constraint is active); starting that dual from 0 costs ADMM hundreds of
         iterations."""
         self._x0[:self._nu] = np.tile(u, self.m)
-        self._prob.warm_start(x=self._x0, y=self._y0)
+        self._qp_free.warm_start(self._x0, self._y0)
         _, keep, rows_k = self._cap_idx
-        self._prob_cap.warm_start(x=self._x0[keep], y=self._y0[rows_k])
+        self._qp_cap.warm_start(self._x0[keep], self._y0[rows_k])
 
     @property
     def actuator_state(self) -> tuple[float, float]:
@@ -377,7 +360,7 @@ class LaunchMpc:
         :param engine_cap: the most the engine can deliver over the sample the move acts on, as a function
             of the torque requested (:meth:`tcu.control.engine_torque.EngineTorqueModel.available`), N·m.
             When the solution asks for more, the QP is solved again with T_e fixed at the cap (a reduced QP
-            on an OSQP instance of its own), so the clutch and EM moves are planned with the engine torque
+            on a solver instance of its own), so the clutch and EM moves are planned with the engine torque
             there will be;
             the first solution's T_e is kept as the request (``MpcResult.T_e_request``). Without it the
             engine is taken to deliver what is asked, up to (7).
@@ -396,9 +379,8 @@ class LaunchMpc:
         if self._have_prev:
             vp = self._v_prev
             vp[7], vp[8], vp[9] = (self._T_e_applied if self._T_e_applied is not None else up0), up1, up2
-            zp = self._G1 @ vp
-            lag_c, lag_m = float(zp[2]), float(zp[3])
-            e_e, e_w = we - float(zp[0]), (0.0 if held else ww - float(zp[1]))
+            z0, z1, lag_c, lag_m = np.dot(self._G1, vp).tolist()
+            e_e, e_w = we - z0, (0.0 if held else ww - z1)
             if math.isfinite(e_e) and math.isfinite(e_w):
                 L, dm = self._L, self._d_max
                 d_e = min(max(d_e + L[0] * e_e, -dm[0]), dm[0])
@@ -412,20 +394,21 @@ class LaunchMpc:
         # --- weight switch (P changes only here)
         on = self.em.update(theta_cm_hat, em_available)
         if on != self._P_is_on:
-            self._prob.update(Px=self._Px_on if on else self._Px_off)
-            self._prob_cap.update(Px=self._Pkx_on if on else self._Pkx_off)
+            self._qp_free.set_P(on)
+            self._qp_cap.set_P(on)
             self._P_is_on = on
             # the previous iterate (EM bound active at 0 with a large multiplier) is a poor start for
             # the switched problem: 250-400 iterations; a fresh start from u_prev takes ~50
             self._reset_warm_start(np.array((up0, up1, up2)))
         # --- q, l, u
         nu = self._nu
-        finite = math.isfinite(float(v.sum()))
-        out = self._M @ v if finite else self._nan_out
+        finite = math.isfinite(_add(v))
+        out = np.dot(self._M, v) if finite else self._nan_out
         q = self._q
-        q[:nu] = out[:nu]
         if on:
-            q[:nu] += self._q_on
+            np.add(out[:nu], self._q_on, out=q[:nu])
+        else:
+            q[:nu] = out[:nu]
         F = out[nu:]
         Fe, Fc = F[0::2], F[1::2]
         l, u = self._l, self._u
@@ -442,7 +425,7 @@ class LaunchMpc:
         status, iters, solve_us, x = MpcStatus.Failed, 0, 0.0, None
         T_req, capped = math.nan, False
         if finite:
-            status, iters, solve_us, x = self._qp(self._prob, q, l, u)
+            status, iters, solve_us, x = self._qp_free.solve(q, l, u)
             if engine_cap is not None and status <= MpcStatus.SolvedInaccurate:
                 T_req = min(max(float(x[0]), self._u_lo[0]), float(u[0]))
                 cap = float(engine_cap(T_req))
@@ -459,7 +442,7 @@ class LaunchMpc:
             u_raw = U[:3]
             slack = -1.0
             self._reset_warm_start(U[:3])
-        Y = F + self.Gamma @ U
+        Y = F + np.dot(self._Gamma, U)
         Y = Y.reshape(self.p, 2)
         if slack < 0.0:  # inaccurate or fallback: report the largest violation of the prediction
             slack = max(0.0, float(np.max(we_min - Y[:, 0])), float(np.max(Y[:, 0] - we_max)),
@@ -475,34 +458,91 @@ class LaunchMpc:
     def _qp_capped(self, T_e: float, q: np.ndarray, l: np.ndarray, u: np.ndarray
                    ) -> tuple[MpcStatus, int, float, np.ndarray]:
         """The QP with every T_e move fixed at ``T_e`` (N·m), solved over the other variables: the
-        full-length x of :meth:`_qp`."""
+        full-length x of the free QP's solve."""
         te, keep, _ = self._cap_idx
-        status, iters, us, xk = self._qp(self._prob_cap, *self._capped_vectors(T_e, q, l, u))
-        x = np.empty(self._n)
+        status, iters, us, xk = self._qp_cap.solve(*self._capped_vectors(T_e, q, l, u))
+        x = self._cap_x.copy()
         x[keep], x[te] = xk, T_e
         return status, iters, us, x
 
     def _capped_vectors(self, T_e: float, q: np.ndarray, l: np.ndarray, u: np.ndarray
                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(q, l, u)`` of the reduced QP with every T_e move fixed at ``T_e``: its columns moved over."""
-        te, keep, rows_k = self._cap_idx
-        xt = np.full(te.size, T_e)
-        shift = self._cap_At @ xt
-        return q[keep] + self._cap_Pkt @ xt, l[rows_k] - shift, u[rows_k] - shift
+        """``(q, l, u)`` of the reduced QP with every T_e move fixed at ``T_e``: its columns moved over
+        (buffers of this instance, rewritten at each call)."""
+        qk, lk, uk, shift, pq = self._cap_q, self._cap_l, self._cap_u, self._cap_shift, self._cap_pq
+        keep, rows = self._cap_keep, self._cap_rows
+        np.multiply(self._cap_At1, T_e, out=shift)
+        np.multiply(self._cap_Pk1, T_e, out=pq)
+        np.add(q[keep], pq, out=qk)
+        np.subtract(l[rows], shift, out=lk)
+        np.subtract(u[rows], shift, out=uk)
+        return qk, lk, uk
 
-    def _qp(self, prob, q: np.ndarray, l: np.ndarray, u: np.ndarray) -> tuple[MpcStatus, int, float, np.ndarray]:
-        """One OSQP solve of ``prob`` with these vectors: ``(status, iterations, solve time µs, x)`` (x a copy)."""
-        if self._fast:
-            slv = prob._solver
-            slv.update_data_vec(q=q, l=l, u=u)
+
+_add = np.add.reduce  # the sum of an array without ndarray.sum's Python wrapper (a NaN or inf test)
+
+
+def _as_slice(idx: np.ndarray) -> slice | np.ndarray:
+    """``idx`` (increasing indices) as the slice it is when contiguous (a view, no copy), else itself."""
+    if idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
+        return slice(int(idx[0]), int(idx[0]) + idx.size)
+    return idx
+
+
+def _upper_csc(P: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray]:
+    """The dense upper triangle of the symmetric ``P`` as a CSC matrix (every entry stored, zeros too, so
+    another P of the same size can replace its values), and its values in that order."""
+    n = P.shape[0]
+    iu = np.triu_indices(n)
+    order = np.lexsort((iu[0], iu[1]))  # column-major upper triangle
+    rows, cols = iu[0][order], iu[1][order]
+    x = np.ascontiguousarray(P[rows, cols])
+    indptr = np.concatenate(([0], np.cumsum(np.bincount(cols, minlength=n))))
+    return sp.csc_matrix((x.copy(), rows, indptr), shape=(n, n)), x
+
+
+class _OsqpQp:
+    """One condensed QP (``min ½ xᵀPx + qᵀx, l ≤ Ax ≤ u``) on an OSQP instance: P switches between two
+    values with the same pattern (the W_u switch), q, l and u change every solve.
+
+    osqp's wrapper ``update()``/``solve()`` add ~15 µs of Python per step (argument clamping, derivative
+    cache, a SimpleNamespace of info), so its extension object (private ``_solver``) is called directly
+    when it has the expected methods, else the public API. Verified on osqp 1.1.3: pyproject.toml pins
+    osqp to 1.1.x for this reason.
+    """
+
+    def __init__(self, P_off: np.ndarray, P_on: np.ndarray, A: np.ndarray, q: np.ndarray, l: np.ndarray,
+                 u: np.ndarray, mp) -> None:
+        P, self._Px_off = _upper_csc(P_off)
+        self._Px_on = _upper_csc(P_on)[1]
+        self.prob = osqp.OSQP()
+        self.prob.setup(P, q.copy(), sp.csc_matrix(A), l.copy(), u.copy(), eps_abs=mp.eps_abs, eps_rel=mp.eps_rel,
+                        max_iter=mp.max_iter, check_termination=mp.check_termination, scaling=mp.scaling,
+                        polishing=bool(mp.polish), warm_starting=True, verbose=False)
+        slv = getattr(self.prob, "_solver", None)
+        #: the osqp extension object, called directly (the fast path), or None for the public API
+        self.fast = slv if all(hasattr(slv, a) for a in ("update_data_vec", "solve", "info", "solution")) else None
+
+    def set_P(self, on: bool) -> None:
+        """P with (``on``) or without the W_u term."""
+        self.prob.update(Px=self._Px_on if on else self._Px_off)
+
+    def warm_start(self, x: np.ndarray, y: np.ndarray) -> None:
+        self.prob.warm_start(x=x, y=y)
+
+    def solve(self, q: np.ndarray, l: np.ndarray, u: np.ndarray) -> tuple[MpcStatus, int, float, np.ndarray]:
+        """One solve with these vectors: ``(status, iterations, solve time µs, x)`` (x a copy)."""
+        slv = self.fast
+        if slv is not None:
+            slv.update_data_vec(q, l, u)
             slv.solve()
             info, x = slv.info, slv.solution.x
         else:
-            prob.update(q=q, l=l, u=u)
-            res = prob.solve(raise_error=False)
+            self.prob.update(q=q, l=l, u=u)
+            res = self.prob.solve(raise_error=False)
             info, x = res.info, res.x
         status = _STATUS.get(info.status_val, MpcStatus.Failed)
         x = np.array(x, dtype=float)
-        if status <= MpcStatus.SolvedInaccurate and not math.isfinite(float(x.sum())):
+        if status <= MpcStatus.SolvedInaccurate and not math.isfinite(_add(x)):
             status = MpcStatus.Failed
         return status, int(info.iter), info.solve_time * 1e6, x
