@@ -136,6 +136,7 @@ def dig(d: dict, *path: str):
 MPC_FIGURES = {
     "tcu_step_median_us": (("tcu_step_us", "median"), True),
     "tcu_step_p99_us": (("tcu_step_us", "p99"), True),
+    "tcu_step_cpu_median_us": (("tcu_step_thread_cpu_us", "median"), True),
     "osqp_solve_alone_median_us": (("qp_alone", "osqp_solve_wall_us", "median"), True),
     "osqp_iterations_median": (("qp_alone", "iterations", "median"), True),
     "osqp_iterations_max": (("qp_alone", "iterations", "max"), True),
@@ -149,17 +150,18 @@ LOOP_FIGURES = {
 }
 
 
-def figure_specs(interfaces: list[str]) -> dict[str, tuple[str, tuple[str, ...], bool]]:
-    """figure -> (benchmark, key path in its JSON, lower is better)."""
-    out = {name: ("bench_mpc.py", path, low) for name, (path, low) in MPC_FIGURES.items()}
-    for iface in interfaces:
+def figure_specs(interfaces: list[str], mpc: bool = True, loop: bool = True
+                 ) -> dict[str, tuple[str, tuple[str, ...], bool]]:
+    """figure -> (benchmark, key path in its JSON, lower is better), of the benchmarks that run."""
+    out = {name: ("bench_mpc.py", path, low) for name, (path, low) in MPC_FIGURES.items()} if mpc else {}
+    for iface in interfaces if loop else ():
         for name, (path, low) in LOOP_FIGURES.items():
             out[f"loop_{iface}_{name}"] = ("bench_loop.py", ("by_interface", iface, *path), low)
     return out
 
 
-def figures(got: dict[str, dict], interfaces: list[str]) -> dict[str, float | None]:
-    return {name: dig(got.get(bench, {}), *path) for name, (bench, path, _) in figure_specs(interfaces).items()}
+def figures(got: dict[str, dict], specs: dict) -> dict[str, float | None]:
+    return {name: dig(got.get(bench, {}), *path) for name, (bench, path, _) in specs.items()}
 
 
 def _loadavg() -> list[float] | None:
@@ -169,9 +171,8 @@ def _loadavg() -> list[float] | None:
         return None
 
 
-def compare(rounds: list[dict[str, dict]], interfaces: list[str]) -> dict:
+def compare(rounds: list[dict[str, dict]], specs: dict) -> dict:
     """Per figure: each side's values and median, ratio (tree over rev), speed-up (> 1: the tree better)."""
-    specs = figure_specs(interfaces)
     names = list(specs)
     out = {}
     med = lambda xs: round(statistics.median(xs), 3) if xs else None
@@ -191,6 +192,10 @@ def compare(rounds: list[dict[str, dict]], interfaces: list[str]) -> dict:
             low = specs[name][2]
             e["speedup"] = (round(ma / mb, 3) if mb else None) if low else e["ratio"]
             e["lower_is_better"] = low
+            # each side's best round (least disturbed by the machine's other jobs) against the other's
+            best = min if low else max
+            ba, bb = best(x for x in a if x is not None), best(x for x in b if x is not None)
+            e["ratio_of_best_rounds"] = round(bb / ba, 3) if ba else None
         out[name] = e
     return out
 
@@ -234,6 +239,7 @@ def main(argv: list[str] | None = None) -> int:
                                "order": "per benchmark, the sides alternate: rev, tree in even rounds, tree, rev "
                                         "in odd ones"}}
     load = [_loadavg()]
+    specs = figure_specs(interfaces, not args.no_mpc, not args.no_loop)
     with tempfile.TemporaryDirectory(prefix="bench_compare-") as tmp:
         rev_root = Path(tmp) / "rev"
         rev_root.mkdir()
@@ -256,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
             rnd = {}
             for s in sides:
                 mpc, loop = got[s].get("bench_mpc.py", {}), got[s].get("bench_loop.py", {})
-                rnd[s] = {"figures": figures(got[s], interfaces),
+                rnd[s] = {"figures": figures(got[s], specs),
                           "errors": {b: r["error"] for b, r in got[s].items() if "error" in r},
                           "wall_s": {b: r.get("_wall_s") for b, r in got[s].items()},
                           "launch_summary_identical_in_every_run": dig(loop, "launch",
@@ -264,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
                           "mpc_status": dig(mpc, "tcu_mpc_status")}
             rounds.append(rnd)
     result["rounds"] = rounds
-    result["figures"] = compare(rounds, interfaces)
+    result["figures"] = compare(rounds, specs)
     result["errors"] = sorted({f"{s}: {e}" for r in rounds for s in r for e in r[s]["errors"].values()})
     result["machine"]["loadavg_before_each_round_after"] = load
     emit(result, _table(result) if args.table else None)
@@ -274,6 +280,7 @@ def main(argv: list[str] | None = None) -> int:
 #: the table's rows: (figure, label)
 ROWS = [("tcu_step_median_us", "TCU step median, us (bench_mpc --peers none)"),
         ("tcu_step_p99_us", "TCU step p99, us"),
+        ("tcu_step_cpu_median_us", "TCU step median, thread CPU time, us"),
         ("osqp_solve_alone_median_us", "OSQP solve() alone median, us"),
         ("osqp_iterations_median", "OSQP iterations median"),
         ("osqp_iterations_max", "OSQP iterations max")]
@@ -296,21 +303,22 @@ def _table(r: dict) -> str:
             continue
         e = f[key]
         spread = e.get("ratio_each_round")
-        rows.append([label, e["rev"], e["tree"], e["ratio"], e["speedup"],
+        rows.append([label, e["rev"], e["tree"], e["ratio"], e["speedup"], e.get("ratio_of_best_rounds"),
                      " ".join(f"{x:.2f}" for x in spread) if spread else "-"])
-    head = ["figure", f"rev {rev['rev']}", "tree", "tree/rev", "speed-up", "ratio each round"]
+    head = ["figure", f"rev {rev['rev']}", "tree", "tree/rev", "speed-up", "best/best", "ratio each round"]
     state = f"HEAD {tree['head'][:12] if tree['head'] else '?'}" + (" + uncommitted changes"
                                                                      if tree["uncommitted_changes"] else "")
     notes = [f"rev {rev['rev']} = {rev['commit'][:12]}; tree {tree['path']} ({state}); {r['config']['rounds']} "
              f"round(s), sides alternated; median over the rounds",
              "speed-up > 1: the working tree is faster (step times: rev over tree; real-time factors: tree over rev); "
+             "best/best: the tree's best round over the rev's (the least disturbed by other jobs); "
              "the tree's loop figures are with SecOC on unless marked",
              f"load average (1, 5, 15 min) before, after each round: {r['machine']['loadavg_before_each_round_after']}"]
     notes += [f"ERROR {e}" for e in r["errors"]]
     missing = [f"{k}: missing on {', '.join(e['missing'])}" for k, e in f.items() if e.get("missing")]
     if missing:
         notes.append("figures a side does not report: " + "; ".join(missing))
-    return format_table(head, rows, decimals=(1, 2, 2, 3, 3)) + "\n" + "\n".join(notes)
+    return format_table(head, rows, decimals=(1, 2, 2, 3, 3, 3)) + "\n" + "\n".join(notes)
 
 
 if __name__ == "__main__":

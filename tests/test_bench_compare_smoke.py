@@ -58,13 +58,16 @@ def test_each_side_runs_its_own_tree(result):
 def test_every_figure_on_both_sides(result):
     r, _ = result
     f = r["figures"]
-    names = ("tcu_step_median_us", "osqp_solve_alone_median_us", "osqp_iterations_median",
+    names = ("tcu_step_median_us", "tcu_step_cpu_median_us", "osqp_solve_alone_median_us", "osqp_iterations_median",
              "loop_inproc_rtf_logging_on", "loop_inproc_rtf_logging_on_secoc_off", "loop_inproc_us_per_tick_logging_on")
     for name in names:
         e = f[name]
         assert e["rev"] is not None and e["tree"] is not None, name
         assert e["ratio"] == pytest.approx(e["tree"] / e["rev"], rel=1e-2), name
         assert len(e["ratio_each_round"]) == 2
+        best = min if e["lower_is_better"] else max
+        assert e["ratio_of_best_rounds"] == pytest.approx(best(e["tree_each_round"]) / best(e["rev_each_round"]),
+                                                          rel=1e-2)
         assert e["speedup"] == pytest.approx(e["ratio"] if not e["lower_is_better"] else 1 / e["ratio"], rel=1e-2)
     assert f["tcu_step_median_us"]["lower_is_better"] and not f["loop_inproc_rtf_logging_on"]["lower_is_better"]
     # the same code on both sides: the deterministic figures are equal, whatever the times
