@@ -115,6 +115,8 @@ class MpcParams:
     check_termination: int = param("-", 1, 1000)
     polish: int = param("-", 0, 1)
     scaling: int = param("-", 0, 100)
+    rho: float = param("-", 1e-6, 1e6, "OSQP's initial ADMM step size")
+    adaptive_rho_interval: int = param("-", 0, 10000, "OSQP iterations between step-size updates (0: automatic)")
     step_budget: float = param("-", 0.01, 1.0, "fraction of the period the median control step may take "
                                "(CPU, timed at start-up by tcu)")
 
@@ -271,7 +273,8 @@ _SECTIONS = {
     "engine_map": EngineMapParams, "clutch_model": ClutchModelParams, "setpoints": SetpointParams,
     "launch": LaunchParams, "safe_state": SafeStateParams, "pi": PiParams, "plausibility": PlausibilityParams,
 }
-_INTEGERS = {"mpc": ("p", "m", "max_iter", "check_termination", "polish", "scaling"), "safe_state": ("max_bad",)}
+_INTEGERS = {"mpc": ("p", "m", "max_iter", "check_termination", "polish", "scaling", "adaptive_rho_interval"),
+             "safe_state": ("max_bad",)}
 
 
 def check_horizons(p: int, m: int, tau_c: float, tau_m: float, Ts: float, where: str = "MPC horizons") -> None:

@@ -247,35 +247,48 @@ class LaunchMpc:
         GtQ = self.Gamma.T * Q
         wdu2 = np.tile([mp.W_du_e**2, mp.W_du_fc**2, mp.W_du_m**2], m)
         wu_on = self._wu_on()
-        # one matrix gives q (nu rows) and the free response F = Psi z0 + Theta w (2p rows) from
-        # v = [z0 (4), w (3), u_prev (3), R (2p, interleaved r_e, r_c)]; q[nu] = ρ₁ is constant
+        # v = [z0 (4), w (3), u_prev (3), R (2p, interleaved r_e, r_c), 1]: q, l and u are each one product
+        # K v (the trailing 1 carries their constant parts), the free response F = Psi z0 + Theta w another
         KR = 2.0 * GtQ
         Mq = np.hstack([KR @ self.Psi, KR @ self.Theta, np.zeros((nu, 3)), -KR])
         Mq[:3, 7:10] = -2.0 * np.diag(wdu2[:3])  # Δu of the first move against u_prev
         MF = np.hstack([self.Psi, self.Theta, np.zeros((2 * p, 3 + 2 * p))])
-        self._M = np.ascontiguousarray(np.vstack([Mq, MF]))
-        self._v = np.zeros(10 + 2 * p)
+        nv = 10 + 2 * p + 1
+        self._v = np.zeros(nv)
+        self._v[-1] = 1.0
         self._v_prev = np.zeros(10)
-        self._nan_out = np.full(nu + 2 * p, np.nan)
+        self._MF = np.ascontiguousarray(np.hstack([MF, np.zeros((2 * p, 1))]))
+        self._nan_F = np.full(2 * p, np.nan)
         self._G1 = np.ascontiguousarray(np.hstack([self.Ad, self.Ed, self.Bd]))  # z_k = G1 @ [z, w, u]_{k-1}
         self._Gamma = np.ascontiguousarray(self.Gamma)
         u_t = np.array([0.0, 0.0, lim.T_m_max])
-        self._q_on = -2.0 * wu_on * np.tile(u_t, m)
-        self._q = np.zeros(n)
-        self._q[nu:] = mp.slack_lin
+        q_on = -2.0 * wu_on * np.tile(u_t, m)
         self._u_lo = np.array([lim.T_e_min, lim.T_fc_min, lim.T_m_min])
         self._u_hi_on = np.array([lim.T_e_max, lim.T_fc_max, lim.T_m_max if self.s else lim.T_m_min])
         self._u_hi_off = np.array([lim.T_e_max, lim.T_fc_max, lim.T_m_min])
         nrow = A.shape[0]
-        self._l = np.empty(nrow)
-        self._u = np.empty(nrow)
-        self._l[:nu] = np.tile(self._u_lo, m)
-        self._u[:nu] = np.tile(self._u_hi_off, m)
-        self._l[nu:nu + ns], self._u[nu:nu + ns] = 0.0, _INF
         o = nu + ns
-        self._rows_elo, self._rows_ehi, self._rows_clo = slice(o, o + p), slice(o + p, o + 2 * p), slice(o + 2 * p, o + 3 * p)
-        self._l[o:], self._u[o:] = 0.0, _INF  # the finite sides are rewritten every step
-        self._l[self._rows_ehi] = -_INF
+        elo, ehi, clo = slice(o, o + p), slice(o + p, o + 2 * p), slice(o + 2 * p, o + 3 * p)
+        Fe, Fc = MF[0::2], MF[1::2]
+        Kq = np.zeros((n, nv))
+        Kq[:nu, :-1] = Mq
+        Kq[nu:, -1] = mp.slack_lin
+        Kq_on = Kq.copy()
+        Kq_on[:nu, -1] = q_on
+        Kl = np.zeros((nrow, nv))
+        Kl[:nu, -1] = np.tile(self._u_lo, m)
+        Kl[elo, :-1], Kl[elo, -1] = -Fe, lim.omega_e_min  # (10) ω_e,j + ε ≥ ω_e,min
+        Kl[ehi, -1] = -_INF
+        Kl[clo, :-1], Kl[clo, -1] = -Fc, lim.omega_c_min  # (11) ω_c,j + ε ≥ ω_c,min
+        Ku = np.zeros((nrow, nv))
+        Ku[nu:, -1] = _INF
+        Ku[ehi, :-1], Ku[ehi, -1] = -Fe, lim.omega_e_max  # (10) ω_e,j − ε ≤ ω_e,max
+        Ku_on = Ku.copy()
+        Ku[:nu, -1], Ku_on[:nu, -1] = np.tile(self._u_hi_off, m), np.tile(self._u_hi_on, m)
+        self._Kq = (np.ascontiguousarray(Kq), np.ascontiguousarray(Kq_on))  # by the W_u switch: off, on
+        self._Kl = np.ascontiguousarray(Kl)
+        self._Ku = (np.ascontiguousarray(Ku), np.ascontiguousarray(Ku_on))
+        self._q, self._l, self._u = np.dot(Kq, self._v), np.dot(Kl, self._v), np.dot(Ku, self._v)
         self._lim = (lim.omega_e_min, lim.omega_e_max, lim.omega_c_min)
         self._n, self._nu = n, nu
         # the QP with the engine cap (``solve``'s engine_cap): T_e fixed at the cap, its columns moved into
@@ -301,8 +314,6 @@ class LaunchMpc:
         self._qp_cap = _OsqpQp(Pk_off, Pk_on, Ak, self._q[keep], self._l[rows_k], self._u[rows_k], mp)
         self._P_is_on = False
         self._lo_tiled = np.tile(self._u_lo, m)
-        self._hi_tiled_on = np.tile(self._u_hi_on, m)
-        self._hi_tiled_off = np.tile(self._u_hi_off, m)
         self._x0 = np.zeros(n)
         self._y0 = np.zeros(nrow)
         self._y0[nu:nu + ns] = -mp.slack_lin
@@ -390,7 +401,8 @@ class LaunchMpc:
         v = self._v
         v[0], v[1], v[2], v[3], v[4], v[5], v[6] = we, ww, lag_c, lag_m, T_w, d_e, d_w
         v[7], v[8], v[9] = up0, up1, up2
-        v[10::2], v[11::2] = r_e, r_c
+        p2 = 10 + 2 * self.p
+        v[10:p2:2], v[11:p2:2] = r_e, r_c
         # --- weight switch (P changes only here)
         on = self.em.update(theta_cm_hat, em_available)
         if on != self._P_is_on:
@@ -400,24 +412,19 @@ class LaunchMpc:
             # the previous iterate (EM bound active at 0 with a large multiplier) is a poor start for
             # the switched problem: 250-400 iterations; a fresh start from u_prev takes ~50
             self._reset_warm_start(np.array((up0, up1, up2)))
-        # --- q, l, u
+        # --- q, l, u (the vectors the solver was set up with, rewritten in place)
         nu = self._nu
         finite = math.isfinite(_add(v))
-        out = np.dot(self._M, v) if finite else self._nan_out
-        q = self._q
-        if on:
-            np.add(out[:nu], self._q_on, out=q[:nu])
-        else:
-            q[:nu] = out[:nu]
-        F = out[nu:]
-        Fe, Fc = F[0::2], F[1::2]
-        l, u = self._l, self._u
+        q, l, u = self._q, self._l, self._u
         hi = self._u_hi_on if on else self._u_hi_off
-        u[:nu] = self._hi_tiled_on if on else self._hi_tiled_off
+        if finite:
+            np.dot(self._Kq[on], v, out=q)
+            np.dot(self._Kl, v, out=l)
+            np.dot(self._Ku[on], v, out=u)
+            F = np.dot(self._MF, v)
+        else:
+            F = self._nan_F
         we_min, we_max, wc_min = self._lim
-        np.subtract(we_min, Fe, out=l[self._rows_elo])
-        np.subtract(we_max, Fe, out=u[self._rows_ehi])
-        np.subtract(wc_min, Fc, out=l[self._rows_clo])
         if finite:  # commit the observer state only for a finite step
             self._d, self._lag, self._have_prev = (d_e, d_w), (lag_c, lag_m), True
             self._v_prev[:] = v[:10]
@@ -518,7 +525,8 @@ class _OsqpQp:
         self.prob = osqp.OSQP()
         self.prob.setup(P, q.copy(), sp.csc_matrix(A), l.copy(), u.copy(), eps_abs=mp.eps_abs, eps_rel=mp.eps_rel,
                         max_iter=mp.max_iter, check_termination=mp.check_termination, scaling=mp.scaling,
-                        polishing=bool(mp.polish), warm_starting=True, verbose=False)
+                        rho=mp.rho, adaptive_rho_interval=mp.adaptive_rho_interval, polishing=bool(mp.polish),
+                        warm_starting=True, verbose=False)
         slv = getattr(self.prob, "_solver", None)
         #: the osqp extension object, called directly (the fast path), or None for the public API
         self.fast = slv if all(hasattr(slv, a) for a in ("update_data_vec", "solve", "info", "solution")) else None
@@ -546,3 +554,4 @@ class _OsqpQp:
         if status <= MpcStatus.SolvedInaccurate and not math.isfinite(_add(x)):
             status = MpcStatus.Failed
         return status, int(info.iter), info.solve_time * 1e6, x
+
