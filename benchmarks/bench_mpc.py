@@ -38,6 +38,7 @@ JSON object on stdout (the table, with ``--table``, on stderr).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import gc
 import os
 import random
@@ -51,8 +52,9 @@ import numpy as np
 
 from _common import RecordedLaunch, emit, format_table, machine, record_launch, summary, version
 from tcu.control import TcuController
-from tcu.control.mpc import LaunchMpc
+from tcu.control.mpc import SOLVERS, LaunchMpc
 from tcu.interface import LaunchPhase, MpcStatus
+from dbc.config import ConfigError
 from tcu.params import TcuParams, load_tcu_params
 
 #: Agreement of the first move with ours, N·m. Our OSQP stops at eps_abs = eps_rel = 1e-4 on the
@@ -250,6 +252,31 @@ def run_qp_alone(ours: OursRun, params: TcuParams, mode: str, warmup: int) -> di
             "call": "the osqp extension's solve(), as LaunchMpc calls it" if fast else "osqp.OSQP.solve()",
             "note": "fresh LaunchMpc instances mirroring ours step for step (same setup, settings, vectors, "
                     "warm-start resets); wall = the solve() calls alone (two where the engine cap bound)"}
+
+
+# --------------------------------------------------------------------------- the other QP solvers of the TCU
+def run_backend(solver: str, rec: RecordedLaunch, params: TcuParams, ours: OursRun, total: int, warmup: int) -> dict:
+    """The same replay as ours with ``[mpc] solver = solver``: its TCU step, and its applied first move against
+    ours at every step (the QPs are its own: each controller feeds back its own moves, so they drift apart
+    only by the two solvers' differences)."""
+    prm = dataclasses.replace(params, mpc=dataclasses.replace(params.mpc, solver=solver))
+    try:
+        LaunchMpc(prm, rec.mode)
+    except ConfigError as exc:
+        return {"skipped": str(exc)}
+    run = run_ours(rec, prm, total, warmup)
+    n = min(len(run.u0), len(ours.u0))
+    diffs = [float(np.max(np.abs(run.u0[j] - ours.u0[j]))) for j in range(warmup, n)]
+    st = summary(run.step_us)
+    statuses = {MpcStatus(v).name: run.status[warmup:].count(v) for v in sorted(set(run.status))}
+    return {"solver": solver, "tcu_step_us": {k: st[k] for k in ("median", "p99", "max", "mean", "n")},
+            "tcu_step_thread_cpu_us": summary(run.step_cpu_us),
+            "solver_reported_us": summary(run.osqp_solve_us), "iterations": summary(run.iterations, 0),
+            "status": statuses, "replay_max_abs_diff_vs_recording": run.replay_max_diff,
+            "u0_max_abs_diff_vs_ours_Nm": round(max(diffs), 5) if diffs else None,
+            "u0_agree": bool(diffs) and max(diffs) <= U0_TOL_NM and set(statuses) <= {"Solved"},
+            "note": f"TcuController.step with [mpc] solver = {solver!r}, the same replay; u0: the applied first move "
+                    "[T_e, T_fc, T_m] of each timed step against ours"}
 
 
 # --------------------------------------------------------------------------- peers
@@ -604,6 +631,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--warmup", type=int, default=200, help="untimed MPC steps before them (default 200)")
     p.add_argument("--peers", default="all", metavar="LIST",
                    help=f"comma-separated subset of {','.join(PEERS)}, 'all' (default: all installed) or 'none'")
+    p.add_argument("--solvers", default="all", metavar="LIST",
+                   help=f"the TCU's other QP solvers ([mpc] solver) to run the same replay with, of {','.join(SOLVERS)} "
+                        "('all' = every one but the file's, default; 'none')")
     p.add_argument("--seed", type=int, default=0, help="seeds Python's and NumPy's global RNGs (the benchmark "
                    "itself draws nothing: the launch and the replay are deterministic); default 0")
     p.add_argument("--scenario", default="paper-2", help="launch scenario (default paper-2)")
@@ -625,6 +655,15 @@ def main(argv: list[str] | None = None) -> int:
         bad = [x for x in peers if x not in PEERS]
         if bad:
             parser.error(f"--peers: unknown {bad[0]!r} (expected some of {', '.join(PEERS)})")
+    if args.solvers == "all":
+        solvers = None  # every one but the configured
+    elif args.solvers == "none":
+        solvers = []
+    else:
+        solvers = [x.strip() for x in args.solvers.split(",") if x.strip()]
+        bad = [x for x in solvers if x not in SOLVERS]
+        if bad:
+            parser.error(f"--solvers: unknown {bad[0]!r} (expected some of {', '.join(SOLVERS)})")
     load_before = _loadavg()
     random.seed(args.seed)
     np.random.seed(args.seed)
@@ -669,6 +708,11 @@ def main(argv: list[str] | None = None) -> int:
                               "(abs and rel) gives <= ~0.012 N m from the exact QP optimum here; see U0_TOL_NM"),
         "peers": {},
     }
+    result["config"]["solver"] = params.mpc.solver
+    result["solvers"] = {}
+    for solver in (s for s in SOLVERS if s != params.mpc.solver) if solvers is None else solvers:
+        log(f"[mpc] solver = {solver} ...")
+        result["solvers"][solver] = run_backend(solver, rec, params, ours, args.warmup + args.steps, args.warmup)
     moves: dict[str, dict[int, np.ndarray]] = {}
     for name in peers:
         log(f"peer {name} ...")
@@ -727,6 +771,17 @@ def _table(r: dict) -> str:
              qp["osqp_solve_wall_us"]["max"], None, None, "-"],
             ["ours: OSQP info.solve_time", r["tcu_osqp_info_solve_time_us"]["median"],
              r["tcu_osqp_info_solve_time_us"]["p99"], r["tcu_osqp_info_solve_time_us"]["max"], None, None, "-"]]
+    for name, v in r.get("solvers", {}).items():
+        if "skipped" in v:
+            rows.append([f"ours, solver {name}", None, None, None, None, None, "skipped: " + v["skipped"]])
+            continue
+        t = v["tcu_step_us"]
+        rows.append([f"ours, solver {name}: step", t["median"], t["p99"], t["max"], _ratio(t["median"], st["median"]),
+                     v["u0_max_abs_diff_vs_ours_Nm"], "yes" if v["u0_agree"] else "NO"])
+        c = v["tcu_step_thread_cpu_us"]
+        rows.append([f"ours, solver {name}: CPU time", c["median"], c["p99"], c["max"], None, None, "-"])
+        q = v["solver_reported_us"]
+        rows.append([f"ours, solver {name}: its solve time", q["median"], q["p99"], q["max"], None, None, "-"])
     for name, v in r["peers"].items():
         if "skipped" in v:
             rows.append([name, None, None, None, None, None, "skipped: " + v["skipped"]])
@@ -738,7 +793,9 @@ def _table(r: dict) -> str:
     cap = r["tcu_step_us_by_engine_cap"]
     notes = [f"OSQP iterations: median {it['median']:.0f}, p99 {it['p99']:.0f}, max {it['max']:.0f}; "
              f"{r['config']['steps']} steps after {r['config']['warmup']} warm-up; u0 tolerance {r['u0_tolerance_Nm']} N m",
-             "peer/ours: do-mpc and cvxpy against our whole TCU step, daqp and quadprog against our OSQP solve() alone",
+             "peer/ours: do-mpc and cvxpy against our whole TCU step, daqp and quadprog against our OSQP solve() alone; "
+             f"'ours, solver X': the TCU with [mpc] solver = X (ours: {r['config'].get('solver')}), against our step, "
+             "its first move against ours",
              f"TCU step median with the engine cap (a second solve) {cap['capped'].get('median')} us on "
              f"{cap['capped']['n']} steps, without {cap['free'].get('median')} us on {cap['free']['n']}",
              *_failures(r["peers"]),

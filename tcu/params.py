@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from dbc.codec import Codec
-from dbc.config import ConfigError, load_section, param, read_toml
+from dbc.config import ConfigError, load_section, param, read_toml, text
 
 __all__ = [
     "DEFAULT_TCU_PARAMS", "ConfigError", "TcuParams", "ModelParams", "LimitParams", "MpcParams",
@@ -119,6 +119,7 @@ class MpcParams:
     adaptive_rho_interval: int = param("-", 0, 10000, "OSQP iterations between step-size updates (0: automatic)")
     step_budget: float = param("-", 0.01, 1.0, "fraction of the period the median control step may take "
                                "(CPU, timed at start-up by tcu)")
+    solver: str = text("the QP solver of the MPC: 'osqp' (shipped) or 'daqp' (the optional extra daqp)")
 
 
 @dataclass(frozen=True)
@@ -408,6 +409,8 @@ def load_tcu_params(path: str | Path = DEFAULT_TCU_PARAMS, codec: Codec | None =
     mpc: MpcParams = sections["mpc"]
     mdl: ModelParams = sections["model"]
     check_horizons(mpc.p, mpc.m, mdl.tau_c, mdl.tau_m, mpc.Ts, f"{path}: [mpc].p")
+    from tcu.control.mpc import SOLVERS  # tcu.control imports this module
+    _check(mpc.solver in SOLVERS, f"{path}: [mpc].solver", f"one of {', '.join(SOLVERS)}, got {mpc.solver!r}")
     cl: ClutchModelParams = sections["clutch_model"]
     _check(cl.i_lev * (cl.g_0 + cl.delta_max) <= cl.x_stroke, f"{path}: [clutch_model].x_stroke",
            "x_stroke >= i_lev (g_0 + delta_max) (full clamp reachable within the stroke)")

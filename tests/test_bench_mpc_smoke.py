@@ -63,3 +63,16 @@ def test_peer_agrees_with_ours(result, peer):
     assert entry["u0_agree"] is True
     for key in ("median_us", "p99_us", "max_us", "ratio_peer_over_ours"):
         assert entry[key] > 0.0
+
+
+def test_the_tcus_other_solver_runs_the_same_replay(result):
+    """bench_mpc runs the replay again with each other [mpc] solver (daqp, the optional extra): its first
+    move agrees with ours at every timed step."""
+    assert result["config"]["solver"] == "osqp" and set(result["solvers"]) == {"daqp"}
+    entry = result["solvers"]["daqp"]
+    if not _installed(("daqp",)):
+        assert "needs the daqp package" in entry["skipped"]
+        pytest.skip("daqp not installed (pip install -e '.[daqp]')")
+    assert entry["tcu_step_us"]["n"] == 20 and entry["tcu_step_us"]["median"] > 0.0
+    assert entry["status"] == {"Solved": 20}  # the timed steps
+    assert entry["u0_max_abs_diff_vs_ours_Nm"] <= result["u0_tolerance_Nm"] and entry["u0_agree"] is True

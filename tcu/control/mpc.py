@@ -1,4 +1,5 @@
-"""Launch MPC: eq. (6) of [P19] with actuator lags, constraints (7)-(11), solved by OSQP.
+"""Launch MPC: eq. (6) of [P19] with actuator lags, constraints (7)-(11), solved by OSQP (or by DAQP, a dense
+active-set solver, with ``[mpc] solver = "daqp"`` and the optional extra ``daqp``).
 
 Prediction model (continuous time, mode s = 1 HEV / s = 0 ICE), augmented state
 z = [ω_e, ω_w, T_fc,a, T_m,a] (rad/s, rad/s, N·m, N·m), inputs u = [T_e, T_fc, T_m] (N·m),
@@ -68,7 +69,7 @@ from tcu.control.launch import EmSwitch
 from tcu.interface import MpcStatus
 from tcu.params import TcuParams, check_horizons
 
-__all__ = ["LaunchMpc", "MpcResult"]
+__all__ = ["LaunchMpc", "MpcResult", "SOLVERS"]
 
 _STATUS = {
     osqp.SolverStatus.OSQP_SOLVED: MpcStatus.Solved,
@@ -310,8 +311,15 @@ class LaunchMpc:
         self._cap_l, self._cap_u, self._cap_shift = np.empty(rows_k.size), np.empty(rows_k.size), np.empty(rows_k.size)
         self._cap_x = np.empty(n)
         Pk_off, Pk_on, Ak = P_off[np.ix_(keep, keep)], P_on[np.ix_(keep, keep)], A[np.ix_(rows_k, keep)]
-        self._qp_free = _OsqpQp(P_off, P_on, A, self._q, self._l, self._u, mp)
-        self._qp_cap = _OsqpQp(Pk_off, Pk_on, Ak, self._q[keep], self._l[rows_k], self._u[rows_k], mp)
+        backend = _BACKENDS.get(mp.solver)
+        if backend is None:
+            raise ConfigError(f"MPC: [mpc] solver: expected one of {', '.join(_BACKENDS)}, got {mp.solver!r}")
+        try:
+            self._qp_free = backend(P_off, P_on, A, self._q, self._l, self._u, mp)
+            self._qp_cap = backend(Pk_off, Pk_on, Ak, self._q[keep], self._l[rows_k], self._u[rows_k], mp)
+        except ImportError as exc:
+            raise ConfigError(f"{self._params.path or 'the TCU parameters'}: [mpc].solver = {mp.solver!r} needs the "
+                              f"{exc.name or mp.solver} package (pip install -e '.[{mp.solver}]'), not installed") from None
         self._P_is_on = False
         self._lo_tiled = np.tile(self._u_lo, m)
         self._x0 = np.zeros(n)
@@ -555,3 +563,49 @@ class _OsqpQp:
             status = MpcStatus.Failed
         return status, int(info.iter), info.solve_time * 1e6, x
 
+
+class _DaqpQp:
+    """The same QP on a DAQP workspace (``[mpc] solver = "daqp"``): a dense dual active-set solver
+    (``pip install -e '.[daqp]'``), exact up to its feasibility tolerance (1e-6). The first rows of A,
+    the identity (the move bounds and ε ≥ 0), are its simple bounds; the working set of each solve is
+    the next one's start; :meth:`warm_start` empties it."""
+
+    def __init__(self, P_off: np.ndarray, P_on: np.ndarray, A: np.ndarray, q: np.ndarray, l: np.ndarray,
+                 u: np.ndarray, mp) -> None:
+        import daqp  # the optional extra: LaunchMpc turns an ImportError into a ConfigError
+
+        n = P_off.shape[0]
+        if not np.array_equal(A[:n], np.eye(n)):  # the layout of qp_structure: a change there must show here
+            raise ValueError("the QP's first rows are not the identity (its simple bounds)")
+        self._H = (np.ascontiguousarray(P_off), np.ascontiguousarray(P_on))
+        self._cold = np.zeros(A.shape[0], dtype=np.intc)
+        self.model = daqp.Model()
+        flag = self.model.setup(self._H[0], q.copy(), np.ascontiguousarray(A[n:]), u.copy(), l.copy(), self._cold)[0]
+        if flag < 0:
+            raise ValueError(f"DAQP set-up failed (exit flag {flag})")
+        self.model.settings = {"iter_limit": int(mp.max_iter)}
+
+    def set_P(self, on: bool) -> None:
+        self.model.update(H=self._H[on])
+
+    def warm_start(self, x: np.ndarray, y: np.ndarray) -> None:
+        """A cold start next time (an empty working set): DAQP needs no iterate, only its active set."""
+        self.model.update(sense=self._cold)
+
+    def solve(self, q: np.ndarray, l: np.ndarray, u: np.ndarray) -> tuple[MpcStatus, int, float, np.ndarray]:
+        self.model.update(f=q, bupper=u, blower=l)
+        x, _fval, flag, info = self.model.solve()
+        status = (MpcStatus.Solved if flag >= 1 else MpcStatus.MaxIterReached if flag == _DAQP_ITERLIMIT
+                  else MpcStatus.Failed)
+        x = np.array(x, dtype=float)
+        if status is MpcStatus.Solved and not math.isfinite(_add(x)):
+            status = MpcStatus.Failed
+        return status, int(info["iterations"]), info["solve_time"] * 1e6, x
+
+
+#: DAQP's exit flag for its iteration limit (daqp's EXIT_ITERLIMIT)
+_DAQP_ITERLIMIT = -4
+#: ``[mpc] solver`` -> the class that solves the condensed QP
+_BACKENDS = {"osqp": _OsqpQp, "daqp": _DaqpQp}
+#: the values ``[mpc] solver`` may take
+SOLVERS = tuple(_BACKENDS)

@@ -286,3 +286,68 @@ def test_max_iter_falls_back_to_the_clipped_previous_input():
     assert res.status is MpcStatus.MaxIterReached
     np.testing.assert_array_equal(res.u, [320.0, 380.0, 0.0])  # EM bound 0 below theta_on
     assert res.slack >= 0.0 and np.all(np.isfinite(res.y_pred))
+
+
+# ---------------------------------------------------------------- [mpc] solver = "daqp" (the optional extra)
+DAQP_PRM = dataclasses.replace(PRM, mpc=dataclasses.replace(PRM.mpc, solver="daqp"))
+#: the first moves of the two solvers agree within benchmarks/bench_mpc.py's U0_TOL_NM (OSQP stops at
+#: eps 1e-4, ~0.1 N m from the optimum at worst on the launches; DAQP is exact to 1e-6)
+U0_TOL_NM = 0.5
+
+
+@settings(max_examples=100, deadline=None)
+@given(mode=st.sampled_from(["hev", "ice"]), ts=st.floats(0.3, 2.5), de=st.floats(-10.0, 10.0),
+       dc=st.floats(-5.0, 5.0), T_w=st.floats(300.0, 1000.0), T_fc=st.floats(40.0, 200.0),
+       dTe=st.floats(-20.0, 60.0), T_m=st.floats(0.0, 140.0), theta=st.floats(150.0, 250.0),
+       cap=st.one_of(st.none(), st.floats(PRM.engine_map.T_NA, LIM.T_e_max)))
+def test_daqp_solves_the_qp_osqp_solves(mode, ts, de, dc, T_w, T_fc, dTe, T_m, theta, cap):
+    """The same cold-started QPs as the typical cases above, free and with an engine cap (a second,
+    reduced QP; never below the torque the engine delivers without boost, [engine_map] T_NA): both
+    solvers solve them, to the same first move."""
+    pytest.importorskip("daqp")
+    r_e, r_c = _refs(ts)
+    args = ([r_e[0] + de, (r_c[0] + dc) / R1RD], [T_fc + dTe, T_fc, T_m], T_w, r_e, r_c, theta)
+    engine_cap = None if cap is None else (lambda T: cap)
+    res = {}
+    for name, prm in (("osqp", PRM), ("daqp", DAQP_PRM)):
+        mpc = MPCS[mode] if name == "osqp" else _daqp_mpc(mode)
+        mpc.reset()
+        res[name] = mpc.solve(*args, engine_cap=engine_cap)
+        assert res[name].status is MpcStatus.Solved, name
+    o, d = res["osqp"], res["daqp"]
+    if o.engine_capped == d.engine_capped:  # both capped or neither (the free moves lie apart from the cap)
+        np.testing.assert_allclose(d.u, o.u, rtol=0, atol=U0_TOL_NM)
+        assert abs(d.T_e_request - o.T_e_request) <= U0_TOL_NM
+    else:  # the free move is within the two solvers' difference of the cap's tolerance: both at the cap's edge
+        assert abs(o.T_e_request - (cap + 0.5)) <= U0_TOL_NM and abs(d.T_e_request - (cap + 0.5)) <= U0_TOL_NM
+    assert np.all(d.u >= LO) and np.all(d.u <= _hi(d.em_assist))
+    assert d.slack == pytest.approx(_violation(d.y_pred), abs=1e-6)  # exact: the slack is the violation
+
+
+_DAQP_MPCS: dict[str, LaunchMpc] = {}
+
+
+def _daqp_mpc(mode: str) -> LaunchMpc:
+    if mode not in _DAQP_MPCS:
+        _DAQP_MPCS[mode] = LaunchMpc(DAQP_PRM, mode)
+    return _DAQP_MPCS[mode]
+
+
+def test_daqp_without_its_package_is_a_config_error(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "daqp", None)  # import daqp raises ImportError
+    with pytest.raises(ConfigError, match=r"\[mpc\]\.solver = 'daqp' needs the daqp package \(pip install -e "
+                                          r"'\.\[daqp\]'\)"):
+        LaunchMpc(DAQP_PRM, "hev")
+
+
+def test_daqp_iteration_limit_falls_back_like_osqp():
+    pytest.importorskip("daqp")
+    prm = dataclasses.replace(DAQP_PRM, mpc=dataclasses.replace(DAQP_PRM.mpc, max_iter=10))
+    mpc = LaunchMpc(prm, "hev")
+    mpc._qp_free.model.settings = {"iter_limit": 1}  # the file's cap is >= 10: one working-set change here
+    r_e, r_c = _refs(0.05)
+    res = mpc.solve([100.0, 0.1], [320.0, 380.0, 130.0], 1400.0, r_e, r_c, 190.0)
+    assert res.status is MpcStatus.MaxIterReached
+    np.testing.assert_array_equal(res.u, [320.0, 380.0, 0.0])  # EM bound 0 below theta_on

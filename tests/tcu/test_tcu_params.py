@@ -54,6 +54,8 @@ def test_every_entry_has_a_tagged_source():
     ('T_fl = { value = [150.0, ', 'T_fl = { value = [', r"T_fl: expected as many entries"),
     ('[launch]', '[lunch]', r"unknown section \[lunch\]"),
     ('theta_on = { value = 200.0', 'theta_onn = { value = 200.0', r"\[launch\]: unknown key 'theta_onn'"),
+    ('solver = "osqp"', 'solver = "cplex"', r"\[mpc\]\.solver: expected one of osqp, daqp, got 'cplex'"),
+    ('solver = "osqp"', 'solver = 1', r"\[mpc\]\.solver: expected a string"),
 ])
 def test_config_errors_name_file_key_and_expectation(tmp_path, old, new, match):
     path = _variant(tmp_path, old, new)
