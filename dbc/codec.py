@@ -10,6 +10,9 @@ The CRC is cantools' profile 2 CRC (:func:`profile2_crc`), computed a byte at a 
 256-entry table that cantools' own ``compute_profile2_crc`` fills once, instead of its bit loop
 (crccheck) on every frame: 0.3 µs instead of 5 µs a frame, which was 17 % of the in-process loop
 (``benchmarks/bench_loop.py``). ``tests/test_e2e.py`` checks it against cantools for random frames.
+Encoding and decoding use cantools' compiled layout of each message directly (:class:`_Layout`: its
+``bitstruct`` formats and conversions, without ``Message.encode``'s per-call Python), and a frame that
+reaches several receivers of one codec is checked for its CRC and decoded once.
 
 * :class:`Transmitter` fills in the counter and the CRC last (opendbc's packer order), then, for a
   secured message with SecOC on, the node's :class:`dbc.secoc.SecOC` layer appends its freshness
@@ -40,6 +43,8 @@ from typing import Any, Iterable, Mapping
 
 import cantools
 from cantools.autosar.end_to_end import compute_profile2_crc
+from cantools.database.conversion import (IdentityConversion, LinearConversion, LinearIntegerConversion,
+                                          NamedSignalConversion)
 
 from . import DBC_PATH
 from .config import ConfigError
@@ -136,6 +141,85 @@ def _out_of_range_raw(sig) -> float | None:
     return None
 
 
+class _Layout:
+    """One message's bit layout, compiled once: the encode and decode of its cantools ``Message`` without
+    cantools' per-frame Python (argument checks, a conversion object's method per signal, two dicts):
+    cantools' own compiled ``bitstruct`` formats and the numbers of each signal's conversion, so every
+    frame is the same bytes and every value the same number (``tests/test_codec_layout.py`` checks both
+    against cantools on random frames of every message). :meth:`of` gives None for a message it does not
+    cover (multiplexed, or a cantools without the compiled formats), which then goes through cantools.
+    """
+
+    __slots__ = ("length", "big", "little", "enc", "dec")
+
+    def __init__(self, message) -> None:
+        codecs = message._codecs  # cantools' compiled codec (private): its formats are what Message.encode packs
+        formats = codecs["formats"]
+        self.length = message.length
+        orders = {sig.byte_order for sig in codecs["signals"]}
+        self.big = formats.big_endian if "big_endian" in orders else None
+        self.little = formats.little_endian if "little_endian" in orders else None
+        #: (name, kind, scale, offset, is_float, numeric_scaled_to_raw): kind 0 identity, 1 linear, 2 other
+        self.enc = []
+        #: (name, identity, scale, offset): raw_to_scaled(raw, decode_choices=False), inlined
+        self.dec = []
+        for sig in codecs["signals"]:
+            conv = sig.conversion
+            kind = 0 if type(conv) is IdentityConversion else 1 if type(conv) is LinearConversion else 2
+            self.enc.append((sig.name, kind, conv.scale, conv.offset, conv.is_float, conv.numeric_scaled_to_raw))
+            base = conv._conversion if type(conv) is NamedSignalConversion else conv  # choices not decoded
+            if type(base) is IdentityConversion:
+                self.dec.append((sig.name, True, 1, 0))
+            elif type(base) in (LinearConversion, LinearIntegerConversion):
+                self.dec.append((sig.name, False, base.scale, base.offset))
+            else:
+                raise TypeError(f"{type(base).__name__}: not a conversion of cantools 45")
+
+    @classmethod
+    def of(cls, message) -> "_Layout | None":
+        try:
+            if message._codecs["multiplexers"] or message.is_container:
+                return None
+            return cls(message)
+        except (AttributeError, KeyError, TypeError):  # another cantools: its own encode and decode then
+            return None
+
+    def encode(self, values: Mapping[str, float]) -> bytes | None:
+        """``Message.encode(values, scaling=True, strict=False)``, or None for a value cantools takes as
+        something other than a number (a choice name): the caller asks cantools then."""
+        raw = {}
+        for name, kind, scale, offset, is_float, to_raw in self.enc:
+            v = values[name]  # a missing signal: KeyError, as cantools
+            if not isinstance(v, (int, float)):
+                return None
+            if kind == 0:
+                raw[name] = v if is_float else round(v)
+            elif kind == 1:
+                r = (v - offset) / scale
+                raw[name] = r if is_float else round(r)
+            else:
+                raw[name] = to_raw(v)
+        packed = 0
+        if self.big is not None:
+            packed = int.from_bytes(self.big.pack(raw), "big")
+        if self.little is not None:
+            packed |= int.from_bytes(self.little.pack(raw), "little")
+        return packed.to_bytes(self.length, "big")
+
+    def decode(self, data: bytes) -> dict[str, float]:
+        """``Message.decode_simple(data, decode_choices=False, scaling=True)`` of a frame of the message's
+        length (raises as cantools on one it cannot unpack)."""
+        if len(data) != self.length:
+            raise ValueError(f"{len(data)} bytes where {self.length} were expected")
+        if self.big is None:
+            raw = self.little.unpack(data[::-1])
+        elif self.little is None:
+            raw = self.big.unpack(data)
+        else:
+            raw = {**self.big.unpack(data), **self.little.unpack(data[::-1])}
+        return {name: (raw[name] if ident else raw[name] * scale + offset) for name, ident, scale, offset in self.dec}
+
+
 @dataclass(frozen=True)
 class MessageSpec:
     """What a node needs to know of one message, precomputed from the DBC."""
@@ -170,6 +254,8 @@ class MessageSpec:
     secoc: SecOCSpec | None = None
     #: ``"Challenge"``/``"FvSync"`` for the SecOC management messages (not the application's), else ``None``
     management: str | None = None
+    #: the compiled layout of :attr:`message` (:class:`_Layout`), None where cantools encodes and decodes
+    layout: Any = field(default=None, repr=False, compare=False)
 
     def wire(self, secoc: bool) -> tuple[int, bool]:
         """``(length, is_fd)`` of this message's frames on a bus with SecOC on or off."""
@@ -208,7 +294,8 @@ class Codec:
         self.db = load_database(path)
         self.by_name: dict[str, MessageSpec] = {}
         self.by_id: dict[int, MessageSpec] = {}
-        #: frame id -> (payload, decoded signals, within range) of the last frame a Receiver decoded
+        #: frame id -> (payload, decoded signals, within range) of the last frame a Receiver decoded (its E2E
+        #: CRC had passed: a receiver that gets the same payload skips the CRC and the decode)
         self.decoded: dict[int, tuple[bytes, dict[str, float], bool]] = {}
         defaults = self.db.dbc.attribute_definitions if self.db.dbc else {}
         default_cycles = int(defaults["RxTimeoutCycles"].default_value) if "RxTimeoutCycles" in defaults else 3
@@ -262,6 +349,7 @@ class Codec:
                 brs=full.is_fd and (brs is None or str(brs.value) not in ("0", "False")),
                 secoc=sec,
                 management=management_role(full, defaults),
+                layout=_Layout.of(m),
             )
             self.by_name[m.name] = spec
             self.by_id[m.frame_id] = spec
@@ -336,7 +424,9 @@ class Codec:
         if spec.data_id is not None:
             data["CRC"] = 0
             data["AliveCounter"] = counter & 0xF
-        raw = spec.message.encode(data, scaling=True, strict=strict)
+        raw = None if strict or spec.layout is None else spec.layout.encode(data)
+        if raw is None:
+            raw = spec.message.encode(data, scaling=True, strict=strict)
         if spec.data_id is not None:
             raw = bytes((profile2_crc(raw, spec.data_ids[counter & 0xF]),)) + raw[1:]
         return raw
@@ -510,9 +600,11 @@ class Receiver:
                 return None
             pdu = raw[:sec.payload_length]
         lost = 0
+        memo = self._decoded.get(frame_id)
+        known = memo is not None and memo[0] == pdu  # another receiver in this process checked this very PDU
         if spec.data_id is not None:
             counter = pdu[1] & 0xF
-            if pdu[0] != profile2_crc(pdu, spec.data_ids[counter]):
+            if not known and pdu[0] != profile2_crc(pdu, spec.data_ids[counter]):  # a known PDU passed it
                 self._reject(spec, "crc")
                 return None
             last = self.last_counter.get(name)
@@ -523,12 +615,13 @@ class Receiver:
                     self._reject(spec, "counter")
                     return None
                 lost = delta - 1
-        memo = self._decoded.get(frame_id)
-        if memo is not None and memo[0] == pdu:  # another receiver in this process decoded this very frame
+        if known:  # decoding is a pure function of (id, PDU): decoded once for every receiver of the codec
             decoded, in_range = memo[1], memo[2]
         else:
             try:
-                decoded = spec.message.decode_simple(pdu, decode_choices=False, scaling=True)
+                layout = spec.layout
+                decoded = (spec.message.decode_simple(pdu, decode_choices=False, scaling=True) if layout is None
+                           else layout.decode(pdu))
             except Exception:  # cantools raises several types on malformed data
                 self._reject(spec, "undecodable")
                 return None
