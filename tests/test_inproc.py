@@ -90,6 +90,35 @@ def test_acceptance_filter_drops_other_ids_and_recv0_goes_on_to_the_next(buses):
     assert f.recv(0) is None
 
 
+def test_new_filters_apply_to_the_next_frame(buses):
+    """The filters' verdict per id is remembered for the filters it was worked out with only."""
+    a = buses()
+    f = buses(can_filters=[{"can_id": 0x300, "can_mask": 0x7FF, "extended": False}])
+    a.send(_msg(0x300))
+    a.send(_msg(0x301))
+    f.set_filters([{"can_id": 0x301, "can_mask": 0x7FF, "extended": False}])
+    a.send(_msg(0x300))
+    a.send(_msg(0x301))
+    f.set_filters(None)
+    a.send(_msg(0x302))
+    assert [f.recv(0).arbitration_id for _ in range(3)] == [0x300, 0x301, 0x302] and f.recv(0) is None
+
+
+def test_a_received_frame_is_the_sent_one_as_python_can_builds_it(buses):
+    a, b = buses(preserve_timestamps=True), buses()
+    sent = can.Message(arbitration_id=0x123, data=bytes(range(12)), is_extended_id=False, is_fd=True,
+                       bitrate_switch=True, error_state_indicator=False, timestamp=3.25, dlc=12)
+    a.send(sent)
+    got = b.recv(0)
+    expected = can.Message(timestamp=3.25, arbitration_id=0x123, is_extended_id=False, is_remote_frame=False,
+                           is_error_frame=False, channel=a.channel_id, dlc=12, data=bytearray(range(12)), is_fd=True,
+                           is_rx=True, bitrate_switch=True, error_state_indicator=False)
+    assert got.equals(expected, timestamp_delta=None, check_channel=True, check_direction=True)
+    assert got.timestamp == 3.25 and type(got.data) is bytearray and got.data is not sent.data
+    sent.data[0] = 99  # the copy is the receiver's own
+    assert got.data[0] == 0
+
+
 def test_a_blocked_recv_and_a_notifier_are_woken_by_a_frame(buses):
     a, b, c = buses(), buses(), buses()
     got: list[can.Message] = []
