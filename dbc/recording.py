@@ -38,6 +38,11 @@ class ColumnRecorder:
 
     :param rec: the run's own recording stream (never the global one), or ``None`` to
         keep the data in memory only (tests, benchmarks with logging off).
+
+    Three ways in, the same columns out: :meth:`scalar` (one path), :meth:`row` (a constant tuple of paths
+    sampled at one time: their buffers are looked up once per flush) and :meth:`signals` (a decoded frame:
+    one time stamp and one row of values per frame, split into the ``/bus/<Message>/<Signal>`` columns
+    at :meth:`flush`).
     """
 
     def __init__(self, rec: rr.RecordingStream | None, prefix: str = "", background: bool = False) -> None:
@@ -45,8 +50,10 @@ class ColumnRecorder:
         self.prefix = prefix.rstrip("/")
         self._t: dict[str, list[float]] = {}
         self._v: dict[str, list[float]] = {}
-        #: message -> signal -> its (times, values) buffers, so a frame's signals skip the path lookup
-        self._by_message: dict[str, dict[str, tuple[list[float], list[float]]]] = {}
+        #: paths tuple -> the (times, values) buffers of each of its paths (:meth:`row`), until the next flush
+        self._rows: dict[tuple[str, ...], list[tuple[list[float], list[float]]]] = {}
+        #: message -> (its signal names in frame order, frame times, one tuple of values per frame)
+        self._frames: dict[str, tuple[tuple[str, ...], list[float], list[tuple]]] = {}
         self.sent = 0
         # real time: hand the buffers to one worker thread (order kept) instead of sending in the task
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rerun-flush") if background else None
@@ -60,28 +67,55 @@ class ColumnRecorder:
         ts.append(t)
         self._v[path].append(value)
 
+    def _buffers(self, path: str) -> tuple[list[float], list[float]]:
+        if path not in self._t:
+            self._t[path], self._v[path] = [], []
+        return self._t[path], self._v[path]
+
+    def row(self, t: float, paths: tuple[str, ...], values) -> None:
+        """Record ``values[i]`` under ``paths[i]`` at sim time ``t`` (s), for every i: :meth:`scalar` for each,
+        with ``paths`` a tuple built once (its buffers are found once per flush, not per sample)."""
+        bufs = self._rows.get(paths)
+        if bufs is None:
+            bufs = self._rows[paths] = [self._buffers(p) for p in paths]
+        for (ts, vs), v in zip(bufs, values, strict=True):
+            ts.append(t)
+            vs.append(v)
+
     def signals(self, t: float, message: str, values: Mapping[str, float]) -> None:
         """Record every signal of one decoded frame under ``/bus/<Message>/<Signal>``."""
-        buffers = self._by_message.get(message)
-        if buffers is None:  # the buffers of this message's signals, found once per flush
-            buffers = self._by_message[message] = {}
-        for sig, v in values.items():
-            b = buffers.get(sig)
-            if b is None:
-                path = bus_path(message, sig)
-                self.scalar(path, t, v)
-                buffers[sig] = (self._t[path], self._v[path])
-            else:
-                b[0].append(t)
-                b[1].append(v)
+        entry = self._frames.get(message)
+        if entry is None:
+            entry = self._frames[message] = (tuple(values), [], [])
+        names, ts, rows = entry
+        if len(values) == len(names):
+            try:
+                rows.append(tuple([values[n] for n in names]))
+                ts.append(t)
+                return
+            except KeyError:
+                pass
+        for sig, v in values.items():  # not the message's usual signals: each on its own
+            self.scalar(bus_path(message, sig), t, v)
+
+    def _columns(self) -> list[tuple[str, list[float] | np.ndarray, list[float] | np.ndarray]]:
+        """Everything buffered as (path, times, values), and the buffers emptied."""
+        batch = [(p, ts, self._v[p]) for p, ts in self._t.items() if ts]
+        for message, (names, ts, rows) in self._frames.items():
+            if ts:
+                cols = np.array(rows, dtype=np.float64).reshape(len(ts), len(names))
+                times = np.asarray(ts, dtype=np.float64)
+                batch += [(bus_path(message, n), times, cols[:, i]) for i, n in enumerate(names)]
+        self._t = {p: [] for p in self._t}
+        self._v = {p: [] for p in self._v}
+        self._rows = {}
+        self._frames = {}
+        return batch
 
     def flush(self) -> None:
         """Send what is buffered, one ``send_columns`` per entity (about 60-120 µs a call, so
         flush every hundred samples or so), and clear the buffer."""
-        batch = [(p, ts, self._v[p]) for p, ts in self._t.items() if ts]
-        self._t = {p: [] for p in self._t}
-        self._v = {p: [] for p in self._v}
-        self._by_message = {}
+        batch = self._columns()
         if self.rec is None or not batch:
             return
         if self._pool is not None:
@@ -211,5 +245,12 @@ def close_recording(rec: rr.RecordingStream | None, timeout_s: float = 10.0) -> 
 
 def record_rx_counts(rec: ColumnRecorder, t: float, node: str, counts) -> None:
     """The frames one node has received so far, by outcome, under ``/rx/<node>/<kind>``."""
-    for kind, n in counts.as_dict().items():
-        rec.scalar(f"/rx/{node}/{kind}", t, float(n))
+    n = counts.as_dict()
+    paths = _RX_PATHS.get((node, tuple(n)))
+    if paths is None:
+        paths = _RX_PATHS[(node, tuple(n))] = tuple(f"/rx/{node}/{kind}" for kind in n)
+    rec.row(t, paths, [float(v) for v in n.values()])
+
+
+#: (node, kinds) -> the paths of :func:`record_rx_counts`, built once
+_RX_PATHS: dict[tuple[str, tuple[str, ...]], tuple[str, ...]] = {}

@@ -16,19 +16,21 @@ _FIELDS = ("omega_e_ref", "omega_c_ref", "theta_cm_hat", "T_e_ref", "T_fc_ref", 
 PRED_STEPS = (10, 25)
 
 
+#: the paths sampled at the step's time, in the order :func:`record_command` gives their values
+_PATHS = (*(f"/tcu/{name}" for name in _FIELDS), "/tcu/phase", "/tcu/em_assist_active", "/tcu/mpc/solve_time_us",
+          "/tcu/mpc/iterations", "/tcu/mpc/slack", "/tcu/em_inhibited",
+          *(f"/tcu/plausibility/{name}" for name in CHECKS))  # 1 while the plausibility check is failing
+_PRED_PATHS = tuple((q, j, f"/tcu/mpc/{q}_pred_{j}") for q in ("omega_e", "omega_c") for j in PRED_STEPS)
+
+
 def record_command(rec: ColumnRecorder, t: float, c: TcuCommand, period_s: float = 0.01) -> None:
     """Record one step's command and internals at the TCU's time ``t`` (s)."""
-    for name in _FIELDS:
-        rec.scalar(f"/tcu/{name}", t, getattr(c, name))
-    rec.scalar("/tcu/phase", t, int(c.phase))
-    rec.scalar("/tcu/em_assist_active", t, float(c.em_assist_active))
-    rec.scalar("/tcu/mpc/solve_time_us", t, c.mpc_solve_time_us)
-    rec.scalar("/tcu/mpc/iterations", t, c.mpc_iterations)
-    rec.scalar("/tcu/mpc/slack", t, c.mpc_slack)
-    rec.scalar("/tcu/em_inhibited", t, float(c.em_inhibited))
-    for name in CHECKS:  # 1 while the plausibility check is failing
-        rec.scalar(f"/tcu/plausibility/{name}", t, float(name in c.plausibility_faults))
-    for q, pred in (("omega_e", c.omega_e_pred), ("omega_c", c.omega_c_pred)):
-        for j in PRED_STEPS:
-            if len(pred) >= j:
-                rec.scalar(f"/tcu/mpc/{q}_pred_{j}", t + j * period_s, pred[j - 1])
+    faults = c.plausibility_faults
+    rec.row(t, _PATHS, (*(getattr(c, name) for name in _FIELDS), int(c.phase), float(c.em_assist_active),
+                        c.mpc_solve_time_us, c.mpc_iterations, c.mpc_slack, float(c.em_inhibited),
+                        *(float(name in faults) for name in CHECKS)))
+    preds = {"omega_e": c.omega_e_pred, "omega_c": c.omega_c_pred}
+    for q, j, path in _PRED_PATHS:
+        pred = preds[q]
+        if len(pred) >= j:
+            rec.scalar(path, t + j * period_s, pred[j - 1])
