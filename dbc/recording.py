@@ -245,12 +245,5 @@ def close_recording(rec: rr.RecordingStream | None, timeout_s: float = 10.0) -> 
 
 def record_rx_counts(rec: ColumnRecorder, t: float, node: str, counts) -> None:
     """The frames one node has received so far, by outcome, under ``/rx/<node>/<kind>``."""
-    n = counts.as_dict()
-    paths = _RX_PATHS.get((node, tuple(n)))
-    if paths is None:
-        paths = _RX_PATHS[(node, tuple(n))] = tuple(f"/rx/{node}/{kind}" for kind in n)
-    rec.row(t, paths, [float(v) for v in n.values()])
-
-
-#: (node, kinds) -> the paths of :func:`record_rx_counts`, built once
-_RX_PATHS: dict[tuple[str, tuple[str, ...]], tuple[str, ...]] = {}
+    for kind, n in counts.as_dict().items():
+        rec.scalar(f"/rx/{node}/{kind}", t, float(n))
