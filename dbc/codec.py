@@ -150,7 +150,7 @@ class _Layout:
     cover (multiplexed, or a cantools without the compiled formats), which then goes through cantools.
     """
 
-    __slots__ = ("length", "big", "little", "enc", "dec")
+    __slots__ = ("length", "big", "little", "enc", "dec", "frame")
 
     def __init__(self, message) -> None:
         codecs = message._codecs  # cantools' compiled codec (private): its formats are what Message.encode packs
@@ -174,6 +174,14 @@ class _Layout:
                 self.dec.append((sig.name, False, base.scale, base.offset))
             else:
                 raise TypeError(f"{type(base).__name__}: not a conversion of cantools 45")
+        #: :attr:`enc` with each signal's role (0 payload, 1 CRC, 2 alive counter) and EncodeRule: :meth:`bind`
+        self.frame: list[tuple] = []
+        self.bind({}, False)
+
+    def bind(self, rules: Mapping[str, "EncodeRule"], e2e: bool) -> None:
+        """The transmit rules of each payload signal and, with ``e2e``, the E2E signals, for :meth:`encode_frame`."""
+        role = {"CRC": 1, "AliveCounter": 2} if e2e else {}
+        self.frame = [(role.get(e[0], 0), rules.get(e[0]), *e) for e in self.enc]
 
     @classmethod
     def of(cls, message) -> "_Layout | None":
@@ -184,12 +192,19 @@ class _Layout:
         except (AttributeError, KeyError, TypeError):  # another cantools: its own encode and decode then
             return None
 
-    def encode(self, values: Mapping[str, float]) -> bytes | None:
-        """``Message.encode(values, scaling=True, strict=False)``, or None for a value cantools takes as
-        something other than a number (a choice name): the caller asks cantools then."""
+    def encode_frame(self, values: Mapping[str, float], counter: int) -> bytes | None:
+        """``Message.encode(scaling=True, strict=False)`` of ``values``, each through its :class:`EncodeRule`,
+        with CRC 0 and the alive counter ``counter`` (0..15) where :meth:`bind` said E2E: :meth:`Codec.encode`
+        with ``strict=False`` in one pass over the signals. None for a value cantools takes as something
+        other than a number (a choice name): the caller asks cantools then; a missing one: KeyError."""
         raw = {}
-        for name, kind, scale, offset, is_float, to_raw in self.enc:
-            v = values[name]  # a missing signal: KeyError, as cantools
+        for role, rule, name, kind, scale, offset, is_float, to_raw in self.frame:
+            if role:
+                v = 0 if role == 1 else counter
+            else:
+                v = values[name]
+                if rule is not None and not rule.low <= v <= rule.high:
+                    v = rule.apply(v)
             if not isinstance(v, (int, float)):
                 return None
             if kind == 0:
@@ -351,6 +366,8 @@ class Codec:
                 management=management_role(full, defaults),
                 layout=_Layout.of(m),
             )
+            if spec.layout is not None:
+                spec.layout.bind(spec.rules, spec.data_id is not None)
             self.by_name[m.name] = spec
             self.by_id[m.frame_id] = spec
         self._check_matrix()
@@ -413,6 +430,12 @@ class Codec:
         :raises cantools.database.EncodeError: a missing signal or, when strict, a value out of range.
         """
         spec = self.by_name[name]
+        if not strict and spec.layout is not None:  # the nodes' path: rules, E2E and layout in one pass
+            raw = spec.layout.encode_frame(values, counter & 0xF)
+            if raw is not None:
+                if spec.data_id is not None:
+                    raw = bytes((profile2_crc(raw, spec.data_ids[counter & 0xF]),)) + raw[1:]
+                return raw
         if strict:
             data = dict(values)
         else:
@@ -424,9 +447,7 @@ class Codec:
         if spec.data_id is not None:
             data["CRC"] = 0
             data["AliveCounter"] = counter & 0xF
-        raw = None if strict or spec.layout is None else spec.layout.encode(data)
-        if raw is None:
-            raw = spec.message.encode(data, scaling=True, strict=strict)
+        raw = spec.message.encode(data, scaling=True, strict=strict)
         if spec.data_id is not None:
             raw = bytes((profile2_crc(raw, spec.data_ids[counter & 0xF]),)) + raw[1:]
         return raw

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dbc.codec import Codec, Receiver, Transmitter
+from dbc.codec import Codec, Receiver, Transmitter, _Layout
 
 CODEC = Codec()
 SPECS = sorted(CODEC.by_name.values(), key=lambda s: s.frame_id)
@@ -16,6 +16,11 @@ SPECS = sorted(CODEC.by_name.values(), key=lambda s: s.frame_id)
 
 def test_every_message_of_the_matrix_has_a_layout():
     assert all(s.layout is not None for s in SPECS)
+
+
+def _plain(spec) -> _Layout:
+    """The message's layout without transmit rules or E2E roles: every signal's value as given."""
+    return _Layout(spec.message)
 
 
 def _values(draw, spec) -> dict[str, float]:
@@ -39,7 +44,7 @@ def _values(draw, spec) -> dict[str, float]:
 def test_encode_is_cantools_encode(data):
     spec = data.draw(st.sampled_from(SPECS))
     values = _values(data.draw, spec)
-    assert spec.layout.encode(values) == spec.message.encode(values, scaling=True, strict=False)
+    assert _plain(spec).encode_frame(values, 0) == spec.message.encode(values, scaling=True, strict=False)
 
 
 @settings(max_examples=400, deadline=None)
@@ -59,12 +64,13 @@ def test_a_choice_name_or_a_missing_signal_is_cantools_business():
     named = next(s for s in spec.message.signals if s.choices)
     raw, label = next(iter(named.choices.items()))
     values = {s.name: 0 for s in spec.message.signals}
-    assert spec.layout.encode({**values, named.name: str(label)}) is None  # the codec then asks cantools
+    layout = _plain(spec)
+    assert layout.encode_frame({**values, named.name: str(label)}, 0) is None  # the codec then asks cantools
     assert (spec.message.encode({**values, named.name: str(label)}, strict=False)
-            == spec.layout.encode({**values, named.name: int(raw)}))
+            == layout.encode_frame({**values, named.name: int(raw)}, 0))
     del values[named.name]
     with pytest.raises(KeyError):
-        spec.layout.encode(values)
+        layout.encode_frame(values, 0)
 
 
 def test_a_frame_checked_by_one_receiver_is_taken_by_another_without_recomputing_and_a_bad_one_is_not():
@@ -84,3 +90,26 @@ def test_a_frame_checked_by_one_receiver_is_taken_by_another_without_recomputing
     bad = bytes((data2[0] ^ 0x01,)) + data2[1:]
     assert a.check(fid, bad) is None and a.rejected == "crc"
     assert b.check(fid, data2) is not None and a.check(fid, data2) is not None  # then the good one
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.data())
+def test_a_nodes_frame_is_the_rules_then_cantools_then_the_crc(data):
+    """Codec.encode(strict=False) in one pass equals its definition: each value through its EncodeRule
+    (NaN, infinities, out of range), CRC 0 and the counter, cantools' encode, then the CRC in byte 0."""
+    from dbc.codec import profile2_crc
+
+    spec = data.draw(st.sampled_from([s for s in SPECS if s.management is None]))
+    values = {}
+    for name in spec.payload:
+        lo, hi = spec.limits[name]
+        values[name] = data.draw(st.one_of(st.floats(lo - 0.1 * (hi - lo + 1), hi + 0.1 * (hi - lo + 1)),
+                                           st.sampled_from([math.nan, math.inf, -math.inf, lo, hi])))
+    counter = data.draw(st.integers(0, 40))
+    ref = {n: (v if spec.rules[n].low <= v <= spec.rules[n].high else spec.rules[n].apply(v)) for n, v in values.items()}
+    if spec.data_id is not None:
+        ref.update(CRC=0, AliveCounter=counter & 0xF)
+    raw = spec.message.encode(ref, scaling=True, strict=False)
+    if spec.data_id is not None:
+        raw = bytes((profile2_crc(raw, spec.data_ids[counter & 0xF]),)) + raw[1:]
+    assert CODEC.encode(spec.name, values, counter, strict=False) == raw
