@@ -641,29 +641,27 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _names(parser: argparse.ArgumentParser, option: str, text: str, allowed: tuple[str, ...]) -> list[str] | None:
+    """The comma-separated names of an option ("none": [], "all": None), each one of ``allowed``."""
+    if text == "all":
+        return None
+    if text == "none":
+        return []
+    names = [x.strip() for x in text.split(",") if x.strip()]
+    bad = [x for x in names if x not in allowed]
+    if bad:
+        parser.error(f"{option}: unknown {bad[0]!r} (expected some of {', '.join(allowed)})")
+    return names
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
     if args.steps < 1 or args.warmup < 0:
         parser.error("--steps must be >= 1 and --warmup >= 0")
-    if args.peers == "all":
-        peers = list(PEERS)
-    elif args.peers == "none":
-        peers = []
-    else:
-        peers = [x.strip() for x in args.peers.split(",") if x.strip()]
-        bad = [x for x in peers if x not in PEERS]
-        if bad:
-            parser.error(f"--peers: unknown {bad[0]!r} (expected some of {', '.join(PEERS)})")
-    if args.solvers == "all":
-        solvers = None  # every one but the configured
-    elif args.solvers == "none":
-        solvers = []
-    else:
-        solvers = [x.strip() for x in args.solvers.split(",") if x.strip()]
-        bad = [x for x in solvers if x not in SOLVERS]
-        if bad:
-            parser.error(f"--solvers: unknown {bad[0]!r} (expected some of {', '.join(SOLVERS)})")
+    peers = _names(parser, "--peers", args.peers, PEERS)
+    peers = list(PEERS) if peers is None else peers
+    solvers = _names(parser, "--solvers", args.solvers, SOLVERS)  # None: every one but the configured
     load_before = _loadavg()
     random.seed(args.seed)
     np.random.seed(args.seed)
