@@ -273,8 +273,26 @@ def main(argv: list[str] | None = None) -> int:
     result["figures"] = compare(rounds, specs)
     result["errors"] = sorted({f"{s}: {e}" for r in rounds for s in r for e in r[s]["errors"].values()})
     result["machine"]["loadavg_before_each_round_after"] = load
+    result["targets"] = targets(result["figures"], rounds)
     emit(result, _table(result) if args.table else None)
     return 1 if result["errors"] and all(r[s]["errors"] for r in rounds for s in r) else 0
+
+
+def targets(f: dict, rounds: list[dict]) -> dict:
+    """Issue 26's done criteria against the revision (844be04, the first wave's main), reported, not asserted:
+    TCU step median <= 0.8 x the revision's, in-process real-time factor with logging on >= 1.5 x, and no QP
+    of the TCU's replay at the iteration limit (bench_mpc's statuses, every round)."""
+    out = {}
+    step, rtf = f.get("tcu_step_median_us", {}), f.get("loop_inproc_rtf_logging_on", {})
+    if step.get("ratio") is not None:
+        out["tcu_step_median_le_0_8x_rev"] = {"ratio": step["ratio"], "met": step["ratio"] <= 0.8}
+    if rtf.get("ratio") is not None:
+        out["inproc_rtf_logging_on_ge_1_5x_rev"] = {"ratio": rtf["ratio"], "met": rtf["ratio"] >= 1.5}
+    hits = [sum(n for k, n in (r["tree"]["mpc_status"] or {}).items() if k != "Solved") for r in rounds
+            if r["tree"]["mpc_status"] is not None]
+    if hits:
+        out["tree_qps_not_solved"] = {"each_round": hits, "met": not any(hits)}
+    return out
 
 
 #: the table's rows: (figure, label)
@@ -314,6 +332,8 @@ def _table(r: dict) -> str:
              "best/best: the tree's best round over the rev's (the least disturbed by other jobs); "
              "the tree's loop figures are with SecOC on unless marked",
              f"load average (1, 5, 15 min) before, after each round: {r['machine']['loadavg_before_each_round_after']}"]
+    for name, t in r["targets"].items():
+        notes.append(f"target {name}: {t.get('ratio', t.get('each_round'))} ({'met' if t['met'] else 'NOT met'})")
     notes += [f"ERROR {e}" for e in r["errors"]]
     missing = [f"{k}: missing on {', '.join(e['missing'])}" for k, e in f.items() if e.get("missing")]
     if missing:

@@ -61,8 +61,8 @@ project's ``inproc`` (:mod:`dbc.inproc`: one copy a frame instead of one per rec
    tick minus the uninstrumented one.
 
 Run: ``python benchmarks/bench_loop.py [--runs N] [--duration S] [--no-split] [--table]``; prints one
-JSON object on stdout (the table, with ``--table``, on stderr). Target (reported, not asserted):
-``rtf`` >= 20 with logging on.
+JSON object on stdout (the table, with ``--table``, on stderr). Its figures are the machine's, at its
+load: ``bench_compare.py`` runs it for a git revision and the working tree in one run and gives the ratios.
 """
 from __future__ import annotations
 
@@ -103,7 +103,6 @@ from tcu.bus_io import TcuNode
 from tcu.control import TcuController
 from tcu.params import load_tcu_params
 
-RTF_TARGET = 20.0
 #: the python-can interfaces the loop can run on, and their bus classes (the ``bus.send`` layer)
 INTERFACES = {"virtual": can_virtual.VirtualBus, "inproc": InProcessBus}
 #: instrumented runs of each kind (by node, by layer) and logging state; the median-total one is reported
@@ -473,10 +472,6 @@ def main(argv: list[str] | None = None) -> int:
     # timed and instrumented runs alike, on every interface: the same launch to the last digit
     result["launch"] = {**summaries[0], "summary_identical_in_every_run": all(s == summaries[0] for s in summaries)}
     result["machine"]["loadavg_before_after"] = [load_before, _loadavg()]
-    result["targets"] = {"rtf_ge_20_logging_on": {
-        iface: {"value": res["logging_on"]["rtf"], "met": res["logging_on"]["rtf"] >= RTF_TARGET}
-        for iface, res in result["by_interface"].items()},
-        "rtf_needed_us_per_tick": round(1e4 / RTF_TARGET, 1)}
     emit(result, _table(result) if args.table else None)
     return 0
 
@@ -512,9 +507,9 @@ def _interface_table(r: dict, iface: str, res: dict) -> str:
             ["SecOC's cost, % (median of run pairs)", res["secoc_cost_pct"]["logging_on"]["median_of_pairs"],
              res["secoc_cost_pct"]["logging_off"]["median_of_pairs"]]]
     out = [format_table(head, rows, decimals=(2, 2, 2)),
-           f"{r['config']['runs']} runs of {r['config']['duration_s']:g} s ({on['ticks']} ticks) each; target rtf >= "
-           f"{RTF_TARGET:g} with logging on ({r['targets']['rtf_needed_us_per_tick']} us per tick): "
-           f"{'met' if r['targets']['rtf_ge_20_logging_on'][iface]['met'] else 'NOT met'}; .rrd {on.get('rrd_bytes')} bytes"]
+           f"{r['config']['runs']} runs of {r['config']['duration_s']:g} s ({on['ticks']} ticks) each; .rrd "
+           f"{on.get('rrd_bytes')} bytes (absolute figures are this machine's at its load: compare revisions with "
+           f"bench_compare.py)"]
     if "split_by_node" in res:
         s_on, s_off = res["split_by_node"]["logging_on"], res["split_by_node"]["logging_off"]
         rows = []

@@ -35,11 +35,15 @@ def result() -> tuple[dict, str]:
 def test_json_keys(result):
     r, err = result
     assert "tree/rev" in err and "TCU step median" in err  # the table on stderr, the JSON alone on stdout
-    for key in ("benchmark", "machine", "config", "sides", "rounds", "figures", "errors"):
+    for key in ("benchmark", "machine", "config", "sides", "rounds", "figures", "errors", "targets"):
         assert key in r, key
     assert r["benchmark"] == "bench_compare" and r["errors"] == []
     assert len(r["rounds"]) == 2 and r["config"]["interfaces"] == ["inproc"]
     assert len(r["machine"]["loadavg_before_each_round_after"]) == 3
+    t = r["targets"]
+    assert set(t) == {"tcu_step_median_le_0_8x_rev", "inproc_rtf_logging_on_ge_1_5x_rev", "tree_qps_not_solved"}
+    assert t["tcu_step_median_le_0_8x_rev"]["ratio"] == r["figures"]["tcu_step_median_us"]["ratio"]
+    assert t["tree_qps_not_solved"] == {"each_round": [0, 0], "met": True}
 
 
 def test_each_side_runs_its_own_tree(result):

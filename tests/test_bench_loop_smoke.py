@@ -36,7 +36,7 @@ def test_loop_json_keys(loop):
     r, err = loop
     assert "real-time factor" in err and "us per tick, by node" in err  # the table on stderr
     assert "-i virtual" in err and "-i inproc" in err
-    for key in ("benchmark", "machine", "config", "by_interface", "launch", "targets"):
+    for key in ("benchmark", "machine", "config", "by_interface", "launch"):
         assert key in r, key
     assert r["benchmark"] == "bench_loop"
     assert r["config"]["duration_s"] == 0.5 and r["config"]["runs"] == 1
@@ -58,7 +58,6 @@ def test_loop_json_keys(loop):
         on = res["logging_on"]
         assert on["rrd_bytes"] > 0 and on["scalars_sent"] > 0  # the recording really went through Rerun to a file
         assert "rtf_with_rrd_flush" in on and "rrd_bytes" not in res["logging_off"]
-        assert set(r["targets"]["rtf_ge_20_logging_on"][iface]) == {"value", "met"}
     # instrumentation, logging and the interface change nothing in the launch
     assert r["launch"]["summary_identical_in_every_run"] is True
 
