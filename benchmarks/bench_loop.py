@@ -85,13 +85,15 @@ import numpy as np
 from _common import emit, format_table, machine, version
 
 import hil_bench.launch as hil_launch
-from dbc.codec import Codec, Receiver
+from dbc.codec import Codec, Receiver, Transmitter
+from dbc.node import BusNode
 from dbc.inproc import InProcessBus
 from dbc.recording import ColumnRecorder, open_recording
 from dbc.secoc import KeyRing, SecOC
 from hil_bench.blueprint import launch_blueprint, series_styles
 from ecu_emulators.clutch_actuator.adapter import ClutchActuatorNode
 from ecu_emulators.ecm.adapter import EcmNode
+from ecu_emulators.emulator import EmulatorNode
 from hil_bench.launch import LaunchRun
 from ecu_emulators.inverter.adapter import InverterNode
 from ecu_emulators.lockstep import Lockstep
@@ -122,7 +124,7 @@ NODE_GROUPS = {
     "scheduler": ("scheduler.lockstep", "scheduler.loop"),
 }
 LAYERS = ("dbc.encode", "dbc.check", "dbc.secoc", "bus.send", "bus.recv", "tcu.control", "models", "record.buffer",
-          "record.flush", "other")
+          "record.flush", "node.rx", "node.tx", "node.app", "other")
 
 
 # --------------------------------------------------------------------------- instrumentation
@@ -215,7 +217,17 @@ def layer_patches(prof: Profiler, interface: str) -> list:
          (PlantNode, "integrate", w("models"))]
     p += [(cls, "step", w("models")) for cls in (EcmNode, ClutchActuatorNode, InverterNode)]
     p += [(ColumnRecorder, "signals", w("record.buffer")), (hil_launch, "record_command", w("record.buffer")),
-          (hil_launch, "record_plant", w("record.buffer")), (ColumnRecorder, "flush", w("record.flush"))]
+          (hil_launch, "record_plant", w("record.buffer")), (hil_launch, "record_rx_counts", w("record.buffer")),
+          (ColumnRecorder, "flush", w("record.flush"))]
+    # what was "other": the nodes' receive dispatch, their transmit path around the codec, their own code
+    p += [(cls, m, w("node.rx")) for cls, m in ((BusNode, "on_frame"), (BusNode, "poll"), (PlantNode, "on_frame"),
+                                               (TcuNode, "on_frame"), (BusMonitor, "on_frame"), (BusMonitor, "poll"))]
+    p += [(cls, m, w("node.tx")) for cls, m in ((BusNode, "send"), (BusNode, "_put"), (Transmitter, "encode"),
+                                               (Transmitter, "encode_pdu"))]
+    p += [(cls, m, w("node.app")) for cls, m in (
+        (EmulatorNode, "on_message"), (PlantNode, "on_message"), (TcuNode, "on_message"), (TcuNode, "control_step"),
+        (TcuNode, "send_command"), (EcmNode, "publish"), (ClutchActuatorNode, "publish"), (InverterNode, "publish"),
+        (PlantNode, "publish_harness"), (PlantNode, "publish_sync"), (PlantNode, "publish_car"))]
     p += [(Lockstep, "tick", w("other", mark=True)), (hil_launch, "run_lockstep", w("other"))]
     return p
 
@@ -537,7 +549,11 @@ def _interface_table(r: dict, iface: str, res: dict) -> str:
         rows.append(["total (instrumented)", l_on["total_us_per_tick"]["mean_calm"], 100.0, None,
                      l_off["total_us_per_tick"]["mean_calm"], 100.0])
         head = ["us per tick, by layer", "on mean", "on %", "calls/tick", "off mean", "off %"]
-        out += ["", format_table(head, rows, decimals=(1, 1, 1, 1, 1, 1))]
+        out += ["", format_table(head, rows, decimals=(1, 1, 1, 1, 1, 1)),
+                f"instrumentation overhead (median tick): {l_on['instrumentation_overhead_us_per_tick']:+} us on, "
+                f"{l_off['instrumentation_overhead_us_per_tick']:+} off, {l_on['wrapped_calls_per_tick']} wrapped calls "
+                "per tick: a wrapped call's timer lands in its caller's exclusive time (node.rx and node.tx hold most "
+                "of the calls)"]
     return "\n".join(out)
 
 

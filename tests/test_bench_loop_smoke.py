@@ -17,7 +17,7 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 NODES = ("plant", "ecm", "clutch", "inverter", "tcu")
 GROUPS = ("plant", "ecm", "clutch", "inverter", "tcu", "monitor_recording", "scheduler")
 LAYERS = ("dbc.encode", "dbc.check", "dbc.secoc", "bus.send", "bus.recv", "tcu.control", "models", "record.buffer",
-          "record.flush", "other")
+          "record.flush", "node.rx", "node.tx", "node.app", "other")
 
 
 def _run(script: str, *args: str, timeout: float) -> tuple[dict, str]:
