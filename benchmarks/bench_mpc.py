@@ -258,7 +258,8 @@ def run_qp_alone(ours: OursRun, params: TcuParams, mode: str, warmup: int) -> di
 def run_backend(solver: str, rec: RecordedLaunch, params: TcuParams, ours: OursRun, total: int, warmup: int) -> dict:
     """The same replay as ours with ``[mpc] solver = solver``: its TCU step, and its applied first move against
     ours at every step (the QPs are its own: each controller feeds back its own moves, so they drift apart
-    only by the two solvers' differences)."""
+    only by the two solvers' differences). Timed launch by launch alternately with ours again (``paired``),
+    so a change of the machine's load hits both: ``ratio_vs_ours_paired`` is the one to read."""
     prm = dataclasses.replace(params, mpc=dataclasses.replace(params.mpc, solver=solver))
     try:
         LaunchMpc(prm, rec.mode)
@@ -269,14 +270,21 @@ def run_backend(solver: str, rec: RecordedLaunch, params: TcuParams, ours: OursR
     diffs = [float(np.max(np.abs(run.u0[j] - ours.u0[j]))) for j in range(warmup, n)]
     st = summary(run.step_us)
     statuses = {MpcStatus(v).name: run.status[warmup:].count(v) for v in sorted(set(run.status))}
+    per_launch = len(rec.slipping)
+    paired: dict[str, list[float]] = {"ours": [], solver: []}
+    while len(paired[solver]) < total - warmup:
+        for name, p in (("ours", params), (solver, prm)):
+            paired[name] += run_ours(rec, p, per_launch, 0).step_us
+    med = {k: summary(v)["median"] for k, v in paired.items()}
     return {"solver": solver, "tcu_step_us": {k: st[k] for k in ("median", "p99", "max", "mean", "n")},
             "tcu_step_thread_cpu_us": summary(run.step_cpu_us),
             "solver_reported_us": summary(run.osqp_solve_us), "iterations": summary(run.iterations, 0),
             "status": statuses, "replay_max_abs_diff_vs_recording": run.replay_max_diff,
+            "paired_median_us": med, "ratio_vs_ours_paired": _ratio(med[solver], med["ours"]),
             "u0_max_abs_diff_vs_ours_Nm": round(max(diffs), 5) if diffs else None,
             "u0_agree": bool(diffs) and max(diffs) <= U0_TOL_NM and set(statuses) <= {"Solved"},
             "note": f"TcuController.step with [mpc] solver = {solver!r}, the same replay; u0: the applied first move "
-                    "[T_e, T_fc, T_m] of each timed step against ours"}
+                    "[T_e, T_fc, T_m] of each timed step against ours; paired: whole launches of each in turn"}
 
 
 # --------------------------------------------------------------------------- peers
@@ -774,7 +782,7 @@ def _table(r: dict) -> str:
             rows.append([f"ours, solver {name}", None, None, None, None, None, "skipped: " + v["skipped"]])
             continue
         t = v["tcu_step_us"]
-        rows.append([f"ours, solver {name}: step", t["median"], t["p99"], t["max"], _ratio(t["median"], st["median"]),
+        rows.append([f"ours, solver {name}: step", t["median"], t["p99"], t["max"], v["ratio_vs_ours_paired"],
                      v["u0_max_abs_diff_vs_ours_Nm"], "yes" if v["u0_agree"] else "NO"])
         c = v["tcu_step_thread_cpu_us"]
         rows.append([f"ours, solver {name}: CPU time", c["median"], c["p99"], c["max"], None, None, "-"])
@@ -792,8 +800,8 @@ def _table(r: dict) -> str:
     notes = [f"OSQP iterations: median {it['median']:.0f}, p99 {it['p99']:.0f}, max {it['max']:.0f}; "
              f"{r['config']['steps']} steps after {r['config']['warmup']} warm-up; u0 tolerance {r['u0_tolerance_Nm']} N m",
              "peer/ours: do-mpc and cvxpy against our whole TCU step, daqp and quadprog against our OSQP solve() alone; "
-             f"'ours, solver X': the TCU with [mpc] solver = X (ours: {r['config'].get('solver')}), against our step, "
-             "its first move against ours",
+             f"'ours, solver X': the TCU with [mpc] solver = X (ours: {r['config'].get('solver')}); peer/ours from whole "
+             "launches of each timed in turn (paired_median_us); its first move against ours",
              f"TCU step median with the engine cap (a second solve) {cap['capped'].get('median')} us on "
              f"{cap['capped']['n']} steps, without {cap['free'].get('median')} us on {cap['free']['n']}",
              *_failures(r["peers"]),

@@ -76,3 +76,4 @@ def test_the_tcus_other_solver_runs_the_same_replay(result):
     assert entry["tcu_step_us"]["n"] == 20 and entry["tcu_step_us"]["median"] > 0.0
     assert entry["status"] == {"Solved": 20}  # the timed steps
     assert entry["u0_max_abs_diff_vs_ours_Nm"] <= result["u0_tolerance_Nm"] and entry["u0_agree"] is True
+    assert set(entry["paired_median_us"]) == {"ours", "daqp"} and entry["ratio_vs_ours_paired"] > 0.0
