@@ -200,14 +200,148 @@ def compare(rounds: list[dict[str, dict]], specs: dict) -> dict:
     return out
 
 
+
+# --------------------------------------------------------------------------- the paired probe
+#: run in a process of each side (its tree on PYTHONPATH): one launch, or one replay of the TCU's slipping
+#: steps, per command on stdin, its times as one JSON line on stdout. Written against the API that
+#: revisions since 844be04 share (LaunchRun, open_recording, the blueprint, _common.record_launch).
+PROBE = """
+import argparse, gc, json, os, sys, tempfile, time, uuid
+sys.path.insert(0, os.path.join(os.getcwd(), "benchmarks"))
+try:
+    from hil_bench.launch import LaunchRun
+    from hil_bench.blueprint import launch_blueprint, series_styles
+except ImportError:
+    from ecu_emulators.hil_launch import LaunchRun
+    from ecu_emulators.blueprint import launch_blueprint, series_styles
+from dbc.recording import ColumnRecorder, open_recording
+from ecu_emulators.params import load_vehicle
+from ecu_emulators.scenario import get_scenario
+from tcu.control import TcuController
+from tcu.interface import LaunchPhase
+from tcu.params import load_tcu_params
+from _common import record_launch
+sc, veh, prm = get_scenario("paper-2"), load_vehicle(), load_tcu_params()
+tmp = tempfile.mkdtemp(prefix="bench_compare-probe-")
+rec_launch = None
+out = sys.stdout
+sys.stdout = sys.stderr  # anything the project prints stays off the protocol
+for line in sys.stdin:
+    cmd = json.loads(line)
+    gc.collect()
+    if cmd["op"] == "loop":
+        path = os.path.join(tmp, "run.rrd")
+        rr = open_recording(argparse.Namespace(save=path), "probe-" + uuid.uuid4().hex[:8],
+                            launch_blueprint([(sc.name, "hev")]))
+        for p, style in series_styles(f"/{sc.name}/hev", "hev"):
+            rr.log(p, style, static=True)
+        run = LaunchRun(sc, "hev", veh, prm, ColumnRecorder(rr, f"/{sc.name}/hev"), duration_s=cmd["duration"],
+                        bus={"interface": cmd["interface"], "channel": "probe-" + uuid.uuid4().hex,
+                             "preserve_timestamps": True})
+        c0, t0 = time.process_time(), time.perf_counter()
+        run.run()
+        t1, c1 = time.perf_counter(), time.process_time()
+        rr.flush(timeout_sec=60.0)
+        rr.disconnect()
+        os.unlink(path)
+        res = {"wall_s": t1 - t0, "cpu_s": c1 - c0, "ticks": len(run.commands)}
+    else:
+        if rec_launch is None:
+            rec_launch = record_launch("paper-2", "hev")
+        steps, wall, cpu = rec_launch.steps, [], []
+        slip = [i for i, (_, c) in enumerate(steps) if c.phase is LaunchPhase.Slipping]
+        ctl = TcuController(prm, rec_launch.mode, rec_launch.theta_0_C)
+        clock, tclock = time.perf_counter_ns, time.thread_time_ns
+        for i, (meas, _) in enumerate(steps[:slip[-1] + 1]):
+            a, b = tclock(), clock()
+            c = ctl.step(meas)
+            d, e = clock(), tclock()
+            if c.phase is LaunchPhase.Slipping:
+                wall.append((d - b) / 1e3)
+                cpu.append((e - a) / 1e3)
+        res = {"step_us": wall, "step_cpu_us": cpu}
+    out.write(json.dumps(res) + "\\n")
+    out.flush()
+"""
+
+
+class Probe:
+    """One side's probe process."""
+
+    def __init__(self, root: Path, script: Path, side: str) -> None:
+        self.side, self.err = side, script.with_name(f"probe-{side}.err")
+        with self.err.open("w") as err:
+            self.proc = subprocess.Popen([sys.executable, str(script)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                         stderr=err, text=True, env=side_env(root), cwd=root)
+
+    def ask(self, cmd: dict) -> dict:
+        self.proc.stdin.write(json.dumps(cmd) + "\n")
+        self.proc.stdin.flush()
+        line = self.proc.stdout.readline()
+        if not line:
+            why = (self.err.read_text(errors="replace").strip().splitlines() or ["?"])[-1]
+            raise RuntimeError(f"{self.side}'s probe stopped (exit status {self.proc.wait()}): {why}")
+        return json.loads(line)
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.stdin.close()
+            try:
+                self.proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+
+
+def paired(sides: dict[str, Path], tmp: Path, pairs: int, duration: float, interfaces: list[str], log) -> dict:
+    """Both sides' probes in turn, one launch (and one TCU replay) at a time, the order alternating, so the
+    machine's load hits both alike: per figure the median of each side and of the pair ratios."""
+    script = tmp / "probe.py"
+    script.write_text(PROBE)
+    probes = {s: Probe(root, script, s) for s, root in sides.items()}
+    samples: dict[str, dict[str, list[float]]] = {}
+    try:
+        jobs = [("tcu_step_median_us", {"op": "tcu"})] + [
+            (f"loop_{i}_rtf_logging_on", {"op": "loop", "interface": i, "duration": duration}) for i in interfaces]
+        for name, cmd in jobs:  # warm-up: imports, the recorded launch, the first recording
+            for p in probes.values():
+                p.ask(cmd)
+        for k in range(pairs):
+            log(f"paired {k + 1}/{pairs} ...")
+            for name, cmd in jobs:
+                order = ("rev", "tree") if k % 2 == 0 else ("tree", "rev")
+                for side in order:
+                    r = probes[side].ask(cmd)
+                    fig = samples.setdefault(name, {"rev": [], "tree": []})
+                    cpu = samples.setdefault(name.replace("_rtf_", "_rtf_cpu_") if "rtf" in name
+                                             else "tcu_step_cpu_median_us", {"rev": [], "tree": []})
+                    if cmd["op"] == "tcu":
+                        fig[side].append(statistics.median(r["step_us"]))
+                        cpu[side].append(statistics.median(r["step_cpu_us"]))
+                    else:
+                        fig[side].append(cmd["duration"] / r["wall_s"])
+                        cpu[side].append(cmd["duration"] / r["cpu_s"])
+    finally:
+        for p in probes.values():
+            p.close()
+    out = {}
+    for name, v in samples.items():
+        low = not name.startswith("loop_")
+        ratios = [b / a for a, b in zip(v["rev"], v["tree"])]
+        out[name] = {"rev": round(statistics.median(v["rev"]), 3), "tree": round(statistics.median(v["tree"]), 3),
+                     "ratio": round(statistics.median(ratios), 3), "ratio_each_pair": [round(x, 3) for x in ratios],
+                     "lower_is_better": low}
+        out[name]["speedup"] = round(1 / out[name]["ratio"], 3) if low else out[name]["ratio"]
+    return out
+
+
 # --------------------------------------------------------------------------- main
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="bench_compare", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--rev", default=DEFAULT_REV, help=f"git revision to compare the working tree with (default "
                    f"{DEFAULT_REV}, the first wave's main)")
-    p.add_argument("--rounds", type=int, default=3, help="rounds, each running every benchmark once per side, the "
-                   "order of the sides alternating (default 3)")
+    p.add_argument("--rounds", type=int, default=3, help="rounds, each running every benchmark script once per side, "
+                   "the order of the sides alternating (default 3; 0: the paired probe only)")
     p.add_argument("--steps", type=int, default=2000, help="bench_mpc --steps (default 2000)")
     p.add_argument("--warmup", type=int, default=200, help="bench_mpc --warmup (default 200)")
     p.add_argument("--loop-runs", type=int, default=3, help="bench_loop --runs (default 3)")
@@ -216,6 +350,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="bench_loop -i: the interfaces, comma-separated (default inproc,virtual)")
     p.add_argument("--no-loop", action="store_true", help="skip bench_loop (the TCU step only)")
     p.add_argument("--no-mpc", action="store_true", help="skip bench_mpc (the loop only)")
+    p.add_argument("--pairs", type=int, default=10, help="paired probe: launches (and TCU replays) of each side in "
+                   "turn, one at a time (default 10; 0: none)")
     p.add_argument("--table", action="store_true", help="also print a readable table (on stderr)")
     return p
 
@@ -223,8 +359,10 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
-    if args.rounds < 1 or args.steps < 1 or args.warmup < 0 or args.loop_runs < 1 or not args.duration > 0:
-        parser.error("--rounds, --steps, --loop-runs must be >= 1, --warmup >= 0, --duration > 0")
+    if (args.rounds < 0 or args.pairs < 0 or args.rounds + args.pairs == 0 or args.steps < 1 or args.warmup < 0
+            or args.loop_runs < 1 or not args.duration > 0):
+        parser.error("--rounds and --pairs must be >= 0, not both 0; --steps, --loop-runs >= 1, --warmup >= 0, "
+                     "--duration > 0")
     interfaces = [x.strip() for x in args.interface.split(",") if x.strip()]
     if not interfaces:
         parser.error("--interface: expected a comma-separated list of interfaces")
@@ -269,21 +407,31 @@ def main(argv: list[str] | None = None) -> int:
                                                                         "summary_identical_in_every_run"),
                           "mpc_status": dig(mpc, "tcu_mpc_status")}
             rounds.append(rnd)
+        if args.pairs:
+            try:
+                result["paired"] = paired(sides, Path(tmp), args.pairs, args.duration, interfaces, log)
+            except (RuntimeError, OSError, ValueError) as exc:  # a side whose probe cannot run: said, not a traceback
+                result["paired_error"] = f"paired probe: {exc}"
     result["rounds"] = rounds
     result["figures"] = compare(rounds, specs)
     result["errors"] = sorted({f"{s}: {e}" for r in rounds for s in r for e in r[s]["errors"].values()})
+    if "paired_error" in result:
+        result["errors"].append(result["paired_error"])
     result["machine"]["loadavg_before_each_round_after"] = load
-    result["targets"] = targets(result["figures"], rounds)
+    result["targets"] = targets(result["figures"], rounds, result.get("paired"))
     emit(result, _table(result) if args.table else None)
     return 1 if result["errors"] and all(r[s]["errors"] for r in rounds for s in r) else 0
 
 
-def targets(f: dict, rounds: list[dict]) -> dict:
+def targets(f: dict, rounds: list[dict], pair: dict | None = None) -> dict:
     """Issue 26's done criteria against the revision (844be04, the first wave's main), reported, not asserted:
-    TCU step median <= 0.8 x the revision's, in-process real-time factor with logging on >= 1.5 x, and no QP
-    of the TCU's replay at the iteration limit (bench_mpc's statuses, every round)."""
+    TCU step median <= 0.8 x the revision's, in-process real-time factor with logging on >= 1.5 x (from the
+    paired probe where it ran: the median of the pair ratios, else the scripts' medians), and no QP of the
+    TCU's replay at the iteration limit (bench_mpc's statuses, every round)."""
     out = {}
     step, rtf = f.get("tcu_step_median_us", {}), f.get("loop_inproc_rtf_logging_on", {})
+    if pair:
+        step, rtf = pair.get("tcu_step_median_us", step), pair.get("loop_inproc_rtf_logging_on", rtf)
     if step.get("ratio") is not None:
         out["tcu_step_median_le_0_8x_rev"] = {"ratio": step["ratio"], "met": step["ratio"] <= 0.8}
     if rtf.get("ratio") is not None:
@@ -315,7 +463,7 @@ def _table(r: dict) -> str:
     tree = r["sides"]["tree"]
     rows_spec = list(ROWS) + [(f"loop_{i}_{k}", f"-i {i}: {label.strip()}" if not label.startswith("  ")
                                else f"  {label.strip()}") for i in r["config"]["interfaces"] for k, label in LOOP_ROWS]
-    rows = []
+    script_rows = rows = []
     for key, label in rows_spec:
         if key not in f:
             continue
@@ -323,7 +471,6 @@ def _table(r: dict) -> str:
         spread = e.get("ratio_each_round")
         rows.append([label, e["rev"], e["tree"], e["ratio"], e["speedup"], e.get("ratio_of_best_rounds"),
                      " ".join(f"{x:.2f}" for x in spread) if spread else "-"])
-    head = ["figure", f"rev {rev['rev']}", "tree", "tree/rev", "speed-up", "best/best", "ratio each round"]
     state = f"HEAD {tree['head'][:12] if tree['head'] else '?'}" + (" + uncommitted changes"
                                                                      if tree["uncommitted_changes"] else "")
     notes = [f"rev {rev['rev']} = {rev['commit'][:12]}; tree {tree['path']} ({state}); {r['config']['rounds']} "
@@ -332,13 +479,24 @@ def _table(r: dict) -> str:
              "best/best: the tree's best round over the rev's (the least disturbed by other jobs); "
              "the tree's loop figures are with SecOC on unless marked",
              f"load average (1, 5, 15 min) before, after each round: {r['machine']['loadavg_before_each_round_after']}"]
+    if r.get("paired"):
+        rows = [[name, e["rev"], e["tree"], e["ratio"], e["speedup"],
+                 " ".join(f"{x:.2f}" for x in e["ratio_each_pair"])] for name, e in r["paired"].items()]
+        head = ["paired probe (one launch / replay at a time)", f"rev {rev['rev']}", "tree", "tree/rev",
+                "speed-up", "ratio each pair"]
+        notes = [format_table(head, rows, decimals=(1, 2, 2, 3, 3)),
+                 "paired: medians of each side, tree/rev the median of the pair ratios; rtf: simulated s over wall "
+                 "s of LaunchRun.run() (paper-2 HEV, logging on to a .rrd, the tree's default SecOC), rtf_cpu: over "
+                 "the process's CPU s; TCU step: median of one replay's slipping steps, CPU: thread CPU time"] + notes
     for name, t in r["targets"].items():
         notes.append(f"target {name}: {t.get('ratio', t.get('each_round'))} ({'met' if t['met'] else 'NOT met'})")
     notes += [f"ERROR {e}" for e in r["errors"]]
     missing = [f"{k}: missing on {', '.join(e['missing'])}" for k, e in f.items() if e.get("missing")]
-    if missing:
+    if missing and r["rounds"]:
         notes.append("figures a side does not report: " + "; ".join(missing))
-    return format_table(head, rows, decimals=(1, 2, 2, 3, 3, 3)) + "\n" + "\n".join(notes)
+    scripts = format_table(["figure", f"rev {rev['rev']}", "tree", "tree/rev", "speed-up", "best/best",
+                            "ratio each round"], script_rows, decimals=(1, 2, 2, 3, 3, 3)) + "\n" if r["rounds"] else ""
+    return scripts + "\n".join(notes)
 
 
 if __name__ == "__main__":

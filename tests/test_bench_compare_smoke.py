@@ -26,7 +26,7 @@ pytestmark = pytest.mark.skipif(not _git_ok(), reason="needs git and a git check
 @pytest.fixture(scope="module")
 def result() -> tuple[dict, str]:
     proc = subprocess.run([sys.executable, str(SCRIPT), "--rev", "HEAD", "--rounds", "2", "--steps", "20",
-                           "--warmup", "5", "--loop-runs", "1", "--duration", "0.3", "-i", "inproc", "--table"],
+                           "--warmup", "5", "--loop-runs", "1", "--duration", "0.3", "-i", "inproc", "--pairs", "2", "--table"],
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return json.loads(proc.stdout), proc.stderr
@@ -35,14 +35,14 @@ def result() -> tuple[dict, str]:
 def test_json_keys(result):
     r, err = result
     assert "tree/rev" in err and "TCU step median" in err  # the table on stderr, the JSON alone on stdout
-    for key in ("benchmark", "machine", "config", "sides", "rounds", "figures", "errors", "targets"):
+    for key in ("benchmark", "machine", "config", "sides", "rounds", "figures", "errors", "targets", "paired"):
         assert key in r, key
     assert r["benchmark"] == "bench_compare" and r["errors"] == []
     assert len(r["rounds"]) == 2 and r["config"]["interfaces"] == ["inproc"]
     assert len(r["machine"]["loadavg_before_each_round_after"]) == 3
     t = r["targets"]
     assert set(t) == {"tcu_step_median_le_0_8x_rev", "inproc_rtf_logging_on_ge_1_5x_rev", "tree_qps_not_solved"}
-    assert t["tcu_step_median_le_0_8x_rev"]["ratio"] == r["figures"]["tcu_step_median_us"]["ratio"]
+    assert t["tcu_step_median_le_0_8x_rev"]["ratio"] == r["paired"]["tcu_step_median_us"]["ratio"]
     assert t["tree_qps_not_solved"] == {"each_round": [0, 0], "met": True}
 
 
@@ -88,3 +88,21 @@ def test_a_bad_revision_is_one_line(tmp_path):
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1
     assert "no-such-revision-xyz" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_the_paired_probe_times_both_sides_in_turn(result):
+    r, err = result
+    assert "paired probe" in err
+    p = r["paired"]
+    assert set(p) == {"tcu_step_median_us", "tcu_step_cpu_median_us", "loop_inproc_rtf_logging_on",
+                      "loop_inproc_rtf_cpu_logging_on"}
+    for name, e in p.items():
+        assert e["rev"] > 0.0 and e["tree"] > 0.0 and len(e["ratio_each_pair"]) == 2, name
+        assert min(e["ratio_each_pair"]) <= e["ratio"] <= max(e["ratio_each_pair"])
+        assert e["lower_is_better"] is not name.startswith("loop_")
+
+
+def test_rounds_and_pairs_cannot_both_be_zero():
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--rev", "HEAD", "--rounds", "0", "--pairs", "0"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "--rounds and --pairs" in proc.stderr
