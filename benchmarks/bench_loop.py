@@ -61,8 +61,8 @@ project's ``inproc`` (:mod:`dbc.inproc`: one copy a frame instead of one per rec
    tick minus the uninstrumented one.
 
 Run: ``python benchmarks/bench_loop.py [--runs N] [--duration S] [--no-split] [--table]``; prints one
-JSON object on stdout (the table, with ``--table``, on stderr). Target (reported, not asserted):
-``rtf`` >= 20 with logging on.
+JSON object on stdout (the table, with ``--table``, on stderr). Its figures are the machine's, at its
+load: ``bench_compare.py`` runs it for a git revision and the working tree in one run and gives the ratios.
 """
 from __future__ import annotations
 
@@ -85,13 +85,15 @@ import numpy as np
 from _common import emit, format_table, machine, version
 
 import hil_bench.launch as hil_launch
-from dbc.codec import Codec, Receiver
+from dbc.codec import Codec, Receiver, Transmitter
+from dbc.node import BusNode
 from dbc.inproc import InProcessBus
 from dbc.recording import ColumnRecorder, open_recording
 from dbc.secoc import KeyRing, SecOC
 from hil_bench.blueprint import launch_blueprint, series_styles
 from ecu_emulators.clutch_actuator.adapter import ClutchActuatorNode
 from ecu_emulators.ecm.adapter import EcmNode
+from ecu_emulators.emulator import EmulatorNode
 from hil_bench.launch import LaunchRun
 from ecu_emulators.inverter.adapter import InverterNode
 from ecu_emulators.lockstep import Lockstep
@@ -103,7 +105,6 @@ from tcu.bus_io import TcuNode
 from tcu.control import TcuController
 from tcu.params import load_tcu_params
 
-RTF_TARGET = 20.0
 #: the python-can interfaces the loop can run on, and their bus classes (the ``bus.send`` layer)
 INTERFACES = {"virtual": can_virtual.VirtualBus, "inproc": InProcessBus}
 #: instrumented runs of each kind (by node, by layer) and logging state; the median-total one is reported
@@ -123,7 +124,7 @@ NODE_GROUPS = {
     "scheduler": ("scheduler.lockstep", "scheduler.loop"),
 }
 LAYERS = ("dbc.encode", "dbc.check", "dbc.secoc", "bus.send", "bus.recv", "tcu.control", "models", "record.buffer",
-          "record.flush", "other")
+          "record.flush", "node.rx", "node.tx", "node.app", "other")
 
 
 # --------------------------------------------------------------------------- instrumentation
@@ -216,7 +217,17 @@ def layer_patches(prof: Profiler, interface: str) -> list:
          (PlantNode, "integrate", w("models"))]
     p += [(cls, "step", w("models")) for cls in (EcmNode, ClutchActuatorNode, InverterNode)]
     p += [(ColumnRecorder, "signals", w("record.buffer")), (hil_launch, "record_command", w("record.buffer")),
-          (hil_launch, "record_plant", w("record.buffer")), (ColumnRecorder, "flush", w("record.flush"))]
+          (hil_launch, "record_plant", w("record.buffer")), (hil_launch, "record_rx_counts", w("record.buffer")),
+          (ColumnRecorder, "flush", w("record.flush"))]
+    # what was "other": the nodes' receive dispatch, their transmit path around the codec, their own code
+    p += [(cls, m, w("node.rx")) for cls, m in ((BusNode, "on_frame"), (BusNode, "poll"), (PlantNode, "on_frame"),
+                                               (TcuNode, "on_frame"), (BusMonitor, "on_frame"), (BusMonitor, "poll"))]
+    p += [(cls, m, w("node.tx")) for cls, m in ((BusNode, "send"), (BusNode, "_put"), (Transmitter, "encode"),
+                                               (Transmitter, "encode_pdu"))]
+    p += [(cls, m, w("node.app")) for cls, m in (
+        (EmulatorNode, "on_message"), (PlantNode, "on_message"), (TcuNode, "on_message"), (TcuNode, "control_step"),
+        (TcuNode, "send_command"), (EcmNode, "publish"), (ClutchActuatorNode, "publish"), (InverterNode, "publish"),
+        (PlantNode, "publish_harness"), (PlantNode, "publish_sync"), (PlantNode, "publish_car"))]
     p += [(Lockstep, "tick", w("other", mark=True)), (hil_launch, "run_lockstep", w("other"))]
     return p
 
@@ -473,10 +484,6 @@ def main(argv: list[str] | None = None) -> int:
     # timed and instrumented runs alike, on every interface: the same launch to the last digit
     result["launch"] = {**summaries[0], "summary_identical_in_every_run": all(s == summaries[0] for s in summaries)}
     result["machine"]["loadavg_before_after"] = [load_before, _loadavg()]
-    result["targets"] = {"rtf_ge_20_logging_on": {
-        iface: {"value": res["logging_on"]["rtf"], "met": res["logging_on"]["rtf"] >= RTF_TARGET}
-        for iface, res in result["by_interface"].items()},
-        "rtf_needed_us_per_tick": round(1e4 / RTF_TARGET, 1)}
     emit(result, _table(result) if args.table else None)
     return 0
 
@@ -512,9 +519,9 @@ def _interface_table(r: dict, iface: str, res: dict) -> str:
             ["SecOC's cost, % (median of run pairs)", res["secoc_cost_pct"]["logging_on"]["median_of_pairs"],
              res["secoc_cost_pct"]["logging_off"]["median_of_pairs"]]]
     out = [format_table(head, rows, decimals=(2, 2, 2)),
-           f"{r['config']['runs']} runs of {r['config']['duration_s']:g} s ({on['ticks']} ticks) each; target rtf >= "
-           f"{RTF_TARGET:g} with logging on ({r['targets']['rtf_needed_us_per_tick']} us per tick): "
-           f"{'met' if r['targets']['rtf_ge_20_logging_on'][iface]['met'] else 'NOT met'}; .rrd {on.get('rrd_bytes')} bytes"]
+           f"{r['config']['runs']} runs of {r['config']['duration_s']:g} s ({on['ticks']} ticks) each; .rrd "
+           f"{on.get('rrd_bytes')} bytes (absolute figures are this machine's at its load: compare revisions with "
+           f"bench_compare.py)"]
     if "split_by_node" in res:
         s_on, s_off = res["split_by_node"]["logging_on"], res["split_by_node"]["logging_off"]
         rows = []
@@ -542,7 +549,11 @@ def _interface_table(r: dict, iface: str, res: dict) -> str:
         rows.append(["total (instrumented)", l_on["total_us_per_tick"]["mean_calm"], 100.0, None,
                      l_off["total_us_per_tick"]["mean_calm"], 100.0])
         head = ["us per tick, by layer", "on mean", "on %", "calls/tick", "off mean", "off %"]
-        out += ["", format_table(head, rows, decimals=(1, 1, 1, 1, 1, 1))]
+        out += ["", format_table(head, rows, decimals=(1, 1, 1, 1, 1, 1)),
+                f"instrumentation overhead (median tick): {l_on['instrumentation_overhead_us_per_tick']:+} us on, "
+                f"{l_off['instrumentation_overhead_us_per_tick']:+} off, {l_on['wrapped_calls_per_tick']} wrapped calls "
+                "per tick: a wrapped call's timer lands in its caller's exclusive time (node.rx and node.tx hold most "
+                "of the calls)"]
     return "\n".join(out)
 
 

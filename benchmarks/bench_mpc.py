@@ -38,6 +38,7 @@ JSON object on stdout (the table, with ``--table``, on stderr).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import gc
 import os
 import random
@@ -51,8 +52,9 @@ import numpy as np
 
 from _common import RecordedLaunch, emit, format_table, machine, record_launch, summary, version
 from tcu.control import TcuController
-from tcu.control.mpc import LaunchMpc
+from tcu.control.mpc import SOLVERS, LaunchMpc
 from tcu.interface import LaunchPhase, MpcStatus
+from dbc.config import ConfigError
 from tcu.params import TcuParams, load_tcu_params
 
 #: Agreement of the first move with ours, N·m. Our OSQP stops at eps_abs = eps_rel = 1e-4 on the
@@ -196,23 +198,24 @@ def run_qp_alone(ours: OursRun, params: TcuParams, mode: str, warmup: int) -> di
     per step the same vectors (and P at the W_u switch) and the same warm-start resets (slipping start,
     switch, fallback). Times the ``solve()`` calls alone: one, or two where the engine cap bound."""
     mp, T_e_max = params.mpc, params.limits.T_e_max
-    fast = LaunchMpc(params, mode)._fast  # does the TCU call the osqp extension directly (its fast path)?
+    probe = LaunchMpc(params, mode)._qp_free
+    fast = probe.fast is not None  # does the TCU call the osqp extension directly (its fast path)?
     wall, info_us, iters, match, n_capped = [], [], [], True, 0
     mirror = None
     p_on = False
     clock = time.perf_counter_ns
 
-    def solve(prob, q, l, u) -> tuple[float, float, int]:
+    def solve(qp, q, l, u) -> tuple[float, float, int]:
         if fast:  # the call the TCU makes (LaunchMpc's fast path), timed alone
-            res = prob._solver
-            res.update_data_vec(q=q, l=l, u=u)
+            res = qp.fast
+            res.update_data_vec(q, l, u)
             t0 = clock()
             res.solve()
             t1 = clock()
         else:
-            prob.update(q=q, l=l, u=u)
+            qp.prob.update(q=q, l=l, u=u)
             t0 = clock()
-            res = prob.solve(raise_error=False)
+            res = qp.prob.solve(raise_error=False)
             t1 = clock()
         return (t1 - t0) / 1e3, res.info.solve_time * 1e6, int(res.info.iter)
 
@@ -222,15 +225,15 @@ def run_qp_alone(ours: OursRun, params: TcuParams, mode: str, warmup: int) -> di
             mirror = LaunchMpc(params, mode)
             p_on = False
         if s.em_assist != p_on:
-            mirror._prob.update(Px=mirror._Px_on if s.em_assist else mirror._Px_off)
-            mirror._prob_cap.update(Px=mirror._Pkx_on if s.em_assist else mirror._Pkx_off)
+            mirror._qp_free.set_P(s.em_assist)
+            mirror._qp_cap.set_P(s.em_assist)
             p_on = s.em_assist
             mirror._reset_warm_start(s.u_prev)
         u_free = s.u.copy()
         u_free[0:mirror._nu:3] = T_e_max  # the first solve is the QP without the engine cap
-        w, inf, it = solve(mirror._prob, s.q, s.l, u_free)
+        w, inf, it = solve(mirror._qp_free, s.q, s.l, u_free)
         if s.capped:
-            w2, inf2, it2 = solve(mirror._prob_cap, *mirror._capped_vectors(float(s.u[0]), s.q, s.l, s.u))
+            w2, inf2, it2 = solve(mirror._qp_cap, *mirror._capped_vectors(float(s.u[0]), s.q, s.l, s.u))
             w, inf, it = w + w2, inf + inf2, it + it2
         st = ours.status[j]
         if st not in (MpcStatus.Solved, MpcStatus.SolvedInaccurate):  # ours fell back: fresh warm start
@@ -249,6 +252,39 @@ def run_qp_alone(ours: OursRun, params: TcuParams, mode: str, warmup: int) -> di
             "call": "the osqp extension's solve(), as LaunchMpc calls it" if fast else "osqp.OSQP.solve()",
             "note": "fresh LaunchMpc instances mirroring ours step for step (same setup, settings, vectors, "
                     "warm-start resets); wall = the solve() calls alone (two where the engine cap bound)"}
+
+
+# --------------------------------------------------------------------------- the other QP solvers of the TCU
+def run_backend(solver: str, rec: RecordedLaunch, params: TcuParams, ours: OursRun, total: int, warmup: int) -> dict:
+    """The same replay as ours with ``[mpc] solver = solver``: its TCU step, and its applied first move against
+    ours at every step (the QPs are its own: each controller feeds back its own moves, so they drift apart
+    only by the two solvers' differences). Timed launch by launch alternately with ours again (``paired``),
+    so a change of the machine's load hits both: ``ratio_vs_ours_paired`` is the one to read."""
+    prm = dataclasses.replace(params, mpc=dataclasses.replace(params.mpc, solver=solver))
+    try:
+        LaunchMpc(prm, rec.mode)
+    except ConfigError as exc:
+        return {"skipped": str(exc)}
+    run = run_ours(rec, prm, total, warmup)
+    n = min(len(run.u0), len(ours.u0))
+    diffs = [float(np.max(np.abs(run.u0[j] - ours.u0[j]))) for j in range(warmup, n)]
+    st = summary(run.step_us)
+    statuses = {MpcStatus(v).name: run.status[warmup:].count(v) for v in sorted(set(run.status))}
+    per_launch = len(rec.slipping)
+    paired: dict[str, list[float]] = {"ours": [], solver: []}
+    while len(paired[solver]) < total - warmup:
+        for name, p in (("ours", params), (solver, prm)):
+            paired[name] += run_ours(rec, p, per_launch, 0).step_us
+    med = {k: summary(v)["median"] for k, v in paired.items()}
+    return {"solver": solver, "tcu_step_us": {k: st[k] for k in ("median", "p99", "max", "mean", "n")},
+            "tcu_step_thread_cpu_us": summary(run.step_cpu_us),
+            "solver_reported_us": summary(run.osqp_solve_us), "iterations": summary(run.iterations, 0),
+            "status": statuses, "replay_max_abs_diff_vs_recording": run.replay_max_diff,
+            "paired_median_us": med, "ratio_vs_ours_paired": _ratio(med[solver], med["ours"]),
+            "u0_max_abs_diff_vs_ours_Nm": round(max(diffs), 5) if diffs else None,
+            "u0_agree": bool(diffs) and max(diffs) <= U0_TOL_NM and set(statuses) <= {"Solved"},
+            "note": f"TcuController.step with [mpc] solver = {solver!r}, the same replay; u0: the applied first move "
+                    "[T_e, T_fc, T_m] of each timed step against ours; paired: whole launches of each in turn"}
 
 
 # --------------------------------------------------------------------------- peers
@@ -603,6 +639,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--warmup", type=int, default=200, help="untimed MPC steps before them (default 200)")
     p.add_argument("--peers", default="all", metavar="LIST",
                    help=f"comma-separated subset of {','.join(PEERS)}, 'all' (default: all installed) or 'none'")
+    p.add_argument("--solvers", default="all", metavar="LIST",
+                   help=f"the TCU's other QP solvers ([mpc] solver) to run the same replay with, of {','.join(SOLVERS)} "
+                        "('all' = every one but the file's, default; 'none')")
     p.add_argument("--seed", type=int, default=0, help="seeds Python's and NumPy's global RNGs (the benchmark "
                    "itself draws nothing: the launch and the replay are deterministic); default 0")
     p.add_argument("--scenario", default="paper-2", help="launch scenario (default paper-2)")
@@ -610,20 +649,27 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _names(parser: argparse.ArgumentParser, option: str, text: str, allowed: tuple[str, ...]) -> list[str] | None:
+    """The comma-separated names of an option ("none": [], "all": None), each one of ``allowed``."""
+    if text == "all":
+        return None
+    if text == "none":
+        return []
+    names = [x.strip() for x in text.split(",") if x.strip()]
+    bad = [x for x in names if x not in allowed]
+    if bad:
+        parser.error(f"{option}: unknown {bad[0]!r} (expected some of {', '.join(allowed)})")
+    return names
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
     if args.steps < 1 or args.warmup < 0:
         parser.error("--steps must be >= 1 and --warmup >= 0")
-    if args.peers == "all":
-        peers = list(PEERS)
-    elif args.peers == "none":
-        peers = []
-    else:
-        peers = [x.strip() for x in args.peers.split(",") if x.strip()]
-        bad = [x for x in peers if x not in PEERS]
-        if bad:
-            parser.error(f"--peers: unknown {bad[0]!r} (expected some of {', '.join(PEERS)})")
+    peers = _names(parser, "--peers", args.peers, PEERS)
+    peers = list(PEERS) if peers is None else peers
+    solvers = _names(parser, "--solvers", args.solvers, SOLVERS)  # None: every one but the configured
     load_before = _loadavg()
     random.seed(args.seed)
     np.random.seed(args.seed)
@@ -668,6 +714,11 @@ def main(argv: list[str] | None = None) -> int:
                               "(abs and rel) gives <= ~0.012 N m from the exact QP optimum here; see U0_TOL_NM"),
         "peers": {},
     }
+    result["config"]["solver"] = params.mpc.solver
+    result["solvers"] = {}
+    for solver in (s for s in SOLVERS if s != params.mpc.solver) if solvers is None else solvers:
+        log(f"[mpc] solver = {solver} ...")
+        result["solvers"][solver] = run_backend(solver, rec, params, ours, args.warmup + args.steps, args.warmup)
     moves: dict[str, dict[int, np.ndarray]] = {}
     for name in peers:
         log(f"peer {name} ...")
@@ -726,6 +777,17 @@ def _table(r: dict) -> str:
              qp["osqp_solve_wall_us"]["max"], None, None, "-"],
             ["ours: OSQP info.solve_time", r["tcu_osqp_info_solve_time_us"]["median"],
              r["tcu_osqp_info_solve_time_us"]["p99"], r["tcu_osqp_info_solve_time_us"]["max"], None, None, "-"]]
+    for name, v in r.get("solvers", {}).items():
+        if "skipped" in v:
+            rows.append([f"ours, solver {name}", None, None, None, None, None, "skipped: " + v["skipped"]])
+            continue
+        t = v["tcu_step_us"]
+        rows.append([f"ours, solver {name}: step", t["median"], t["p99"], t["max"], v["ratio_vs_ours_paired"],
+                     v["u0_max_abs_diff_vs_ours_Nm"], "yes" if v["u0_agree"] else "NO"])
+        c = v["tcu_step_thread_cpu_us"]
+        rows.append([f"ours, solver {name}: CPU time", c["median"], c["p99"], c["max"], None, None, "-"])
+        q = v["solver_reported_us"]
+        rows.append([f"ours, solver {name}: its solve time", q["median"], q["p99"], q["max"], None, None, "-"])
     for name, v in r["peers"].items():
         if "skipped" in v:
             rows.append([name, None, None, None, None, None, "skipped: " + v["skipped"]])
@@ -737,7 +799,9 @@ def _table(r: dict) -> str:
     cap = r["tcu_step_us_by_engine_cap"]
     notes = [f"OSQP iterations: median {it['median']:.0f}, p99 {it['p99']:.0f}, max {it['max']:.0f}; "
              f"{r['config']['steps']} steps after {r['config']['warmup']} warm-up; u0 tolerance {r['u0_tolerance_Nm']} N m",
-             "peer/ours: do-mpc and cvxpy against our whole TCU step, daqp and quadprog against our OSQP solve() alone",
+             "peer/ours: do-mpc and cvxpy against our whole TCU step, daqp and quadprog against our OSQP solve() alone; "
+             f"'ours, solver X': the TCU with [mpc] solver = X (ours: {r['config'].get('solver')}); peer/ours from whole "
+             "launches of each timed in turn (paired_median_us); its first move against ours",
              f"TCU step median with the engine cap (a second solve) {cap['capped'].get('median')} us on "
              f"{cap['capped']['n']} steps, without {cap['free'].get('median')} us on {cap['free']['n']}",
              *_failures(r["peers"]),
