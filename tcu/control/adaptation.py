@@ -160,6 +160,7 @@ class ClutchCharacteristic:
         self._sxy, self._sxx = np.zeros(n), np.zeros(n)
         self._syy = self._n = 0.0
         self.samples = 0  #: steps learnt from in this launch
+        self._last: tuple[int, tuple[float, float]] = (-1, self.prior)  # (samples, estimate) of the last fit
 
     def observe(self, prev: TcuMeasurement, meas: TcuMeasurement) -> None:
         """One step: ``prev``'s actuals over the step to ``meas`` (both valid, nothing suspect)."""
@@ -181,15 +182,21 @@ class ClutchCharacteristic:
         """``(scale, shift_mm)``: the prior until ``N_MIN`` steps were learnt, then the best fit, bounded."""
         if self.samples < self.N_MIN:
             return self.prior
-        ok = self._sxx > 1e-9
+        if self._last[0] == self.samples:
+            return self._last[1]  # nothing learnt since the last fit
+        sxy, sxx = self._sxy, self._sxx
+        ok = sxx > 1e-9
         if not ok.any():
             return self.prior
-        scale = np.where(ok, self._sxy / np.where(ok, self._sxx, 1.0), 0.0)
+        # the least-squares scale of each shift, bounded (where sxx is 0 the shift explains nothing: its
+        # residual is infinite, whatever its scale); numpy's methods and operators, not its functions
+        # (np.clip and np.argmin cost their Python wrappers: this runs every step of a launch)
         lo, hi = self._scale_range
-        scale = np.clip(scale, lo, hi)
-        resid = np.where(ok, self._syy - 2.0 * scale * self._sxy + scale * scale * self._sxx, np.inf)
-        i = int(np.argmin(resid))
-        return float(scale[i]), float(self.shifts[i])
+        scale = np.minimum(np.maximum(sxy / np.maximum(sxx, 1e-9), lo), hi)
+        resid = np.where(ok, self._syy - 2.0 * scale * sxy + scale * scale * sxx, np.inf)
+        i = int(resid.argmin())
+        self._last = (self.samples, (float(scale[i]), float(self.shifts[i])))
+        return self._last[1]
 
 
 class BuildUpFit:

@@ -138,5 +138,5 @@ class ClutchModelInverse:
 
     def torque_nominal_array(self, x_to_mm: np.ndarray) -> np.ndarray:
         """:meth:`torque_nominal` of an array of positions, N·m."""
-        delta = np.clip((self._x_stroke - x_to_mm) / self._i_lev - self._g0, 0.0, self._d_max)
+        delta = np.minimum(np.maximum((self._x_stroke - x_to_mm) / self._i_lev - self._g0, 0.0), self._d_max)
         return self._gain * self._F_max * np.expm1(self._k * delta / self._d_max) / self._ek1

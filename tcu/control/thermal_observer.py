@@ -12,7 +12,9 @@ MPC output) and the measured engine and clutch speeds, and uses the clutch-mater
 β = 0 open (no facing contact, P = 0), β = 1 clamped (slipping or locked). For a fixed β this is
 the linear system dθ/dt = A_β θ + B_β [P, 1]ᵀ (θ_h folded into the constant input), so one step of
 length dt with P held is the exact zero-order-hold map θ⁺ = Φ θ + Γ [P, 1]ᵀ,
-[Φ Γ; 0 I] = expm([A_β B_β; 0 0] dt). The (Φ, Γ) pairs are cached per (β, dt to the ns).
+[Φ Γ; 0 I] = expm([A_β B_β; 0 0] dt). The (Φ, Γ) pairs are cached per (β, dt to the ns), as Python
+floats: the step is nine products on a 3-vector, which numpy's call overhead made the TCU step's
+third-largest cost.
 
 With ``tau_c`` the reference reaches eq. (5) through the clutch actuator's unit-gain first-order lag of
 [P19] (τ_c = 0.1 s): the torque the clutch transmits follows T_fc^ref with that lag, so while the
@@ -57,8 +59,10 @@ class ThermalObserver:
         th = np.broadcast_to(np.asarray(theta_0, dtype=float), (3,)).copy()
         if not np.all(np.isfinite(th)):
             raise ValueError(f"theta_0 must be finite, got {theta_0!r}")
-        self._theta = th
-        self._cache: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._theta = tuple(float(v) for v in th)  # (θ_b, θ_cm, θ_fs), °C
+        #: (β, dt in ns) -> (Φ's rows, Γ's P column, Γ's constant column), floats
+        self._cache: dict[tuple[int, int], tuple[tuple[tuple[float, float, float], ...], tuple[float, ...],
+                                                 tuple[float, ...]]] = {}
         if dt_nominal is not None and dt_nominal > 0.0:
             for beta in (0, 1):
                 self._zoh(beta, int(round(dt_nominal * 1e9)))
@@ -79,7 +83,7 @@ class ThermalObserver:
         ])
         return A, B
 
-    def _zoh(self, beta: int, dt_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _zoh(self, beta: int, dt_ns: int):
         key = (beta, dt_ns)
         hit = self._cache.get(key)
         if hit is not None:
@@ -88,7 +92,8 @@ class ThermalObserver:
         M = np.zeros((5, 5))
         M[:3, :3], M[:3, 3:] = A, B
         E = expm(M * (dt_ns * 1e-9))
-        hit = (np.ascontiguousarray(E[:3, :3]), E[:3, 3].copy(), E[:3, 4].copy())
+        hit = (tuple(tuple(float(v) for v in row) for row in E[:3, :3]), tuple(float(v) for v in E[:3, 3]),
+               tuple(float(v) for v in E[:3, 4]))
         if len(self._cache) >= _CACHE_MAX:
             self._cache.pop(next(iter(self._cache)))
         self._cache[key] = hit
@@ -106,7 +111,7 @@ class ThermalObserver:
         A non-finite power input is taken as 0 W, so the estimate never becomes NaN.
         """
         if not (dt > 0.0 and math.isfinite(dt)):
-            return float(self._theta[1])
+            return self._theta[1]
         beta = 1 if clamped else 0
         T = max(T_fc_ref, 0.0) if math.isfinite(T_fc_ref) else 0.0
         if self._tau_c is not None:
@@ -117,15 +122,17 @@ class ThermalObserver:
         if not math.isfinite(P):
             P = 0.0
         Phi, g_P, g_1 = self._zoh(beta, int(round(dt * 1e9)))
-        self._theta = Phi @ self._theta + g_P * P + g_1
-        return float(self._theta[1])
+        b, cm, fs = self._theta
+        self._theta = tuple(r0 * b + r1 * cm + r2 * fs + gp * P + g1
+                            for (r0, r1, r2), gp, g1 in zip(Phi, g_P, g_1))
+        return self._theta[1]
 
     @property
     def theta_cm(self) -> float:
         """Clutch-material (interface) temperature estimate θ̂_cm, °C."""
-        return float(self._theta[1])
+        return self._theta[1]
 
     @property
     def state(self) -> tuple[float, float, float]:
         """(θ̂_b, θ̂_cm, θ̂_fs), °C (a copy: the state is read-only)."""
-        return (float(self._theta[0]), float(self._theta[1]), float(self._theta[2]))
+        return self._theta
