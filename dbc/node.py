@@ -16,11 +16,13 @@ from typing import Iterable, Iterator, Mapping
 
 import can
 from can.interfaces.udp_multicast import UdpMulticastBus
+from can.interfaces.virtual import VirtualBus
 
 from .codec import MAX_COUNTER_DELTA, Codec, Receiver, RxCounters, Transmitter, profile2_crc
 from .secoc import KeyRing, SecOC
 
-__all__ = ["BusNode", "frame_fault", "receive", "drain", "SECURITY_EVENTS"]
+__all__ = ["BusNode", "frame_fault", "receive", "drain", "acceptance_filters", "SECURITY_EVENTS",
+           "SOFTWARE_FILTERED"]
 
 #: frames a node keeps of each id it sends, to recognise their echoes on a bus that hears itself
 #: (udp_multicast returns them late, after a burst: the freshness syncs answering several challenges
@@ -34,6 +36,20 @@ MAX_RECV_ERRORS = 64
 #: to the matrix (any bus carries those), a secured frame before its freshness is known (``unsynced``)
 SECURITY_EVENTS = frozenset(("bad_id", "dlc", "fd", "masquerade", "auth", "replay", "crc", "counter", "range",
                              "undecodable", "tick"))
+#: interfaces on which python-can filters in software, inside ``recv``: there an acceptance filter buys
+#: nothing over the node's own id check, and it makes ``recv(0)`` return ``None`` at the first filtered
+#: frame although more are queued (inproc filters on delivery, socketcan in the kernel)
+SOFTWARE_FILTERED = frozenset({"virtual", "udp_multicast"})
+_SOFTWARE_FILTERED_BUSES = (VirtualBus, UdpMulticastBus)
+
+
+def acceptance_filters(codec: Codec, rx_names: Iterable[str], tx_names: Iterable[str]) -> list[dict]:
+    """python-can ``can_filters`` that pass exactly what a node must see, as its CAN controller's
+    acceptance filter: the messages it receives, its own ids (a frame there it did not send is a
+    masquerade) and every SecOC management frame (the freshness challenge and syncs); not the matrix's
+    frames for other nodes, ``HIL_*`` or ids foreign to the matrix."""
+    names = dict.fromkeys([*rx_names, *tx_names, *(s.name for s in codec.by_name.values() if s.management)])
+    return [{"can_id": codec.by_name[n].frame_id, "can_mask": 0x7FF, "extended": False} for n in names]
 
 
 def frame_fault(msg: can.Message) -> str | None:
@@ -287,6 +303,15 @@ class BusNode:
             self._event(fid, outcome)
         else:
             self.rx.counts.secoc += 1
+
+    def filter_bus(self) -> None:
+        """Set the bus's acceptance filter to :func:`acceptance_filters` of this node, where the interface
+        filters before the node (inproc on delivery, socketcan in the kernel, a vendor's CAN controller):
+        the frames for other nodes (on the default bench two in three of a node's frames) are not copied
+        to it at all. Not on :data:`SOFTWARE_FILTERED` interfaces."""
+        if not isinstance(self.bus, _SOFTWARE_FILTERED_BUSES):
+            self.bus.set_filters(acceptance_filters(self.codec, [s.name for s in self.rx.specs.values()],
+                                                    list(self._own.values())))
 
     def recv(self, timeout: float | None) -> can.Message | None:
         """One frame from the bus within ``timeout`` s, or ``None`` (see :func:`receive`)."""

@@ -42,6 +42,7 @@ def build_nodes(names: Iterable[str], vehicle: VehicleParams, scenario: Scenario
     for node in NODES:
         if node.name in wanted:
             nodes[node.name] = node.build(open_bus(node.name), codec, vehicle, scenario, keys)
+            nodes[node.name].filter_bus()  # its acceptance filter, where the interface has one
     for node in nodes.values():
         injector = FaultInjector(node.name, faults, codec)
         node.faults = injector if injector.faults else None

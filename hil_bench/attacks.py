@@ -88,9 +88,11 @@ class Attacker:
 
     def forge(self, name: str, values: Mapping[str, float], counter: int, fv_low: int) -> bytes:
         """A frame of ``name`` with ``values``, a valid E2E CRC for ``counter``, and a guessed SecOC
-        trailer (truncated freshness ``fv_low``, a random 24-bit authenticator: 2^-24 to be right)."""
+        trailer (truncated freshness ``fv_low``, a random 24-bit authenticator: 2^-24 to be right). A
+        signal ``values`` leaves out is sent at its ``SafeValue``, else at 0 within its range."""
         spec = self.codec.by_name[name]
-        pdu = self.codec.encode(name, values, counter, strict=False)
+        full = {s: spec.safe.get(s, min(max(0.0, spec.limits[s][0]), spec.limits[s][1])) for s in spec.payload}
+        pdu = self.codec.encode(name, {**full, **values}, counter, strict=False)
         if spec.secoc is None:
             return pdu
         return pdu + bytes((fv_low & 0xFF,)) + self.rng.randbytes(3)

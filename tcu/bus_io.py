@@ -30,7 +30,7 @@ import can
 
 from dbc.codec import Codec, signal_choices
 from dbc.config import ConfigError
-from dbc.node import BusNode
+from dbc.node import SOFTWARE_FILTERED, BusNode, acceptance_filters
 from dbc.secoc import KeyRing
 
 from .interface import Controller, TcuCommand, TcuMeasurement
@@ -61,19 +61,10 @@ def required_inputs(mode: str) -> tuple[str, ...]:
 
 
 def rx_filters(codec: Codec) -> list[dict]:
-    """python-can ``can_filters`` that pass exactly what the TCU must see: :data:`RX_MESSAGES`, its own
-    ids (:data:`TX_MESSAGES` and its freshness sync: a frame there it did not send is a masquerade)
-    and SecOC's freshness challenge and the syncs of its inputs' senders; never ``HIL_*``."""
-    senders = {codec.by_name[n].sender for n in RX_MESSAGES} | {NODE}
-    names = [*RX_MESSAGES, *TX_MESSAGES, *(s.name for s in codec.by_name.values()
-                                            if s.management == "Challenge" or (s.management and s.sender in senders))]
-    return [{"can_id": codec.by_name[n].frame_id, "can_mask": 0x7FF, "extended": False} for n in names]
-
-
-#: interfaces on which python-can filters in software, inside ``recv``: there a bus filter
-#: buys nothing over :class:`TcuNode`'s own id check, and it makes ``recv(0)`` return
-#: ``None`` at the first filtered frame although more are queued
-SOFTWARE_FILTERED = frozenset({"virtual", "udp_multicast"})  # not inproc: it filters on delivery
+    """python-can ``can_filters`` that pass exactly what the TCU must see (:func:`dbc.node.acceptance_filters`):
+    :data:`RX_MESSAGES`, its own ids (:data:`TX_MESSAGES`: a frame there it did not send is a masquerade)
+    and SecOC's freshness challenge and syncs; never ``HIL_*``."""
+    return acceptance_filters(codec, RX_MESSAGES, TX_MESSAGES)
 
 
 def bus_filter_kwargs(interface: str, codec: Codec) -> dict:

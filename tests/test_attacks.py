@@ -46,14 +46,13 @@ def attack(prefix: str) -> dict:
 def test_malformed_frames_kill_no_node_and_are_counted_by_kind(clean):
     r = attack("malformed")
     assert r["error"] is None and r["tcu_steps"] == r["ticks"] == TICKS  # every node ran the whole launch
-    # each tick, to each of the 4 emulators (the TCU's acceptance filter, a CAN controller's on the in-process bus,
-    # passes its own ids only): 2 bad ids, a DLC that is not the data's (on ECM_Status: the TCU's too) and a classic
-    # frame of 64 bytes, a bit-rate switch on a classic frame; then, to whom the message is for: an FD
-    # HIL_EngineShaft (the ECM, and the plant, its sender: FD on a classic message), a classic ECM_Status (the TCU,
-    # the plant and the ECM, its sender: a secured message as a classic frame). None is a masquerade: no receiver
-    # would take it
-    n = 4 * TICKS
-    assert r["rejected"] == {"bad_id": 2 * n, "dlc": 2 * n + TICKS, "fd": n + 5 * TICKS}, r["rejected"]
+    # each tick: the nodes' acceptance filters (a CAN controller's, on the in-process bus) pass each its own ids
+    # and what it receives; the plant, the time master, has none. So the 2 bad ids reach the plant only; the rest
+    # reach whom the message is for: a DLC that is not the data's on ECM_Status (the TCU, the plant, the ECM, its
+    # sender), on HIL_EngineShaft a classic frame of 64 bytes, a bit-rate switch on a classic frame and an FD frame
+    # on a classic message (each to the ECM and the plant, its sender), a classic ECM_Status (the TCU, the plant and
+    # the ECM: a secured message as a classic frame). None is a masquerade: no receiver would take it
+    assert r["rejected"] == {"bad_id": 2 * TICKS, "dlc": (3 + 2) * TICKS, "fd": (2 + 2 + 3) * TICKS}, r["rejected"]
     assert r["summary"] == clean["hev"]
 
 
@@ -192,8 +191,10 @@ def test_the_tcu_steps_exactly_once_per_tick_while_the_master_resends(open_virtu
                          rejoin_resend_s=0.0005)
     assert ticks == 100
     assert tcu.steps == ticks  # one step per tick: on main (re-encoded re-sends) it stepped once per re-send
-    assert tcu.rx.per_message["VEH_Speeds"].repeat >= 10 * 2  # re-sends it dropped, 2 or more at each late tick
-    assert nodes["inverter"].rx.per_message["VEH_Speeds"].repeat >= 10 * 2  # a node that had them dropped them too
+    # re-sends dropped, at least one at each of the 10 late ticks (every 0.5 ms of the 3 ms: about 6 on a quiet
+    # machine, fewer when a loaded machine runs the loop slower), by the TCU and by a node that had them too
+    assert tcu.rx.per_message["VEH_Speeds"].repeat >= 10
+    assert nodes["inverter"].rx.per_message["VEH_Speeds"].repeat >= 10
 
 
 BABBLE_IDS = ("0x200", "0x201", "0x202", "0x100", "0x101", "0x102")  # the status ids, the TCU's request ids

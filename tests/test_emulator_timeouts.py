@@ -80,13 +80,13 @@ def test_clutch_actuator_holds_then_opens_slowly_when_its_request_is_lost(rig):
 
 def test_engine_falls_back_to_idle_when_its_request_is_lost(rig):
     ecm, tester, tx = rig("ecm")
-    crank = lambda w: can.Message(arbitration_id=0x400, data=plant_tx.encode("HIL_EngineShaft", {"CrankSpeed": w})[1],
+    crank = lambda w: can.Message(arbitration_id=0x400, data=plant_tx.encode("HIL_EngineShaft", {"CrankSpeed": w, "ClutchShaftSpeed": 0.0})[1],
                                   is_extended_id=False)
     plant_tx = Transmitter(CODEC, ["HIL_EngineShaft"])
     for k in range(1, 200):
         tester.send(crank(150.0))
         tick(ecm, tester, k, ("TCU_EngineRequest", {"AccelPedalRequest": 60.0, "EngineTorqueRef": 150.0,
-                                                    "LaunchPhase": 1}), tx)
+                                                    "LaunchPhase": 1, "SafeStateCause": 0}), tx)
     assert ecm.model.out.pedal_pct == pytest.approx(60.0)
     for k in range(200, 210):
         tester.send(crank(150.0))
@@ -102,7 +102,7 @@ def test_a_real_time_ecm_sends_no_status_before_its_crank_speed(rig):
     ecm.enter_realtime()
     ecm.task(0.01, 0.01)
     assert tester.recv(0.05) is None
-    fid, data = Transmitter(CODEC, ["HIL_EngineShaft"]).encode("HIL_EngineShaft", {"CrankSpeed": 84.5})
+    fid, data = Transmitter(CODEC, ["HIL_EngineShaft"]).encode("HIL_EngineShaft", {"CrankSpeed": 84.5, "ClutchShaftSpeed": 0.0})
     tester.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
     ecm.poll()
     ecm.task(0.01, 0.02)

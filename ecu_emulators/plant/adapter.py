@@ -44,6 +44,10 @@ class PlantNode(BusNode):
         return (f"an authentic {frame}{'' if frame == message else f' for {message}'} that this plant did not send, "
                 f"with a freshness value above its own")
 
+    def filter_bus(self) -> None:
+        """No acceptance filter: the time master hears every answer of a lockstep tick, the TCU's requests
+        to the ECUs too (:mod:`ecu_emulators.lockstep`), which it does not receive."""
+
     def on_frame(self, msg: can.Message) -> None:
         self.seen.add(msg.arbitration_id)
         super().on_frame(msg)
