@@ -32,27 +32,48 @@ class EngineMapOffset:
     own): the error e = T_e,actual − (T_map(pedal sent, ω_e) + ΔT) moves ΔT by ``gain`` · e. An engine
     that gives more than the map and the offset say is learnt at once. One that gives less may be
     boost-limited (the turbo build-up, parameters.md §1.6), which the map cannot tell from a weaker
-    engine, except below the envelope's lowest torque without boost, ``T_NA_min``: no engine of the
-    envelope is boost-limited there, so a shortfall there is learnt too, above it ΔT only falls back
-    towards 0 (the engine cap and the MPC handle a turbo that lags). Both matter at the end of the slip:
-    the final approach moves the engine onto the clutch's speed, and a mismatch eats that move each
-    step (measured before: an engine 10 N·m above its map held a steady 2.2 rad/s of slip; one 6 N·m
-    below it, on a flat road with the EM pulling, a steady −0.5 rad/s; neither locked up). ΔT is bounded
-    by the envelope: ± the full-load curve's ``T_fl_rel`` at ω_e plus ``offset_T_e``.
+    engine, except where even the envelope's weakest and slowest engine would have delivered what was
+    asked by now: its torque without boost ``T_NA_min`` plus the boost its slowest lag ``tau_tb_max``
+    has built up since the launch began towards what was asked (simulated here as the plausibility's low
+    engine band does it). A shortfall there is the map's (a full-load curve lower than the nominal one
+    included) and is learnt too; elsewhere ΔT only
+    falls back towards 0 (the engine cap and the MPC handle a turbo that lags). Both matter at the end
+    of the slip: the final approach moves the engine onto the clutch's speed, and a mismatch eats that
+    move each step (measured before: an engine 10 N·m above its map held a steady 2.2 rad/s of slip; one
+    6 N·m below it, on a flat road with the EM pulling, a steady −0.5 rad/s; neither locked up). And
+    while it slips long: an engine with a full-load curve 5 % low gave 11 N·m less than asked for 3 s
+    of a heavy car's launch up a 13.6° slope with its turbo long built up, which the PI law took for a
+    lagging turbo and never asked more of (no lock-up in 6 s). ΔT is bounded by the envelope: ± the
+    full-load curve's ``T_fl_rel`` at ω_e plus ``offset_T_e``.
 
     :param engine: the TCU's nominal engine map.
-    :param env: the envelope (the bound, ``T_NA_min``).
+    :param env: the envelope (the bound, ``T_NA_min``, ``tau_tb_max``, ``T_fl_rel``).
     :param omega_min: ω_e below which nothing is learnt (the idle governor's reach), rad/s.
+    :param Ts: the step, s.
     :param gain: the fraction of the error learnt per step.
+    :param tol: how far below what the slowest engine gives by now a request must be for its shortfall
+        to be learnt, N·m (the boost state converges on the request from below).
     """
 
-    def __init__(self, engine: EngineMapInverse, env: EnvelopeParams, omega_min: float, gain: float = 0.3):
-        self._map, self._env, self._omega_min, self._gain = engine, env, omega_min, gain
-        self.dT = 0.0
+    def __init__(self, engine: EngineMapInverse, env: EnvelopeParams, omega_min: float, Ts: float = 0.01,
+                 gain: float = 0.3, tol: float = 2.0):
+        self._map, self._env, self._omega_min, self._gain, self._tol = engine, env, omega_min, gain, tol
+        self._a_slow = 1.0 - math.exp(-Ts / env.tau_tb_max)
+        self.reset()
 
     def reset(self) -> None:
-        """A new launch: no offset yet (the offset of one operating point is not the next launch's)."""
+        """A new launch: no offset yet (the offset of one operating point is not the next launch's), the
+        slowest engine's boost not built up."""
         self.dT = 0.0
+        self.z_slow = 0.0  #: the boost state of the envelope's slowest engine since the launch began, 0..1
+
+    def slowest_torque(self, T_asked: float, omega_e: float) -> float:
+        """What the envelope's slowest engine with the least torque without boost gives for ``T_asked`` (N·m)
+        at ``omega_e`` (rad/s), its boost built up as far as :attr:`z_slow` says, on the nominal full-load
+        curve (one 10 % lower is the map's offset, which this learns, not the turbo's), N·m."""
+        fl = self._map.full_load(omega_e)
+        t_na = min(self._env.T_NA_min, fl)
+        return min(T_asked, t_na + self.z_slow * max(fl - t_na, 0.0))
 
     def observe(self, T_e_actual: float, omega_e: float, pedal_sent_pct: float | None) -> None:
         """Learn from ``EngineTorqueActual`` (N·m) at ``omega_e`` (rad/s), the answer to ``pedal_sent_pct``."""
@@ -60,9 +81,16 @@ class EngineMapOffset:
                 or omega_e < self._omega_min:
             return
         T_map = self._map.torque(pedal_sent_pct, omega_e)
-        e = T_e_actual - (T_map + self.dT)
+        T_asked = T_map + self.dT
+        built = self.slowest_torque(T_asked, omega_e)
+        boost_limited = built < min(T_asked, self._map.full_load(omega_e)) - self._tol  # may be the turbo's
+        fl = self._map.full_load(omega_e)
+        t_na = min(self._env.T_NA_min, fl)
+        if fl - t_na > 1e-9:  # the slowest engine's boost builds towards what was asked
+            self.z_slow += self._a_slow * (min(max((T_asked - t_na) / (fl - t_na), 0.0), 1.0) - self.z_slow)
+        e = T_e_actual - T_asked
         dT = self.dT + self._gain * e
-        if e < 0.0 and T_map + self.dT > self._env.T_NA_min:  # may be the turbo: fall back to 0 at most
+        if e < 0.0 and boost_limited:  # may be the turbo: fall back to 0 at most
             dT = max(dT, min(self.dT, 0.0))
         bound = self._env.T_fl_rel * self._map.full_load(omega_e) + self._env.offset_T_e
         self.dT = min(max(dT, -bound), bound)
@@ -137,12 +165,22 @@ class ClutchCharacteristic:
     clearly slips (``slip_min``) inside its engaged stroke; before ``n_min`` of them, the prior holds
     (what was learnt before, or the nominal model).
 
+    Far from the kiss point the cushion spring's exponential curve makes a shift look like a scale
+    (T_nom(x − s) ≈ e^(κ s / (i_lev δ_max)) T_nom(x)): there every shift explains the torque with its own
+    scale, and a least-squares fit alone wandered along that valley to the envelope's bounds (an envelope
+    car slipping 3 s at 2.4-2.7 mm, 13.6°, 1920 kg: learnt 0.54 and +0.75 mm, then no lock-up in its next
+    launch). So the shift is chosen by its mean squared residual plus a prior, ``PRIOR_NM``² ((s − s₀) /
+    kiss_mm)², s₀ the prior's shift: a shift moves by the envelope's kiss_mm only where that lowers the
+    residual by more than ``PRIOR_NM`` RMS, which near the kiss point a wrong shift does by far.
+
     :param clutch: the TCU's clutch model (its nominal curve).
     :param params: the TCU's parameters (the model's J_ef, b_e, the envelope's bounds, the period).
     """
 
     #: grid step of the shift, mm; forgetting factor per step; steps before the estimate holds; slip, rad/s
     STEP_MM, FORGET, N_MIN, SLIP_MIN = 0.025, 0.99, 20, 2.0
+    #: the prior's weight on the shift: the RMS residual (N·m) worth moving it by the envelope's kiss_mm
+    PRIOR_NM = 3.0
 
     def __init__(self, clutch: ClutchModelInverse, params: TcuParams):
         self._clutch = clutch
@@ -150,6 +188,7 @@ class ClutchCharacteristic:
         lo, hi = shift_range(params.envelope)
         self.shifts = np.arange(lo, hi + 1e-9, self.STEP_MM)
         self._scale_range = clutch_scale_range(params)
+        self._kiss_mm = params.envelope.kiss_mm
         self._x_lo = clutch.x_full_clamp_mm + lo  # past it the cushion spring is solid: no information
         self.reset(1.0, 0.0)
 
@@ -161,6 +200,8 @@ class ClutchCharacteristic:
         self._syy = self._n = 0.0
         self.samples = 0  #: steps learnt from in this launch
         self._last: tuple[int, tuple[float, float]] = (-1, self.prior)  # (samples, estimate) of the last fit
+        #: the prior on the shift, N·m² for each shift of the grid (class doc)
+        self._prior_cost = self.PRIOR_NM ** 2 * ((self.shifts - shift_mm) / self._kiss_mm) ** 2
 
     def observe(self, prev: TcuMeasurement, meas: TcuMeasurement) -> None:
         """One step: ``prev``'s actuals over the step to ``meas`` (both valid, nothing suspect)."""
@@ -193,8 +234,8 @@ class ClutchCharacteristic:
         # (np.clip and np.argmin cost their Python wrappers: this runs every step of a launch)
         lo, hi = self._scale_range
         scale = np.minimum(np.maximum(sxy / np.maximum(sxx, 1e-9), lo), hi)
-        resid = np.where(ok, self._syy - 2.0 * scale * sxy + scale * scale * sxx, np.inf)
-        i = int(resid.argmin())
+        mse = (self._syy - 2.0 * scale * sxy + scale * scale * sxx) / self._n
+        i = int(np.where(ok, mse + self._prior_cost, np.inf).argmin())
         self._last = (self.samples, (float(scale[i]), float(self.shifts[i])))
         return self._last[1]
 

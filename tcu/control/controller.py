@@ -65,7 +65,8 @@ class TcuController:
         self.engine = EngineMapInverse(params.engine_map)
         #: the engine's torque beyond the nominal map, learnt every step of a launch (tcu.control.adaptation)
         self.engine_offset = EngineMapOffset(self.engine, params.envelope,
-                                             params.setpoints.omega_idle + params.plausibility.omega_governor)
+                                             params.setpoints.omega_idle + params.plausibility.omega_governor,
+                                             params.mpc.Ts)
         self.clutch = ClutchModelInverse(params.clutch_model)
         #: what was learnt of the car (bounded by the envelope), carried from launch to launch
         self.learnt = (learnt or Learnt.nominal(params)).bounded(params)

@@ -1,0 +1,94 @@
+"""The adaptation's estimators on their own (tcu/control/adaptation.py): the clutch characteristic where
+the shift is not observable, and the engine map's offset behind a turbo that has long built up."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from tcu.control.adaptation import ClutchCharacteristic, EngineMapOffset, clutch_scale_range, shift_range
+from tcu.control.inversions import ClutchModelInverse, EngineMapInverse
+from tcu.interface import TcuMeasurement
+from tcu.params import load_tcu_params
+
+PRM = load_tcu_params()
+TS = PRM.mpc.Ts
+
+
+def _feed(fit: ClutchCharacteristic, truth: ClutchModelInverse, positions) -> None:
+    """Steps of a slipping clutch at ``positions`` (mm) with a steady engine: eq. (1) gives the clutch's
+    torque back exactly (dω_e = 0, so T_fc = T_e − b_e ω_e)."""
+    w_e, w_c = 150.0, 50.0
+    for x in positions:
+        T_e = truth.torque(x) + PRM.model.b_e * w_e
+        m = TcuMeasurement(0.0, w_e, w_c, 0.0, 0.0, T_e_actual=T_e, x_to_actual_mm=x)
+        fit.observe(m, m)
+
+
+def _truth(scale: float, shift: float) -> ClutchModelInverse:
+    c = ClutchModelInverse(PRM.clutch_model)
+    c.adapt(scale, shift)
+    return c
+
+
+def test_a_clutch_slipping_far_from_its_kiss_point_keeps_the_prior_shift_and_learns_its_scale():
+    """At 2.6-2.7 mm the cushion spring's exponential makes every shift fit with its own scale: the fit
+    keeps the prior's shift (within a grid step or two) instead of wandering to the envelope's bounds,
+    and its torque there is the truth's."""
+    truth = _truth(1.08, 0.0)
+    fit = ClutchCharacteristic(ClutchModelInverse(PRM.clutch_model), PRM)
+    _feed(fit, truth, [2.6 + 0.1 * math.sin(k / 7.0) for k in range(300)])
+    scale, shift = fit.estimate()
+    lo, hi = shift_range(PRM.envelope)
+    assert abs(shift) <= 0.05 and lo < shift < hi
+    model = _truth(scale, shift)
+    assert model.torque(2.65) == pytest.approx(truth.torque(2.65), rel=0.01)
+    assert scale == pytest.approx(1.08, abs=0.03)
+
+
+@pytest.mark.parametrize("scale, shift", [(0.9, 0.3), (1.0, -0.3), (1.1, 0.5)])
+def test_a_clutch_seen_from_its_kiss_point_on_is_learnt_where_it_was_seen(scale, shift):
+    """Over 3-4.5 mm (its engagement, 110-20 N·m) the learnt model gives the truth's torque within 2.5 N·m
+    or 2 % (2.2 N·m at most measured),
+    and its kiss
+    point moves from the prior's towards the truth's, no further: the prior holds back a shift the data
+    barely tell from a scale (a third to two thirds of the way here, with exact data)."""
+    truth = _truth(scale, shift)
+    fit = ClutchCharacteristic(ClutchModelInverse(PRM.clutch_model), PRM)
+    xs = [3.0 + 1.5 * (k % 60) / 60.0 for k in range(300)]
+    _feed(fit, truth, xs)
+    model = _truth(*fit.estimate())
+    for x in (3.0, 3.5, 4.0, 4.4):
+        assert model.torque(x) == pytest.approx(truth.torque(x), abs=max(2.5, 0.02 * truth.torque(x))), x
+    learnt = fit.estimate()[1]
+    assert 0.25 * abs(shift) <= abs(learnt) <= abs(shift) + 1e-9 and learnt * shift > 0.0
+
+
+def _engine(dT_true: float, boost):
+    """An engine that gives the nominal map + ``dT_true``, limited by ``boost(k)`` N·m at step k."""
+    m = EngineMapInverse(PRM.engine_map)
+    return m, lambda pedal, w, k: min(m.torque(pedal, w) + dT_true, boost(k))
+
+
+def test_an_engine_short_of_its_map_behind_a_built_up_turbo_has_the_shortfall_learnt():
+    """The envelope's slowest turbo has long built up what is asked: a steady shortfall is the map's
+    (a full-load curve 5 % low), learnt, not taken for the turbo."""
+    m, engine = _engine(-10.0, lambda k: 1e9)
+    off = EngineMapOffset(m, PRM.envelope, 100.0, TS)
+    w = 170.0
+    for k in range(600):  # 6 s, four slowest lags
+        pedal = off.pedal(150.0, w)
+        off.observe(engine(pedal, w, k), w, pedal)
+    assert off.dT == pytest.approx(-10.0, abs=0.5)
+
+
+def test_an_engine_behind_its_turbo_at_the_launch_start_keeps_no_negative_offset():
+    """Early in a launch the slowest turbo cannot have built its boost: a shortfall there may be the
+    turbo's, and the offset does not follow it down."""
+    m, engine = _engine(0.0, lambda k: 90.0 + 0.5 * k)  # a turbo building up 50 N·m/s from 90 N·m
+    off = EngineMapOffset(m, PRM.envelope, 100.0, TS)
+    w = 170.0
+    for k in range(60):  # 0.6 s: far less than the slowest lag
+        pedal = off.pedal(200.0, w)
+        off.observe(engine(pedal, w, k), w, pedal)
+    assert off.dT >= -0.5
