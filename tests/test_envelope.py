@@ -7,7 +7,13 @@ the envelope campaign draws from); the TCU keeps its nominal parameter file.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 from hypothesis import example, given, settings, strategies as st
@@ -59,6 +65,34 @@ def test_the_parameter_sheets_engine_launches_in_all_four_and_saves_in_scenario_
         assert run["omega_e_min_rad_s"] >= 80.0 and run["constraint_violations"] == 0
     ice, hev = runs[("paper-2", "ice")], runs[("paper-2", "hev")]
     assert 100 * (ice["theta_cm_rise_C"] - hev["theta_cm_rise_C"]) / ice["theta_cm_rise_C"] >= 30.0
+
+
+def _rewritten(path, **values: str) -> str:
+    """The text of the TOML file ``path`` with each ``KEY``'s value replaced (the first of that name)."""
+    text = Path(path).read_text()
+    for key, value in values.items():
+        text, n = re.subn(r"^(%s = \{ value = )(\[[^\]]*\]|[^,]+)(,)" % re.escape(key),
+                          lambda m: m.group(1) + value + m.group(3), text, count=1, flags=re.M)
+        assert n == 1, key
+    return text
+
+
+def test_a_car_written_outside_the_project_launches(tmp_path):
+    """Issue 20's second case: its own engine map with the parameter sheet's turbo and T_NA, a clutch of
+    constant friction (no dependence on sliding speed, pressure or temperature) with its own clamp curve,
+    1600 kg, paper-2's 10 deg. Before issue 20 the TCU went to SafeState 30 ms into the launch
+    (implausible: engine_acceleration). Through hil-launch --params, as a user would."""
+    text = _rewritten(DEFAULT_FILES["vehicle"], T_fl="[160.0, 215.0, 280.0, 310.0, 320.0, 325.0, 330.0, 320.0, 290.0, "
+                      "250.0, 200.0, 165.0]", T_NA="135.0", tau_tb="0.4", a_v="0.0", k_p="0.0", c_1="0.0",
+                      Delta_fade="0.0", F_max="5800.0", kappa="2.2", delta_max="0.9")
+    (tmp_path / "car.toml").write_text(text)
+    r = subprocess.run([sys.executable, "-m", "hil_bench.hil_launch", "--save", "", "--scenario", "paper-2",
+                        "--params", str(tmp_path / "car.toml"), "--json", str(tmp_path / "s.json")],
+                       capture_output=True, text=True, timeout=300, env={**os.environ, "RERUN_TELEMETRY_ENABLED": "false"})
+    assert r.returncode == 0, r.stderr
+    for run in json.loads((tmp_path / "s.json").read_text())["runs"]:
+        assert run["failure"] is None and run["omega_e_min_rad_s"] >= 80.0 and run["constraint_violations"] == 0
+        assert run["lockup_jerk_m_s3"] <= 10.0 and run["lurch_m_s2"] <= 0.1
 
 
 #: a flat hot launch of a heavy car under the PI law whose boost-limited engine could not follow the final approach:
