@@ -253,6 +253,7 @@ class PlausibilityParams:
     underspeed_debounce: float = param("s", 0.0, 10.0, "a no-kill violation, now or predicted, this long is a fault")
     frozen_window: float = param("s", 0.01, 1.0, "omega_e unchanged this long while slipping engaged is suspect")
     frozen_debounce: float = param("s", 0.01, 10.0, "omega_e unchanged this long while slipping engaged is a fault")
+    frozen_ref_change: float = param(_RADS, 0.0, 100.0, "... only while the engine speed asked moved this much over the window")
 
 
 @dataclass(frozen=True)

@@ -30,8 +30,8 @@ engine_acceleration    the change of ω_e over 50 ms outside what eq. (1) allows
 wheel_acceleration     the change of ω_w over 100 ms outside what eq. (2) (or the   SafeState
                        locked driveline) allows (0.03 s)
 engine_speed_frozen    ω_e unchanged, to its resolution, for 30 ms while Slipping    SafeState, the
-                       with the clutch past its kiss point (suspect: lock-up         clutch opened
-                       refused); 80 ms is a fault
+                       with the clutch past its kiss point and the engine speed      clutch opened
+                       asked moving (suspect: lock-up refused); 80 ms is a fault
 engine_overspeed       ω_e > ω_e,max = 500 rad/s, eq. (10) (0.02 s)                 SafeState: pedal 0
 engine_underspeed      ω_e below ω_e,min = 80 rad/s (no-kill, eq. (10)), now or     SafeState, the
                        before a clutch released now stops dragging it (a cycle       clutch opened,
@@ -314,6 +314,8 @@ class Plausibility:
         self._prev: TcuMeasurement | None = None
         self._prev2: TcuMeasurement | None = None  # the measurement before _prev
         self._omega_e_hist: list[float] = []  # the last max(window_e, frozen_window) + 1 engine speeds, rad/s
+        self._ref_hist: list[float] = []  # the engine speeds asked for them (the last commands' omega_e_ref), rad/s
+        self.q_ref = pl.frozen_ref_change
         self._cmds: tuple[TcuCommand | None, TcuCommand | None] = (None, None)  # last, before
         #: bands of the last update, for recording and tests: name -> (low, high)
         self.bands: dict[str, tuple[float, float]] = {}
@@ -322,6 +324,7 @@ class Plausibility:
         """Forget the history (after invalid inputs): the next update starts the predictions afresh."""
         self._prev = self._prev2 = None
         self._omega_e_hist = []
+        self._ref_hist = []
         self._cmds = (None, None)
         self.win_e.clear()
         self.win_w.clear()
@@ -347,6 +350,7 @@ class Plausibility:
         c1, c2 = last_cmd, before if before is not None else last_cmd
         self._cmds = (c1, c2)
         self._push_omega_e(meas.omega_e)
+        self._ref_hist = (self._ref_hist + [c1.omega_e_ref if c1 is not None else math.nan])[-(self.n_frozen + 1):]
         self._actuators(meas, prev, c1, c2, out)
         self._speeds(meas, phase, out)
         if prev is not None:
@@ -492,9 +496,14 @@ class Plausibility:
         engine the clutch drags and the TCU pushes moves by more than the EngineSpeed resolution every
         10 ms. Both lock-up paths share ω_e, so a stuck ω_e would let ω_c rise to its frozen value and
         lock up with the slip the engine moved since; refused while suspect, a fault after
-        ``frozen_debounce``."""
+        ``frozen_debounce``. Not while the engine speed the TCU asked for moved less than
+        ``frozen_ref_change`` over the window: an engine held on its plateau is what was asked (a stuck
+        value is then found once the request moves on)."""
         h = self._omega_e_hist[-(self.n_frozen + 1):]
-        return m.x_to_actual_mm < self.x_kiss_late and len(h) == self.n_frozen + 1 and max(h) == min(h)
+        if not (m.x_to_actual_mm < self.x_kiss_late and len(h) == self.n_frozen + 1 and max(h) == min(h)):
+            return False
+        r = self._ref_hist  # held where it was asked to be held (a set point's crest, a balanced final approach)?
+        return not (len(r) == len(h) and all(map(math.isfinite, r)) and max(r) - min(r) < self.q_ref)
 
     def _omega_e_rate(self) -> float:
         """The engine's deceleration over the last ``window_e`` (0 when accelerating or unknown), rad/s²."""

@@ -335,3 +335,32 @@ def test_a_stuck_engine_speed_is_refused_for_lock_up_and_a_fault_within_its_debo
         assert abs(slip) <= PRM.launch.eps_lock + abs(engine[round(t_lock, 2)] - engine[t0])
         assert first(rows, lambda m, c: c.plausibility_faults and m.t > t_lock) <= t_lock + 0.2
     assert min(we for *_, we, _ in rows) > PRM.limits.omega_e_min  # never a stall
+
+
+def _frozen_run(refs: list[float]) -> list[tuple[str, ...]]:
+    """The plausibility checks' suspects over a slipping clutch past its kiss point whose engine speed stays
+    at 187.17 rad/s while the clutch speed rises, each step's command asking for ``refs[k]``."""
+    from tcu.control.plausibility import Plausibility
+    from tcu.interface import TcuMeasurement
+    ctl = TcuController(PRM, "hev", 100.0)
+    base = ctl.step(TcuMeasurement(0.0, 187.17, 100.0, 100.0 / R1RD, 0.0))
+    chk, out, prev = Plausibility(PRM, "hev"), [], None
+    for k, ref in enumerate(refs):
+        m = TcuMeasurement(k * TS, 187.17, 100.0 + k, (100.0 + k) / R1RD, 0.0, T_e_actual=80.0, x_to_actual_mm=2.8)
+        cmd = dataclasses.replace(base, phase=P.Slipping, omega_e_ref=ref, accel_pedal_pct=30.0, x_to_ref_mm=2.8,
+                                  T_fc_ref=75.0)
+        out.append(chk.update(m, prev, P.Slipping).suspects)
+        prev = cmd
+    return out
+
+
+def test_an_engine_speed_held_where_it_was_asked_is_not_frozen_one_held_off_its_request_is():
+    """An engine held on its plateau (the set point's crest, a final approach that balances the clutch's
+    rise against the planned slip) is what was asked: not suspect. The same constant speed while the
+    engine speed asked moves (here 0.1 rad/s a step) is suspect from frozen_window on."""
+    n, w = 20, round(PL.frozen_window / TS) + 2  # from the step the window holds commands only
+    held = _frozen_run([187.17] * n)
+    assert not any("engine_speed_frozen" in s for s in held[w:])
+    moving = _frozen_run([190.0 - 0.1 * k for k in range(n)])
+    k_suspect = next(k for k, s in enumerate(moving) if "engine_speed_frozen" in s)
+    assert k_suspect <= w and all("engine_speed_frozen" in s for s in moving[w:])
