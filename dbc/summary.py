@@ -29,6 +29,10 @@ class Constraint(NamedTuple):
     tol: float = 0.0
 
 
+#: TCU_Status.MpcStatus values (its VAL_ table) of a QP not solved: MaxIterReached, Failed
+_QP_SHORT = frozenset((3, 4))
+
+
 def paper_constraints(T_e: tuple[float, float], T_fc: tuple[float, float], T_m: tuple[float, float],
                       omega_e: tuple[float, float], omega_c_min: float) -> tuple[Constraint, ...]:
     """Constraints (7)-(9) of [P19] on the TCU's requests, (10)-(11) on the plant's true speeds (a sensor's
@@ -134,6 +138,7 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
     w_c: list[float] = []
     slip_t: list[tuple[float, float]] = []
     phase_end = None
+    qp_short = 0  # TCU_Status frames with MpcStatus MaxIterReached or Failed
     t_safe = None
     safe_cause = None
     limits: dict[str, list[Constraint]] = {}
@@ -162,6 +167,9 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
             if t_safe is None and t_launch is not None and phase_end == SAFE_STATE:
                 t_safe = t - t_launch
                 safe_cause = int(v.get("SafeStateCause", 0)) or None
+        elif name == "TCU_Status":
+            if int(v["MpcStatus"]) in _QP_SHORT:
+                qp_short += 1
         elif name == "INV_Status":
             em_max = max(em_max, v["MotorTorqueActual"])
             if em_on is None and t_launch is not None and v["MotorTorqueActual"] > em_on_nm:
@@ -191,6 +199,9 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
                               else round(lockup + t_launch - t_contact, 3)),
         **comfort(t_v, v_kmh, None if lockup is None else lockup + t_launch, t_launch, slip_t, w_c),
         # the TCU's first SafeState after the launch request, s, and why (TCU_EngineRequest.SafeStateCause)
+        # steps whose QP the MPC did not solve (TCU_Status.MpcStatus MaxIterReached or Failed: its iteration
+        # limit, or the solver's failure; the TCU then falls back), 0 under the PI law
+        "mpc_not_solved": qp_short,
         "safe_state_time_s": None if t_safe is None else round(t_safe, 3),
         "safe_state_cause": safe_name,
         "final_phase": None if phase_end is None else _PHASES.get(phase_end, str(phase_end)),

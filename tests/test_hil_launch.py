@@ -22,7 +22,7 @@ REPO = Path(__file__).resolve().parents[1]
 RUN_KEYS = {"scenario", "mode", "theta_cm_initial_C", "theta_cm_peak_C", "theta_cm_rise_C", "em_on_time_s",
             "lockup_time_s", "slip_energy_kJ", "omega_e_min_rad_s", "constraint_violations", "em_torque_max_Nm",
             "engagement_time_s", "lockup_jerk_m_s3", "lurch_m_s2", "jerk_max_slip_m_s3", "controller",
-            "safe_state_time_s", "safe_state_cause", "final_phase", "failure"}
+            "safe_state_time_s", "safe_state_cause", "final_phase", "failure", "mpc_not_solved"}
 
 
 def read_scalars(rrd, entity):
@@ -193,6 +193,19 @@ def test_a_run_too_short_to_lock_up_fails_and_says_why(tmp_path):
     assert r.returncode == 1, r.stderr
     assert "paper-2 mpc hev: no lock-up within 0.79 s of the launch request (Slipping at the end)" in r.stdout
     assert "paper-2: no comparison: the ICE and the HEV runs did not lock up   [P19]" in r.stdout  # no % of ours
+
+
+def test_the_steps_whose_qp_was_not_solved_are_counted_from_the_bus(tmp_path):
+    """mpc_not_solved counts the TCU_Status frames with MpcStatus MaxIterReached or Failed: none in a default
+    launch; an engine speed reported above its 500 rad/s limit makes one QP infeasible before SafeState."""
+    r = _hil(tmp_path, "--scenario", "paper-2", "--modes", "hev", "--json", str(tmp_path / "a.json"),
+             "--fault", "stuck:ECM_Status.EngineSpeed@1.0,value=510")
+    assert r.returncode == 0, r.stderr
+    (faulty,) = json.loads((tmp_path / "a.json").read_text())["runs"]
+    assert faulty["mpc_not_solved"] >= 1
+    r = _hil(tmp_path, "--scenario", "paper-2", "--modes", "hev", "--json", str(tmp_path / "b.json"))
+    (clean,) = json.loads((tmp_path / "b.json").read_text())["runs"]
+    assert r.returncode == 0 and clean["mpc_not_solved"] == 0
 
 
 def test_a_fault_that_takes_the_tcu_to_safe_state_is_reported_with_its_cause_and_status_0(tmp_path):
