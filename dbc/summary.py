@@ -12,6 +12,7 @@ and the DBC's ranges for the emulators).
 """
 from __future__ import annotations
 
+import functools
 import math
 from typing import Iterable, Mapping, NamedTuple
 
@@ -56,10 +57,19 @@ EM_ON_NM = 1.0
 LOCK_SLIP_RAD_S = 0.02
 
 Frame = tuple[float, str, Mapping[str, float]]
-#: ``TCU_EngineRequest.LaunchPhase`` and ``SafeStateCause`` by raw value (the DBC's ``VAL_`` tables)
-_PHASES = {v: k for k, v in signal_choices("TCU_EngineRequest", "LaunchPhase").items()}
-_CAUSES = {v: k for k, v in signal_choices("TCU_EngineRequest", "SafeStateCause").items()}
-SAFE_STATE = signal_choices("TCU_EngineRequest", "LaunchPhase")["SafeState"]
+
+
+@functools.cache
+def _names(signal: str) -> dict[int, str]:
+    """``TCU_EngineRequest.<signal>`` (LaunchPhase, SafeStateCause) by raw value, from the DBC's ``VAL_``
+    table; read at the first summary, not at import, so a program given a broken DBC refuses it itself."""
+    return {v: k for k, v in signal_choices("TCU_EngineRequest", signal).items()}
+
+
+def _safe_state() -> int:
+    """The raw value of ``LaunchPhase`` SafeState."""
+    return {k: v for v, k in _names("LaunchPhase").items()}["SafeState"]
+
 #: sample period of the car frames the comfort figures are computed from (``VEH_Speeds``), s
 _DT_S = 0.01
 #: moving-average window of the vehicle acceleration and jerk (issue 13: "filtered over 50 ms"), samples
@@ -141,6 +151,7 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
     qp_short = 0  # TCU_Status frames with MpcStatus MaxIterReached or Failed
     t_safe = None
     safe_cause = None
+    safe_state = _safe_state()
     limits: dict[str, list[Constraint]] = {}
     for c in constraints:
         limits.setdefault(c.message, []).append(c)
@@ -164,7 +175,7 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
             omega_e_min = min(omega_e_min, v["CrankSpeed"])
         elif name == "TCU_EngineRequest":
             phase_end = int(v["LaunchPhase"])
-            if t_safe is None and t_launch is not None and phase_end == SAFE_STATE:
+            if t_safe is None and t_launch is not None and phase_end == safe_state:
                 t_safe = t - t_launch
                 safe_cause = int(v.get("SafeStateCause", 0)) or None
         elif name == "TCU_Status":
@@ -180,7 +191,8 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
                 violations += 1
     lockup_s = None if lockup is None else round(lockup, 3)
     t_end = max(t_v) - t_launch if t_v and t_launch is not None else None
-    safe_name = None if t_safe is None else _CAUSES.get(safe_cause, "unknown" if safe_cause is None else str(safe_cause))
+    causes, phases = _names("SafeStateCause"), _names("LaunchPhase")
+    safe_name = None if t_safe is None else causes.get(safe_cause, "unknown" if safe_cause is None else str(safe_cause))
     return {
         "scenario": scenario,
         "mode": mode,
@@ -204,9 +216,9 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
         "mpc_not_solved": qp_short,
         "safe_state_time_s": None if t_safe is None else round(t_safe, 3),
         "safe_state_cause": safe_name,
-        "final_phase": None if phase_end is None else _PHASES.get(phase_end, str(phase_end)),
+        "final_phase": None if phase_end is None else phases.get(phase_end, str(phase_end)),
         "failure": failure(lockup_s, None if t_safe is None else round(t_safe, 3), safe_name,
-                           _PHASES.get(phase_end) if phase_end is not None else None, t_end, t_launch is not None),
+                           phases.get(phase_end) if phase_end is not None else None, t_end, t_launch is not None),
     }
 
 

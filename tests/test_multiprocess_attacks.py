@@ -196,7 +196,9 @@ def test_replayed_syncs_of_the_time_master_leave_the_lockstep_run_as_it_is(tmp_p
     inproc = LaunchRun(get_scenario("paper-2"), "hev", load_vehicle(), load_tcu_params()).run()
     assert {k: v for k, v in across.items() if k != "mode"} == {k: v for k, v in inproc.items() if k != "mode"}
     plant = rx_line(r.stderr, "plant")
-    assert plant.get("replay", 0) > 1000, r.stderr  # its own syncs played again: replays, counted
+    # its own syncs played again: replays, counted (1000 a second over the run's wall time, about a second
+    # on a quiet machine; the count follows the wall time, so a floor a tenth of it)
+    assert plant.get("replay", 0) > 100, r.stderr
     print(f"\nsync replay: plant {plant}")
 
 

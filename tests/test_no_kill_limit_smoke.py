@@ -11,14 +11,14 @@ SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "no_kill_limit.py"
 
 
 def test_one_time_one_offset():
-    proc = subprocess.run([sys.executable, str(SCRIPT), "--offsets", "-3", "--times", "0.9", "--workers", "1",
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--offsets=-3.5", "--times", "0.9", "--workers", "1",
                            "--table"], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "reference too" in proc.stderr  # the table on stderr, the JSON alone on stdout
     doc = json.loads(proc.stdout)
-    assert [(g["offset_mm"], g["launches"]) for g in doc["groups"]] == [(-3.0, 12), (-3.0, 12)]
+    assert [(g["offset_mm"], g["launches"]) for g in doc["groups"]] == [(-3.5, 12), (-3.5, 12)]
     assert len(doc["rows"]) == 24 and {r["controller"] for r in doc["rows"]} == {"mpc", "pi"}
-    assert sum(g["stalls"] for g in doc["groups"]) > 0  # 3 mm at 0.9 s stalls the PI launches (docs/tcu.md)
+    assert sum(g["stalls"] for g in doc["groups"]) > 0  # 3.5 mm at once at 0.9 s stalls PI launches (docs/tcu.md)
     for g in doc["groups"]:
         assert g["stalls_the_reference_has_too"] == g["stalls"]
         assert g["stalls_reaction_after_shown_ms_max"] in (None, 0.0)

@@ -102,15 +102,18 @@ def test_a_random_sensor_or_actuator_fault_never_locks_up_with_slip_nor_stalls(s
     r = run_case(FaultCase(spec, "", "x"), VEHICLE, TCU, scenario, mode, controller)
     summary = {k: v for k, v in r.items() if k not in ("phases", "slip", "omega_e", "x_to")}
     if r["tcu_lockup_slip_rad_s"] is not None:
-        bound = EPS_LOCK
         t_lock = next(t for t, p in r["phases"] if p == LaunchPhase.Locked)
+        # the lock-up decision takes the engine speed a sample older as well (real-time skew,
+        # tcu/control/plausibility.py): ε_lock plus what a step of either speed's motion makes of the slip
+        w, s = r["omega_e"], r["slip"]
+        at = lambda d, t: d[min(d, key=lambda k: abs(k - t))]  # noqa: E731
+        omega_c = lambda t: at(w, t) - at(s, t)  # noqa: E731
+        bound = EPS_LOCK + max(abs(at(w, t_lock) - at(w, t_lock - 0.01)), abs(omega_c(t_lock) - omega_c(t_lock - 0.01)))
         t0 = float(spec.split("@")[1].split("+")[0].split(",")[0])
         if spec.startswith("stuck:ECM_Status.EngineSpeed") and t_lock - t0 <= FROZEN_S + 0.01 + 1e-9:
             # stuck in the last frozen_window before the lock-up (tcu/control/plausibility.py): locked
             # with the slip the true engine moved since (the Locked slip check sees it after)
-            w = r["omega_e"]
-            at = lambda t: w[min(w, key=lambda k: abs(k - t))]  # noqa: E731
-            bound += abs(at(t_lock) - at(t0))
+            bound += abs(at(w, t_lock) - at(w, t0))
         assert abs(r["tcu_lockup_slip_rad_s"]) <= bound, summary  # lock-up declared without slip
     assert locked_with_slip_ticks(r) <= LOCKED_SLIP_BOUND_TICKS, summary  # a clutch that slips is not Locked
     # never a stall that opening the clutch as soon as the fault shows would have saved

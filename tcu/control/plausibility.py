@@ -358,10 +358,28 @@ class Plausibility:
         else:
             self.win_e.clear()
             self.win_w.clear()
+        prev2 = self._prev2
         self._prev, self._prev2 = meas, prev
-        lock_ok = (abs(meas.omega_e - meas.omega_c) < self.eps_lock
-                   and abs(meas.omega_e - self.r1rd * meas.omega_w) < self.eps_lock_wheel)
+        lock_ok = self._locked_pair(meas, meas) or (
+            prev is not None and prev2 is not None
+            and self._locked_pair(meas, prev) and self._locked_pair(prev, prev2))
         return self._verdict(out, lock_ok)
+
+    def _locked_pair(self, e: TcuMeasurement, c: TcuMeasurement) -> bool:
+        """The lock-up condition |ω_e − ω_c| < ε_lock (and through the wheel speed) for the engine speed of
+        ``e`` against the clutch and wheel speeds of ``c``. The lock-up decision takes the in-step pair, or
+        the engine speed a sample older than the clutch's in two steps in a row: in real time the ECM
+        samples the engine a task before the plant sends the clutch speed, and a clutch that locked while
+        the driveline accelerates at α then shows α·T_s of slip, beyond ε_lock from 6 rad/s² (paper-1,
+        PI law, EngineSpeed a tick older: the TCU saw -0.1 rad/s on a locked clutch, asked the engine to
+        close it, broke the lock and then drove the car down to the no-kill limit: the engine fell onto a
+        clutch whose speed was falling, a slip of +0.9 rad/s seen). The price: a clutch that truly slips by
+        minus one step of its own motion, two steps in a row, is taken for locked too (from the speeds alone
+        the two are the same); the lock-up is then declared with at most ε_lock plus a step of ω_c's motion
+        of slip (0.08 rad/s, a noisy actuator position on the flat road), which Locked's clamp closes and
+        its checks allow (the same sample of skew)."""
+        return (abs(e.omega_e - c.omega_c) < self.eps_lock
+                and abs(e.omega_e - self.r1rd * c.omega_w) < self.eps_lock_wheel)
 
     def _verdict(self, out: dict[str, bool], lock_ok: bool) -> Verdict:
         faults = tuple(name for name in CHECKS if self._deb[name].update(out.get(name, False)))
