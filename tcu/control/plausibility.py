@@ -91,7 +91,10 @@ from dataclasses import dataclass
 
 from tcu.control.inversions import ClutchModelInverse, EngineMapInverse
 from tcu.interface import LaunchPhase, TcuCommand, TcuMeasurement
-from tcu.params import TcuParams
+from tcu.params import EPS_LOCK_MIN_STEPS, TcuParams
+
+#: steps in a row the lock-up through the skewed pair (:meth:`PlausibilityChecks._locked_skewed`) must hold
+SKEW_STEPS = 4
 
 __all__ = ["Check", "CHECKS", "SAFE_STATE", "OPEN_CLUTCH", "EM_OFF", "Verdict", "Plausibility", "LagBand",
            "EngineBand", "Debounce", "Window"]
@@ -268,6 +271,8 @@ class Plausibility:
         #: envelope's wheel-speed bias and half its rounding (half of ``omega_w_margin``) make of it at the clutch
         self.eps_lock_wheel = self.eps_lock + params.model.r_1 * params.model.r_d * (
             env.offset_omega_w + 0.5 * pl.omega_w_margin)
+        #: one resolution step of the measured slip ω_e − ω_c: how flat a locked clutch's skewed pair is
+        self.skew_flat = self.eps_lock / EPS_LOCK_MIN_STEPS
         self.omega_gov = params.setpoints.omega_idle + pl.omega_governor
         self.clutch = ClutchModelInverse(params.clutch_model)
         self.engine = EngineMapInverse(params.engine_map)
@@ -313,6 +318,8 @@ class Plausibility:
         }
         self._prev: TcuMeasurement | None = None
         self._prev2: TcuMeasurement | None = None  # the measurement before _prev
+        #: ω_e(k) − ω_c(k−1) and ω_e(k) − r₁r_d ω_w(k−1) of the last SKEW_STEPS steps, rad/s
+        self._skew_hist: list[tuple[float, float]] = []
         self._omega_e_hist: list[float] = []  # the last max(window_e, frozen_window) + 1 engine speeds, rad/s
         self._ref_hist: list[float] = []  # the engine speeds asked for them (the last commands' omega_e_ref), rad/s
         self.q_ref = pl.frozen_ref_change
@@ -323,6 +330,7 @@ class Plausibility:
     def reset(self) -> None:
         """Forget the history (after invalid inputs): the next update starts the predictions afresh."""
         self._prev = self._prev2 = None
+        self._skew_hist = []
         self._omega_e_hist = []
         self._ref_hist = []
         self._cmds = (None, None)
@@ -358,28 +366,42 @@ class Plausibility:
         else:
             self.win_e.clear()
             self.win_w.clear()
-        prev2 = self._prev2
         self._prev, self._prev2 = meas, prev
-        lock_ok = self._locked_pair(meas, meas) or (
-            prev is not None and prev2 is not None
-            and self._locked_pair(meas, prev) and self._locked_pair(prev, prev2))
+        lock_ok = self._locked_in_step(meas) or self._locked_skewed(meas, prev)
         return self._verdict(out, lock_ok)
 
-    def _locked_pair(self, e: TcuMeasurement, c: TcuMeasurement) -> bool:
-        """The lock-up condition |ω_e − ω_c| < ε_lock (and through the wheel speed) for the engine speed of
-        ``e`` against the clutch and wheel speeds of ``c``. The lock-up decision takes the in-step pair, or
-        the engine speed a sample older than the clutch's in two steps in a row: in real time the ECM
-        samples the engine a task before the plant sends the clutch speed, and a clutch that locked while
-        the driveline accelerates at α then shows α·T_s of slip, beyond ε_lock from 6 rad/s² (paper-1,
-        PI law, EngineSpeed a tick older: the TCU saw -0.1 rad/s on a locked clutch, asked the engine to
-        close it, broke the lock and then drove the car down to the no-kill limit: the engine fell onto a
-        clutch whose speed was falling, a slip of +0.9 rad/s seen). The price: a clutch that truly slips by
-        minus one step of its own motion, two steps in a row, is taken for locked too (from the speeds alone
-        the two are the same); the lock-up is then declared with at most ε_lock plus a step of ω_c's motion
-        of slip (0.08 rad/s, a noisy actuator position on the flat road), which Locked's clamp closes and
-        its checks allow (the same sample of skew)."""
-        return (abs(e.omega_e - c.omega_c) < self.eps_lock
-                and abs(e.omega_e - self.r1rd * c.omega_w) < self.eps_lock_wheel)
+    def _locked_skewed(self, meas: TcuMeasurement, prev: TcuMeasurement | None) -> bool:
+        """The lock-up seen through an engine speed a sample older than the clutch's. In real time the ECM
+        samples the engine a task before the plant sends the clutch speed, and a clutch locked while the
+        driveline accelerates at α shows α·T_s of slip, beyond ε_lock from 6 rad/s² (paper-1, PI law,
+        EngineSpeed a tick older: the engine fell onto a clutch whose speed was falling, the TCU saw +0.9
+        rad/s on the locked clutch, kept closing it with the engine and drove the car down to the no-kill
+        limit). So ω_e(k) − ω_c(k−1) is also taken: below ε_lock and flat, within one resolution step of
+        the measured slip (ε_lock / ``EPS_LOCK_MIN_STEPS``), over ``SKEW_STEPS`` steps; through the wheel
+        speed below its bound. A locked clutch then shows 0 up to the speeds' rounding, whatever the
+        driveline's acceleration; a slip that closes through that pair's zero (a PI launch whose car
+        decelerates into the lock-up: 0.13, 0.04, 0.00, −0.06 rad/s with 0.42 rad/s of true slip; taken
+        after two steps below ε_lock, lurch up to 0.27 m/s² over the envelope) moves by more, unless it
+        closes slower than ~1 rad/s². A clutch that truly slips by minus one step of its own motion,
+        steadily, is taken for locked too (from the speeds alone the two are the same): declared with at
+        most ε_lock plus a step of ω_c's motion of slip, which Locked's clamp closes and its checks allow."""
+        hist = self._skew_hist
+        if prev is None:
+            hist.clear()
+            return False
+        hist.append((meas.omega_e - prev.omega_c, meas.omega_e - self.r1rd * prev.omega_w))
+        if len(hist) > SKEW_STEPS:
+            del hist[0]
+        if len(hist) < SKEW_STEPS:
+            return False
+        sc = [h[0] for h in hist]
+        return (max(map(abs, sc)) < self.eps_lock and max(abs(h[1]) for h in hist) < self.eps_lock_wheel
+                and max(sc) - min(sc) <= self.skew_flat + 1e-9)
+
+    def _locked_in_step(self, m: TcuMeasurement) -> bool:
+        """The lock-up condition |ω_e − ω_c| < ε_lock, and through the wheel speed, of one measurement."""
+        return (abs(m.omega_e - m.omega_c) < self.eps_lock
+                and abs(m.omega_e - self.r1rd * m.omega_w) < self.eps_lock_wheel)
 
     def _verdict(self, out: dict[str, bool], lock_ok: bool) -> Verdict:
         faults = tuple(name for name in CHECKS if self._deb[name].update(out.get(name, False)))
@@ -503,8 +525,8 @@ class Plausibility:
         """What a sample of skew between ``EngineSpeed`` and ``ClutchSpeed`` makes of a locked clutch's slip,
         rad/s: the larger change of either over the last step. In real time the ECM samples the engine a
         task before the plant sends the clutch speed (its ω_e is a tick older: ≈ 0.09 rad/s of slip after
-        paper-1's lock-up under the PI law, beyond ε_lock = 0.06). Only the Locked checks allow it; the
-        lock-up decision does not."""
+        paper-1's lock-up under the PI law, beyond ε_lock = 0.06). The Locked checks allow it; the lock-up
+        decision takes the skewed pair only where it is flat (:meth:`_locked_skewed`)."""
         if before is None:
             return 0.0
         return max(abs(m.omega_e - before.omega_e), abs(m.omega_c - before.omega_c))
