@@ -48,7 +48,7 @@ FLUSH_STEPS, STATE_STEPS = 20, 100
 def serve(node: TcuNode, bus: can.BusABC, should_stop: Callable[[], bool],
           on_step: Callable[[can.Message | None, float], None] | None = None,
           clock: Callable[[], float] = time.monotonic, max_steps: int | None = None,
-          on_wait: Callable[[str], None] | None = None) -> int:
+          on_wait: Callable[[str], None] | None = None, use_watchdog: bool = True) -> int:
     """The TCU's real-time loop: every received frame to ``node`` (which steps on its
     triggers), plus a watchdog; returns the number of watchdog steps.
 
@@ -73,6 +73,8 @@ def serve(node: TcuNode, bus: can.BusABC, should_stop: Callable[[], bool],
         for a watchdog step) and the clock at which the step started.
     :param on_wait: called every :data:`WAIT_REPORT_S` while no trigger frame comes (before the first
         step, or the plant silent since), with what the TCU waits for and what it did hear.
+    :param use_watchdog: False (``tcu --lockstep``): no watchdog step ever; a lockstep master waits for
+        this TCU, so a master slower than real time, paused or gone is waited for and said by ``on_wait``.
     """
     period = node.period_s
     t0: float | None = None  # wall time of the first step: the TCU clock's origin
@@ -112,7 +114,7 @@ def serve(node: TcuNode, bus: can.BusABC, should_stop: Callable[[], bool],
                     f"{'none yet' if t0 is None else f'none for {now - waiting_since:.0f} s'}; heard "
                     + (", ".join(heard) if heard else "no frame of the matrix") + " so far")
             last_report = now
-        if t0 is not None and now >= deadline:
+        if use_watchdog and t0 is not None and now >= deadline:
             # the plant's silence is judged by what has arrived, not by this loop's own delays:
             # frames that queued up while the TCU itself was not scheduled are handled first
             if any(handle(m) for m in drain(bus, node.rx.counts)):
@@ -124,7 +126,8 @@ def serve(node: TcuNode, bus: can.BusABC, should_stop: Callable[[], bool],
             # every period while silent (never a burst: from now, not from the missed deadline)
             deadline = max(now + period, t0 + (node.steps + WATCHDOG_PERIODS - 1) * period)
             continue
-        msg = receive(bus, _POLL_S if t0 is None else min(_POLL_S, deadline - now), node.rx.counts)
+        wait = _POLL_S if t0 is None or not use_watchdog else min(_POLL_S, deadline - now)
+        msg = receive(bus, wait, node.rx.counts)
         if msg is not None:
             handle(msg)
     return watchdog
@@ -135,7 +138,7 @@ def _parser() -> argparse.ArgumentParser:
         prog="tcu", description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="example (paper-2, the clutch at 210 degC):\n"
                "  python -m ecu_emulators --scenario paper-2 --lockstep &\n"
-               "  tcu --channel vcan0 --mode hev --theta-0 210\n"
+               "  tcu --channel vcan0 --mode hev --theta-0 210 --lockstep\n"
                "or let the TCU carry its estimate from one run to the next: tcu ... --state tcu-state.json\n\n"
                "initial clutch estimate: --theta-0 if given, else the --state file's (cooled over the time the TCU "
                "was off), else the parameter file's ambient; the TCU says at start-up which it took.\n"
@@ -158,6 +161,12 @@ def _parser() -> argparse.ArgumentParser:
                    help="carry the clutch estimate across runs as a real TCU does across key cycles: read at "
                         "start (cooled for the time since it was saved, clutch open, by the observer's own "
                         "eq. (5)), written every second and at the end")
+    p.add_argument("--lockstep", action="store_true",
+                   help="the bus's time master waits for this TCU (python -m ecu_emulators --lockstep, the "
+                        "emulators' default): its inputs age in the plant's ticks, not in wall time, and no "
+                        "watchdog step runs, so a master slower than real time or paused changes nothing (a "
+                        "silent one is said every 2 s); without it the TCU judges its inputs on the monotonic "
+                        "clock, as against real ECUs")
     p.add_argument("--max-steps", type=int, default=None, help=argparse.SUPPRESS)
     add_secoc_arguments(p)
     add_recording_arguments(p)
@@ -205,7 +214,8 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     try:
         controller = make_controller(args.controller, params, args.mode, theta_0, learnt)
-        node = TcuNode(bus, codec, controller, clock=time.monotonic, keys=keys)  # input ages on the monotonic clock
+        # input ages on the monotonic clock, or in ticks behind a lockstep master
+        node = TcuNode(bus, codec, controller, clock=time.monotonic, keys=keys, lockstep=args.lockstep)
         check_step_budget(params, args.controller, args.mode, node.period_s)
     except ConfigError as exc:
         bus.shutdown()
@@ -279,7 +289,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         watchdog_steps = serve(node, bus, lambda: bool(stopped), _on_step, max_steps=args.max_steps,
                                on_wait=lambda text: print(f"tcu: {text}, on {cfg['interface']} channel "
-                                                          f"{cfg.get('channel')}", file=sys.stderr))
+                                                          f"{cfg.get('channel')}", file=sys.stderr),
+                               use_watchdog=not args.lockstep)
     finally:
         gc_rt.__exit__()
         node.leave_safe()

@@ -143,13 +143,15 @@ class TcuNode(BusNode):
         on, from when its trigger frame reached the bus (``wall``: the clock of the frames' time
         stamps, to tell how long ago that was); None (lockstep, tests): the step clock alone.
     :param keys: SecOC keys (``None``: a bus without SecOC).
+    :param lockstep: a lockstep time master waits for this TCU (``tcu --lockstep``): no step is late, so
+        the inputs age on the step clock alone even with a ``clock`` (kept for the real-time figures).
     :raises ConfigError: the controller was designed for another period than the DBC's.
     """
 
     def __init__(self, bus: can.BusABC, codec: Codec, controller: Controller,
                  required: tuple[str, ...] | None = None, max_bad: int | None = None,
                  clock: Callable[[], float] | None = None, wall: Callable[[], float] = time.time,
-                 keys: KeyRing | None = None) -> None:
+                 keys: KeyRing | None = None, lockstep: bool = False) -> None:
         super().__init__(NODE, bus, codec, rx_names=RX_MESSAGES, tx_names=TX_MESSAGES, keys=keys)
         period = codec.period_s(NODE)
         if abs(controller.period_s - period) > 1e-9:
@@ -176,6 +178,7 @@ class TcuNode(BusNode):
         self._drv_unanswered = False  # a DRV_Request came and no VEH_Speeds after it yet
         self._stepped_on_drv = False  # this tick's step already ran on its DRV_Request
         self._clock, self._wall = clock, wall
+        self.lockstep = lockstep
         self._arrived: float | None = None  # when the frame being handled reached the bus, on ``clock``
         self._origin: float | None = None  # ``clock`` when the step clock was 0 (from the first trigger)
         #: how late the last step ran behind its trigger frame, s (real time; 0 in lockstep)
@@ -226,7 +229,7 @@ class TcuNode(BusNode):
         # real time: every input is older by the time the trigger frame waited, as far as the step clock is
         # behind the wall clock (a watchdog step has no trigger: its own deadline says it is late)
         late = 0.0
-        if self._arrived is not None:
+        if self._arrived is not None and not self.lockstep:
             now = self._clock()
             if self._origin is None:
                 self._origin = self._arrived - t

@@ -94,7 +94,7 @@ def test_lockstep_across_processes_gives_the_in_process_summary_under_spoofed_sy
     authenticator guessed). Every emulator rejects them: the result is the in-process one to the last digit."""
     r = run_in_netns(f"""
         trap 'kill $(jobs -p) 2> /dev/null || true' EXIT
-        {TCU} 2> tcu.err & T=$!
+        {TCU} --lockstep 2> tcu.err & T=$!
         $PY {Path(__file__).with_name('udp_attacker.py')} syncs 30 > attack.json 2> attack.err & A=$!
         {EMU} --lockstep --json emu.json 2> emu.err
         kill -TERM $T $A; wait $T || test $? -eq 143; wait $A || true
@@ -182,9 +182,9 @@ def test_lockstep_waits_for_a_late_tcu_and_a_restarted_one_rejoins(tmp_path):
     r = run_in_netns(f"""
         {EMU} --lockstep --json emu.json 2> emu.err & E=$!
         sleep 2                                  # the plant waits at tick 0 for the TCU
-        {TCU} --max-steps 150 2> tcu1.err        # the TCU goes away mid-launch ...
-        sleep 1.5
-        {TCU} 2> tcu2.err & T=$!                 # ... and a new one takes its place
+        {TCU} --lockstep --max-steps 150 2> tcu1.err        # the TCU goes away mid-launch ...
+        sleep 0.5
+        {TCU} --lockstep 2> tcu2.err & T=$!                 # ... and a new one takes its place
         trap 'kill $(jobs -p) 2> /dev/null || true' EXIT    # nothing left running (holding our pipes), whatever fails
         wait $E || {{ echo "emulators exit $?" >&2; cat emu.err tcu1.err tcu2.err >&2; exit 1; }}
         stop $T tcu2.err; wait $T || test $? -eq 143  # stopped by SIGTERM, cleanly

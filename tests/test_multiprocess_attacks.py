@@ -152,7 +152,7 @@ def test_a_second_time_master_stops_the_lockstep_run(tmp_path):
     r = run_in_netns(f"""
         trap 'kill $(jobs -p) 2> /dev/null || true' EXIT
         {EMU} --lockstep --duration 30 --join-timeout 20 2> emu.err & E=$!
-        {TCU} 2> tcu.err & T=$!
+        {TCU} --lockstep 2> tcu.err & T=$!
         sleep 2.5
         {EMU} --lockstep --nodes plant --join-timeout 5 2> emu2.err & E2=$!
         rc=0; wait $E || rc=$?; echo "emu $rc" >> codes
@@ -177,12 +177,12 @@ def test_replayed_syncs_of_the_time_master_leave_the_lockstep_run_as_it_is(tmp_p
     r = run_in_netns(f"""
         trap 'kill $(jobs -p) 2> /dev/null || true' EXIT
         {ATTACKER} record 60 rec.txt > rec.json 2> rec.err & R=$!
-        {TCU} 2> tcu1.err & T=$!
+        {TCU} --lockstep 2> tcu1.err & T=$!
         {EMU} --lockstep --duration 1 2> emu1.err
         kill -TERM $T; wait $T || true
         kill -TERM $R; wait $R || true
         test -s rec.txt
-        {TCU} 2> tcu.err & T=$!
+        {TCU} --lockstep 2> tcu.err & T=$!
         {ATTACKER} replay 60 rec.txt 1000 live > replay.json 2> replay.err & A=$!
         {EMU} --lockstep --json emu.json 2> emu.err
         kill -TERM $T $A; wait $T || test $? -eq 143; wait $A || true
