@@ -129,7 +129,7 @@ class LaunchMpc:
     def __init__(self, params: TcuParams, mode: str = "hev", p: int | None = None, m: int | None = None):
         if mode not in ("hev", "ice"):
             raise ConfigError(f"MPC mode: expected 'hev' or 'ice', got {mode!r}")
-        mdl, lim, mp = params.model, params.limits, params.mpc
+        mdl, mp = params.model, params.mpc
         self.p = int(mp.p if p is None else p)
         self.m = int(mp.m if m is None else m)
         self.Ts = mp.Ts
