@@ -80,6 +80,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="simulated seconds to run, finite and > 0 (default: the scenario's duration)")
     p.add_argument("--join-timeout", type=positive_seconds, default=30.0, metavar="SECONDS",
                    help="lockstep: how long the first tick waits for every node (the TCU too) to answer (default 30)")
+    p.add_argument("--tick-timeout", type=positive_seconds, default=5.0, metavar="SECONDS",
+                   help="lockstep: how long a later tick waits for a node's answer before the run stops with "
+                        "status 1 (default 5; a TCU restarted mid-run needs its start-up time, 2-3 s on 2 cores)")
     p.add_argument("--log", metavar="FILE", help="CAN trace of everything on the bus by python-can's loggers, format "
                    "from the extension (.blf, .asc, .log, .mf4, .csv, .trc)")
     p.add_argument("--json", metavar="FILE", help="write the launch summary, from the frames as they crossed the bus "
@@ -205,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
 
         if args.lockstep:
             ticks = run_lockstep(nodes, duration, extra=extra, on_tick=on_tick, on_wait=on_wait,
-                                 join_timeout_s=args.join_timeout)
+                                 join_timeout_s=args.join_timeout, timeout_s=args.tick_timeout)
         else:
             ticks = run_realtime(nodes, duration, extra=extra, on_tick=on_tick, stats=stats, on_wait=on_wait)
     except BusOpenError as exc:
