@@ -30,10 +30,6 @@ class Constraint(NamedTuple):
     tol: float = 0.0
 
 
-#: TCU_Status.MpcStatus values (its VAL_ table) of a QP not solved: MaxIterReached, Failed
-_QP_SHORT = frozenset((3, 4))
-
-
 def paper_constraints(T_e: tuple[float, float], T_fc: tuple[float, float], T_m: tuple[float, float],
                       omega_e: tuple[float, float], omega_c_min: float) -> tuple[Constraint, ...]:
     """Constraints (7)-(9) of [P19] on the TCU's requests, (10)-(11) on the plant's true speeds (a sensor's
@@ -66,9 +62,11 @@ def _names(signal: str) -> dict[int, str]:
     return {v: k for k, v in signal_choices("TCU_EngineRequest", signal).items()}
 
 
-def _safe_state() -> int:
-    """The raw value of ``LaunchPhase`` SafeState."""
-    return {k: v for v, k in _names("LaunchPhase").items()}["SafeState"]
+@functools.cache
+def _qp_not_solved() -> frozenset[int]:
+    """The raw values of ``TCU_Status.MpcStatus`` (its ``VAL_`` table) of a QP not solved."""
+    mpc = signal_choices("TCU_Status", "MpcStatus")
+    return frozenset((mpc["MaxIterReached"], mpc["Failed"]))
 
 #: sample period of the car frames the comfort figures are computed from (``VEH_Speeds``), s
 _DT_S = 0.01
@@ -151,7 +149,8 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
     qp_short = 0  # TCU_Status frames with MpcStatus MaxIterReached or Failed
     t_safe = None
     safe_cause = None
-    safe_state = _safe_state()
+    safe_state = signal_choices("TCU_EngineRequest", "LaunchPhase")["SafeState"]
+    qp_not_solved = _qp_not_solved()
     limits: dict[str, list[Constraint]] = {}
     for c in constraints:
         limits.setdefault(c.message, []).append(c)
@@ -179,7 +178,7 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
                 t_safe = t - t_launch
                 safe_cause = int(v.get("SafeStateCause", 0)) or None
         elif name == "TCU_Status":
-            if int(v["MpcStatus"]) in _QP_SHORT:
+            if int(v["MpcStatus"]) in qp_not_solved:
                 qp_short += 1
         elif name == "INV_Status":
             em_max = max(em_max, v["MotorTorqueActual"])

@@ -71,7 +71,10 @@ class EngineMapOffset:
         """What the envelope's slowest engine with the least torque without boost gives for ``T_asked`` (N·m)
         at ``omega_e`` (rad/s), its boost built up as far as :attr:`z_slow` says, on the nominal full-load
         curve (one 10 % lower is the map's offset, which this learns, not the turbo's), N·m."""
-        fl = self._map.full_load(omega_e)
+        return self._slowest(T_asked, self._map.full_load(omega_e))
+
+    def _slowest(self, T_asked: float, fl: float) -> float:
+        """:meth:`slowest_torque` on the full-load torque ``fl`` (N·m) at the engine speed."""
         t_na = min(self._env.T_NA_min, fl)
         return min(T_asked, t_na + self.z_slow * max(fl - t_na, 0.0))
 
@@ -82,9 +85,8 @@ class EngineMapOffset:
             return
         T_map = self._map.torque(pedal_sent_pct, omega_e)
         T_asked = T_map + self.dT
-        built = self.slowest_torque(T_asked, omega_e)
-        boost_limited = built < min(T_asked, self._map.full_load(omega_e)) - self._tol  # may be the turbo's
         fl = self._map.full_load(omega_e)
+        boost_limited = self._slowest(T_asked, fl) < min(T_asked, fl) - self._tol  # may be the turbo's
         t_na = min(self._env.T_NA_min, fl)
         if fl - t_na > 1e-9:  # the slowest engine's boost builds towards what was asked
             self.z_slow += self._a_slow * (min(max((T_asked - t_na) / (fl - t_na), 0.0), 1.0) - self.z_slow)
@@ -92,7 +94,7 @@ class EngineMapOffset:
         dT = self.dT + self._gain * e
         if e < 0.0 and boost_limited:  # may be the turbo: fall back to 0 at most
             dT = max(dT, min(self.dT, 0.0))
-        bound = self._env.T_fl_rel * self._map.full_load(omega_e) + self._env.offset_T_e
+        bound = self._env.T_fl_rel * fl + self._env.offset_T_e
         self.dT = min(max(dT, -bound), bound)
 
     def pedal(self, T_e_ref: float, omega_e: float) -> float:

@@ -87,6 +87,7 @@ in the last 30 ms before lock-up, the TCU locks up with the slip the engine move
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 from tcu.control.inversions import ClutchModelInverse, EngineMapInverse
@@ -319,7 +320,7 @@ class Plausibility:
         self._prev: TcuMeasurement | None = None
         self._prev2: TcuMeasurement | None = None  # the measurement before _prev
         #: ω_e(k) − ω_c(k−1) and ω_e(k) − r₁r_d ω_w(k−1) of the last SKEW_STEPS steps, rad/s
-        self._skew_hist: list[tuple[float, float]] = []
+        self._skew_hist: deque[tuple[float, float]] = deque(maxlen=SKEW_STEPS)
         self._omega_e_hist: list[float] = []  # the last max(window_e, frozen_window) + 1 engine speeds, rad/s
         self._ref_hist: list[float] = []  # the engine speeds asked for them (the last commands' omega_e_ref), rad/s
         self.q_ref = pl.frozen_ref_change
@@ -330,7 +331,7 @@ class Plausibility:
     def reset(self) -> None:
         """Forget the history (after invalid inputs): the next update starts the predictions afresh."""
         self._prev = self._prev2 = None
-        self._skew_hist = []
+        self._skew_hist.clear()
         self._omega_e_hist = []
         self._ref_hist = []
         self._cmds = (None, None)
@@ -390,8 +391,6 @@ class Plausibility:
             hist.clear()
             return False
         hist.append((meas.omega_e - prev.omega_c, meas.omega_e - self.r1rd * prev.omega_w))
-        if len(hist) > SKEW_STEPS:
-            del hist[0]
         if len(hist) < SKEW_STEPS:
             return False
         sc = [h[0] for h in hist]
