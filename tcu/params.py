@@ -206,6 +206,9 @@ class PiParams:
     omega_floor: float = param("rad/s", 0.0, 100.0, "the no-kill floor lies this far above omega_e_min")
     K_floor: float = param("1/s", 0.0, 1e3, "the engine approaches the floor at most as exp(-K_floor t)")
     a_climb: float = param("rad/s^2", 0.0, 1e3, "a short engine below its set point is let climb at least this fast")
+    tau_rho: float = param("s", 1e-3, 10.0, "low-pass of the clutch's felt over commanded torque (eq. (1) inverted)")
+    slip_rho: float = param("rad/s", 0.0, 500.0, "the felt clutch torque is estimated only above this slip")
+    T_fc_rho: float = param("N*m", 0.0, 1e3, "... and above this commanded clutch torque")
 
 
 @dataclass(frozen=True)

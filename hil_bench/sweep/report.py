@@ -191,6 +191,7 @@ def envelope_summary(rows: Sequence[dict]) -> dict:
                           < OMEGA_E_MIN_RAD_S),
             "constraint_violated": sum(1 for r in ran if r["constraint_violations"]
                                        or first(r, "constraint_violations")),
+            "lockup_s": stats(x for r in ran for x in (r.get("lockup_time_s"), first(r, "lockup_time_s"))),
             "jerk_m_s3": stats(x for r in ran for x in (r.get("lockup_jerk_m_s3"), first(r, "lockup_jerk_m_s3"))),
             "lurch_m_s2": stats(x for r in ran for x in (r.get("lurch_m_s2"), first(r, "lurch_m_s2"))),
             # steps whose QP was not solved (iteration limit or failure), both launches; None: rows without it
@@ -217,14 +218,14 @@ def envelope_markdown(env: dict) -> str:
            "slip deceleration of the last 50 ms; the observer's largest |estimate - truth| before adaptation (the "
            "first launch) and after (the last).", "",
            "| controller | mode | runs | false SafeStates | no lock-up | ω_e < 80 rad/s | constraint violated "
-           "| QP steps not solved | jerk p50 / p95 / max m/s³ | lurch p50 / p95 / max m/s² "
+           "| QP steps not solved | lock-up p50 / p95 / max s | jerk p50 / p95 / max m/s³ | lurch p50 / p95 / max m/s² "
            "| observer error before p50 / p95 / max K | after p50 / p95 / max K |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     three = lambda s: f"{_f(s.get('p50'))} / {_f(s.get('p95'))} / {_f(s.get('max'))}"  # noqa: E731
     for g in env["groups"]:
         out.append(f"| {g['controller']} | {g['mode']} | {g['runs']} | {g['false_safe_states']} | {g['no_lockup']} | "
                    f"{g['stalls']} | {g['constraint_violated']} | {_f(g['mpc_not_solved'], 'd')} | "
-                   f"{three(g['jerk_m_s3'])} | "
+                   f"{three(g['lockup_s'])} | {three(g['jerk_m_s3'])} | "
                    f"{_f(g['lurch_m_s2'].get('p50'), '.3f')} / {_f(g['lurch_m_s2'].get('p95'), '.3f')} / "
                    f"{_f(g['lurch_m_s2'].get('max'), '.3f')} | {three(g['observer_error_before_K'])} | "
                    f"{three(g['observer_error_after_K'])} |")

@@ -119,9 +119,11 @@ class PiLaw:
         T_fc = T_e,actual − J_ef ω̇_e^ref − b_e ω_e + K_p,s e_s + K_i,s ∫e_s       (engine torque as feed-forward)
         T_m  = T_m,max while the EM-assist switch is on (HEV), else 0
 
-    and T_fc ≤ T_e,actual − b_e ω_e + J_ef K_floor (ω_e − ω_e,min − omega_floor) (eq. (1)): the clutch drags
-    the engine towards a floor ``omega_floor`` above the no-kill limit of eq. (10) no faster than
-    e^(−K_floor t), and while the engine is short of torque below its set point it lets it climb at
+    and T_fc ≤ (T_e,actual − b_e ω_e + J_ef K_floor (ω_e − ω_e,min − omega_floor)) / max(1, ρ̂) (eq. (1)): the
+    clutch drags the engine towards a floor ``omega_floor`` above the no-kill limit of eq. (10) no faster than
+    e^(−K_floor t), ρ̂ the clutch's torque as the engine feels it (eq. (1) inverted, T_e,actual − b_e ω_e
+    − J_ef ω̇_e) over the torque commanded (through the actuator's lag τ_c), low-passed over ``tau_rho``, so a
+    clutch stronger than the TCU's model (μ, clamp load, kiss point) drags no faster either; and while the engine is short of torque below its set point it lets it climb at
     ``a_climb`` (an envelope car too heavy for its weak, slow engine was otherwise dragged at 100 rad/s²
     onto the limit, or bogged down where the engine has least torque); clipped to (7)-(9). An integrator does not integrate further into a saturated output
     (conditional integration, anti-windup), and the engine's does not while the engine delivers
@@ -140,10 +142,17 @@ class PiLaw:
         self._r1rd = self._mdl.r_1 * self._mdl.r_d
         self._sr2rd = s * self._mdl.r_2 * self._mdl.r_d
         self._J_v = self._mdl.J_v(s)
+        self._a_lag = 1.0 - math.exp(-self._Ts / self._mdl.tau_c)
+        self._a_rho = 1.0 - math.exp(-self._Ts / self._pi.tau_rho)
+        self.start(None)
 
-    def start(self, meas: TcuMeasurement) -> None:
+    def start(self, meas: TcuMeasurement | None) -> None:
         self._i_e = self._i_s = 0.0
         self.em.reset()
+        #: the commanded clutch torque through the actuator's lag, N·m; the last engine speed, rad/s
+        self._T_fc_lag, self._we_prev = 0.0, math.nan
+        #: the clutch's torque as the engine feels it over the commanded one (eq. (1) inverted), low-passed
+        self.rho = 1.0
 
     def adapt(self, engine_map: EngineMapParams) -> None:
         """The PI law has no engine model: nothing to adapt."""
@@ -167,7 +176,13 @@ class PiLaw:
         a = g.K_floor * (we - lim.omega_e_min - g.omega_floor)
         if engine_short and e_e > 0.0:
             a = min(a, -g.a_climb)
-        T_fc_raw = min(T_fc_raw, T_e_act - b_e * we + J_ef * a)
+        self._T_fc_lag += self._a_lag * (u_prev[1] - self._T_fc_lag)
+        if we - wc > g.slip_rho and self._T_fc_lag > g.T_fc_rho and math.isfinite(self._we_prev):
+            T_fc_seen = T_e_act - b_e * we - J_ef * (we - self._we_prev) / Ts  # eq. (1) inverted
+            rho = min(max(T_fc_seen / self._T_fc_lag, 0.5), 2.0)
+            self.rho += self._a_rho * (rho - self.rho)
+        self._we_prev = we
+        T_fc_raw = min(T_fc_raw, (T_e_act - b_e * we + J_ef * a) / max(1.0, self.rho))
         T_fc = min(max(T_fc_raw, lim.T_fc_min), lim.T_fc_max)
         T_m_act = meas.T_m_actual if math.isfinite(meas.T_m_actual) else u_prev[2]
         r1rd = self._r1rd

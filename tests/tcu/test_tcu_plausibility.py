@@ -317,14 +317,16 @@ def test_a_stuck_engine_speed_is_refused_for_lock_up_and_a_fault_within_its_debo
     # the lock-up), its engine law sees a stuck engine as one that does not decelerate and the real engine
     # flares: no lock-up either. Should a lock-up come before the check (within frozen_window of the fault:
     # the final approach's timing is the faulty run's own), it is with no more slip than the engine moved
-    # since, and a check sees it once locked
+    # since, and a check sees it once locked. The engine flaring under a stuck speed may show in eq. (1)'s band
+    # first (engine_acceleration): either check, within frozen_debounce
     t_lock0 = first(launch(), lambda m, c: c.phase is P.Locked)
     t0, held = round(t_lock0 - ahead_s, 2), {}
     rows = launch(hook=_at(t0, lambda p, m: dataclasses.replace(m, omega_e=held.setdefault("w", m.omega_e))))
     t_lock = first(rows, lambda m, c: c.phase is P.Locked)
     t_safe = first(rows, lambda m, c: c.phase is P.SafeState)
     if t_lock is None:
-        t_det = first(rows, lambda m, c: "engine_speed_frozen" in c.plausibility_faults)
+        t_det = first(rows, lambda m, c: bool({"engine_speed_frozen", "engine_acceleration"}
+                                              & set(c.plausibility_faults)))
         assert t_det is not None and t_safe - t0 <= PL.frozen_debounce + TS
         if ahead_s > PL.frozen_window + TS:
             assert t_det == t_safe and all(c.phase is P.SafeState for t, m, c, *_ in rows if t >= t_det)
