@@ -16,7 +16,7 @@ and measures the engine's lowest true speed (``hil_bench.fault_report.run_case``
 A launch is counted as a stall below 40 rad/s (the tests' threshold, ``tests/test_faults.py``); for the
 stalls, the TCU's reaction is given after the first step the fault shows (0: in that step). Where the
 engine is in no danger the TCU need not open at once (``clutch_position`` sees the actuator 50 ms later).
-Prints one JSON object on stdout; ``--table`` adds the table of the README on stderr. The default grid
+Prints one JSON object on stdout; ``--table`` adds the table of docs/faults.md on stderr. The default grid
 (4 offsets x 2 onsets x 7 times x 12 launches, and 2 reference runs more for each stall) takes about
 2 min on 2 workers.
 

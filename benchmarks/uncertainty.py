@@ -12,7 +12,7 @@ scenarios in both modes (``hil_bench.launch.LaunchRun``, the defaults of ``hil-l
 ICE and HEV see the same sample.
 
 Prints one JSON object on stdout (every sample's figures, and per scenario mean, σ, min and max);
-``--table`` adds the table of the README on stderr. 20 samples take about 30 s.
+``--table`` adds the table of docs/results.md ("Parameter uncertainty") on stderr. 20 samples take about 30 s.
 
     python benchmarks/uncertainty.py --table > uncertainty.json
 """

@@ -7,7 +7,7 @@ sender puts on the bus (the authentic PDU is in clear: SecOC authenticates, it d
 follows E2E counters and freshness, computes valid CRCs, replays recorded frames, floods, and sends
 frames that are not valid CAN. Its clock is the ``SimTick`` it reads off ``HIL_Sync``.
 
-:data:`ATTACKS` are the cases of the README's attack table (``python -m hil_bench.fault_report
+:data:`ATTACKS` are the cases of the attack table of docs/security.md (``python -m hil_bench.fault_report
 --markdown``); ``tests/test_attacks.py`` runs them and asserts each reaction.
 """
 from __future__ import annotations

@@ -8,7 +8,7 @@ true speed and the true slip when the TCU declared lock-up; the TCU's own comman
 check detected it (:mod:`tcu.control.plausibility`). Each attack case
 (:data:`hil_bench.attacks.ATTACKS`) runs the launch with a rogue node on the bus and measures
 what the nodes accepted and rejected. The tests (``tests/test_faults.py``, ``tests/test_attacks.py``)
-run the same cases and check the documented bounds and reactions; this script prints the README's
+run the same cases and check the documented bounds and reactions; this script prints docs/faults.md's
 two tables from them (``--markdown``) or JSON.
 """
 from __future__ import annotations
@@ -226,7 +226,7 @@ def markdown(rows: list[dict]) -> str:
 
 
 def attack_markdown(rows: list[dict]) -> str:
-    """The README's attack table."""
+    """The attack table of docs/security.md."""
     f = lambda x, unit="": "-" if x is None else f"{x:g}{unit}"
     out = ["| attack | documented reaction | rejected, by kind | TCU SafeState | EM max while attacked | "
            "ω_e while attacked | lock-up | rise |", "|---|---|---|---|---|---|---|---|"]
@@ -244,7 +244,7 @@ def attack_markdown(rows: list[dict]) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m hil_bench.fault_report", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--markdown", action="store_true", help="print the README's Markdown table instead of JSON")
+    p.add_argument("--markdown", action="store_true", help="print the Markdown tables of docs/faults.md and docs/security.md instead of JSON")
     args = p.parse_args(argv)
     rows, attacks = [], []
     for i, case in enumerate(CASES, 1):

@@ -1,6 +1,6 @@
 """Issue 11's attacks, in lockstep in one process, each through the nodes' real receive path (python-can's
 ``recv`` on their own bus objects): what the nodes accepted, what they rejected and why, and what the
-car did. The same cases make the README's attack table (``python -m hil_bench.fault_report --markdown``);
+car did. The same cases make the attack table of docs/security.md (``python -m hil_bench.fault_report --markdown``);
 across processes over ``udp_multicast`` they are in ``tests/test_multiprocess.py``."""
 from __future__ import annotations
 

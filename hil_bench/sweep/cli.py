@@ -3,7 +3,7 @@
 Without SPEC, the options give the common case: ``--samples N`` draws of the plant's thermal
 alphas with the sigma of the vehicle parameter file (the TCU keeps its nominal observer), each run
 in each mode of ``--modes`` for each scenario of ``--scenario``. With SPEC (a TOML file: scenarios,
-modes, a grid of variables, a Monte Carlo part; see hil_bench/sweep/spec.py and the README), the
+modes, a grid of variables, a Monte Carlo part; see hil_bench/sweep/spec.py and docs/campaigns.md), the
 options given override the spec's seed, scenarios, modes, controllers and sample count.
 
 Each run is one in-process lockstep launch of the four emulators and the TCU (E2E on every frame,

@@ -31,7 +31,7 @@ wheel_acceleration     the change of ω_w over 100 ms outside what eq. (2) (or t
                        locked driveline) allows (0.03 s)
 engine_speed_frozen    ω_e unchanged, to its resolution, for 30 ms while Slipping    SafeState, the
                        with the clutch past its kiss point and the engine speed      clutch opened
-                       asked moving (suspect: lock-up refused); 80 ms is a fault
+                       asked moving (suspect: lock-up refused); 200 ms is a fault
 engine_overspeed       ω_e > ω_e,max = 500 rad/s, eq. (10) (0.02 s)                 SafeState: pedal 0
 engine_underspeed      ω_e below ω_e,min = 80 rad/s (no-kill, eq. (10)), now or     SafeState, the
                        before a clutch released now stops dragging it (a cycle       clutch opened,

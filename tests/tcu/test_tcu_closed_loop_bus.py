@@ -93,7 +93,7 @@ def test_mpc_scenario1_heats_20_percent_less():
     The bench predicts 24.7 % since the TCU learns the clutch while it slips (issue 20): its reference torque
     is then the torque the clutch transmits, the estimate reaches 200 degC 0.05 s earlier (0.92 s, [P19]: about
     0.7 s) and the EM assists longer; r_2 (the only fitted knob of the saving) moves scenario 1 by < 1 point
-    (README, "What is fitted"). Within 3 points of 22.7 %, the figure before."""
+    (docs/results.md, "Fitted and predicted"). Within 3 points of 22.7 %, the figure before."""
     pct, _ = _reduction("paper-1")
     assert 17.0 <= pct <= 25.7
 
