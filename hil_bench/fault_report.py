@@ -92,7 +92,7 @@ CASES = (
     FaultCase(f"stuck:VEH_Speeds.VehicleSpeed@{F}", "stuck vehicle speed: against 3.6 R_w omega_w, SafeState",
               SAFE_STATE, 300.0, ("vehicle_speed",)),
     FaultCase(f"stuck:ECM_Status.EngineSpeed@{F}", "stuck engine speed: unchanged while the clutch slips, or the "
-              "torques move the engine; SafeState, clutch opened (no over-speed)", SAFE_STATE, 150.0,
+              "torques move the engine; SafeState, clutch opened (no over-speed)", SAFE_STATE, 250.0,  # frozen_debounce 0.2 s
               ("engine_speed_frozen", "engine_acceleration")),
     FaultCase(f"stuck:ECM_Status.EngineSpeed@{F},value=510", "engine speed above 500 rad/s: over-speed, pedal to 0 "
               "(SafeState)", SAFE_STATE, 20.0, ("engine_overspeed",)),
