@@ -259,6 +259,8 @@ class BuildUpFit:
     """
 
     MIN_LIMITED = 5
+    #: rows of the fit carried on per TCU step after lock-up (:meth:`advance`): ~0.25 ms of a step
+    ROWS_PER_STEP = 8
     N_T_NA, N_TAU = 51, 40
 
     def __init__(self, engine: EngineMapInverse, env: EnvelopeParams, Ts: float, tol: float):
@@ -268,8 +270,9 @@ class BuildUpFit:
         self.reset()
 
     def reset(self) -> None:
-        """A new launch: no samples."""
+        """A new launch: no samples, no fit begun."""
         self._rows: list[tuple[float, float, float]] = []  # (asked, answered, full load at ω_e), N·m
+        self._job: dict | None = None
 
     def observe(self, T_asked: float, T_e_actual: float, omega_e: float) -> None:
         """One step: the ECM's answer ``T_e_actual`` to the torque asked last step, at ``omega_e``."""
@@ -277,16 +280,54 @@ class BuildUpFit:
             self._rows.append((T_asked, T_e_actual, self._map.full_load(omega_e)))
 
     def fit(self) -> tuple[float, float] | None:
-        """``(T_NA, tau_tb)`` of the launch, or None when it says nothing of the build-up."""
+        """``(T_NA, tau_tb)`` of the launch, or None when it says nothing of the build-up: :meth:`start`, then
+        :meth:`advance` over every row at once."""
+        return self.finish() if self.start() else None
+
+    def start(self) -> bool:
+        """Begin the fit of the launch's rows, to be carried on by :meth:`advance` a few rows a step (the whole
+        fit takes ~8 ms on this machine's cores: a 10 ms step's budget, so the TCU spreads it over the steps
+        after lock-up, where it has nothing else to do). False (nothing begun) when the launch says nothing of
+        the build-up."""
+        self._job = None
         if sum(1 for a, y, _ in self._rows if y < a - self._tol) < self.MIN_LIMITED:
+            return False
+        rows = np.asarray(self._rows, dtype=float)
+        asked, t_fl = rows[:, 0:1], rows[:, 2:3]
+        t_na = np.minimum(self.T_NA[:, 0][None, :], t_fl)  # (rows, N_T_NA): what needs no z
+        span = np.maximum(t_fl - t_na, 1e-9)
+        z_dem = np.clip((asked - t_na) / span, 0.0, 1.0)
+        self._job = {"k": 0, "rows": rows, "t_na": t_na, "span": span, "z_dem": z_dem,
+                     "a": 1.0 - np.exp(-self._Ts / self.tau), "z": np.zeros((self.N_T_NA, self.N_TAU)),
+                     "err": np.zeros((self.N_T_NA, self.N_TAU))}
+        return True
+
+    @property
+    def pending(self) -> bool:
+        """A fit was begun and is not finished."""
+        return self._job is not None
+
+    def finish(self) -> tuple[float, float] | None:
+        """The begun fit over every row left at once (a new launch starts before it was over)."""
+        return self.advance(len(self._rows))
+
+    def advance(self, n_rows: int) -> tuple[float, float] | None:
+        """Carry the begun fit over up to ``n_rows`` more rows: ``(T_NA, tau_tb)`` once every row is in (the
+        fit is then over), else None. The boost state of every candidate is simulated as
+        :class:`tcu.control.engine_torque.EngineTorqueModel` does it, row after row."""
+        job = self._job
+        if job is None:
             return None
-        a = 1.0 - np.exp(-self._Ts / self.tau)
-        z = np.zeros((self.N_T_NA, self.N_TAU))
-        err = np.zeros_like(z)
-        for asked, answered, t_fl in self._rows:
-            t_na = np.minimum(self.T_NA, t_fl)
-            span = np.maximum(t_fl - t_na, 1e-9)
-            z = z + a * (np.clip((asked - t_na) / span, 0.0, 1.0) - z)
-            err += (np.minimum(asked, t_na + z * span) - answered) ** 2
+        k0, rows, z, err, a = job["k"], job["rows"], job["z"], job["err"], job["a"]
+        k1 = min(len(rows), k0 + max(1, int(n_rows)))
+        t_na, span, z_dem = job["t_na"], job["span"], job["z_dem"]
+        for k in range(k0, k1):
+            tn, sp = t_na[k][:, None], span[k][:, None]
+            z += a * (z_dem[k][:, None] - z)
+            err += (np.minimum(rows[k, 0], tn + z * sp) - rows[k, 1]) ** 2
+        job["k"] = k1
+        if k1 < len(rows):
+            return None
+        self._job = None
         i, j = np.unravel_index(int(np.argmin(err)), err.shape)
         return float(self.T_NA[i, 0]), float(self.tau[0, j])

@@ -16,6 +16,7 @@ suspect).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -186,6 +187,9 @@ class TcuController:
         launching = (LaunchPhase.Slipping, LaunchPhase.Locked)
         trusted = valid and not self.last_verdict.suspects
         last, self._prev_meas = self._prev_meas, meas if trusted else None
+        if self.buildup_fit.pending:  # the last launch's build-up fit, a few rows a step after its lock-up
+            fit = self.buildup_fit
+            self._learnt_buildup(fit.finish() if phase is LaunchPhase.Slipping else fit.advance(fit.ROWS_PER_STEP))
         if phase is LaunchPhase.Slipping and prev is not LaunchPhase.Slipping:
             self.engine_offset.reset()
             self.clutch.adapt(self.learnt.clutch_scale, self.learnt.kiss_shift_mm)
@@ -202,8 +206,14 @@ class TcuController:
             self.buildup_fit.observe(self._last_cmd.T_e_ref, meas.T_e_actual, meas.omega_e)
         elif phase is LaunchPhase.Locked and prev is LaunchPhase.Slipping:
             scale, shift = self.clutch_fit.estimate()
-            T_NA, tau = self.buildup_fit.fit() or (self.learnt.T_NA, self.learnt.tau_tb)
-            self.learnt = Learnt(T_NA, tau, scale, shift, self.learnt.launches + 1).bounded(self.params)
+            self.learnt = Learnt(self.learnt.T_NA, self.learnt.tau_tb, scale, shift,
+                                 self.learnt.launches + 1).bounded(self.params)
+            self.buildup_fit.start()  # T_NA and tau_tb follow from the steps after lock-up (BuildUpFit.advance)
+
+    def _learnt_buildup(self, fit: tuple[float, float] | None) -> None:
+        """The engine's build-up fitted to the last launch, once its fit is over (None: not yet)."""
+        if fit is not None:
+            self.learnt = dataclasses.replace(self.learnt, T_NA=fit[0], tau_tb=fit[1]).bounded(self.params)
 
     def _plausibility(self, meas: TcuMeasurement) -> Verdict:
         """The plausibility hook: this measurement's :class:`Verdict` against the last command; keeps

@@ -92,3 +92,74 @@ def test_an_engine_behind_its_turbo_at_the_launch_start_keeps_no_negative_offset
         pedal = off.pedal(200.0, w)
         off.observe(engine(pedal, w, k), w, pedal)
     assert off.dT >= -0.5
+
+
+def _buildup_rows(fit, T_NA: float, tau_tb: float, n: int = 250) -> None:
+    """A launch's requests and the answers of an engine of this ``T_NA`` and ``tau_tb`` (the TCU's own model
+    of the build-up, tcu/control/engine_torque.py, on the nominal full-load curve) at a rising engine speed."""
+    import dataclasses
+
+    from tcu.control.engine_torque import EngineTorqueModel
+
+    eng = EngineTorqueModel(dataclasses.replace(PRM.engine_map, T_NA=T_NA, tau_tb=tau_tb), TS)
+    eng.reset()
+    for k in range(n):
+        w = 90.0 + 0.4 * k
+        asked = min(60.0 + 2.0 * k, 300.0)
+        answered = min(asked, eng.available(asked, w))
+        eng.commit(asked)
+        eng.observe(answered, w)
+        fit.observe(asked, answered, w)
+
+
+def test_the_build_up_fit_spread_over_steps_gives_the_fit_at_once():
+    """The build-up fit (~8 ms at once) is carried on a few rows a step after lock-up: done in chunks it is
+    the same fit, bit for bit, and it finds the engine it was fed (T_NA, tau_tb within a grid step)."""
+    from tcu.control.adaptation import BuildUpFit
+
+    env = PRM.envelope
+    whole = BuildUpFit(EngineMapInverse(PRM.engine_map), env, TS, PRM.engine_map.T_limit_tol)
+    chunks = BuildUpFit(EngineMapInverse(PRM.engine_map), env, TS, PRM.engine_map.T_limit_tol)
+    for f in (whole, chunks):
+        _buildup_rows(f, 120.0, 0.6)
+    at_once = whole.fit()
+    assert chunks.start() and chunks.pending
+    out, steps = None, 0
+    while out is None:
+        out = chunks.advance(BuildUpFit.ROWS_PER_STEP)
+        steps += 1
+    assert out == at_once and not chunks.pending
+    assert steps == -(-250 // BuildUpFit.ROWS_PER_STEP)
+    T_NA, tau = at_once
+    assert abs(T_NA - 120.0) <= (env.T_NA_max - env.T_NA_min) / (BuildUpFit.N_T_NA - 1)
+    assert abs(math.log(tau / 0.6)) <= math.log(env.tau_tb_max / env.tau_tb_min) / (BuildUpFit.N_TAU - 1)
+
+
+def test_the_controller_fits_the_build_up_after_its_lock_up_step_not_in_it():
+    """The lock-up step keeps the clutch's lesson at once and begins the build-up fit; the steps after carry
+    it on, and the learnt T_NA and tau_tb are then the fit of the launch's rows."""
+    from tcu_simple_plant import run_launch
+
+    from tcu.control import TcuController
+    from tcu.control.adaptation import BuildUpFit
+    from tcu.interface import LaunchPhase
+
+    ctl = TcuController(PRM, "ice", 150.0)
+    seen = []
+
+    class Watch:
+        def step(self, meas):
+            cmd = ctl.step(meas)
+            seen.append((cmd.phase, ctl.buildup_fit.pending, ctl.learnt))
+            return cmd
+
+    run_launch(Watch(), 0)
+    k_lock = next(k for k, (ph, *_) in enumerate(seen) if ph is LaunchPhase.Locked)
+    assert seen[k_lock][1], "the fit should be begun, not done, in the lock-up step"
+    assert seen[k_lock][2].launches == 1 and seen[k_lock][2].T_NA == PRM.engine_map.T_NA
+    k_done = next(k for k in range(k_lock, len(seen)) if not seen[k][1])
+    rows = len(ctl.buildup_fit._rows)
+    assert k_done - k_lock == -(-rows // BuildUpFit.ROWS_PER_STEP)
+    T_NA, tau = ctl.buildup_fit.fit()
+    learnt = seen[k_done][2]
+    assert (learnt.T_NA, learnt.tau_tb) == (T_NA, tau) and learnt.launches == 1
