@@ -40,12 +40,29 @@ def exit_status(exc: KeyboardInterrupt) -> int:
     return 128 + getattr(exc, "signum", signal.SIGINT)
 
 
+#: the signal :func:`stop_on_signals`' handler took last, or None: its exception can be swallowed where it is
+#: raised (inside a ``__del__``, a weakref or a C library's callback Python reports as "Exception ignored"), so a
+#: loop between its units of work asks :func:`raise_if_stopped` too
+_stop_signal: int | None = None
+
+
 def stop_on_signals() -> None:
     """Make SIGTERM stop the program the way Ctrl-C does (raise :class:`Stopped` in the main thread)."""
+    global _stop_signal
+    _stop_signal = None
+
     def handler(signum, frame):
+        global _stop_signal
+        _stop_signal = signum
         raise Stopped(signum)
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
+
+
+def raise_if_stopped() -> None:
+    """Raise :class:`Stopped` if a signal arrived since :func:`stop_on_signals` (its exception lost or not)."""
+    if _stop_signal is not None:
+        raise Stopped(_stop_signal)
 
 
 _ROLE = re.compile(r":[a-z]+:`~?([^`]+)`")

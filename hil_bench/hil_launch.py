@@ -19,7 +19,7 @@ from pathlib import Path
 
 from dbc.bus import BusOpenError, add_bus_arguments, bus_config, check_log_path, open_bus
 from dbc.cli import (EXIT_FAILED, EXIT_USAGE, add_version, exit_status, plain, positive_seconds,
-                     stop_on_signals)
+                     raise_if_stopped, stop_on_signals)
 from dbc.codec import Codec
 from dbc.config import ConfigError
 from dbc.recording import ColumnRecorder, RecordingError, add_recording_arguments, close_recording, open_recording
@@ -218,6 +218,7 @@ def main(argv: list[str] | None = None) -> int:
     status = 0
     try:
         for i, (s, m, c) in enumerate(plan, 1):
+            raise_if_stopped()
             prefix = _prefix(s, m, c)
             for path, style in series_styles(prefix, m) if rec is not None else ():
                 rec.log(path, style, static=True)
@@ -228,6 +229,7 @@ def main(argv: list[str] | None = None) -> int:
                             trace_path=_run_paths(args.log, s, m, len(plan) > 1, c), duration_s=args.duration,
                             controller=c, keys=keys, tcu_learnt=learnt)
             summary = {**run.run(), "controller": c}
+            raise_if_stopped()  # a signal whose exception the run swallowed: this run is not a finished one
             if args.tcu_state:
                 learnt = run.learnt
                 save_state(args.tcu_state, run.tcu.controller.observer.state, time.time(), learnt)

@@ -14,6 +14,7 @@ from typing import Any, Callable
 import can
 
 from dbc.bus import open_bus
+from dbc.cli import raise_if_stopped
 from dbc.codec import Codec
 from dbc.monitor import BusMonitor, CanTrace
 from dbc.recording import ColumnRecorder, record_rx_counts
@@ -114,6 +115,7 @@ class LaunchRun:
                 record_command(rec, k * plant.dt, tcu.last_command, plant.dt)
                 record_plant(rec, plant)
                 if k % 10 == 9:
+                    raise_if_stopped()  # a signal whose exception was swallowed somewhere in the tick
                     for name, n in (*nodes.items(), ("tcu", tcu)):
                         record_rx_counts(rec, k * plant.dt, name, n.rx.counts, n.security_events())
                 if k % FLUSH_TICKS == FLUSH_TICKS - 1:

@@ -184,7 +184,7 @@ def test_the_documented_specs_plan_what_they_say():
     assert len(example) == 2 * 3 * 50 * 2
     assert {"road.m", "friction_scale", "clutch_actuator.tau_c", "thermal.alpha_9"} <= set(example[0].values)
     envelope = plan(*load_spec(docs / "envelope.toml"))
-    assert len(envelope) == 500 * 2 * 2 and envelope[0].launches == 2 and envelope[0].scenario_values["duration_s"] == 6
+    assert len(envelope) == 500 * 2 * 2 and envelope[0].launches == 2 and envelope[0].scenario_values["duration_s"] == 8
     alphas = plan(*load_spec(docs / "paper-alphas.toml"))
     same = plan(*options_spec("all", "ice,hev", 500, 2019, None, DEFAULT_FILES))
     assert len(alphas) == 2000 and [t.key for t in alphas] == [t.key for t in same]
