@@ -136,6 +136,7 @@ def dig(d: dict, *path: str):
 MPC_FIGURES = {
     "tcu_step_median_us": (("tcu_step_us", "median"), True),
     "tcu_step_p99_us": (("tcu_step_us", "p99"), True),
+    "tcu_step_max_us": (("tcu_step_us", "max"), True),
     "tcu_step_cpu_median_us": (("tcu_step_thread_cpu_us", "median"), True),
     "osqp_solve_alone_median_us": (("qp_alone", "osqp_solve_wall_us", "median"), True),
     "osqp_iterations_median": (("qp_alone", "iterations", "median"), True),
@@ -446,6 +447,7 @@ def targets(f: dict, rounds: list[dict], pair: dict | None = None) -> dict:
 #: the table's rows: (figure, label)
 ROWS = [("tcu_step_median_us", "TCU step median, us (bench_mpc --peers none)"),
         ("tcu_step_p99_us", "TCU step p99, us"),
+        ("tcu_step_max_us", "TCU step max, us (the lock-up step's build-up fit was 8-12 ms)"),
         ("tcu_step_cpu_median_us", "TCU step median, thread CPU time, us"),
         ("osqp_solve_alone_median_us", "OSQP solve() alone median, us"),
         ("osqp_iterations_median", "OSQP iterations median"),
