@@ -8,7 +8,7 @@ listen-only it never asks for freshness, it takes the first authentic sync of ea
 """
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, Iterable
 
 import can
 
@@ -72,13 +72,15 @@ class BusMonitor:
     :param clock: the current sim time (the plant's), s; decoded frames are filed under it,
         so the recording is the same on any interface.
     :param keep: keep the decoded frames in :attr:`frames` (for the summary).
+    :param messages: decode only these (the others are counted as unknown, unread); default every one.
     """
 
     def __init__(self, bus: can.BusABC, codec: Codec, clock: Callable[[], float],
                  recorder: ColumnRecorder | None = None, trace: CanTrace | None = None, keep: bool = True,
-                 keys: KeyRing | None = None) -> None:
+                 keys: KeyRing | None = None, messages: Iterable[str] | None = None) -> None:
         self.bus = bus
-        matrix = [s for s in codec.by_name.values() if s.management is None]
+        wanted = None if messages is None else set(messages)
+        matrix = [s for s in codec.by_name.values() if s.management is None and (wanted is None or s.name in wanted)]
         self.secoc = (SecOC(codec, keys, "MONITOR", (), matrix, trust_first_sync=True) if keys is not None else None)
         self.rx = Receiver(codec, [s.name for s in matrix], secoc=self.secoc)
         self._syncs = {s.frame_id for s in codec.by_name.values() if s.management == "FvSync"}

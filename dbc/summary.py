@@ -236,6 +236,18 @@ def failure(lockup_s: float | None, safe_s: float | None, cause: str | None, fin
     return None
 
 
+#: the messages :func:`failure` is judged on (the launch request, lock-up, the run's end, SafeState): what a
+#: monitor has to decode to say whether a launch failed
+VERDICT_MESSAGES = ("DRV_Request", "HIL_ClutchTorque", "VEH_Speeds", "TCU_EngineRequest")
+
+
+def run_failed(run: dict, faulted: bool) -> str | None:
+    """Why a run counts as failed (exit status 1 of ``hil-launch`` and ``python -m ecu_emulators``): its
+    :func:`failure`, for a healthy car only (``faulted``: no fault injected, by option or by the
+    scenario); ``None`` when it launched, or when a fault it was given explains the failure."""
+    return None if faulted else run["failure"]
+
+
 def compare(runs: list[dict]) -> list[dict]:
     """ICE against HEV per scenario: how much less the clutch heats with the EM. Only launches that both
     locked up without a SafeState are compared; otherwise the figures are None and ``no_comparison``

@@ -25,7 +25,7 @@ from dbc.realtime import RtStats
 from dbc.recording import (DEFAULT_RECORDING_ID, ColumnRecorder, RecordingError, add_recording_arguments,
                             close_recording, open_recording, record_rx_counts, viewer_address)
 from dbc.secoc import add_secoc_arguments, banner as secoc_banner, keys_from_args
-from dbc.summary import paper_constraints, summarize
+from dbc.summary import VERDICT_MESSAGES, paper_constraints, run_failed, summarize
 
 from .faults import __doc__ as _FAULTS_DOC, check_within_run, parse_faults
 from .lockstep import LockstepError
@@ -51,7 +51,9 @@ examples:
   python -m ecu_emulators -i udp_multicast -c 239.74.163.2 --realtime --duration 30 --log bench.blf
   python -m ecu_emulators --fault drop:VEH_Speeds@1.0+0.2 --fault noise:ECM_Status.EngineSpeed@0.5,sigma=5
 
-exit status: 0 done, 1 a node stayed silent in lockstep, 2 usage error, 130/143 stopped by SIGINT/SIGTERM
+exit status: 0 done, 1 a node stayed silent in lockstep, or (with the plant here and no fault injected, by
+--fault or by the scenario) the launch did not lock up within the run or the TCU went to SafeState (the
+--json summary's "failure" says why), 2 usage error, 130/143 stopped by SIGINT/SIGTERM
 (the recording, the trace and the --json summary are complete up to the stop)
 
 """ + FAULT_HELP
@@ -132,8 +134,10 @@ def main(argv: list[str] | None = None) -> int:
             cfg.setdefault("fd", True)  # the secured frames are CAN FD
             dbc_nodes = [n.dbc_node for n in NODES if n.name in names]
             monitored = args.log or args.json or args.save or args.connect or args.spawn
+            # the plant's monitor judges the launch (exit status 1), the TCU's phase too
+            verdict = list(VERDICT_MESSAGES) if "plant" in names else []
             keys.require(codec, list(codec.by_name) if monitored else
-                         [s.name for d in dbc_nodes for s in codec.sent_by(d) + codec.received_by(d)])
+                         [s.name for d in dbc_nodes for s in codec.sent_by(d) + codec.received_by(d)] + verdict)
     except (ConfigError, BusOpenError, RecordingError) as exc:
         print(f"ecu_emulators: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -143,19 +147,28 @@ def main(argv: list[str] | None = None) -> int:
 
     nodes: dict = {}
     extra_buses: list[can.BusABC] = []
-    trace = rec = monitor = recorder = None
+    trace = rec = monitor = recorder = plant = None
     stats: dict[str, RtStats] = {}
     ticks = None
     status = 0
+    why: str | None = None  # why the status is 1, in the JSON
+    faulted = bool(faults or scenario.faults)
     t0 = time.monotonic()
     constraints = emulator_constraints(vehicle, codec)
 
-    def write_json(complete: bool) -> None:
-        """The summary so far (every second of simulated time, so a killed run leaves one) and at the end."""
-        if not (args.json and monitor is not None and monitor.frames):
+    def launch() -> dict | None:
+        """The launch as its frames crossed the bus so far (the plant's monitor), or ``None`` without the plant."""
+        if monitor is None or plant is None or not monitor.frames:
+            return None
+        return summarize(monitor.frames, scenario.name, None, constraints)
+
+    def write_json(run: dict | None, complete: bool, final: bool = False) -> None:
+        """The summary so far (every second of simulated time, so a killed run leaves one) and at the end
+        (``final``: with the exit status, and in ``failure`` why it is 1)."""
+        if not args.json or run is None:
             return
-        doc = {"complete": complete, "runs": [summarize(monitor.frames, scenario.name, None, constraints)],
-               "rt": [s.report() for s in stats.values()]}
+        doc = {"complete": complete, "status": status if final else None, "failure": why if final else None,
+               "runs": [run], "rt": [s.report() for s in stats.values()]}
         tmp = Path(args.json).with_name(Path(args.json).name + ".tmp")
         tmp.write_text(json.dumps(doc, indent=2) + "\n")
         os.replace(tmp, args.json)
@@ -167,12 +180,14 @@ def main(argv: list[str] | None = None) -> int:
         # 0.2 s; real time keeps the 10 ms task free of it (a worker thread)
         recorder = ColumnRecorder(rec, background=not args.lockstep) if rec is not None else None
         plant = nodes.get("plant")
-        if args.log or args.json or recorder is not None:
+        full = args.log or args.json or recorder is not None
+        if full or plant is not None:  # with the plant at least the launch's verdict: the messages it is judged on
             extra_buses.append(open_bus(cfg))
             # lockstep: frames on the simulated time (from the run's wall-clock start); real time: as they came
             trace = CanTrace(args.log, epoch=time.time() if args.lockstep else None) if args.log else None
             clock = (lambda: plant.tick * plant.dt) if plant is not None else (lambda: max(n.now for n in nodes.values()))
-            monitor = BusMonitor(extra_buses[-1], codec, clock, recorder, trace, keep=bool(args.json), keys=keys)
+            monitor = BusMonitor(extra_buses[-1], codec, clock, recorder, trace, keep=plant is not None, keys=keys,
+                                 messages=None if full else VERDICT_MESSAGES)
         mode = "lockstep" if args.lockstep else "real time"
         print(f"ecu_emulators: {','.join(nodes)} on {cfg['interface']} {cfg.get('channel')}, "
               f"scenario {scenario.name}, {mode}, {duration:g} s", file=sys.stderr)
@@ -197,8 +212,8 @@ def main(argv: list[str] | None = None) -> int:
                     recorder.flush()
                 if trace is not None:
                     trace.flush()
-            if k % JSON_TICKS == JSON_TICKS - 1:
-                write_json(complete=False)
+            if args.json and k % JSON_TICKS == JSON_TICKS - 1:
+                write_json(launch(), complete=False)
             progress(k)
 
         extra = [monitor] if monitor is not None else []
@@ -216,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
         status = EXIT_USAGE
     except LockstepError as exc:
         print(f"ecu_emulators: error: {exc}", file=sys.stderr)
-        status = EXIT_FAILED
+        status, why = EXIT_FAILED, str(exc)
     except KeyboardInterrupt as exc:
         print(f"interrupted ({exc}): stopping cleanly", file=sys.stderr)
         status = exit_status(exc)
@@ -226,7 +241,11 @@ def main(argv: list[str] | None = None) -> int:
         if monitor is not None:
             monitor.poll()
         _summary(nodes, ticks, time.monotonic() - t0, stats)
-        write_json(complete=status == 0)
+        complete, run = status == 0, launch()
+        if complete and run is not None and (failed := run_failed(run, faulted)):
+            why, status = f"the launch failed: {failed}", EXIT_FAILED  # a healthy car that did not launch
+            print(f"ecu_emulators: {why} (no fault injected): exit status 1", file=sys.stderr)
+        write_json(run, complete, final=True)
         if trace is not None:
             trace.stop()
         if recorder is not None:

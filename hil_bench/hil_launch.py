@@ -24,7 +24,7 @@ from dbc.codec import Codec
 from dbc.config import ConfigError
 from dbc.recording import ColumnRecorder, RecordingError, add_recording_arguments, close_recording, open_recording
 from dbc.secoc import add_secoc_arguments, banner as secoc_banner, keys_from_args
-from dbc.summary import compare
+from dbc.summary import compare, run_failed
 from ecu_emulators.faults import check_within_run, parse_faults
 from ecu_emulators.params import DEFAULT_VEHICLE, load_vehicle
 from ecu_emulators.scenario import DEFAULT_SCENARIOS, load_scenarios
@@ -237,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
             t_lock, why = summary["lockup_time_s"], summary["failure"]
             print(f" done in {time.monotonic() - t0:.1f} s: rise {fmt_rise(summary['theta_cm_rise_C'])}, "
                   + (why if why else f"lock-up {t_lock} s"), file=sys.stderr)
-            if why and not (faults or scenarios[s].faults):
+            if run_failed(summary, bool(faults or scenarios[s].faults)):
                 status = EXIT_FAILED  # a healthy car that did not launch: the run failed (--duration too short too)
     except KeyboardInterrupt as exc:
         print(f" interrupted ({exc}): keeping the {len(runs)} finished run(s)", file=sys.stderr)

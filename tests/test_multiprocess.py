@@ -31,8 +31,9 @@ def figures(pattern: str, text: str) -> tuple[float, float, float]:
 #: This machine is a VM whose vCPUs are sometimes descheduled for 40-140 ms (benchmarks/
 #: bench_realtime.py measures it with a sleep-only baseline). A stall of the emulators' process
 #: longer than 3 cycles is, to the TCU, a lost plant: it rightly goes to SafeState and the launch
-#: is over. A real-time test run that shows exactly that (the TCU says which inputs it lost) is
-#: repeated, up to ATTEMPTS times; any other failure fails at once.
+#: is over (without a fault injected the emulators then exit with status 1, the launch failed; the
+#: scripts write a status other than 0 to ``emu.rc``). A real-time test run that shows exactly that
+#: (the TCU says which inputs it lost) is repeated, up to ATTEMPTS times; any other failure fails at once.
 ATTEMPTS = 3
 
 
@@ -50,6 +51,7 @@ def real_time(tmp_path, script: str, check, run_end_s: float, safe_state_matters
         cut = [l for l in r.stderr.splitlines()
                if (m := re.match(r"tcu: SafeState at t=([\d.]+) s", l)) and float(m.group(1)) < run_end_s - 0.1]
         if not cut or not safe_state_matters:
+            assert not (d / "emu.rc").exists(), r.stderr  # the emulators' status: 0
             check(d, r)
             return
         # said in the test report's warnings summary, not only in captured output: a retry is news
@@ -62,7 +64,7 @@ def test_real_time_separate_processes_lock_up_and_the_trace_decodes(tmp_path):
     real_time(tmp_path, f"""
         {TCU} --save tcu.rrd 2> tcu.err & T=$!
         sleep 1
-        {EMU} --realtime --duration 4 --log trace.blf --json emu.json 2> emu.err
+        {EMU} --realtime --duration 4 --log trace.blf --json emu.json 2> emu.err || echo $? > emu.rc
         stop $T tcu.err; wait $T || test $? -eq 143  # stopped by SIGTERM, cleanly
         cat emu.err tcu.err >&2
     """, check_real_time_run, run_end_s=4.0)
@@ -140,6 +142,42 @@ def check_sigterm_run(tmp_path, r):
     assert max(m["MotorTorqueRequest"] for m in motor) > 100.0  # it was assisting before
 
 
+def test_a_launch_that_did_not_lock_up_or_went_to_safe_state_exits_1_and_says_why(tmp_path):
+    """Issue 23: the README's two-process flow ended "not locked" and the emulators exited 0. A launch cut short
+    (lockstep, 1 s: no lock-up yet) and one whose TCU went to SafeState (real time, the engine ECU not on the
+    bus) exit 1, their JSON saying why; the same short launch with a fault injected is the fault's result: 0."""
+    r = run_in_netns(f"""
+        trap 'kill $(jobs -p) 2> /dev/null || true' EXIT
+        {TCU} --lockstep 2> tcu1.err & T=$!
+        rc=0; {EMU} --lockstep --duration 1 --json short.json 2> short.err || rc=$?; echo "short $rc" >> codes
+        stop $T tcu1.err; wait $T || true
+        {TCU} --lockstep 2> tcu2.err & T=$!
+        rc=0; {EMU} --lockstep --duration 1 --json faulted.json --fault drop:VEH_RoadLoad@0.9+0.05 2> faulted.err \
+            || rc=$?; echo "faulted $rc" >> codes
+        stop $T tcu2.err; wait $T || true
+        {TCU} 2> tcu3.err & T=$!
+        sleep 1
+        rc=0; {EMU} --realtime --nodes plant,clutch,inverter --duration 2 --json safe.json 2> safe.err || rc=$?
+        echo "safe $rc" >> codes
+        stop $T tcu3.err; wait $T || true
+        cat short.err faulted.err safe.err >&2
+    """, tmp_path)
+    assert r.returncode == 0, r.stderr
+    codes = dict(line.split() for line in (tmp_path / "codes").read_text().splitlines())
+    assert codes == {"short": "1", "faulted": "0", "safe": "1"}, (codes, r.stderr)
+    docs = {k: json.loads((tmp_path / f"{k}.json").read_text()) for k in codes}
+    short, faulted, safe = docs["short"], docs["faulted"], docs["safe"]
+    assert short["complete"] and short["status"] == 1 and short["runs"][0]["lockup_time_s"] is None
+    assert re.fullmatch(r"the launch failed: no lock-up within 0\.\d\d s of the launch request \(Slipping at the end\)",
+                        short["failure"]), short["failure"]
+    assert short["failure"] in (tmp_path / "short.err").read_text()
+    # the fault explains it: the run's failure (the road load dropped, lost to the TCU), not the program's
+    assert faulted["status"] == 0 and faulted["failure"] is None
+    assert faulted["runs"][0]["safe_state_cause"] == "VEH_RoadLoad_lost" and faulted["runs"][0]["failure"]
+    assert safe["status"] == 1 and safe["runs"][0]["safe_state_cause"] == "ECM_Status_missing"
+    assert safe["failure"] == f"the launch failed: {safe['runs'][0]['failure']}" and "SafeState at" in safe["failure"]
+
+
 def test_tcu_without_vcan0_exits_2_and_says_how_to_create_it():
     import subprocess
     import sys
@@ -156,7 +194,7 @@ def test_a_flood_at_the_bus_limit_leaves_the_launch_completing_in_real_time(tmp_
     real_time(tmp_path, f"""
         {TCU} 2> tcu.err & T=$!
         sleep 1
-        {EMU} --realtime --duration 6 --json emu.json --fault babble:0x001@0+6,rate=4000 2> emu.err
+        {EMU} --realtime --duration 6 --json emu.json --fault babble:0x001@0+6,rate=4000 2> emu.err || echo $? > emu.rc
         stop $T tcu.err; wait $T || test $? -eq 143  # stopped by SIGTERM, cleanly
         cat emu.err tcu.err >&2
     """, check_flood_run, run_end_s=6.0)
@@ -186,13 +224,18 @@ def test_lockstep_waits_for_a_late_tcu_and_a_restarted_one_rejoins(tmp_path):
         sleep 0.5
         {TCU} --lockstep 2> tcu2.err & T=$!                 # ... and a new one takes its place
         trap 'kill $(jobs -p) 2> /dev/null || true' EXIT    # nothing left running (holding our pipes), whatever fails
-        wait $E || {{ echo "emulators exit $?" >&2; cat emu.err tcu1.err tcu2.err >&2; exit 1; }}
+        rc=0; wait $E || rc=$?; echo $rc > emu.rc
         stop $T tcu2.err; wait $T || test $? -eq 143  # stopped by SIGTERM, cleanly
         cat emu.err tcu1.err tcu2.err >&2
     """, tmp_path)
     assert r.returncode == 0, r.stderr
     assert "ran 400 ticks" in r.stderr
-    (run,) = json.loads((tmp_path / "emu.json").read_text())["runs"]
+    doc = json.loads((tmp_path / "emu.json").read_text())
+    (run,) = doc["runs"]
+    # the leaving TCU's last word is SafeState (its safe command) with no fault injected: the launch failed
+    # there, whatever the new TCU makes of it, and the emulators say so (status 1)
+    assert (tmp_path / "emu.rc").read_text().strip() == "1" and doc["complete"], r.stderr
+    assert re.fullmatch(r"the launch failed: SafeState at 1\.\d\d s: unknown", doc["failure"]), doc["failure"]
     steps = [int(x) for x in re.findall(r"tcu: (\d+) control steps", r.stderr)]
     # exactly one step per plant tick, also while the second TCU joins (the master's re-sends are the same
     # frames, dropped by who has them) and with authentication on across the restart. The leaving TCU puts

@@ -85,8 +85,10 @@ def test_no_datagram_kills_a_node_spoofed_syncs_are_not_read_in_real_time_and_gr
     tmp_path = d
     assert r.returncode == 0, r.stderr
     codes = dict(line.split() for line in (tmp_path / "codes").read_text().splitlines())
-    # alive to the end (the TCU on the other group stopped by our SIGTERM: 128 + 15)
-    assert codes == {"tcu": "alive", "emu": "0", "attacker": "0", "tcu3": "143"}, (codes, r.stderr)
+    # alive to the end (the TCU on the other group stopped by our SIGTERM: 128 + 15); the emulators' status 1:
+    # a launch whose TCU died did not lock up, and no fault of theirs explains it
+    assert codes == {"tcu": "alive", "emu": "1", "attacker": "0", "tcu3": "143"}, (codes, r.stderr)
+    assert "ecu_emulators: the launch failed: no lock-up within" in r.stderr, r.stderr
     assert "ran 500 ticks" in r.stderr
     sent = json.loads((tmp_path / "attack.json").read_text())
     assert sent["huge_simtick"] > 50 and sent["garbage"] > 100 and sent["fuzz"] > 2000
@@ -178,7 +180,7 @@ def test_replayed_syncs_of_the_time_master_leave_the_lockstep_run_as_it_is(tmp_p
         trap 'kill $(jobs -p) 2> /dev/null || true' EXIT
         {ATTACKER} record 60 rec.txt > rec.json 2> rec.err & R=$!
         {TCU} --lockstep 2> tcu1.err & T=$!
-        {EMU} --lockstep --duration 1 2> emu1.err
+        {EMU} --lockstep --duration 1 2> emu1.err || test $? -eq 1  # 1 s: no lock-up yet, a failed launch
         kill -TERM $T; wait $T || true
         kill -TERM $R; wait $R || true
         test -s rec.txt
@@ -255,7 +257,7 @@ def test_bad_frames_at_the_bus_limit_on_the_status_and_request_ids_leave_the_lau
         sleep 1
         cat /proc/loadavg > load.before
         {ATTACKER} forge 5.5 2000 {ids} 50 > forge.json 2> forge.err & A=$!
-        {EMU} --realtime --duration 6 --json emu.json --fault babble:0x200@0.5+5.5,rate=2000 2> emu.err
+        {EMU} --realtime --duration 6 --json emu.json --fault babble:0x200@0.5+5.5,rate=2000 2> emu.err || echo $? > emu.rc
         cat /proc/loadavg > load.after
         stop $T tcu.err; wait $T || test $? -eq 143
         wait $A || true
