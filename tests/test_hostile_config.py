@@ -1,6 +1,7 @@
 """Hostile configuration (issue 12, item 6): every case of the issue's table refused by every program that
 reads the file, with the file, the key and what was expected, status 2, no traceback; and every file the
-loaders accept, fuzzed, either refused the same way or run without raising."""
+loaders accept, fuzzed, either refused the same way or run without raising, its TCU's commands finite and
+inside constraints (7)-(9) of [P19], its plant's state finite (issue 23, item 4)."""
 from __future__ import annotations
 
 import dataclasses
@@ -326,6 +327,24 @@ FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthChe
                                                                         HealthCheck.too_slow])
 
 
+def assert_finite(obj, where: str) -> None:
+    """Every number of the dataclass ``obj`` (a command, the plant's state, an actuator's output) is finite."""
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        if isinstance(v, float):
+            assert math.isfinite(v), f"{where}: {f.name} = {v}"
+
+
+def assert_within_7_to_9(cmd, lim, where: str) -> None:
+    """A TCU command: finite, and its torque references inside constraints (7)-(9) of [P19] with the
+    limits of its own parameter file (what the summary counts as violations, tolerance as there)."""
+    assert_finite(cmd, where)
+    for name, low, high in (("T_e_ref", lim.T_e_min, lim.T_e_max), ("T_fc_ref", lim.T_fc_min, lim.T_fc_max),
+                            ("T_m_ref", lim.T_m_min, lim.T_m_max)):
+        v = getattr(cmd, name)
+        assert low - 1e-9 <= v <= high + 1e-9, f"{where}: {name} = {v} outside [{low}, {high}]"
+
+
 def loaded_or_refused(load, path: Path, text: str):
     """``load(path)`` of ``text`` written there; None when refused, and then the message names the file."""
     path.write_text(text)
@@ -343,8 +362,8 @@ def test_a_fuzzed_tcu_file_is_refused_naming_it_or_runs(tmp_path, text, law, mod
         return
     c = TcuController(prm, mode, 210.0, law=law)
     for k in range(40):  # a launch start: Standby, then Slipping (or whatever the checks make of it)
-        c.step(_measurement(k, k > 2))
-    c.safe_command()
+        assert_within_7_to_9(c.step(_measurement(k, k > 2)), prm.limits, f"step {k}")
+    assert_within_7_to_9(c.safe_command(), prm.limits, "safe command")
 
 
 @FUZZ
@@ -359,7 +378,10 @@ def test_a_fuzzed_vehicle_file_is_refused_naming_it_or_runs(tmp_path, text):
         e = ecm.step(0.01, EngineInputs(pedal_pct=30.0, omega_e=plant.outputs.omega_e))
         x = clu.step(0.01, 3.0)
         tm = inv.step(0.01, 100.0, True)
+        assert_finite(e, f"ECM step {k}")
+        assert math.isfinite(x) and math.isfinite(tm), (k, x, tm)
         plant.step(0.01, PlantInputs(T_e=e.T_e, x_to_mm=x, T_m=tm))
+        assert_finite(plant.outputs, f"plant step {k}")
 
 
 @FUZZ
@@ -372,6 +394,7 @@ def test_a_fuzzed_scenario_file_is_refused_naming_it_or_runs(tmp_path, text):
         plant = VehiclePlant(v.plant, sc)
         for k in range(round(min(sc.duration_s, 0.3) / 0.01)):
             plant.step(0.01, PlantInputs(T_e=50.0, x_to_mm=4.0, T_m=0.0))
+            assert_finite(plant.outputs, f"[{sc.name}] plant step {k}")
 
 
 # ------------------------------------------------------------------------------- files that are not text files

@@ -288,6 +288,48 @@ def test_max_iter_falls_back_to_the_clipped_previous_input():
     assert res.slack >= 0.0 and np.all(np.isfinite(res.y_pred))
 
 
+# ---------------------------------------------------------------- OSQP's public API (the fallback path)
+@pytest.mark.parametrize("mode", ["hev", "ice"])
+def test_osqp_public_api_solves_the_same_qps_as_the_fast_path(mode):
+    """The fast path calls osqp's private extension object (the reason osqp is pinned); the public API
+    (``update``/``solve``) is the path taken when that object changes. A closed-loop launch (eqs (1)-(2)
+    with the actuator lags, the EM switching on, an engine cap for a while: the second, reduced QP): every
+    step's QP solved both ways, from the same warm starts, to the same solution within 1e-6."""
+    fast, public = LaunchMpc(PRM, mode), LaunchMpc(PRM, mode)
+    assert fast._qp_free.fast is not None and fast._qp_cap.fast is not None  # the fast path is in use here
+    public._qp_free.fast = public._qp_cap.fast = None
+    f = _lagged_model_rhs(1 if mode == "hev" else 0)
+    T_w, t0 = 902.0, 0.5
+    r_e, r_c = _refs(t0)
+    we, wc = r_e[0], r_c[0]  # a moving vehicle on its set points, the clutch carrying the road load
+    T_fc = (T_w + MDL.b_g * R1RD * wc) / R1RD
+    z = np.array([we, wc / R1RD, T_fc, 0.0])
+    u = np.array([T_fc + MDL.b_e * we, T_fc, 0.0])
+    for mpc in (fast, public):
+        mpc.reset(T_fc, 0.0)
+    h = MP.Ts / 20
+    capped = solved = 0
+    for k in range(150):
+        r_e, r_c = _refs(t0 + MP.Ts * k)
+        cap = (lambda T: PRM.engine_map.T_NA) if 20 <= k < 60 else None
+        theta = 190.0 + 0.2 * k  # the W_u switch turns on at theta_on in HEV mode
+        args = (z[:2].copy(), u.copy(), T_w, r_e, r_c, theta)
+        a, b = fast.solve(*args, engine_cap=cap), public.solve(*args, engine_cap=cap)
+        assert a.status is b.status and a.iterations == b.iterations, (k, a.status, b.status)
+        assert a.engine_capped == b.engine_capped and a.em_assist == b.em_assist, k
+        solved += a.status is MpcStatus.Solved
+        for name in ("u", "u_raw", "y_pred", "slack", "T_e_request", "disturbance"):
+            np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=0, atol=1e-6, err_msg=f"{name}, step {k}")
+        capped += a.engine_capped
+        u = a.u
+        for _ in range(20):
+            k1 = f(z, u, (T_w, 0.0, 0.0)); k2 = f(z + h / 2 * k1, u, (T_w, 0.0, 0.0))
+            k3 = f(z + h / 2 * k2, u, (T_w, 0.0, 0.0)); k4 = f(z + h * k3, u, (T_w, 0.0, 0.0))
+            z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    assert capped > 0 and solved >= 140, (capped, solved)  # solutions compared (the reduced QP's too)
+    assert fast._qp_free.fast is not None and public._qp_free.fast is None
+
+
 # ---------------------------------------------------------------- [mpc] solver = "daqp" (the optional extra)
 DAQP_PRM = dataclasses.replace(PRM, mpc=dataclasses.replace(PRM.mpc, solver="daqp"))
 #: the first moves of the two solvers agree within benchmarks/bench_mpc.py's U0_TOL_NM (OSQP stops at
