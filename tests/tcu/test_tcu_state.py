@@ -79,7 +79,9 @@ def test_a_second_tcu_starts_from_the_estimate_the_first_left(tmp_path):
         $PY -m ecu_emulators $BUS --scenario paper-2 --duration 3 2> emu.err   # status 1 if it did not launch
         kill -TERM $T; wait $T || test $? -eq 143
         $PY -m tcu $BUS --mode hev --state s.json --max-steps 1 2> tcu2.err & T=$!
-        sleep 3; kill -TERM $T; wait $T || true
+        # its start-up banner, not a fixed sleep: on a loaded machine the TCU takes 3-8 s to start
+        for i in $(seq 300); do grep -q "initial clutch estimate" tcu2.err && break; sleep 0.1; done
+        kill -TERM $T; wait $T || true
         cat tcu1.err tcu2.err >&2
     """, tmp_path)
     assert r.returncode == 0, r.stderr
