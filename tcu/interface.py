@@ -3,8 +3,8 @@
 The bus side (:mod:`tcu.bus_io`) turns frames into a :class:`TcuMeasurement` and a
 :class:`TcuCommand` back into frames; the controller (:mod:`tcu.control`) sees only
 these two types, never a frame, and the bus side sees the controller only through the
-:class:`Controller` protocol. The enums are built from the DBC's ``VAL_`` tables, so a name the
-code uses and the DBC lacks fails at import.
+:class:`Controller` protocol. The enums are the DBC's ``VAL_`` tables written out (static, so type
+checkers and readers see their members), checked against the DBC by ``tests/tcu/test_tcu_dbc.py``.
 """
 from __future__ import annotations
 
@@ -13,15 +13,27 @@ import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from dbc.codec import signal_choices
 from tcu.params import LimitParams
 
 
-#: raw values of ``TCU_EngineRequest.LaunchPhase``, from the DBC's ``VAL_`` table
-LaunchPhase = enum.IntEnum("LaunchPhase", signal_choices("TCU_EngineRequest", "LaunchPhase"), module=__name__)
-#: raw values of ``TCU_Status.MpcStatus``, from the DBC's ``VAL_`` table (``Inactive`` outside Slipping;
-#: a PI law reports ``Solved``: it has nothing to fail)
-MpcStatus = enum.IntEnum("MpcStatus", signal_choices("TCU_Status", "MpcStatus"), module=__name__)
+class LaunchPhase(enum.IntEnum):
+    """Raw values of ``TCU_EngineRequest.LaunchPhase``: the DBC's ``VAL_`` table."""
+
+    Standby = 0
+    Slipping = 1
+    Locked = 2
+    SafeState = 3
+
+
+class MpcStatus(enum.IntEnum):
+    """Raw values of ``TCU_Status.MpcStatus``: the DBC's ``VAL_`` table (``Inactive`` outside Slipping;
+    a PI law reports ``Solved``: it has nothing to fail)."""
+
+    Inactive = 0
+    Solved = 1
+    SolvedInaccurate = 2
+    MaxIterReached = 3
+    Failed = 4
 
 
 @dataclass(frozen=True)

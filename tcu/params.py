@@ -18,11 +18,13 @@ from pathlib import Path
 
 from dbc.codec import Codec
 from dbc.config import ConfigError, load_section, param, read_toml, text
+from tcu.control.setpoints import setpoints
 
 __all__ = [
     "DEFAULT_TCU_PARAMS", "ConfigError", "TcuParams", "ModelParams", "LimitParams", "MpcParams",
     "ThermalParams", "EngineMapParams", "ClutchModelParams", "SetpointParams", "LaunchParams",
-    "SafeStateParams", "PiParams", "PlausibilityParams", "EnvelopeParams", "load_tcu_params", "check_horizons", "check_against_dbc",
+    "SafeStateParams", "PiParams", "PlausibilityParams", "EnvelopeParams", "load_tcu_params", "check_horizons",
+    "check_against_dbc", "SOLVERS",
 ]
 
 DEFAULT_TCU_PARAMS = Path(__file__).with_name("data") / "tcu.toml"
@@ -85,6 +87,10 @@ class LimitParams:
     omega_e_min: float = param(_RADS, 0.0, 1000.0, "eq (10) lower (no-kill)")
     omega_e_max: float = param(_RADS, 0.0, 1000.0, "eq (10) upper")
     omega_c_min: float = param(_RADS, -100.0, 1000.0, "eq (11)")
+
+
+#: ``[mpc] solver``: the QP solvers :class:`tcu.control.mpc.LaunchMpc` has a backend for
+SOLVERS = ("osqp", "daqp")
 
 
 @dataclass(frozen=True)
@@ -361,8 +367,6 @@ def _check(cond: bool, where: str, expectation: str) -> None:
 
 def _check_semantics(prm: dict, path: Path) -> None:
     """Values each in its range that together make nonsense (issue 12, item 6)."""
-    from tcu.control.setpoints import setpoints  # tcu.control imports this module
-
     mpc: MpcParams = prm["mpc"]
     sp: SetpointParams = prm["setpoints"]
     eps = prm["launch"].eps_lock
@@ -496,7 +500,6 @@ def load_tcu_params(path: str | Path = DEFAULT_TCU_PARAMS, codec: Codec | None =
     mpc: MpcParams = sections["mpc"]
     mdl: ModelParams = sections["model"]
     check_horizons(mpc.p, mpc.m, mdl.tau_c, mdl.tau_m, mpc.Ts, f"{path}: [mpc].p")
-    from tcu.control.mpc import SOLVERS  # tcu.control imports this module
     _check(mpc.solver in SOLVERS, f"{path}: [mpc].solver", f"one of {', '.join(SOLVERS)}, got {mpc.solver!r}")
     cl: ClutchModelParams = sections["clutch_model"]
     _check(cl.i_lev * (cl.g_0 + cl.delta_max) <= cl.x_stroke, f"{path}: [clutch_model].x_stroke",

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import subprocess
+import sys
 import tomllib
 from pathlib import Path
 
@@ -52,6 +54,29 @@ def test_import_rule_check_sees_a_forbidden_import(tmp_path):
     f = tmp_path / "m.py"
     f.write_text("import os\nfrom tcu.control import mpc\nimport ecu_emulators.plant as p\nfrom . import x\n")
     assert imported_packages(f) == {"tcu", "ecu_emulators"}
+
+
+def test_no_module_hides_an_import_inside_a_function():
+    """An import inside a function hid the cycle tcu.params -> tcu.control (issue 23): every project module
+    imports at its top (or under ``if TYPE_CHECKING``), but for optional packages, which it names."""
+    hidden = {}
+    for f in sorted((ROOT / "tcu").rglob("*.py")):
+        for node in ast.walk(ast.parse(f.read_text(), str(f))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                for inner in ast.walk(node):
+                    if isinstance(inner, ast.ImportFrom) and inner.level == 0 and inner.module \
+                            and inner.module.split(".")[0] in PACKAGES:
+                        hidden.setdefault(str(f.relative_to(ROOT)), []).append(inner.module)
+    # tcu.control's lazy names (PEP 562) and the console script (the TCU's modules read the DBC at import:
+    # a missing one is exit status 2, dbc.cli.guarded) import on purpose when first used
+    assert {k: v for k, v in hidden.items() if k not in ("tcu/control/__init__.py", "tcu/cli.py")} == {}
+
+
+def test_the_parameter_file_loader_needs_only_the_set_points_of_the_controller():
+    """No cycle: tcu.params imports tcu.control's set points, not the controller (which imports tcu.params)."""
+    code = "import sys, tcu.params; print(' '.join(sorted(m for m in sys.modules if m.startswith('tcu.'))))"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
+    assert r.stdout.split() == ["tcu.control", "tcu.control.setpoints", "tcu.params"], r.stdout
 
 
 # --- the registry of nodes against the DBC and the vehicle file -----------------------------------

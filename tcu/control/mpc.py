@@ -67,7 +67,7 @@ from scipy.linalg import expm
 from dbc.config import ConfigError
 from tcu.control.launch import EmSwitch
 from tcu.interface import MpcStatus
-from tcu.params import TcuParams, check_horizons
+from tcu.params import SOLVERS, TcuParams, check_horizons
 
 __all__ = ["LaunchMpc", "MpcResult", "SOLVERS"]
 
@@ -607,5 +607,4 @@ class _DaqpQp:
 _DAQP_ITERLIMIT = -4
 #: ``[mpc] solver`` -> the class that solves the condensed QP
 _BACKENDS = {"osqp": _OsqpQp, "daqp": _DaqpQp}
-#: the values ``[mpc] solver`` may take
-SOLVERS = tuple(_BACKENDS)
+assert tuple(_BACKENDS) == SOLVERS, "tcu.params.SOLVERS: the values [mpc] solver may take, one backend each"

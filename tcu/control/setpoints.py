@@ -16,10 +16,12 @@ it replaces them about 2 T_sync before t_lock, or once the measured slip closes 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from tcu.params import SetpointParams
+if TYPE_CHECKING:  # tcu.params checks its file with these set points: it imports this module
+    from tcu.params import SetpointParams
 
 __all__ = ["setpoints", "SetpointTable"]
 
