@@ -46,7 +46,6 @@ import sys
 import time
 import warnings
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -197,7 +196,7 @@ def run_qp_alone(ours: OursRun, params: TcuParams, mode: str, warmup: int) -> di
     (its set-up, its two instances: the free QP and the reduced one with T_e fixed at the engine cap),
     per step the same vectors (and P at the W_u switch) and the same warm-start resets (slipping start,
     switch, fallback). Times the ``solve()`` calls alone: one, or two where the engine cap bound."""
-    mp, T_e_max = params.mpc, params.limits.T_e_max
+    T_e_max = params.limits.T_e_max
     probe = LaunchMpc(params, mode)._qp_free
     fast = probe.fast is not None  # does the TCU call the osqp extension directly (its fast path)?
     wall, info_us, iters, match, n_capped = [], [], [], True, 0

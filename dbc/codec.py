@@ -38,7 +38,6 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 import cantools
@@ -512,8 +511,8 @@ class RxCounters:
     ``unknown_id`` (no message of the matrix), ``masquerade`` (a frame on an id only this node sends,
     not sent by it, that its receivers would take: authentic and fresh, or without SecOC of the right
     format with a valid CRC and the alive counter after its own), ``unsynced`` (secured, but no freshness
-    value known yet), ``auth`` (SecOC: forged, replayed, or another key), ``replay`` (SecOC: authentic but stale, a replayed freshness sync,
-    challenge or announcement), ``crc`` and ``counter`` (E2E), ``range`` (a value outside its
+    value known yet), ``auth`` (SecOC: forged, replayed, or another key), ``replay`` (SecOC: authentic but
+    stale, a replayed freshness sync, challenge or announcement), ``crc`` and ``counter`` (E2E), ``range`` (a value outside its
     DBC range), ``tick`` (a lockstep ``HIL_Sync`` that does not advance the tick by one).
     """
 

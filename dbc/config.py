@@ -188,7 +188,7 @@ def load_section(cls: type[T], table: Any, where: str) -> T:
         if name not in table:
             if f.default is not dataclasses.MISSING:
                 continue
-            expect = f"a string" if meta.get("unit") is None else f"{{ value = ..., unit = \"{meta['unit']}\", source = \"...\" }}"
+            expect = "a string" if meta.get("unit") is None else f"{{ value = ..., unit = \"{meta['unit']}\", source = \"...\" }}"
             raise ConfigError(f"{key}: missing (expected {expect})")
         entry = table[name]
         if meta.get("unit") is None:

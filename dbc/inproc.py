@@ -6,8 +6,8 @@ the bus monitor) that is five deep copies and five locked queue operations a fra
 was 35 % of the in-process lockstep loop (``benchmarks/bench_loop.py``). This interface copies a
 frame once, when it is sent (the sender may reuse its message; the copy's fields are set directly,
 not through ``can.Message``'s constructor), and puts that one copy in every other bus's
-``collections.deque``; a receiver's acceptance filters are worked out once per id. Receivers must treat received messages as read-only: every
-receiver on the channel holds the same object (the nodes of this project only read them).
+``collections.deque``; a receiver's acceptance filters are worked out once per id. Receivers must treat
+received messages as read-only: every receiver on the channel holds the same object (the nodes of this project only read them).
 
 Otherwise it behaves like ``virtual``: buses opened with the same ``channel`` in one process see
 each other's frames in send order, never their own (unless ``receive_own_messages``); the frame's

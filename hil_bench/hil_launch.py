@@ -100,7 +100,8 @@ def format_table(runs: list[dict], comparisons: list[dict], controllers: list[di
                      f"{c['peak_reduction_C']:.1f} K lower   [P19]: {PAPER.get(c['scenario'], '-')}")
     for c in controllers:
         o = c["controller"]
-        lines.append(f"{c['scenario']} {c['mode']}: MPC - {o.upper()}: rise {fmt(c[f'theta_cm_rise_C_mpc_minus_{o}'], '+.1f')} K, "
+        lines.append(f"{c['scenario']} {c['mode']}: MPC - {o.upper()}: rise "
+                     f"{fmt(c[f'theta_cm_rise_C_mpc_minus_{o}'], '+.1f')} K, "
                      f"E_slip {fmt(c[f'slip_energy_kJ_mpc_minus_{o}'], '+.1f')} kJ, lock-up "
                      f"{fmt(c[f'lockup_time_s_mpc_minus_{o}'], '+.2f')} s, lock-up jerk "
                      f"{fmt(c[f'lockup_jerk_m_s3_mpc_minus_{o}'], '+.1f')} m/s^3")
@@ -117,7 +118,8 @@ def _parser() -> argparse.ArgumentParser:
         prog="hil-launch", description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="example: hil-launch --scenario paper-2 --json out.json --save out.rrd && rerun out.rrd\n\n"
                "exit status: 0 done, 1 a run failed (it raised, or without --fault a launch went to SafeState or did "
-               "not lock up within the run, --duration's included: the table says why), 2 usage error, 130/143 stopped by SIGINT/SIGTERM (the "
+               "not lock up within the run, --duration's included: the table says why), 2 usage error, 130/143 "
+               "stopped by SIGINT/SIGTERM (the "
                "finished runs' table, JSON and recording are complete)")
     add_version(p)
     p.add_argument("--scenario", default="all", metavar="NAME|all",

@@ -4,8 +4,8 @@ Only this module and :mod:`tcu.__main__` touch the bus. What the TCU receives an
 period and its trigger come from the DBC; input validity (lost, bad, awaited) and the frame timing
 of a step are described in ``docs/tcu.md``. A frame on one of the TCU's own ids that it did not send
 that its receivers would take (a masquerade: another holder of its key impersonating it toward the
-actuators; without SecOC, any frame of the right format with a valid CRC and the alive counter after its own) makes that message a *bad
-input* for its timeout (3 cycles) from the last one seen: the TCU goes to SafeState and recovers as
+actuators; without SecOC, any frame of the right format with a valid CRC and the alive counter after its
+own) makes that message a *bad input* for its timeout (3 cycles) from the last one seen: the TCU goes to SafeState and recovers as
 from any bad input. A frame that fails verification (format, length, authenticator, freshness; E2E
 where it is not authentic) is dropped and counted as a security event (:attr:`dbc.node.BusNode.events`,
 by id and kind; the count and the last kind on ``TCU_Status``): it makes no input bad, so a node

@@ -126,7 +126,8 @@ def test_receivers_sharing_a_codec_get_the_same_signals_and_each_their_own_dict(
         name_a, va = a.check(fid, data)
         name_b, vb = b.check(fid, data)
         assert name_a == name_b == "VEH_Speeds" and va == vb and va is not vb
-        assert va == pytest.approx(spec.message.decode(data, decode_choices=False)) and va["WheelSpeed"] == pytest.approx(wheel, abs=0.01)
+        assert va == pytest.approx(spec.message.decode(data, decode_choices=False))
+        assert va["WheelSpeed"] == pytest.approx(wheel, abs=0.01)
         va["WheelSpeed"] = -1.0  # one node's dict is its own
     # out of range: both reject it (the second from the first one's decoding), and it never reaches a node
     raw = bytearray(codec.encode("VEH_Speeds", {"ClutchSpeed": 30.0, "WheelSpeed": 0.0, "VehicleSpeed": 5.0},

@@ -80,8 +80,8 @@ def test_clutch_actuator_holds_then_opens_slowly_when_its_request_is_lost(rig):
 
 def test_engine_falls_back_to_idle_when_its_request_is_lost(rig):
     ecm, tester, tx = rig("ecm")
-    crank = lambda w: can.Message(arbitration_id=0x400, data=plant_tx.encode("HIL_EngineShaft", {"CrankSpeed": w, "ClutchShaftSpeed": 0.0})[1],
-                                  is_extended_id=False)
+    crank = lambda w: can.Message(arbitration_id=0x400, is_extended_id=False,
+                                  data=plant_tx.encode("HIL_EngineShaft", {"CrankSpeed": w, "ClutchShaftSpeed": 0.0})[1])
     plant_tx = Transmitter(CODEC, ["HIL_EngineShaft"])
     for k in range(1, 200):
         tester.send(crank(150.0))

@@ -136,7 +136,8 @@ def check_sigterm_run(tmp_path, r):
     frames = list(can.LogReader(str(tmp_path / "trace.blf")))
     assert frames and frames[-1].timestamp - frames[0].timestamp > 1.5
     codec = Codec()
-    motor = [codec.db.decode_message(m.arbitration_id, decode_choices=False, data=bytes(m.data)) for m in frames if m.arbitration_id == 0x102]
+    motor = [codec.db.decode_message(m.arbitration_id, decode_choices=False, data=bytes(m.data))
+             for m in frames if m.arbitration_id == 0x102]
     # the TCU's last word before it went: EM torque 0, EM disabled
     assert motor[-1]["MotorTorqueRequest"] == 0.0 and motor[-1]["MotorEnable"] == 0
     assert max(m["MotorTorqueRequest"] for m in motor) > 100.0  # it was assisting before

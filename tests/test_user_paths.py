@@ -181,7 +181,7 @@ def test_hil_launch_stopped_by_a_signal_keeps_what_finished(tmp_path, signum):
 def test_emulators_killed_mid_run_leave_a_recording_trace_and_summary_up_to_the_last_flush(tmp_path):
     """SIGKILL runs nothing: what survives is what was flushed, every 0.2 s (recording, trace) and
     every 1 s (the --json summary) of simulated time. Lockstep against a TCU, across processes."""
-    r = run_in_netns(f"""
+    r = run_in_netns("""
         $PY -m tcu $BUS --mode hev --theta-0 210 --lockstep 2> tcu.err & T=$!
         $PY -m ecu_emulators $BUS --scenario paper-2 --duration 30 --save emu.rrd --log trace.log \\
             --json emu.json 2> emu.err & E=$!

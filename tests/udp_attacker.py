@@ -4,8 +4,9 @@
 each kind that is not valid CAN (an 11-bit id above 0x7FF, a DLC that is not the data's, a 64-byte classic
 frame, a bit-rate switch on a classic frame), raw datagrams that are not a frame at all (random bytes, a
 msgpack list, a frame's fields with wrong types), 20 seeded random frames (any id but the TCU's and its
-inputs', random data, length, DLC and flags), a unicast datagram to the port; and after every ``INV_Status`` it hears, a ``HIL_Sync`` with a huge ``SimTick`` (E2E valid, freshness
-and authenticator guessed), as the issue's attacker sent to keep the emulators' requests from timing out.
+inputs', random data, length, DLC and flags), a unicast datagram to the port; and after every ``INV_Status``
+it hears, a ``HIL_Sync`` with a huge ``SimTick`` (E2E valid, freshness and authenticator guessed), as the
+issue's attacker sent to keep the emulators' requests from timing out.
 
 ``python udp_attacker.py malformed SECONDS AFTER``: the same from the AFTER-th ``INV_Status`` it hears on.
 

@@ -9,8 +9,8 @@ split there); at that instant the speeds are merged by conservation of momentum 
 locks if the torque needed to stay locked is within the static capacity n mu(0, p, theta_cm)
 R_m F_fc, otherwise the slip reverses. A locked clutch breaks away when the needed torque
 exceeds the static capacity. The slip energy E_sl and the thermal input of eq (5) use the same
-trapezoidal samples of P = T_fc omega_sl, so heat and work balance exactly. The driver is a script: brake held and no launch request until
-``scenario.launch_time_s``, then brake released, launch requested, pedal at
+trapezoidal samples of P = T_fc omega_sl, so heat and work balance exactly. The driver is a script: brake
+held and no launch request until ``scenario.launch_time_s``, then brake released, launch requested, pedal at
 ``scenario.driver_pedal_pct``.
 """
 from __future__ import annotations

@@ -123,9 +123,9 @@ class PiLaw:
     the engine towards a floor ``omega_floor`` above the no-kill limit of eq. (10) no faster than
     e^(−K_floor t), and while the engine is short of torque below its set point it lets it climb at
     ``a_climb`` (an envelope car too heavy for its weak, slow engine was otherwise dragged at 100 rad/s²
-    onto the limit, or bogged down where the engine has least torque); clipped to (7)-(9). An integrator does not integrate further into a saturated output
-    (conditional integration, anti-windup), and the engine's does not while the engine delivers
-    more than ``T_e_follow`` less than was asked (its turbo build-up).
+    onto the limit, or bogged down where the engine has least torque); clipped to (7)-(9). An integrator does
+    not integrate further into a saturated output (conditional integration, anti-windup), and the engine's
+    does not while the engine delivers more than ``T_e_follow`` less than was asked (its turbo build-up).
     """
 
     name = "pi"

@@ -79,7 +79,6 @@ def test_mechanical_energy_balance_equals_slip_energy():
     prev = plant.outputs
     W_in = W_damp = W_road = 0.0
     KE0 = 0.5 * c.J_ef * prev.omega_e**2
-    u_prev = PlantInputs()
     while plant.t < 3.5:
         t = plant.t
         u = PlantInputs(T_m=60.0) if t < SC.launch_time_s else PlantInputs(

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from tcu.control.adaptation import ClutchCharacteristic, EngineMapOffset, clutch_scale_range, shift_range
+from tcu.control.adaptation import ClutchCharacteristic, EngineMapOffset, shift_range
 from tcu.control.inversions import ClutchModelInverse, EngineMapInverse
 from tcu.interface import TcuMeasurement
 from tcu.params import load_tcu_params

@@ -260,7 +260,7 @@ def test_a_clutch_that_clamps_deeper_at_once_is_opened_in_the_step_its_position_
 
     clamping.done = False
     rows = launch("ice", hook=_at(t0, clamping), t_end=1.3)
-    (t, m, c, *_), (_, m_before, c_before, *_) = [r for r in rows if r[0] >= t0 - 1e-9][0], rows[round(t0 / TS) - 1]
+    (_, m, c, *_), (_, m_before, c_before, *_) = [r for r in rows if r[0] >= t0 - 1e-9][0], rows[round(t0 / TS) - 1]
     assert "engine_underspeed" in c.plausibility_faults and c.phase is P.SafeState  # the step the position arrives
     assert m.omega_e >= m_before.omega_e > PRM.limits.omega_e_min  # omega_e still rises: the prediction saw it
     assert c.x_to_ref_mm == PRM.clutch_model.x_stroke and c.accel_pedal_pct == c_before.accel_pedal_pct > 0.0
