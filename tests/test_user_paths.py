@@ -112,10 +112,24 @@ def test_connect_without_a_viewer_says_so_and_finishes_promptly(tmp_path):
     verify_rrd(tmp_path / "x.rrd")
 
 
+def gone(pgid: int, within_s: float = 10.0) -> bool:
+    """Every process of the group ``pgid`` has exited (waited for up to ``within_s``)."""
+    t_end = time.monotonic() + within_s
+    while time.monotonic() < t_end:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.05)
+    return False
+
+
 def test_connect_streams_to_a_running_headless_viewer(tmp_path):
     port = free_port()
+    # `rerun` is a Python script that runs the viewer binary as its child: stopping the script alone left the
+    # binary serving after the suite (issue 23), so both go in a process group of their own, stopped together
     server = subprocess.Popen([RERUN, "--serve-grpc", "--port", str(port)], stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL, env=ENV)
+                              stderr=subprocess.DEVNULL, env=ENV, start_new_session=True)
     try:
         for _ in range(100):
             with socket.socket() as s:
@@ -127,8 +141,11 @@ def test_connect_streams_to_a_running_headless_viewer(tmp_path):
         assert r.returncode == 0, r.stderr
         assert "no Rerun viewer" not in r.stderr
     finally:
-        server.terminate()
+        os.killpg(server.pid, signal.SIGTERM)
         server.wait(10)
+        if not gone(server.pid):
+            os.killpg(server.pid, signal.SIGKILL)
+            pytest.fail("the Rerun viewer was still running 10 s after SIGTERM")
 
 
 def test_spawn_without_a_display_says_so_and_goes_on(tmp_path):
