@@ -21,21 +21,10 @@ import can.cli
 import can.util
 from can.io.logger import MESSAGE_WRITERS
 
+from .busprobe import DEFAULT_CHANNEL, DEFAULT_INTERFACE, UDP_GROUP, VCAN_HINT, open_error
 from .udp import GroupUdpMulticastBus
 
 __all__ = ["BusOpenError", "add_bus_arguments", "bus_config", "open_bus", "VCAN_HINT"]
-
-DEFAULT_INTERFACE = "socketcan"
-DEFAULT_CHANNEL = "vcan0"
-UDP_GROUP = "239.74.163.2"
-
-VCAN_HINT = f"""\
-  To create a virtual CAN device (as root; needs the vcan kernel module, 'modprobe vcan'):
-      ip link add dev vcan0 type vcan
-      ip link set vcan0 mtu 72        # CAN FD: the SecOC-secured frames are FD (or run with --no-secoc)
-      ip link set up vcan0
-  or run every node over UDP multicast instead (no kernel CAN needed):
-      --interface udp_multicast --channel {UDP_GROUP}"""
 
 _KEYS = ("channel", "interface", "bitrate", "fd", "data_bitrate", "can_filters", "timing", "bus_kwargs")
 
@@ -95,11 +84,7 @@ def open_bus(config: dict[str, Any], **kwargs: Any) -> can.BusABC:
             return GroupUdpMulticastBus(cfg["channel"], **rest)
         return can.Bus(**cfg)
     except Exception as exc:
-        iface, chan = cfg.get("interface"), cfg.get("channel")
-        msg = f"cannot open CAN interface {iface!r} channel {chan!r}: {exc}"
-        if iface == "socketcan":
-            msg += f"\n  (is {chan} missing? this kernel may have no CAN support)\n" + VCAN_HINT
-        raise BusOpenError(msg) from None
+        raise BusOpenError(open_error(cfg.get("interface"), cfg.get("channel"), exc)) from None
 
 
 #: trace formats whose python-can writer skips CAN FD frames (``TRCWriter``: "Logging CAN FD is not implemented")

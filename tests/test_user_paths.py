@@ -241,6 +241,39 @@ def test_a_bus_that_cannot_open_leaves_no_recording(tmp_path):
     assert not (tmp_path / "y.rrd").exists()
 
 
+NO_VCAN0 = pytest.mark.skipif(Path("/sys/class/net/vcan0").exists(), reason="this machine has a vcan0")
+
+
+@NO_VCAN0
+def test_tcu_without_its_can_device_says_so_before_importing_python_can_or_itself():
+    """Issue 23: `tcu --channel vcan0` without the device took 5-11 s to say so (python-can's and the TCU's
+    imports, then the bus). Now the console script tries the device first: status 2, the same message."""
+    code = ("import sys; from tcu.cli import main; rc = main(['--channel', 'vcan0']); "
+            "print(' '.join(m for m in ('can', 'tcu.__main__', 'tcu.control') if m in sys.modules) or 'none'); "
+            "sys.exit(rc)")
+    env = {k: v for k, v in ENV.items() if k not in ("CAN_INTERFACE", "CAN_CHANNEL")}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env)
+    assert r.returncode == 2 and r.stdout.strip() == "none", (r.stdout, r.stderr)
+    assert r.stderr.startswith("tcu: error: cannot open CAN interface 'socketcan' channel 'vcan0': "), r.stderr
+    assert "ip link add dev vcan0 type vcan" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_the_device_probe_leaves_every_other_bus_to_python_can(monkeypatch):
+    from dbc.busprobe import missing_socketcan
+    monkeypatch.delenv("CAN_INTERFACE", raising=False)
+    monkeypatch.delenv("CAN_CHANNEL", raising=False)
+    monkeypatch.setenv("HOME", "/nonexistent")  # no python-can config file of the user's
+    for argv in (["-i", "virtual"], ["--interface=udp_multicast"], ["--help"], ["--version"], ["-i"],
+                 ["--bus-kwargs", "channel=can1"]):
+        assert missing_socketcan(argv) is None, argv
+    monkeypatch.setenv("CAN_INTERFACE", "udp_multicast")
+    assert missing_socketcan([]) is None
+    if not Path("/sys/class/net/vcan0").exists() and not Path("/etc/can.conf").exists():
+        assert "channel 'vcan0'" in missing_socketcan(["-i", "socketcan"])
+        monkeypatch.delenv("CAN_INTERFACE")
+        assert "channel 'nocan7'" in missing_socketcan(["-c", "nocan7"])
+
+
 @pytest.mark.parametrize("prog", [["-m", "hil_bench.hil_launch"], ["-m", "tcu"], ["-m", "ecu_emulators"]])
 def test_version_and_help_without_markup(prog):
     v = subprocess.run([sys.executable, *prog, "--version"], capture_output=True, text=True, timeout=60, env=ENV)
