@@ -151,8 +151,12 @@ DEFAULT_VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
 def add_recording_arguments(parser, save_default: str | None = None) -> None:
     """``--save``, ``--connect``/``--spawn`` and ``--recording-id``, the same in every program."""
     g = parser.add_argument_group("recording (Rerun)")
-    g.add_argument("--save", default=save_default, metavar="FILE.rrd",
-                   help="write a Rerun recording" + (f" (default {save_default})" if save_default else ""))
+    save = g.add_mutually_exclusive_group() if save_default else g
+    save.add_argument("--save", default=save_default, metavar="FILE.rrd",
+                      help="write a Rerun recording" + (f" (default {save_default})" if save_default else ""))
+    if save_default:
+        save.add_argument("--no-save", dest="save", action="store_const", const=None,
+                          help=f"write no recording file (not even {save_default})")
     view = g.add_mutually_exclusive_group()
     view.add_argument("--connect", metavar="URL", nargs="?", const=DEFAULT_VIEWER_URL,
                       help=f"stream live to a running Rerun viewer (default URL {DEFAULT_VIEWER_URL})")

@@ -122,8 +122,9 @@ def _parser() -> argparse.ArgumentParser:
                "stopped by SIGINT/SIGTERM (the "
                "finished runs' table, JSON and recording are complete)")
     add_version(p)
-    p.add_argument("--scenario", default="all", metavar="NAME|all",
-                   help="scenario from the scenario file, or 'all' for the paper's (paper-1, paper-2); default all")
+    p.add_argument("--scenario", default="all", metavar="NAME[,NAME...]|all",
+                   help="comma-separated scenarios from the scenario file, or 'all' for the paper's (paper-1, "
+                        "paper-2); default all")
     p.add_argument("--modes", default="ice,hev", help="comma-separated: ice (s = 0, no EM), hev (s = 1); default both")
     p.add_argument("--controllers", default="mpc", metavar="LIST",
                    help=f"comma-separated TCU Slipping-phase laws ({', '.join(CONTROLLERS)}); each runs every "
@@ -175,7 +176,10 @@ def main(argv: list[str] | None = None) -> int:
             for m in modes:
                 make_controller(c, tcu_params, m)
         scenarios = load_scenarios(args.scenarios)
-        names = list(PAPER_SCENARIOS) if args.scenario == "all" else [args.scenario]
+        names = list(PAPER_SCENARIOS) if args.scenario == "all" else \
+            list(dict.fromkeys(n.strip() for n in args.scenario.split(",") if n.strip()))
+        if not names:
+            raise ConfigError("--scenario: name at least one scenario, or all")
         for n in names:
             if n not in scenarios:
                 raise ConfigError(f"{args.scenarios}: unknown scenario {n!r} (expected one of "

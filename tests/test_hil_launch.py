@@ -195,6 +195,24 @@ def test_a_run_too_short_to_lock_up_fails_and_says_why(tmp_path):
     assert "paper-2: no comparison: the ICE and the HEV runs did not lock up   [P19]" in r.stdout  # no % of ours
 
 
+def test_no_save_writes_no_recording_and_scenarios_go_comma_separated(tmp_path):
+    """Issue 23: every hil-launch overwrote launch.rrd, and --scenario took one name or all (hil-sweep a list)."""
+    env = {**os.environ, "RERUN_TELEMETRY_ENABLED": "false"}
+    r = subprocess.run([sys.executable, "-m", "hil_bench.hil_launch", "--no-save", "--scenario", "flat, paper-1,flat",
+                        "--modes", "hev", "--duration", "0.3", "--json", "s.json"], capture_output=True, text=True,
+                       timeout=300, env=env, cwd=tmp_path)
+    assert r.returncode == 1, r.stderr  # 0.3 s: no lock-up, a failed run
+    assert [run["scenario"] for run in json.loads((tmp_path / "s.json").read_text())["runs"]] == ["flat", "paper-1"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.json"] and "recording:" not in r.stderr
+    for args, needle in ((["--no-save", "--save", "x.rrd"], "not allowed with argument"),
+                         (["--scenario", " ,"], "--scenario: name at least one scenario"),
+                         (["--scenario", "paper-1,moon"], "unknown scenario 'moon'")):
+        r = subprocess.run([sys.executable, "-m", "hil_bench.hil_launch", *args], capture_output=True, text=True,
+                           timeout=120, env=env, cwd=tmp_path)
+        assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.json"]
+
+
 def test_the_steps_whose_qp_was_not_solved_are_counted_from_the_bus(tmp_path):
     """mpc_not_solved counts the TCU_Status frames with MpcStatus MaxIterReached or Failed: none in a default
     launch; an engine speed reported above its 500 rad/s limit makes one QP infeasible before SafeState."""
