@@ -606,5 +606,5 @@ class _DaqpQp:
 #: DAQP's exit flag for its iteration limit (daqp's EXIT_ITERLIMIT)
 _DAQP_ITERLIMIT = -4
 #: ``[mpc] solver`` -> the class that solves the condensed QP
-_BACKENDS = {"osqp": _OsqpQp, "daqp": _DaqpQp}
+_BACKENDS: dict[str, type[_OsqpQp] | type[_DaqpQp]] = {"osqp": _OsqpQp, "daqp": _DaqpQp}
 assert tuple(_BACKENDS) == SOLVERS, "tcu.params.SOLVERS: the values [mpc] solver may take, one backend each"
