@@ -251,12 +251,16 @@ def run_inside(args) -> int:
         result["process"] = ru
         result["warnings"] = [f"{k} exited with {c}: " + (err[k].strip().splitlines() or ["(no output)"])[-1]
                               for k, c in rc.items() if c != 0]
-        if rc.get("emu") != 0 or not (d / "emu.json").exists():
+        emu = json.loads((d / "emu.json").read_text()) if (d / "emu.json").exists() else {}
+        # status 1 for a launch that did not lock up (a run too short, a TCU cut by a stall) ran to its end:
+        # its real-time figures keep their meaning, and the launch's failure is said with them
+        launch_failed = rc.get("emu") == 1 and emu.get("complete") and str(emu.get("failure")).startswith("the launch")
+        if not emu or not (rc.get("emu") == 0 or launch_failed):
             result["error"] = "the emulators failed"
             result["stderr_tail"] = {k: v[-3000:] for k, v in err.items()}
             emit(result)
             return 1
-        emu = json.loads((d / "emu.json").read_text())
+        result["launch_failure"] = emu.get("failure")
         base = json.loads((d / "baseline.json").read_text()) if (d / "baseline.json").exists() else None
         if result["warnings"]:
             result["stderr_tail"] = {k: v[-1500:] for k, v in err.items()}

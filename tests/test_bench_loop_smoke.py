@@ -105,8 +105,10 @@ def test_realtime_json_keys(realtime):
                 "launch", "targets"):
         assert key in r, key
     assert r["benchmark"] == "bench_realtime" and r["config"]["duration_s"] == 2.0
-    # the TCU runs until stopped: SIGTERM, then a clean stop with status 143 (dbc/cli.py)
-    assert r["exit_codes"] == {"emu": 0, "baseline": 0, "tcu": 143}, r.get("stderr_tail")
+    # the TCU runs until stopped: SIGTERM, then a clean stop with status 143 (dbc/cli.py); the emulators' 2 s
+    # are too short for the launch to lock up: status 1, said in launch_failure, the figures kept
+    assert r["exit_codes"] == {"emu": 1, "baseline": 0, "tcu": 143}, r.get("stderr_tail")
+    assert r["launch_failure"].startswith("the launch failed: "), r["launch_failure"]  # no lock-up, or a stall
     assert set(r["nodes"]) == {*NODES, "baseline"}
     for name, v in r["nodes"].items():
         assert v["ticks"] > 0, name
