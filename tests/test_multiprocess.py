@@ -248,7 +248,11 @@ def test_lockstep_waits_for_a_late_tcu_and_a_restarted_one_rejoins(tmp_path):
     # the second TCU authenticated its inputs (it asked for their freshness; nothing replayed got in) and the
     # actuators took its requests (the first TCU's last freshness is below the second's)
     tcu2 = (tmp_path / "tcu2.err").read_text()
-    assert "SecOC on" in tcu2 and int(re.search(r"control steps .*; rx ok (\d+)", tcu2).group(1)) >= 6 * 249
+    ok = int(re.search(r"control steps .*; rx ok (\d+)", tcu2).group(1))
+    unsynced = int(m.group(1)) if (m := re.search(r"control steps .*dropped: .*unsynced (\d+)", tcu2)) else 0
+    # its six inputs every step: valid, but the few that came before their freshness was known (dropped as
+    # unsynced; with 249 steps 1491 + 3 of 1494)
+    assert "SecOC on" in tcu2 and ok + unsynced >= 6 * steps[1] and unsynced <= 6, tcu2
     assert " auth " not in tcu2, tcu2
     ecm = re.search(r"^  ecm .*$", r.stderr, re.M).group(0)
     # its crank speed and tick frames (800) and the requests of both TCUs (all but the few of the hand-over)
