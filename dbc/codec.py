@@ -316,6 +316,7 @@ class Codec:
         #: frame id -> (payload, decoded signals, within range) of the last frame a Receiver decoded (its E2E
         #: CRC had passed: a receiver that gets the same payload skips the CRC and the decode)
         self.decoded: dict[int, tuple[bytes, dict[str, float], bool]] = {}
+        self._tick_ms: int | None = None
         defaults = self.db.dbc.attribute_definitions if self.db.dbc else {}
         default_cycles = int(defaults["RxTimeoutCycles"].default_value) if "RxTimeoutCycles" in defaults else 3
         for m in self.db.messages:
@@ -402,22 +403,36 @@ class Codec:
             except ValueError as exc:
                 raise DbcError(f"{self.path}: {exc} (every node of BU_ has a task period)") from None
 
+    @property
+    def tick_s(self) -> float:
+        """The bench's clock, s: the greatest common divisor of every periodic message's cycle time
+        (``GenMsgCycleTime``, whole ms), so that each message is due at a whole number of ticks
+        (:meth:`every`). 10 ms on the shipped matrix, whose BMS_Status comes every 100 ms."""
+        if self._tick_ms is None:
+            self._tick_ms = math.gcd(*(round(s.cycle_time_s * 1000) for s in self.by_name.values()
+                                       if s.cycle_time_s > 0))
+        return self._tick_ms / 1000.0
+
+    def every(self, name: str) -> int:
+        """How many ticks (:attr:`tick_s`) apart ``name`` is sent: its cycle time over the tick."""
+        return max(1, round(self.by_name[name].cycle_time_s / self.tick_s))
+
     def sent_by(self, node: str) -> list[MessageSpec]:
         """The messages ``node`` transmits, in id order (the application's: not SecOC management)."""
         return sorted((s for s in self.by_name.values() if s.sender == node and s.management is None),
                       key=lambda s: s.frame_id)
 
     def period_s(self, node: str) -> float:
-        """The task period of ``node``: the one cycle time (``GenMsgCycleTime``) of the periodic
-        messages it sends, s.
+        """The task period of ``node``: the greatest common divisor of the cycle times
+        (``GenMsgCycleTime``) of the periodic messages it sends, s (a node whose messages come at
+        several rates runs at the fastest's multiple that meets them all).
 
-        :raises ValueError: when ``node`` sends no periodic message or its messages' cycle times differ.
+        :raises ValueError: when ``node`` sends no periodic message.
         """
-        cycles = {s.cycle_time_s for s in self.sent_by(node) if s.cycle_time_s > 0}
-        if len(cycles) != 1:
-            raise ValueError(f"{node}: expected one GenMsgCycleTime over the messages it sends, got "
-                             f"{sorted(c * 1000 for c in cycles)} ms")
-        return cycles.pop()
+        cycles = {round(s.cycle_time_s * 1000) for s in self.sent_by(node) if s.cycle_time_s > 0}
+        if not cycles:
+            raise ValueError(f"{node}: expected a GenMsgCycleTime > 0 on a message it sends, got none")
+        return math.gcd(*cycles) / 1000.0
 
     def received_by(self, node: str) -> list[MessageSpec]:
         """The messages that list ``node`` as a receiver, in id order (the application's: not SecOC management)."""

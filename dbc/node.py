@@ -150,6 +150,12 @@ class BusNode:
         #: the node's clock, s: stamped on transmitted frames and the time base of receive
         #: timeouts (sim time in lockstep, task time in real time)
         self.now = 0.0
+        #: the node's step on the bench's tick (:attr:`dbc.codec.Codec.tick_s`), for a node that steps on it
+        #: (the emulators): a message is sent only at the steps it is due (:meth:`due`); ``None`` (the TCU,
+        #: stepped by its trigger frame at its own period): every message it is asked to send
+        self.k: int | None = None
+        #: ticks between two frames of each message it sends (:meth:`dbc.codec.Codec.every`)
+        self._every = {n: codec.every(n) for n in tx}
         #: optional transmit-side fault injector: ``frames(tx, name, values, now) -> [(id, data)]``
         self.faults = None
         #: when a list, every frame put on the bus is also appended to it, ``(id, data)`` (a re-send is the same bytes)
@@ -327,12 +333,20 @@ class BusNode:
         return n
 
     # -- transmit ----------------------------------------------------------------------------
+    def due(self, name: str) -> bool:
+        """``name`` is due at this node's step :attr:`k`: every :meth:`~dbc.codec.Codec.every` ticks from
+        tick 0 (always, for a node without a step count)."""
+        return self.k is None or self.k % self._every[name] == 0
+
     def send(self, name: str, values: Mapping[str, float]) -> None:
-        """Encode ``name`` (counter, CRC, values clipped to range; SecOC) and put it on the bus.
+        """Encode ``name`` (counter, CRC, values clipped to range; SecOC) and put it on the bus, if it is
+        due at this step (:meth:`due`: each message on its own cycle time; else nothing).
 
         With a fault injector attached (:attr:`faults`, the emulators' test harness), the
         injector decides what actually goes out: nothing, a corrupted or a delayed frame.
         """
+        if self.k is not None and self.k % self._every[name]:
+            return
         if self.faults is None:
             self._put(*self.tx.encode(name, values))
         else:

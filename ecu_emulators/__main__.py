@@ -178,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
               f"scenario {scenario.name}, {mode}, {duration:g} s", file=sys.stderr)
         print(f"ecu_emulators: {secoc_banner(keys)}", file=sys.stderr)
         progress = _progress(nodes, duration)
-        dt = next(iter(nodes.values())).dt
+        dt = codec.tick_s
 
         def on_tick(k: int) -> None:
             t = (k + 1) * dt

@@ -1,8 +1,10 @@
 """The bus adapter shared by the emulated actuator ECUs (engine ECU, clutch actuator, inverter).
 
 An :class:`EmulatorNode` keeps the latest valid signals of each message it receives and runs its
-model's 10 ms task either on the plant's ``HIL_Sync`` tick (lockstep) or from a wall-clock
-scheduler (real time, :meth:`task`). The subclasses map signals to the model's inputs and its
+model's task once a tick (the bench's clock, :attr:`dbc.codec.Codec.tick_s`, 10 ms) either on the
+plant's ``HIL_Sync`` (lockstep) or from a wall-clock scheduler (real time, :meth:`task`); each message
+it sends goes out on its own cycle time, at the ticks it is due (:meth:`dbc.node.BusNode.due`: a
+100 ms message every tenth tick, from tick 0). The subclasses map signals to the model's inputs and its
 outputs to frames, nothing more.
 
 Lockstep: one step per tick, and only for the next tick: a ``SimTick`` one above the last one (or
@@ -36,7 +38,10 @@ class EmulatorNode(BusNode):
         super().__init__(self.NODE, bus, codec, keys=keys)
         #: the pure model this adapter drives
         self.model = model
-        self.dt = codec.period_s(self.NODE)
+        #: the step of its model: the bench's tick, not its messages' cycle times
+        self.dt = codec.tick_s
+        #: real time: tasks run so far (its step count :attr:`k`, its own clock)
+        self.tasks = 0
         self.last_tick: int | None = None
         #: the frames of the last answer to a tick (re-sent, the same bytes, on a re-sent tick)
         self._answer: list[tuple[int, bytes]] = []
@@ -54,7 +59,7 @@ class EmulatorNode(BusNode):
             self.rx.counts.tick += 1
             self.rx.per_message[SYNC].tick += 1
             return
-        self.last_tick = tick
+        self.last_tick = self.k = tick
         self.now = tick * self.dt
         if self.faults is not None and self.faults.dead(self.now):
             self._answer = []
@@ -69,8 +74,10 @@ class EmulatorNode(BusNode):
             self.resend(self._answer)
 
     def task(self, dt: float, now: float) -> None:
-        """The real-time 10 ms task: step the model with the latest inputs and transmit."""
+        """The real-time task, once a tick: step the model with the latest inputs and transmit what is due."""
         self.now = now
+        self.k = self.tasks
+        self.tasks += 1
         if self.faults is not None and self.faults.dead(now):
             return
         self.step(dt)

@@ -269,11 +269,11 @@ class FaultInjector:
 class Babbler(BusNode):
     """A babbling node: floods the bus with one high-priority id while its faults are active."""
 
-    def __init__(self, bus: can.BusABC, codec: Codec, faults: Iterable[Fault], clock, dt: float = 0.01) -> None:
+    def __init__(self, bus: can.BusABC, codec: Codec, faults: Iterable[Fault], clock) -> None:
         super().__init__("BABBLER", bus, codec, rx_names=(), tx_names=())
         self.babble = [f for f in faults if f.kind == "babble"]
         self.clock = clock
-        self.dt = dt
+        self.dt = codec.tick_s  # one burst a tick
         self.sent = 0
         self._carry = {f: 0.0 for f in self.babble}
         self._rng = random.Random(0)

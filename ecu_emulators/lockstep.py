@@ -1,6 +1,8 @@
 """Lockstep: the plant is the time master and advances only when every node has answered.
 
-One tick of 10 ms simulated time, in two phases on the one bus:
+One tick (the bench's clock, :attr:`dbc.codec.Codec.tick_s`: 10 ms of simulated time, ``HIL_Sync``'s cycle
+time) in two phases on the one bus; each node steps once a tick and sends each message at the ticks it is
+due on its own cycle time, and a phase waits only for the answers due at that tick:
 
 1. the plant sends its harness frames and ``HIL_Sync(k)``; the engine ECU, the clutch
    actuator and the inverter step their models and answer with their status frames;
@@ -81,7 +83,12 @@ class Lockstep:
         self.silenced = silenced
         self.on_wait = on_wait
         codec = plant.codec
-        self._acks = [{codec.by_name[m].frame_id: (m, node) for m, node in phase.items()}
+        if abs(codec.by_name[SYNC].cycle_time_s - codec.tick_s) > 1e-9:
+            raise LockstepError(f"{codec.path}: {SYNC}: expected a GenMsgCycleTime of one tick, "
+                                f"{codec.tick_s * 1e3:g} ms (the shortest cycle time), got "
+                                f"{codec.by_name[SYNC].cycle_time_s * 1e3:g} ms")
+        #: per phase: ``{frame id: (message, sender, every)}``, ``every``: how many ticks apart the message is due
+        self._acks = [{codec.by_name[m].frame_id: (m, node, codec.every(m)) for m, node in phase.items()}
                       for phase in phase_answers(codec)]
 
     def start(self) -> None:
@@ -109,6 +116,12 @@ class Lockstep:
         self._phase(1, p.publish_car)
         p.integrate()
 
+    def due(self, phase: int, tick: int) -> dict[int, tuple[str, str]]:
+        """The answers phase ``phase`` of tick ``tick`` waits for: the messages due at it (each on its own
+        cycle time, :meth:`dbc.codec.Codec.every`; a 100 ms status every tenth tick, from tick 0),
+        ``{frame id: (message, sender)}``."""
+        return {fid: (m, node) for fid, (m, node, every) in self._acks[phase].items() if tick % every == 0}
+
     def _missing(self, acks: dict[int, tuple[str, str]]) -> str:
         """``'<node> sent no <messages>; ...'`` for the answers of ``acks`` not seen yet."""
         missing: dict[str, list[str]] = {}
@@ -119,7 +132,7 @@ class Lockstep:
 
     def _phase(self, phase: int, publish) -> None:
         p = self.plant
-        acks = self._acks[phase]
+        acks = self.due(phase, p.tick)
         if self.silenced is not None:
             t = p.model.outputs.t
             if self.silenced(SYNC if phase == 0 else p.CAR_FRAMES[-1], t):  # the phase's trigger will not be taken

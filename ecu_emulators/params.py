@@ -6,28 +6,23 @@ Its sections are those the nodes of :data:`ecu_emulators.registry.NODES` declare
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import make_dataclass
 from pathlib import Path
 
 from dbc.config import ConfigError, load_sigmas as _section_sigmas, read_toml
 
-from .clutch_actuator.model import ClutchActuatorParams
-from .ecm.model import EngineParams
-from .inverter.model import InverterParams
-from .plant.params import DEFAULT_VEHICLE, PlantParams
+from .plant.params import DEFAULT_VEHICLE
 from .registry import NODES
 
 __all__ = ["DEFAULT_VEHICLE", "VehicleParams", "load_vehicle", "vehicle_from_doc", "load_sigmas", "sigmas_from_doc"]
 
 
-@dataclass(frozen=True)
-class VehicleParams:
-    """Every emulator's parameters, one field per node (``NodeSpec.params_field``)."""
-
-    plant: PlantParams
-    engine: EngineParams
-    clutch_actuator: ClutchActuatorParams
-    inverter: InverterParams
+#: Every emulator's parameters, one field per node of the registry (``NodeSpec.params_field``, its type
+#: ``NodeSpec.params_type``): ``plant``, ``engine``, ``clutch_actuator``, ``inverter``, ...
+VehicleParams = make_dataclass(
+    "VehicleParams", [(n.params_field, n.params_type) for n in NODES], frozen=True)
+VehicleParams.__module__ = __name__  # pickled by name (campaign workers)
+VehicleParams.__doc__ = "Every emulator's parameters, one field per node of the registry (``NodeSpec.params_field``)."
 
 
 def load_vehicle(path: str | Path = DEFAULT_VEHICLE) -> VehicleParams:

@@ -25,7 +25,7 @@ from .inverter.adapter import InverterNode
 from .inverter.model import Inverter, InverterParams
 from .plant.adapter import PlantNode
 from .plant.model import VehiclePlant
-from .plant.params import PLANT_SECTIONS, plant_params
+from .plant.params import PLANT_SECTIONS, PlantParams, plant_params
 
 if TYPE_CHECKING:
     from dbc.secoc import KeyRing
@@ -42,7 +42,9 @@ class NodeSpec:
 
     :param name: its command-line name (``--nodes``, ``die:NAME`` faults).
     :param dbc_node: its node name in the DBC (``BU_``), the sender of its messages.
-    :param params_field: the field of :class:`~ecu_emulators.params.VehicleParams` that holds its parameters.
+    :param params_field: the field of :class:`~ecu_emulators.params.VehicleParams` that holds its parameters
+        (the registry makes that class: one field per node).
+    :param params_type: the type of those parameters.
     :param sections: the vehicle-file sections it reads, each checked against its dataclass.
     :param load: ``load(doc, path)`` builds its parameters from the read vehicle file (default: its one
         section checked against its dataclass).
@@ -56,6 +58,7 @@ class NodeSpec:
     name: str
     dbc_node: str
     params_field: str
+    params_type: type
     sections: Mapping[str, type]
     build: Callable[[can.BusABC, Codec, "VehicleParams", "Scenario", "KeyRing | None"], BusNode]
     task_offset_s: float
@@ -76,18 +79,19 @@ class NodeSpec:
 
 
 NODES: tuple[NodeSpec, ...] = (
-    NodeSpec("plant", PlantNode.NODE, "plant", PLANT_SECTIONS,
+    NodeSpec("plant", PlantNode.NODE, "plant", PlantParams, PLANT_SECTIONS,
              lambda bus, codec, v, sc, keys: PlantNode(bus, codec, VehiclePlant(v.plant, sc), keys), 0.003,
              "vehicle plant: driveline eqs 1-3, clutch torque eq 4, clutch thermal truth eq 5, road load, driver; "
              "time master in lockstep", load=plant_params),
-    NodeSpec("ecm", EcmNode.NODE, "engine", {"engine": EngineParams},
+    NodeSpec("ecm", EcmNode.NODE, "engine", EngineParams, {"engine": EngineParams},
              lambda bus, codec, v, sc, keys: EcmNode(bus, codec, EngineEcu(v.engine), keys), 0.0,
              "engine ECU: torque map, turbo build-up, idle governor", load=engine_params),
-    NodeSpec("clutch", ClutchActuatorNode.NODE, "clutch_actuator", {"clutch_actuator": ClutchActuatorParams},
+    NodeSpec("clutch", ClutchActuatorNode.NODE, "clutch_actuator", ClutchActuatorParams,
+             {"clutch_actuator": ClutchActuatorParams},
              lambda bus, codec, v, sc, keys: ClutchActuatorNode(bus, codec, ClutchActuator(v.clutch_actuator), keys),
              0.001,
              "clutch actuator: throwout-bearing position, 0.1 s lag"),
-    NodeSpec("inverter", InverterNode.NODE, "inverter", {"inverter": InverterParams},
+    NodeSpec("inverter", InverterNode.NODE, "inverter", InverterParams, {"inverter": InverterParams},
              lambda bus, codec, v, sc, keys: InverterNode(
                  bus, codec, Inverter(v.inverter, v.plant.driveline.r_2, v.plant.driveline.r_d), keys), 0.002,
              "EM inverter: torque, 0.05 s lag, 0..T_m,max"),

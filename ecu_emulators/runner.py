@@ -53,6 +53,12 @@ def build_nodes(names: Iterable[str], vehicle: VehicleParams, scenario: Scenario
     return nodes
 
 
+def tick_s(nodes: dict[str, BusNode]) -> float:
+    """The bench's tick, s, from the nodes' matrix (:attr:`dbc.codec.Codec.tick_s`): not any one node's period
+    (a 100 ms node steps on the 10 ms tick and sends when its message is due)."""
+    return next(iter(nodes.values())).codec.tick_s
+
+
 def silencer(nodes: dict[str, BusNode]) -> Callable[[str, float], bool]:
     """``silenced(message, t)``: an injected fault keeps ``message`` off the bus at sim time ``t``."""
     injectors = [n.faults for n in nodes.values() if getattr(n, "faults", None) is not None]
@@ -74,7 +80,7 @@ def run_lockstep(nodes: dict[str, BusNode], duration_s: float, extra: Sequence[P
     """
     others = [n for k, n in nodes.items() if k != "plant"] + list(extra)
     plant = nodes.get("plant")
-    dt = next(iter(nodes.values())).dt
+    dt = tick_s(nodes)
     if plant is not None:
         ls = Lockstep(plant, others, silenced=silencer(nodes), on_wait=on_wait, **lockstep_kw)
         ls.start()
@@ -127,7 +133,8 @@ def silent_inputs(nodes: dict[str, BusNode]) -> list[str]:
 def run_realtime(nodes: dict[str, BusNode], duration_s: float, dt: float | None = None, extra: Sequence[Pollable] = (),
                  on_tick: Callable[[int], None] | None = None, stats: dict[str, RtStats] | None = None,
                  on_wait: Callable[[str], None] | None = None) -> int:
-    """Run every local node's 10 ms task on absolute wall-clock deadlines (no drift).
+    """Run every local node's task once a tick (:func:`tick_s`, 10 ms) on absolute wall-clock deadlines (no drift);
+    each node sends each message on its own cycle time (:meth:`dbc.node.BusNode.due`).
 
     Each node has its own deadline in the period, its registry ``task_offset_s`` after the period's start:
     at it the node first reads what arrived on its bus since its last task (a real ECU's mailbox),
@@ -137,7 +144,7 @@ def run_realtime(nodes: dict[str, BusNode], duration_s: float, dt: float | None 
     :data:`~ecu_emulators.lockstep.WAIT_REPORT_S` what the nodes wait for (:func:`silent_inputs`), if
     anything. Returns the number of periods run.
     """
-    dt = dt or next(iter(nodes.values())).dt  # the nodes' period, the DBC's cycle time
+    dt = dt or tick_s(nodes)  # the bench's tick: every node's task runs once a tick, sends what is due
     order = sorted((task_offset(name), name, n) for name, n in nodes.items())
     for _, _, n in order:
         for start in (getattr(n, "enter_realtime", None), getattr(n, "announce", None)):

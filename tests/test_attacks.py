@@ -13,6 +13,7 @@ import pytest
 from test_hil_launch import read_scalars
 
 from dbc.codec import Codec
+from ecu_emulators.registry import NODE_NAMES
 from ecu_emulators.faults import parse_fault
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.runner import build_nodes, run_lockstep
@@ -140,7 +141,8 @@ def test_a_key_holder_behind_the_plant_is_stale_for_every_node(clean):
     and the run goes on, unchanged: only a fresher master, which the nodes would follow, is a second one."""
     r = attack("a holder of the plant's key started before")
     ticks = r["attacker_sent"] - 1  # after its announcement (one sync: of HIL_Sync, the one message it sends)
-    assert r["error"] is None and r["rejected"] == {"replay": 1, "auth": 4 * ticks}  # the plant and the 3 emulators
+    stepping = len(Codec().by_name["HIL_Sync"].receivers)  # the plant and the emulators that step on its tick
+    assert r["error"] is None and r["rejected"] == {"replay": 1, "auth": (1 + stepping) * ticks}
     assert r["summary"] == clean["hev"]
 
 
@@ -168,7 +170,7 @@ def test_the_tcu_steps_exactly_once_per_tick_while_the_master_resends(open_virtu
     times or more: the same frames, which the TCU takes once (and the inverter, which has them, drops)."""
     codec, keys = Codec(), KeyRing.load()
     scenario = get_scenario("paper-2")
-    nodes = build_nodes(("plant", "ecm", "clutch", "inverter"), VEHICLE, scenario, lambda _n: open_virtual(), codec,
+    nodes = build_nodes(NODE_NAMES, VEHICLE, scenario, lambda _n: open_virtual(), codec,
                         keys=keys)
     tcu = TcuNode(open_virtual(), codec, TcuController(TCU, "hev", scenario.theta_0_C), keys=keys)
     plant = nodes["plant"]

@@ -10,12 +10,13 @@ from pathlib import Path
 import pytest
 
 from dbc.codec import REJECT_KINDS
+from ecu_emulators.registry import NODE_NAMES
 
 from netns import netns_available
 
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
-NODES = ("plant", "ecm", "clutch", "inverter", "tcu")
-GROUPS = ("plant", "ecm", "clutch", "inverter", "tcu", "monitor_recording", "scheduler")
+NODES = (*NODE_NAMES, "tcu")
+GROUPS = (*NODES, "monitor_recording", "scheduler")
 LAYERS = ("dbc.encode", "dbc.check", "dbc.secoc", "bus.send", "bus.recv", "tcu.control", "models", "record.buffer",
           "record.flush", "node.rx", "node.tx", "node.app", "other")
 

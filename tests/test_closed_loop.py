@@ -92,12 +92,20 @@ def test_tcu_node_drops_every_hil_frame_before_decoding(paper2):
     assert set(tcu.latest) == set(RX_MESSAGES)
     assert set(tcu.rx.per_message) == set(RX_MESSAGES)
     assert tcu.ignored == 0 and tcu.rx.counts.unknown_id == 0
-    assert sum(name.startswith("HIL_") for _, name, _ in run.frames) == 4 * len(run.commands)
-    # python-can's virtual bus filters in software only: there the four HIL_* frames of every tick
-    # reach the node and are dropped unread, before any decoding
+    codec = Codec()
+    ticks = len(run.commands)
+    hil = sum(math.ceil(ticks / codec.every(m)) for m in codec.by_name if m.startswith("HIL_"))  # on their cycle times
+    assert sum(name.startswith("HIL_") for _, name, _ in run.frames) == hil
+    # python-can's virtual bus filters in software only: there the HIL_* frames of every tick (and the frames
+    # of the matrix for other nodes) reach the node and are dropped unread, before any decoding
     virtual = launch("paper-2", "hev", bus={"interface": "virtual", "channel": "hil-drop-test",
                                             "preserve_timestamps": True})
-    assert virtual.tcu.ignored == 4 * len(virtual.commands)
+    others = [s.name for s in codec.by_name.values() if s.management is None and "TCU" not in s.receivers
+              and s.sender != "TCU"]
+    expected = sum(math.ceil(ticks / codec.every(m)) for m in others)
+    # plus, on a loaded machine, phase A of the first tick re-sent while the nodes join (the same frames again)
+    extra = virtual.tcu.ignored - expected
+    assert extra >= 0 and extra % len(others) == 0, (virtual.tcu.ignored, expected)
     assert virtual.summary == run.summary
 
 

@@ -12,6 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from dbc.codec import Codec
+from ecu_emulators.registry import NODE_NAMES
 from dbc.secoc import KeyRing
 from ecu_emulators.runner import build_nodes
 from ecu_emulators.params import load_vehicle
@@ -48,7 +49,7 @@ def model_state(node):
 
 
 @pytest.mark.parametrize("secoc", [False, True], ids=["e2e", "secoc"])
-@pytest.mark.parametrize("kind", ["plant", "ecm", "clutch", "inverter", "tcu"])
+@pytest.mark.parametrize("kind", [*NODE_NAMES, "tcu"])
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(batch=frames)
 def test_arbitrary_frames_never_raise_and_are_all_counted(kind, secoc, batch):
@@ -74,7 +75,7 @@ def test_arbitrary_frames_never_raise_and_are_all_counted(kind, secoc, batch):
             assert all(math.isfinite(v) for v in values.values())
 
 
-@pytest.mark.parametrize("kind", ["plant", "ecm", "clutch", "inverter", "tcu"])
+@pytest.mark.parametrize("kind", [*NODE_NAMES, "tcu"])
 @settings(max_examples=40, deadline=None)
 @given(data=st.data())
 def test_frames_with_a_valid_crc_and_wild_payloads_are_range_checked(kind, data):

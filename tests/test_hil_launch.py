@@ -13,6 +13,7 @@ import pytest
 from rerun.chunk import RrdReader
 
 from dbc.codec import Codec
+from ecu_emulators.registry import NODE_NAMES
 from hil_bench.launch import LaunchRun
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
@@ -99,7 +100,7 @@ def test_recording_holds_bus_plant_and_tcu_entities_matching_the_json(cli_run):
         assert truth[-1][0] == pytest.approx(4.0, abs=0.02)
     assert RrdReader(rrd).blueprints(), "no blueprint in the recording"
     # the receive counters of every node, by kind: all frames valid in a fault-free run
-    for node in ("plant", "ecm", "clutch", "inverter", "tcu"):
+    for node in (*NODE_NAMES, "tcu"):
         ok = read_scalars(rrd, f"/paper-2/hev/rx/{node}/ok")
         crc = read_scalars(rrd, f"/paper-2/hev/rx/{node}/crc")
         assert ok and ok[-1][1] > 300 and crc and crc[-1][1] == 0

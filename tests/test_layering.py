@@ -1,6 +1,8 @@
 """The tree is a picture of docs/DESIGN.md: who may import whom, and the DBC as the one list of names."""
 from __future__ import annotations
 
+import math
+
 import ast
 import dataclasses
 import tomllib
@@ -135,4 +137,7 @@ def test_periods_come_from_the_dbc_cycle_time():
     codec = Codec()
     for n in NODES:
         assert codec.period_s(n.dbc_node) == pytest.approx(
-            min(m.cycle_time for m in codec.db.messages if m.senders == [n.dbc_node] and m.cycle_time) / 1000.0)
+            math.gcd(*(m.cycle_time for m in codec.db.messages if m.senders == [n.dbc_node] and m.cycle_time)) / 1000.0)
+    # the bench's tick: the shortest cycle time every message's is a multiple of (HIL_Sync's)
+    assert codec.tick_s == pytest.approx(codec.by_name["HIL_Sync"].cycle_time_s)
+    assert all(round(s.cycle_time_s * 1000) % round(codec.tick_s * 1000) == 0 for s in codec.by_name.values())

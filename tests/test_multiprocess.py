@@ -10,6 +10,7 @@ import can
 import pytest
 
 from dbc.codec import Codec
+from ecu_emulators.registry import NODE_NAMES
 from hil_bench.launch import LaunchRun
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
@@ -76,7 +77,7 @@ def check_real_time_run(tmp_path, r):
     assert run["theta_cm_rise_C"] < 30.0  # the EM assisted: 18-19 K in lockstep
     lat = figures("latency", r.stderr)
     overruns = {m.group(1): int(m.group(2)) for m in re.finditer(r"(\w+): \d+ ticks, (\d+) overruns", r.stderr)}
-    assert set(overruns) == {"plant", "ecm", "clutch", "inverter", "tcu"}
+    assert set(overruns) == {*NODE_NAMES, "tcu"}
     print(f"\nreal time, separate processes: TCU latency p50/p99/max {lat} us, overruns {overruns}")
     codec = Codec()
     names = set()

@@ -11,6 +11,7 @@ import can
 import pytest
 
 from dbc.codec import Codec
+from ecu_emulators.registry import NODE_NAMES
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
 from hil_bench.launch import LaunchRun
@@ -90,7 +91,7 @@ def test_no_datagram_kills_a_node_spoofed_syncs_are_not_read_in_real_time_and_gr
     assert "ran 500 ticks" in r.stderr
     sent = json.loads((tmp_path / "attack.json").read_text())
     assert sent["huge_simtick"] > 50 and sent["garbage"] > 100 and sent["fuzz"] > 2000
-    for node in ("plant", "ecm", "clutch", "inverter"):
+    for node in NODE_NAMES:
         c = rx_line(r.stderr, node)
         # each frame that is not valid CAN by what is wrong with it, each datagram that is no frame as undecodable
         assert c.get("bad_id", 0) > 100 and c.get("dlc", 0) > 100 and c.get("fd", 0) > 100, (node, c)
@@ -228,13 +229,14 @@ def test_replayed_challenges_starve_no_starting_node(tmp_path):
     assert r.returncode == 0, r.stderr
     challenges = (tmp_path / "challenges.txt").read_text().splitlines()
     asked = json.loads((tmp_path / "ask.json").read_text())["asked"]
-    assert len(set(challenges)) >= 0.9 * asked >= 0.9 * 4 * 100, (len(challenges), asked)  # ~110 questions x 4 senders
+    senders = {s.sender for s in Codec().received_by("TCU") if s.secoc is not None}  # the TCU asks each of them
+    assert len(set(challenges)) >= 0.9 * asked >= 0.9 * len(senders) * 100, (len(challenges), asked)  # ~110 each
     synced = [re.search(r"tcu: SecOC: the freshness of every input known (\d+) ms after start-up",
                         (tmp_path / f"tcu{i}.err").read_text()) for i in range(1, 11)]
     assert all(synced), r.stderr
     ms = [int(m.group(1)) for m in synced]
     assert max(ms) < 1000, ms
-    replays = sum(rx_line(r.stderr, n).get("replay", 0) for n in ("plant", "ecm", "clutch", "inverter"))
+    replays = sum(rx_line(r.stderr, n).get("replay", 0) for n in NODE_NAMES)
     assert replays > 1000, r.stderr  # the replayed challenges arrived and were refused as replays
     print(f"\nchallenge replay: {len(challenges)} recorded, replayed at 400/s; 10 TCUs synchronised after {ms} ms; "
           f"the senders refused {replays} as replays")

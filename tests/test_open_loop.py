@@ -11,6 +11,7 @@ import can
 import pytest
 
 from dbc.codec import Codec, Receiver, Transmitter
+from ecu_emulators.registry import NODE_NAMES
 from ecu_emulators.runner import build_nodes, run_lockstep
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
@@ -70,7 +71,7 @@ def launch():
 
     codec = Codec()
     scenario = get_scenario("paper-2")
-    nodes = build_nodes(["plant", "ecm", "clutch", "inverter"], load_vehicle(), scenario, open_bus, codec)
+    nodes = build_nodes(NODE_NAMES, load_vehicle(), scenario, open_bus, codec)
     tester = OpenLoopTester(open_bus(), codec, scenario.launch_time_s)
     try:
         run_lockstep(nodes, 4.0, extra=[tester])

@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 from dbc.realtime import RtStats
-from ecu_emulators.registry import task_offset
+from ecu_emulators.registry import NODE_NAMES, task_offset
 from ecu_emulators.runner import run_realtime
 
 
@@ -35,15 +35,18 @@ class _Stats(RtStats):
 
 def test_each_task_starts_on_its_own_deadline_actuators_first():
     log: list = []
-    names = ("plant", "ecm", "clutch", "inverter")
+    names = NODE_NAMES
     nodes = {n: _Node(n, log) for n in names}
     stats = {n: _Stats(n, 0.01) for n in names}
     periods = run_realtime(nodes, 0.05, dt=0.01, stats=stats)
-    assert periods == 5 and len(log) == 20
+    per = len(names)
+    assert periods == 5 and len(log) == per * periods
+    order = sorted(names, key=task_offset)
+    assert order[-1] == "plant" and order[0] == "ecm"
     for k in range(periods):
         # the actuators run on the TCU's requests of the last period, then the plant integrates with their status
-        assert [name for name, _ in log[4 * k:4 * k + 4]] == ["ecm", "clutch", "inverter", "plant"]
-        assert all(now == pytest.approx((k + 1) * 0.01) for _, now in log[4 * k:4 * k + 4])  # the node clock
+        assert [name for name, _ in log[per * k:per * k + per]] == order
+        assert all(now == pytest.approx((k + 1) * 0.01) for _, now in log[per * k:per * k + per])  # the node clock
         start = stats["ecm"].deadlines[k] - task_offset("ecm")
         for n in names:  # each its own deadline: the period's start plus its offset, drift-free
             assert stats[n].deadlines[k] == pytest.approx(start + task_offset(n), abs=1e-9), (k, n)

@@ -15,6 +15,7 @@ import ecu_emulators.lockstep as lockstep_mod
 import ecu_emulators.runner as runner_mod
 import tcu.__main__ as tcu_main
 from dbc.codec import Codec, Transmitter
+from ecu_emulators.registry import NODE_NAMES
 from ecu_emulators.lockstep import LockstepError
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.runner import build_nodes, run_lockstep, run_realtime
@@ -53,7 +54,7 @@ def test_the_lockstep_master_says_which_node_it_waits_for(monkeypatch):
         buses.append(can.Bus(interface="virtual", channel="waiting-lockstep", preserve_timestamps=True))
         return buses[-1]
 
-    nodes = build_nodes(["plant", "ecm", "clutch", "inverter"], load_vehicle(), get_scenario("paper-2"), open_bus,
+    nodes = build_nodes(NODE_NAMES, load_vehicle(), get_scenario("paper-2"), open_bus,
                         codec)
     said: list[str] = []
     try:
@@ -86,7 +87,7 @@ def test_emulators_without_their_plant_say_they_wait_for_its_tick(monkeypatch, o
 
 def test_real_time_emulators_say_which_inputs_they_miss(monkeypatch, open_virtual):
     monkeypatch.setattr(runner_mod, "WAIT_REPORT_S", 0.05)
-    nodes = build_nodes(["plant", "ecm", "clutch", "inverter"], load_vehicle(), get_scenario("paper-2"),
+    nodes = build_nodes(NODE_NAMES, load_vehicle(), get_scenario("paper-2"),
                         lambda _n: open_virtual())
     said: list[str] = []
     run_realtime(nodes, 0.12, on_wait=said.append)

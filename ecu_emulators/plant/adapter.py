@@ -27,8 +27,10 @@ class PlantNode(BusNode):
     def __init__(self, bus: can.BusABC, codec: Codec, model: VehiclePlant, keys: KeyRing | None = None) -> None:
         super().__init__(self.NODE, bus, codec, keys=keys)
         self.model = model
-        self.dt = codec.period_s(self.NODE)
-        self.tick = 0
+        #: one tick: the bench's clock (:attr:`dbc.codec.Codec.tick_s`); each frame goes out on its own cycle
+        #: time, at the ticks it is due (:meth:`dbc.node.BusNode.due`)
+        self.dt = codec.tick_s
+        self.tick = self.k = 0
         #: frame ids seen since the last :meth:`clear_seen`, valid or not (lockstep answers)
         self.seen: set[int] = set()
 
@@ -93,9 +95,12 @@ class PlantNode(BusNode):
         """Advance the plant one tick (``dt``, default the lockstep tick) with the actuals it holds."""
         self.model.step(self.dt if dt is None else dt, self.inputs())
         self.tick += 1
+        self.k = self.tick
 
     def task(self, dt: float, now: float) -> None:
-        """Real-time 10 ms task: integrate with the latest inputs, then send every frame."""
+        """Real-time task, once a tick: integrate with the latest inputs, then send every frame due (those of
+        the tick just integrated's end, ``k`` = the ticks run before it, as in lockstep)."""
         self.integrate(dt)
+        self.k = self.tick - 1
         self.publish_harness()
         self.publish_car()
