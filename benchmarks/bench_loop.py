@@ -1,8 +1,8 @@
 """bench_loop: the in-process lockstep loop of ``hil-launch`` against real time, and its cost per tick by node.
 
 One ``paper-2`` HEV launch of ``duration_s`` simulated seconds (default 5 s, 500 ticks of 10 ms) is
-:class:`hil_bench.launch.LaunchRun`: the plant, the engine ECU, the clutch actuator, the
-inverter and the TCU in lockstep (each node its own bus object, every frame DBC-encoded with E2E
+:class:`hil_bench.launch.LaunchRun`: the emulators of the registry (plant, engine ECU, clutch actuator,
+inverter, BMS) and the TCU in lockstep (each node its own bus object, every frame DBC-encoded with E2E
 counter and CRC and checked and decoded by every receiver), plus the bus monitor that decodes every
 frame into the recording. Everything below is measured on each ``--interface`` in turn and reported
 under ``by_interface.<name>``: python-can's ``virtual`` (``hil-launch``'s default) and this
@@ -54,7 +54,7 @@ project's ``inproc`` (:mod:`dbc.inproc`: one copy a frame instead of one per rec
    (``Codec.encode``: cantools + E2E CRC), ``dbc.check`` (``Receiver.check``: CRC, counter, cantools
    decode, range), ``dbc.secoc`` (``SecOC.protect``/``verify``: freshness and the CMAC, in ``dbc.check`` and
    the transmit path otherwise), ``bus.send`` (``VirtualBus.send``: a ``deepcopy`` of the message per receiving
-   bus, queue put), ``bus.recv`` (``VirtualBus.recv``), ``tcu.control``, ``models`` (the four
+   bus, queue put), ``bus.recv`` (``VirtualBus.recv``), ``tcu.control``, ``models`` (the
    emulator models' steps), ``record.buffer`` (the ``ColumnRecorder`` calls), ``record.flush`` and
    ``other`` (the glue: node dispatch, message construction, scheduler). The timers cost about
    0.5 µs per wrapped call; ``instrumentation_overhead_us_per_tick`` is the instrumented median
@@ -91,15 +91,13 @@ from dbc.inproc import InProcessBus
 from dbc.recording import ColumnRecorder, open_recording
 from dbc.secoc import KeyRing, SecOC
 from hil_bench.blueprint import launch_blueprint, series_styles
-from ecu_emulators.clutch_actuator.adapter import ClutchActuatorNode
-from ecu_emulators.ecm.adapter import EcmNode
 from ecu_emulators.emulator import EmulatorNode
 from hil_bench.launch import LaunchRun
-from ecu_emulators.inverter.adapter import InverterNode
 from ecu_emulators.lockstep import Lockstep
 from dbc.monitor import BusMonitor
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.plant.adapter import PlantNode
+from ecu_emulators.registry import NODES
 from ecu_emulators.scenario import get_scenario
 from tcu.bus_io import TcuNode
 from tcu.control import TcuController
@@ -112,12 +110,12 @@ SPLIT_RUNS = 3
 #: a tick this much longer than the median tick was stalled (the VM's vCPU descheduled: 40-140 ms; a
 #: flush of the recording every 100 ticks costs ~10 ms and stays in), s
 STALL_S = 0.02
+#: the emulators but the plant, from the registry: (adapter class, name)
+EMULATORS = [(n.adapter, n.name) for n in NODES if n.name != "plant"]
 #: node groups of the per-node split: group -> its exclusive-time keys
 NODE_GROUPS = {
     "plant": ("plant.tx", "plant.model", "plant.rx"),
-    "ecm": ("ecm.rx", "ecm.model", "ecm.tx"),
-    "clutch": ("clutch.rx", "clutch.model", "clutch.tx"),
-    "inverter": ("inverter.rx", "inverter.model", "inverter.tx"),
+    **{n.name: (f"{n.name}.rx", f"{n.name}.model", f"{n.name}.tx") for n in NODES if n.name != "plant"},
     "tcu": ("tcu.rx", "tcu.io", "tcu.control", "tcu.tx"),
     "monitor_recording": ("monitor.rx", "monitor.record_bus", "monitor.record_tcu", "monitor.record_plant",
                           "monitor.flush"),
@@ -197,7 +195,7 @@ def node_patches(prof: Profiler) -> list:
     p = [(PlantNode, m, w("plant.tx")) for m in ("publish_harness", "publish_sync", "publish_car")]
     p += [(PlantNode, "integrate", w("plant.model")), (PlantNode, "poll", w("plant.rx")),
           (PlantNode, "on_frame", w("plant.rx"))]
-    for cls, name in ((EcmNode, "ecm"), (ClutchActuatorNode, "clutch"), (InverterNode, "inverter")):
+    for cls, name in EMULATORS:
         p += [(cls, "poll", w(f"{name}.rx")), (cls, "step", w(f"{name}.model")), (cls, "publish", w(f"{name}.tx"))]
     p += [(TcuNode, "poll", w("tcu.rx")), (TcuNode, "control_step", w("tcu.io")),
           (TcuController, "step", w("tcu.control")), (TcuNode, "send_command", w("tcu.tx"))]
@@ -215,7 +213,7 @@ def layer_patches(prof: Profiler, interface: str) -> list:
          (SecOC, "protect", w("dbc.secoc")), (SecOC, "verify", w("dbc.secoc")),
          (bus_cls, "send", w("bus.send")), (bus_cls, "recv", w("bus.recv")), (TcuController, "step", w("tcu.control")),
          (PlantNode, "integrate", w("models"))]
-    p += [(cls, "step", w("models")) for cls in (EcmNode, ClutchActuatorNode, InverterNode)]
+    p += [(cls, "step", w("models")) for cls, _ in EMULATORS]
     p += [(ColumnRecorder, "signals", w("record.buffer")), (hil_launch, "record_command", w("record.buffer")),
           (hil_launch, "record_plant", w("record.buffer")), (hil_launch, "record_rx_counts", w("record.buffer")),
           (ColumnRecorder, "flush", w("record.flush"))]
@@ -226,7 +224,7 @@ def layer_patches(prof: Profiler, interface: str) -> list:
                                                (Transmitter, "encode_pdu"))]
     p += [(cls, m, w("node.app")) for cls, m in (
         (EmulatorNode, "on_message"), (PlantNode, "on_message"), (TcuNode, "on_message"), (TcuNode, "control_step"),
-        (TcuNode, "send_command"), (EcmNode, "publish"), (ClutchActuatorNode, "publish"), (InverterNode, "publish"),
+        (TcuNode, "send_command"), *((cls, "publish") for cls, _ in EMULATORS),
         (PlantNode, "publish_harness"), (PlantNode, "publish_sync"), (PlantNode, "publish_car"))]
     p += [(Lockstep, "tick", w("other", mark=True)), (hil_launch, "run_lockstep", w("other"))]
     return p

@@ -47,9 +47,11 @@ class ConfigError(ValueError):
     """
 
 
-def param(unit: str, min: float | None = None, max: float | None = None, doc: str = "") -> Any:
-    """Declare a dataclass field read from a ``{value, unit, source}`` entry."""
-    return dataclasses.field(metadata={"unit": unit, "min": min, "max": max, "doc": doc})
+def param(unit: str, min: float | None = None, max: float | None = None, doc: str = "",
+          default: Any = dataclasses.MISSING) -> Any:
+    """Declare a dataclass field read from a ``{value, unit, source}`` entry (``default``: the value of a file
+    that leaves the key out)."""
+    return dataclasses.field(default=default, metadata={"unit": unit, "min": min, "max": max, "doc": doc})
 
 
 def text(doc: str = "") -> Any:

@@ -17,12 +17,14 @@ from dbc.codec import Codec
 from dbc.config import ConfigError, load_section
 from dbc.node import BusNode
 
+from .bms.adapter import BmsNode
+from .bms.model import Battery, BmsParams, bms_params
 from .clutch_actuator.adapter import ClutchActuatorNode
 from .clutch_actuator.model import ClutchActuator, ClutchActuatorParams
 from .ecm.adapter import EcmNode
 from .ecm.model import EngineEcu, EngineParams, engine_params
 from .inverter.adapter import InverterNode
-from .inverter.model import Inverter, InverterParams
+from .inverter.model import Inverter, InverterParams, inverter_params
 from .plant.adapter import PlantNode
 from .plant.model import VehiclePlant
 from .plant.params import PLANT_SECTIONS, PlantParams, plant_params
@@ -51,8 +53,8 @@ class NodeSpec:
     :param build: ``build(bus, codec, vehicle, scenario, keys)`` makes the bus node around a fresh model
         (``keys``: the SecOC key ring, ``None`` for a bus without SecOC).
     :param task_offset_s: real time: where in the 10 ms period its task runs (actuators first, 1 ms
-        apart, their tasks take 0.2-0.6 ms; the plant last, so it integrates with this period's
-        actuator status, in the lockstep tick's order).
+        apart, their tasks take 0.2-0.6 ms; the BMS after the inverter, on this period's DC current; the plant
+        last, so it integrates with this period's actuator status, in the lockstep tick's order).
     """
 
     name: str
@@ -64,6 +66,8 @@ class NodeSpec:
     task_offset_s: float
     description: str
     load: Callable[[dict, str], object] | None = None
+    #: its bus adapter's class (what ``build`` makes)
+    adapter: type | None = None
 
     def load_params(self, doc: dict, path: str) -> object:
         """This node's parameters from the read vehicle file ``doc``.
@@ -82,19 +86,26 @@ NODES: tuple[NodeSpec, ...] = (
     NodeSpec("plant", PlantNode.NODE, "plant", PlantParams, PLANT_SECTIONS,
              lambda bus, codec, v, sc, keys: PlantNode(bus, codec, VehiclePlant(v.plant, sc), keys), 0.003,
              "vehicle plant: driveline eqs 1-3, clutch torque eq 4, clutch thermal truth eq 5, road load, driver; "
-             "time master in lockstep", load=plant_params),
+             "time master in lockstep", load=plant_params, adapter=PlantNode),
     NodeSpec("ecm", EcmNode.NODE, "engine", EngineParams, {"engine": EngineParams},
              lambda bus, codec, v, sc, keys: EcmNode(bus, codec, EngineEcu(v.engine), keys), 0.0,
-             "engine ECU: torque map, turbo build-up, idle governor", load=engine_params),
+             "engine ECU: torque map, turbo build-up, idle governor", load=engine_params, adapter=EcmNode),
     NodeSpec("clutch", ClutchActuatorNode.NODE, "clutch_actuator", ClutchActuatorParams,
              {"clutch_actuator": ClutchActuatorParams},
              lambda bus, codec, v, sc, keys: ClutchActuatorNode(bus, codec, ClutchActuator(v.clutch_actuator), keys),
              0.001,
-             "clutch actuator: throwout-bearing position, 0.1 s lag"),
+             "clutch actuator: throwout-bearing position, 0.1 s lag", adapter=ClutchActuatorNode),
     NodeSpec("inverter", InverterNode.NODE, "inverter", InverterParams, {"inverter": InverterParams},
              lambda bus, codec, v, sc, keys: InverterNode(
-                 bus, codec, Inverter(v.inverter, v.plant.driveline.r_2, v.plant.driveline.r_d), keys), 0.002,
-             "EM inverter: torque, 0.05 s lag, 0..T_m,max"),
+                 bus, codec, Inverter(v.inverter, v.plant.driveline.r_2, v.plant.driveline.r_d, sc.theta_w_0_C),
+                 keys), 0.002,
+             "EM inverter: torque, 0.05 s lag, 0..T_m,max; losses, winding/housing heat, derating 150-180 degC, "
+             "DC current within the BMS's limit", load=inverter_params, adapter=InverterNode),
+    NodeSpec("bms", BmsNode.NODE, "bms", BmsParams, {"bms": BmsParams},
+             lambda bus, codec, v, sc, keys: BmsNode(bus, codec, Battery(v.bms, sc.soc_0_pct, sc.theta_bat_0_C),
+                                                     keys), 0.0025,
+             "BMS of the 48 V pack: SOC, OCV - I R_i, lumped heat, current limits; status every 100 ms",
+             load=bms_params, adapter=BmsNode),
 )
 #: command-line node names, in lockstep polling order
 NODE_NAMES: tuple[str, ...] = tuple(n.name for n in NODES)

@@ -25,6 +25,9 @@ class Scenario:
     launch_time_s: float = param("s", 0.0, 60.0, "sim time at which the driver raises LaunchRequest")
     driver_pedal_pct: float = param("%", 0.0, 100.0, "driver's accelerator pedal after the launch request")
     duration_s: float = param("s", 0.1, 600.0, "default length of a run")
+    soc_0_pct: float = param("%", 0.0, 100.0, "state of charge of the 48 V pack at the start", default=70.0)
+    theta_w_0_C: float = param("degC", -40.0, 250.0, "EM winding temperature at the start", default=60.0)
+    theta_bat_0_C: float = param("degC", -40.0, 80.0, "48 V pack temperature at the start", default=25.0)
     name: str = ""
     #: fault specs (:mod:`ecu_emulators.faults`) injected in every run of the scenario
     faults: tuple[str, ...] = ()

@@ -47,13 +47,17 @@ def test_clutch_actuator_request_clipped_to_the_stroke():
 def test_inverter_step_reaches_63_percent_at_its_time_constant_and_respects_limits():
     d = V.plant.driveline
     inv = Inverter(V.inverter, d.r_2, d.r_d)
-    t63 = time_to_63_percent(lambda dt: inv.step(dt, 140.0, True), 0.0, 140.0)
+    pack = (0.0, 46.8, 300.0)  # at standstill, the BMS's 46.8 V and 300 A: far beyond 140 N m
+    t63 = time_to_63_percent(lambda dt: inv.step(dt, 140.0, True, *pack), 0.0, 140.0)
     assert t63 == pytest.approx(V.inverter.tau_m, rel=0.05)
     for _ in range(200):
-        inv.step(DT, 500.0, True)
+        inv.step(DT, 500.0, True, *pack)
     assert inv.T_m == pytest.approx(140.0) and inv.T_m <= 140.0
     for _ in range(200):
-        inv.step(DT, 100.0, False)  # disabled: torque goes to 0
+        inv.step(DT, 100.0, False, *pack)  # disabled: torque goes to 0
+    assert inv.T_m == pytest.approx(0.0, abs=1e-6)
+    for _ in range(200):
+        inv.step(DT, 100.0, True)  # no pack voltage known (no BMS status): nothing
     assert inv.T_m == pytest.approx(0.0, abs=1e-6)
     assert inv.motor_speed(10.0) == pytest.approx(10.0 * d.r_2 * d.r_d)
 

@@ -79,8 +79,8 @@ def test_tcu_bus_filter_passes_exactly_its_inputs(open_virtual):
     while (msg := tcu_bus.recv(0.05)) is not None:
         seen.add(codec.by_id[msg.arbitration_id].name)
     # its inputs, its own ids (a masquerade is seen), SecOC's challenge and the freshness syncs of its inputs' senders
-    assert seen == set(RX_MESSAGES) | set(TX_MESSAGES) | {"SEC_FvChallenge", "TCU_FvSync", "ECM_FvSync", "CLU_FvSync",
-                                                          "INV_FvSync", "VEH_FvSync"}
+    assert seen == set(RX_MESSAGES) | set(TX_MESSAGES) | {s.name for s in codec.by_name.values() if s.management}
+    assert {s.name for s in codec.by_name.values() if s.management} >= {"SEC_FvChallenge", "TCU_FvSync", "BMS_FvSync"}
     assert not any(n.startswith("HIL_") for n in seen)
 
 

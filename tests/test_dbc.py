@@ -20,7 +20,10 @@ MATRIX = {
                                   "SecEventCount"}),
     0x200: ("ECM_Status", "ECM", {"EngineSpeed", "EngineTorqueActual", "AccelPedalActual"}),
     0x201: ("CLU_Status", "CLUTCH_ACT", {"ThrowoutPosActual", "ActuatorFault"}),
-    0x202: ("INV_Status", "EM_INV", {"MotorTorqueActual", "MotorSpeed", "InverterFault"}),
+    0x202: ("INV_Status", "EM_INV", {"MotorTorqueActual", "MotorSpeed", "InverterFault", "DcCurrent"}),
+    0x203: ("INV_Thermal", "EM_INV", {"MotorTorqueAvailable", "WindingTemp", "HousingTemp"}),
+    0x210: ("BMS_Status", "BMS", {"StateOfCharge", "PackVoltage", "PackCurrent", "PackTemp", "DischargeCurrentLimit",
+                                  "ChargeCurrentLimit", "BmsFault"}),
     0x300: ("VEH_Speeds", "PLANT", {"ClutchSpeed", "WheelSpeed", "VehicleSpeed"}),
     0x301: ("VEH_RoadLoad", "PLANT", {"RoadLoadTorque", "RoadSlope"}),
     0x302: ("DRV_Request", "PLANT", {"LaunchRequest", "DriverPedal", "BrakePedal"}),
@@ -33,10 +36,13 @@ MATRIX = {
 
 #: the messages secured with SecOC: they move an actuator or decide the TCU's state (issue 11), and the lockstep tick
 SECURED = {"TCU_EngineRequest", "TCU_ClutchRequest", "TCU_MotorRequest", "ECM_Status", "CLU_Status", "INV_Status",
-           "VEH_Speeds", "VEH_RoadLoad", "DRV_Request", "HIL_Sync"}
+           "VEH_Speeds", "VEH_RoadLoad", "DRV_Request", "HIL_Sync", "INV_Thermal", "BMS_Status"}
+#: cycle times other than the tick's 10 ms (issue 21: a bus with more than one rate)
+CYCLE_MS = {"INV_Thermal": 100, "BMS_Status": 100}
 #: SecOC's own messages: the freshness challenge (any node) and each sender's freshness sync
 MANAGEMENT = {0x6F0: ("SEC_FvChallenge", "Challenge"), 0x6F1: ("TCU_FvSync", "FvSync"), 0x6F2: ("ECM_FvSync", "FvSync"),
-              0x6F3: ("CLU_FvSync", "FvSync"), 0x6F4: ("INV_FvSync", "FvSync"), 0x6F5: ("VEH_FvSync", "FvSync")}
+              0x6F3: ("CLU_FvSync", "FvSync"), 0x6F4: ("INV_FvSync", "FvSync"), 0x6F5: ("VEH_FvSync", "FvSync"),
+              0x6F6: ("BMS_FvSync", "FvSync")}
 
 
 def test_matrix_is_design_section_4():
@@ -50,7 +56,8 @@ def test_matrix_is_design_section_4():
             continue
         name, sender, payload = MATRIX[m.frame_id]
         secured = name in SECURED
-        assert (m.name, m.senders, m.length, m.is_fd, m.cycle_time) == (name, [sender], 12 if secured else 8, secured, 10)
+        assert (m.name, m.senders, m.length, m.is_fd, m.cycle_time) == (name, [sender], 12 if secured else 8, secured,
+                                                                          CYCLE_MS.get(name, 10))
         names = {s.name for s in m.signals}
         assert names == payload | {"CRC", "AliveCounter"} | ({"FreshnessValue", "Authenticator"} if secured else set())
         crc, ctr = m.get_signal_by_name("CRC"), m.get_signal_by_name("AliveCounter")
@@ -66,7 +73,7 @@ def test_matrix_is_design_section_4():
             assert (sec.payload_length, sec.fv_bits, sec.fv_tx_bits, sec.auth_tx_bits) == (8, 64, 8, 24)
             assert sec.key_id == sender
             secoc_ids.append(sec.data_id)
-    assert len(data_ids) == len(set(data_ids)) == 14
+    assert len(data_ids) == len(set(data_ids)) == len(MATRIX)
     assert len(secoc_ids) == len(set(secoc_ids)) == len(SECURED)
     phase = db.get_message_by_name("TCU_EngineRequest").get_signal_by_name("LaunchPhase")
     assert {int(k): str(v) for k, v in phase.choices.items()} == {0: "Standby", 1: "Slipping", 2: "Locked", 3: "SafeState"}
@@ -75,7 +82,8 @@ def test_matrix_is_design_section_4():
 def test_hil_frames_never_addressed_to_the_tcu():
     codec = Codec()
     tcu_rx = {s.name for s in codec.received_by("TCU")}
-    assert tcu_rx == {"ECM_Status", "CLU_Status", "INV_Status", "VEH_Speeds", "VEH_RoadLoad", "DRV_Request"}
+    assert tcu_rx == {"ECM_Status", "CLU_Status", "INV_Status", "INV_Thermal", "BMS_Status", "VEH_Speeds", "VEH_RoadLoad",
+                      "DRV_Request"}
 
 
 def test_canmatrix_reads_the_same_matrix():
@@ -129,7 +137,8 @@ def test_bus_load_under_40_percent_at_500_kbit():
     assert bitrates(codec) == (500_000.0, 2_000_000.0)
     on, off = bus_load(codec, secoc=True), bus_load(codec, secoc=False)
     assert on < 0.40 and off < 0.40, (on, off)
-    # by hand: 10 secured FD frames of 34 + 153 bits (the data phase at 4x the rate), 4 classic of 135, 100 Hz each
-    assert on == pytest.approx(100 * (10 * (34 / 500e3 + 153 / 2e6) + 4 * 135 / 500e3))
+    # by hand: 10 secured FD frames of 34 + 153 bits (the data phase at 4x the rate) and 4 classic of 135 at 100 Hz,
+    # two secured FD frames at 10 Hz (INV_Thermal and BMS_Status, 100 ms)
+    assert on == pytest.approx(100 * (10 * (34 / 500e3 + 153 / 2e6) + 4 * 135 / 500e3) + 20 * (34 / 500e3 + 153 / 2e6))
     # the FD data phase at the arbitration rate would not fit: the bit-rate switch is what makes room for SecOC
     assert bus_load(codec, secoc=True, data_bps=500_000) > 0.40

@@ -24,6 +24,7 @@ from dbc.secoc import DEMO_KEY_FILE
 from ecu_emulators.clutch_actuator.model import ClutchActuator
 from ecu_emulators.ecm.model import EngineEcu, EngineInputs
 from ecu_emulators.inverter.model import Inverter
+from ecu_emulators.bms.model import Battery
 from ecu_emulators.params import DEFAULT_VEHICLE, load_vehicle
 from ecu_emulators.plant.model import PlantInputs, VehiclePlant
 from ecu_emulators.scenario import DEFAULT_SCENARIOS, get_scenario, load_scenarios
@@ -88,6 +89,18 @@ VEHICLE_CASES = [
     ("an integer 10^400", set_value(VEHICLE_TEXT, "road", "m", BIG), r"\[road\]\.m"),
     ("tau_c = 0", set_value(VEHICLE_TEXT, "clutch_actuator", "tau_c", "0.0"), r"\[clutch_actuator\]\.tau_c"),
     ("tau_m = 0", set_value(VEHICLE_TEXT, "inverter", "tau_m", "0.0"), r"\[inverter\]\.tau_m"),
+    ("a derating that ends before it starts", set_value(VEHICLE_TEXT, "inverter", "theta_derate_start", "190.0"),
+     r"\[inverter\]\.theta_derate_start"),
+    ("an OCV falling with SOC", swap_first_two(VEHICLE_TEXT, "bms", "ocv_table"), r"\[bms\]\.ocv_table"),
+    ("an OCV table of another length", drop_first(VEHICLE_TEXT, "bms", "ocv_table"), r"\[bms\]\.ocv_table"),
+    ("unsorted SOC points", swap_first_two(VEHICLE_TEXT, "bms", "soc_table"), r"\[bms\]\.soc_table"),
+    ("half a cell", set_value(VEHICLE_TEXT, "bms", "n_s", "12.5"), r"\[bms\]\.n_s"),
+    ("R_25 = 0", set_value(VEHICLE_TEXT, "bms", "R_25", "0.0"), r"\[bms\]\.R_25"),
+    ("a nan capacity", set_value(VEHICLE_TEXT, "bms", "Q_Ah", "nan"), r"\[bms\]\.Q_Ah"),
+    ("a cell window beyond the OCV table", set_value(VEHICLE_TEXT, "bms", "v_cell_max", "4.5"),
+     r"\[bms\]\.v_cell_max"),
+    ("an SOC window upside down", set_value(VEHICLE_TEXT, "bms", "soc_min", "90.0"), r"\[bms\]\.soc_min"),
+    ("a negative current limit", set_value(VEHICLE_TEXT, "bms", "I_dis_max", "-300.0"), r"\[bms\]\.I_dis_max"),
 ]
 
 
@@ -355,10 +368,12 @@ def test_a_fuzzed_vehicle_file_is_refused_naming_it_or_runs(tmp_path, text):
     plant = VehiclePlant(v.plant, get_scenario("paper-2"))
     ecm, clu = EngineEcu(v.engine), ClutchActuator(v.clutch_actuator)
     inv = Inverter(v.inverter, v.plant.driveline.r_2, v.plant.driveline.r_d)
-    for k in range(60):  # the actuators close the clutch and push, the plant integrates
+    bat = Battery(v.bms, 70.0, 25.0)
+    for k in range(60):  # the actuators close the clutch and push from the pack, the plant integrates
         e = ecm.step(0.01, EngineInputs(pedal_pct=30.0, omega_e=plant.outputs.omega_e))
         x = clu.step(0.01, 3.0)
-        tm = inv.step(0.01, 100.0, True)
+        tm = inv.step(0.01, 100.0, True, inv.motor_speed(plant.outputs.omega_w), bat.out.V, bat.out.I_dis_lim)
+        bat.step(0.01, inv.I_dc)
         plant.step(0.01, PlantInputs(T_e=e.T_e, x_to_mm=x, T_m=tm))
 
 

@@ -10,7 +10,7 @@ import can
 import pytest
 
 from dbc.codec import Codec
-from ecu_emulators.registry import NODE_NAMES
+from ecu_emulators.registry import NODE_NAMES, by_dbc_node
 from hil_bench.launch import LaunchRun
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
@@ -87,7 +87,8 @@ def check_real_time_run(tmp_path, r):
         names.add(codec.by_id[msg.arbitration_id].name)
         n += 1
     assert names == set(codec.by_name) - {"HIL_Sync"}  # no sync frame in real time
-    assert n > 13 * 350
+    periodic = [s.name for s in codec.by_name.values() if s.cycle_time_s > 0 and s.name != "HIL_Sync"]
+    assert n > sum(350 / codec.every(m) for m in periodic)  # 3.5 s of every message on its cycle time
 
 
 def test_lockstep_across_processes_gives_the_in_process_summary_under_spoofed_syncs(tmp_path):
@@ -106,8 +107,9 @@ def test_lockstep_across_processes_gives_the_in_process_summary_under_spoofed_sy
     inproc = LaunchRun(get_scenario("paper-2"), "hev", load_vehicle(), load_tcu_params()).run()
     assert across["mode"] is None  # the emulators do not know the TCU's mode
     assert {k: v for k, v in across.items() if k != "mode"} == {k: v for k, v in inproc.items() if k != "mode"}
-    rejected = [int(x) for x in re.findall(r"^  (?:ecm|clutch|inverter) .* auth (\d+)", r.stderr, re.M)]
-    assert len(rejected) == 3 and min(rejected) > 1000, r.stderr  # the forged syncs arrived, and were rejected
+    stepping = [by_dbc_node()[n].name for n in Codec().by_name["HIL_Sync"].receivers]  # the emulators on the tick
+    rejected = [int(x) for x in re.findall(rf"^  (?:{'|'.join(stepping)}) .* auth (\d+)", r.stderr, re.M)]
+    assert len(rejected) == len(stepping) and min(rejected) > 1000, r.stderr  # the forged syncs arrived, and were rejected
 
 
 def test_sigterm_mid_launch_leaves_a_complete_recording_and_trace(tmp_path):

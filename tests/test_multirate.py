@@ -7,6 +7,7 @@ for what is due at it. Every count comes from the DBC (``GenMsgCycleTime``) and 
 """
 from __future__ import annotations
 
+import json
 import math
 import re
 
@@ -22,7 +23,7 @@ from ecu_emulators.runner import build_nodes, run_lockstep, run_realtime
 from ecu_emulators.scenario import get_scenario
 from tests.test_open_loop import OpenLoopTester
 
-SLOW, SLOW_MS = "CLU_Status", 30
+SLOW, SLOW_MS = "CLU_Status", 30  # a test matrix; the shipped one has the BMS at 100 ms (the last test)
 VEHICLE = load_vehicle()
 
 
@@ -88,10 +89,10 @@ def test_the_tick_is_the_shortest_cycle_time_and_each_message_is_due_on_its_own(
         ls = Lockstep(plant)
         a, b = phase_answers(codec)
         fid = codec.by_name[SLOW].frame_id
-        for k in range(7):
+        for k in range(31):
             due = ls.due(0, k)
             assert (fid in due) == (k % codec.every(SLOW) == 0)
-            assert set(due) - {fid} == {codec.by_name[m].frame_id for m in a if m != SLOW}
+            assert set(due) - {fid} == {codec.by_name[m].frame_id for m in a if m != SLOW and k % codec.every(m) == 0}
             assert set(ls.due(1, k)) == {codec.by_name[m].frame_id for m in b}
     finally:
         plant.bus.shutdown()
@@ -156,3 +157,48 @@ def test_real_time_runs_every_task_once_a_tick_and_sends_what_is_due(tmp_path):
         counts[fid] = counts.get(fid, 0) + 1
     assert counts[slow.by_name[SLOW].frame_id] == math.ceil(periods / slow.every(SLOW))
     assert counts[slow.by_name["VEH_Speeds"].frame_id] == periods
+
+
+def test_a_node_slower_than_the_tick_in_its_own_process_lockstep_and_real_time(tmp_path):
+    """Across processes on udp_multicast (a private network namespace): the BMS, whose only message comes every
+    100 ms, alone in a process of its own; lockstep gives the in-process summary to the last digit (the master
+    waits for its status only at the ticks it is due), and in both modes its frames come on their cycle time."""
+    from netns import run_in_netns
+
+    from hil_bench.launch import LaunchRun
+    from tcu.params import load_tcu_params
+
+    slow = by_dbc_node()["BMS"].name
+    rest = ",".join(n for n in NODE_NAMES if n != slow)
+    tcu = "$PY -m tcu $BUS --mode hev --theta-0 210"
+    emu = "$PY -m ecu_emulators $BUS --scenario paper-2"
+    r = run_in_netns(f"""
+        trap 'kill $(jobs -p) 2> /dev/null || true' EXIT
+        {tcu} --lockstep 2> tcu.err & T=$!
+        {emu} --lockstep --nodes {slow} 2> slow.err & S=$!
+        {emu} --lockstep --nodes {rest} --json emu.json --log lockstep.blf 2> emu.err
+        stop $T tcu.err; wait $T || test $? -eq 143
+        stop $S slow.err; wait $S || true
+        {tcu} 2> tcu_rt.err & T=$!
+        {emu} --realtime --duration 30 --nodes {slow} 2> slow_rt.err & S=$!   # before and after the others' 2 s
+        sleep 1
+        {emu} --realtime --duration 2 --nodes {rest} --log realtime.blf 2> emu_rt.err
+        stop $T tcu_rt.err; wait $T || test $? -eq 143
+        stop $S slow_rt.err; wait $S || true
+        cat emu.err slow.err tcu.err emu_rt.err slow_rt.err >&2
+    """, tmp_path, timeout=400.0)
+    assert r.returncode == 0, r.stderr
+    (across,) = json.loads((tmp_path / "emu.json").read_text())["runs"]
+    inproc = LaunchRun(get_scenario("paper-2"), "hev", VEHICLE, load_tcu_params()).run()
+    assert {k: v for k, v in across.items() if k != "mode"} == {k: v for k, v in inproc.items() if k != "mode"}
+    codec = Codec()
+    bms_id, speeds_id = codec.by_name["BMS_Status"].frame_id, codec.by_name["VEH_Speeds"].frame_id
+    for trace, exact in (("lockstep.blf", True), ("realtime.blf", False)):
+        # each frame once: a lockstep phase re-sent while the nodes join is the same bytes again
+        ids = [fid for fid, _ in {(m.arbitration_id, bytes(m.data)): None for m in can.LogReader(str(tmp_path / trace))}]
+        n_speeds, n_bms = ids.count(speeds_id), ids.count(bms_id)
+        if exact:  # lockstep: at ticks 0, 10, 20, ...
+            assert n_bms == math.ceil(n_speeds / codec.every("BMS_Status")), (n_bms, n_speeds)
+        else:  # real time: one every tenth task of its own clock, through the others' 2 s
+            assert abs(n_bms - n_speeds / codec.every("BMS_Status")) <= 2, (n_bms, n_speeds)
+        assert n_bms > 15

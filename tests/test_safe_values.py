@@ -105,7 +105,8 @@ def test_a_nan_status_without_a_safe_value_is_rejected_by_its_receivers_and_clip
 def test_fault_flags_of_the_actuators_are_safe_as_a_fault():
     assert CODEC.by_name["CLU_Status"].safe["ActuatorFault"] == 1.0
     assert CODEC.by_name["INV_Status"].safe["InverterFault"] == 1.0
-    assert _sent("INV_Status", {"MotorTorqueActual": 0.0, "MotorSpeed": 0.0, "InverterFault": math.nan})[
+    assert _sent("INV_Status", {"MotorTorqueActual": 0.0, "MotorSpeed": 0.0, "InverterFault": math.nan,
+                                "DcCurrent": 0.0})[
         "InverterFault"] == 1.0
 
 

@@ -42,7 +42,7 @@ def kept_ticks(x_to_mm: float) -> int:
 VALUES = {
     "ECM_Status": {"EngineSpeed": 85.0, "EngineTorqueActual": 20.0, "AccelPedalActual": 0.0},
     "CLU_Status": {"ThrowoutPosActual": 9.5, "ActuatorFault": 0},
-    "INV_Status": {"MotorTorqueActual": 0.0, "MotorSpeed": 0.0, "InverterFault": 0},
+    "INV_Status": {"MotorTorqueActual": 0.0, "MotorSpeed": 0.0, "InverterFault": 0, "DcCurrent": 0.0},
     "VEH_RoadLoad": {"RoadLoadTorque": 902.0, "RoadSlope": 10.0},
     "DRV_Request": {"LaunchRequest": 1, "DriverPedal": 40.0, "BrakePedal": 0.0},
     "VEH_Speeds": {"ClutchSpeed": 0.0, "WheelSpeed": 0.0, "VehicleSpeed": 0.0},
@@ -135,8 +135,9 @@ def test_a_lost_input_gives_safe_state_within_3_cycles_of_its_timeout_and_em_off
 
 
 def test_the_required_inputs_and_inv_status_only_in_hev_mode(open_virtual):
-    assert set(required_inputs("hev")) == set(RX_MESSAGES)
-    assert set(required_inputs("ice")) == set(RX_MESSAGES) - {"INV_Status"} == set(REQUIRED)
+    received_only = {"INV_Thermal", "BMS_Status"}  # received, not required yet (issue 21 item 4 is open)
+    assert set(required_inputs("hev")) == set(RX_MESSAGES) - received_only
+    assert set(required_inputs("ice")) == set(RX_MESSAGES) - {"INV_Status"} - received_only == set(REQUIRED)
     b = launched(open_virtual, mode="ice")
     b.run(30, drop=("INV_Status",))  # the EM is never requested in ICE mode: its status does not matter
     assert all(b.phase(k) is P.Slipping for k in range(b.k))

@@ -8,11 +8,12 @@ first-order boost lag ``τ_tb``.
 """
 from __future__ import annotations
 
-import bisect
 import math
 from dataclasses import dataclass
 
 from dbc.config import ConfigError, load_section, param
+
+from ..table import interp
 
 
 @dataclass(frozen=True)
@@ -36,14 +37,7 @@ class EngineParams:
 
 def full_load_torque(p: EngineParams, omega: float) -> float:
     """Full-load torque T_fl(omega) of the map (linear interpolation, held beyond the ends), N·m."""
-    xs, ys = p.omega_map, p.T_fl
-    if omega <= xs[0]:
-        return ys[0]
-    if omega >= xs[-1]:
-        return ys[-1]
-    i = bisect.bisect_right(xs, omega)
-    x0, x1 = xs[i - 1], xs[i]
-    return ys[i - 1] + (ys[i] - ys[i - 1]) * (omega - x0) / (x1 - x0)
+    return interp(omega, p.omega_map, p.T_fl)
 
 
 def motoring_torque(p: EngineParams, omega: float) -> float:
