@@ -118,7 +118,7 @@ def ramp(x: float, zero: float, full: float) -> float:
 
 
 class Battery:
-    """``step(dt, I) -> BmsOutputs``: the pack's state over ``dt`` at current ``I`` (A, > 0 discharging).
+    """``step(dt, I)``: the pack's state over ``dt`` at current ``I`` (A, > 0 discharging); ``out``: its status.
 
     :param soc_0_pct: state of charge at the start, %; :param theta_0: pack temperature at the start, °C.
     """
@@ -134,7 +134,6 @@ class Battery:
         self.E_out = 0.0
         #: charge taken, A·s (net)
         self.Q_net = 0.0
-        self.out = self.outputs()
 
     # -- the equivalent circuit -----------------------------------------------------------------
     def ocv(self, soc_pct: float | None = None) -> float:
@@ -166,8 +165,8 @@ class Battery:
         return max(0.0, dis), max(0.0, chg)
 
     # -- time ----------------------------------------------------------------------------------------
-    def step(self, dt: float, I: float) -> BmsOutputs:
-        """Advance ``dt`` s at current ``I`` (A, held; > 0 discharging)."""
+    def step(self, dt: float, I: float) -> None:
+        """Advance ``dt`` s at current ``I`` (A, held; > 0 discharging); :attr:`out` is what it reports then."""
         p = self.p
         if not math.isfinite(I):
             I = 0.0
@@ -189,10 +188,11 @@ class Battery:
         if (v_cell < p.v_cell_min - p.v_fault_margin or v_cell > p.v_cell_max + p.v_fault_margin
                 or self.theta > p.theta_max):
             self.fault = True
-        self.out = self.outputs()
-        return self.out
 
-    def outputs(self) -> BmsOutputs:
+    @property
+    def out(self) -> BmsOutputs:
+        """What the BMS reports now (its limits computed here: the status goes out every 100 ms, the step runs
+        every 10 ms)."""
         dis, chg = self.limits()
         return BmsOutputs(soc_pct=self.soc * 100.0, V=self.voltage(self.I), I=self.I, theta=self.theta,
                           I_dis_lim=dis, I_chg_lim=chg, fault=self.fault)
