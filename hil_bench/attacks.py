@@ -306,7 +306,8 @@ class AttackCase:
 
 
 def _wrong_keys() -> KeyRing:
-    return KeyRing({n: bytes(16) for n in ("TCU", "ECM", "CLUTCH_ACT", "EM_INV", "PLANT")}, "<all-zero keys>")
+    """A key for every node of the DBC (``BU_``), all zero: not the bench's."""
+    return KeyRing({n.name: bytes(16) for n in Codec().db.nodes}, "<all-zero keys>")
 
 
 _STATUS = (0x200, 0x201, 0x202)  # ECM_Status, CLU_Status, INV_Status: the actuators' answers to the TCU

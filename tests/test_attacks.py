@@ -4,6 +4,7 @@ car did. The same cases make the README's attack table (``python -m hil_bench.fa
 across processes over ``udp_multicast`` they are in ``tests/test_multiprocess.py``."""
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -161,7 +162,9 @@ def test_bad_frames_on_the_status_and_request_ids_make_no_input_bad(clean, prefi
 def test_a_node_with_another_key_rejects_every_secured_frame_and_says_why(clean):
     r = attack("a node with another key")
     # it never learnt a freshness value: every data frame unsynced, every sync answering it failed authentication
-    assert set(r["rejected"]) == {"unsynced", "auth"} and r["rejected"]["unsynced"] == 10 * TICKS
+    codec = Codec()  # every secured message, each on its own cycle time
+    frames = sum(math.ceil(TICKS / codec.every(s.name)) for s in codec.by_name.values() if s.secoc is not None)
+    assert set(r["rejected"]) == {"unsynced", "auth"} and r["rejected"]["unsynced"] == frames
     assert r["summary"] == clean["hev"]
 
 

@@ -18,12 +18,21 @@ def rig(open_virtual):
     def make(kind):
         node = build_nodes([kind], V, get_scenario("paper-2"), lambda _n: open_virtual(), CODEC)[kind]
         return node, open_virtual(), Transmitter(CODEC, ["TCU_EngineRequest", "TCU_ClutchRequest", "TCU_MotorRequest",
-                                                         "HIL_Sync"])
+                                                         "HIL_Sync", "BMS_Status"])
     return make
 
 
+#: the BMS's status at 70 % SOC, 25 degC: the inverter may draw 300 A at 46.8 V (far beyond 140 N m)
+BMS_OK = ("BMS_Status", {"StateOfCharge": 70.0, "PackVoltage": 46.8, "PackCurrent": 0.0, "PackTemp": 25.0,
+                         "DischargeCurrentLimit": 300.0, "ChargeCurrentLimit": 144.0, "BmsFault": 0})
+
+
 def tick(node, tester, k, request=None, tx=None):
-    """One lockstep tick as the node sees it: the TCU's request of the last tick (if any), then HIL_Sync."""
+    """One lockstep tick as the node sees it: the TCU's request of the last tick (if any), then HIL_Sync (an
+    inverter also gets the BMS's status, every tenth tick as on the bus)."""
+    if node.NODE == "EM_INV" and k % CODEC.every("BMS_Status") == 1:
+        fid, data = tx.encode(*BMS_OK)
+        tester.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
     if request is not None:
         fid, data = tx.encode(*request)
         tester.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))

@@ -31,6 +31,12 @@ FORMATS = ("asc", "blf", "log", "csv", "trc", "mf4")
 RERUN = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
 
 
+def frames_in(ticks: int) -> int:
+    """The matrix's frames of ``ticks`` lockstep ticks, each message on its own cycle time (the DBC's)."""
+    codec = Codec()
+    return sum(-(-ticks // codec.every(s.name)) for s in codec.by_name.values() if s.cycle_time_s > 0)
+
+
 def hil_launch(*args, cwd, timeout=120):
     return subprocess.run([sys.executable, "-m", "hil_bench.hil_launch", *args], capture_output=True, text=True,
                           timeout=timeout, cwd=cwd, env=ENV)
@@ -58,7 +64,7 @@ def test_every_trace_format_reads_back_whole_with_a_channel_that_does_not_depend
         # every frame on the bus: the monitor decoded the matrix's frames the trace holds too (and for
         # SecOC's freshness exchange at the start, which is no message of the application)
         matrix = [f for f in frames if f.arbitration_id not in SECOC_IDS]
-        assert len(matrix) == len(run.frames) == 14 * 10 and (len(frames) > len(matrix)) == (ext != "trc"), (ext, i)
+        assert len(matrix) == len(run.frames) == frames_in(10) and (len(frames) > len(matrix)) == (ext != "trc"), (ext, i)
         channels |= {f.channel for f in frames}
         counts.append(len(frames))
     assert len(channels) == 1, channels
@@ -175,7 +181,7 @@ def test_hil_launch_stopped_by_a_signal_keeps_what_finished(tmp_path, signum):
         text = (tmp_path / f"t-paper-2-{mode}.asc").read_text()
         assert text.rstrip().endswith("End TriggerBlock"), mode
     assert sum(f.arbitration_id not in SECOC_IDS for f in can.LogReader(str(tmp_path / "t-paper-2-ice.asc"))) \
-        == 14 * 3000
+        == frames_in(3000)
 
 
 def test_emulators_killed_mid_run_leave_a_recording_trace_and_summary_up_to_the_last_flush(tmp_path):
