@@ -24,7 +24,7 @@ from dbc.recording import ColumnRecorder, open_recording
 from dbc.summary import Frame
 from ecu_emulators.faults import parse_faults
 from ecu_emulators.params import vehicle_from_doc
-from ecu_emulators.scenario import scenarios_from_doc
+from ecu_emulators.scenario import Scenario, scenarios_from_doc
 
 from ..blueprint import launch_blueprint, series_styles
 from ..launch import LaunchRun
@@ -76,8 +76,10 @@ def build_launch(task: RunTask, **kw: Any) -> LaunchRun:
             _overlay(vdoc, *name.split(".", 1), value)
     vehicle = vehicle_from_doc(vdoc, where)
     table = dict(inputs.scenario_doc[task.scenario])
-    for name, value in task.scenario_values.items():
-        table[name] = {**table[name], "value": value}
+    units = {f.name: f.metadata.get("unit") for f in dataclasses.fields(Scenario)}
+    for name, value in task.scenario_values.items():  # a key the file leaves to its default gets an entry
+        table[name] = {**table.get(name, {"unit": units[name], "source": "hil-sweep: the campaign's value"}),
+                       "value": value}
     where = f"{inputs.scenario_path} with this run's values"
     scenario = scenarios_from_doc({task.scenario: table}, where)[task.scenario]
     codec = Codec()
