@@ -24,7 +24,7 @@ from dbc.codec import Codec
 from dbc.config import ConfigError
 from dbc.recording import ColumnRecorder, RecordingError, add_recording_arguments, close_recording, open_recording
 from dbc.secoc import add_secoc_arguments, banner as secoc_banner, keys_from_args
-from dbc.summary import compare
+from dbc.summary import compare, run_failed
 from ecu_emulators.faults import check_within_run, parse_faults
 from ecu_emulators.params import DEFAULT_VEHICLE, load_vehicle
 from ecu_emulators.scenario import DEFAULT_SCENARIOS, load_scenarios
@@ -100,7 +100,8 @@ def format_table(runs: list[dict], comparisons: list[dict], controllers: list[di
                      f"{c['peak_reduction_C']:.1f} K lower   [P19]: {PAPER.get(c['scenario'], '-')}")
     for c in controllers:
         o = c["controller"]
-        lines.append(f"{c['scenario']} {c['mode']}: MPC - {o.upper()}: rise {fmt(c[f'theta_cm_rise_C_mpc_minus_{o}'], '+.1f')} K, "
+        lines.append(f"{c['scenario']} {c['mode']}: MPC - {o.upper()}: rise "
+                     f"{fmt(c[f'theta_cm_rise_C_mpc_minus_{o}'], '+.1f')} K, "
                      f"E_slip {fmt(c[f'slip_energy_kJ_mpc_minus_{o}'], '+.1f')} kJ, lock-up "
                      f"{fmt(c[f'lockup_time_s_mpc_minus_{o}'], '+.2f')} s, lock-up jerk "
                      f"{fmt(c[f'lockup_jerk_m_s3_mpc_minus_{o}'], '+.1f')} m/s^3")
@@ -117,11 +118,13 @@ def _parser() -> argparse.ArgumentParser:
         prog="hil-launch", description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="example: hil-launch --scenario paper-2 --json out.json --save out.rrd && rerun out.rrd\n\n"
                "exit status: 0 done, 1 a run failed (it raised, or without --fault a launch went to SafeState or did "
-               "not lock up within the run, --duration's included: the table says why), 2 usage error, 130/143 stopped by SIGINT/SIGTERM (the "
+               "not lock up within the run, --duration's included: the table says why), 2 usage error, 130/143 "
+               "stopped by SIGINT/SIGTERM (the "
                "finished runs' table, JSON and recording are complete)")
     add_version(p)
-    p.add_argument("--scenario", default="all", metavar="NAME|all",
-                   help="scenario from the scenario file, or 'all' for the paper's (paper-1, paper-2); default all")
+    p.add_argument("--scenario", default="all", metavar="NAME[,NAME...]|all",
+                   help="comma-separated scenarios from the scenario file, or 'all' for the paper's (paper-1, "
+                        "paper-2); default all")
     p.add_argument("--modes", default="ice,hev", help="comma-separated: ice (s = 0, no EM), hev (s = 1); default both")
     p.add_argument("--controllers", default="mpc", metavar="LIST",
                    help=f"comma-separated TCU Slipping-phase laws ({', '.join(CONTROLLERS)}); each runs every "
@@ -173,7 +176,10 @@ def main(argv: list[str] | None = None) -> int:
             for m in modes:
                 make_controller(c, tcu_params, m)
         scenarios = load_scenarios(args.scenarios)
-        names = list(PAPER_SCENARIOS) if args.scenario == "all" else [args.scenario]
+        names = list(PAPER_SCENARIOS) if args.scenario == "all" else \
+            list(dict.fromkeys(n.strip() for n in args.scenario.split(",") if n.strip()))
+        if not names:
+            raise ConfigError("--scenario: name at least one scenario, or all")
         for n in names:
             if n not in scenarios:
                 raise ConfigError(f"{args.scenarios}: unknown scenario {n!r} (expected one of "
@@ -239,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
             t_lock, why = summary["lockup_time_s"], summary["failure"]
             print(f" done in {time.monotonic() - t0:.1f} s: rise {fmt_rise(summary['theta_cm_rise_C'])}, "
                   + (why if why else f"lock-up {t_lock} s"), file=sys.stderr)
-            if why and not (faults or scenarios[s].faults):
+            if run_failed(summary, bool(faults or scenarios[s].faults)):
                 status = EXIT_FAILED  # a healthy car that did not launch: the run failed (--duration too short too)
     except KeyboardInterrupt as exc:
         print(f" interrupted ({exc}): keeping the {len(runs)} finished run(s)", file=sys.stderr)

@@ -118,10 +118,24 @@ def test_connect_without_a_viewer_says_so_and_finishes_promptly(tmp_path):
     verify_rrd(tmp_path / "x.rrd")
 
 
+def gone(pgid: int, within_s: float = 10.0) -> bool:
+    """Every process of the group ``pgid`` has exited (waited for up to ``within_s``)."""
+    t_end = time.monotonic() + within_s
+    while time.monotonic() < t_end:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.05)
+    return False
+
+
 def test_connect_streams_to_a_running_headless_viewer(tmp_path):
     port = free_port()
+    # `rerun` is a Python script that runs the viewer binary as its child: stopping the script alone left the
+    # binary serving after the suite (issue 23), so both go in a process group of their own, stopped together
     server = subprocess.Popen([RERUN, "--serve-grpc", "--port", str(port)], stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL, env=ENV)
+                              stderr=subprocess.DEVNULL, env=ENV, start_new_session=True)
     try:
         for _ in range(100):
             with socket.socket() as s:
@@ -133,8 +147,11 @@ def test_connect_streams_to_a_running_headless_viewer(tmp_path):
         assert r.returncode == 0, r.stderr
         assert "no Rerun viewer" not in r.stderr
     finally:
-        server.terminate()
+        os.killpg(server.pid, signal.SIGTERM)
         server.wait(10)
+        if not gone(server.pid):
+            os.killpg(server.pid, signal.SIGKILL)
+            pytest.fail("the Rerun viewer was still running 10 s after SIGTERM")
 
 
 def test_spawn_without_a_display_says_so_and_goes_on(tmp_path):
@@ -187,7 +204,7 @@ def test_hil_launch_stopped_by_a_signal_keeps_what_finished(tmp_path, signum):
 def test_emulators_killed_mid_run_leave_a_recording_trace_and_summary_up_to_the_last_flush(tmp_path):
     """SIGKILL runs nothing: what survives is what was flushed, every 0.2 s (recording, trace) and
     every 1 s (the --json summary) of simulated time. Lockstep against a TCU, across processes."""
-    r = run_in_netns(f"""
+    r = run_in_netns("""
         $PY -m tcu $BUS --mode hev --theta-0 210 --lockstep 2> tcu.err & T=$!
         $PY -m ecu_emulators $BUS --scenario paper-2 --duration 30 --save emu.rrd --log trace.log \\
             --json emu.json 2> emu.err & E=$!
@@ -228,6 +245,39 @@ def test_a_bus_that_cannot_open_leaves_no_recording(tmp_path):
     r = hil_launch("-i", "socketcan", "--save", "y.rrd", cwd=tmp_path)
     assert r.returncode == 2 and "'socketcan' channel 'vcan0'" in r.stderr and "recording:" not in r.stderr
     assert not (tmp_path / "y.rrd").exists()
+
+
+NO_VCAN0 = pytest.mark.skipif(Path("/sys/class/net/vcan0").exists(), reason="this machine has a vcan0")
+
+
+@NO_VCAN0
+def test_tcu_without_its_can_device_says_so_before_importing_python_can_or_itself():
+    """Issue 23: `tcu --channel vcan0` without the device took 5-11 s to say so (python-can's and the TCU's
+    imports, then the bus). Now the console script tries the device first: status 2, the same message."""
+    code = ("import sys; from tcu.cli import main; rc = main(['--channel', 'vcan0']); "
+            "print(' '.join(m for m in ('can', 'tcu.__main__', 'tcu.control') if m in sys.modules) or 'none'); "
+            "sys.exit(rc)")
+    env = {k: v for k, v in ENV.items() if k not in ("CAN_INTERFACE", "CAN_CHANNEL")}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env)
+    assert r.returncode == 2 and r.stdout.strip() == "none", (r.stdout, r.stderr)
+    assert r.stderr.startswith("tcu: error: cannot open CAN interface 'socketcan' channel 'vcan0': "), r.stderr
+    assert "ip link add dev vcan0 type vcan" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_the_device_probe_leaves_every_other_bus_to_python_can(monkeypatch):
+    from dbc.busprobe import missing_socketcan
+    monkeypatch.delenv("CAN_INTERFACE", raising=False)
+    monkeypatch.delenv("CAN_CHANNEL", raising=False)
+    monkeypatch.setenv("HOME", "/nonexistent")  # no python-can config file of the user's
+    for argv in (["-i", "virtual"], ["--interface=udp_multicast"], ["--help"], ["--version"], ["-i"],
+                 ["--bus-kwargs", "channel=can1"]):
+        assert missing_socketcan(argv) is None, argv
+    monkeypatch.setenv("CAN_INTERFACE", "udp_multicast")
+    assert missing_socketcan([]) is None
+    if not Path("/sys/class/net/vcan0").exists() and not Path("/etc/can.conf").exists():
+        assert "channel 'vcan0'" in missing_socketcan(["-i", "socketcan"])
+        monkeypatch.delenv("CAN_INTERFACE")
+        assert "channel 'nocan7'" in missing_socketcan(["-c", "nocan7"])
 
 
 @pytest.mark.parametrize("prog", [["-m", "hil_bench.hil_launch"], ["-m", "tcu"], ["-m", "ecu_emulators"]])
