@@ -244,7 +244,8 @@ def attack_markdown(rows: list[dict]) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m hil_bench.fault_report", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--markdown", action="store_true", help="print the Markdown tables of docs/faults.md and docs/security.md instead of JSON")
+    p.add_argument("--markdown", action="store_true",
+                   help="print the Markdown tables of docs/faults.md and docs/security.md instead of JSON")
     args = p.parse_args(argv)
     rows, attacks = [], []
     for i, case in enumerate(CASES, 1):

@@ -72,7 +72,8 @@ def test_a_hot_winding_derates_the_em_and_it_heats_on(paper2):
 
 def test_the_inverter_stays_inside_a_low_discharge_limit():
     """The torque whose DC power is the BMS's limit: at 60 rad/s and 2 kW left after the iron and constant
-    losses, k_cu T^2 + 60 T = 2000 -> T = (-60 + sqrt(3600 + 400)) / 0.1 = 32.46 N m (k_cu = 0.05); the DC current then is the limit."""
+    losses, k_cu T^2 + 60 T = 2000 -> T = (-60 + sqrt(3600 + 400)) / 0.1 = 32.46 N m (k_cu = 0.05); the DC
+    current then is the limit."""
     p = VEHICLE.inverter
     assert battery_torque(p, 60.0, 2000.0) == pytest.approx((-60 + math.sqrt(3600 + 4 * 0.05 * 2000)) / 0.1)
     inv = Inverter(p, 1.33, 3.9)

@@ -123,7 +123,8 @@ class PiLaw:
     clutch drags the engine towards a floor ``omega_floor`` above the no-kill limit of eq. (10) no faster than
     e^(−K_floor t), ρ̂ the clutch's torque as the engine feels it (eq. (1) inverted, T_e,actual − b_e ω_e
     − J_ef ω̇_e) over the torque commanded (through the actuator's lag τ_c), low-passed over ``tau_rho``, so a
-    clutch stronger than the TCU's model (μ, clamp load, kiss point) drags no faster either; and while the engine is short of torque below its set point it lets it climb at
+    clutch stronger than the TCU's model (μ, clamp load, kiss point) drags no faster either; and while the
+    engine is short of torque below its set point it lets it climb at
     ``a_climb`` (an envelope car too heavy for its weak, slow engine was otherwise dragged at 100 rad/s²
     onto the limit, or bogged down where the engine has least torque); clipped to (7)-(9). An integrator does
     not integrate further into a saturated output (conditional integration, anti-windup), and the engine's
