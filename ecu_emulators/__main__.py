@@ -17,7 +17,8 @@ from pathlib import Path
 import can
 
 from dbc.bus import BusOpenError, add_bus_arguments, bus_config, check_log_path, open_bus
-from dbc.cli import EXIT_FAILED, EXIT_USAGE, add_version, exit_status, plain, positive_seconds, stop_on_signals
+from dbc.cli import (EXIT_FAILED, EXIT_USAGE, add_version, exit_status, plain, positive_seconds, raise_if_stopped,
+                     stop_on_signals)
 from dbc.codec import Codec
 from dbc.config import ConfigError
 from dbc.monitor import BusMonitor, CanTrace
@@ -207,6 +208,8 @@ def main(argv: list[str] | None = None) -> int:
                 if k % 10 == 9:
                     for name, n in nodes.items():
                         record_rx_counts(recorder, t, name, n.rx.counts, n.security_events())
+            if k % 10 == 9:
+                raise_if_stopped()  # a signal whose exception was swallowed somewhere in the tick
             if k % FLUSH_TICKS == FLUSH_TICKS - 1:  # a killed process loses at most 0.2 s
                 if recorder is not None:
                     recorder.flush()
