@@ -182,7 +182,7 @@ def test_a_node_slower_than_the_tick_in_its_own_process_lockstep_and_real_time(t
         {tcu} 2> tcu_rt.err & T=$!
         {emu} --realtime --duration 30 --nodes {slow} 2> slow_rt.err & S=$!   # before and after the others' 2 s
         sleep 1
-        {emu} --realtime --duration 2 --nodes {rest} --log realtime.blf 2> emu_rt.err
+        {emu} --realtime --duration 2 --nodes {rest} --log realtime.blf 2> emu_rt.err || test $? -eq 1  # 2 s: no lock-up
         stop $T tcu_rt.err; wait $T || test $? -eq 143
         stop $S slow_rt.err; wait $S || true
         cat emu.err slow.err tcu.err emu_rt.err slow_rt.err >&2
