@@ -4,6 +4,7 @@ car did. The same cases make the attack table of docs/security.md (``python -m h
 across processes over ``udp_multicast`` they are in ``tests/test_multiprocess.py``."""
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -13,6 +14,7 @@ import pytest
 from test_hil_launch import read_scalars
 
 from dbc.codec import Codec
+from ecu_emulators.registry import NODE_NAMES
 from ecu_emulators.faults import parse_fault
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.runner import build_nodes, run_lockstep
@@ -140,7 +142,8 @@ def test_a_key_holder_behind_the_plant_is_stale_for_every_node(clean):
     and the run goes on, unchanged: only a fresher master, which the nodes would follow, is a second one."""
     r = attack("a holder of the plant's key started before")
     ticks = r["attacker_sent"] - 1  # after its announcement (one sync: of HIL_Sync, the one message it sends)
-    assert r["error"] is None and r["rejected"] == {"replay": 1, "auth": 4 * ticks}  # the plant and the 3 emulators
+    stepping = len(Codec().by_name["HIL_Sync"].receivers)  # the plant and the emulators that step on its tick
+    assert r["error"] is None and r["rejected"] == {"replay": 1, "auth": (1 + stepping) * ticks}
     assert r["summary"] == clean["hev"]
 
 
@@ -159,7 +162,9 @@ def test_bad_frames_on_the_status_and_request_ids_make_no_input_bad(clean, prefi
 def test_a_node_with_another_key_rejects_every_secured_frame_and_says_why(clean):
     r = attack("a node with another key")
     # it never learnt a freshness value: every data frame unsynced, every sync answering it failed authentication
-    assert set(r["rejected"]) == {"unsynced", "auth"} and r["rejected"]["unsynced"] == 10 * TICKS
+    codec = Codec()  # every secured message, each on its own cycle time
+    frames = sum(math.ceil(TICKS / codec.every(s.name)) for s in codec.by_name.values() if s.secoc is not None)
+    assert set(r["rejected"]) == {"unsynced", "auth"} and r["rejected"]["unsynced"] == frames
     assert r["summary"] == clean["hev"]
 
 
@@ -168,7 +173,7 @@ def test_the_tcu_steps_exactly_once_per_tick_while_the_master_resends(open_virtu
     times or more: the same frames, which the TCU takes once (and the inverter, which has them, drops)."""
     codec, keys = Codec(), KeyRing.load()
     scenario = get_scenario("paper-2")
-    nodes = build_nodes(("plant", "ecm", "clutch", "inverter"), VEHICLE, scenario, lambda _n: open_virtual(), codec,
+    nodes = build_nodes(NODE_NAMES, VEHICLE, scenario, lambda _n: open_virtual(), codec,
                         keys=keys)
     tcu = TcuNode(open_virtual(), codec, TcuController(TCU, "hev", scenario.theta_0_C), keys=keys)
     plant = nodes["plant"]
