@@ -38,15 +38,21 @@ from .plant.adapter import PlantNode
 WAIT_REPORT_S = 2.0
 
 
+def stepping_nodes(codec: Codec) -> frozenset[str]:
+    """The nodes that step on the lockstep tick: the receivers of ``HIL_Sync``'s ``SimTick`` (the TCU
+    receives the frame too, to know it is in lockstep, but steps on ``VEH_Speeds``)."""
+    return frozenset(codec.db.get_message_by_name(SYNC).get_signal_by_name("SimTick").receivers)
+
+
 def phase_answers(codec: Codec) -> tuple[dict[str, str], dict[str, str]]:
     """The frames that complete each phase of a tick, ``{message: sender}``, from the DBC.
 
-    Phase A: every message sent by a receiver of ``HIL_Sync`` (the actuator ECUs step on the sync
-    and answer with their status). Phase B: every message those ECUs receive from a node other
-    than the time master (the TCU's requests, its answer to the car frames).
+    Phase A: every message sent by a node that steps on ``HIL_Sync`` (:func:`stepping_nodes`: the
+    actuator ECUs step on the sync and answer with their status). Phase B: every message those ECUs
+    receive from a node other than the time master (the TCU's requests, its answer to the car frames).
     """
     master = codec.by_name[SYNC].sender
-    stepping = codec.by_name[SYNC].receivers
+    stepping = stepping_nodes(codec)
     matrix = [s for s in codec.by_name.values() if s.management is None]  # not SecOC's own messages
     a = {s.name: s.sender for s in matrix if s.sender in stepping}
     b = {s.name: s.sender for s in matrix if s.receivers & stepping and s.sender != master and s.sender not in stepping}
@@ -88,6 +94,7 @@ class Lockstep:
                                 f"{codec.tick_s * 1e3:g} ms (the shortest cycle time), got "
                                 f"{codec.by_name[SYNC].cycle_time_s * 1e3:g} ms")
         #: per phase: ``{frame id: (message, sender, every)}``, ``every``: how many ticks apart the message is due
+        self._sync: list[tuple[int, bytes]] = []  # this tick's HIL_Sync frame, as phase A sent it
         self._acks = [{codec.by_name[m].frame_id: (m, node, codec.every(m)) for m, node in phase.items()}
                       for phase in phase_answers(codec)]
 
@@ -143,6 +150,10 @@ class Lockstep:
         p.outbox = []
         publish()
         frames, p.outbox = p.outbox, None
+        sync_id = p.codec.by_name[SYNC].frame_id
+        if phase == 0:
+            self._sync = [f for f in frames if f[0] == sync_id]
+        resent = frames if phase == 0 else self._sync + frames
         joining = p.tick == 0
         start = last_send = last_report = time.monotonic()
         limit = self.join_timeout_s if joining else self.timeout_s
@@ -166,8 +177,9 @@ class Lockstep:
                 last_report = now
             if now - last_send > (self.resend_s if joining else self.rejoin_resend_s):
                 # a late starter (first tick) or a node that restarted missed this phase's frames: the same
-                # frames again, which a node that has them drops
-                p.resend(frames)
+                # frames again, which a node that has them drops; phase B's with the tick's HIL_Sync before
+                # them, so a TCU that starts or restarts here knows at its first step that it is in lockstep
+                p.resend(resent)
                 last_send = now
                 continue
             wait = 0.05 if joining or not self.others else 0.0005

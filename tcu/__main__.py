@@ -1,10 +1,12 @@
 """``tcu``: the transmission control unit, the paper's MPC launch controller, on a CAN bus.
 
 It reads engine, clutch and wheel speeds and the road load from the bus (never the
-bench's ``HIL_*`` frames), runs the 10 ms control task on each ``VEH_Speeds`` frame and
+bench's ``HIL_*`` truth frames; a lockstep master's ``HIL_Sync`` only to know it is waited for), runs the 10 ms control task on each ``VEH_Speeds`` frame and
 sends engine-torque/pedal, throwout-bearing and EM-torque requests. An input lost or failing
 its E2E checks puts it in SafeState (EM off, engine idle, clutch held or opened); if the plant
-falls silent for more than 3 periods, a watchdog runs the task every period anyway. It runs
+falls silent for more than 3 periods, a watchdog runs the task every period anyway. Behind a lockstep
+time master (an authentic ``HIL_Sync`` heard, or ``--lockstep``) its inputs age in the master's ticks and
+no watchdog step runs: a master slower than real time changes nothing, one silent is said every 2 s. It runs
 until interrupted (Ctrl-C, SIGTERM) and leaves a safe command (EM torque 0) on the bus.
 """
 from __future__ import annotations
@@ -75,6 +77,7 @@ def serve(node: TcuNode, bus: can.BusABC, should_stop: Callable[[], bool],
         step, or the plant silent since), with what the TCU waits for and what it did hear.
     :param use_watchdog: False (``tcu --lockstep``): no watchdog step ever; a lockstep master waits for
         this TCU, so a master slower than real time, paused or gone is waited for and said by ``on_wait``.
+        The same from the first authentic lockstep tick the node takes (:attr:`TcuNode.lockstep`).
     """
     period = node.period_s
     t0: float | None = None  # wall time of the first step: the TCU clock's origin
@@ -110,11 +113,16 @@ def serve(node: TcuNode, bus: can.BusABC, should_stop: Callable[[], bool],
         now = clock()
         if on_wait is not None and now - last_report >= WAIT_REPORT_S:
             heard = [n for n, c in node.rx.per_message.items() if c.ok]
-            on_wait(f"waiting for {TRIGGER} from {trigger.sender} (its speed frame triggers each control step): "
+            master = (f"the lockstep time master {trigger.sender} has sent no tick for {now - waiting_since:.0f} s "
+                      f"(it waits for this TCU; nothing is lost, nothing ages)" if node.lockstep and t0 is not None
+                      else None)
+            on_wait(master or
+                    f"waiting for {TRIGGER} from {trigger.sender} (its speed frame triggers each control step): "
                     f"{'none yet' if t0 is None else f'none for {now - waiting_since:.0f} s'}; heard "
                     + (", ".join(heard) if heard else "no frame of the matrix") + " so far")
             last_report = now
-        if use_watchdog and t0 is not None and now >= deadline:
+        watching = use_watchdog and not node.lockstep
+        if watching and t0 is not None and now >= deadline:
             # the plant's silence is judged by what has arrived, not by this loop's own delays:
             # frames that queued up while the TCU itself was not scheduled are handled first
             if any(handle(m) for m in drain(bus, node.rx.counts)):
@@ -126,7 +134,7 @@ def serve(node: TcuNode, bus: can.BusABC, should_stop: Callable[[], bool],
             # every period while silent (never a burst: from now, not from the missed deadline)
             deadline = max(now + period, t0 + (node.steps + WATCHDOG_PERIODS - 1) * period)
             continue
-        wait = _POLL_S if t0 is None or not use_watchdog else min(_POLL_S, deadline - now)
+        wait = _POLL_S if t0 is None or not watching else min(_POLL_S, deadline - now)
         msg = receive(bus, wait, node.rx.counts)
         if msg is not None:
             handle(msg)
@@ -138,7 +146,7 @@ def _parser() -> argparse.ArgumentParser:
         prog="tcu", description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="example (paper-2, the clutch at 210 degC):\n"
                "  python -m ecu_emulators --scenario paper-2 --lockstep &\n"
-               "  tcu --channel vcan0 --mode hev --theta-0 210 --lockstep\n"
+               "  tcu --channel vcan0 --mode hev --theta-0 210\n"
                "or let the TCU carry its estimate from one run to the next: tcu ... --state tcu-state.json\n\n"
                "initial clutch estimate: --theta-0 if given, else the --state file's (cooled over the time the TCU "
                "was off), else the parameter file's ambient; the TCU says at start-up which it took.\n"
@@ -165,8 +173,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="the bus's time master waits for this TCU (python -m ecu_emulators --lockstep, the "
                         "emulators' default): its inputs age in the plant's ticks, not in wall time, and no "
                         "watchdog step runs, so a master slower than real time or paused changes nothing (a "
-                        "silent one is said every 2 s); without it the TCU judges its inputs on the monotonic "
-                        "clock, as against real ECUs")
+                        "silent one is said every 2 s). Not needed: the TCU switches to it at the first "
+                        "authentic HIL_Sync it hears (and says so); until then, and against real ECUs, it judges "
+                        "its inputs on the monotonic clock")
     p.add_argument("--max-steps", type=int, default=None, help=argparse.SUPPRESS)
     add_secoc_arguments(p)
     add_recording_arguments(p)
@@ -245,9 +254,15 @@ def main(argv: list[str] | None = None) -> int:
         if args.state:
             save_state(args.state, controller.observer.state, time.time(), controller.learnt)
 
+    said_lockstep = [args.lockstep]
+
     def _on_step(msg: can.Message | None, t_start: float) -> None:
         # a control step ran: from the speed frame's arrival (or the watchdog) to the command frames sent
         t_done = time.monotonic()
+        if node.lockstep and not said_lockstep[0]:
+            said_lockstep[0] = True
+            print(f"tcu: lockstep: an authentic HIL_Sync after {node.lockstep_since} steps; the inputs age in the "
+                  f"master's ticks, no watchdog step", file=sys.stderr)
         phase = node.last_command.phase
         if phase is LaunchPhase.SafeState and last_phase[0] is not LaunchPhase.SafeState:
             meas, cmd = node.last_measurement, node.last_command

@@ -41,6 +41,8 @@ NODE = "TCU"
 RX_MESSAGES = tuple(s.name for s in Codec().received_by(NODE))
 TX_MESSAGES = tuple(s.name for s in Codec().sent_by(NODE))
 TRIGGER = "VEH_Speeds"
+#: the lockstep time master's tick (lockstep only): an authentic one tells the TCU that the master waits for it
+LOCKSTEP_TICK = "HIL_Sync"
 #: the trigger's stand-in when a speed frame is missed (sent just before it every tick)
 FALLBACK_TRIGGER = "DRV_Request"
 #: inputs without which the controller cannot run, in any mode
@@ -70,7 +72,7 @@ def rx_filters(codec: Codec) -> list[dict]:
 def bus_filter_kwargs(interface: str, codec: Codec) -> dict:
     """The acceptance filter for :func:`dbc.bus.open_bus`: in the CAN controller or kernel
     where the interface has one (socketcan and the vendor interfaces), else none — the node
-    drops every id outside :data:`RX_MESSAGES` (``HIL_*`` included) before decoding it."""
+    drops every id outside :data:`RX_MESSAGES` (the ``HIL_*`` truth frames included) before decoding it."""
     return {} if interface in SOFTWARE_FILTERED else {"can_filters": rx_filters(codec)}
 
 
@@ -145,6 +147,9 @@ class TcuNode(BusNode):
     :param keys: SecOC keys (``None``: a bus without SecOC).
     :param lockstep: a lockstep time master waits for this TCU (``tcu --lockstep``): no step is late, so
         the inputs age on the step clock alone even with a ``clock`` (kept for the real-time figures).
+        Without it the TCU finds out: the first authentic ``HIL_Sync`` it takes (E2E valid and, with SecOC,
+        authentic and fresh: only a key holder's tick) sets :attr:`lockstep` for the rest of the run
+        (:attr:`lockstep_since`: the step count then).
     :raises ConfigError: the controller was designed for another period than the DBC's.
     """
 
@@ -179,6 +184,8 @@ class TcuNode(BusNode):
         self._stepped_on_drv = False  # this tick's step already ran on its DRV_Request
         self._clock, self._wall = clock, wall
         self.lockstep = lockstep
+        #: the number of steps run when the TCU took its first lockstep tick (0 with ``lockstep``), else None
+        self.lockstep_since: int | None = 0 if lockstep else None
         self._arrived: float | None = None  # when the frame being handled reached the bus, on ``clock``
         self._origin: float | None = None  # ``clock`` when the step clock was 0 (from the first trigger)
         #: how late the last step ran behind its trigger frame, s (real time; 0 in lockstep)
@@ -197,6 +204,10 @@ class TcuNode(BusNode):
             self.synced_at = self._clock()
 
     def on_message(self, name: str, values: Mapping[str, float], t: float) -> None:
+        if name == LOCKSTEP_TICK:  # a time master waits for this TCU: its inputs age in ticks from now on
+            if not self.lockstep:
+                self.lockstep, self.lockstep_since = True, self.steps
+            return
         self.latest[name] = values
         if name == TRIGGER:
             already = self._stepped_on_drv

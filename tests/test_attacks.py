@@ -142,8 +142,8 @@ def test_a_key_holder_behind_the_plant_is_stale_for_every_node(clean):
     and the run goes on, unchanged: only a fresher master, which the nodes would follow, is a second one."""
     r = attack("a holder of the plant's key started before")
     ticks = r["attacker_sent"] - 1  # after its announcement (one sync: of HIL_Sync, the one message it sends)
-    stepping = len(Codec().by_name["HIL_Sync"].receivers)  # the plant and the emulators that step on its tick
-    assert r["error"] is None and r["rejected"] == {"replay": 1, "auth": (1 + stepping) * ticks}
+    receivers = len(Codec().by_name["HIL_Sync"].receivers)  # the emulators that step on its tick and the TCU
+    assert r["error"] is None and r["rejected"] == {"replay": 1, "auth": (1 + receivers) * ticks}
     assert r["summary"] == clean["hev"]
 
 

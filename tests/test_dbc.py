@@ -10,6 +10,7 @@ import pytest
 from dbc import DBC_PATH
 from dbc.busload import bitrates, bus_load, frame_bits
 from dbc.codec import Codec, load_database
+from ecu_emulators.lockstep import stepping_nodes
 
 # DESIGN.md section 3: the contract outside tools rely on
 MATRIX = {
@@ -80,10 +81,15 @@ def test_matrix_is_design_section_4():
 
 
 def test_hil_frames_never_addressed_to_the_tcu():
+    """The bench's truth frames never reach the TCU; of the lockstep tick it takes the frame (to know a master
+    waits for it), never the tick number the emulators step on."""
     codec = Codec()
     tcu_rx = {s.name for s in codec.received_by("TCU")}
     assert tcu_rx == {"ECM_Status", "CLU_Status", "INV_Status", "INV_Thermal", "BMS_Status", "VEH_Speeds", "VEH_RoadLoad",
-                      "DRV_Request"}
+                      "DRV_Request", "HIL_Sync"}
+    sync = codec.db.get_message_by_name("HIL_Sync")
+    assert "TCU" not in sync.get_signal_by_name("SimTick").receivers
+    assert "TCU" not in stepping_nodes(codec) and stepping_nodes(codec) < codec.by_name["HIL_Sync"].receivers
 
 
 def test_canmatrix_reads_the_same_matrix():

@@ -10,6 +10,7 @@ import can
 import pytest
 
 from dbc.codec import Codec
+from ecu_emulators.lockstep import stepping_nodes
 from ecu_emulators.registry import NODE_NAMES, by_dbc_node
 from hil_bench.launch import LaunchRun
 from ecu_emulators.params import load_vehicle
@@ -98,7 +99,7 @@ def test_lockstep_across_processes_gives_the_in_process_summary_under_spoofed_sy
     authenticator guessed). Every emulator rejects them: the result is the in-process one to the last digit."""
     r = run_in_netns(f"""
         trap 'kill $(jobs -p) 2> /dev/null || true' EXIT
-        {TCU} --lockstep 2> tcu.err & T=$!
+        {TCU} 2> tcu.err & T=$!
         $PY {Path(__file__).with_name('udp_attacker.py')} syncs 30 > attack.json 2> attack.err & A=$!
         {EMU} --lockstep --json emu.json 2> emu.err
         kill -TERM $T $A; wait $T || test $? -eq 143; wait $A || true
@@ -108,8 +109,10 @@ def test_lockstep_across_processes_gives_the_in_process_summary_under_spoofed_sy
     (across,) = json.loads((tmp_path / "emu.json").read_text())["runs"]
     inproc = LaunchRun(get_scenario("paper-2"), "hev", load_vehicle(), load_tcu_params()).run()
     assert across["mode"] is None  # the emulators do not know the TCU's mode
+    # not told --lockstep: it took the master's first authentic tick, before its first step, and not the forged ones
+    assert "tcu: lockstep: an authentic HIL_Sync after 0 steps" in r.stderr, r.stderr
     assert {k: v for k, v in across.items() if k != "mode"} == {k: v for k, v in inproc.items() if k != "mode"}
-    stepping = [by_dbc_node()[n].name for n in Codec().by_name["HIL_Sync"].receivers]  # the emulators on the tick
+    stepping = [by_dbc_node()[n].name for n in stepping_nodes(Codec())]  # the emulators on the tick
     rejected = [int(x) for x in re.findall(rf"^  (?:{'|'.join(stepping)}) .* auth (\d+)", r.stderr, re.M)]
     assert len(rejected) == len(stepping) and min(rejected) > 1000, r.stderr  # the forged syncs arrived, and were rejected
 
@@ -152,10 +155,10 @@ def test_a_launch_that_did_not_lock_up_or_went_to_safe_state_exits_1_and_says_wh
     bus) exit 1, their JSON saying why; the same short launch with a fault injected is the fault's result: 0."""
     r = run_in_netns(f"""
         trap 'kill $(jobs -p) 2> /dev/null || true' EXIT
-        {TCU} --lockstep 2> tcu1.err & T=$!
+        {TCU} 2> tcu1.err & T=$!
         rc=0; {EMU} --lockstep --duration 1 --json short.json 2> short.err || rc=$?; echo "short $rc" >> codes
         stop $T tcu1.err; wait $T || true
-        {TCU} --lockstep 2> tcu2.err & T=$!
+        {TCU} 2> tcu2.err & T=$!
         rc=0; {EMU} --lockstep --duration 1 --json faulted.json --fault drop:VEH_RoadLoad@0.9+0.05 2> faulted.err \
             || rc=$?; echo "faulted $rc" >> codes
         stop $T tcu2.err; wait $T || true
@@ -224,9 +227,9 @@ def test_lockstep_waits_for_a_late_tcu_and_a_restarted_one_rejoins(tmp_path):
     r = run_in_netns(f"""
         {EMU} --lockstep --tick-timeout 30 --json emu.json 2> emu.err & E=$!   # the new TCU's start-up, loaded
         sleep 2                                  # the plant waits at tick 0 for the TCU
-        {TCU} --lockstep --max-steps 150 2> tcu1.err        # the TCU goes away mid-launch ...
+        {TCU} --max-steps 150 2> tcu1.err        # the TCU goes away mid-launch ...
         sleep 0.5
-        {TCU} --lockstep 2> tcu2.err & T=$!                 # ... and a new one takes its place
+        {TCU} 2> tcu2.err & T=$!                 # ... and a new one takes its place
         trap 'kill $(jobs -p) 2> /dev/null || true' EXIT    # nothing left running (holding our pipes), whatever fails
         rc=0; wait $E || rc=$?; echo $rc > emu.rc
         stop $T tcu2.err; wait $T || test $? -eq 143  # stopped by SIGTERM, cleanly
@@ -251,11 +254,16 @@ def test_lockstep_waits_for_a_late_tcu_and_a_restarted_one_rejoins(tmp_path):
     # the second TCU authenticated its inputs (it asked for their freshness; nothing replayed got in) and the
     # actuators took its requests (the first TCU's last freshness is below the second's)
     tcu2 = (tmp_path / "tcu2.err").read_text()
+    # neither was told --lockstep; the first heard the first tick, the second the tick re-sent before the
+    # speed frame it joined on
+    assert "tcu: lockstep: an authentic HIL_Sync after 0 steps" in (tmp_path / "tcu1.err").read_text()
+    assert "tcu: lockstep: an authentic HIL_Sync after 0 steps" in tcu2, tcu2
     ok = int(re.search(r"control steps .*; rx ok (\d+)", tcu2).group(1))
     unsynced = int(m.group(1)) if (m := re.search(r"control steps .*dropped: .*unsynced (\d+)", tcu2)) else 0
-    # its six inputs every step: valid, but the few that came before their freshness was known (dropped as
-    # unsynced; with 249 steps 1491 + 3 of 1494)
-    assert "SecOC on" in tcu2 and ok + unsynced >= 6 * steps[1] and unsynced <= 6, tcu2
+    # its six inputs and the tick every step: valid, but the few that came before their freshness was known
+    # (dropped as unsynced: the tick's frames and their re-sends, the tick and three car frames each, while it
+    # asked; measured 9 with 250 steps, rx ok 1800)
+    assert "SecOC on" in tcu2 and ok + unsynced >= 7 * steps[1] and unsynced <= 16, tcu2
     assert " auth " not in tcu2, tcu2
     ecm = re.search(r"^  ecm .*$", r.stderr, re.M).group(0)
     # its crank speed and tick frames (800) and the requests of both TCUs (all but the few of the hand-over)

@@ -90,6 +90,8 @@ def test_no_datagram_kills_a_node_spoofed_syncs_are_not_read_in_real_time_and_gr
     # a launch whose TCU died did not lock up, and no fault of theirs explains it
     assert codes == {"tcu": "alive", "emu": "1", "attacker": "0", "tcu3": "143"}, (codes, r.stderr)
     assert "ecu_emulators: the launch failed: no lock-up within" in r.stderr, r.stderr
+    # the forged HIL_Syncs (no key) did not make the real-time TCU take itself for one behind a lockstep master
+    assert "tcu: lockstep" not in (tmp_path / "tcu.err").read_text()
     assert "ran 500 ticks" in r.stderr
     sent = json.loads((tmp_path / "attack.json").read_text())
     assert sent["huge_simtick"] > 50 and sent["garbage"] > 100 and sent["fuzz"] > 2000
@@ -155,7 +157,7 @@ def test_a_second_time_master_stops_the_lockstep_run(tmp_path):
     r = run_in_netns(f"""
         trap 'kill $(jobs -p) 2> /dev/null || true' EXIT
         {EMU} --lockstep --duration 30 --join-timeout 20 2> emu.err & E=$!
-        {TCU} --lockstep 2> tcu.err & T=$!
+        {TCU} 2> tcu.err & T=$!
         sleep 2.5
         {EMU} --lockstep --nodes plant --join-timeout 5 2> emu2.err & E2=$!
         rc=0; wait $E || rc=$?; echo "emu $rc" >> codes
@@ -180,12 +182,12 @@ def test_replayed_syncs_of_the_time_master_leave_the_lockstep_run_as_it_is(tmp_p
     r = run_in_netns(f"""
         trap 'kill $(jobs -p) 2> /dev/null || true' EXIT
         {ATTACKER} record 60 rec.txt > rec.json 2> rec.err & R=$!
-        {TCU} --lockstep 2> tcu1.err & T=$!
+        {TCU} 2> tcu1.err & T=$!
         {EMU} --lockstep --duration 1 2> emu1.err || test $? -eq 1  # 1 s: no lock-up yet, a failed launch
         kill -TERM $T; wait $T || true
         kill -TERM $R; wait $R || true
         test -s rec.txt
-        {TCU} --lockstep 2> tcu.err & T=$!
+        {TCU} 2> tcu.err & T=$!
         {ATTACKER} replay 60 rec.txt 1000 live > replay.json 2> replay.err & A=$!
         {EMU} --lockstep --json emu.json 2> emu.err
         kill -TERM $T $A; wait $T || test $? -eq 143; wait $A || true

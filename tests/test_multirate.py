@@ -195,10 +195,16 @@ def test_a_node_slower_than_the_tick_in_its_own_process_lockstep_and_real_time(t
     bms_id, speeds_id = codec.by_name["BMS_Status"].frame_id, codec.by_name["VEH_Speeds"].frame_id
     for trace, exact in (("lockstep.blf", True), ("realtime.blf", False)):
         # each frame once: a lockstep phase re-sent while the nodes join is the same bytes again
-        ids = [fid for fid, _ in {(m.arbitration_id, bytes(m.data)): None for m in can.LogReader(str(tmp_path / trace))}]
+        frames = {(m.arbitration_id, bytes(m.data)): m.timestamp for m in can.LogReader(str(tmp_path / trace))}
+        speeds = [t for (fid, _), t in frames.items() if fid == speeds_id]
+        # the BMS runs on before and after the others: its frames while the plant ran (the trace also holds
+        # those of the others' start-up, 1-2 s on a loaded machine)
+        ids = [fid for (fid, _), t in frames.items() if min(speeds) - 0.05 <= t <= max(speeds) + 0.05]
         n_speeds, n_bms = ids.count(speeds_id), ids.count(bms_id)
         if exact:  # lockstep: at ticks 0, 10, 20, ...
             assert n_bms == math.ceil(n_speeds / codec.every("BMS_Status")), (n_bms, n_speeds)
-        else:  # real time: one every tenth task of its own clock, through the others' 2 s
-            assert abs(n_bms - n_speeds / codec.every("BMS_Status")) <= 2, (n_bms, n_speeds)
+        else:  # real time: one every 100 ms of its own clock while the others ran (their 200 ticks take longer
+            # than 2 s of wall time on a loaded machine: measured 5.7 s)
+            window = max(speeds) - min(speeds)
+            assert abs(n_bms - window / codec.by_name["BMS_Status"].cycle_time_s) <= 2, (n_bms, window)
         assert n_bms > 15

@@ -135,7 +135,8 @@ def test_a_lost_input_gives_safe_state_within_3_cycles_of_its_timeout_and_em_off
 
 
 def test_the_required_inputs_and_inv_status_only_in_hev_mode(open_virtual):
-    received_only = {"INV_Thermal", "BMS_Status"}  # received, not required yet (issue 21 item 4 is open)
+    # received, not required: not yet (issue 21 item 4 is open), and the lockstep tick (none in real time)
+    received_only = {"INV_Thermal", "BMS_Status", "HIL_Sync"}
     assert set(required_inputs("hev")) == set(RX_MESSAGES) - received_only
     assert set(required_inputs("ice")) == set(RX_MESSAGES) - {"INV_Status"} - received_only == set(REQUIRED)
     b = launched(open_virtual, mode="ice")
@@ -419,6 +420,37 @@ def test_no_watchdog_step_while_the_plant_runs_ahead_of_real_time_as_in_lockstep
     # 3 periods past the last step's TCU time (199 x 10 ms), 1.3 s after the last frame
     assert wd_times and min(wd_times) == pytest.approx(1e-4 + (199 + WATCHDOG_PERIODS) * 0.01, abs=1e-6)
     assert node.last_command.phase is P.SafeState  # and then it is a dead plant
+
+
+@pytest.mark.parametrize("ticked", [True, False], ids=["with its ticks", "without"])
+def test_behind_a_master_slower_than_real_time_the_tcu_that_hears_its_ticks_ages_its_inputs_in_ticks(
+        open_virtual, ticked):
+    """A lockstep master at a third of real time (a tick every 30 ms of wall time: a loaded machine) that
+    stops for 1 s after 40 ticks. A TCU on the monotonic clock, not told ``--lockstep``, that hears the
+    master's ``HIL_Sync`` before each tick switches to lockstep at the first one: its inputs age in ticks,
+    no watchdog step, never SafeState. The same frames without the ticks are a plant three times late:
+    its inputs time out on the monotonic clock and the watchdog steps through the pause, SafeState."""
+    clock, tx = FakeClock(), Transmitter(CODEC, ORDER + ("HIL_Sync",))
+    node = TcuNode(open_virtual(), CODEC, TcuController(PRM, "hev", 210.0, plausibility=False), clock=clock,
+                   wall=clock)
+    ticks = [(k, k * 0.03 + (1.0 if k >= 40 else 0.0)) for k in range(60)]
+    frames = []
+    for k, t in ticks:
+        if ticked:
+            fid, data = tx.encode("HIL_Sync", {"SimTick": k})
+            frames.append((t + 5e-5, can.Message(arbitration_id=fid, data=data, is_extended_id=False)))
+        frames += plant_frames([k], t0=t - k * 0.01, tx=tx)
+    bus = ScriptedBus(clock, _stamped(frames))
+    steps = []
+    serve(node, bus, lambda: not bus.frames or bus.calls > 10_000,
+          lambda m, t: steps.append((m is None, node.last_command.phase)), clock=clock)
+    safe = any(p is P.SafeState for _, p in steps)
+    watchdog = sum(wd for wd, _ in steps)
+    assert node.lockstep is ticked and node.lockstep_since == (0 if ticked else None)
+    if ticked:
+        assert node.steps == 60 and watchdog == 0 and not safe
+    else:
+        assert watchdog > 0 and safe
 
 
 def test_the_tcus_own_scheduling_gap_is_not_a_dead_plant(open_virtual):

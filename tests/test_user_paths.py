@@ -205,7 +205,7 @@ def test_emulators_killed_mid_run_leave_a_recording_trace_and_summary_up_to_the_
     """SIGKILL runs nothing: what survives is what was flushed, every 0.2 s (recording, trace) and
     every 1 s (the --json summary) of simulated time. Lockstep against a TCU, across processes."""
     r = run_in_netns("""
-        $PY -m tcu $BUS --mode hev --theta-0 210 --lockstep 2> tcu.err & T=$!
+        $PY -m tcu $BUS --mode hev --theta-0 210 2> tcu.err & T=$!
         $PY -m ecu_emulators $BUS --scenario paper-2 --duration 30 --save emu.rrd --log trace.log \\
             --json emu.json 2> emu.err & E=$!
         for i in $(seq 200); do grep -q "t=  3.00" emu.err && break; sleep 0.1; done
@@ -300,7 +300,7 @@ def test_tcu_and_emulators_stopped_by_sigint_leave_complete_recordings(tmp_path)
     """Ctrl-C of each program of a lockstep run across processes: status 130, recordings Rerun
     verifies, the trace with its end block, the TCU's safe last word on the bus."""
     r = run_in_netns("""
-        $PY -m tcu $BUS --mode hev --theta-0 210 --lockstep --save tcu.rrd 2> tcu.err & T=$!
+        $PY -m tcu $BUS --mode hev --theta-0 210 --save tcu.rrd 2> tcu.err & T=$!
         $PY -m ecu_emulators $BUS --scenario paper-2 --duration 60 --save emu.rrd --log trace.asc 2> emu.err & E=$!
         for i in $(seq 300); do grep -q "t=  2.00" emu.err && break; sleep 0.1; done
         kill -INT $T; wait $T || echo "tcu exited with $?" >&2

@@ -75,7 +75,7 @@ def test_a_second_tcu_starts_from_the_estimate_the_first_left(tmp_path):
     """Two key cycles against the paper-2 emulators: the first TCU has no state (ambient estimate),
     launches and saves; the second starts from that estimate, cooled, and says so."""
     r = run_in_netns("""
-        $PY -m tcu $BUS --mode hev --state s.json --lockstep 2> tcu1.err & T=$!   # its inputs age in ticks
+        $PY -m tcu $BUS --mode hev --state s.json 2> tcu1.err & T=$!   # its inputs age in ticks (it hears the ticks)
         $PY -m ecu_emulators $BUS --scenario paper-2 --duration 3 2> emu.err   # status 1 if it did not launch
         kill -TERM $T; wait $T || test $? -eq 143
         $PY -m tcu $BUS --mode hev --state s.json --max-steps 1 2> tcu2.err & T=$!
