@@ -1,13 +1,14 @@
 """``tcu``: the transmission control unit, the paper's MPC launch controller, on a CAN bus.
 
-It reads engine, clutch and wheel speeds and the road load from the bus (never the
-bench's ``HIL_*`` truth frames; a lockstep master's ``HIL_Sync`` only to know it is waited
-for), runs the 10 ms control task on each ``VEH_Speeds`` frame and sends engine-torque/pedal,
-throwout-bearing and EM-torque requests. An input lost or failing its E2E checks puts it in SafeState (EM off, engine idle, clutch held or opened); if the plant
-falls silent for more than 3 periods, a watchdog runs the task every period anyway. Behind a lockstep
-time master (an authentic ``HIL_Sync`` heard, or ``--lockstep``) its inputs age in the master's ticks and
-no watchdog step runs: a master slower than real time changes nothing, one silent is said every 2 s. It runs
-until interrupted (Ctrl-C, SIGTERM) and leaves a safe command (EM torque 0) on the bus.
+It reads engine, clutch and wheel speeds and the road load from the bus (never the bench's ``HIL_*``
+truth frames; a lockstep master's ``HIL_Sync`` only to know it is waited for), runs the 10 ms control
+task on each ``VEH_Speeds`` frame and sends engine-torque/pedal, throwout-bearing and EM-torque
+requests. An input lost or failing its E2E checks puts it in SafeState (EM off, engine idle, clutch
+held or opened); if the plant falls silent for more than 3 periods, a watchdog runs the task every
+period anyway. Behind a lockstep time master (an authentic ``HIL_Sync`` heard, or ``--lockstep``) its
+inputs age in the master's ticks and no watchdog step runs: a master slower than real time changes
+nothing, one silent is said every 2 s. It runs until interrupted (Ctrl-C, SIGTERM) and leaves a safe
+command (EM torque 0) on the bus.
 """
 from __future__ import annotations
 
