@@ -8,7 +8,6 @@ import math
 import os
 import subprocess
 import sys
-import time
 
 import pytest
 from test_hil_launch import read_scalars
@@ -169,8 +168,9 @@ def test_a_node_with_another_key_rejects_every_secured_frame_and_says_why(clean)
 
 
 def test_the_tcu_steps_exactly_once_per_tick_while_the_master_resends(open_virtual):
-    """A TCU that is late to every tenth tick (not polled for 3 ms) makes the master re-send phase B three
-    times or more: the same frames, which the TCU takes once (and the inverter, which has them, drops)."""
+    """A TCU that is late to every tenth tick (not polled the first 6 times phase B asks) makes the master
+    re-send phase B: the same frames, which the TCU takes once (and the inverter, which has them, drops).
+    Lateness counted in the master's polls, not in milliseconds, so a loaded machine changes nothing."""
     codec, keys = Codec(), KeyRing.load()
     scenario = get_scenario("paper-2")
     nodes = build_nodes(NODE_NAMES, VEHICLE, scenario, lambda _n: open_virtual(), codec,
@@ -179,25 +179,27 @@ def test_the_tcu_steps_exactly_once_per_tick_while_the_master_resends(open_virtu
     plant = nodes["plant"]
 
     class Late:
-        """Polls the TCU, but not in the first 3 ms of phase B of every tenth tick."""
+        """Polls the TCU, but not the first ``SKIP`` times in phase B of every tenth tick."""
 
-        fv, t0 = None, 0.0
+        SKIP = 6
+        fv, skipped = None, 0
 
         def poll(self) -> int:
             fv = plant.secoc.tx_fv["VEH_Speeds"]  # a new speed frame: phase B began (a re-send is not one)
             if fv != self.fv:
-                self.fv, self.t0 = fv, time.monotonic()
-            if plant.tick % 10 == 5 and time.monotonic() - self.t0 < 0.003:
+                self.fv, self.skipped = fv, 0
+            if plant.tick % 10 == 5 and self.skipped < self.SKIP:
+                self.skipped += 1
                 return 0
             return tcu.poll()
 
     late = Late()
+    # re-send at once whenever a poll round brings nothing (rejoin_resend_s 0)
     ticks = run_lockstep(nodes, 1.0, extra=[late, BusMonitor(open_virtual(), codec, lambda: plant.tick * 0.01, keys=keys)],
-                         rejoin_resend_s=0.0005)
+                         rejoin_resend_s=0.0)
     assert ticks == 100
     assert tcu.steps == ticks  # one step per tick: on main (re-encoded re-sends) it stepped once per re-send
-    # re-sends dropped, at least one at each of the 10 late ticks (every 0.5 ms of the 3 ms: about 6 on a quiet
-    # machine, fewer when a loaded machine runs the loop slower), by the TCU and by a node that had them too
+    # re-sends dropped, at least one at each of the 10 late ticks, by the TCU and by a node that had them too
     assert tcu.rx.per_message["VEH_Speeds"].repeat >= 10
     assert nodes["inverter"].rx.per_message["VEH_Speeds"].repeat >= 10
 

@@ -126,7 +126,9 @@ def _sweep(out: Path, *args: str) -> subprocess.Popen:
                             env={**os.environ, "RERUN_TELEMETRY_ENABLED": "false"})
 
 
-def _wait_rows(journal: Path, n: int, proc: subprocess.Popen, timeout: float = 60.0) -> None:
+def _wait_rows(journal: Path, n: int, proc: subprocess.Popen, timeout: float = 600.0) -> None:
+    """Until the journal holds ``n`` rows; ``timeout`` only guards against a hang (the first rows took more than
+    60 s with two CPU hogs beside the suite)."""
     t0 = time.monotonic()
     while not (journal.exists() and len(journal.read_text().splitlines()) > n):  # the header and n rows
         assert proc.poll() is None, proc.stderr.read()
