@@ -62,6 +62,7 @@ def real_time(tmp_path, script: str, check, run_end_s: float, safe_state_matters
     pytest.fail(f"every one of {ATTEMPTS} real-time runs was cut by a SafeState")
 
 
+@pytest.mark.realtime
 def test_real_time_separate_processes_lock_up_and_the_trace_decodes(tmp_path):
     real_time(tmp_path, f"""
         {TCU} --save tcu.rrd 2> tcu.err & T=$!
@@ -117,6 +118,7 @@ def test_lockstep_across_processes_gives_the_in_process_summary_under_spoofed_sy
     assert len(rejected) == len(stepping) and min(rejected) > 1000, r.stderr  # the forged syncs arrived, and were rejected
 
 
+@pytest.mark.realtime
 def test_sigterm_mid_launch_leaves_a_complete_recording_and_trace(tmp_path):
     real_time(tmp_path, f"""
         {TCU} --save tcu.rrd 2> tcu.err & T=$!
@@ -195,6 +197,7 @@ def test_tcu_without_vcan0_exits_2_and_says_how_to_create_it():
     assert "Traceback" not in r.stderr
 
 
+@pytest.mark.realtime
 def test_a_flood_at_the_bus_limit_leaves_the_launch_completing_in_real_time(tmp_path):
     """4000 foreign 8-byte frames a second, what 500 kbit/s carries at most (135 bits each): the TCU drops them
     unread, never overruns in CPU time, and the launch locks up as without them."""

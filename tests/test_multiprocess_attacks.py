@@ -55,6 +55,7 @@ MALFORMED_RUN = f"""
 """
 
 
+@pytest.mark.realtime
 def test_no_datagram_kills_a_node_spoofed_syncs_are_not_read_in_real_time_and_groups_are_apart(tmp_path):
     """One real-time launch, everything at once: a rogue process sends, every 10 ms, frames that are not valid
     CAN, datagrams that are not frames, random fuzz, and after every INV_Status a HIL_Sync with a huge SimTick;
@@ -207,6 +208,7 @@ def test_replayed_syncs_of_the_time_master_leave_the_lockstep_run_as_it_is(tmp_p
     print(f"\nsync replay: plant {plant}")
 
 
+@pytest.mark.realtime
 def test_replayed_challenges_starve_no_starting_node(tmp_path):
     """Issue 24: 874 distinct authentic SEC_FvChallenge frames recorded in 24 s, replayed at 400/s, passed the
     64-nonce replay memory and used up the senders' shared answer budget: a starting TCU was not synchronised in
@@ -246,6 +248,7 @@ def test_replayed_challenges_starve_no_starting_node(tmp_path):
           f"the senders refused {replays} as replays")
 
 
+@pytest.mark.realtime
 def test_bad_frames_at_the_bus_limit_on_the_status_and_request_ids_leave_the_launch_completing(tmp_path):
     """4000 bad frames a second on the ids the TCU reads and sends, in real time from 0.5 s (as the malformed
     flood above: from the first tick, the nodes' own start-up, 4 emulators in one process, falls 30-40 ms

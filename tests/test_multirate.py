@@ -159,6 +159,7 @@ def test_real_time_runs_every_task_once_a_tick_and_sends_what_is_due(tmp_path):
     assert counts[slow.by_name["VEH_Speeds"].frame_id] == periods
 
 
+@pytest.mark.realtime
 def test_a_node_slower_than_the_tick_in_its_own_process_lockstep_and_real_time(tmp_path):
     """Across processes on udp_multicast (a private network namespace): the BMS, whose only message comes every
     100 ms, alone in a process of its own; lockstep gives the in-process summary to the last digit (the master

@@ -492,6 +492,7 @@ def send_ticks_in_real_time(plant: can.BusABC, ticks: int) -> float:
     return t_last
 
 
+@pytest.mark.realtime
 def test_watchdog_in_real_time_on_a_virtual_bus(open_virtual):
     """The real loop in a thread, wall clock: the plant sends 20 ticks and dies; the TCU keeps
     answering about every 10 ms and ends in SafeState with the EM off."""
@@ -562,6 +563,7 @@ def test_a_tcu_whose_steps_fall_late_sees_its_inputs_age_on_the_monotonic_clock(
         assert "VEH_Speeds" in lost  # the very frame the step ran on was already too old
 
 
+@pytest.mark.realtime
 def test_a_slow_tcu_goes_to_safe_state_in_real_time_on_a_virtual_bus(open_virtual):
     """The real loop in a thread on the wall clock; the plant sends every 10 ms and each TCU step takes
     40 ms: within a few steps the TCU answers with SafeState and the EM off."""
