@@ -12,7 +12,7 @@ from dbc.codec import Codec
 from hil_bench.launch import LaunchRun
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
-from tcu.bus_io import RX_MESSAGES, TX_MESSAGES, rx_filters
+from tcu.bus_io import LOCKSTEP_TICK, RX_MESSAGES, TX_MESSAGES, rx_filters
 from tcu.interface import LaunchPhase
 from tcu.params import load_tcu_params
 
@@ -81,15 +81,16 @@ def test_tcu_bus_filter_passes_exactly_its_inputs(open_virtual):
     # its inputs, its own ids (a masquerade is seen), SecOC's challenge and the freshness syncs of its inputs' senders
     assert seen == set(RX_MESSAGES) | set(TX_MESSAGES) | {s.name for s in codec.by_name.values() if s.management}
     assert {s.name for s in codec.by_name.values() if s.management} >= {"SEC_FvChallenge", "TCU_FvSync", "BMS_FvSync"}
-    assert not any(n.startswith("HIL_") for n in seen)
+    assert [n for n in seen if n.startswith("HIL_")] == [LOCKSTEP_TICK]  # of the bench's frames its tick alone
 
 
 def test_tcu_node_drops_every_hil_frame_before_decoding(paper2):
     # inproc (the default) applies the TCU's acceptance filter on delivery, as a CAN controller does:
-    # the HIL_* frames never reach the node; the monitor saw them on the bus
+    # the HIL_* truth frames never reach the node (the lockstep tick does: it tells the TCU it is in lockstep,
+    # its values are not inputs); the monitor saw them on the bus
     run = paper2["hev"]
     tcu = run.tcu
-    assert set(tcu.latest) == set(RX_MESSAGES)
+    assert set(tcu.latest) == set(RX_MESSAGES) - {LOCKSTEP_TICK} and tcu.lockstep and tcu.lockstep_since == 0
     assert set(tcu.rx.per_message) == set(RX_MESSAGES)
     assert tcu.ignored == 0 and tcu.rx.counts.unknown_id == 0
     codec = Codec()

@@ -9,7 +9,8 @@ import pytest
 from dbc import DBC_PATH
 from dbc.codec import Codec
 from dbc.secoc import SECOC_SIGNALS
-from tcu.bus_io import NODE, REQUIRED, REQUIRED_HEV, RX_MESSAGES, TX_MESSAGES, TcuNode, command_frames, measurement
+from tcu.bus_io import (LOCKSTEP_TICK, NODE, REQUIRED, REQUIRED_HEV, RX_MESSAGES, TX_MESSAGES, TcuNode, command_frames,
+                        measurement)
 from tcu.control import make_controller
 from tcu.interface import LaunchPhase, MpcStatus
 from tcu.params import load_tcu_params
@@ -34,7 +35,9 @@ def test_receive_and_transmit_sets_are_the_dbcs():
     tx = {f.name for f in FRAMES if NODE in f.transmitters}
     assert set(RX_MESSAGES) == rx and set(TX_MESSAGES) == tx
     assert set(REQUIRED) | set(REQUIRED_HEV) <= rx
-    assert not any(m.startswith("HIL_") for m in rx)
+    # no truth frame of the bench; its lockstep tick only to know a master waits (not its SimTick)
+    assert [m for m in rx if m.startswith("HIL_")] == [LOCKSTEP_TICK]
+    assert NODE not in DB.frame_by_name(LOCKSTEP_TICK).signal_by_name("SimTick").receivers
 
 
 def test_the_control_period_is_the_dbc_cycle_time_and_the_mpc_sampling_time():
