@@ -274,6 +274,10 @@ class MessageSpec:
     management: str | None = None
     #: the compiled layout of :attr:`message` (:class:`_Layout`), None where cantools encodes and decodes
     layout: Any = field(default=None, repr=False, compare=False)
+    #: ``"Request"``/``"Functional"``/``"Response"`` for the diagnostic messages (UDS on ISO-TP: DBC attributes
+    #: ``DiagRequest``, ``DiagAddressing``, ``DiagResponse``; event-triggered, no E2E, no SecOC, not the
+    #: application's), else ``None``
+    diag: str | None = None
 
     def wire(self, secoc: bool) -> tuple[int, bool]:
         """``(length, is_fd)`` of this message's frames on a bus with SecOC on or off."""
@@ -301,6 +305,18 @@ def _data_id_list(path, message, data_id: int) -> tuple[int, ...]:
                        f"counter value, comma-separated")
     return ids
 
+
+def _diag_role(message) -> str | None:
+    """``"Request"`` (physical), ``"Functional"`` (a request to every ECU, ``DiagAddressing`` Functional) or
+    ``"Response"`` for a message with the DBC attribute ``DiagRequest``/``DiagResponse`` set, else None."""
+    attrs = message.dbc.attributes if message.dbc else {}
+    for role in ("Request", "Response"):
+        a = attrs.get(f"Diag{role}")
+        if a is not None and str(a.value) in ("1", "Yes"):
+            addressing = attrs.get("DiagAddressing")
+            return "Functional" if role == "Request" and addressing is not None and str(addressing.value) in (
+                "1", "Functional") else role
+    return None
 
 class Codec:
     """The communication matrix as :class:`MessageSpec` by name and by id."""
@@ -347,7 +363,7 @@ class Codec:
                 name=m.name,
                 frame_id=m.frame_id,
                 length=full.length,
-                sender=m.senders[0],
+                sender=m.senders[0] if m.senders else "",  # a tester's request: sent from outside the matrix
                 receivers=receivers,
                 cycle_time_s=(m.cycle_time or 0) / 1000.0,
                 timeout_s=cycles * (m.cycle_time or 0) / 1000.0,
@@ -369,6 +385,7 @@ class Codec:
                 secoc=sec,
                 management=management_role(full, defaults),
                 layout=_Layout.of(m),
+                diag=_diag_role(full),
             )
             if spec.layout is not None:
                 spec.layout.bind(spec.rules, spec.data_id is not None)
@@ -379,12 +396,18 @@ class Codec:
     def _check_matrix(self) -> None:
         """The rules every node relies on (DESIGN.md section 3), so a DBC that parses but breaks them is
         refused at load, naming the file, and not met as an exception mid-run: every message has a
-        cycle time (but SecOC's management messages, sent when a node joins), every node (``BU_``) sends
-        with one cycle time (its task period); a message carries ``CRC`` and ``AliveCounter`` exactly when
-        it has an ``E2EDataID``, unique over the matrix."""
+        cycle time (but SecOC's management messages, sent when a node joins, and the diagnostic ones, which
+        carry neither a cycle time, E2E nor SecOC), every node (``BU_``) sends with one cycle time (its task
+        period); a message carries ``CRC`` and ``AliveCounter`` exactly when it has an ``E2EDataID``, unique
+        over the matrix."""
         ids: dict[int, str] = {}
         for spec in self.by_name.values():
             where = f"{self.path}: {spec.name}"
+            if spec.diag is not None:
+                if spec.cycle_time_s > 0 or spec.data_id is not None or spec.secoc is not None or spec.management:
+                    raise DbcError(f"{where}: a diagnostic message (Diag{spec.diag}): expected no GenMsgCycleTime, "
+                                   f"no E2EDataID, no SecOCDataID (ISO-TP frames, event-triggered)")
+                continue
             if spec.cycle_time_s <= 0 and spec.management is None:
                 raise DbcError(f"{where}: expected a GenMsgCycleTime > 0 (every message is periodic)")
             names = {s.name for s in spec.message.signals}
@@ -396,7 +419,7 @@ class Codec:
                 if spec.data_id in ids:
                     raise DbcError(f"{where}: E2EDataID {spec.data_id} already used by {ids[spec.data_id]}")
                 ids[spec.data_id] = spec.name
-        for node in {s.sender for s in self.by_name.values()} | {n.name for n in self.db.nodes}:
+        for node in {s.sender for s in self.by_name.values() if s.diag is None} | {n.name for n in self.db.nodes}:
             try:
                 self.period_s(node)
             except ValueError as exc:
@@ -417,8 +440,8 @@ class Codec:
         return max(1, round(self.by_name[name].cycle_time_s / self.tick_s))
 
     def sent_by(self, node: str) -> list[MessageSpec]:
-        """The messages ``node`` transmits, in id order (the application's: not SecOC management)."""
-        return sorted((s for s in self.by_name.values() if s.sender == node and s.management is None),
+        """The messages ``node`` transmits, in id order (the application's: not SecOC management, not diagnostics)."""
+        return sorted((s for s in self.by_name.values() if s.sender == node and s.management is None and s.diag is None),
                       key=lambda s: s.frame_id)
 
     def period_s(self, node: str) -> float:
@@ -433,9 +456,20 @@ class Codec:
             raise ValueError(f"{node}: expected a GenMsgCycleTime > 0 on a message it sends, got none")
         return math.gcd(*cycles) / 1000.0
 
+    def diagnostics(self, node: str) -> dict[str, MessageSpec]:
+        """``node``'s diagnostic messages by role: ``"Request"`` (physical) and ``"Functional"`` it receives,
+        ``"Response"`` it sends; empty for a node that answers no tester."""
+        out = {}
+        for s in sorted(self.by_name.values(), key=lambda s: s.frame_id):
+            if s.diag == "Response" and s.sender == node or s.diag in ("Request", "Functional") and node in s.receivers:
+                out.setdefault(s.diag, s)
+        return out
+
     def received_by(self, node: str) -> list[MessageSpec]:
-        """The messages that list ``node`` as a receiver, in id order (the application's: not SecOC management)."""
-        return sorted((s for s in self.by_name.values() if node in s.receivers and s.management is None),
+        """The messages that list ``node`` as a receiver, in id order (the application's: not SecOC management,
+        not diagnostics)."""
+        return sorted((s for s in self.by_name.values()
+                       if node in s.receivers and s.management is None and s.diag is None),
                       key=lambda s: s.frame_id)
 
     def encode(self, name: str, values: Mapping[str, float], counter: int = 0, strict: bool = True) -> bytes:

@@ -30,6 +30,7 @@ from dbc.secoc import add_secoc_arguments, banner as secoc_banner, keys_from_arg
 from .budget import check_step_budget
 from .bus_io import TRIGGER, TcuNode, bus_filter_kwargs
 from .control.controller import CONTROLLERS, make_controller
+from .diag.dtc import FaultMemory, load_dtc_table
 from .interface import LaunchPhase
 from .params import DEFAULT_TCU_PARAMS, load_tcu_params
 from .recording import record_command
@@ -41,6 +42,8 @@ WATCHDOG_PERIODS = 3
 WAIT_REPORT_S = 2.0
 #: longest single wait in ``recv``, s (how soon a stop request is seen)
 _POLL_S = 0.1
+#: longest single wait in ``recv`` while an ISO-TP transfer is under way, s (its STmin resolution)
+_DIAG_POLL_S = 0.001
 #: steps between two flushes of the recording (0.2 s) and two saves of the --state file (1 s)
 FLUSH_STEPS, STATE_STEPS = 20, 100
 
@@ -127,6 +130,9 @@ def serve(node: TcuNode, bus: can.BusABC, should_stop: Callable[[], bool],
             deadline = max(now + period, t0 + (node.steps + WATCHDOG_PERIODS - 1) * period)
             continue
         wait = _POLL_S if t0 is None or not use_watchdog else min(_POLL_S, deadline - now)
+        if node.diag.busy:  # an ISO-TP transfer under way (STmin, a timer): its stack runs every turn
+            node.diag.process()
+            wait = min(wait, _DIAG_POLL_S)
         msg = receive(bus, wait, node.rx.counts)
         if msg is not None:
             handle(msg)
@@ -158,9 +164,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="initial clutch-temperature estimate of the thermal observer, degC, in the range of "
                         "TCU_Status.ClutchTempEstimate (-40..400); overrides --state")
     p.add_argument("--state", metavar="FILE",
-                   help="carry the clutch estimate across runs as a real TCU does across key cycles: read at "
-                        "start (cooled for the time since it was saved, clutch open, by the observer's own "
-                        "eq. (5)), written every second and at the end")
+                   help="carry the clutch estimate, what the TCU learnt and its fault memory (DTCs) across runs as "
+                        "a real TCU does across key cycles: read at start (the estimate cooled for the time since "
+                        "it was saved, clutch open, by the observer's own eq. (5); each run is an operation cycle "
+                        "of the DTCs), written every second and at the end")
     p.add_argument("--lockstep", action="store_true",
                    help="the bus's time master waits for this TCU (python -m ecu_emulators --lockstep, the "
                         "emulators' default): its inputs age in the plant's ticks, not in wall time, and no "
@@ -198,6 +205,7 @@ def main(argv: list[str] | None = None) -> int:
         saved = load_state(args.state) if args.state else None
         theta_0, origin = initial_estimate(args, params, saved)
         learnt = saved.learnt if saved is not None else None
+        dtcs = FaultMemory(load_dtc_table(), saved.dtcs if saved is not None else None)
         if args.connect:
             viewer_address(args.connect)
         keys = keys_from_args(args)
@@ -215,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         controller = make_controller(args.controller, params, args.mode, theta_0, learnt)
         # input ages on the monotonic clock, or in ticks behind a lockstep master
-        node = TcuNode(bus, codec, controller, clock=time.monotonic, keys=keys, lockstep=args.lockstep)
+        node = TcuNode(bus, codec, controller, clock=time.monotonic, keys=keys, lockstep=args.lockstep, dtcs=dtcs)
         check_step_budget(params, args.controller, args.mode, node.period_s)
     except ConfigError as exc:
         bus.shutdown()
@@ -243,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def keep_state() -> None:
         if args.state:
-            save_state(args.state, controller.observer.state, time.time(), controller.learnt)
+            save_state(args.state, controller.observer.state, time.time(), controller.learnt, node.dtcs.as_dict())
 
     def _on_step(msg: can.Message | None, t_start: float) -> None:
         # a control step ran: from the speed frame's arrival (or the watchdog) to the command frames sent

@@ -24,16 +24,21 @@ from __future__ import annotations
 
 import math
 import time
+from importlib.metadata import PackageNotFoundError, version
 from typing import Callable, Mapping
 
 import can
 
 from dbc.codec import Codec, signal_choices
 from dbc.config import ConfigError
-from dbc.node import SOFTWARE_FILTERED, BusNode, acceptance_filters
+from dbc.node import SOFTWARE_FILTERED, BusNode, acceptance_filters, frame_fault
 from dbc.secoc import KeyRing
 
-from .interface import Controller, TcuCommand, TcuMeasurement
+from .diag.dtc import FaultMemory, load_dtc_table
+from .diag.link import DiagLink
+from .diag.monitors import Monitors
+from .diag.uds import UdsServer
+from .interface import Controller, LaunchPhase, TcuCommand, TcuMeasurement
 
 #: the node's name in the DBC (``BU_``)
 NODE = "TCU"
@@ -52,6 +57,8 @@ MAX_STAMP_AGE_S = 5.0
 REQUIRED_HEV = ("INV_Status",)
 #: raw values of ``TCU_EngineRequest.SafeStateCause`` by name (the DBC's ``VAL_`` table)
 SAFE_STATE_CAUSES = signal_choices("TCU_EngineRequest", "SafeStateCause")
+#: the TCU's identity for a tester (ReadDataByIdentifier F187, F18C, F190; F189 is the package's version)
+PART_NUMBER, SERIAL_NUMBER, BENCH_VIN = "MHEV-TCU-LC-0001", "HIL-0000000001", "MHEVHILBENCH00001"
 
 
 def required_inputs(mode: str) -> tuple[str, ...]:
@@ -62,9 +69,10 @@ def required_inputs(mode: str) -> tuple[str, ...]:
 
 def rx_filters(codec: Codec) -> list[dict]:
     """python-can ``can_filters`` that pass exactly what the TCU must see (:func:`dbc.node.acceptance_filters`):
-    :data:`RX_MESSAGES`, its own ids (:data:`TX_MESSAGES`: a frame there it did not send is a masquerade)
-    and SecOC's freshness challenge and syncs; never ``HIL_*``."""
-    return acceptance_filters(codec, RX_MESSAGES, TX_MESSAGES)
+    :data:`RX_MESSAGES`, its own ids (:data:`TX_MESSAGES`: a frame there it did not send is a masquerade),
+    SecOC's freshness challenge and syncs and a tester's diagnostic requests; never ``HIL_*``."""
+    diag = [s.name for role, s in codec.diagnostics(NODE).items() if role != "Response"]
+    return acceptance_filters(codec, [*RX_MESSAGES, *diag], TX_MESSAGES)
 
 
 def bus_filter_kwargs(interface: str, codec: Codec) -> dict:
@@ -112,6 +120,8 @@ _KIND = signal_choices("TCU_Status", "SecEventKind")
 SEC_EVENT_KIND = {**dict.fromkeys(("bad_id", "dlc", "fd", "undecodable", "tick"), _KIND["Format"]),
                   "auth": _KIND["Auth"], "replay": _KIND["Replay"], "crc": _KIND["E2E"], "counter": _KIND["E2E"],
                   "range": _KIND["Range"], "masquerade": _KIND["Masquerade"]}
+#: the class of each security event kind, by its ``SecEventKind`` name (a DTC each, :mod:`tcu.diag.dtc`)
+SEC_EVENT_CLASS = {kind: next(n for n, v in _KIND.items() if v == raw) for kind, raw in SEC_EVENT_KIND.items()}
 
 
 def command_frames(cmd: TcuCommand, events: tuple[str, int] = ("", 0)) -> list[tuple[str, dict[str, float]]]:
@@ -145,13 +155,19 @@ class TcuNode(BusNode):
     :param keys: SecOC keys (``None``: a bus without SecOC).
     :param lockstep: a lockstep time master waits for this TCU (``tcu --lockstep``): no step is late, so
         the inputs age on the step clock alone even with a ``clock`` (kept for the real-time figures).
+    :param dtcs: the fault memory (:mod:`tcu.diag.dtc`; the ``--state`` file's); default: a new one of the
+        shipped DTC table. Creating the node starts its operation cycle (a key cycle: one TCU run).
     :raises ConfigError: the controller was designed for another period than the DBC's.
+
+    Diagnostics: the monitors report to :attr:`dtcs` every step (:class:`tcu.diag.monitors.Monitors`); a tester's
+    UDS requests on the DBC's diagnostic ids are answered by :attr:`uds` over ISO-TP (:attr:`diag`,
+    :class:`tcu.diag.link.DiagLink`), from :meth:`on_frame`, :meth:`poll` and each step, never a thread.
     """
 
     def __init__(self, bus: can.BusABC, codec: Codec, controller: Controller,
                  required: tuple[str, ...] | None = None, max_bad: int | None = None,
                  clock: Callable[[], float] | None = None, wall: Callable[[], float] = time.time,
-                 keys: KeyRing | None = None, lockstep: bool = False) -> None:
+                 keys: KeyRing | None = None, lockstep: bool = False, dtcs: FaultMemory | None = None) -> None:
         super().__init__(NODE, bus, codec, rx_names=RX_MESSAGES, tx_names=TX_MESSAGES, keys=keys)
         period = codec.period_s(NODE)
         if abs(controller.period_s - period) > 1e-9:
@@ -185,8 +201,76 @@ class TcuNode(BusNode):
         self.lateness_s = 0.0
         #: real time: when (on ``clock``) the freshness of every secured input was first known, else None
         self.synced_at: float | None = None
+        #: the fault memory, in a new operation cycle
+        self.dtcs = dtcs if dtcs is not None else FaultMemory(load_dtc_table())
+        self.dtcs.start_cycle()
+        self._monitors = Monitors(self.dtcs, RX_MESSAGES, self.required, SEC_EVENT_CLASS)
+        self.uds = UdsServer(self.dtcs, self._did, lambda: self.phase is LaunchPhase.Slipping)
+        roles = codec.diagnostics(NODE)
+        self.diag = DiagLink(self.uds, self._send_diag, lambda: self.steps * self.period_s,
+                             roles["Request"].frame_id, roles["Response"].frame_id, roles["Functional"].frame_id)
+        self._diag_ids = frozenset(self.diag.ids)
+
+    @property
+    def phase(self) -> LaunchPhase:
+        """The launch phase of the last step (Standby before the first)."""
+        return self.last_command.phase if self.last_command is not None else LaunchPhase.Standby
+
+    def _send_diag(self, msg: can.Message) -> None:
+        msg.timestamp = self.now
+        self.bus.send(msg)
+
+    def _did(self, did: int) -> object:
+        """The value of a data identifier of :data:`tcu.diag.uds.DIDS` now."""
+        c, cmd, meas = self.controller, self.last_command, self.last_measurement
+        learnt = getattr(c, "learnt", None)
+        if did == 0xF187:
+            return PART_NUMBER
+        if did == 0xF189:
+            try:
+                return "mhev-launch-hil " + version("mhev-launch-hil")
+            except PackageNotFoundError:
+                return "mhev-launch-hil"
+        if did == 0xF18C:
+            return SERIAL_NUMBER
+        if did == 0xF190:
+            return BENCH_VIN
+        if did == 0xD101:
+            return cmd.theta_cm_hat if cmd is not None else getattr(c, "theta_cm_hat", None)
+        if did == 0xD102:
+            return ((learnt.T_NA, learnt.tau_tb, learnt.clutch_scale, learnt.kiss_shift_mm) if learnt is not None
+                    else (None,) * 4)
+        if did == 0xD103:
+            return learnt.launches if learnt is not None else 0
+        if did == 0xD104:
+            by = dict.fromkeys(("Format", "Auth", "Replay", "E2E", "Range", "Masquerade"), 0)
+            for (_fid, kind), n in self.events.items():
+                by[SEC_EVENT_CLASS.get(kind, "Format")] += n
+            return tuple(by.values())
+        if did == 0xD110:
+            return meas.omega_e if meas is not None else None
+        if did == 0xD111:
+            return meas.omega_c if meas is not None else None
+        if did == 0xD112:
+            return int(self.phase)
+        if did == 0xD113:
+            return self._soc()
+        raise KeyError(did)
+
+    def _soc(self) -> float | None:
+        bms = self.latest.get("BMS_Status")
+        return None if bms is None else bms["StateOfCharge"]
+
+    def poll(self) -> int:
+        n = super().poll()
+        if self.diag.busy:
+            self.diag.process()
+        return n
 
     def on_frame(self, msg: can.Message) -> None:
+        if msg.arbitration_id in self._diag_ids and not msg.is_extended_id and frame_fault(msg) is None:
+            self.diag.on_frame(msg)  # a tester's request or flow control: ISO-TP, no E2E, no SecOC
+            return
         if self._clock is not None:
             now = self._clock()
             age = self._wall() - msg.timestamp
@@ -237,9 +321,14 @@ class TcuNode(BusNode):
         self.lateness_s = late
         meas = measurement(self.latest, t, *self.input_status(t + late))
         self.steps += 1
+        before = self.phase
         cmd = self.controller.step(meas)
         self.last_measurement, self.last_command = meas, cmd
         self.send_command(cmd, meas.t)  # also sets the clock frames are stamped with until the next step
+        self._monitors.step(meas, cmd, self.rx, t + late, self.events, self.event_count, self._soc(), before)
+        self.uds.tick(t)
+        if self.diag.busy:
+            self.diag.process()
         return cmd
 
     def send_command(self, cmd: TcuCommand, t: float) -> None:

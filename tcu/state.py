@@ -9,7 +9,9 @@ own model of eq. (5) with the clutch open (β = 0: convection to the bell housin
 any length of time (:class:`tcu.control.thermal_observer.ThermalObserver` steps by the matrix
 exponential). It also holds the adaptation (:class:`tcu.control.adaptation.Learnt`: the engine's torque
 build-up, the clutch's friction level and kiss point), kept as learnt and bounded by the envelope when
-read (a file of version 1, before adaptation, has none: the nominal models).
+read (a file of version 1, before adaptation, has none: the nominal models), and (version 3) the fault memory
+(:class:`tcu.diag.dtc.FaultMemory`: each DTC's status byte, counters and snapshot; a file of version 1 or 2 has
+none: a memory never used, every DTC cleared).
 """
 from __future__ import annotations
 
@@ -23,11 +25,14 @@ from dbc.config import ConfigError, MissingFile, read_text
 
 from .control.adaptation import Learnt
 from .control.thermal_observer import ThermalObserver
+from .diag.dtc import SNAPSHOT_KEYS
 from .params import ThermalParams
 
 __all__ = ["SavedEstimate", "load_state", "save_state", "cooled"]
 
-_VERSION = 2
+_VERSION = 3
+#: what the file keeps of each DTC, the integers with their range (:meth:`tcu.diag.dtc.DtcRecord.as_dict`)
+_DTC_INTS = {"status": 255, "occurrences": 255, "failed_cycles": 255, "aging": 255}
 #: the adaptation's keys in the file (:class:`tcu.control.adaptation.Learnt`'s fields)
 _LEARNT = ("T_NA", "tau_tb", "clutch_scale", "kiss_shift_mm", "launches")
 #: temperatures a saved estimate may hold, °C: the DBC range of ``TCU_Status.ClutchTempEstimate``
@@ -36,12 +41,14 @@ _THETA_RANGE = (-40.0, 400.0)
 
 @dataclass(frozen=True)
 class SavedEstimate:
-    """θ̂_b, θ̂_cm, θ̂_fs (°C) as saved at ``saved_at`` (Unix time, s), and what was learnt (None: nothing, a
-    version 1 file)."""
+    """θ̂_b, θ̂_cm, θ̂_fs (°C) as saved at ``saved_at`` (Unix time, s), what was learnt (None: nothing, a
+    version 1 file) and the fault memory (DTC code in hex -> record; None: every DTC cleared, or a file of version 1
+    or 2)."""
 
     theta: tuple[float, float, float]
     saved_at: float
     learnt: Learnt | None = None
+    dtcs: dict[str, dict] | None = None
 
 
 def load_state(path: str | Path) -> SavedEstimate | None:
@@ -57,8 +64,8 @@ def load_state(path: str | Path) -> SavedEstimate | None:
     except json.JSONDecodeError as exc:
         raise ConfigError(f"{path}: not a TCU state file ({exc}); delete it to start from the ambient estimate") from None
     try:
-        if doc["version"] not in (1, _VERSION):
-            raise ValueError(f"version {doc['version']!r}, expected 1 or {_VERSION}")
+        if doc["version"] not in (1, 2, _VERSION):
+            raise ValueError(f"version {doc['version']!r}, expected 1 to {_VERSION}")
         theta = tuple(float(doc[k]) for k in ("theta_b_C", "theta_cm_C", "theta_fs_C"))
         saved_at = float(doc["saved_at_unix_s"])
         lo, hi = _THETA_RANGE
@@ -71,21 +78,51 @@ def load_state(path: str | Path) -> SavedEstimate | None:
             if not all(map(math.isfinite, values)):
                 raise ValueError("learnt values must be finite")
             learnt = Learnt(*values[:4], launches=int(values[4]))
+        dtcs = _dtcs(doc["dtcs"]) if doc["version"] >= 3 and "dtcs" in doc else None
     except (KeyError, TypeError, ValueError) as exc:
         raise ConfigError(f"{path}: not a TCU state file ({exc}); expected keys version, theta_b_C, theta_cm_C, "
-                          f"theta_fs_C, saved_at_unix_s and (version 2) learnt with {', '.join(_LEARNT)}") from None
-    return SavedEstimate(theta, saved_at, learnt)  # type: ignore[arg-type]
+                          f"theta_fs_C, saved_at_unix_s, (version 2) learnt with {', '.join(_LEARNT)} and (version 3) "
+                          f"dtcs, by code, with {', '.join(_DTC_INTS)}, snapshot") from None
+    return SavedEstimate(theta, saved_at, learnt, dtcs)  # type: ignore[arg-type]
+
+
+def _dtcs(got: dict) -> dict[str, dict]:
+    """The fault memory of a version 3 file, checked: codes of 3 bytes, counters in their range, a snapshot of
+    finite numbers (or null)."""
+    out = {}
+    for key, r in got.items():
+        code = int(key, 0)
+        if not 0 < code <= 0xFFFFFF:
+            raise ValueError(f"dtcs: code {key!r}: expected 3 bytes")
+        rec = {}
+        for k, hi in _DTC_INTS.items():
+            v = r[k]
+            if not isinstance(v, int) or not 0 <= v <= hi:
+                raise ValueError(f"dtcs.{key}.{k}: expected an integer 0..{hi}, got {v!r}")
+            rec[k] = v
+        snap = r["snapshot"]
+        if snap is not None:
+            snap = {k: (None if snap[k] is None else float(snap[k])) for k in SNAPSHOT_KEYS}
+            if not all(v is None or math.isfinite(v) for v in snap.values()) or snap["phase"] is None:
+                raise ValueError(f"dtcs.{key}.snapshot: expected finite numbers (or null) for {', '.join(SNAPSHOT_KEYS)}")
+            snap["phase"] = int(snap["phase"])
+        rec["snapshot"] = snap
+        out[f"0x{code:06X}"] = rec
+    return out
 
 
 def save_state(path: str | Path, theta: tuple[float, float, float], now_unix_s: float,
-               learnt: Learnt | None = None) -> None:
-    """Write the estimate and what was learnt atomically (a TCU killed while writing leaves the previous file)."""
+               learnt: Learnt | None = None, dtcs: dict[str, dict] | None = None) -> None:
+    """Write the estimate, what was learnt and the fault memory (:meth:`tcu.diag.dtc.FaultMemory.as_dict`)
+    atomically (a TCU killed while writing leaves the previous file)."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     doc = {"version": _VERSION, "theta_b_C": theta[0], "theta_cm_C": theta[1], "theta_fs_C": theta[2],
            "saved_at_unix_s": now_unix_s}
     if learnt is not None:
         doc["learnt"] = {k: getattr(learnt, k) for k in _LEARNT}
+    if dtcs:  # a memory with every DTC cleared writes none
+        doc["dtcs"] = dtcs
     tmp.write_text(json.dumps(doc, indent=2) + "\n")
     os.replace(tmp, path)
 

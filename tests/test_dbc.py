@@ -44,15 +44,25 @@ MANAGEMENT = {0x6F0: ("SEC_FvChallenge", "Challenge"), 0x6F1: ("TCU_FvSync", "Fv
               0x6F3: ("CLU_FvSync", "FvSync"), 0x6F4: ("INV_FvSync", "FvSync"), 0x6F5: ("VEH_FvSync", "FvSync"),
               0x6F6: ("BMS_FvSync", "FvSync")}
 
+#: UDS on ISO-TP (issue 25): OBD's functional id and the transmission's physical pair, classic 8-byte frames
+DIAG = {0x7DF: ("DIAG_Functional", "Functional"), 0x7E1: ("TCU_DiagRequest", "Request"),
+        0x7E9: ("TCU_DiagResponse", "Response")}
+
 
 def test_matrix_is_design_section_4():
     db = load_database()
     codec = Codec()
-    assert {m.frame_id for m in db.messages} == set(MATRIX) | set(MANAGEMENT)
+    assert {m.frame_id for m in db.messages} == set(MATRIX) | set(MANAGEMENT) | set(DIAG)
     data_ids, secoc_ids = [], []
     for m in db.messages:
         if m.frame_id in MANAGEMENT:
             assert (m.name, codec.by_name[m.name].management) == MANAGEMENT[m.frame_id] and not m.cycle_time
+            continue
+        if m.frame_id in DIAG:  # no cycle time, no E2E, no SecOC: ISO-TP frames of a tester and the TCU
+            spec = codec.by_name[m.name]
+            assert (m.name, spec.diag) == DIAG[m.frame_id]
+            assert (m.length, m.is_fd, m.cycle_time, spec.data_id, spec.secoc) == (8, False, None, None, None)
+            assert [(s.name, s.start, s.length) for s in m.signals] == [(f"DiagByte{i}", 8 * i, 8) for i in range(8)]
             continue
         name, sender, payload = MATRIX[m.frame_id]
         secured = name in SECURED
@@ -84,6 +94,9 @@ def test_hil_frames_never_addressed_to_the_tcu():
     tcu_rx = {s.name for s in codec.received_by("TCU")}
     assert tcu_rx == {"ECM_Status", "CLU_Status", "INV_Status", "INV_Thermal", "BMS_Status", "VEH_Speeds", "VEH_RoadLoad",
                       "DRV_Request"}
+    # its diagnostics apart from the application's messages, and answered by no other node
+    assert {r: s.name for r, s in codec.diagnostics("TCU").items()} == {r: n for n, r in DIAG.values()}
+    assert all(codec.diagnostics(n) == {} for n in ("ECM", "CLUTCH_ACT", "EM_INV", "PLANT", "BMS"))
 
 
 def test_canmatrix_reads_the_same_matrix():

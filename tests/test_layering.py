@@ -85,7 +85,7 @@ def test_the_parameter_file_loader_needs_only_the_set_points_of_the_controller()
 
 def test_every_dbc_node_but_the_tcu_is_an_emulator_in_the_registry():
     codec = Codec()
-    senders = {s.sender for s in codec.by_name.values()}
+    senders = {s.sender for s in codec.by_name.values() if s.diag is None}  # a tester's requests: from outside
     assert {n.dbc_node for n in NODES} == senders - {"TCU"}
     assert len({n.name for n in NODES}) == len(NODES)
 

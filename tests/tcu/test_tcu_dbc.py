@@ -25,8 +25,10 @@ def test_enums_are_the_dbc_value_tables(enum, message, signal):
     assert {int(k): v for k, v in table.items()} == {m.value: m.name for m in enum}
 
 
-#: the application's messages: not SecOC's own (its freshness challenge and syncs, dbc/secoc.py)
-FRAMES = [f for f in DB.frames if f.attribute("SecOCManagement", DB) in (None, "None")]
+#: the application's messages: not SecOC's own (its freshness challenge and syncs, dbc/secoc.py), not the
+#: diagnostics (UDS on ISO-TP, tcu/diag/link.py)
+FRAMES = [f for f in DB.frames if f.attribute("SecOCManagement", DB) in (None, "None")
+          and f.attribute("DiagRequest", DB) in (None, "No") and f.attribute("DiagResponse", DB) in (None, "No")]
 
 
 def test_receive_and_transmit_sets_are_the_dbcs():
