@@ -41,7 +41,7 @@ from typing import Callable
 
 from .dtc import STATUS_AVAILABILITY, FaultMemory
 
-__all__ = ["UdsServer", "DIDS", "SNAPSHOT_DIDS", "encode_did", "NRC", "P2_MS", "P2_STAR_MS", "S3_S"]
+__all__ = ["UdsServer", "DIDS", "SNAPSHOT_DIDS", "encode_did", "decode_did", "NRC", "P2_MS", "P2_STAR_MS", "S3_S"]
 
 DEFAULT_SESSION, EXTENDED_SESSION = 0x01, 0x03
 P2_MS, P2_STAR_MS = 50, 5000
@@ -105,6 +105,30 @@ def encode_did(did: int, v) -> bytes:
         return bytes((_u(v, 1, 0, 8),))
     if did == 0xD113:
         return bytes((_u(v, 0.5, 0, 8),))
+    raise KeyError(did)
+
+
+def decode_did(did: int, data: bytes):
+    """The value :func:`encode_did` encoded (a tester's side of :data:`DIDS`; None for an all-ones "not
+    available"); ``data`` of the DID's length."""
+    if did in (0xF187, 0xF189, 0xF18C, 0xF190):
+        return data.decode("ascii").rstrip()
+    na = lambda raw, bits, scale, offset=0.0: None if raw == (1 << bits) - 1 else raw * scale + offset  # noqa: E731
+    if did == 0xD101:
+        return na(struct.unpack(">H", data)[0], 16, 0.01, -40.0)
+    if did == 0xD102:
+        T_NA, tau_tb, scale, shift = struct.unpack(">HHHh", data)
+        return (na(T_NA, 16, 0.1), na(tau_tb, 16, 0.001), na(scale, 16, 1e-4), None if shift == 0x7FFF else shift * 1e-3)
+    if did == 0xD103:
+        return struct.unpack(">H", data)[0]
+    if did == 0xD104:
+        return dict(zip(("Format", "Auth", "Replay", "E2E", "Range", "Masquerade"), struct.unpack(">6H", data)))
+    if did in (0xD110, 0xD111):
+        return na(struct.unpack(">H", data)[0], 16, 0.01)
+    if did == 0xD112:
+        return data[0]
+    if did == 0xD113:
+        return na(data[0], 8, 0.5)
     raise KeyError(did)
 
 
