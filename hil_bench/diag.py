@@ -77,3 +77,73 @@ def read_dtcs(client, mask: int = 0xFF) -> list[dict]:
     """Every DTC whose status has a bit of ``mask``, as ``{code: "0x...", status: int}`` (ReadDTCInformation 0x02)."""
     resp = client.get_dtc_by_status_mask(mask)
     return [{"code": f"0x{d.id:06X}", "status": d.status.get_byte_as_int()} for d in resp.service_data.dtcs]
+
+
+class LockstepTester:
+    """A tester polled like a node of a lockstep run (an ``extra`` node of :func:`ecu_emulators.runner.run_lockstep`):
+    it sends the UDS requests of ``script`` (``(t, request bytes)``, ``t`` in simulated seconds: it counts the
+    plant's ``VEH_Speeds`` frames, one a tick) over ``can-isotp``'s non-threaded stack, and keeps every response,
+    ``(t, request, response)``: deterministic, as the run is. Requests are best built with udsoncan
+    (``udsoncan.services.X.make_request(...).get_payload()``) and responses read with
+    ``udsoncan.Response.from_payload``. :meth:`exchange` sends one request after the run, pumping the TCU.
+    """
+
+    def __init__(self, bus: can.BusABC, codec: Codec | None = None, script=(), node: str = "TCU",
+                 tick_s: float | None = None) -> None:
+        import collections
+
+        codec = codec or Codec()
+        roles = codec.diagnostics(node)
+        self.bus = bus
+        self.script = sorted(script, key=lambda r: r[0])
+        self.responses: list[tuple[float, bytes, bytes]] = []
+        self._trigger = codec.by_name["VEH_Speeds"].frame_id
+        self._resp_id = roles["Response"].frame_id
+        self._tick_s = tick_s or codec.tick_s
+        self.ticks = 0
+        self._rx: collections.deque = collections.deque()
+        self._pending: bytes | None = None
+        addr = isotp.Address(isotp.AddressingMode.Normal_11bits, txid=roles["Request"].frame_id, rxid=self._resp_id)
+        self.stack = isotp.TransportLayerLogic(lambda timeout: self._rx.popleft() if self._rx else None,
+                                               lambda m: bus.send(can.Message(arbitration_id=m.arbitration_id,
+                                                                              data=bytes(m.data), is_extended_id=False)),
+                                               addr, params=isotp_params(max_frame_size=4095))
+
+    @property
+    def t(self) -> float:
+        return self.ticks * self._tick_s
+
+    def poll(self) -> int:
+        n = 0
+        while True:
+            msg = self.bus.recv(0.0)
+            if msg is None:
+                break
+            n += 1
+            if msg.arbitration_id == self._trigger:
+                self.ticks += 1
+            elif msg.arbitration_id == self._resp_id:
+                self._rx.append(isotp.CanMessage(arbitration_id=msg.arbitration_id, dlc=len(msg.data),
+                                                 data=bytes(msg.data)))
+        self.stack.process()
+        resp = self.stack.recv()
+        if resp is not None and self._pending is not None:
+            self.responses.append((self.t, self._pending, bytes(resp)))
+            self._pending = None
+        if self._pending is None and self.script and self.script[0][0] <= self.t + 1e-9:
+            self._pending = self.script.pop(0)[1]
+            self.stack.send(self._pending)
+            self.stack.process()
+        return n
+
+    def exchange(self, request: bytes, pump, rounds: int = 2000) -> bytes | None:
+        """Send ``request`` now and return its response (None: none within ``rounds`` of ``pump()``, which
+        must let the TCU handle its frames, e.g. ``tcu.poll``)."""
+        self.script.insert(0, (0.0, request))
+        start = len(self.responses)
+        for _ in range(rounds):
+            self.poll()
+            pump()
+            if len(self.responses) > start:
+                return self.responses[-1][2]
+        return None
