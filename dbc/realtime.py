@@ -65,11 +65,14 @@ class RtStats:
         self._deadline = deadline
         self._cpu_start = time.thread_time()
 
-    def end(self, t: float) -> None:
-        """The task ends at ``t``; past the next deadline (or one period after its start) it overran."""
+    def end(self, t: float, cpu_s: float | None = None) -> None:
+        """The task ends at ``t``; past the next deadline (or one period after its start) it overran.
+
+        :param cpu_s: the task's CPU time, s, when the caller measured it itself (a task timed after it ran,
+            as the TCU's step is: :attr:`tcu.bus_io.TcuNode.step_cpu_s`); default: since :meth:`start`."""
         self.ticks += 1
         self.exec_time.append(t - self._start)
-        cpu = time.thread_time() - self._cpu_start
+        cpu = time.thread_time() - self._cpu_start if cpu_s is None else cpu_s
         self.cpu_time.append(cpu)
         if cpu > self.period_s:
             self.cpu_overruns += 1
@@ -107,8 +110,11 @@ class RtStats:
         r = self.report()
         if not self.paced():
             median_ms = float(np.median(self.intervals)) * 1e3
+            cpu = r["task_cpu_us"]
             return (f"{self.name}: {r['ticks']} ticks, not paced by the wall clock (a median {median_ms:.2f} ms "
-                    f"apart for a {self.period_s * 1e3:g} ms period: lockstep), so no real-time figures")
+                    f"apart for a {self.period_s * 1e3:g} ms period: lockstep), so no real-time figures; "
+                    f"{r['cpu_overruns']} overruns in CPU time"
+                    + (f", task CPU p50/p99/max {cpu['p50']:.0f}/{cpu['p99']:.0f}/{cpu['max']:.0f} us" if cpu else ""))
         parts = [f"{self.name}: {r['ticks']} ticks, {r['overruns']} overruns ({r['cpu_overruns']} in CPU time)"]
         for key, label in (("period_jitter_us", "period jitter"), ("latency_us", "latency"), ("exec_us", "task"),
                            ("task_cpu_us", "task CPU")):

@@ -267,7 +267,7 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr)
         last_phase[0] = phase
         stats.start(t_start)
-        stats.end(t_done)
+        stats.end(t_done, cpu_s=node.step_cpu_s)
         if msg is not None:
             wall_rx = time.time() - (t_done - t_start)
             queued = wall_rx - msg.timestamp if abs(wall_rx - msg.timestamp) < 1.0 else 0.0
@@ -306,6 +306,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"tcu: {node.steps} control steps ({node.fallback_steps} on DRV_Request, {watchdog_steps} by the "
               f"watchdog); {node.rx.counts.line()}", file=sys.stderr)
         print(stats.report_line(), file=sys.stderr)
+        d = node.diag
+        if d.frames_in:
+            errors = ", ".join(f"{k} {n}" for k, n in sorted(d.errors.items())) or "none"
+            print(f"tcu: diagnostics: {d.frames_in} frames in, {d.frames_out} out, {node.uds.requests} UDS requests; "
+                  f"ISO-TP errors: {errors}; longest turn {d.cpu_max_s * 1e6:.0f} us CPU", file=sys.stderr)
         if keys is not None:
             print("tcu: SecOC: " + (f"the freshness of every input known {1000 * (node.synced_at - announced):.0f} ms "
                                     f"after start-up" if node.synced_at is not None else

@@ -210,6 +210,8 @@ class TcuNode(BusNode):
         self.diag = DiagLink(self.uds, self._send_diag, lambda: self.steps * self.period_s,
                              roles["Request"].frame_id, roles["Response"].frame_id, roles["Functional"].frame_id)
         self._diag_ids = frozenset(self.diag.ids)
+        #: CPU time of the last control step, s
+        self.step_cpu_s = 0.0
 
     @property
     def phase(self) -> LaunchPhase:
@@ -308,7 +310,9 @@ class TcuNode(BusNode):
         return lost, bad, awaiting
 
     def control_step(self) -> TcuCommand:
-        """One 10 ms task: input validity, measurement, controller, four frames out."""
+        """One 10 ms task: input validity, measurement, controller, four frames out, the monitors' reports
+        (its CPU time in :attr:`step_cpu_s`)."""
+        cpu0 = time.thread_time()
         t = self.steps * self.period_s
         # real time: every input is older by the time the trigger frame waited, as far as the step clock is
         # behind the wall clock (a watchdog step has no trigger: its own deadline says it is late)
@@ -329,6 +333,7 @@ class TcuNode(BusNode):
         self.uds.tick(t)
         if self.diag.busy:
             self.diag.process()
+        self.step_cpu_s = time.thread_time() - cpu0
         return cmd
 
     def send_command(self, cmd: TcuCommand, t: float) -> None:
