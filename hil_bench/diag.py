@@ -17,7 +17,8 @@ from dbc.codec import Codec
 from tcu.diag.link import isotp_params
 from tcu.diag.uds import DIDS, decode_did
 
-__all__ = ["open_tester", "client_config", "read_dtcs", "UDSONCAN_MISSING"]
+__all__ = ["open_tester", "client_config", "read_dtcs", "LockstepTester", "dtcs_of", "read_dtcs_after_run",
+           "FAILED_MASK", "UDSONCAN_MISSING", "udsoncan_available"]
 
 UDSONCAN_MISSING = "udsoncan is not installed: pip install 'mhev-launch-hil[diag]' (the UDS tester)"
 
@@ -30,6 +31,15 @@ def _udsoncan():
     except ImportError:  # the diag extra
         raise ImportError(UDSONCAN_MISSING) from None
     return udsoncan, Client, PythonIsoTpConnection
+
+
+def udsoncan_available() -> bool:
+    """udsoncan (the ``diag`` extra) can be imported."""
+    try:
+        _udsoncan()
+    except ImportError:
+        return False
+    return True
 
 
 def client_config(timeout_s: float = 2.0) -> dict:
@@ -147,3 +157,39 @@ class LockstepTester:
             if len(self.responses) > start:
                 return self.responses[-1][2]
         return None
+
+
+#: the status bits of a DTC that failed since the last clear, now or before (hil-launch reads these):
+#: testFailed, ...ThisOperationCycle, pending, confirmed, ...SinceLastClear, warningIndicatorRequested
+FAILED_MASK = 0xAF
+
+
+def dtcs_of(payload: bytes) -> list[dict]:
+    """The DTCs of a ReadDTCInformation 0x02 response, as ``{code: "0x...", status: int}`` (udsoncan's parse)."""
+    udsoncan, _, _ = _udsoncan()
+    from udsoncan import services
+
+    resp = udsoncan.Response.from_payload(payload)
+    if not resp.positive:
+        raise ValueError(f"ReadDTCInformation refused: NRC 0x{resp.code:02X} ({resp.code_name})")
+    rdtci = services.ReadDTCInformation
+    rdtci.interpret_response(resp, subfunction=rdtci.Subfunction.reportDTCByStatusMask)
+    return [{"code": f"0x{d.id:06X}", "status": d.status.get_byte_as_int()} for d in resp.service_data.dtcs]
+
+
+def read_dtcs_after_run(new_bus, tcu, codec: Codec | None = None, mask: int = FAILED_MASK) -> list[dict]:
+    """At the end of a lockstep run: a tester on a bus of its own (``new_bus(**kw)``) asks the TCU for its DTCs
+    whose status has a bit of ``mask`` (ReadDTCInformation 0x02) and waits for the answer, the TCU pumped by its
+    own ``poll``.
+
+    :raises ImportError: udsoncan is not installed (:data:`UDSONCAN_MISSING`).
+    :raises RuntimeError: the TCU did not answer.
+    """
+    _udsoncan()
+    codec = codec or Codec()
+    resp_id = codec.diagnostics("TCU")["Response"].frame_id
+    bus = new_bus(can_filters=[{"can_id": resp_id, "can_mask": 0x7FF, "extended": False}])
+    payload = LockstepTester(bus, codec).exchange(bytes((0x19, 0x02, mask)), tcu.poll)
+    if payload is None:
+        raise RuntimeError("the TCU did not answer ReadDTCInformation")
+    return dtcs_of(payload)

@@ -32,8 +32,11 @@ from tcu.control import CONTROLLERS, make_controller
 from tcu.params import DEFAULT_TCU_PARAMS, load_tcu_params
 from tcu.state import load_state, save_state
 
+from tcu.diag.dtc import FaultMemory, format_dtc, load_dtc_table
+
 from . import figures
 from .blueprint import launch_blueprint, series_styles
+from .diag import UDSONCAN_MISSING, udsoncan_available
 from .launch import LaunchRun
 
 PAPER_SCENARIOS = ("paper-1", "paper-2")
@@ -87,6 +90,10 @@ def format_table(runs: list[dict], comparisons: list[dict], controllers: list[di
                      f"{r['omega_e_min_rad_s']:7.1f} {r['constraint_violations']:4d} "
                      f"{fmt(r['lockup_jerk_m_s3'], '6.1f'):>6s} {fmt(r['lurch_m_s2'], '5.2f'):>5s} "
                      f"{fmt(r['jerk_max_slip_m_s3'], '6.1f'):>6s}")
+    if any("dtcs" in r for r in runs):  # the DTCs each run's TCU set, as a tester read them (SAE J2012 form)
+        lines[0] += "  DTCs (read through UDS)"
+        for i, r in enumerate(runs):
+            lines[2 + i] += "  " + (" ".join(format_dtc(int(d["code"], 16)) for d in r.get("dtcs", ())) or "none")
     for r in runs:
         if r.get("failure"):
             lines.append(f"{r['scenario']} {r.get('controller', 'mpc')} {r['mode']}: {r['failure']}")
@@ -137,14 +144,20 @@ def _parser() -> argparse.ArgumentParser:
                    help="simulated seconds per run, finite and > 0 (default: the scenario's)")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help="inject a fault in the emulators, repeatable (syntax: python -m ecu_emulators --help)")
+    p.add_argument("--dtcs", action="store_true",
+                   help="read the TCU's DTCs through UDS at the end of every run (a tester on the bus: "
+                        "ReadDTCInformation by status mask 0xAF, the DTCs that failed since the last clear), also "
+                        "without a fault: the table's DTC column and each JSON run's dtcs; with --fault (or a "
+                        "scenario's faults) they are read anyway. Needs udsoncan (pip install -e '.[diag]')")
     p.add_argument("--figures", metavar="DIR", help="write the paper's Figs. 4-9 as PNG files into DIR (created if "
                    "missing; its parent must exist): per scenario the speeds with their set points, the torques "
                    "reduced to the engine shaft and the clutch temperature, ICE and HEV overlaid, of the first "
                    "controller; needs matplotlib (pip install -e '.[figures]')")
     p.add_argument("--tcu-state", metavar="FILE", help="what the TCU learnt of the car (tcu --state's file: the "
-                   "engine's torque build-up, the clutch's friction level and kiss point): read before the first "
-                   "run if it exists, carried from each run to the next in the order they run, written after "
-                   "each; without it every run's TCU starts from its nominal models")
+                   "engine's torque build-up, the clutch's friction level and kiss point) and its fault memory "
+                   "(each run an operation cycle of the DTCs): read before the first run if it exists, carried "
+                   "from each run to the next in the order they run, written after each; without it every run's "
+                   "TCU starts from its nominal models and a cleared fault memory")
     p.add_argument("--params", default=str(DEFAULT_VEHICLE), metavar="FILE", help="vehicle parameter file of the emulators")
     p.add_argument("--tcu-params", default=str(DEFAULT_TCU_PARAMS), metavar="FILE", help="TCU parameter file")
     p.add_argument("--scenarios", default=str(DEFAULT_SCENARIOS), metavar="FILE", help="scenario file")
@@ -210,6 +223,10 @@ def main(argv: list[str] | None = None) -> int:
                 bus.setdefault("fd", True)  # the secured frames are CAN FD
         saved = load_state(args.tcu_state) if args.tcu_state else None
         learnt = saved.learnt if saved is not None else None
+        dtcs = FaultMemory(load_dtc_table(), saved.dtcs if saved is not None else None) if args.tcu_state else None
+        read_dtcs = udsoncan_available()
+        if args.dtcs and not read_dtcs:
+            raise ConfigError(f"--dtcs: {UDSONCAN_MISSING}")
         plan = [(s, m, c) for s in names for c in controllers for m in modes]
         rec = open_recording(args, args.recording_id or f"hil-launch-{uuid.uuid4().hex[:8]}",
                              launch_blueprint([(s, m) for s, m, c in plan if c == controllers[0]]), prog="hil-launch")
@@ -217,6 +234,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"hil-launch: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     print(f"hil-launch: {secoc_banner(keys)}", file=sys.stderr)
+    if not read_dtcs and (faults or any(scenarios[n].faults for n in names)):
+        print(f"hil-launch: the DTCs are not read: {UDSONCAN_MISSING}", file=sys.stderr)
 
     stop_on_signals()
     runs: list[dict] = []
@@ -233,12 +252,14 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.monotonic()
             run = LaunchRun(scenarios[s], m, vehicle, tcu_params, ColumnRecorder(rec, prefix), bus=bus, faults=faults,
                             trace_path=_run_paths(args.log, s, m, len(plan) > 1, c), duration_s=args.duration,
-                            controller=c, keys=keys, tcu_learnt=learnt)
+                            controller=c, keys=keys, tcu_learnt=learnt, tcu_dtcs=dtcs,
+                            read_dtcs=read_dtcs and bool(faults or scenarios[s].faults or args.dtcs))
             summary = {**run.run(), "controller": c}
             raise_if_stopped()  # a signal whose exception the run swallowed: this run is not a finished one
             if args.tcu_state:
                 learnt = run.learnt
-                save_state(args.tcu_state, run.tcu.controller.observer.state, time.time(), learnt)
+                save_state(args.tcu_state, run.tcu.controller.observer.state, time.time(), learnt,
+                           run.tcu.dtcs.as_dict())
             runs.append(summary)
             if args.figures and c == controllers[0]:
                 drawn[(s, m)] = run.frames

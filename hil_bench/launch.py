@@ -28,9 +28,12 @@ from ecu_emulators.scenario import Scenario
 from tcu.bus_io import TcuNode, bus_filter_kwargs
 from tcu.control import make_controller
 from tcu.control.adaptation import Learnt
+from tcu.diag.dtc import FaultMemory
 from tcu.interface import Controller
 from tcu.params import TcuParams
 from tcu.recording import record_command
+
+from .diag import read_dtcs_after_run
 
 __all__ = ["LaunchRun", "tcu_constraints", "FLUSH_TICKS"]
 
@@ -81,6 +84,11 @@ class LaunchRun:
     #: what an earlier TCU learnt of this car (:class:`tcu.control.adaptation.Learnt`); None: nothing yet.
     #: After the run, :attr:`learnt` holds what this run's TCU knows
     tcu_learnt: Learnt | None = None
+    #: the TCU's fault memory to run with (a new operation cycle; :mod:`tcu.diag.dtc`); None: a new one
+    tcu_dtcs: FaultMemory | None = None
+    #: at the end of the run a tester reads the TCU's DTCs through UDS: the summary's ``dtcs``
+    #: (:func:`hil_bench.diag.read_dtcs_after_run`; needs udsoncan, the ``diag`` extra)
+    read_dtcs: bool = False
     summary: dict | None = None
     commands: list = field(default_factory=list)
 
@@ -106,7 +114,8 @@ class LaunchRun:
                                          self.tcu_learnt)
             if self.wrap_controller is not None:
                 controller = self.wrap_controller(controller)
-            tcu = TcuNode(new_bus(**bus_filter_kwargs(cfg["interface"], codec)), codec, controller, keys=self.keys)
+            tcu = TcuNode(new_bus(**bus_filter_kwargs(cfg["interface"], codec)), codec, controller, keys=self.keys,
+                          dtcs=self.tcu_dtcs)
             monitor = BusMonitor(new_bus(), codec, lambda: plant.tick * plant.dt, self.recorder, trace, keys=self.keys)
             rec = self.recorder
 
@@ -128,6 +137,8 @@ class LaunchRun:
             run_lockstep(nodes, duration, extra=extra, on_tick=on_tick)
             monitor.poll()
             self.summary = summarize(monitor.frames, self.scenario.name, self.mode, tcu_constraints(self.tcu_params))
+            if self.read_dtcs:
+                self.summary["dtcs"] = read_dtcs_after_run(new_bus, tcu, codec)
             self.frames = monitor.frames
             self.tcu = tcu
             self.learnt = controller.learnt

@@ -3,6 +3,8 @@ through UDS by a tester on the bus (udsoncan's requests and responses over can-i
 TCU refuses to clear its memory or reset (conditionsNotCorrect)."""
 from __future__ import annotations
 
+import json
+
 import pytest
 import udsoncan
 from udsoncan import services
@@ -13,7 +15,7 @@ from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
 from hil_bench.diag import LockstepTester, client_config
 from hil_bench.launch import LaunchRun
-from tcu.diag.dtc import PDTC, TF, TFSLC, TFTOC, format_dtc
+from tcu.diag.dtc import CDTC, PDTC, TF, TFSLC, TFTOC, WIR, format_dtc
 from tcu.interface import LaunchPhase
 from tcu.params import load_tcu_params
 
@@ -91,3 +93,27 @@ def test_a_healthy_launch_sets_no_dtc():
     resp = _interpret(RDTCI, tester.responses[0][2], subfunction=RDTCI.Subfunction.reportNumberOfDTCByStatusMask)
     assert resp.service_data.dtc_count == 0
     assert summary["lockup_time_s"] is not None
+
+
+def test_hil_launch_reads_the_dtcs_and_two_runs_are_two_operation_cycles(tmp_path):
+    """``hil-launch --fault``: the table's DTC column and each JSON run's ``dtcs`` as a tester read them at the run's
+    end; with ``--tcu-state`` the fault memory goes from run to run, each an operation cycle: the gear check's DTC
+    pending after the first, confirmed (and the warning lamp) after the second; a clean third starts ageing."""
+    from test_hil_launch import _hil
+
+    state = tmp_path / "tcu.json"
+    args = ("--scenario", "paper-2", "--modes", "hev", "--duration", "1.5", "--tcu-state", str(state))
+    gear = "0x170664"
+    seen = []
+    for i, fault in enumerate(("stuck:VEH_Speeds.WheelSpeed@1.0", "stuck:VEH_Speeds.WheelSpeed@1.0", None)):
+        r = _hil(tmp_path, *args, *(("--fault", fault) if fault else ("--dtcs",)), "--json", str(tmp_path / f"{i}.json"))
+        assert r.returncode == (0 if fault else 1), r.stderr  # the clean 1.5 s run does not lock up: status 1
+        (run,) = json.loads((tmp_path / f"{i}.json").read_text())["runs"]
+        status = {d["code"]: d["status"] for d in run["dtcs"]}
+        seen.append(status[gear])
+        assert "DTCs (read through UDS)" in r.stdout and "P1706-64" in r.stdout
+    assert seen[0] == TF | TFTOC | PDTC | TFSLC
+    assert seen[1] == TF | TFTOC | PDTC | CDTC | TFSLC | WIR
+    assert seen[2] == PDTC | CDTC | TFSLC | WIR  # passed in the third cycle; pending until a cycle completes clean
+    saved = json.loads(state.read_text())
+    assert saved["version"] == 3 and saved["dtcs"][gear]["failed_cycles"] == 2
