@@ -4,6 +4,8 @@ TCU refuses to clear its memory or reset (conditionsNotCorrect)."""
 from __future__ import annotations
 
 import json
+import re
+from pathlib import Path
 
 import pytest
 import udsoncan
@@ -117,3 +119,31 @@ def test_hil_launch_reads_the_dtcs_and_two_runs_are_two_operation_cycles(tmp_pat
     assert seen[2] == PDTC | CDTC | TFSLC | WIR  # passed in the third cycle; pending until a cycle completes clean
     saved = json.loads(state.read_text())
     assert saved["version"] == 3 and saved["dtcs"][gear]["failed_cycles"] == 2
+
+
+SESSION = Path(__file__).resolve().parent.parent / "docs" / "diagnostics_session.py"
+
+
+def test_a_tester_in_another_process_reads_the_tcu_across_processes(tmp_path):
+    """udp_multicast in a private network namespace: the TCU and the emulators as processes (lockstep, the stuck
+    wheel speed at 1.0 s), then the user's udsoncan session of docs/diagnostics.md in a third process."""
+    from netns import run_in_netns
+
+    r = run_in_netns(f"""
+        trap 'kill $(jobs -p) 2> /dev/null || true' EXIT
+        $PY -m tcu $BUS --lockstep --mode hev --theta-0 210 2> tcu.err & T=$!
+        $PY -m ecu_emulators $BUS --lockstep --scenario paper-2 --duration 2.5 \\
+            --fault stuck:VEH_Speeds.WheelSpeed@1.0 2> emu.err
+        $PY {SESSION} > session.out 2> session.err
+        stop $T tcu.err; wait $T || test $? -eq 143
+        cat tcu.err session.err >&2
+    """, tmp_path, timeout=300.0)
+    assert r.returncode == 0, r.stderr
+    out = (tmp_path / "session.out").read_text()
+    lines = out.splitlines()
+    assert "P1706-64 status 0x27" in lines  # the gear check: failed, this cycle, pending, since the last clear
+    assert "'0xD112': 1" in out  # seen while the launch slipped
+    assert re.search(r"^occurrences, aging, failed cycles: \[[1-9]\d*, 0, 1\]$", out, re.M), out
+    assert "MHEVHILBENCH00001" in out
+    assert re.search(r"tcu: diagnostics: \d+ frames in, \d+ out, 5 UDS requests; ISO-TP errors: none", r.stderr), r.stderr
+    print("\n" + out)
