@@ -92,6 +92,7 @@ from dbc.recording import ColumnRecorder, open_recording
 from dbc.secoc import KeyRing, SecOC
 from hil_bench.blueprint import launch_blueprint, series_styles
 from ecu_emulators.emulator import EmulatorNode
+from hil_bench.diag import LockstepTester
 from hil_bench.launch import LaunchRun
 from ecu_emulators.lockstep import Lockstep
 from dbc.monitor import BusMonitor
@@ -232,13 +233,22 @@ def layer_patches(prof: Profiler, interface: str) -> list:
 
 # --------------------------------------------------------------------------- one launch
 class Bench:
-    def __init__(self, scenario: str, mode: str, duration_s: float, tmp: Path, interface: str = "virtual") -> None:
+    def __init__(self, scenario: str, mode: str, duration_s: float, tmp: Path, interface: str = "virtual",
+                 tester_hz: float = 0.0) -> None:
         self.scenario = get_scenario(scenario)
         self.mode, self.duration_s, self.tmp = mode, duration_s, tmp
+        self.tester_hz = tester_hz
         self.vehicle, self.tcu_params = load_vehicle(), load_tcu_params()
         self.n = 0
         self.interface = interface
         self.keys = KeyRing.load()
+
+    def _tester(self, bus):
+        """A diagnostic tester polling the TCU at ``tester_hz`` (issue 25): TesterPresent and a ReadDataByIdentifier
+        of the clutch estimate and the two speeds (a 9-byte response: two frames and a flow control), alternated."""
+        n = int(self.duration_s * self.tester_hz)
+        return LockstepTester(bus, script=[(k / self.tester_hz, b"\x3e\x00" if k % 2 else b"\x22\xd1\x01\xd1\x10\xd1\x11")
+                                           for k in range(n)])
 
     def run(self, logging: bool, patches: list = (), secoc: bool = True) -> dict:
         """One launch; wall times in s. With ``logging``, through a Rerun stream to a fresh .rrd; with ``secoc``,
@@ -258,7 +268,8 @@ class Bench:
         recorder = ColumnRecorder(rec, prefix)
         run = LaunchRun(self.scenario, self.mode, self.vehicle, self.tcu_params, recorder, duration_s=self.duration_s,
                         bus={"interface": self.interface, "channel": f"bench-{uuid.uuid4().hex}",
-                             "preserve_timestamps": True}, keys=self.keys if secoc else None)
+                             "preserve_timestamps": True}, keys=self.keys if secoc else None,
+                        extra_nodes=(self._tester,) if self.tester_hz > 0 else ())
         loop_s = []
 
         def timed_loop(fn):
@@ -389,6 +400,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default="paper-2", help="launch scenario (default paper-2)")
     p.add_argument("--mode", choices=("hev", "ice"), default="hev", help="TCU mode (default hev)")
     p.add_argument("--no-warmup", action="store_true", help="skip the untimed warm-up run of each")
+    p.add_argument("--tester-hz", type=float, default=0.0, metavar="HZ",
+                   help="a diagnostic tester on the bus asks the TCU this often (UDS over ISO-TP: TesterPresent and a "
+                        "ReadDataByIdentifier, alternated); default 0, none")
     p.add_argument("--no-split", action="store_true", help="skip the instrumented runs (cost per tick by node, layer)")
     p.add_argument("--interface", "-i", type=_interfaces, default=list(INTERFACES), metavar="LIST",
                    help=f"python-can interfaces to run the nodes on, comma-separated, of {', '.join(INTERFACES)} "
@@ -420,7 +434,7 @@ def main(argv: list[str] | None = None) -> int:
     summaries: list[dict] = []
     result["config"] = {"scenario": args.scenario, "mode": args.mode, "duration_s": args.duration,
                         "ticks_expected": int(round(args.duration / 0.01)), "runs": args.runs,
-                        "warmup": not args.no_warmup, "interfaces": args.interface,
+                        "warmup": not args.no_warmup, "tester_hz": args.tester_hz, "interfaces": args.interface,
                         "bus": "one python-can bus object per node on one channel, preserve_timestamps",
                         "logging_on": "rerun RecordingStream + FileSink to a temporary .rrd (open_recording)",
                         "logging_off": "ColumnRecorder(None)", "timer": "time.perf_counter",
@@ -430,7 +444,7 @@ def main(argv: list[str] | None = None) -> int:
         for iface in args.interface:
             res: dict = {}
             result["by_interface"][iface] = res
-            b = Bench(args.scenario, args.mode, args.duration, Path(tmp), iface)
+            b = Bench(args.scenario, args.mode, args.duration, Path(tmp), iface, args.tester_hz)
             if not args.no_warmup:
                 log(f"-i {iface}: warm-up ...")
                 b.run(False)

@@ -26,7 +26,10 @@ from ecu_emulators.scenario import get_scenario
 from tcu.interface import Controller, LaunchPhase, TcuCommand, TcuMeasurement
 from tcu.params import load_tcu_params
 
+from tcu.diag.dtc import TFSLC, format_dtc
+
 from .attacks import ATTACKS, run_attack
+from .diag import udsoncan_available
 from .launch import LaunchRun
 
 FAULT_AT_S = 1.0
@@ -48,6 +51,8 @@ class FaultCase:
     :param bound_ms: the documented detection bound, from the fault's start, ms.
     :param by: the plausibility checks expected to detect it (one of them among the first step's
         faults); empty for a bus fault (E2E or timeout).
+    :param sets: the monitors (:mod:`tcu.diag.dtc`) of which one at least must set its DTC, for a bus fault;
+        a plausibility fault's are its ``by`` checks' (:attr:`dtc_monitors`).
     """
 
     spec: str
@@ -55,24 +60,37 @@ class FaultCase:
     reaction: str
     bound_ms: float = BUS_BOUND_MS
     by: tuple[str, ...] = ()
+    sets: tuple[str, ...] = ()
 
     @property
     def detected(self) -> bool:
         return self.reaction != NONE
 
+    @property
+    def dtc_monitors(self) -> tuple[str, ...]:
+        """The monitors whose DTC the fault is documented to set (one of them at least); none for a tolerated one."""
+        return self.sets + tuple(f"plausibility:{b}" for b in self.by)
+
 
 F = FAULT_AT_S
 CASES = (
-    FaultCase(f"drop:VEH_Speeds@{F}+0.2", "lost input: SafeState, EM 0; Standby after 0.5 s settled", SAFE_STATE),
-    FaultCase(f"drop:ECM_Status@{F}+0.2", "lost input: SafeState, EM 0; Standby after 0.5 s settled", SAFE_STATE),
-    FaultCase(f"drop:VEH_RoadLoad@{F}+0.2", "lost input: SafeState, EM 0; Standby after 0.5 s settled", SAFE_STATE),
-    FaultCase(f"freeze-counter:ECM_Status@{F}+0.2", "3 counter errors in a row: SafeState, EM 0; Standby", SAFE_STATE),
-    FaultCase(f"corrupt-crc:VEH_Speeds@{F}+0.2", "3 CRC errors in a row: SafeState, EM 0; Standby", SAFE_STATE),
+    FaultCase(f"drop:VEH_Speeds@{F}+0.2", "lost input: SafeState, EM 0; Standby after 0.5 s settled", SAFE_STATE,
+              sets=("timeout:VEH_Speeds",)),
+    FaultCase(f"drop:ECM_Status@{F}+0.2", "lost input: SafeState, EM 0; Standby after 0.5 s settled", SAFE_STATE,
+              sets=("timeout:ECM_Status",)),
+    FaultCase(f"drop:VEH_RoadLoad@{F}+0.2", "lost input: SafeState, EM 0; Standby after 0.5 s settled", SAFE_STATE,
+              sets=("timeout:VEH_RoadLoad",)),
+    FaultCase(f"freeze-counter:ECM_Status@{F}+0.2", "3 counter errors in a row: SafeState, EM 0; Standby", SAFE_STATE,
+              sets=("e2e_bad:ECM_Status",)),
+    FaultCase(f"corrupt-crc:VEH_Speeds@{F}+0.2", "3 CRC errors in a row: SafeState, EM 0; Standby", SAFE_STATE,
+              sets=("e2e_bad:VEH_Speeds",)),
     FaultCase(f"flip-bits:DRV_Request@{F}+0.2,bits=1,seed=1", "3 CRC errors in a row: SafeState, EM 0; Standby",
-              SAFE_STATE),
-    FaultCase(f"die:ecm@{F}+0.3", "ECM silent: SafeState, EM 0; Standby when it is back", SAFE_STATE),
+              SAFE_STATE, sets=("e2e_bad:DRV_Request",)),
+    FaultCase(f"die:ecm@{F}+0.3", "ECM silent: SafeState, EM 0; Standby when it is back", SAFE_STATE,
+              sets=("timeout:ECM_Status",)),
     FaultCase(f"delay:ECM_Status@{F}+0.5,delay=0.02", "20 ms late: within the timeout, tolerated", NONE),
-    FaultCase(f"delay:ECM_Status@{F}+0.5,delay=0.05", "50 ms late: a gap past the timeout, SafeState", SAFE_STATE),
+    FaultCase(f"delay:ECM_Status@{F}+0.5,delay=0.05", "50 ms late: a gap past the timeout, SafeState", SAFE_STATE,
+              sets=("timeout:ECM_Status",)),
     FaultCase(f"noise:ECM_Status.EngineSpeed@{F}+1,sigma=3,seed=1", "noisy engine speed (3 rad/s): within the "
               "acceleration band, tolerated", NONE),
     FaultCase(f"babble:0x001@{F}+1,rate=2000", "2000 foreign frames/s: dropped unread, tolerated", NONE),
@@ -163,7 +181,7 @@ def run_case(case: FaultCase, vehicle=None, tcu_params=None, scenario: str = "pa
     x_open = tcu_params.clutch_model.x_stroke
     wrap = None if open_clutch_at is None else (lambda c: ClutchOpenedFrom(c, open_clutch_at, x_open))
     run = LaunchRun(get_scenario(scenario), mode, vehicle or load_vehicle(), tcu_params,
-                    faults=(fault,), controller=controller, wrap_controller=wrap)
+                    faults=(fault,), controller=controller, wrap_controller=wrap, read_dtcs=udsoncan_available())
     summary = run.run()
     t0, t1 = fault.start_s, fault.start_s + fault.duration_s
     phase = [(t, v["LaunchPhase"]) for t, n, v in run.frames if n == "TCU_EngineRequest"]
@@ -201,6 +219,9 @@ def run_case(case: FaultCase, vehicle=None, tcu_params=None, scenario: str = "pa
                                      default=None),
         "theta_cm_rise_C": summary["theta_cm_rise_C"],
         "omega_e_min_rad_s": summary["omega_e_min_rad_s"],
+        # the DTCs a tester read through UDS at the run's end (None without udsoncan), and the snapshot of each
+        "dtcs": summary.get("dtcs"),
+        "dtc_snapshots": {f"0x{c:06X}": run.tcu.dtcs.records[c].snapshot for c, _ in run.tcu.dtcs.matching(TFSLC)},
         "tcu_rx_dropped": run.tcu.rx.counts.invalid,
         "tcu_unknown_id": run.tcu.rx.counts.unknown_id,
         "bus_unknown_id": run.monitor.rx.counts.unknown_id,
@@ -214,14 +235,15 @@ def run_case(case: FaultCase, vehicle=None, tcu_params=None, scenario: str = "pa
 def markdown(rows: list[dict]) -> str:
     f = lambda x: "-" if x is None else f"{x:g}"  # noqa: E731
     out = ["| fault | documented reaction | detected by | reaction after | EM 0 after | recovered after fault end "
-           "| lock-up | slip at TCU lock-up | ω_e min | rise | TCU dropped |",
-           "|---|---|---|---|---|---|---|---|---|---|---|"]
+           "| lock-up | slip at TCU lock-up | ω_e min | rise | TCU dropped | DTCs (UDS) |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         by = ", ".join(r["detected_by"]) or ("bus (E2E/timeout)" if r["detected"] else "-")
+        dtcs = "not read" if r["dtcs"] is None else " ".join(format_dtc(int(d["code"], 16)) for d in r["dtcs"]) or "-"
         out.append(f"| `{r['fault']}` | {r['expected']} | {by} | {f(r['reaction_after_ms'])} ms | "
                    f"{f(r['em_zero_after_ms'])} ms | {f(r['recovered_after_fault_end_ms'])} ms | "
                    f"{f(r['lockup_time_s'])} s | {f(r['tcu_lockup_slip_rad_s'])} rad/s | "
-                   f"{f(r['omega_e_min_rad_s'])} rad/s | {f(r['theta_cm_rise_C'])} K | {r['tcu_rx_dropped']} |")
+                   f"{f(r['omega_e_min_rad_s'])} rad/s | {f(r['theta_cm_rise_C'])} K | {r['tcu_rx_dropped']} | {dtcs} |")
     return "\n".join(out)
 
 

@@ -8,6 +8,7 @@ from cantools.autosar.end_to_end import compute_profile2_crc
 from dbc.codec import Codec
 from dbc.config import ConfigError
 from hil_bench.fault_report import CASES, EM_OFF, SAFE_STATE, run_case, table_row
+from tcu.diag.dtc import TFSLC, load_dtc_table
 from ecu_emulators.faults import parse_fault
 from hil_bench.launch import LaunchRun
 from ecu_emulators.params import load_vehicle
@@ -43,6 +44,8 @@ def locked_with_slip_ticks(r) -> int:
         longest = max(longest, run)
     return longest
 
+DTC_TABLE = load_dtc_table()
+
 
 @pytest.mark.parametrize("case", CASES, ids=[c.spec.split("@")[0] + ("-" + c.spec.split(",")[-1] if "," in c.spec else "")
                                              for c in CASES])
@@ -74,6 +77,17 @@ def test_fault_reaction(case):
     if r["tcu_lockup_slip_rad_s"] is not None:
         assert abs(r["tcu_lockup_slip_rad_s"]) <= EPS_LOCK, summary  # never locked up with slip
     assert locked_with_slip_ticks(r) <= LOCKED_SLIP_BOUND_TICKS, summary
+    # the fault memory as a tester reads it through UDS at the run's end: the documented DTC, with its snapshot
+    monitors = {f"0x{d.code:06X}": d.monitor for d in DTC_TABLE.dtcs}
+    failed = {monitors[d["code"]] for d in r["dtcs"] if d["status"] & TFSLC}
+    if case.detected:
+        assert failed & set(case.dtc_monitors), (failed, summary)
+        assert all(r["dtc_snapshots"][f"0x{DTC_TABLE.by_monitor()[m].code:06X}"] is not None
+                   for m in failed & set(case.dtc_monitors)), summary
+    else:  # tolerated: no DTC of a reaction; a bus-security one only for frames the TCU dropped as such
+        # (delay:ECM_Status 20 ms: the late frames fail SecOC's freshness window, counted as auth events)
+        assert all(m.startswith("security:") for m in failed), (failed, summary)
+        assert not failed or summary["tcu_rx_dropped"] > 0, (failed, summary)
     if case.spec.startswith("babble"):
         # every foreign frame was on the bus; the TCU's acceptance filter (inproc applies it on delivery,
         # as a CAN controller does) kept them all out of its receive path
