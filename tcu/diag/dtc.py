@@ -200,6 +200,12 @@ class FaultMemory:
         self._dirty = True
 
     # ------------------------------------------------------------------ monitor reports
+    @property
+    def quiet(self) -> bool:
+        """No DTC failing (or counting its debounce) and every test completed in this cycle: a step without a
+        failure report changes nothing (or ControlDTCSetting is off)."""
+        return not self._active and not self._incomplete or not self.setting_on
+
     def report(self, failing: Iterable[str], ran: Callable[[], Iterable[str]] | None = None,
                snapshot: Callable[[], dict] | None = None) -> None:
         """One step's reports: every monitor in ``failing`` failed; every other monitor that ran passed.

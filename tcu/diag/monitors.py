@@ -39,6 +39,7 @@ class Monitors:
         self._classes = tuple(dict.fromkeys(self.event_class.values()))
         self._events_seen = 0
         self._by_class = dict.fromkeys(self._classes, 0)
+        self._timeouts: dict[str, float] | None = None
 
     def step(self, meas: TcuMeasurement, cmd: TcuCommand, rx: Receiver, now: float,
              events: Mapping[tuple[int, str], int], event_count: int, soc: float | None,
@@ -46,16 +47,21 @@ class Monitors:
         """Report this step: ``now`` the TCU clock (s), ``events``/``event_count`` the node's security events;
         for a snapshot ``soc`` the BMS's state of charge (%; None without one) and ``phase_before`` the launch
         phase the fault was seen in (the phase before this step's reaction to it)."""
-        failing: list[str] = [f"plausibility:{f}" for f in cmd.plausibility_faults]
-        for m in meas.lost_inputs:
-            failing.append(f"timeout:{m}")
-        for m in meas.bad_inputs:
-            failing.append(f"e2e_bad:{m}")
-        if meas.awaiting_inputs and cmd.phase is LaunchPhase.SafeState:  # still missing after the start-up window
-            failing.extend(f"missing:{m}" for m in meas.awaiting_inputs)
+        failing: list[str] = []
+        if cmd.plausibility_faults:
+            failing.extend(f"plausibility:{f}" for f in cmd.plausibility_faults)
+        if not meas.valid:
+            failing.extend(f"timeout:{m}" for m in meas.lost_inputs)
+            failing.extend(f"e2e_bad:{m}" for m in meas.bad_inputs)
+            if meas.awaiting_inputs and cmd.phase is LaunchPhase.SafeState:  # still missing after the start-up window
+                failing.extend(f"missing:{m}" for m in meas.awaiting_inputs)
         last_ok = rx.last_ok_t
-        for m in self.optional:
-            if m in last_ok and rx.timed_out(m, now):
+        timeouts = self._timeouts
+        if timeouts is None:
+            timeouts = self._timeouts = {m: rx.specs_by_name[m].timeout_s + 1e-9 for m in self.optional}
+        for m, limit in timeouts.items():  # Receiver.timed_out of each, inline: every step
+            t = last_ok.get(m)
+            if t is not None and now - t > limit:
                 failing.append(f"timeout:{m}")
         if cmd.safe_state_cause == "measurement_nonfinite":
             failing.append("nonfinite")
@@ -68,6 +74,8 @@ class Monitors:
                     counts[cls] += n
             failing.extend(f"security:{c}" for c in self._classes if counts[c] > self._by_class[c])
             self._by_class = counts
+        if not failing and self.memory.quiet:
+            return  # the healthy step: nothing failing, nothing failed before, every test completed
 
         def ran() -> list[str]:
             out = [f"security:{c}" for c in self._classes] + ["nonfinite"]
