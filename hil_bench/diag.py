@@ -47,7 +47,7 @@ def client_config(timeout_s: float = 2.0) -> dict:
     extended data record's 3 bytes, the request timeout ``timeout_s``."""
     udsoncan, _, _ = _udsoncan()
 
-    class _Codec(udsoncan.DidCodec):
+    class _Codec(udsoncan.DidCodec):  # type: ignore[name-defined]
         def __init__(self, did: int) -> None:
             self.did = did
 

@@ -19,6 +19,7 @@ import json
 import math
 import os
 from dataclasses import dataclass
+from typing import Any
 from pathlib import Path
 
 from dbc.config import ConfigError, MissingFile, read_text
@@ -117,7 +118,7 @@ def save_state(path: str | Path, theta: tuple[float, float, float], now_unix_s: 
     atomically (a TCU killed while writing leaves the previous file)."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    doc = {"version": _VERSION, "theta_b_C": theta[0], "theta_cm_C": theta[1], "theta_fs_C": theta[2],
+    doc: dict[str, Any] = {"version": _VERSION, "theta_b_C": theta[0], "theta_cm_C": theta[1], "theta_fs_C": theta[2],
            "saved_at_unix_s": now_unix_s}
     if learnt is not None:
         doc["learnt"] = {k: getattr(learnt, k) for k in _LEARNT}
