@@ -73,10 +73,12 @@ class DiagLink:
             error_handler=self._error, params=isotp_params(listen_mode=True, max_frame_size=7))
         #: CPU time of the longest single :meth:`process`, s (what a diag frame can cost the TCU's loop)
         self.cpu_max_s = 0.0
+        #: a transfer, a timer or a request is under way: :meth:`process` must run again (an attribute, read
+        #: every step and every poll: with no tester it stays False and nothing of ISO-TP runs)
+        self.busy = False
 
-    @property
-    def busy(self) -> bool:
-        """A transfer, a timer or a request is under way: :meth:`process` must run again."""
+    def _under_way(self) -> bool:
+        """A transfer, a timer or a request is under way in a stack (asked after each :meth:`process`)."""
         p = self._phys
         return (p.transmitting() or p.is_rx_active() or p.available() or self._func.available()
                 or bool(self._rx[False]) or bool(self._rx[True]))
@@ -112,6 +114,7 @@ class DiagLink:
                         self._phys.process()
                     except Exception as exc:  # e.g. a response while the last one is still sent
                         self._error(exc)
+        self.busy = self._under_way()
         dt = time.thread_time() - t0
         if dt > self.cpu_max_s:
             self.cpu_max_s = dt
