@@ -1,9 +1,11 @@
 """Malformed ISO-TP against the running TCU (issue 25): wrong sequence numbers, oversized first frames, flow-control
 abuse and garbage on the diagnostic ids, all through a lockstep launch. The TCU (``tcu --lockstep``, its own loop,
 in this process) never crashes, never overruns its 10 ms step in CPU time (its own counter, ``RtStats``), sends
-the very command frames it sends without the attack, and answers a proper tester afterwards."""
+the very command frames it sends without the attack, answers a proper tester afterwards and keeps its fault
+memory in ``--state``."""
 from __future__ import annotations
 
+import json
 import re
 import threading
 import uuid
@@ -19,6 +21,7 @@ from ecu_emulators.registry import NODE_NAMES
 from ecu_emulators.runner import build_nodes, run_lockstep
 from ecu_emulators.scenario import get_scenario
 from hil_bench.diag import LockstepTester
+from tcu.diag.dtc import load_dtc_table
 
 CODEC = Codec()
 TICKS = 300
@@ -89,7 +92,7 @@ class Attacker:
             s(RESP, b"\x02\x7e\x00\xcc\xcc\xcc\xcc\xcc")
 
 
-def test_malformed_isotp_never_crashes_or_delays_the_tcu(capfd):
+def test_malformed_isotp_never_crashes_or_delays_the_tcu(capfd, tmp_path):
     results = {}
     for attacked in (False, True):
         ch = f"isotp-{uuid.uuid4().hex}"
@@ -116,7 +119,8 @@ def test_malformed_isotp_never_crashes_or_delays_the_tcu(capfd):
 
         attacker = Attacker(new_bus())
         good = LockstepTester(new_bus(), CODEC, [(2.85, b"\x22\xf1\x90"), (2.9, b"\x3e\x00")])
-        extra = [Recorder(), good] + ([attacker] if attacked else [])
+        recorder = Recorder()
+        extra = [recorder, good] + ([attacker] if attacked else [])
         errors: list[BaseException] = []
 
         def emulators():
@@ -127,9 +131,11 @@ def test_malformed_isotp_never_crashes_or_delays_the_tcu(capfd):
 
         th = threading.Thread(target=emulators, daemon=True)
         th.start()
+        state = tmp_path / f"state-{attacked}.json"
         rc = tcu_main.main(["-i", "inproc", "-c", ch, "--lockstep", "--mode", "hev", "--theta-0", "210",
-                            "--max-steps", str(TICKS)])
+                            "--max-steps", str(TICKS), "--state", str(state)])
         th.join(30)
+        recorder.poll()  # the safe command the TCU leaves on the bus when it stops, after the last tick
         for b in buses:
             b.shutdown()
         err = capfd.readouterr().err
@@ -153,6 +159,10 @@ def test_malformed_isotp_never_crashes_or_delays_the_tcu(capfd):
         assert "SafeState" not in err, err
         (_, _, vin), (_, _, present) = good.responses
         assert vin == b"\x62\xf1\x90MHEVHILBENCH00001" and present == b"\x7e\x00"  # a proper tester, afterwards
+        # its fault memory kept for the next key cycle: every test completed and passed, the attack or not
+        saved = json.loads(state.read_text())
+        assert saved["version"] == 3 and len(saved["dtcs"]) == len(load_dtc_table().dtcs)
+        assert {d["status"] for d in saved["dtcs"].values()} == {0}, saved["dtcs"]
         results[attacked] = frames
         if attacked:
             assert attacker.sent > 1000
