@@ -5,7 +5,9 @@ bench's ``HIL_*`` frames), runs the 10 ms control task on each ``VEH_Speeds`` fr
 sends engine-torque/pedal, throwout-bearing and EM-torque requests. An input lost or failing
 its E2E checks puts it in SafeState (EM off, engine idle, clutch held or opened); if the plant
 falls silent for more than 3 periods, a watchdog runs the task every period anyway. It runs
-until interrupted (Ctrl-C, SIGTERM) and leaves a safe command (EM torque 0) on the bus.
+until interrupted (Ctrl-C, SIGTERM) and leaves a safe command (EM torque 0) on the bus. What it detects goes
+into its fault memory (DTCs, kept with --state), which a diagnostic tester reads over UDS on ISO-TP on the same
+bus (TCU_DiagRequest 0x7E1 / TCU_DiagResponse 0x7E9, DIAG_Functional 0x7DF; docs/diagnostics.md).
 """
 from __future__ import annotations
 
