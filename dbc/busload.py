@@ -16,7 +16,11 @@ with bit-rate switch ``CANFD_BRS``). Bits are counted as ISO 11898-1:2015 frames
   frames over the 22 + 8n bits from SOF to the end of the data, 4 of them in the arbitration part.
 
 Event-driven messages (cycle time 0: the SecOC freshness challenge and syncs) are left out: they
-are sent when a node joins, not periodically. ``HIL_Sync`` is counted in lockstep only.
+are sent when a node joins, not periodically. ``HIL_Sync`` is counted in lockstep only. A diagnostic
+tester's traffic (UDS on ISO-TP: the DBC's diagnostic messages, classic 8-byte frames padded) is counted as
+the frames a second it makes (``diag_frames_per_s``): a tester polling at 10 Hz with TesterPresent and a
+three-DID read alternated makes 30 (2 frames for the one, 4 for the other: request, first frame, flow
+control, consecutive frame).
 """
 from __future__ import annotations
 
@@ -62,13 +66,15 @@ def _periodic(codec: Codec, lockstep: bool) -> list[MessageSpec]:
 
 
 def bus_load(codec: Codec, secoc: bool = True, lockstep: bool = True, worst: bool = True,
-             nominal_bps: float | None = None, data_bps: float | None = None) -> float:
-    """The fraction of the bus time the periodic messages take (1.0 = saturated).
+             nominal_bps: float | None = None, data_bps: float | None = None, diag_frames_per_s: float = 0.0) -> float:
+    """The fraction of the bus time the periodic messages take (1.0 = saturated), and a tester's.
 
     :param secoc: secured messages as CAN FD frames with their SecOC trailer (else their PDU, classic).
     :param lockstep: count ``HIL_Sync`` (sent in lockstep only).
     :param worst: worst-case bit stuffing (else none).
     :param nominal_bps, data_bps: bit rates; default the DBC's.
+    :param diag_frames_per_s: a diagnostic tester's ISO-TP frames a second, both ways (the DBC's diagnostic
+        messages' frame each).
     """
     n0, d0 = bitrates(codec)
     nominal_bps, data_bps = nominal_bps or n0, data_bps or d0
@@ -76,6 +82,10 @@ def bus_load(codec: Codec, secoc: bool = True, lockstep: bool = True, worst: boo
     for s in _periodic(codec, lockstep):
         length, fd = s.wire(secoc)
         total += frame_time_s(length, fd, s.brs, nominal_bps, data_bps, worst) / s.cycle_time_s
+    if diag_frames_per_s:
+        diag = next(s for s in codec.by_name.values() if s.diag is not None)
+        length, fd = diag.wire(secoc)
+        total += frame_time_s(length, fd, diag.brs, nominal_bps, data_bps, worst) * diag_frames_per_s
     return total
 
 
@@ -93,6 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     for label, secoc, lockstep, d in rows:
         worst, none = (bus_load(codec, secoc, lockstep, w, nominal, d) for w in (True, False))
         print(f"  {label:50s} {100 * worst:5.1f} % / {100 * none:5.1f} %")
+    worst, none = (bus_load(codec, True, False, w, nominal, data, diag_frames_per_s=30.0) for w in (True, False))
+    print(f"  {'SecOC on, real time, a tester polling at 10 Hz':50s} {100 * worst:5.1f} % / {100 * none:5.1f} %")
     return 0
 
 

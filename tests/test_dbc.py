@@ -155,3 +155,5 @@ def test_bus_load_under_40_percent_at_500_kbit():
     assert on == pytest.approx(100 * (10 * (34 / 500e3 + 153 / 2e6) + 4 * 135 / 500e3) + 20 * (34 / 500e3 + 153 / 2e6))
     # the FD data phase at the arbitration rate would not fit: the bit-rate switch is what makes room for SecOC
     assert bus_load(codec, secoc=True, data_bps=500_000) > 0.40
+    # a tester's ISO-TP frames are classic 8-byte frames, with SecOC too: 30 a second of 135 bits
+    assert bus_load(codec, secoc=True, diag_frames_per_s=30.0) - on == pytest.approx(30 * 135 / 500e3)
