@@ -8,6 +8,7 @@ padded with 0xCC, BS 0, STmin 0) with the DID codecs of :data:`tcu.diag.uds.DIDS
 from __future__ import annotations
 
 import contextlib
+import time
 from typing import Iterator
 
 import can
@@ -77,7 +78,7 @@ def open_tester(bus: can.BusABC, codec: Codec | None = None, node: str = "TCU", 
     roles = (codec or Codec()).diagnostics(node)
     tx = roles["Functional" if functional else "Request"].frame_id
     addr = isotp.Address(isotp.AddressingMode.Normal_11bits, txid=tx, rxid=roles["Response"].frame_id)
-    stack = isotp.CanStack(bus, address=addr, params=isotp_params(max_frame_size=4095))
+    stack = isotp.CanStack(bus, address=addr, params=isotp_params(max_frame_size=4095, wait_func=time.sleep))
     conn = PythonIsoTpConnection(stack)
     with Client(conn, config=client_config(timeout_s)) as client:
         yield client

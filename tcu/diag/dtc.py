@@ -35,6 +35,7 @@ With nothing failing, nothing failed before and every test completed, a step cos
 """
 from __future__ import annotations
 
+import functools
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -87,12 +88,17 @@ class DtcTable:
 
 
 def load_dtc_table(path: str | Path = DEFAULT_DTC_TABLE) -> DtcTable:
-    """The DTC table of ``path``.
+    """The DTC table of ``path`` (read once a process: a table is immutable; every TCU node takes one).
 
     :raises ConfigError: naming the file and the key, for a missing file, bad TOML, a code that is not 3 bytes
         or used twice, a monitor of an unknown kind or listed twice, a debounce or cycle count below 1.
     """
-    path = Path(path)
+    return _load_dtc_table(str(path))
+
+
+@functools.lru_cache(maxsize=8)
+def _load_dtc_table(name: str) -> DtcTable:
+    path = Path(name)
     try:
         doc = tomllib.loads(read_text(path))
     except MissingFile:

@@ -41,9 +41,15 @@ PHYSICAL_RX, RESPONSE_TX, FUNCTIONAL_RX = 0x7E1, 0x7E9, 0x7DF
 
 def isotp_params(**kw) -> dict:
     """The TCU's ISO-TP parameters (module docstring), ``kw`` on top."""
+    # wait_func: what can-isotp's own thread sleeps with between frames; without that thread it is never called,
+    # but the parameters' check calls it once (time.sleep(0.001): 1 ms each time a stack is built and checked)
     return {"stmin": 0, "blocksize": 0, "tx_padding": PADDING, "tx_data_min_length": 8, "tx_data_length": 8,
             "wftmax": 0, "max_frame_size": MAX_REQUEST, "rx_flowcontrol_timeout": 1000,
-            "rx_consecutive_frame_timeout": 1000, "can_fd": False, **kw}
+            "rx_consecutive_frame_timeout": 1000, "can_fd": False, "wait_func": _no_wait, **kw}
+
+
+def _no_wait(seconds: float) -> None:
+    """The stack's sleep: none (it runs in the TCU's loop, which never sleeps for it)."""
 
 
 class DiagLink:
