@@ -147,3 +147,14 @@ def test_a_tester_in_another_process_reads_the_tcu_across_processes(tmp_path):
     assert "MHEVHILBENCH00001" in out
     assert re.search(r"tcu: diagnostics: \d+ frames in, \d+ out, 5 UDS requests; ISO-TP errors: none", r.stderr), r.stderr
     print("\n" + out)
+
+
+def test_a_tester_polling_at_10_hz_changes_nothing_of_the_launch():
+    """TesterPresent and a three-DID read alternated every 100 ms through a whole launch (bench_loop --tester-hz 10):
+    every request answered, the launch's summary the one without a tester."""
+    script = [(k / 10, b"\x3e\x00" if k % 2 else b"\x22\xd1\x01\xd1\x10\xd1\x11") for k in range(40)]
+    run, summary, tester = _run([], script, duration_s=4.0)
+    alone = LaunchRun(get_scenario("paper-2"), "hev", load_vehicle(), load_tcu_params(), duration_s=4.0).run()
+    assert summary == alone
+    assert len(tester.responses) == 40 and all(r[2][0] in (0x62, 0x7E) for r in tester.responses)
+    assert run.tcu.diag.errors == {} and run.tcu.uds.nrcs == {}
