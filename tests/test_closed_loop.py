@@ -78,8 +78,10 @@ def test_tcu_bus_filter_passes_exactly_its_inputs(open_virtual):
     seen = set()
     while (msg := tcu_bus.recv(0.05)) is not None:
         seen.add(codec.by_id[msg.arbitration_id].name)
-    # its inputs, its own ids (a masquerade is seen), SecOC's challenge and the freshness syncs of its inputs' senders
-    assert seen == set(RX_MESSAGES) | set(TX_MESSAGES) | {s.name for s in codec.by_name.values() if s.management}
+    # its inputs, its own ids (a masquerade is seen), SecOC's challenge and the freshness syncs of its inputs' senders,
+    # a tester's diagnostic requests (physical and functional; not its own responses)
+    assert seen == (set(RX_MESSAGES) | set(TX_MESSAGES) | {s.name for s in codec.by_name.values() if s.management}
+                    | {"TCU_DiagRequest", "DIAG_Functional"})
     assert {s.name for s in codec.by_name.values() if s.management} >= {"SEC_FvChallenge", "TCU_FvSync", "BMS_FvSync"}
     assert not any(n.startswith("HIL_") for n in seen)
 

@@ -67,7 +67,9 @@ def test_arbitrary_frames_never_raise_and_are_all_counted(kind, secoc, batch):
             sent += 1
         node.poll()
         c = node.rx.counts
-        assert c.ok + c.invalid + c.repeat + c.secoc + node.ignored == sent
+        # the TCU's diagnostic frames (a tester's ISO-TP on its request ids) are counted by its diagnostics
+        diag = getattr(getattr(node, "diag", None), "frames_in", 0)
+        assert c.ok + c.invalid + c.repeat + c.secoc + node.ignored + diag == sent
         if c.ok == 0:  # nothing valid arrived: nothing may have changed
             assert getattr(node, "latest", {}) == latest0
             assert model_state(node) == state0

@@ -117,7 +117,7 @@ def test_can_trace_reads_back_and_every_frame_decodes(cli_run):
             codec.db.decode_message(msg.arbitration_id, decode_choices=False, data=bytes(msg.data))
             names.add(spec.name)
             n += 1
-        assert names == set(codec.by_name)
+        assert names == {s.name for s in codec.by_name.values() if s.diag is None}  # no tester on this bus
         assert n >= 14 * 400
 
 

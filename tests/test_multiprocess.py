@@ -88,7 +88,8 @@ def check_real_time_run(tmp_path, r):
         codec.db.decode_message(msg.arbitration_id, decode_choices=False, data=bytes(msg.data))
         names.add(codec.by_id[msg.arbitration_id].name)
         n += 1
-    assert names == set(codec.by_name) - {"HIL_Sync"}  # no sync frame in real time
+    # no sync frame in real time, no tester on this bus
+    assert names == {s.name for s in codec.by_name.values() if s.diag is None} - {"HIL_Sync"}
     periodic = [s.name for s in codec.by_name.values() if s.cycle_time_s > 0 and s.name != "HIL_Sync"]
     assert n > sum(350 / codec.every(m) for m in periodic)  # 3.5 s of every message on its cycle time
 
