@@ -78,7 +78,8 @@ def open_tester(bus: can.BusABC, codec: Codec | None = None, node: str = "TCU", 
     roles = (codec or Codec()).diagnostics(node)
     tx = roles["Functional" if functional else "Request"].frame_id
     addr = isotp.Address(isotp.AddressingMode.Normal_11bits, txid=tx, rxid=roles["Response"].frame_id)
-    stack = isotp.CanStack(bus, address=addr, params=isotp_params(max_frame_size=4095, wait_func=time.sleep))
+    stack = isotp.CanStack(bus, address=addr, params=isotp_params(max_frame_size=4095, wait_func=time.sleep,
+                                                                        logger_name="isotp"))
     conn = PythonIsoTpConnection(stack)
     with Client(conn, config=client_config(timeout_s)) as client:
         yield client

@@ -21,6 +21,7 @@ nodes do not receive them: they are frames of the matrix for another node, dropp
 """
 from __future__ import annotations
 
+import logging
 import time
 from collections import deque
 from typing import Callable
@@ -39,13 +40,23 @@ MAX_REQUEST = 64
 PHYSICAL_RX, RESPONSE_TX, FUNCTIONAL_RX = 0x7E1, 0x7E9, 0x7DF
 
 
+#: can-isotp's logger for the TCU's stacks: it warns of every protocol error it meets, which a tester sending
+#: garbage would make a line on stderr a frame (and the cost of writing it); they are counted instead
+#: (:attr:`DiagLink.errors`, ``tcu``'s diagnostics line at its end)
+LOGGER = "tcu.diag.isotp"
+_log = logging.getLogger(LOGGER)
+_log.setLevel(logging.ERROR)
+_log.propagate = False
+_log.addHandler(logging.NullHandler())
+
+
 def isotp_params(**kw) -> dict:
     """The TCU's ISO-TP parameters (module docstring), ``kw`` on top."""
     # wait_func: what can-isotp's own thread sleeps with between frames; without that thread it is never called,
     # but the parameters' check calls it once (time.sleep(0.001): 1 ms each time a stack is built and checked)
     return {"stmin": 0, "blocksize": 0, "tx_padding": PADDING, "tx_data_min_length": 8, "tx_data_length": 8,
             "wftmax": 0, "max_frame_size": MAX_REQUEST, "rx_flowcontrol_timeout": 1000,
-            "rx_consecutive_frame_timeout": 1000, "can_fd": False, "wait_func": _no_wait, **kw}
+            "rx_consecutive_frame_timeout": 1000, "can_fd": False, "wait_func": _no_wait, "logger_name": LOGGER, **kw}
 
 
 def _no_wait(seconds: float) -> None:
@@ -98,22 +109,24 @@ class DiagLink:
         self._rx[functional].append(isotp.CanMessage(arbitration_id=msg.arbitration_id, dlc=len(msg.data),
                                                      data=bytes(msg.data), extended_id=msg.is_extended_id,
                                                      is_fd=msg.is_fd, bitrate_switch=msg.bitrate_switch))
-        self.process()
+        self.process(functional)
 
-    def process(self) -> None:
-        """Advance both ISO-TP stacks and answer every complete request."""
+    def process(self, functional: bool | None = None) -> None:
+        """Advance the ISO-TP stacks and answer every complete request: the physical one always (it sends every
+        response), the functional one when a frame came for it (``functional`` True) or waits in its queue."""
         t0 = time.thread_time()
-        for functional, stack in ((True, self._func), (False, self._phys)):
+        stacks = ((True, self._func), (False, self._phys)) if functional or self._rx[True] else ((False, self._phys),)
+        for func, stack in stacks:
             try:
                 stack.process()
             except Exception as exc:  # never the TCU's loop: the transfer is dropped, the error counted
                 self._error(exc)
                 stack.reset()
-            while True:
+            while stack.available():
                 req = stack.recv()
                 if req is None:
                     break
-                resp = self.server.handle(bytes(req), self._clock(), functional)
+                resp = self.server.handle(bytes(req), self._clock(), func)
                 if resp is not None:
                     try:
                         self._phys.send(resp)
