@@ -8,7 +8,9 @@ held or opened); if the plant falls silent for more than 3 periods, a watchdog r
 period anyway. Behind a lockstep time master (an authentic ``HIL_Sync`` heard, or ``--lockstep``) its
 inputs age in the master's ticks and no watchdog step runs: a master slower than real time changes
 nothing, one silent is said every 2 s. It runs until interrupted (Ctrl-C, SIGTERM) and leaves a safe
-command (EM torque 0) on the bus.
+command (EM torque 0) on the bus. What it detects goes into its fault memory (DTCs, kept with --state),
+which a diagnostic tester reads over UDS on ISO-TP on the same bus (TCU_DiagRequest 0x7E1 /
+TCU_DiagResponse 0x7E9, DIAG_Functional 0x7DF; docs/diagnostics.md).
 """
 from __future__ import annotations
 
@@ -33,6 +35,7 @@ from dbc.secoc import add_secoc_arguments, banner as secoc_banner, keys_from_arg
 from .budget import check_step_budget
 from .bus_io import TRIGGER, TcuNode, bus_filter_kwargs
 from .control.controller import CONTROLLERS, make_controller
+from .diag.dtc import FaultMemory, load_dtc_table
 from .interface import LaunchPhase
 from .params import DEFAULT_TCU_PARAMS, load_tcu_params
 from .recording import record_command
@@ -44,6 +47,8 @@ WATCHDOG_PERIODS = 3
 WAIT_REPORT_S = 2.0
 #: longest single wait in ``recv``, s (how soon a stop request is seen)
 _POLL_S = 0.1
+#: longest single wait in ``recv`` while an ISO-TP transfer is under way, s (its STmin resolution)
+_DIAG_POLL_S = 0.001
 #: steps between two flushes of the recording (0.2 s) and two saves of the --state file (1 s)
 FLUSH_STEPS, STATE_STEPS = 20, 100
 
@@ -136,6 +141,9 @@ def serve(node: TcuNode, bus: can.BusABC, should_stop: Callable[[], bool],
             deadline = max(now + period, t0 + (node.steps + WATCHDOG_PERIODS - 1) * period)
             continue
         wait = _POLL_S if t0 is None or not watching else min(_POLL_S, deadline - now)
+        if node.diag.busy:  # an ISO-TP transfer under way (STmin, a timer): its stack runs every turn
+            node.diag.process()
+            wait = min(wait, _DIAG_POLL_S)
         msg = receive(bus, wait, node.rx.counts)
         if msg is not None:
             handle(msg)
@@ -167,9 +175,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="initial clutch-temperature estimate of the thermal observer, degC, in the range of "
                         "TCU_Status.ClutchTempEstimate (-40..400); overrides --state")
     p.add_argument("--state", metavar="FILE",
-                   help="carry the clutch estimate across runs as a real TCU does across key cycles: read at "
-                        "start (cooled for the time since it was saved, clutch open, by the observer's own "
-                        "eq. (5)), written every second and at the end")
+                   help="carry the clutch estimate, what the TCU learnt and its fault memory (DTCs) across runs as "
+                        "a real TCU does across key cycles: read at start (the estimate cooled for the time since "
+                        "it was saved, clutch open, by the observer's own eq. (5); each run is an operation cycle "
+                        "of the DTCs), written every second and at the end")
     p.add_argument("--lockstep", action="store_true",
                    help="the bus's time master waits for this TCU (python -m ecu_emulators --lockstep, the "
                         "emulators' default): its inputs age in the plant's ticks, not in wall time, and no "
@@ -208,6 +217,7 @@ def main(argv: list[str] | None = None) -> int:
         saved = load_state(args.state) if args.state else None
         theta_0, origin = initial_estimate(args, params, saved)
         learnt = saved.learnt if saved is not None else None
+        dtcs = FaultMemory(load_dtc_table(), saved.dtcs if saved is not None else None)
         if args.connect:
             viewer_address(args.connect)
         keys = keys_from_args(args)
@@ -225,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         controller = make_controller(args.controller, params, args.mode, theta_0, learnt)
         # input ages on the monotonic clock, or in ticks behind a lockstep master
-        node = TcuNode(bus, codec, controller, clock=time.monotonic, keys=keys, lockstep=args.lockstep)
+        node = TcuNode(bus, codec, controller, clock=time.monotonic, keys=keys, lockstep=args.lockstep, dtcs=dtcs)
         check_step_budget(params, args.controller, args.mode, node.period_s)
     except ConfigError as exc:
         bus.shutdown()
@@ -253,7 +263,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def keep_state() -> None:
         if args.state:
-            save_state(args.state, controller.observer.state, time.time(), controller.learnt)
+            save_state(args.state, controller.observer.state, time.time(), controller.learnt, node.dtcs.as_dict())
 
     said_lockstep = [args.lockstep]
 
@@ -275,7 +285,7 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr)
         last_phase[0] = phase
         stats.start(t_start)
-        stats.end(t_done)
+        stats.end(t_done, cpu_s=node.step_cpu_s)
         if msg is not None:
             wall_rx = time.time() - (t_done - t_start)
             queued = wall_rx - msg.timestamp if abs(wall_rx - msg.timestamp) < 1.0 else 0.0
@@ -314,6 +324,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"tcu: {node.steps} control steps ({node.fallback_steps} on DRV_Request, {watchdog_steps} by the "
               f"watchdog); {node.rx.counts.line()}", file=sys.stderr)
         print(stats.report_line(), file=sys.stderr)
+        d = node.diag
+        if d.frames_in:
+            errors = ", ".join(f"{k} {n}" for k, n in sorted(d.errors.items())) or "none"
+            print(f"tcu: diagnostics: {d.frames_in} frames in, {d.frames_out} out, {node.uds.requests} UDS requests; "
+                  f"ISO-TP errors: {errors}; longest turn {d.cpu_max_s * 1e6:.0f} us CPU", file=sys.stderr)
         if keys is not None:
             print("tcu: SecOC: " + (f"the freshness of every input known {1000 * (node.synced_at - announced):.0f} ms "
                                     f"after start-up" if node.synced_at is not None else

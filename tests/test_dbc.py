@@ -45,15 +45,25 @@ MANAGEMENT = {0x6F0: ("SEC_FvChallenge", "Challenge"), 0x6F1: ("TCU_FvSync", "Fv
               0x6F3: ("CLU_FvSync", "FvSync"), 0x6F4: ("INV_FvSync", "FvSync"), 0x6F5: ("VEH_FvSync", "FvSync"),
               0x6F6: ("BMS_FvSync", "FvSync")}
 
+#: UDS on ISO-TP (issue 25): OBD's functional id and the transmission's physical pair, classic 8-byte frames
+DIAG = {0x7DF: ("DIAG_Functional", "Functional"), 0x7E1: ("TCU_DiagRequest", "Request"),
+        0x7E9: ("TCU_DiagResponse", "Response")}
+
 
 def test_matrix_is_design_section_4():
     db = load_database()
     codec = Codec()
-    assert {m.frame_id for m in db.messages} == set(MATRIX) | set(MANAGEMENT)
+    assert {m.frame_id for m in db.messages} == set(MATRIX) | set(MANAGEMENT) | set(DIAG)
     data_ids, secoc_ids = [], []
     for m in db.messages:
         if m.frame_id in MANAGEMENT:
             assert (m.name, codec.by_name[m.name].management) == MANAGEMENT[m.frame_id] and not m.cycle_time
+            continue
+        if m.frame_id in DIAG:  # no cycle time, no E2E, no SecOC: ISO-TP frames of a tester and the TCU
+            spec = codec.by_name[m.name]
+            assert (m.name, spec.diag) == DIAG[m.frame_id]
+            assert (m.length, m.is_fd, m.cycle_time, spec.data_id, spec.secoc) == (8, False, None, None, None)
+            assert [(s.name, s.start, s.length) for s in m.signals] == [(f"DiagByte{i}", 8 * i, 8) for i in range(8)]
             continue
         name, sender, payload = MATRIX[m.frame_id]
         secured = name in SECURED
@@ -90,6 +100,9 @@ def test_hil_frames_never_addressed_to_the_tcu():
     sync = codec.db.get_message_by_name("HIL_Sync")
     assert "TCU" not in sync.get_signal_by_name("SimTick").receivers
     assert "TCU" not in stepping_nodes(codec) and stepping_nodes(codec) < codec.by_name["HIL_Sync"].receivers
+    # its diagnostics apart from the application's messages, and answered by no other node
+    assert {r: s.name for r, s in codec.diagnostics("TCU").items()} == {r: n for n, r in DIAG.values()}
+    assert all(codec.diagnostics(n) == {} for n in ("ECM", "CLUTCH_ACT", "EM_INV", "PLANT", "BMS"))
 
 
 def test_canmatrix_reads_the_same_matrix():
@@ -148,3 +161,5 @@ def test_bus_load_under_40_percent_at_500_kbit():
     assert on == pytest.approx(100 * (10 * (34 / 500e3 + 153 / 2e6) + 4 * 135 / 500e3) + 20 * (34 / 500e3 + 153 / 2e6))
     # the FD data phase at the arbitration rate would not fit: the bit-rate switch is what makes room for SecOC
     assert bus_load(codec, secoc=True, data_bps=500_000) > 0.40
+    # a tester's ISO-TP frames are classic 8-byte frames, with SecOC too: 30 a second of 135 bits
+    assert bus_load(codec, secoc=True, diag_frames_per_s=30.0) - on == pytest.approx(30 * 135 / 500e3)
