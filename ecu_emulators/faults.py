@@ -23,7 +23,7 @@ offset           MESSAGE.SIGNAL       ``offset`` (signal units, default 1) is ad
 delay            MESSAGE              every frame goes out ``delay`` s late (default 0.03)
 babble           ID (e.g. 0x001)      a babbling node floods the bus with that id at ``rate``
                                       frames/s (default 2000) and random payloads
-die              NODE                 the node (plant, ecm, clutch, inverter) sends nothing
+die              NODE                 the node (plant, ecm, clutch, inverter, bms) sends nothing
                                       (the plant keeps the lockstep clock ``HIL_Sync``)
 ===============  ===================  ===========================================================
 

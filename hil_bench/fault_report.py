@@ -38,6 +38,11 @@ BUS_BOUND_MS = 60.0
 #: from the stuck value by more than the band: at the latest when the launch ends (lock-up ~1.7 s after
 #: the fault: the clutch request goes to 0 mm, the EM's is ramped out)
 STUCK_BOUND_MS = 2000.0
+#: one control step, ms
+CYCLE_MS = 10.0
+#: BMS_Status's cycle time and timeout (GenMsgCycleTime, RxTimeoutCycles x it), ms: a lie shows at its next frame
+_BMS = Codec().by_name["BMS_Status"]
+BMS_CYCLE_MS, BMS_TIMEOUT_MS = 1000.0 * _BMS.cycle_time_s, 1000.0 * _BMS.timeout_s
 
 
 @dataclass(frozen=True)
@@ -110,6 +115,19 @@ CASES = (
               "away, the launch goes on to lock-up", EM_OFF, STUCK_BOUND_MS, ("motor_torque",)),
     FaultCase(f"stuck:ECM_Status.EngineTorqueActual@{F}", "engine torque stuck where it is: SafeState once the "
               "pedal request moves away", SAFE_STATE, STUCK_BOUND_MS, ("engine_torque",)),
+    # -- the 48 V battery and the EM's limits (issue 21): each a lie of a valid frame, the EM off for the launch
+    FaultCase(f"stuck:BMS_Status.BmsFault@{F},value=1", "BMS fault bit: EM 0 and disabled at its frame, the launch "
+              "goes on as ICE", EM_OFF, BMS_CYCLE_MS, ("bms_fault",)),
+    FaultCase(f"die:bms@{F}", "BMS silent: its status lost after its timeout (300 ms) is a BMS fault (the DBC's "
+              "SafeValue), EM off", EM_OFF, BMS_TIMEOUT_MS + BMS_CYCLE_MS, ("bms_fault",)),
+    FaultCase(f"stuck:INV_Status.DcCurrent@{F},value=0", "DC current 0 while the EM drives: against T_m omega_m / "
+              "(eta V), EM off", EM_OFF, 40.0, ("dc_current",)),
+    FaultCase(f"offset:BMS_Status.StateOfCharge@{F},offset=5", "SOC 5 % high: its change against the integrated "
+              "current, EM off", EM_OFF, BMS_CYCLE_MS + 200.0 + CYCLE_MS, ("state_of_charge",)),
+    FaultCase(f"stuck:BMS_Status.StateOfCharge@{F}", "SOC stuck: EM off once the integrated current says it moved by "
+              "more than the band (0.5 % + 25 %)", EM_OFF, STUCK_BOUND_MS, ("state_of_charge",)),
+    FaultCase(f"offset:BMS_Status.PackVoltage@{F},offset=-5", "pack voltage 5 V low: against OCV(SOC) - I R_i, EM "
+              "off", EM_OFF, BMS_CYCLE_MS + 200.0 + CYCLE_MS, ("pack_voltage",)),
 )
 
 

@@ -50,6 +50,9 @@ REQUIRED = ("ECM_Status", "CLU_Status", "VEH_Speeds", "VEH_RoadLoad", "DRV_Reque
 MAX_STAMP_AGE_S = 5.0
 #: inputs required in HEV mode only (the EM feedback)
 REQUIRED_HEV = ("INV_Status",)
+#: the EM's limits, read in HEV mode and not required: while one is lost, bad or awaited its signals are the DBC's
+#: ``SafeValue`` (no torque available, no discharge current, the BMS in fault: the EM off, the launch goes on)
+LIMITS_HEV = ("INV_Thermal", "BMS_Status")
 #: raw values of ``TCU_EngineRequest.SafeStateCause`` by name (the DBC's ``VAL_`` table)
 SAFE_STATE_CAUSES = signal_choices("TCU_EngineRequest", "SafeStateCause")
 
@@ -74,17 +77,28 @@ def bus_filter_kwargs(interface: str, codec: Codec) -> dict:
     return {} if interface in SOFTWARE_FILTERED else {"can_filters": rx_filters(codec)}
 
 
+#: the DBC's ``SafeValue`` of each signal the TCU receives that has one, by message
+SAFE_VALUES = {s.name: dict(s.safe) for s in Codec().received_by(NODE)}
+
+
 def measurement(latest: Mapping[str, Mapping[str, float]], t: float, lost: tuple[str, ...] = (),
-                bad: tuple[str, ...] = (), awaiting: tuple[str, ...] | None = None) -> TcuMeasurement:
+                bad: tuple[str, ...] = (), awaiting: tuple[str, ...] | None = None, degraded: tuple[str, ...] = (),
+                safe: Mapping[str, Mapping[str, float]] = SAFE_VALUES) -> TcuMeasurement:
     """Build the typed measurement from the latest valid signals of each message.
 
     :param lost, bad, awaiting: the required inputs that are lost, bad or never received
         (:meth:`TcuNode.input_status`); ``awaiting`` defaults to the :data:`REQUIRED` ones
         missing from ``latest``. ``valid`` is True only when all three are empty.
+    :param degraded: the inputs of :data:`LIMITS_HEV` that are lost, bad or never received: their signals
+        are their ``safe`` values (the DBC's ``SafeValue``, :data:`SAFE_VALUES`) where they have one.
     """
     if awaiting is None:
         awaiting = tuple(m for m in REQUIRED if m not in latest)
     def sig(msg: str, name: str, default: float) -> float:
+        if msg in degraded:
+            v = safe.get(msg, {}).get(name)
+            if v is not None:
+                return v
         v = latest.get(msg)
         return default if v is None else v[name]
 
@@ -104,6 +118,16 @@ def measurement(latest: Mapping[str, Mapping[str, float]], t: float, lost: tuple
         v_kmh=sig("VEH_Speeds", "VehicleSpeed", float("nan")),
         actuator_fault=sig("CLU_Status", "ActuatorFault", 0.0) >= 0.5,
         inverter_fault=sig("INV_Status", "InverterFault", 0.0) >= 0.5,
+        I_dc=sig("INV_Status", "DcCurrent", math.nan),
+        T_m_available=sig("INV_Thermal", "MotorTorqueAvailable", math.inf),
+        theta_w=sig("INV_Thermal", "WindingTemp", math.nan),
+        soc_pct=sig("BMS_Status", "StateOfCharge", math.nan),
+        V_pack=sig("BMS_Status", "PackVoltage", math.nan),
+        I_pack=sig("BMS_Status", "PackCurrent", math.nan),
+        theta_bat=sig("BMS_Status", "PackTemp", math.nan),
+        I_dis_max=sig("BMS_Status", "DischargeCurrentLimit", math.inf),
+        bms_fault=sig("BMS_Status", "BmsFault", 0.0) >= 0.5,
+        degraded_inputs=tuple(degraded),
     )
 
 
@@ -124,6 +148,7 @@ def command_frames(cmd: TcuCommand, events: tuple[str, int] = ("", 0)) -> list[t
         ("TCU_ClutchRequest", {"ThrowoutPosRequest": cmd.x_to_ref_mm, "ClutchTorqueRef": cmd.T_fc_ref}),
         ("TCU_MotorRequest", {"MotorTorqueRequest": cmd.T_m_ref, "MotorEnable": int(cmd.motor_enable)}),
         ("TCU_Status", {"ClutchTempEstimate": cmd.theta_cm_hat, "EmAssistActive": int(cmd.em_assist_active),
+                        "EmAssistLimited": int(cmd.em_limited),
                         "MpcSolveTime": min(65535.0, cmd.mpc_solve_time_us), "MpcStatus": int(cmd.mpc_status),
                         "SecEventKind": SEC_EVENT_KIND.get(events[0], 0), "SecEventCount": events[1] % 256}),
     ]
@@ -164,6 +189,9 @@ class TcuNode(BusNode):
         if missing:
             raise ConfigError(f"{codec.path}: expected a message {missing[0]} for the {NODE} to receive (an input "
                               f"it needs), got none")
+        #: the EM's limits (:data:`LIMITS_HEV`, HEV mode): their safe values while lost, bad or awaited
+        self.limits = tuple(m for m in LIMITS_HEV if m in RX_MESSAGES) if controller.mode == "hev" else ()
+        self._safe = {m: dict(codec.by_name[m].safe) for m in self.limits}
         self.max_bad = int(controller.max_bad if max_bad is None else max_bad)
         self.latest: dict[str, Mapping[str, float]] = {}
         #: how long a masquerade of one of its ids keeps the TCU in SafeState: its messages' timeout, s
@@ -212,15 +240,17 @@ class TcuNode(BusNode):
                 self._stepped_on_drv = False
             self._drv_unanswered = True
 
-    def input_status(self, now: float) -> tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]:
-        """``(lost, bad, awaiting)`` required inputs at ``now`` on the TCU clock (see the module doc)."""
+    def input_status(self, now: float, names: tuple[str, ...] | None = None
+                     ) -> tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]:
+        """``(lost, bad, awaiting)`` required inputs (or of ``names``) at ``now`` on the TCU clock (see the module doc)."""
         rx = self.rx
-        lost = tuple(m for m in self.required if m in rx.last_ok_t and rx.timed_out(m, now))
-        bad = tuple(m for m in self.required if rx.consecutive_bad[m] >= self.max_bad)
-        if self.masquerade_t:  # our own ids sent by someone else, lately: as bad as a bad input
+        names = self.required if names is None else names
+        lost = tuple(m for m in names if m in rx.last_ok_t and rx.timed_out(m, now))
+        bad = tuple(m for m in names if rx.consecutive_bad[m] >= self.max_bad)
+        if self.masquerade_t and names is self.required:  # our own ids sent by someone else, lately: as bad as a bad input
             bad += tuple(m for m, t in self.masquerade_t.items()
                          if now - t <= self._masquerade_s + 1e-9 and m in self._commanding)
-        awaiting = tuple(m for m in self.required if m not in rx.last_ok_t)
+        awaiting = tuple(m for m in names if m not in rx.last_ok_t)
         return lost, bad, awaiting
 
     def control_step(self) -> TcuCommand:
@@ -235,7 +265,10 @@ class TcuNode(BusNode):
                 self._origin = self._arrived - t
             late = max(0.0, min(now - self._arrived, now - self._origin - t))
         self.lateness_s = late
-        meas = measurement(self.latest, t, *self.input_status(t + late))
+        degraded = ()
+        if self.limits:
+            degraded = tuple(dict.fromkeys(sum(self.input_status(t + late, self.limits), ())))
+        meas = measurement(self.latest, t, *self.input_status(t + late), degraded=degraded, safe=self._safe)
         self.steps += 1
         cmd = self.controller.step(meas)
         self.last_measurement, self.last_command = meas, cmd

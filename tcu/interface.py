@@ -63,9 +63,22 @@ class TcuMeasurement:
         v_kmh: vehicle speed (``VEH_Speeds.VehicleSpeed``), km/h; NaN when not measured.
         actuator_fault: the clutch actuator reports a fault (``CLU_Status.ActuatorFault``).
         inverter_fault: the EM inverter reports a fault (``INV_Status.InverterFault``).
+        I_dc: current the inverter draws from the 48 V pack (``INV_Status.DcCurrent``, > 0 discharging), A.
+        T_m_available: the EM torque the inverter can deliver now (``INV_Thermal.MotorTorqueAvailable``: its
+            winding's derating, within the BMS's limit), N·m.
+        theta_w: EM winding temperature (``INV_Thermal.WindingTemp``), °C.
+        soc_pct, V_pack, I_pack, theta_bat: the pack's state of charge (%), terminal voltage (V), current (A,
+            > 0 discharging) and temperature (°C) as the BMS reports them (``BMS_Status``).
+        I_dis_max: the discharge current the BMS allows now (``BMS_Status.DischargeCurrentLimit``), A.
+        bms_fault: the BMS reports a fault (``BMS_Status.BmsFault``).
+        degraded_inputs: the inputs of the EM's limits (``INV_Thermal``, ``BMS_Status``: HEV mode) that are lost,
+            bad or awaited, judged as the required ones; they do not make the measurement invalid (without them
+            the launch goes on with the EM off), their signals here are the DBC's ``SafeValue`` (no torque
+            available, no discharge current, the BMS in fault) where it has one, else the last valid frame's.
 
-    ``valid`` is False whenever one of the three tuples is non-empty (the bus side guarantees it;
-    a measurement built by hand may set ``valid=False`` alone).
+    The EM's limits default to none reported (``inf``; NaN for the values without a limit): a measurement
+    built by hand without them bounds nothing. ``valid`` is False whenever one of the three tuples of required
+    inputs is non-empty (the bus side guarantees it; a measurement built by hand may set ``valid=False`` alone).
     """
 
     t: float
@@ -85,6 +98,16 @@ class TcuMeasurement:
     v_kmh: float = math.nan
     actuator_fault: bool = False
     inverter_fault: bool = False
+    I_dc: float = math.nan
+    T_m_available: float = math.inf
+    theta_w: float = math.nan
+    soc_pct: float = math.nan
+    V_pack: float = math.nan
+    I_pack: float = math.nan
+    theta_bat: float = math.nan
+    I_dis_max: float = math.inf
+    bms_fault: bool = False
+    degraded_inputs: tuple[str, ...] = ()
 
     @property
     def invalid_inputs(self) -> tuple[str, ...]:
@@ -103,6 +126,9 @@ class TcuCommand:
         x_to_ref_mm: throwout-bearing position request from the inverted clutch model, mm.
         T_fc_ref: clutch torque reference (MPC input 2), N·m.
         T_m_ref: EM torque reference (MPC input 3), N·m.
+        T_m_bound: the EM torque bound of this step, N·m: constraint (9) inside the EM's and the battery's limits
+            and the SOC reserve (:mod:`tcu.control.em_limits`); 0 in ICE mode.
+        em_limited: the assist is cut by a battery or EM limit: on, with its request at a bound below T_m,max.
         motor_enable: the inverter may produce torque.
         theta_cm_hat: thermal observer's clutch-material temperature estimate, °C.
         em_assist_active: the W_u weight switch is on (estimate ≥ 200 °C, HEV mode).
@@ -138,6 +164,8 @@ class TcuCommand:
     motor_enable: bool
     theta_cm_hat: float
     em_assist_active: bool = False
+    T_m_bound: float = 0.0
+    em_limited: bool = False
     mpc_status: MpcStatus = MpcStatus.Inactive
     mpc_solve_time_us: float = 0.0
     omega_e_ref: float = float("nan")

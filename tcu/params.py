@@ -18,12 +18,13 @@ from pathlib import Path
 
 from dbc.codec import Codec
 from dbc.config import ConfigError, load_section, param, read_toml, text
+from dbc.table import interp
 from tcu.control.setpoints import setpoints
 
 __all__ = [
     "DEFAULT_TCU_PARAMS", "ConfigError", "TcuParams", "ModelParams", "LimitParams", "MpcParams",
     "ThermalParams", "EngineMapParams", "ClutchModelParams", "SetpointParams", "LaunchParams",
-    "SafeStateParams", "PiParams", "PlausibilityParams", "EnvelopeParams", "load_tcu_params", "check_horizons",
+    "SafeStateParams", "PiParams", "PlausibilityParams", "BatteryParams", "EnvelopeParams", "load_tcu_params", "check_horizons",
     "check_against_dbc", "SOLVERS",
 ]
 
@@ -263,6 +264,49 @@ class PlausibilityParams:
     frozen_window: float = param("s", 0.01, 1.0, "omega_e unchanged this long while slipping engaged is suspect")
     frozen_debounce: float = param("s", 0.01, 10.0, "omega_e unchanged this long while slipping engaged is a fault")
     frozen_ref_change: float = param(_RADS, 0.0, 100.0, "... only while the engine speed asked moved this much over the window")
+    I_dc_tol: float = param("A", 0.0, 1000.0, "DC current against T_m omega_m / (eta V): absolute tolerance")
+    I_dc_rel: float = param("-", 0.0, 1.0, "... plus this fraction of the expected current")
+    I_dc_debounce: float = param("s", 0.0, 10.0, "DC current out of band this long is a fault")
+    soc_tol: float = param("%", 0.0, 100.0, "the change of the SOC against the integrated current: absolute tolerance")
+    soc_rel: float = param("-", 0.0, 1.0, "... plus this fraction of the integrated change")
+    soc_window: float = param("s", 0.1, 3600.0, "the SOC's change is checked over this window")
+    soc_debounce: float = param("s", 0.0, 10.0, "SOC out of band this long is a fault")
+    V_pack_tol: float = param("V", 0.0, 100.0, "pack voltage against OCV(SOC) - I R_i: absolute tolerance")
+    R_i_rel: float = param("-", 0.0, 10.0, "... plus this fraction of I R_i")
+    V_pack_debounce: float = param("s", 0.0, 10.0, "pack voltage out of band this long is a fault")
+
+
+@dataclass(frozen=True)
+class BatteryParams:
+    """The TCU's nominal copy of the 48 V pack and of the EM's efficiency (issue 21): the EM torque bound of
+    each step (:mod:`tcu.control.em_limits`), its SOC reserve, and the pack model the plausibility checks
+    compare ``BMS_Status`` with (:mod:`tcu.control.plausibility`)."""
+
+    eta_em: float = param("-", 0.1, 1.0, "EM and inverter efficiency, shaft power over DC power, of the battery bound")
+    omega_m_min: float = param(_RADS, 1e-3, 100.0, "the battery bound divides by the EM speed, never by less than this")
+    soc_reserve: float = param("%", 0.0, 100.0, "below this state of charge the assist shrinks")
+    soc_assist_min: float = param("%", 0.0, 100.0, "at and below this state of charge, no assist")
+    n_s: float = param("-", 1, 100, "cells in series")
+    Q_Ah: float = param("A*h", 0.1, 1000.0, "pack capacity")
+    soc_table: tuple[float, ...] = param("%", 0.0, 100.0, "SOC points of the cell's open-circuit voltage table")
+    ocv_table: tuple[float, ...] = param("V", 1.0, 5.0, "cell open-circuit voltage at each SOC point")
+    R_25: float = param("ohm", 1e-4, 1.0, "pack internal resistance at 25 degC")
+    B_R: float = param("K", 0.0, 20000.0, "Arrhenius temperature coefficient of the internal resistance")
+
+    def ocv(self, soc_pct: float) -> float:
+        """Pack open-circuit voltage at ``soc_pct``, V: ``n_s`` times the cell's table (linear, held at its ends)."""
+        return self.n_s * interp(soc_pct, self.soc_table, self.ocv_table)
+
+    def R_i(self, theta_C: float) -> float:
+        """Pack internal resistance at ``theta_C``, Ω: R_25 exp(B_R (1/T − 1/T_25)) (Arrhenius, T in K)."""
+        return self.R_25 * math.exp(self.B_R * (1.0 / (theta_C + 273.15) - 1.0 / 298.15))
+
+    def assist(self, soc_pct: float) -> float:
+        """The SOC reserve's share of the assist at ``soc_pct``: 1 at and above ``soc_reserve``, 0 at and below
+        ``soc_assist_min``, linear between; 1 for an unknown (NaN) state of charge."""
+        if not math.isfinite(soc_pct):
+            return 1.0
+        return min(1.0, max(0.0, (soc_pct - self.soc_assist_min) / (self.soc_reserve - self.soc_assist_min)))
 
 
 @dataclass(frozen=True)
@@ -337,6 +381,7 @@ class TcuParams:
     safe_state: SafeStateParams
     pi: PiParams
     plausibility: PlausibilityParams
+    battery: BatteryParams
     envelope: EnvelopeParams
     path: str = ""
 
@@ -345,10 +390,10 @@ _SECTIONS = {
     "model": ModelParams, "limits": LimitParams, "mpc": MpcParams, "observer": ThermalParams,
     "engine_map": EngineMapParams, "clutch_model": ClutchModelParams, "setpoints": SetpointParams,
     "launch": LaunchParams, "safe_state": SafeStateParams, "pi": PiParams, "plausibility": PlausibilityParams,
-    "envelope": EnvelopeParams,
+    "battery": BatteryParams, "envelope": EnvelopeParams,
 }
 _INTEGERS = {"mpc": ("p", "m", "max_iter", "check_termination", "polish", "scaling", "adaptive_rho_interval"),
-             "safe_state": ("max_bad",)}
+             "safe_state": ("max_bad",), "battery": ("n_s",)}
 
 
 def check_horizons(p: int, m: int, tau_c: float, tau_m: float, Ts: float, where: str = "MPC horizons") -> None:
@@ -387,10 +432,24 @@ def _check_semantics(prm: dict, path: Path) -> None:
     lim: LimitParams = prm["limits"]
     eng: EngineMapParams = prm["engine_map"]
     _check_envelope(prm, path)
+    _check_battery(prm["battery"], path)
     _check(max(eng.T_fl) >= lim.T_e_max, f"{path}: [engine_map].T_fl",
            f"a full-load curve that reaches the engine torque limit [limits].T_e_max = {lim.T_e_max:g} N*m (eq. "
            f"(7) of [P19]: the limits are the engine map's extremes; below it the MPC plans torque the engine "
            f"cannot give), got a maximum of {max(eng.T_fl):g} N*m")
+
+
+def _check_battery(b: BatteryParams, path: Path) -> None:
+    """The SOC reserve's two points in order, the OCV table a table rising with the state of charge."""
+    where = f"{path}: [battery]"
+    _check(b.soc_assist_min < b.soc_reserve, f"{where}.soc_assist_min",
+           f"a state of charge below soc_reserve = {b.soc_reserve:g} % (the assist shrinks between them), got "
+           f"{b.soc_assist_min:g} %")
+    soc, ocv = b.soc_table, b.ocv_table
+    _check(len(soc) == len(ocv) >= 2, f"{where}.ocv_table",
+           f"as many entries as soc_table (>= 2), got {len(ocv)} and {len(soc)}")
+    _check(all(y > x for x, y in zip(soc, soc[1:])), f"{where}.soc_table", "strictly increasing SOC points")
+    _check(all(y > x for x, y in zip(ocv, ocv[1:])), f"{where}.ocv_table", "an open-circuit voltage rising with SOC")
 
 
 def _check_envelope(prm: dict, path: Path) -> None:
@@ -462,7 +521,7 @@ def load_tcu_params(path: str | Path = DEFAULT_TCU_PARAMS, codec: Codec | None =
     """Read and check the TCU parameter file.
 
     :param path: a TOML file with the sections ``model, limits, mpc, observer, engine_map,
-        clutch_model, setpoints, launch, safe_state, pi, plausibility``.
+        clutch_model, setpoints, launch, safe_state, pi, plausibility, battery, envelope``.
     :raises ConfigError: on a missing/unknown section or key, a wrong unit, a value out of its
         range, a non-integer horizon, a lower limit above its upper limit, a full-load table that
         is not strictly increasing in speed or whose arrays differ in length, or horizons that

@@ -1,12 +1,12 @@
 """The TCU under lost and corrupted inputs, at bus level, on python-can ``virtual`` buses.
 
-The test plays the plant and the three actuator ECUs itself (frames encoded with
+The test plays the plant, the three actuator ECUs and the BMS itself (frames encoded with
 :class:`dbc.codec.Transmitter`, nothing from ``ecu_emulators``) and drives a real
 :class:`tcu.bus_io.TcuNode` with the real controller, one 10 ms tick at a time in the plant's
-order: ECM_Status, CLU_Status, INV_Status, VEH_RoadLoad, DRV_Request, then VEH_Speeds (the
-trigger). Reaction times are counted in ticks from the last valid frame of the faulty input.
-Its frames are static (a launch starting, the speeds held): the controllers run without the
-plausibility checks, which tests/tcu/test_tcu_plausibility.py covers.
+order: ECM_Status, CLU_Status, INV_Status, INV_Thermal and BMS_Status (every 100 ms, their cycle time in
+the DBC), VEH_RoadLoad, DRV_Request, then VEH_Speeds (the trigger). Reaction times are counted in ticks from
+the last valid frame of the faulty input. Its frames are static (a launch starting, the speeds held): the
+controllers run without the plausibility checks, which tests/tcu/test_tcu_plausibility.py covers.
 """
 from __future__ import annotations
 
@@ -20,14 +20,15 @@ import pytest
 
 from dbc.codec import Codec, Transmitter
 from tcu.__main__ import WATCHDOG_PERIODS, serve
-from tcu.bus_io import REQUIRED, RX_MESSAGES, TcuNode, required_inputs
+from tcu.bus_io import LIMITS_HEV, REQUIRED, RX_MESSAGES, TcuNode, required_inputs
 from tcu.control import TcuController
 from tcu.interface import LaunchPhase as P
 from tcu.params import load_tcu_params
 
 PRM = load_tcu_params()
 CODEC = Codec()
-ORDER = ("ECM_Status", "CLU_Status", "INV_Status", "VEH_RoadLoad", "DRV_Request", "VEH_Speeds")
+ORDER = ("ECM_Status", "CLU_Status", "INV_Status", "INV_Thermal", "BMS_Status", "VEH_RoadLoad", "DRV_Request",
+         "VEH_Speeds")
 TX_NAMES = ("TCU_EngineRequest", "TCU_ClutchRequest", "TCU_MotorRequest", "TCU_Status")
 SETTLE_TICKS = round(PRM.safe_state.t_settle / 0.01)
 
@@ -43,6 +44,9 @@ VALUES = {
     "ECM_Status": {"EngineSpeed": 85.0, "EngineTorqueActual": 20.0, "AccelPedalActual": 0.0},
     "CLU_Status": {"ThrowoutPosActual": 9.5, "ActuatorFault": 0},
     "INV_Status": {"MotorTorqueActual": 0.0, "MotorSpeed": 0.0, "InverterFault": 0, "DcCurrent": 0.0},
+    "INV_Thermal": {"MotorTorqueAvailable": 140.0, "WindingTemp": 60.0, "HousingTemp": 60.0},
+    "BMS_Status": {"StateOfCharge": 70.0, "PackVoltage": 46.8, "PackCurrent": 0.0, "PackTemp": 25.0,
+                   "DischargeCurrentLimit": 300.0, "ChargeCurrentLimit": 200.0, "BmsFault": 0},
     "VEH_RoadLoad": {"RoadLoadTorque": 902.0, "RoadSlope": 10.0},
     "DRV_Request": {"LaunchRequest": 1, "DriverPedal": 40.0, "BrakePedal": 0.0},
     "VEH_Speeds": {"ClutchSpeed": 0.0, "WheelSpeed": 0.0, "VehicleSpeed": 0.0},
@@ -72,11 +76,11 @@ class Bench:
         self.bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False, timestamp=self.k * 0.01))
 
     def tick(self, drop=(), mangle=None, only=None) -> dict[str, dict]:
-        """One plant tick: the frames in ORDER (minus ``drop``; ``mangle`` maps a name to a
+        """One plant tick: the frames in ORDER due at this tick (minus ``drop``; ``mangle`` maps a name to a
         function of the encoded bytes), then the TCU handles them; returns its answer."""
         mangle = mangle or {}
         for name in ORDER if only is None else only:
-            if name not in drop:
+            if name not in drop and self.k % CODEC.every(name) == 0:
                 self.send(name, mangle.get(name))
         self.tcu.poll()
         got, n = {}, defaultdict(int)
@@ -135,9 +139,10 @@ def test_a_lost_input_gives_safe_state_within_3_cycles_of_its_timeout_and_em_off
 
 
 def test_the_required_inputs_and_inv_status_only_in_hev_mode(open_virtual):
-    received_only = {"INV_Thermal", "BMS_Status"}  # received, not required yet (issue 21 item 4 is open)
-    assert set(required_inputs("hev")) == set(RX_MESSAGES) - received_only
-    assert set(required_inputs("ice")) == set(RX_MESSAGES) - {"INV_Status"} - received_only == set(REQUIRED)
+    limits = set(LIMITS_HEV)  # received, not required: without them the EM is off (the tests below)
+    assert limits == {"INV_Thermal", "BMS_Status"}
+    assert set(required_inputs("hev")) == set(RX_MESSAGES) - limits
+    assert set(required_inputs("ice")) == set(RX_MESSAGES) - {"INV_Status"} - limits == set(REQUIRED)
     b = launched(open_virtual, mode="ice")
     b.run(30, drop=("INV_Status",))  # the EM is never requested in ICE mode: its status does not matter
     assert all(b.phase(k) is P.Slipping for k in range(b.k))
@@ -179,6 +184,57 @@ def test_without_the_engine_speed_safe_state_opens_the_clutch_uphill_and_keeps_t
         assert b.log[k]["TCU_EngineRequest"]["AccelPedalRequest"] == before["TCU_EngineRequest"]["AccelPedalRequest"]
         assert b.log[k]["TCU_EngineRequest"]["EngineTorqueRef"] == before["TCU_EngineRequest"]["EngineTorqueRef"]
     assert b.log[-1]["TCU_EngineRequest"]["AccelPedalRequest"] == 0.0  # then idle: an open clutch drags nothing
+
+
+# ------------------------------------------------------------------------------- the EM's limits
+def em_request(b: Bench, k: int) -> float:
+    return float(b.log[k]["TCU_MotorRequest"]["MotorTorqueRequest"])
+
+
+@pytest.mark.parametrize("name", LIMITS_HEV)
+def test_a_lost_em_limit_takes_the_em_torque_to_0_after_its_timeout_and_the_launch_goes_on(open_virtual, name):
+    """BMS_Status and INV_Thermal come every 100 ms: lost for their DBC timeout (RxTimeoutCycles x GenMsgCycleTime,
+    300 ms) their signals are the DBC's SafeValue (no torque available, no discharge current): the EM's bound is 0.
+    No SafeState: the launch goes on as in ICE mode."""
+    spec = CODEC.by_name[name]
+    assert spec.timeout_s == pytest.approx(0.3) and CODEC.every(name) == 10
+    b = launched(open_virtual)
+    last = max(k for k in range(b.k) if k % CODEC.every(name) == 0)  # the tick of its last frame
+    assert em_request(b, b.k - 1) > 50.0
+    b.run(40, drop=(name,))
+    s = next(k for k in range(b.k, 0, -1) if em_request(b, k - 1) > 0.0)  # the first tick of no EM torque
+    react = s - last
+    print(f"\n{name} lost: EM torque 0 {react} cycles after its last frame (timeout: {spec.timeout_s * 100:.0f} cycles)")
+    assert round(spec.timeout_s / 0.01) <= react <= round(spec.timeout_s / 0.01) + 3
+    assert all(em_request(b, k) > 50.0 for k in range(last, s)) and all(em_request(b, k) == 0.0 for k in range(s, b.k))
+    assert all(b.phase(k) is P.Slipping for k in range(b.k))
+    m = b.tcu.last_measurement
+    assert m.valid and m.degraded_inputs == (name,) and b.tcu.last_command.T_m_bound == 0.0
+    safe = spec.safe
+    assert (m.I_dis_max, m.bms_fault) == (safe["DischargeCurrentLimit"], True) if name == "BMS_Status" \
+        else m.T_m_available == safe["MotorTorqueAvailable"] == 0.0
+
+
+def test_em_limits_awaited_at_power_up_give_no_em_torque_and_it_comes_with_them(open_virtual):
+    b = Bench(open_virtual)
+    b.run(20, drop=LIMITS_HEV)
+    assert all(b.phase(k) is P.Slipping for k in range(1, b.k)) and all(em_request(b, k) == 0.0 for k in range(b.k))
+    assert b.tcu.last_measurement.degraded_inputs == LIMITS_HEV and b.tcu.last_measurement.valid
+    b.run(21)  # the next frames of both come at tick 20: the EM's torque with them
+    assert em_request(b, b.k - 1) > 50.0 and b.tcu.last_measurement.degraded_inputs == ()
+
+
+def test_ice_mode_does_not_read_the_em_limits(open_virtual):
+    def frames(b: Bench) -> list:  # what it sent, but the solve time (the CPU's) and the CRC over it
+        return [{n: {k: v for k, v in f.items() if k not in ("MpcSolveTime", "CRC")} for n, f in tick.items()}
+                for tick in b.log]
+
+    with_them = Bench(open_virtual, mode="ice")
+    with_them.run(60)
+    without = Bench(open_virtual, mode="ice")  # on the channel after the first one's run: they never cross
+    without.run(60, drop=LIMITS_HEV)
+    assert frames(with_them) == frames(without)
+    assert without.tcu.last_measurement.degraded_inputs == () and without.tcu.last_command.T_m_bound == 0.0
 
 
 # ------------------------------------------------------------------------------- E2E failures

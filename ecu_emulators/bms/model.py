@@ -30,8 +30,7 @@ import math
 from dataclasses import dataclass
 
 from dbc.config import ConfigError, load_section, param
-
-from ..table import interp
+from dbc.table import interp
 
 #: 0 °C in K
 T_0_K = 273.15

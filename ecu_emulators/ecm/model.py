@@ -12,8 +12,7 @@ import math
 from dataclasses import dataclass
 
 from dbc.config import ConfigError, load_section, param
-
-from ..table import interp
+from dbc.table import interp
 
 
 @dataclass(frozen=True)

@@ -9,10 +9,14 @@ Plausibility (:mod:`tcu.control.plausibility`; the hook is :meth:`TcuController.
 measurement valid on the bus is checked against the TCU's own commands and models; a fault whose
 reaction is SafeState is handled as an invalid measurement (the SafeState decisions then use the last
 measurement nothing was suspect in, and the clutch is never held while the engine is below the
-no-kill limit or its speed is implausible); an inverter fault or an EM that does not follow switches
-the EM off for the rest of the launch (T_m^ref = 0, EM disabled at once, the law's EM bound 0, as in
-ICE mode); lock-up is declared only with the checks' consent (small slip on two paths, nothing
-suspect).
+no-kill limit or its speed is implausible); an inverter or a BMS fault, an EM that does not follow or a
+battery value that does not fit switches the EM off for the rest of the launch (T_m^ref = 0, EM disabled
+at once, the law's EM bound 0, as in ICE mode); lock-up is declared only with the checks' consent (small
+slip on two paths, nothing suspect).
+
+Each step the EM's torque is bounded by the EM's and the battery's limits and the SOC reserve
+(:mod:`tcu.control.em_limits`): the law's EM move, the torque the final approach holds and the Locked
+phase's ramp-out.
 """
 from __future__ import annotations
 
@@ -22,6 +26,7 @@ from typing import Any
 
 
 from tcu.control.adaptation import BuildUpFit, ClutchCharacteristic, EngineMapOffset, Learnt
+from tcu.control.em_limits import EmLimits
 from tcu.control.final_approach import FinalApproach
 from tcu.control.inversions import ClutchModelInverse, EngineMapInverse
 from tcu.control.launch import LaunchInputs, next_phase
@@ -75,6 +80,9 @@ class TcuController:
         self.buildup_fit = BuildUpFit(self.engine, params.envelope, params.mpc.Ts, params.engine_map.T_limit_tol)
         #: the end of every launch's slip, whatever the law (tcu.control.final_approach)
         self.final = FinalApproach(params)
+        #: the EM torque bound of each step inside the EM's and the battery's limits (tcu.control.em_limits)
+        self.em_limits = EmLimits(params, mode)
+        self._T_m_bound = params.limits.T_m_min  # this step's bound, N·m
         # (t, ω_e, ω̇_c, the locked model's miss of the last request, N·m) at lock-up, while Locked
         self._lock: tuple[float, float, float, float] | None = None
         self._prev_meas: TcuMeasurement | None = None  # the last step's measurement, when trusted
@@ -138,6 +146,7 @@ class TcuController:
         """One 10 ms step; never raises on bad data (an invalid measurement leads to SafeState)."""
         dt, theta = self._advance_observer(meas.t)
         valid, phase, prev = self._transition(meas)
+        self._T_m_bound = bound = self.em_limits.bound(meas)
         self._learn(meas, valid, phase, prev)
         if phase is not LaunchPhase.Locked:
             self._lock = None
@@ -158,9 +167,11 @@ class TcuController:
         self._x_prev = out["x_to_ref_mm"]
         held = out["clutch_held"]
         self._obs_in = (out["T_fc_ref"], obs_we, obs_wc, clamped) if valid or held else (0.0, 0.0, 0.0, False)
+        limited = self.em_limits.limited(bound, out["T_m_ref"], out["em_assist_active"] and not self._em_off)
         self._last_cmd = TcuCommand(phase=phase, invalid_inputs=meas.invalid_inputs,
                                     plausibility_faults=self.last_verdict.faults, em_inhibited=self._em_off,
-                                    safe_state_cause=self._safe_cause, adaptation=self._adaptation(), **out)
+                                    safe_state_cause=self._safe_cause, adaptation=self._adaptation(),
+                                    T_m_bound=bound, em_limited=limited, **out)
         return self._last_cmd
 
     def _advance_observer(self, t: float) -> tuple[float, float]:
@@ -296,8 +307,9 @@ class TcuController:
         ts = meas.t - self._t_launch
         if self.final.update(ts, meas) and not starting:
             return self._final_approach(meas, em_on)
-        o = self.law.step(meas, ts, theta, u_prev, em_on)
-        T_m = o.T_m if em_on else 0.0
+        o = self.law.step(meas, ts, theta, u_prev, em_on, self._T_m_bound)
+        # within this step's EM bound; a non-finite torque is the NaN guard's (it disables the EM)
+        T_m = (min(o.T_m, self._T_m_bound) if math.isfinite(o.T_m) else o.T_m) if em_on else 0.0
         return dict(accel_pedal_pct=self.engine_offset.pedal(o.T_e, meas.omega_e), T_e_ref=o.T_e,
                     x_to_ref_mm=self.clutch.position(o.T_fc), T_fc_ref=o.T_fc, T_m_ref=T_m,
                     motor_enable=self._s == 1 and em_on and (o.em_assist or T_m > 0.0), em_assist_active=o.em_assist,
@@ -314,7 +326,7 @@ class TcuController:
         lim, last = self.limits, self._last_cmd
         ts = meas.t - self._t_launch
         T_e = min(max(self.final.engine_torque(ts, meas), lim.T_e_min), lim.T_e_max)
-        T_m = last.T_m_ref if em_on and last is not None else 0.0
+        T_m = min(last.T_m_ref, self._T_m_bound) if em_on and last is not None else 0.0
         x, T_fc = (last.x_to_ref_mm, last.T_fc_ref) if last is not None else (self.clutch.position(0.0), 0.0)
         tol = self.params.engine_map.T_limit_tol
         if last is not None and math.isfinite(meas.T_e_actual) and meas.T_e_actual < last.T_e_ref - tol:
@@ -343,7 +355,8 @@ class TcuController:
         driver gets the engine back without a torque step at the lock-up."""
         prm, lim, mdl = self.params, self.params.limits, self.params.model
         we, u_prev = meas.omega_e, self._u_prev
-        T_m = max(0.0, u_prev[2] - prm.launch.em_rampout_rate * dt) if self._s and not self._em_off else 0.0
+        T_m = (min(max(0.0, u_prev[2] - prm.launch.em_rampout_rate * dt), self._T_m_bound)
+               if self._s and not self._em_off else 0.0)
         locked = lambda a, w_ref: (self._J_lock * a + meas.T_w / self._r1rd + (mdl.b_e + mdl.b_g) * we  # noqa: E731
                                    - self._s * self._r2_r1 * T_m + prm.launch.K_hold * (w_ref - we))
         if self._lock is None:  # the first Locked step: the acceleration and speed at lock-up, and what the

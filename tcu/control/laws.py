@@ -59,9 +59,10 @@ class SlipLaw(Protocol):
         ...
 
     def step(self, meas: TcuMeasurement, ts: float, theta_cm_hat: float, u_prev: tuple[float, float, float],
-             em_available: bool = True) -> SlipOutput:
+             em_available: bool = True, T_m_max: float = math.inf) -> SlipOutput:
         """One step at ``ts`` s after the launch start; ``u_prev`` = last commanded [T_e, T_fc, T_m], N·m;
-        ``em_available`` False while the EM is off (a fault): T_m = 0, as in ICE mode."""
+        ``em_available`` False while the EM is off (a fault): T_m = 0, as in ICE mode; ``T_m_max``: this step's
+        EM torque bound inside the EM's and the battery's limits (:mod:`tcu.control.em_limits`), N·m."""
         ...
 
     def adapt(self, engine_map: EngineMapParams) -> None:
@@ -92,12 +93,12 @@ class MpcLaw:
     def adapt(self, engine_map: EngineMapParams) -> None:
         self.engine = EngineTorqueModel(engine_map, self.mpc.Ts)
 
-    def step(self, meas, ts, theta_cm_hat, u_prev, em_available=True) -> SlipOutput:
+    def step(self, meas, ts, theta_cm_hat, u_prev, em_available=True, T_m_max=math.inf) -> SlipOutput:
         r_e, r_c = self._sp.window(ts)
         eng, we = self.engine, meas.omega_e
         eng.observe(meas.T_e_actual, we)
         res = self.mpc.solve((we, meas.omega_w), u_prev, meas.T_w, r_e[1:], r_c[1:], theta_cm_hat,
-                             meas.T_e_actual, em_available, engine_cap=lambda T: eng.available(T, we))
+                             meas.T_e_actual, em_available, engine_cap=lambda T: eng.available(T, we), T_m_max=T_m_max)
         T_e = res.T_e_request
         eng.commit(T_e)
         self.last = res
@@ -117,7 +118,7 @@ class PiLaw:
         T_fc,need = (J_v ω̇_c^ref / (r₁r_d) + T_w − s r₂r_d T_m,actual) / (r₁r_d) + b_g ω_c^ref
         T_e  = J_ef ω̇_e^ref + b_e ω_e^ref + T_fc,need + K_p,e e_e + K_i,e ∫e_e    (set-point feed-forward, eq. (1))
         T_fc = T_e,actual − J_ef ω̇_e^ref − b_e ω_e + K_p,s e_s + K_i,s ∫e_s       (engine torque as feed-forward)
-        T_m  = T_m,max while the EM-assist switch is on (HEV), else 0
+        T_m  = min(T_m,max, the step's EM bound) while the EM-assist switch is on (HEV), else 0
 
     and T_fc ≤ (T_e,actual − b_e ω_e + J_ef K_floor (ω_e − ω_e,min − omega_floor)) / max(1, ρ̂) (eq. (1)): the
     clutch drags the engine towards a floor ``omega_floor`` above the no-kill limit of eq. (10) no faster than
@@ -158,7 +159,7 @@ class PiLaw:
     def adapt(self, engine_map: EngineMapParams) -> None:
         """The PI law has no engine model: nothing to adapt."""
 
-    def step(self, meas, ts, theta_cm_hat, u_prev, em_available=True) -> SlipOutput:
+    def step(self, meas, ts, theta_cm_hat, u_prev, em_available=True, T_m_max=math.inf) -> SlipOutput:
         t0 = time.perf_counter()
         g, lim, J_ef, b_e, Ts = self._pi, self._lim, self._mdl.J_ef, self._mdl.b_e, self._Ts
         r_e, r_c = self._sp.window(ts)
@@ -169,7 +170,7 @@ class PiLaw:
         e_s = (we - wc) - (re0 - rc0)
         T_e_act = meas.T_e_actual if math.isfinite(meas.T_e_actual) else u_prev[0]
         on = self.em.update(theta_cm_hat, em_available)
-        T_m = lim.T_m_max if on else lim.T_m_min
+        T_m = max(lim.T_m_min, min(lim.T_m_max, T_m_max)) if on else lim.T_m_min
         T_fc_raw = T_e_act - J_ef * dre - b_e * we + g.K_p_slip * e_s + g.K_i_slip * self._i_s
         # the clutch never drags the engine towards its floor faster than exp(-K_floor t) (eq. (1)), and lets it
         # climb at a_climb while it is short of torque below its set point (it bogged down where it has least)

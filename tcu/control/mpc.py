@@ -35,8 +35,9 @@ Cost ([P19], "Optimization problem and tuning"), over p steps with m moves (u bl
 W_y = diag(1, 1), W_Δu = diag(0.15, 0.10, 0.20), u_target = [0, 0, T_m,max]. W_u = diag(0, 0, w_m), squared and
 summed over the p steps as MATLAB does for MV targets (w_m and why: ``tcu.toml``, docs/tcu.md). Below θ_on (or in
 ICE mode) W_u = diag(0, 0, 0) and the EM upper bound is T_m,min = 0, so the EM stays off
-([P19] Fig. 6); at/above θ_on in HEV mode W_u = diag(0, 0, w_m) and T_m ≤ T_m,max. The switch
-turns off again only below θ_on − θ_hyst. Constraints (7)-(9) are hard bounds on the moves,
+([P19] Fig. 6); at/above θ_on in HEV mode W_u = diag(0, 0, w_m) and T_m ≤ T_m,max, or the step's bound inside the EM's
+and the battery's limits when lower (``solve``'s ``T_m_max``, :mod:`tcu.control.em_limits`: the T_m rows of u,
+nothing else). The switch turns off again only below θ_on − θ_hyst. Constraints (7)-(9) are hard bounds on the moves,
 (10)-(11) are softened with one slack ε ≥ 0 (rad/s) shared by all predicted outputs, so the QP is
 always feasible. The slack is penalised as MATLAB MPC's ECR slack, ρ₂ ε² with ρ₂ = 1e5 (the
 optional exact-penalty term ρ₁ ε is 0 by default: it made the cold-started ADMM 5-10x slower), so
@@ -358,7 +359,7 @@ class LaunchMpc:
 
     def solve(self, x_meas, u_prev, T_w: float, r_e, r_c, theta_cm_hat: float,
               T_e_actual: float = math.nan, em_available: bool = True,
-              engine_cap: Callable[[float], float] | None = None) -> MpcResult:
+              engine_cap: Callable[[float], float] | None = None, T_m_max: float = math.inf) -> MpcResult:
         """One MPC step. Never raises on numerical trouble (falls back instead).
 
         :param x_meas: measured state [ω_e, ω_w], rad/s.
@@ -383,6 +384,9 @@ class LaunchMpc:
             there will be;
             the first solution's T_e is kept as the request (``MpcResult.T_e_request``). Without it the
             engine is taken to deliver what is asked, up to (7).
+        :param T_m_max: this step's upper bound of the EM moves, N·m: constraint (9) inside the EM's and the
+            battery's limits (:mod:`tcu.control.em_limits`), below T_m,max; it replaces T_m,max in the moves'
+            bounds of this solve (the QP's structure and its P are the same).
         """
         t0 = time.perf_counter()
         we, ww, T_w = float(x_meas[0]), float(x_meas[1]), float(T_w)
@@ -430,6 +434,8 @@ class LaunchMpc:
             np.dot(self._Kl, v, out=l)
             np.dot(self._Ku[on], v, out=u)
             F = np.dot(self._MF, v)
+            if on and T_m_max < u[2]:  # (9) within this step's EM and battery limits (never below T_m,min)
+                u[2:nu:3] = max(T_m_max, self._u_lo[2])
         else:
             F = self._nan_F
         we_min, we_max, wc_min = self._lim
@@ -453,6 +459,8 @@ class LaunchMpc:
             U = np.minimum(np.maximum(x[:nu], self._lo_tiled), u[:nu])
             slack = max(float(x[nu]), 0.0) if status is MpcStatus.Solved else -1.0
         else:  # fallback: hold the previous input, clipped; fresh warm start next time
+            if on and T_m_max < hi[2]:
+                hi = np.array((hi[0], hi[1], max(T_m_max, self._u_lo[2])))
             U = np.tile(np.minimum(np.maximum((up0, up1, up2), self._u_lo), hi), self.m)
             u_raw = U[:3]
             slack = -1.0

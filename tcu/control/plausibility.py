@@ -39,6 +39,15 @@ engine_underspeed      ω_e below ω_e,min = 80 rad/s (no-kill, eq. (10)), now o
                        measured deceleration and eq. (1)'s with the actual clutch    torque kept
                        position; with the clutch closed beyond the kiss point
                        (0.01 s)
+bms_fault              ``BMS_Status.BmsFault`` is set, or the status is lost, bad   EM off
+                       or awaited (its ``SafeValue``; at once)
+dc_current             ``INV_Status.DcCurrent`` ≠ T_m ω_m / (η_em V_pack), the      EM off
+                       actual torque's shaft power at the reported pack voltage
+                       (0.03 s)
+state_of_charge        the change of ``StateOfCharge`` over 10 s ≠ the integral of  EM off
+                       the DC current over the pack's capacity (0.2 s)
+pack_voltage           ``PackVoltage`` ≠ OCV(SOC) − I R_i(θ) of the nominal pack    EM off
+                       with the frame's own SOC, current and temperature (0.2 s)
 =====================  ===========================================================  ==============
 
 *SafeState* is the TCU's (:mod:`tcu.control.controller`): EM off, pedal 0 (idle governor; the last
@@ -73,6 +82,14 @@ Bands (the numbers and their reasons are in ``tcu/data/tcu.toml``, ``[plausibili
   two steps: in real time the bus does not order the ECUs' frames, so an actual may be a tick older or
   newer than the speeds (a 10 N·m-per-tick EM ramp, or the hill holder's reaction in T_w rising 90 N·m
   a tick, one tick off tripped the wheel check under a bus flood).
+* **The 48 V battery** (HEV mode, issue 21): the DC current the inverter reports against the shaft power of its
+  actual torque, T_m ω_m / (η_em V_pack) (ω_m = r₂ r_d ω_w, η_em of ``[battery]``) ± ``I_dc_tol`` + ``I_dc_rel``
+  of it (the losses that do not scale with the shaft power, the efficiency's spread, a voltage up to 100 ms
+  old); the BMS's state of charge, its change over ``soc_window`` against the integral of that current over
+  the nominal capacity (coulomb counting: ± ``soc_tol`` + ``soc_rel`` of the integral); its pack voltage
+  against n_s OCV(SOC) − I R_i(θ) of the TCU's nominal pack (``[battery]``) with the frame's own SOC, current
+  and temperature (± ``V_pack_tol`` + ``R_i_rel`` I R_i). A lost, bad or awaited ``BMS_Status`` checks none of
+  them (its values are stale) and is a BMS fault (its ``BmsFault``'s ``SafeValue``).
 
 Lock-up needs two independent paths ([P19]'s threshold on each): |ω_e − ω_c| < ε_lock *and*
 |ω_e − r₁r_d ω_w| < ε_lock, and nothing suspect (but the EM: it is off, the launch goes on). Both
@@ -129,6 +146,10 @@ CHECKS: dict[str, Check] = {c.name: c for c in (
     Check("engine_overspeed", SAFE_STATE, "omega_e against omega_e_max of eq. (10)"),
     Check("engine_underspeed", OPEN_CLUTCH, "omega_e, and where its deceleration takes it before the clutch can "
                                             "open, against the no-kill omega_e_min of eq. (10), clutch closed"),
+    Check("bms_fault", EM_OFF, "BMS_Status.BmsFault set (or the status lost, bad or awaited: its SafeValue)"),
+    Check("dc_current", EM_OFF, "INV_Status.DcCurrent against T_m omega_m / (eta_em V_pack)"),
+    Check("state_of_charge", EM_OFF, "the change of BMS_Status.StateOfCharge against the integrated DC current"),
+    Check("pack_voltage", EM_OFF, "BMS_Status.PackVoltage against OCV(SOC) - I R_i of the nominal pack"),
 )}
 
 
@@ -316,7 +337,15 @@ class Plausibility:
             "engine_speed_frozen": Debounce(n(pl.frozen_debounce - pl.frozen_window) + 1),
             "engine_overspeed": Debounce(n(pl.speed_limit_debounce)),
             "engine_underspeed": Debounce(n(pl.underspeed_debounce)),
+            "bms_fault": Debounce(1), "dc_current": Debounce(n(pl.I_dc_debounce)),
+            "state_of_charge": Debounce(n(pl.soc_debounce)), "pack_voltage": Debounce(n(pl.V_pack_debounce)),
         }
+        self.battery = params.battery
+        #: % of SOC per A·s of the nominal pack
+        self.soc_per_As = 100.0 / (3600.0 * params.battery.Q_Ah)
+        #: (StateOfCharge %, the DC current's integral A·s) of the last soc_window, one a step
+        self._soc_hist: deque[tuple[float, float]] = deque(maxlen=n(pl.soc_window) + 1)
+        self._charge_As = 0.0
         self._prev: TcuMeasurement | None = None
         self._prev2: TcuMeasurement | None = None  # the measurement before _prev
         #: ω_e(k) − ω_c(k−1) and ω_e(k) − r₁r_d ω_w(k−1) of the last SKEW_STEPS steps, rad/s
@@ -337,6 +366,7 @@ class Plausibility:
         self._cmds = (None, None)
         self.win_e.clear()
         self.win_w.clear()
+        self._soc_hist.clear()
         for d in self._deb.values():
             d.count = 0
 
@@ -361,6 +391,8 @@ class Plausibility:
         self._push_omega_e(meas.omega_e)
         self._ref_hist = (self._ref_hist + [c1.omega_e_ref if c1 is not None else math.nan])[-(self.n_frozen + 1):]
         self._actuators(meas, prev, c1, c2, out)
+        if self.hev:
+            self._battery(meas, out)
         self._speeds(meas, phase, out)
         if prev is not None:
             self._accelerations(meas, prev, phase, out)
@@ -503,6 +535,42 @@ class Plausibility:
             hi = max(hi, self.engine.full_load(m.omega_e))
         bands["engine_torque"] = (lo - p.T_e_tol, hi + p.T_e_tol)
         out["engine_torque"] = not lo - p.T_e_tol <= m.T_e_actual <= hi + p.T_e_tol
+
+    # ------------------------------------------------------------------ the 48 V battery
+    def _battery(self, m: TcuMeasurement, out: dict[str, bool]) -> None:
+        """The BMS's fault bit, the inverter's DC current against its torque's shaft power, the BMS's state of
+        charge against the integrated current and its pack voltage against the nominal pack (module doc)."""
+        p, b, bands = self.p, self.battery, self.bands
+        out["bms_fault"] = bool(m.bms_fault)
+        hist = self._soc_hist
+        if "BMS_Status" in m.degraded_inputs or not math.isfinite(m.I_dc):
+            hist.clear()
+            return
+        V = m.V_pack
+        if V > 0.0:
+            P = m.T_m_actual * self.r2rd * m.omega_w  # the EM's shaft power, W
+            I = P / (b.eta_em * V) if P >= 0.0 else P * b.eta_em / V
+            tol = p.I_dc_tol + p.I_dc_rel * abs(I)
+            bands["dc_current"] = (I - tol, I + tol)
+            out["dc_current"] = not I - tol <= m.I_dc <= I + tol
+        soc = m.soc_pct
+        if not math.isfinite(soc):
+            hist.clear()
+            return
+        if hist:
+            self._charge_As += m.I_dc * self.Ts
+        hist.append((soc, self._charge_As))
+        soc_0, q_0 = hist[0]
+        d_int = -(self._charge_As - q_0) * self.soc_per_As  # what coulomb counting says of the SOC's change, %
+        tol = p.soc_tol + p.soc_rel * abs(d_int)
+        bands["state_of_charge"] = (soc_0 + d_int - tol, soc_0 + d_int + tol)
+        out["state_of_charge"] = abs(soc - soc_0 - d_int) > tol
+        if math.isfinite(m.I_pack) and math.isfinite(m.theta_bat) and math.isfinite(V):
+            IR = m.I_pack * b.R_i(m.theta_bat)
+            V_exp = b.ocv(soc) - IR
+            tol = p.V_pack_tol + p.R_i_rel * abs(IR)
+            bands["pack_voltage"] = (V_exp - tol, V_exp + tol)
+            out["pack_voltage"] = not V_exp - tol <= V <= V_exp + tol
 
     # ------------------------------------------------------------------ speeds
     def _speeds(self, m: TcuMeasurement, phase: LaunchPhase, out: dict[str, bool]) -> None:

@@ -7,13 +7,14 @@ import dataclasses
 import math
 
 import pytest
-from tcu_simple_plant import R1RD, SimplePlant
+from tcu_simple_plant import R1RD, R2RD, SimplePlant
 
 from tcu.control import TcuController
 from tcu.control.launch import LaunchInputs, next_phase
 from tcu.control.plausibility import CHECKS, EM_OFF, OPEN_CLUTCH, SAFE_STATE, Debounce, EngineBand, LagBand, Window
 from tcu.control.inversions import EngineMapInverse
 from tcu.interface import LaunchPhase as P
+from tcu.interface import TcuMeasurement
 from tcu.params import load_tcu_params
 
 PRM = load_tcu_params()
@@ -84,7 +85,8 @@ def test_window_and_debounce():
 
 def test_every_check_has_a_reaction_and_only_the_em_ones_leave_the_launch_running():
     assert {c.reaction for c in CHECKS.values()} == {SAFE_STATE, OPEN_CLUTCH, EM_OFF}
-    assert {n for n, c in CHECKS.items() if c.reaction == EM_OFF} == {"inverter_fault", "motor_torque"}
+    assert {n for n, c in CHECKS.items() if c.reaction == EM_OFF} == {"inverter_fault", "motor_torque", "bms_fault",
+                                                                       "dc_current", "state_of_charge", "pack_voltage"}
     assert {n for n, c in CHECKS.items() if c.reaction == OPEN_CLUTCH} == {"engine_underspeed", "engine_acceleration",
                                                                              "engine_speed_frozen"}
 
@@ -170,6 +172,86 @@ def test_an_inverter_fault_bit_switches_the_em_off_at_once_and_the_launch_goes_o
     assert all(c.T_m_ref == 0.0 and not c.motor_enable and c.em_inhibited for c in after)
     assert all(c.phase is not P.SafeState for c in after)
     assert any(c.phase is P.Locked for c in after)
+
+
+def test_a_bms_fault_bit_switches_the_em_off_at_once_and_the_launch_goes_on_to_lock_up():
+    t0 = 1.0
+    rows = launch(hook=_at(t0, lambda p, m: dataclasses.replace(m, bms_fault=True)))
+    before = [c for t, m, c, *_ in rows if t0 - 0.2 <= t < t0]
+    after = [c for t, m, c, *_ in rows if t >= t0]
+    assert max(c.T_m_ref for c in before) > 50.0 and not any(c.em_inhibited for c in before)
+    assert all(c.T_m_ref == 0.0 and not c.motor_enable and c.em_inhibited for c in after)
+    assert after[0].plausibility_faults == ("bms_fault",)
+    assert all(c.phase is not P.SafeState for c in after) and any(c.phase is P.Locked for c in after)
+
+
+class Pack:
+    """A 48 V pack and an EM's DC side for the battery checks, with their own numbers against the TCU's nominal
+    ones ([battery]): 10 % less capacity (9 Ah: aged), 20 % more resistance (30 mOhm), an EM whose losses are
+    0.06 W/(N m)^2 T^2 + 40 W; the cells' OCV table is the datasheet's (the TCU's copy). The BMS's status every
+    100 ms (its values held between), the inverter's current every step."""
+
+    def __init__(self, soc: float = 70.0) -> None:
+        self.soc, self.I, self.k = soc, 0.0, 0
+        self.status = self._status()
+
+    def _status(self) -> dict:
+        V = PRM.battery.ocv(self.soc) - self.I * 0.030
+        return dict(soc_pct=round(self.soc / 0.2) * 0.2, V_pack=round(V, 1), I_pack=round(self.I / 2.0) * 2.0,
+                    theta_bat=25.0, I_dis_max=300.0)
+
+    def __call__(self, plant, m: TcuMeasurement, t: float) -> TcuMeasurement:
+        w_m = R2RD * plant.omega_w
+        V = self.status["V_pack"]
+        self.I = (plant.T_m * w_m + 0.06 * plant.T_m ** 2 + (40.0 if plant.T_m > 0.0 else 0.0)) / V
+        self.soc -= 100.0 * self.I * TS / (3600.0 * 9.0)
+        if self.k % 10 == 0:
+            self.status = self._status()
+        self.k += 1
+        return dataclasses.replace(m, I_dc=round(self.I * 4.0) / 4.0, **self.status)
+
+
+def test_the_battery_checks_pass_a_pack_and_em_other_than_the_nominal_ones():
+    rows = launch(hook=Pack())
+    assert max(m.I_dc for t, m, *_ in rows) > 100.0  # the EM drew from the pack
+    assert not [(t, c.plausibility_faults) for t, m, c, *_ in rows if c.plausibility_faults]
+    assert any(c.phase is P.Locked for t, m, c, *_ in rows)
+
+
+@pytest.mark.parametrize("check,lie", [
+    ("dc_current", lambda m: dataclasses.replace(m, I_dc=0.0)),  # a current sensor that reads nothing
+    ("dc_current", lambda m: dataclasses.replace(m, I_dc=m.I_dc + 60.0)),
+    ("state_of_charge", lambda m: dataclasses.replace(m, soc_pct=m.soc_pct + 5.0)),
+    ("pack_voltage", lambda m: dataclasses.replace(m, V_pack=m.V_pack - 5.0)),
+    ("pack_voltage", lambda m: dataclasses.replace(m, V_pack=m.V_pack + 3.0)),
+], ids=["dc-current-0", "dc-current+60A", "soc+5%", "voltage-5V", "voltage+3V"])
+def test_a_lying_battery_value_switches_the_em_off_within_its_debounce(check, lie):
+    t0, pack = 1.0, Pack()
+    rows = launch(hook=lambda p, m, t: lie(pack(p, m, t)) if t >= t0 - 1e-9 else pack(p, m, t))
+    t_det = first(rows, lambda m, c: c.em_inhibited)
+    debounce = {"dc_current": PL.I_dc_debounce, "state_of_charge": PL.soc_debounce, "pack_voltage": PL.V_pack_debounce}
+    assert t_det is not None and t_det - t0 <= debounce[check] + TS + 1e-9
+    faults = next(c.plausibility_faults for t, m, c, *_ in rows if t == t_det)
+    assert check in faults
+    assert first(rows, lambda m, c: c.phase is P.SafeState) is None and any(c.phase is P.Locked for t, m, c, *_ in rows)
+
+
+def test_a_stale_bms_status_is_no_lie_but_a_fault():
+    """A lost BMS_Status (its values the last frame's, its fault bit the DBC's SafeValue): the EM off for the
+    launch by bms_fault, none of the checks that read its stale values."""
+    t0, pack = 1.0, Pack()
+    stale = {}
+
+    def lost(p, m, t):
+        m = pack(p, m, t)
+        if t < t0 - 1e-9:
+            return m
+        s = stale.setdefault("s", {k: getattr(m, k) for k in ("soc_pct", "V_pack", "I_pack")})
+        return dataclasses.replace(m, **s, I_dis_max=0.0, bms_fault=True, degraded_inputs=("BMS_Status",))
+
+    rows = launch(hook=lost)
+    faults = {f for t, m, c, *_ in rows for f in c.plausibility_faults}
+    assert faults == {"bms_fault"} and first(rows, lambda m, c: c.em_inhibited) == pytest.approx(t0)
 
 
 def test_an_actuator_fault_bit_is_safe_state_at_once():

@@ -1,4 +1,4 @@
-"""Look-up tables of the models: linear interpolation, held beyond the ends."""
+"""Look-up tables of the models (the emulators' and the TCU's own): linear interpolation, held beyond the ends."""
 from __future__ import annotations
 
 import bisect
