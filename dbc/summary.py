@@ -2,8 +2,8 @@
 
 Every figure comes from what a bus logger saw: the plant's truth frames
 (``HIL_ClutchThermal``, ``HIL_ClutchTorque``, ``HIL_EngineShaft``), the car frames
-(``VEH_Speeds``, ``DRV_Request``, ``INV_Status``) and the TCU's requests. Times are
-seconds after the driver's ``LaunchRequest`` rose.
+(``VEH_Speeds``, ``DRV_Request``, ``INV_Status``, ``INV_Thermal``, ``BMS_Status``) and the TCU's requests
+and status. Times are seconds after the driver's ``LaunchRequest`` rose.
 
 It sits on the ground floor because it knows nothing but the matrix's names: the in-process
 bench (``hil-launch``) and the emulators' ``--json`` both compute it, each with the constraint
@@ -68,7 +68,8 @@ def _qp_not_solved() -> frozenset[int]:
     mpc = signal_choices("TCU_Status", "MpcStatus")
     return frozenset((mpc["MaxIterReached"], mpc["Failed"]))
 
-#: sample period of the car frames the comfort figures are computed from (``VEH_Speeds``), s
+#: sample period of the 10 ms frames the figures are computed from (``VEH_Speeds`` of the comfort figures,
+#: ``INV_Status`` of the battery's energy, ``TCU_Status`` of the time the assist was limited), s
 _DT_S = 0.01
 #: moving-average window of the vehicle acceleration and jerk (issue 13: "filtered over 50 ms"), samples
 _FILTER_N = 5
@@ -149,6 +150,11 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
     qp_short = 0  # TCU_Status frames with MpcStatus MaxIterReached or Failed
     t_safe = None
     safe_cause = None
+    soc: list[float] = []  # BMS_Status.StateOfCharge, %
+    v_pack = math.nan  # the pack voltage the BMS last reported, V
+    v_min = i_max = w_peak = None
+    e_bat_J = 0.0
+    limited = 0  # TCU_Status frames with EmAssistLimited
     safe_state = signal_choices("TCU_EngineRequest", "LaunchPhase")["SafeState"]
     qp_not_solved = _qp_not_solved()
     limits: dict[str, list[Constraint]] = {}
@@ -180,7 +186,17 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
         elif name == "TCU_Status":
             if int(v["MpcStatus"]) in qp_not_solved:
                 qp_short += 1
+            limited += int(v.get("EmAssistLimited", 0))
+        elif name == "BMS_Status":
+            soc.append(v["StateOfCharge"])
+            v_pack = v["PackVoltage"]
+            v_min = v_pack if v_min is None else min(v_min, v_pack)
+            i_max = v["PackCurrent"] if i_max is None else max(i_max, v["PackCurrent"])
+        elif name == "INV_Thermal":
+            w_peak = v["WindingTemp"] if w_peak is None else max(w_peak, v["WindingTemp"])
         elif name == "INV_Status":
+            if math.isfinite(v_pack):  # the DC current at the pack voltage the BMS last reported, over its 10 ms
+                e_bat_J += v_pack * v.get("DcCurrent", 0.0) * _DT_S
             em_max = max(em_max, v["MotorTorqueActual"])
             if em_on is None and t_launch is not None and v["MotorTorqueActual"] > em_on_nm:
                 em_on = t - t_launch
@@ -216,6 +232,17 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
         "safe_state_time_s": None if t_safe is None else round(t_safe, 3),
         "safe_state_cause": safe_name,
         "final_phase": None if phase_end is None else phases.get(phase_end, str(phase_end)),
+        # the 48 V pack and the EM (issue 21): the BMS's first and last state of charge, its lowest pack voltage
+        # and largest current (BMS_Status, every 100 ms); the energy drawn from the pack, net, the inverter's DC
+        # current (INV_Status, 10 ms) at the pack voltage the BMS last reported; the winding's peak
+        # (INV_Thermal); the time the TCU reported its assist cut by a battery or EM limit (TCU_Status)
+        "soc_initial_pct": round(soc[0], 2) if soc else None,
+        "soc_final_pct": round(soc[-1], 2) if soc else None,
+        "battery_energy_Wh": round(e_bat_J / 3600.0, 3) if soc else None,
+        "pack_voltage_min_V": None if v_min is None else round(v_min, 2),
+        "pack_current_max_A": None if i_max is None else round(i_max, 2),
+        "em_winding_peak_C": None if w_peak is None else round(w_peak, 2),
+        "em_assist_limited_s": round(limited * _DT_S, 3),
         "failure": failure(lockup_s, None if t_safe is None else round(t_safe, 3), safe_name,
                            phases.get(phase_end) if phase_end is not None else None, t_end, t_launch is not None),
     }

@@ -3,7 +3,9 @@
 Per scenario one tab with: speeds and their set points (Figs. 4/7), the engine, clutch
 and EM torques reduced to the engine shaft (Figs. 5/8), the clutch material temperature,
 truth and the TCU's estimate (Figs. 6/9), and the MPC solve time. Colours follow the
-paper: HEV red, ICE blue, set points black.
+paper: HEV red, ICE blue, set points black. With HEV runs, a "battery & EM" tab (issue 21) overlays
+them: the pack's state of charge, voltage and current, the EM torque against its bound and what the
+inverter has available, the winding temperature, and when the assist was cut by a limit.
 """
 from __future__ import annotations
 
@@ -19,6 +21,20 @@ SETPOINTS = [("/tcu/omega_e_ref", "omega_e set point"), ("/tcu/omega_c_ref", "om
 TORQUES = [("/plant/T_e", "T_e", 0), ("/plant/T_fc", "T_fc", 1), ("/plant/T_m_engine_shaft", "T_m r2/r1", 2)]
 TEMPERATURES = [("/plant/theta_cm", "theta_cm truth", 0), ("/tcu/theta_cm_hat", "theta_cm estimate", 1)]
 SOLVE = [("/tcu/mpc/solve_time_us", "MPC solve time", 0)]
+#: the battery & EM tab: (view title, [(entity, label, shade)]), every entity the bus's or the TCU's
+BATTERY = [
+    ("state of charge, %", [("/bus/BMS_Status/StateOfCharge", "SOC", 0)]),
+    ("pack voltage, V", [("/bus/BMS_Status/PackVoltage", "V_pack", 0)]),
+    ("pack current, A", [("/bus/INV_Status/DcCurrent", "DC current (inverter)", 0),
+                         ("/bus/BMS_Status/PackCurrent", "pack current (BMS)", 1),
+                         ("/bus/BMS_Status/DischargeCurrentLimit", "discharge limit (BMS)", 2)]),
+    ("EM torque and its bound, N*m", [("/tcu/T_m_ref", "T_m request", 0), ("/tcu/T_m_bound", "T_m bound (TCU)", 1),
+                                      ("/bus/INV_Thermal/MotorTorqueAvailable", "T_m available (inverter)", 2),
+                                      ("/bus/INV_Status/MotorTorqueActual", "T_m actual", 1)]),
+    ("EM winding and housing, degC", [("/bus/INV_Thermal/WindingTemp", "winding", 0),
+                                      ("/bus/INV_Thermal/HousingTemp", "housing", 2)]),
+    ("assist cut by a battery or EM limit", [("/tcu/em_limited", "assist limited", 0)]),
+]
 #: the paper's figure numbers of each scenario: speeds, torques, temperature
 FIGURES = {"paper-1": (4, 5, 6), "paper-2": (7, 8, 9)}
 
@@ -30,7 +46,7 @@ def _shade(rgb: tuple[int, int, int], k: int) -> list[int]:
 def series_styles(prefix: str, mode: str) -> list[tuple[str, rr.SeriesLines]]:
     """The static line styles of one run's entities (log them once, statically)."""
     out = []
-    for group in (SPEEDS, TORQUES, TEMPERATURES, SOLVE):
+    for group in (SPEEDS, TORQUES, TEMPERATURES, SOLVE, *(series for _, series in BATTERY)):
         for path, label, k in group:
             out.append((prefix + path, rr.SeriesLines(colors=[_shade(MODE_COLOURS[mode], k)],
                                                      names=[f"{label} {mode.upper()}"])))
@@ -57,4 +73,9 @@ def launch_blueprint(runs: list[tuple[str, str]]) -> rrb.Blueprint:
             view(f"{scenario}: clutch material temperature{cite(2)}", [p for p, *_ in TEMPERATURES]),
             view(f"{scenario}: MPC solve time", [p for p, *_ in SOLVE]),
             row_shares=[3, 3, 3, 1], name=scenario))
+    hev = [f"/{s}/{m}" for s, m in runs if m == "hev"]
+    if hev:
+        tabs.append(rrb.Vertical(*(rrb.TimeSeriesView(name=f"battery & EM: {title}", origin="/",
+                                                      contents=[p + q for p in hev for q, *_ in series])
+                                   for title, series in BATTERY), name="battery & EM"))
     return rrb.Blueprint(rrb.Tabs(*tabs), collapse_panels=False)

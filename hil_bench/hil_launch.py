@@ -105,7 +105,29 @@ def format_table(runs: list[dict], comparisons: list[dict], controllers: list[di
                      f"E_slip {fmt(c[f'slip_energy_kJ_mpc_minus_{o}'], '+.1f')} kJ, lock-up "
                      f"{fmt(c[f'lockup_time_s_mpc_minus_{o}'], '+.2f')} s, lock-up jerk "
                      f"{fmt(c[f'lockup_jerk_m_s3_mpc_minus_{o}'], '+.1f')} m/s^3")
+    hev = [r for r in runs if r["mode"] == "hev"]
+    if hev:
+        lines += ["", battery_table(hev)]
     return "\n".join(lines)
+
+
+#: the battery & EM columns of the HEV runs: (JSON key, heading, unit, format)
+BATTERY_COLUMNS = (("soc_initial_pct", "SOC0", "%", "6.1f"), ("soc_final_pct", "SOC end", "%", "7.1f"),
+                   ("battery_energy_Wh", "E_bat", "Wh", "6.2f"), ("pack_voltage_min_V", "V_min", "V", "6.1f"),
+                   ("pack_current_max_A", "I_max", "A", "6.0f"), ("em_winding_peak_C", "theta_w", "degC", "7.1f"),
+                   ("em_assist_limited_s", "limited", "s", "7.2f"))
+
+
+def battery_table(runs: list[dict]) -> str:
+    """The 48 V pack and the EM of each run (issue 21): SOC at the start and the end, the energy drawn, the lowest
+    pack voltage and the largest current, the winding's peak, the time the assist was cut by a limit."""
+    fmt = lambda x, spec: "-" if x is None else format(x, spec)  # noqa: E731
+    w = lambda spec: int(spec.split(".")[0])  # noqa: E731
+    head = f"{'battery & EM':18s} " + " ".join(f"{h:>{w(f)}s}" for _, h, _, f in BATTERY_COLUMNS)
+    units = f"{'':18s} " + " ".join(f"{u:>{w(f)}s}" for _, _, u, f in BATTERY_COLUMNS)
+    rows = [f"{r['scenario']:9s} {r.get('controller', 'mpc'):3s} {r['mode']:4s} "
+            + " ".join(f"{fmt(r.get(k), f):>{w(f)}s}" for k, _, _, f in BATTERY_COLUMNS) for r in runs]
+    return "\n".join([head, units, *rows])
 
 
 def fmt_rise(rise: float | None) -> str:

@@ -18,7 +18,7 @@ PRED_STEPS = (10, 25)
 
 #: the paths sampled at the step's time, in the order :func:`record_command` gives their values
 _PATHS = (*(f"/tcu/{name}" for name in _FIELDS), "/tcu/phase", "/tcu/em_assist_active", "/tcu/mpc/solve_time_us",
-          "/tcu/mpc/iterations", "/tcu/mpc/slack", "/tcu/em_inhibited",
+          "/tcu/mpc/iterations", "/tcu/mpc/slack", "/tcu/em_inhibited", "/tcu/T_m_bound", "/tcu/em_limited",
           *(f"/tcu/plausibility/{name}" for name in CHECKS))  # 1 while the plausibility check is failing
 _PRED_PATHS = tuple((q, j, f"/tcu/mpc/{q}_pred_{j}") for q in ("omega_e", "omega_c") for j in PRED_STEPS)
 _ADAPT_PATHS: dict[tuple[str, ...], tuple[str, ...]] = {}  # the /tcu/adapt/* paths of each set of names
@@ -28,7 +28,8 @@ def record_command(rec: ColumnRecorder, t: float, c: TcuCommand, period_s: float
     """Record one step's command and internals at the TCU's time ``t`` (s)."""
     faults = c.plausibility_faults
     rec.row(t, _PATHS, (*(getattr(c, name) for name in _FIELDS), int(c.phase), float(c.em_assist_active),
-                        c.mpc_solve_time_us, c.mpc_iterations, c.mpc_slack, float(c.em_inhibited),
+                        c.mpc_solve_time_us, c.mpc_iterations, c.mpc_slack, float(c.em_inhibited), c.T_m_bound,
+                        float(c.em_limited),
                         *(float(name in faults) for name in CHECKS)))
     if c.adaptation:  # what the TCU knows of the car (tcu.control.adaptation)
         names = tuple(name for name, _ in c.adaptation)

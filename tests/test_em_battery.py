@@ -82,3 +82,37 @@ def test_the_inverter_stays_inside_a_low_discharge_limit():
         inv.step(0.01, 140.0, True, w, V, I_lim)
         assert inv.I_dc <= I_lim + 1e-9
     assert inv.T_m == pytest.approx(32.46, abs=0.01) and inv.I_dc == pytest.approx(I_lim) and inv.limited_s > 1.9
+
+
+# ------------------------------------------------------------------------------- the TCU inside the limits (item 4)
+@pytest.fixture(scope="module")
+def tradeoff(paper2) -> dict[str, dict]:
+    """paper-2 HEV at 70 % and 60 degC (the default), at 25 % and with a 165 degC winding: in process, lockstep."""
+    return {"70 %": paper2.summary, "25 %": launch(soc_0_pct=25.0).summary,
+            "165 degC": launch(theta_w_0_C=165.0).summary}
+
+
+@pytest.mark.parametrize("case", ["25 %", "165 degC"])
+def test_a_low_soc_or_a_hot_winding_limits_the_assist_and_the_clutch_heats_more(tradeoff, case):
+    full, cut = tradeoff["70 %"], tradeoff[case]
+    print(f"\npaper-2 HEV {case}: rise {cut['theta_cm_rise_C']} K (70 %: {full['theta_cm_rise_C']} K), assist limited "
+          f"{cut['em_assist_limited_s']} s, battery {cut['battery_energy_Wh']} Wh ({full['battery_energy_Wh']} Wh)")
+    assert full["em_assist_limited_s"] == 0.0 and cut["em_assist_limited_s"] > 1.0  # cut for most of the launch
+    assert cut["theta_cm_rise_C"] > full["theta_cm_rise_C"] + 3.0
+    assert cut["battery_energy_Wh"] < full["battery_energy_Wh"]
+    assert cut["em_torque_max_Nm"] < full["em_torque_max_Nm"]
+    assert cut["failure"] is None and cut["lockup_time_s"] is not None  # it still launches
+
+
+def test_the_reserve_takes_the_whole_assist_at_25_percent_and_the_derating_half_at_165_degC(tradeoff):
+    """The SOC reserve (tcu.toml [battery]: none at and below 25 %) and the winding's derating (150 -> 180 degC:
+    70 N m at 165 degC; the winding cools here towards its housing, which starts where 165 degC would hold it, and
+    the bound follows: 84 N m at 162 degC)."""
+    assert tradeoff["25 %"]["em_torque_max_Nm"] <= 1.0
+    assert 65.0 <= tradeoff["165 degC"]["em_torque_max_Nm"] <= 140.0 * (180.0 - 160.0) / 30.0
+
+
+def test_pack_voltage_and_winding_stay_inside_their_limits(tradeoff):
+    for case, s in tradeoff.items():
+        assert s["pack_voltage_min_V"] >= 36.0, case  # LV 148's lowest operating voltage, the BMS's 12 x 3.0 V
+        assert s["em_winding_peak_C"] <= 180.0, case  # insulation class H

@@ -23,7 +23,9 @@ REPO = Path(__file__).resolve().parents[1]
 RUN_KEYS = {"scenario", "mode", "theta_cm_initial_C", "theta_cm_peak_C", "theta_cm_rise_C", "em_on_time_s",
             "lockup_time_s", "slip_energy_kJ", "omega_e_min_rad_s", "constraint_violations", "em_torque_max_Nm",
             "engagement_time_s", "lockup_jerk_m_s3", "lurch_m_s2", "jerk_max_slip_m_s3", "controller",
-            "safe_state_time_s", "safe_state_cause", "final_phase", "failure", "mpc_not_solved"}
+            "safe_state_time_s", "safe_state_cause", "final_phase", "failure", "mpc_not_solved", "soc_initial_pct",
+            "soc_final_pct", "battery_energy_Wh", "pack_voltage_min_V", "pack_current_max_A", "em_winding_peak_C",
+            "em_assist_limited_s"}
 
 
 def read_scalars(rrd, entity):
@@ -104,6 +106,52 @@ def test_recording_holds_bus_plant_and_tcu_entities_matching_the_json(cli_run):
         ok = read_scalars(rrd, f"/paper-2/hev/rx/{node}/ok")
         crc = read_scalars(rrd, f"/paper-2/hev/rx/{node}/crc")
         assert ok and ok[-1][1] > 300 and crc and crc[-1][1] == 0
+
+
+def test_the_battery_and_em_fields_come_off_the_bus_and_the_table_and_its_tab_show_them(cli_run):
+    """Issue 21 item 5: the JSON's battery & EM figures are the frames' (BMS_Status, INV_Status, INV_Thermal,
+    TCU_Status) as the recording has them; the table prints them for the HEV run, the blueprint's battery & EM
+    tab plots entities the recording holds."""
+    d, r, doc = cli_run
+    rrd = str(d / "out.rrd")
+    ice, hev = doc["runs"]
+    pre = "/paper-2/hev"
+    soc = read_scalars(rrd, f"{pre}/bus/BMS_Status/StateOfCharge")
+    volts = read_scalars(rrd, f"{pre}/bus/BMS_Status/PackVoltage")
+    amps = read_scalars(rrd, f"{pre}/bus/INV_Status/DcCurrent")
+    assert (hev["soc_initial_pct"], hev["soc_final_pct"]) == (pytest.approx(soc[0][1]), pytest.approx(soc[-1][1]))
+    assert hev["soc_initial_pct"] == 70.0 and 67.0 < hev["soc_final_pct"] < 70.0  # drawn by the assist
+    assert hev["pack_voltage_min_V"] == pytest.approx(min(v for _, v in volts), abs=0.01) and hev["pack_voltage_min_V"] >= 36.0
+    currents = read_scalars(rrd, f"{pre}/bus/BMS_Status/PackCurrent")
+    assert hev["pack_current_max_A"] == pytest.approx(max(v for _, v in currents)) and hev["pack_current_max_A"] > 100
+    winding = read_scalars(rrd, f"{pre}/bus/INV_Thermal/WindingTemp")
+    assert hev["em_winding_peak_C"] == pytest.approx(max(v for _, v in winding), abs=0.01) and hev["em_winding_peak_C"] <= 180
+    # the energy: the DC current at the last reported pack voltage over each 10 ms; a pack of 10 Ah at ~45 V
+    # drops its SOC by about the energy over 10 Ah x 45 V (the resolution of StateOfCharge: 0.2 %)
+    last = lambda series, t: [v for ts, v in series if ts <= t + 1e-9][-1]  # noqa: E731
+    e = sum(last(volts, t) * i * 0.01 for t, i in amps if t >= volts[0][0]) / 3600.0
+    assert hev["battery_energy_Wh"] == pytest.approx(e, rel=1e-3) and hev["battery_energy_Wh"] > 3.0
+    drop = hev["soc_initial_pct"] - hev["soc_final_pct"]
+    assert drop == pytest.approx(100 * hev["battery_energy_Wh"] / (10.0 * 45.0), abs=0.3)
+    assert hev["em_assist_limited_s"] == 0.0  # 70 % and a 60 degC winding: nothing cut
+    assert (ice["battery_energy_Wh"], ice["soc_final_pct"]) == (0.0, ice["soc_initial_pct"])  # the EM idle
+    # the table's battery & EM block: the HEV run only
+    lines = r.stdout.splitlines()
+    i = next(k for k, line in enumerate(lines) if line.startswith("battery & EM"))
+    assert [line.split()[:3] for line in lines[i + 2:]] == [["paper-2", "mpc", "hev"]]
+    assert lines[i + 2].split()[3:] == [f"{hev['soc_initial_pct']:.1f}", f"{hev['soc_final_pct']:.1f}",
+                                        f"{hev['battery_energy_Wh']:.2f}", f"{hev['pack_voltage_min_V']:.1f}",
+                                        f"{hev['pack_current_max_A']:.0f}", f"{hev['em_winding_peak_C']:.1f}", "0.00"]
+    # the blueprint's battery & EM tab: entities the recording holds
+    from hil_bench.blueprint import launch_blueprint
+
+    (tab,) = [t for t in launch_blueprint([("paper-2", "ice"), ("paper-2", "hev")]).root_container.contents
+              if t.name == "battery & EM"]
+    paths = [p for view in tab.contents for p in view.contents]
+    assert len(tab.contents) == 6 and all(p.startswith(pre) for p in paths)
+    for p in paths:
+        assert read_scalars(rrd, p), p
+    assert max(v for _, v in read_scalars(rrd, f"{pre}/tcu/T_m_bound")) == 140.0
 
 
 def test_can_trace_reads_back_and_every_frame_decodes(cli_run):

@@ -1,8 +1,10 @@
-"""Plausibility on the whole bench (issue 12): no healthy launch trips a check, in any scenario, mode or
-control law; a random stuck, offset or noisy speed or actuator actual, at a random time of a random
-launch, never makes the TCU lock up with slip and never stalls the engine where opening the clutch in the
-first step the fault shows would have saved it."""
+"""Plausibility on the whole bench (issue 12): no healthy launch trips a check, in any scenario, mode or control
+law, nor at a low state of charge or with a hot EM winding (issue 21); a random stuck, offset or noisy speed,
+actuator actual or battery value, at a random time of a random launch, never makes the TCU lock up with slip
+and never stalls the engine where opening the clutch in the first step the fault shows would have saved it."""
 from __future__ import annotations
+
+import dataclasses
 
 import pytest
 from hypothesis import example, given, settings
@@ -48,12 +50,26 @@ def test_no_check_trips_on_a_healthy_launch(scenario, mode, controller, skew):
     assert summary["lockup_time_s"] is not None
 
 
+@pytest.mark.parametrize("controller", ["mpc", "pi"])
+@pytest.mark.parametrize("battery", [dict(soc_0_pct=40.0), dict(soc_0_pct=30.0), dict(soc_0_pct=25.0),
+                                     dict(theta_w_0_C=150.0), dict(theta_w_0_C=165.0)], ids=str)
+def test_no_battery_check_trips_at_a_low_soc_or_a_hot_winding(battery, controller):
+    """The trade-off's launches (issue 21): the assist cut by the SOC reserve or the winding's derating, the pack
+    at a lower voltage; no check trips, the EM is never switched off."""
+
+    run = LaunchRun(dataclasses.replace(SCENARIOS["paper-2"], **battery), "hev", VEHICLE, TCU, controller=controller)
+    summary = run.run()
+    assert [(k * 0.01, c.plausibility_faults) for k, c in enumerate(run.commands) if c.plausibility_faults] == []
+    assert not any(c.em_inhibited for c in run.commands) and summary["failure"] is None
+
+
 #: the signals a fault may hit: a speed the TCU reads, or an actuator's actual, with the size of an offset
 #: and a noise (signal units) that matter: up to a quarter of a launch's range
 SIGNALS = {
     "VEH_Speeds.WheelSpeed": (8.0, 1.0), "VEH_Speeds.ClutchSpeed": (60.0, 10.0),
     "VEH_Speeds.VehicleSpeed": (30.0, 5.0), "CLU_Status.ThrowoutPosActual": (3.0, 0.5),
     "INV_Status.MotorTorqueActual": (60.0, 10.0), "ECM_Status.EngineTorqueActual": (80.0, 20.0),
+    "INV_Status.DcCurrent": (150.0, 40.0), "BMS_Status.StateOfCharge": (20.0, 5.0), "BMS_Status.PackVoltage": (8.0, 3.0),
 }
 #: CLU_Status.ThrowoutPosActual is also the plant's clutch position: an offset of it moves the clutch, at
 #: once or, as the actuator can, ramped in at its top speed (X_TO_TOP_SPEED)
