@@ -312,7 +312,9 @@ class TcuController:
         T_m = (min(o.T_m, self._T_m_bound) if math.isfinite(o.T_m) else o.T_m) if em_on else 0.0
         return dict(accel_pedal_pct=self.engine_offset.pedal(o.T_e, meas.omega_e), T_e_ref=o.T_e,
                     x_to_ref_mm=self.clutch.position(o.T_fc), T_fc_ref=o.T_fc, T_m_ref=T_m,
-                    motor_enable=self._s == 1 and em_on and (o.em_assist or T_m > 0.0), em_assist_active=o.em_assist,
+                    # an EM its bound allows no torque is not enabled either (the inverter's losses would drain the pack)
+                    motor_enable=self._s == 1 and em_on and ((o.em_assist and self._T_m_bound > 0.0) or T_m > 0.0),
+                    em_assist_active=o.em_assist,
                     mpc_status=o.status, mpc_solve_time_us=o.solve_time_us, omega_e_ref=o.omega_e_ref,
                     omega_c_ref=o.omega_c_ref, omega_e_pred=o.omega_e_pred, omega_c_pred=o.omega_c_pred,
                     mpc_iterations=o.iterations, mpc_slack=o.slack, clutch_held=False, _clamped=o.T_fc > 0.0)

@@ -118,3 +118,12 @@ def test_the_em_bound_is_applied_in_the_locked_phase_too():
     assert [c.T_m_ref for t, c in rows if t >= t_lock][:3] == pytest.approx([138.0, 136.0, 134.0], abs=2.5)  # ramp-out
     capped = launch("pi", lambda t: 140.0 if t < t_lock else 10.0)
     assert all(c.T_m_ref <= 10.0 + 1e-9 for t, c in capped if t >= t_lock)
+
+
+def test_an_em_its_bound_allows_nothing_is_not_enabled():
+    """A bound of 0 (no torque available, no discharge, the SOC reserve spent): the assist is on and cut, the
+    inverter not enabled (enabled with no torque its own and its iron losses would drain the pack)."""
+    rows = launch("mpc", lambda t: 0.0)
+    slipping = [c for t, c in rows if c.phase is P.Slipping]
+    assert all(c.em_assist_active and c.em_limited for c in slipping[:100])
+    assert not any(c.motor_enable or c.T_m_ref > 0.0 for t, c in rows)
