@@ -79,6 +79,7 @@ def bus_filter_kwargs(interface: str, codec: Codec) -> dict:
 
 #: the DBC's ``SafeValue`` of each signal the TCU receives that has one, by message
 SAFE_VALUES = {s.name: dict(s.safe) for s in Codec().received_by(NODE)}
+_NONE: Mapping[str, float] = {}  # a message not received: every signal its default
 
 
 def measurement(latest: Mapping[str, Mapping[str, float]], t: float, lost: tuple[str, ...] = (),
@@ -94,39 +95,41 @@ def measurement(latest: Mapping[str, Mapping[str, float]], t: float, lost: tuple
     """
     if awaiting is None:
         awaiting = tuple(m for m in REQUIRED if m not in latest)
-    def sig(msg: str, name: str, default: float) -> float:
-        if msg in degraded:
-            v = safe.get(msg, {}).get(name)
-            if v is not None:
-                return v
-        v = latest.get(msg)
-        return default if v is None else v[name]
 
+    def message(name: str) -> Mapping[str, float]:  # its latest signals, the safe values over them while degraded
+        v = latest.get(name)
+        if name in degraded:
+            return {**(v or {}), **safe.get(name, {})}
+        return _NONE if v is None else v
+
+    ecm, speeds, road, drv = message("ECM_Status"), message("VEH_Speeds"), message("VEH_RoadLoad"), message("DRV_Request")
+    clu, inv, thermal, bms = message("CLU_Status"), message("INV_Status"), message("INV_Thermal"), message("BMS_Status")
+    nan, inf = math.nan, math.inf
     return TcuMeasurement(
         t=t,
-        omega_e=sig("ECM_Status", "EngineSpeed", 0.0),
-        omega_c=sig("VEH_Speeds", "ClutchSpeed", 0.0),
-        omega_w=sig("VEH_Speeds", "WheelSpeed", 0.0),
-        T_w=sig("VEH_RoadLoad", "RoadLoadTorque", 0.0),
-        slope_deg=sig("VEH_RoadLoad", "RoadSlope", 0.0),
-        launch_request=sig("DRV_Request", "LaunchRequest", 0.0) >= 0.5,
-        T_e_actual=sig("ECM_Status", "EngineTorqueActual", 0.0),
-        x_to_actual_mm=sig("CLU_Status", "ThrowoutPosActual", math.nan),
-        T_m_actual=sig("INV_Status", "MotorTorqueActual", 0.0),
+        omega_e=ecm.get("EngineSpeed", 0.0),
+        omega_c=speeds.get("ClutchSpeed", 0.0),
+        omega_w=speeds.get("WheelSpeed", 0.0),
+        T_w=road.get("RoadLoadTorque", 0.0),
+        slope_deg=road.get("RoadSlope", 0.0),
+        launch_request=drv.get("LaunchRequest", 0.0) >= 0.5,
+        T_e_actual=ecm.get("EngineTorqueActual", 0.0),
+        x_to_actual_mm=clu.get("ThrowoutPosActual", nan),
+        T_m_actual=inv.get("MotorTorqueActual", 0.0),
         valid=not (lost or bad or awaiting),
         lost_inputs=tuple(lost), bad_inputs=tuple(bad), awaiting_inputs=tuple(awaiting),
-        v_kmh=sig("VEH_Speeds", "VehicleSpeed", float("nan")),
-        actuator_fault=sig("CLU_Status", "ActuatorFault", 0.0) >= 0.5,
-        inverter_fault=sig("INV_Status", "InverterFault", 0.0) >= 0.5,
-        I_dc=sig("INV_Status", "DcCurrent", math.nan),
-        T_m_available=sig("INV_Thermal", "MotorTorqueAvailable", math.inf),
-        theta_w=sig("INV_Thermal", "WindingTemp", math.nan),
-        soc_pct=sig("BMS_Status", "StateOfCharge", math.nan),
-        V_pack=sig("BMS_Status", "PackVoltage", math.nan),
-        I_pack=sig("BMS_Status", "PackCurrent", math.nan),
-        theta_bat=sig("BMS_Status", "PackTemp", math.nan),
-        I_dis_max=sig("BMS_Status", "DischargeCurrentLimit", math.inf),
-        bms_fault=sig("BMS_Status", "BmsFault", 0.0) >= 0.5,
+        v_kmh=speeds.get("VehicleSpeed", nan),
+        actuator_fault=clu.get("ActuatorFault", 0.0) >= 0.5,
+        inverter_fault=inv.get("InverterFault", 0.0) >= 0.5,
+        I_dc=inv.get("DcCurrent", nan),
+        T_m_available=thermal.get("MotorTorqueAvailable", inf),
+        theta_w=thermal.get("WindingTemp", nan),
+        soc_pct=bms.get("StateOfCharge", nan),
+        V_pack=bms.get("PackVoltage", nan),
+        I_pack=bms.get("PackCurrent", nan),
+        theta_bat=bms.get("PackTemp", nan),
+        I_dis_max=bms.get("DischargeCurrentLimit", inf),
+        bms_fault=bms.get("BmsFault", 0.0) >= 0.5,
         degraded_inputs=tuple(degraded),
     )
 

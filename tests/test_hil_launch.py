@@ -288,6 +288,20 @@ def test_a_fault_that_takes_the_tcu_to_safe_state_is_reported_with_its_cause_and
     assert f"paper-2 mpc hev: SafeState at {run['safe_state_time_s']:.2f} s: gear_speeds" in r.stdout
 
 
+def test_a_fault_on_a_battery_signal_switches_the_em_off_and_the_launch_goes_on(tmp_path):
+    """--fault targets the BMS's and the inverter's new signals: a state of charge 10 % high at 1.0 s is seen
+    against the integrated current, the EM goes off for the launch, which locks up as ICE would (exit 0)."""
+    r = _hil(tmp_path, "--scenario", "paper-2", "--modes", "hev", "--fault",
+             "offset:BMS_Status.StateOfCharge@1.0,offset=10", "--json", str(tmp_path / "f.json"))
+    assert r.returncode == 0, r.stderr
+    (run,) = json.loads((tmp_path / "f.json").read_text())["runs"]
+    assert run["failure"] is None and run["final_phase"] == "Locked" and run["safe_state_time_s"] is None
+    assert 18.71 + 3.0 < run["theta_cm_rise_C"] < 34.0  # less relief than the whole launch's, more than none
+    assert run["soc_final_pct"] > run["soc_initial_pct"]  # the lie, as the bus carried it
+    r = _hil(tmp_path, "--scenario", "paper-2", "--modes", "hev", "--fault", "stuck:BMS_Status.Soc@1.0")
+    assert r.returncode == 2 and "payload signal of BMS_Status" in r.stderr and "StateOfCharge" in r.stderr
+
+
 @pytest.mark.parametrize("args, needle", [
     (["--modes", "ice,turbo"], "--modes"),
     (["--scenario", "moon"], "unknown scenario 'moon'"),
