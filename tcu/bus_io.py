@@ -122,6 +122,7 @@ def measurement(latest: Mapping[str, Mapping[str, float]], t: float, lost: tuple
         actuator_fault=clu.get("ActuatorFault", 0.0) >= 0.5,
         inverter_fault=inv.get("InverterFault", 0.0) >= 0.5,
         I_dc=inv.get("DcCurrent", nan),
+        omega_m=inv.get("MotorSpeed", nan),
         T_m_available=thermal.get("MotorTorqueAvailable", inf),
         theta_w=thermal.get("WindingTemp", nan),
         soc_pct=bms.get("StateOfCharge", nan),

@@ -64,6 +64,7 @@ class TcuMeasurement:
         actuator_fault: the clutch actuator reports a fault (``CLU_Status.ActuatorFault``).
         inverter_fault: the EM inverter reports a fault (``INV_Status.InverterFault``).
         I_dc: current the inverter draws from the 48 V pack (``INV_Status.DcCurrent``, > 0 discharging), A.
+        omega_m: EM rotor speed (``INV_Status.MotorSpeed``), rad/s; NaN when not measured.
         T_m_available: the EM torque the inverter can deliver now (``INV_Thermal.MotorTorqueAvailable``: its
             winding's derating, within the BMS's limit), N·m.
         theta_w: EM winding temperature (``INV_Thermal.WindingTemp``), °C.
@@ -99,6 +100,7 @@ class TcuMeasurement:
     actuator_fault: bool = False
     inverter_fault: bool = False
     I_dc: float = math.nan
+    omega_m: float = math.nan
     T_m_available: float = math.inf
     theta_w: float = math.nan
     soc_pct: float = math.nan

@@ -9,8 +9,9 @@ upper bound of each step is ::
   derating, within the BMS's limit at the speed the inverter last saw);
 * I_dis,max V η_em / |ω_m|: the torque whose shaft power is the discharge current the BMS allows
   (``BMS_Status.DischargeCurrentLimit``) at the pack voltage it reports (``PackVoltage``) through the EM's
-  efficiency η_em, at this step's rotor speed ω_m = r₂ r_d ω_w: the inverter's own figure is up to 100 ms
-  old, the wheel speed is this step's. Dividing by no less than ω_m,min keeps a standstill finite (there
+  efficiency η_em, at this step's rotor speed ω_m (``INV_Status.MotorSpeed``, the EM's own sensor, every
+  10 ms: the inverter's available torque is up to 100 ms old; r₂ r_d ω_w for a measurement without it,
+  :func:`rotor_speed`). Dividing by no less than ω_m,min keeps a standstill finite (there
   the bound is far above T_m,max); a BMS that allows no discharge current (or a voltage not known) allows
   no torque at any speed (the copper loss alone draws current);
 * f_SOC: the TCU's SOC reserve (``[battery]`` of ``tcu.toml``, :meth:`tcu.params.BatteryParams.assist`): the
@@ -27,10 +28,16 @@ import math
 from tcu.interface import TcuMeasurement
 from tcu.params import TcuParams
 
-__all__ = ["EmLimits", "LIMITED_TOL_NM"]
+__all__ = ["EmLimits", "LIMITED_TOL_NM", "rotor_speed"]
 
 #: the assist counts as cut by a limit while its request lies within this of a bound this far below T_m,max, N·m
 LIMITED_TOL_NM = 1.0
+
+
+def rotor_speed(m: TcuMeasurement, r2rd: float) -> float:
+    """The EM rotor speed of ``m``, rad/s: the inverter's (``MotorSpeed``), or ``r2rd`` = r₂ r_d times the wheel
+    speed where it has none (a measurement built without it)."""
+    return m.omega_m if math.isfinite(m.omega_m) else r2rd * m.omega_w
 
 
 class EmLimits:
@@ -59,7 +66,7 @@ class EmLimits:
             P = m.I_dis_max * m.V_pack * self.eta
             if not P > 0.0:
                 return self.T_m_min
-            T = min(T, P / max(abs(self.r2rd * m.omega_w), self.omega_min))
+            T = min(T, P / max(abs(rotor_speed(m, self.r2rd)), self.omega_min))
         T *= self.battery.assist(m.soc_pct)
         return max(self.T_m_min, T)
 

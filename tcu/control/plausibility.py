@@ -82,14 +82,15 @@ Bands (the numbers and their reasons are in ``tcu/data/tcu.toml``, ``[plausibili
   two steps: in real time the bus does not order the ECUs' frames, so an actual may be a tick older or
   newer than the speeds (a 10 N·m-per-tick EM ramp, or the hill holder's reaction in T_w rising 90 N·m
   a tick, one tick off tripped the wheel check under a bus flood).
-* **The 48 V battery** (HEV mode, issue 21): the DC current the inverter reports against the shaft power of its
-  actual torque, T_m ω_m / (η_em V_pack) (ω_m = r₂ r_d ω_w, η_em of ``[battery]``) ± ``I_dc_tol`` + ``I_dc_rel``
-  of it (the losses that do not scale with the shaft power, the efficiency's spread, a voltage up to 100 ms
-  old); the BMS's state of charge, its change over ``soc_window`` against the integral of that current over
-  the nominal capacity (coulomb counting: ± ``soc_tol`` + ``soc_rel`` of the integral); its pack voltage
-  against n_s OCV(SOC) − I R_i(θ) of the TCU's nominal pack (``[battery]``) with the frame's own SOC, current
-  and temperature (± ``V_pack_tol`` + ``R_i_rel`` I R_i). A lost, bad or awaited ``BMS_Status`` checks none of
-  them (its values are stale) and is a BMS fault (its ``BmsFault``'s ``SafeValue``).
+* **The 48 V battery** (HEV mode, issue 21): the DC current the inverter reports against the shaft power of
+  its actual torque, T_m ω_m / (η_em V_pack) (ω_m its ``MotorSpeed``, the same frame's; η_em of
+  ``[battery]``) ± ``I_dc_tol`` + ``I_dc_rel`` of it (the losses that do not scale with the shaft power, the
+  efficiency's spread, a voltage up to 100 ms old); the BMS's state of charge, its change over
+  ``soc_window`` against the integral of that current over the nominal capacity (coulomb counting: ±
+  ``soc_tol`` + ``soc_rel`` of the integral); its pack voltage against n_s OCV(SOC) − I R_i(θ) of the TCU's
+  nominal pack (``[battery]``) with the frame's own SOC, current and temperature (± ``V_pack_tol`` +
+  ``R_i_rel`` I R_i). A lost, bad or awaited ``BMS_Status`` checks none of them (its values are stale) and
+  is a BMS fault (its ``BmsFault``'s ``SafeValue``).
 
 Lock-up needs two independent paths ([P19]'s threshold on each): |ω_e − ω_c| < ε_lock *and*
 |ω_e − r₁r_d ω_w| < ε_lock, and nothing suspect (but the EM: it is off, the launch goes on). Both
@@ -107,6 +108,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+from tcu.control.em_limits import rotor_speed
 from tcu.control.inversions import ClutchModelInverse, EngineMapInverse
 from tcu.interface import LaunchPhase, TcuCommand, TcuMeasurement
 from tcu.params import EPS_LOCK_MIN_STEPS, TcuParams
@@ -548,7 +550,7 @@ class Plausibility:
             return
         V = m.V_pack
         if V > 0.0:
-            P = m.T_m_actual * self.r2rd * m.omega_w  # the EM's shaft power, W
+            P = m.T_m_actual * rotor_speed(m, self.r2rd)  # the EM's shaft power, W
             I = P / (b.eta_em * V) if P >= 0.0 else P * b.eta_em / V
             tol = p.I_dc_tol + p.I_dc_rel * abs(I)
             bands["dc_current"] = (I - tol, I + tol)

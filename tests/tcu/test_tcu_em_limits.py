@@ -46,6 +46,8 @@ def test_the_battery_bound_is_the_discharge_current_at_the_pack_voltage_over_the
     # rolling back: the speed's magnitude
     assert HEV.bound(dataclasses.replace(meas(I_dis_max=150.0, V_pack=45.0), omega_w=-12.0)) == pytest.approx(
         150.0 * 45.0 * B.eta_em / w_m)
+    # the rotor's own speed (INV_Status.MotorSpeed) where the measurement has it, not r_2 r_d omega_w
+    assert HEV.bound(meas(I_dis_max=100.0, V_pack=45.0, omega_m=30.0)) == pytest.approx(100.0 * 45.0 * B.eta_em / 30.0)
     # no discharge allowed (or no voltage known): no torque at any speed, a standstill's copper loss draws current too
     for w in (0.0, 12.0):
         assert HEV.bound(dataclasses.replace(meas(I_dis_max=0.0, V_pack=45.0), omega_w=w)) == 0.0
