@@ -151,7 +151,10 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
     t_safe = None
     safe_cause = None
     soc: list[float] = []  # BMS_Status.StateOfCharge, %
-    v_pack = math.nan  # the pack voltage the BMS last reported, V
+    # the pack voltage of the BMS's last status (its time, V) and of the one before, V: an INV_Status frame takes the
+    # last one of an earlier tick, whatever the order of one tick's frames on the bus (in lockstep across processes
+    # the BMS's status and the inverter's may come either way round)
+    bms_last, v_before = (-math.inf, math.nan), math.nan
     v_min = i_max = w_peak = None
     e_bat_J = 0.0
     limited = 0  # TCU_Status frames with EmAssistLimited
@@ -190,11 +193,15 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
         elif name == "BMS_Status":
             soc.append(v["StateOfCharge"])
             v_pack = v["PackVoltage"]
+            if t > bms_last[0]:
+                v_before = bms_last[1]
+            bms_last = (t, v_pack)
             v_min = v_pack if v_min is None else min(v_min, v_pack)
             i_max = v["PackCurrent"] if i_max is None else max(i_max, v["PackCurrent"])
         elif name == "INV_Thermal":
             w_peak = v["WindingTemp"] if w_peak is None else max(w_peak, v["WindingTemp"])
         elif name == "INV_Status":
+            v_pack = bms_last[1] if bms_last[0] < t - 1e-9 else v_before
             if math.isfinite(v_pack):  # the DC current at the pack voltage the BMS last reported, over its 10 ms
                 e_bat_J += v_pack * v.get("DcCurrent", 0.0) * _DT_S
             em_max = max(em_max, v["MotorTorqueActual"])
@@ -234,7 +241,7 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
         "final_phase": None if phase_end is None else phases.get(phase_end, str(phase_end)),
         # the 48 V pack and the EM (issue 21): the BMS's first and last state of charge, its lowest pack voltage
         # and largest current (BMS_Status, every 100 ms); the energy drawn from the pack, net, the inverter's DC
-        # current (INV_Status, 10 ms) at the pack voltage the BMS last reported; the winding's peak
+        # current (INV_Status, 10 ms) at the pack voltage the BMS reported at an earlier tick; the winding's peak
         # (INV_Thermal); the time the TCU reported its assist cut by a battery or EM limit (TCU_Status)
         "soc_initial_pct": round(soc[0], 2) if soc else None,
         "soc_final_pct": round(soc[-1], 2) if soc else None,

@@ -126,10 +126,10 @@ def test_the_battery_and_em_fields_come_off_the_bus_and_the_table_and_its_tab_sh
     assert hev["pack_current_max_A"] == pytest.approx(max(v for _, v in currents)) and hev["pack_current_max_A"] > 100
     winding = read_scalars(rrd, f"{pre}/bus/INV_Thermal/WindingTemp")
     assert hev["em_winding_peak_C"] == pytest.approx(max(v for _, v in winding), abs=0.01) and hev["em_winding_peak_C"] <= 180
-    # the energy: the DC current at the last reported pack voltage over each 10 ms; a pack of 10 Ah at ~45 V
-    # drops its SOC by about the energy over 10 Ah x 45 V (the resolution of StateOfCharge: 0.2 %)
-    last = lambda series, t: [v for ts, v in series if ts <= t + 1e-9][-1]  # noqa: E731
-    e = sum(last(volts, t) * i * 0.01 for t, i in amps if t >= volts[0][0]) / 3600.0
+    # the energy: the DC current at the pack voltage reported at an earlier tick, over each 10 ms; a pack of 10 Ah at
+    # ~45 V drops its SOC by about the energy over 10 Ah x 45 V (the resolution of StateOfCharge: 0.2 %)
+    earlier = lambda series, t: [v for ts, v in series if ts < t - 1e-9][-1]  # noqa: E731
+    e = sum(earlier(volts, t) * i * 0.01 for t, i in amps if t > volts[0][0] + 1e-9) / 3600.0
     assert hev["battery_energy_Wh"] == pytest.approx(e, rel=1e-3) and hev["battery_energy_Wh"] > 3.0
     drop = hev["soc_initial_pct"] - hev["soc_final_pct"]
     assert drop == pytest.approx(100 * hev["battery_energy_Wh"] / (10.0 * 45.0), abs=0.3)
