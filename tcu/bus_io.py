@@ -57,6 +57,9 @@ REQUIRED = ("ECM_Status", "CLU_Status", "VEH_Speeds", "VEH_RoadLoad", "DRV_Reque
 MAX_STAMP_AGE_S = 5.0
 #: inputs required in HEV mode only (the EM feedback)
 REQUIRED_HEV = ("INV_Status",)
+#: the EM's limits, read in HEV mode and not required: while one is lost, bad or awaited its signals are the DBC's
+#: ``SafeValue`` (no torque available, no discharge current, the BMS in fault: the EM off, the launch goes on)
+LIMITS_HEV = ("INV_Thermal", "BMS_Status")
 #: raw values of ``TCU_EngineRequest.SafeStateCause`` by name (the DBC's ``VAL_`` table)
 SAFE_STATE_CAUSES = signal_choices("TCU_EngineRequest", "SafeStateCause")
 #: the TCU's identity for a tester (ReadDataByIdentifier F187, F18C, F190; F189 is the package's version)
@@ -84,36 +87,61 @@ def bus_filter_kwargs(interface: str, codec: Codec) -> dict:
     return {} if interface in SOFTWARE_FILTERED else {"can_filters": rx_filters(codec)}
 
 
+#: the DBC's ``SafeValue`` of each signal the TCU receives that has one, by message
+SAFE_VALUES = {s.name: dict(s.safe) for s in Codec().received_by(NODE)}
+_NONE: Mapping[str, float] = {}  # a message not received: every signal its default
+
+
 def measurement(latest: Mapping[str, Mapping[str, float]], t: float, lost: tuple[str, ...] = (),
-                bad: tuple[str, ...] = (), awaiting: tuple[str, ...] | None = None) -> TcuMeasurement:
+                bad: tuple[str, ...] = (), awaiting: tuple[str, ...] | None = None, degraded: tuple[str, ...] = (),
+                safe: Mapping[str, Mapping[str, float]] = SAFE_VALUES) -> TcuMeasurement:
     """Build the typed measurement from the latest valid signals of each message.
 
     :param lost, bad, awaiting: the required inputs that are lost, bad or never received
         (:meth:`TcuNode.input_status`); ``awaiting`` defaults to the :data:`REQUIRED` ones
         missing from ``latest``. ``valid`` is True only when all three are empty.
+    :param degraded: the inputs of :data:`LIMITS_HEV` that are lost, bad or never received: their signals
+        are their ``safe`` values (the DBC's ``SafeValue``, :data:`SAFE_VALUES`) where they have one.
     """
     if awaiting is None:
         awaiting = tuple(m for m in REQUIRED if m not in latest)
-    def sig(msg: str, name: str, default: float) -> float:
-        v = latest.get(msg)
-        return default if v is None else v[name]
 
+    def message(name: str) -> Mapping[str, float]:  # its latest signals, the safe values over them while degraded
+        v = latest.get(name)
+        if name in degraded:
+            return {**(v or {}), **safe.get(name, {})}
+        return _NONE if v is None else v
+
+    ecm, speeds, road, drv = message("ECM_Status"), message("VEH_Speeds"), message("VEH_RoadLoad"), message("DRV_Request")
+    clu, inv, thermal, bms = message("CLU_Status"), message("INV_Status"), message("INV_Thermal"), message("BMS_Status")
+    nan, inf = math.nan, math.inf
     return TcuMeasurement(
         t=t,
-        omega_e=sig("ECM_Status", "EngineSpeed", 0.0),
-        omega_c=sig("VEH_Speeds", "ClutchSpeed", 0.0),
-        omega_w=sig("VEH_Speeds", "WheelSpeed", 0.0),
-        T_w=sig("VEH_RoadLoad", "RoadLoadTorque", 0.0),
-        slope_deg=sig("VEH_RoadLoad", "RoadSlope", 0.0),
-        launch_request=sig("DRV_Request", "LaunchRequest", 0.0) >= 0.5,
-        T_e_actual=sig("ECM_Status", "EngineTorqueActual", 0.0),
-        x_to_actual_mm=sig("CLU_Status", "ThrowoutPosActual", math.nan),
-        T_m_actual=sig("INV_Status", "MotorTorqueActual", 0.0),
+        omega_e=ecm.get("EngineSpeed", 0.0),
+        omega_c=speeds.get("ClutchSpeed", 0.0),
+        omega_w=speeds.get("WheelSpeed", 0.0),
+        T_w=road.get("RoadLoadTorque", 0.0),
+        slope_deg=road.get("RoadSlope", 0.0),
+        launch_request=drv.get("LaunchRequest", 0.0) >= 0.5,
+        T_e_actual=ecm.get("EngineTorqueActual", 0.0),
+        x_to_actual_mm=clu.get("ThrowoutPosActual", nan),
+        T_m_actual=inv.get("MotorTorqueActual", 0.0),
         valid=not (lost or bad or awaiting),
         lost_inputs=tuple(lost), bad_inputs=tuple(bad), awaiting_inputs=tuple(awaiting),
-        v_kmh=sig("VEH_Speeds", "VehicleSpeed", float("nan")),
-        actuator_fault=sig("CLU_Status", "ActuatorFault", 0.0) >= 0.5,
-        inverter_fault=sig("INV_Status", "InverterFault", 0.0) >= 0.5,
+        v_kmh=speeds.get("VehicleSpeed", nan),
+        actuator_fault=clu.get("ActuatorFault", 0.0) >= 0.5,
+        inverter_fault=inv.get("InverterFault", 0.0) >= 0.5,
+        I_dc=inv.get("DcCurrent", nan),
+        omega_m=inv.get("MotorSpeed", nan),
+        T_m_available=thermal.get("MotorTorqueAvailable", inf),
+        theta_w=thermal.get("WindingTemp", nan),
+        soc_pct=bms.get("StateOfCharge", nan),
+        V_pack=bms.get("PackVoltage", nan),
+        I_pack=bms.get("PackCurrent", nan),
+        theta_bat=bms.get("PackTemp", nan),
+        I_dis_max=bms.get("DischargeCurrentLimit", inf),
+        bms_fault=bms.get("BmsFault", 0.0) >= 0.5,
+        degraded_inputs=tuple(degraded),
     )
 
 
@@ -136,6 +164,7 @@ def command_frames(cmd: TcuCommand, events: tuple[str, int] = ("", 0)) -> list[t
         ("TCU_ClutchRequest", {"ThrowoutPosRequest": cmd.x_to_ref_mm, "ClutchTorqueRef": cmd.T_fc_ref}),
         ("TCU_MotorRequest", {"MotorTorqueRequest": cmd.T_m_ref, "MotorEnable": int(cmd.motor_enable)}),
         ("TCU_Status", {"ClutchTempEstimate": cmd.theta_cm_hat, "EmAssistActive": int(cmd.em_assist_active),
+                        "EmAssistLimited": int(cmd.em_limited),
                         "MpcSolveTime": min(65535.0, cmd.mpc_solve_time_us), "MpcStatus": int(cmd.mpc_status),
                         "SecEventKind": SEC_EVENT_KIND.get(events[0], 0), "SecEventCount": events[1] % 256}),
     ]
@@ -185,6 +214,9 @@ class TcuNode(BusNode):
         if missing:
             raise ConfigError(f"{codec.path}: expected a message {missing[0]} for the {NODE} to receive (an input "
                               f"it needs), got none")
+        #: the EM's limits (:data:`LIMITS_HEV`, HEV mode): their safe values while lost, bad or awaited
+        self.limits = tuple(m for m in LIMITS_HEV if m in RX_MESSAGES) if controller.mode == "hev" else ()
+        self._safe = {m: dict(codec.by_name[m].safe) for m in self.limits}
         self.max_bad = int(controller.max_bad if max_bad is None else max_bad)
         self.latest: dict[str, Mapping[str, float]] = {}
         #: how long a masquerade of one of its ids keeps the TCU in SafeState: its messages' timeout, s
@@ -311,15 +343,17 @@ class TcuNode(BusNode):
                 self._stepped_on_drv = False
             self._drv_unanswered = True
 
-    def input_status(self, now: float) -> tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]:
-        """``(lost, bad, awaiting)`` required inputs at ``now`` on the TCU clock (see the module doc)."""
+    def input_status(self, now: float, names: tuple[str, ...] | None = None
+                     ) -> tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]:
+        """``(lost, bad, awaiting)`` required inputs (or of ``names``) at ``now`` on the TCU clock (see the module doc)."""
         rx = self.rx
-        lost = tuple(m for m in self.required if m in rx.last_ok_t and rx.timed_out(m, now))
-        bad = tuple(m for m in self.required if rx.consecutive_bad[m] >= self.max_bad)
-        if self.masquerade_t:  # our own ids sent by someone else, lately: as bad as a bad input
+        names = self.required if names is None else names
+        lost = tuple(m for m in names if m in rx.last_ok_t and rx.timed_out(m, now))
+        bad = tuple(m for m in names if rx.consecutive_bad[m] >= self.max_bad)
+        if self.masquerade_t and names is self.required:  # our own ids sent by someone else, lately: as bad as a bad input
             bad += tuple(m for m, t in self.masquerade_t.items()
                          if now - t <= self._masquerade_s + 1e-9 and m in self._commanding)
-        awaiting = tuple(m for m in self.required if m not in rx.last_ok_t)
+        awaiting = tuple(m for m in names if m not in rx.last_ok_t)
         return lost, bad, awaiting
 
     def control_step(self) -> TcuCommand:
@@ -336,7 +370,10 @@ class TcuNode(BusNode):
                 self._origin = self._arrived - t
             late = max(0.0, min(now - self._arrived, now - self._origin - t))
         self.lateness_s = late
-        meas = measurement(self.latest, t, *self.input_status(t + late))
+        degraded = ()
+        if self.limits:
+            degraded = tuple(dict.fromkeys(sum(self.input_status(t + late, self.limits), ())))
+        meas = measurement(self.latest, t, *self.input_status(t + late), degraded=degraded, safe=self._safe)
         self.steps += 1
         before = self.phase
         cmd = self.controller.step(meas)
