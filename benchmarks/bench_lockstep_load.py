@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 from _common import emit, format_table, machine
-from bench_realtime import GROUP, _netns_setup, netns_unavailable
+from bench_realtime import GROUP, _netns_setup, rerun_in_netns
 
 
 def run_inside(args) -> int:
@@ -91,14 +91,9 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.in_netns:
         return run_inside(args)
-    reason = netns_unavailable()
-    if reason:
-        print(f"bench_lockstep_load: error: {reason}", file=sys.stderr)
-        return 2
     hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(args.hogs)]
     try:
-        inner = [sys.executable, str(Path(__file__).resolve()), "--_in-netns", *argv]
-        return subprocess.run(["unshare", "-n", *inner]).returncode
+        return rerun_in_netns("bench_lockstep_load", __file__, argv)
     finally:
         for h in hogs:
             h.kill()

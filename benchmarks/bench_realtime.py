@@ -365,6 +365,17 @@ def netns_unavailable() -> str | None:
     return None if r.returncode == 0 else f"cannot create a network namespace: {r.stderr.strip()}"
 
 
+def rerun_in_netns(prog: str, script: str, argv: list[str]) -> int:
+    """Run ``script`` again with ``--_in-netns`` and ``argv`` under ``unshare -n``: its status, or 2 (said on
+    stderr as ``prog``) when no private network namespace can be made here."""
+    reason = netns_unavailable()
+    if reason:
+        print(f"{prog}: error: {reason}", file=sys.stderr)
+        return 2
+    inner = [sys.executable, str(Path(script).resolve()), "--_in-netns", *argv]
+    return subprocess.run(["unshare", "-n", *inner]).returncode
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="bench_realtime", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -393,12 +404,7 @@ def main(argv: list[str] | None = None) -> int:
         return baseline(args.duration, args.out)
     if args.in_netns:
         return run_inside(args)
-    reason = netns_unavailable()
-    if reason:
-        print(f"bench_realtime: error: {reason}", file=sys.stderr)
-        return 2
-    inner = [sys.executable, str(Path(__file__).resolve()), "--_in-netns", *argv]
-    return subprocess.run(["unshare", "-n", *inner]).returncode
+    return rerun_in_netns("bench_realtime", __file__, argv)
 
 
 if __name__ == "__main__":

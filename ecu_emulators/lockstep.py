@@ -94,6 +94,7 @@ class Lockstep:
                                 f"{codec.tick_s * 1e3:g} ms (the shortest cycle time), got "
                                 f"{codec.by_name[SYNC].cycle_time_s * 1e3:g} ms")
         #: per phase: ``{frame id: (message, sender, every)}``, ``every``: how many ticks apart the message is due
+        self._sync_id = codec.by_name[SYNC].frame_id
         self._sync: list[tuple[int, bytes]] = []  # this tick's HIL_Sync frame, as phase A sent it
         self._acks = [{codec.by_name[m].frame_id: (m, node, codec.every(m)) for m, node in phase.items()}
                       for phase in phase_answers(codec)]
@@ -150,9 +151,8 @@ class Lockstep:
         p.outbox = []
         publish()
         frames, p.outbox = p.outbox, None
-        sync_id = p.codec.by_name[SYNC].frame_id
         if phase == 0:
-            self._sync = [f for f in frames if f[0] == sync_id]
+            self._sync = [f for f in frames if f[0] == self._sync_id]
         resent = frames if phase == 0 else self._sync + frames
         joining = p.tick == 0
         start = last_send = last_report = time.monotonic()
