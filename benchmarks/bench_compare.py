@@ -211,7 +211,10 @@ import argparse, gc, json, os, sys, tempfile, time, uuid
 sys.path.insert(0, os.path.join(os.getcwd(), "benchmarks"))
 try:
     from hil_bench.launch import LaunchRun
-    from hil_bench.blueprint import launch_blueprint, series_styles
+    try:
+        from dbc.blueprint import launch_blueprint, series_styles
+    except ImportError:
+        from hil_bench.blueprint import launch_blueprint, series_styles
 except ImportError:
     from ecu_emulators.hil_launch import LaunchRun
     from ecu_emulators.blueprint import launch_blueprint, series_styles

@@ -54,7 +54,8 @@ project's ``inproc`` (:mod:`dbc.inproc`: one copy a frame instead of one per rec
    (``Codec.encode``: cantools + E2E CRC), ``dbc.check`` (``Receiver.check``: CRC, counter, cantools
    decode, range), ``dbc.secoc`` (``SecOC.protect``/``verify``: freshness and the CMAC, in ``dbc.check`` and
    the transmit path otherwise), ``bus.send`` (``VirtualBus.send``: a ``deepcopy`` of the message per receiving
-   bus, queue put), ``bus.recv`` (``VirtualBus.recv``), ``tcu.control``, ``models`` (the
+   bus, queue put; on inproc ``InProcessBus.send``/``send_frame``: one copy, its route's queues), ``bus.recv``
+   (the bus's ``recv``), ``tcu.control``, ``models`` (the
    emulator models' steps), ``record.buffer`` (the ``ColumnRecorder`` calls), ``record.flush`` and
    ``other`` (the glue: node dispatch, message construction, scheduler). The timers cost about
    0.5 µs per wrapped call; ``instrumentation_overhead_us_per_tick`` is the instrumented median
@@ -90,7 +91,7 @@ from dbc.node import BusNode
 from dbc.inproc import InProcessBus
 from dbc.recording import ColumnRecorder, open_recording
 from dbc.secoc import KeyRing, SecOC
-from hil_bench.blueprint import launch_blueprint, series_styles
+from dbc.blueprint import launch_blueprint, series_styles
 from ecu_emulators.emulator import EmulatorNode
 from hil_bench.diag import LockstepTester
 from hil_bench.launch import LaunchRun
@@ -214,6 +215,8 @@ def layer_patches(prof: Profiler, interface: str) -> list:
          (SecOC, "protect", w("dbc.secoc")), (SecOC, "verify", w("dbc.secoc")),
          (bus_cls, "send", w("bus.send")), (bus_cls, "recv", w("bus.recv")), (TcuController, "step", w("tcu.control")),
          (PlantNode, "integrate", w("models"))]
+    if hasattr(bus_cls, "send_frame"):  # inproc: the nodes' frames go out through it, not send
+        p.append((bus_cls, "send_frame", w("bus.send")))
     p += [(cls, "step", w("models")) for cls, _ in EMULATORS]
     p += [(ColumnRecorder, "signals", w("record.buffer")), (hil_launch, "record_command", w("record.buffer")),
           (hil_launch, "record_plant", w("record.buffer")), (hil_launch, "record_rx_counts", w("record.buffer")),

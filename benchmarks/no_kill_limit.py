@@ -85,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     onsets = {"at once": "", f"{top:g} mm/s": f",slew={top:g}"}
     specs = [(f"offset:CLU_Status.ThrowoutPosActual@{t},offset={o}{extra}", onset, o)
              for o, (onset, extra), t in itertools.product(offsets, onsets.items(), times)]
-    launches = list(itertools.product(load_scenarios(), ("ice", "hev"), ("mpc", "pi")))
+    launches = list(itertools.product([n for n, s in load_scenarios().items() if not s.cycle], ("ice", "hev"), ("mpc", "pi")))
     jobs = [(s, *la) for (s, _, _) in specs for la in launches]
     keys = [(o, onset) for (_, onset, o) in specs for _ in launches]
     rows = []

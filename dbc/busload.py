@@ -20,7 +20,8 @@ are sent when a node joins, not periodically. ``HIL_Sync`` is counted in lockste
 tester's traffic (UDS on ISO-TP: the DBC's diagnostic messages, classic 8-byte frames padded) is counted as
 the frames a second it makes (``diag_frames_per_s``): a tester polling at 10 Hz with TesterPresent and a
 three-DID read alternated makes 30 (2 frames for the one, 4 for the other: request, first frame, flow
-control, consecutive frame).
+control, consecutive frame); the table gives it for one ECU (the TCU) and for every ECU the DBC gives a
+diagnostic response (the TCU and the emulated ECM, clutch actuator, inverter and BMS), polled in turn.
 """
 from __future__ import annotations
 
@@ -29,7 +30,10 @@ import sys
 
 from .codec import Codec, MessageSpec
 
-__all__ = ["frame_bits", "frame_time_s", "bus_load", "bitrates"]
+__all__ = ["frame_bits", "frame_time_s", "bus_load", "bitrates", "TESTER_FRAMES_PER_S"]
+
+#: the ISO-TP frames a second, both ways, of a tester polling one ECU at 10 Hz (module docstring)
+TESTER_FRAMES_PER_S = 30.0
 
 
 def frame_bits(length: int, fd: bool, worst: bool = True) -> tuple[int, int]:
@@ -103,8 +107,14 @@ def main(argv: list[str] | None = None) -> int:
     for label, secoc, lockstep, d in rows:
         worst, none = (bus_load(codec, secoc, lockstep, w, nominal, d) for w in (True, False))
         print(f"  {label:50s} {100 * worst:5.1f} % / {100 * none:5.1f} %")
-    worst, none = (bus_load(codec, True, False, w, nominal, data, diag_frames_per_s=30.0) for w in (True, False))
-    print(f"  {'SecOC on, real time, a tester polling at 10 Hz':50s} {100 * worst:5.1f} % / {100 * none:5.1f} %")
+    ecus = sorted(s.sender for s in codec.by_name.values() if s.diag == "Response")
+    for label, n in (("SecOC on, real time, a tester polling at 10 Hz", 1),
+                     (f"  ... polling each of the {len(ecus)} ECUs that answer", len(ecus))):
+        worst, none = (bus_load(codec, True, False, w, nominal, data, diag_frames_per_s=TESTER_FRAMES_PER_S * n)
+                       for w in (True, False))
+        print(f"  {label:50s} {100 * worst:5.1f} % / {100 * none:5.1f} %")
+    print(f"  (the ECUs that answer a tester: {', '.join(ecus)}; {TESTER_FRAMES_PER_S:g} ISO-TP frames a second "
+          f"each, both ways)")
     return 0
 
 

@@ -12,9 +12,10 @@ from __future__ import annotations
 import argparse
 import os
 import socket
+import sys
 from pathlib import Path
 
-__all__ = ["VCAN_HINT", "UDP_GROUP", "open_error", "missing_socketcan"]
+__all__ = ["VCAN_HINT", "UDP_GROUP", "open_error", "missing_socketcan", "said_missing_socketcan"]
 
 DEFAULT_INTERFACE = "socketcan"
 DEFAULT_CHANNEL = "vcan0"
@@ -67,3 +68,14 @@ def missing_socketcan(argv: list[str]) -> str | None:
     except (OSError, AttributeError) as exc:  # no CAN in this kernel (or this Python), or no such device
         return open_error(interface, channel, exc)
     return None
+
+
+def said_missing_socketcan(prog: str, argv: list[str] | None = None) -> bool:
+    """Print :func:`missing_socketcan`'s text as ``prog: error: ...`` on stderr and return ``True`` (the
+    caller exits with status 2, a usage error) when the options ``argv`` (default: the command line)
+    select a SocketCAN channel this kernel cannot open. Called by a program's entry point before its
+    heavy imports (``tcu``, ``python -m tcu``, ``python -m ecu_emulators``)."""
+    missing = missing_socketcan(sys.argv[1:] if argv is None else argv)
+    if missing is not None:
+        print(f"{prog}: error: {missing}", file=sys.stderr)
+    return missing is not None

@@ -21,7 +21,7 @@ from typing import Callable
 
 from .config import ConfigError
 
-__all__ = ["Stopped", "plain", "add_version", "seconds", "positive_seconds", "stop_on_signals",
+__all__ = ["Stopped", "plain", "add_version", "seconds", "positive_seconds", "stop_on_signals", "default_signals",
            "bounded", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "exit_status", "guarded"]
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -57,6 +57,17 @@ def stop_on_signals() -> None:
         raise Stopped(signum)
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
+
+
+def default_signals() -> None:
+    """Undo :func:`stop_on_signals`: Ctrl-C raises KeyboardInterrupt again (a second one while a program closes
+    still stops it), SIGTERM ends the process, and the signal taken is forgotten. A program's ``main()`` called
+    in a process that goes on (a test, a notebook) left its stop behind: every later run in that process raised
+    :class:`Stopped` at its first :func:`raise_if_stopped`."""
+    global _stop_signal
+    _stop_signal = None
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def raise_if_stopped() -> None:

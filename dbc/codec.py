@@ -12,7 +12,8 @@ The CRC is cantools' profile 2 CRC (:func:`profile2_crc`), computed a byte at a 
 (``benchmarks/bench_loop.py``). ``tests/test_e2e.py`` checks it against cantools for random frames.
 Encoding and decoding use cantools' compiled layout of each message directly (:class:`_Layout`: its
 ``bitstruct`` formats and conversions, without ``Message.encode``'s per-call Python), and a frame that
-reaches several receivers of one codec is checked for its CRC and decoded once.
+reaches several receivers of one codec is checked for its CRC and decoded once (and the payload the codec
+encoded itself, the sender's in one process, is known to have its CRC right: :attr:`Codec.encoded`).
 
 * :class:`Transmitter` fills in the counter and the CRC last (opendbc's packer order), then, for a
   secured message with SecOC on, the node's :class:`dbc.secoc.SecOC` layer appends its freshness
@@ -38,7 +39,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Mapping
+from typing import Any, Callable, Iterable, Mapping
 
 import cantools
 from cantools.autosar.end_to_end import compute_profile2_crc
@@ -66,7 +67,13 @@ SAFE_VALUE = "SafeValue"
 
 #: CRC8H2F (polynomial 0x2F) of each byte value with initial value 0 and no final xor. From cantools:
 #: the profile 2 CRC of payload ``00 FF`` with data id d is ``T[T[0xFF ^ 0xFF] ^ d] ^ 0xFF = T[d] ^ 0xFF``.
-_CRC8H2F_TABLE = bytes(compute_profile2_crc(b"\x00\xff", d) ^ 0xFF for d in range(256))
+def _crc8h2f(d: int) -> int:
+    crc = compute_profile2_crc(b"\x00\xff", d)
+    assert crc is not None  # cantools gives None only for a payload shorter than 2 bytes
+    return crc ^ 0xFF
+
+
+_CRC8H2F_TABLE = bytes(_crc8h2f(d) for d in range(256))
 
 
 def profile2_crc(payload: bytes | bytearray, data_id: int, _table: bytes = _CRC8H2F_TABLE) -> int:
@@ -100,10 +107,12 @@ def load_database(path: str | None = None) -> cantools.database.can.Database:
     except ConfigError as exc:
         raise DbcError(str(exc)) from None
     try:
-        return cantools.database.load_string(text, database_format="dbc", strict=True)
+        db = cantools.database.load_string(text, database_format="dbc", strict=True)
     except Exception as exc:  # cantools raises ParseError, UnsupportedDatabaseFormatError, Error, ValueError...
         reason = " ".join(str(exc).split())[:300] or type(exc).__name__
         raise DbcError(f"{path}: not a valid DBC file ({reason})") from None
+    assert isinstance(db, cantools.database.can.Database)  # the "dbc" format is a CAN database, never a diagnostic one
+    return db
 
 
 @dataclass(frozen=True, slots=True)
@@ -133,15 +142,21 @@ class EncodeRule:
         return self.invalid if self.invalid is not None else self.low
 
 
-def _out_of_range_raw(sig) -> float | None:
-    """The physical value of the raw pattern of ``sig`` farthest beyond its range (all ones, or the
-    most negative for a signed signal), or None when every raw pattern is within the range."""
+def _out_of_range_raw(sig, low: float, high: float) -> float | None:
+    """The physical value of the raw pattern of ``sig`` farthest beyond its range ``[low, high]`` (all ones,
+    or the most negative for a signed signal), or None when every raw pattern is within the range."""
     n = sig.length
     for raw in ((2 ** (n - 1) - 1, -(2 ** (n - 1))) if sig.is_signed else (2 ** n - 1, 0)):
         v = raw * sig.scale + sig.offset
-        if not sig.minimum - 0.5 * sig.scale <= v <= sig.maximum + 0.5 * sig.scale:
+        if not low - 0.5 * sig.scale <= v <= high + 0.5 * sig.scale:
             return v
     return None
+
+
+#: the compiled code of :class:`_Layout`'s encode and decode functions, by their text: compiling costs ~0.2 ms a
+#: message, 8x the rest of a ``Codec()``, and every run builds one of the same DBC
+_COMPILED: dict[str, Any] = {}
+_COMPILED_MAX = 4096
 
 
 class _Layout:
@@ -153,7 +168,7 @@ class _Layout:
     cover (multiplexed, or a cantools without the compiled formats), which then goes through cantools.
     """
 
-    __slots__ = ("length", "big", "little", "enc", "dec", "frame")
+    __slots__ = ("length", "big", "little", "enc", "dec", "frame", "encode_frame", "decode")
 
     def __init__(self, message) -> None:
         codecs = message._codecs  # cantools' compiled codec (private): its formats are what Message.encode packs
@@ -163,9 +178,9 @@ class _Layout:
         self.big = formats.big_endian if "big_endian" in orders else None
         self.little = formats.little_endian if "little_endian" in orders else None
         #: (name, kind, scale, offset, is_float, numeric_scaled_to_raw): kind 0 identity, 1 linear, 2 other
-        self.enc = []
+        self.enc: list[tuple[str, int, float, float, bool, Callable[[float], float]]] = []
         #: (name, identity, scale, offset): raw_to_scaled(raw, decode_choices=False), inlined
-        self.dec = []
+        self.dec: list[tuple[str, bool, float, float]] = []
         for sig in codecs["signals"]:
             conv = sig.conversion
             kind = 0 if type(conv) is IdentityConversion else 1 if type(conv) is LinearConversion else 2
@@ -179,12 +194,77 @@ class _Layout:
                 raise TypeError(f"{type(base).__name__}: not a conversion of cantools 45")
         #: :attr:`enc` with each signal's role (0 payload, 1 CRC, 2 alive counter) and EncodeRule: :meth:`bind`
         self.frame: list[tuple] = []
+        #: ``decode(data)``: ``Message.decode_simple(data, decode_choices=False, scaling=True)`` of a frame of the
+        #: message's length (raises as cantools on one it cannot unpack: ValueError for another length)
+        self.decode = self._compile_decode()
         self.bind({}, False)
 
     def bind(self, rules: Mapping[str, "EncodeRule"], e2e: bool) -> None:
-        """The transmit rules of each payload signal and, with ``e2e``, the E2E signals, for :meth:`encode_frame`."""
+        """The transmit rules of each payload signal and, with ``e2e``, the E2E signals, for :attr:`encode_frame`:
+        ``encode_frame(values, counter)`` is ``Message.encode(scaling=True, strict=False)`` of ``values``, each
+        through its :class:`EncodeRule`, with CRC 0 and the alive counter ``counter`` (0..15) where E2E:
+        :meth:`Codec.encode` with ``strict=False`` in one pass over the signals. None for a value cantools takes
+        as something other than a number (a choice name): the caller asks cantools then; a missing one: KeyError."""
         role = {"CRC": 1, "AliveCounter": 2} if e2e else {}
         self.frame = [(role.get(e[0], 0), rules.get(e[0]), *e) for e in self.enc]
+        self.encode_frame = self._compile_encode()
+
+    # The encode and decode of a frame are compiled for each message (as dataclasses and namedtuple compile their
+    # methods): unrolled over its signals, each signal's constants bound by name, no loop over (role, rule, name,
+    # kind, ...) tuples a signal a frame; every value the same number and every frame the same bytes as cantools'
+    # (``tests/test_codec_layout.py``, on random frames of every message).
+    def _compile(self, name: str, args: str, body: list[str], env: dict[str, Any]) -> Any:
+        env = {"isinstance": isinstance, "round": round, "int": int, "float": float, "ValueError": ValueError,
+               "big": self.big, "little": self.little, "length": self.length, **env}
+        code = "\n".join([f"def {name}({args}):", *("    " + line for line in body)])
+        compiled = _COMPILED.get(code)  # the same text: compiled once (a Codec() a run), its constants this layout's
+        if compiled is None:
+            if len(_COMPILED) >= _COMPILED_MAX:
+                _COMPILED.clear()
+            compiled = _COMPILED[code] = compile(code, f"<dbc.codec._Layout.{name}>", "exec")
+        exec(compiled, env)  # noqa: S102 - our own text, no input
+        return env[name]
+
+    def _pack(self) -> list[str]:
+        """The lines that pack the dict ``raw`` into the frame's bytes (:meth:`_encode_frame`'s end)."""
+        out = ["packed = 0"]
+        if self.big is not None:
+            out.append('packed = int.from_bytes(big.pack(raw), "big")')
+        if self.little is not None:
+            out.append('packed |= int.from_bytes(little.pack(raw), "little")')
+        return [*out, 'return packed.to_bytes(length, "big")']
+
+    def _compile_encode(self) -> Any:
+        body, env = [], {}
+        for i, (role, rule, name, kind, scale, offset, is_float, to_raw) in enumerate(self.frame):
+            env.update({f"rule{i}": rule, f"s{i}": scale, f"o{i}": offset, f"f{i}": to_raw})
+            if role:
+                body.append("v = 0" if role == 1 else "v = counter")
+            else:
+                body.append(f"v = values[{name!r}]")
+                if rule is not None:
+                    env.update({f"lo{i}": rule.low, f"hi{i}": rule.high})
+                    body.append(f"if not lo{i} <= v <= hi{i}: v = rule{i}.apply(v)")
+            body.append("if not isinstance(v, (int, float)): return None")
+            expr = ("v" if kind == 0 else f"(v - o{i}) / s{i}" if kind == 1 else f"f{i}(v)")
+            body.append(f"x{i} = {expr if is_float or kind == 2 else f'round({expr})'}")
+        body.append("raw = {" + ", ".join(f"{e[2]!r}: x{i}" for i, e in enumerate(self.frame)) + "}")
+        return self._compile("encode_frame", "values, counter", body + self._pack(), env)
+
+    def _compile_decode(self) -> Any:
+        body = ['if len(data) != length: raise ValueError(f"{len(data)} bytes where {length} were expected")']
+        if self.big is None and self.little is None:  # a message without signals (as cantools decodes it)
+            body.append("raw = {}")
+        else:
+            body.append("raw = little.unpack(data[::-1])" if self.big is None else "raw = big.unpack(data)"
+                        if self.little is None else "raw = {**big.unpack(data), **little.unpack(data[::-1])}")
+        env = {}
+        items = []
+        for i, (name, ident, scale, offset) in enumerate(self.dec):
+            env.update({f"s{i}": scale, f"o{i}": offset})
+            items.append(f"{name!r}: raw[{name!r}]" if ident else f"{name!r}: raw[{name!r}] * s{i} + o{i}")
+        body.append("return {" + ", ".join(items) + "}")
+        return self._compile("decode", "data", body, env)
 
     @classmethod
     def of(cls, message) -> "_Layout | None":
@@ -194,48 +274,6 @@ class _Layout:
             return cls(message)
         except (AttributeError, KeyError, TypeError):  # another cantools: its own encode and decode then
             return None
-
-    def encode_frame(self, values: Mapping[str, float], counter: int) -> bytes | None:
-        """``Message.encode(scaling=True, strict=False)`` of ``values``, each through its :class:`EncodeRule`,
-        with CRC 0 and the alive counter ``counter`` (0..15) where :meth:`bind` said E2E: :meth:`Codec.encode`
-        with ``strict=False`` in one pass over the signals. None for a value cantools takes as something
-        other than a number (a choice name): the caller asks cantools then; a missing one: KeyError."""
-        raw = {}
-        for role, rule, name, kind, scale, offset, is_float, to_raw in self.frame:
-            if role:
-                v = 0 if role == 1 else counter
-            else:
-                v = values[name]
-                if rule is not None and not rule.low <= v <= rule.high:
-                    v = rule.apply(v)
-            if not isinstance(v, (int, float)):
-                return None
-            if kind == 0:
-                raw[name] = v if is_float else round(v)
-            elif kind == 1:
-                r = (v - offset) / scale
-                raw[name] = r if is_float else round(r)
-            else:
-                raw[name] = to_raw(v)
-        packed = 0
-        if self.big is not None:
-            packed = int.from_bytes(self.big.pack(raw), "big")
-        if self.little is not None:
-            packed |= int.from_bytes(self.little.pack(raw), "little")
-        return packed.to_bytes(self.length, "big")
-
-    def decode(self, data: bytes) -> dict[str, float]:
-        """``Message.decode_simple(data, decode_choices=False, scaling=True)`` of a frame of the message's
-        length (raises as cantools on one it cannot unpack)."""
-        if len(data) != self.length:
-            raise ValueError(f"{len(data)} bytes where {self.length} were expected")
-        if self.big is None:
-            raw = self.little.unpack(data[::-1])
-        elif self.little is None:
-            raw = self.big.unpack(data)
-        else:
-            raw = {**self.big.unpack(data), **self.little.unpack(data[::-1])}
-        return {name: (raw[name] if ident else raw[name] * scale + offset) for name, ident, scale, offset in self.dec}
 
 
 @dataclass(frozen=True)
@@ -331,9 +369,14 @@ class Codec:
         #: frame id -> (payload, decoded signals, within range) of the last frame a Receiver decoded (its E2E
         #: CRC had passed: a receiver that gets the same payload skips the CRC and the decode)
         self.decoded: dict[int, tuple[bytes, dict[str, float], bool]] = {}
+        #: frame id -> the last E2E-protected payload :meth:`encode` made (its CRC over the data id of the alive
+        #: counter where a receiver reads it, byte 1's low nibble): a receiver of this codec that gets the very
+        #: same payload knows its CRC right without working it out again (in one process: the sender's frame)
+        self.encoded: dict[int, bytes] = {}
         self._tick_ms: int | None = None
         defaults = self.db.dbc.attribute_definitions if self.db.dbc else {}
-        default_cycles = int(defaults["RxTimeoutCycles"].default_value) if "RxTimeoutCycles" in defaults else 3
+        default_def = defaults.get("RxTimeoutCycles")  # BA_DEF_ may come without a BA_DEF_DEF_ default
+        default_cycles = 3 if default_def is None or default_def.default_value is None else int(default_def.default_value)
         for m in self.db.messages:
             attr = m.dbc.attributes.get("E2EDataID") if m.dbc else None
             cycles_attr = m.dbc.attributes.get("RxTimeoutCycles") if m.dbc else None
@@ -350,14 +393,21 @@ class Codec:
                     frame_id=m.frame_id, name=m.name, length=sec.payload_length,
                     signals=[s for s in m.signals if s.name not in SECOC_SIGNALS], senders=m.senders,
                     cycle_time=m.cycle_time, dbc_specifics=m.dbc, strict=True)
+            limits: dict[str, tuple[float, float]] = {}
+            for s in m.signals:
+                if s.minimum is None or s.maximum is None:
+                    raise DbcError(f"{self.path}: {m.name}.{s.name}: expected a range [min|max] (cantools reads "
+                                   f"[0|0] as none); every signal is range-checked")
+                limits[s.name] = (float(s.minimum), float(s.maximum))
             safe = {}
             for s in m.signals:
                 a = s.dbc.attributes.get(SAFE_VALUE) if s.dbc else None
                 if a is not None:
                     v = float(a.value)
-                    if not (math.isfinite(v) and s.minimum <= v <= s.maximum):
+                    lo, hi = limits[s.name]
+                    if not (math.isfinite(v) and lo <= v <= hi):
                         raise DbcError(f"{self.path}: {m.name}.{s.name}: {SAFE_VALUE} {v:g} is outside the "
-                                       f"signal's range [{s.minimum:g}, {s.maximum:g}]")
+                                       f"signal's range [{lo:g}, {hi:g}]")
                     safe[s.name] = v
             spec = MessageSpec(
                 name=m.name,
@@ -370,15 +420,15 @@ class Codec:
                 data_id=None if attr is None else int(attr.value),
                 data_ids=() if attr is None else _data_id_list(self.path, m, int(attr.value)),
                 payload=tuple(s.name for s in m.signals if s.name not in E2E_SIGNALS),
-                limits={s.name: (float(s.minimum), float(s.maximum)) for s in m.signals},
+                limits=limits,
                 resolution={s.name: float(s.scale) for s in m.signals},
                 message=m,
-                accept=tuple((s.name, float(s.minimum) - 0.5 * float(s.scale), float(s.maximum) + 0.5 * float(s.scale))
+                accept=tuple((s.name, limits[s.name][0] - 0.5 * float(s.scale), limits[s.name][1] + 0.5 * float(s.scale))
                              for s in m.signals),
                 safe=safe,
-                rules={s.name: EncodeRule(float(s.minimum), float(s.maximum), float(s.minimum) - 0.5 * float(s.scale),
-                                          float(s.maximum) + 0.5 * float(s.scale), safe.get(s.name),
-                                          _out_of_range_raw(s))
+                rules={s.name: EncodeRule(*limits[s.name], limits[s.name][0] - 0.5 * float(s.scale),
+                                          limits[s.name][1] + 0.5 * float(s.scale), safe.get(s.name),
+                                          _out_of_range_raw(s, *limits[s.name]))
                        for s in m.signals if s.name not in E2E_SIGNALS},
                 is_fd=full.is_fd,
                 brs=full.is_fd and (brs is None or str(brs.value) not in ("0", "False")),
@@ -459,7 +509,7 @@ class Codec:
     def diagnostics(self, node: str) -> dict[str, MessageSpec]:
         """``node``'s diagnostic messages by role: ``"Request"`` (physical) and ``"Functional"`` it receives,
         ``"Response"`` it sends; empty for a node that answers no tester."""
-        out = {}
+        out: dict[str, MessageSpec] = {}
         for s in sorted(self.by_name.values(), key=lambda s: s.frame_id):
             if s.diag == "Response" and s.sender == node or s.diag in ("Request", "Functional") and node in s.receivers:
                 out.setdefault(s.diag, s)
@@ -485,9 +535,7 @@ class Codec:
         if not strict and spec.layout is not None:  # the nodes' path: rules, E2E and layout in one pass
             raw = spec.layout.encode_frame(values, counter & 0xF)
             if raw is not None:
-                if spec.data_id is not None:
-                    raw = bytes((profile2_crc(raw, spec.data_ids[counter & 0xF]),)) + raw[1:]
-                return raw
+                return raw if spec.data_id is None else self._protect(spec, raw, counter)
         if strict:
             data = dict(values)
         else:
@@ -500,8 +548,14 @@ class Codec:
             data["CRC"] = 0
             data["AliveCounter"] = counter & 0xF
         raw = spec.message.encode(data, scaling=True, strict=strict)
-        if spec.data_id is not None:
-            raw = bytes((profile2_crc(raw, spec.data_ids[counter & 0xF]),)) + raw[1:]
+        return raw if spec.data_id is None else self._protect(spec, raw, counter)
+
+    def _protect(self, spec: MessageSpec, raw: bytes, counter: int) -> bytes:
+        """``raw`` (CRC 0) with its E2E CRC over the data id of ``counter``, kept in :attr:`encoded` when the
+        counter sits where receivers read it (byte 1's low nibble): their CRC is then this one."""
+        raw = bytes((profile2_crc(raw, spec.data_ids[counter & 0xF]),)) + raw[1:]
+        if raw[1] & 0xF == counter & 0xF:
+            self.encoded[spec.frame_id] = raw
         return raw
 
 
@@ -531,13 +585,15 @@ class Transmitter:
 
     def secure(self, name: str, pdu: bytes) -> bytes:
         """The frame that carries the authentic PDU ``pdu`` of ``name`` (SecOC's trailer appended when secured)."""
-        return self.secoc.protect(name, pdu) if name in self.secured else pdu
+        secoc = self.secoc
+        return secoc.protect(name, pdu) if secoc is not None and name in self.secured else pdu
 
     def encode(self, name: str, values: Mapping[str, float]) -> tuple[int, bytes]:
         """Return ``(frame_id, data)`` for the next transmission of ``name`` (:meth:`encode_pdu`, then
         :meth:`secure`): a node never fails to transmit."""
         fid, pdu = self.encode_pdu(name, values)
-        return fid, (self.secoc.protect(name, pdu) if name in self.secured else pdu)  # secure(), inline: per frame
+        secoc = self.secoc
+        return fid, (secoc.protect(name, pdu) if secoc is not None and name in self.secured else pdu)  # secure(), inline
 
 
 #: why a received frame was dropped, the fields of :class:`RxCounters` that :attr:`RxCounters.invalid` sums
@@ -633,6 +689,15 @@ class Receiver:
         #: the last decoded payload of each id, shared by the receivers of one codec: in one process a
         #: frame reaches several nodes, and decoding is a pure function of (id, payload)
         self._decoded = codec.decoded
+        #: the last payload the codec encoded of each id (:attr:`Codec.encoded`): its CRC is known right
+        self._encoded = codec.encoded
+        #: frame id -> what :meth:`check` needs of it, looked up once a frame: (name, length, is_fd, the authentic
+        #: PDU's length when this receiver verifies SecOC on it else 0, the E2E data id list or None, the
+        #: range checks, the message's counters). Whether the id is received at all is :attr:`specs`'s
+        self._plan = {fid: (sp.name, *self.wire[fid],
+                            sp.secoc.payload_length if sp.secoc is not None and secoc is not None else 0,
+                            sp.data_ids if sp.data_id is not None else None, sp.accept, self.per_message[sp.name])
+                      for fid, sp in self.specs.items()}
 
     def timed_out(self, name: str, now: float) -> bool:
         """No valid ``name`` yet, or none for longer than its timeout (``now`` on the node's clock, s)."""
@@ -648,7 +713,7 @@ class Receiver:
         c = self.per_message[spec.name]
         setattr(c, kind, getattr(c, kind) + 1)
 
-    def check(self, frame_id: int, data: bytes, t: float = 0.0,
+    def check(self, frame_id: int, data: bytes | bytearray, t: float = 0.0,
               is_fd: bool = False) -> tuple[str, dict[str, float]] | None:
         """Check one frame; return ``(message name, signals)`` or ``None`` to drop it."""
         spec = self.specs.get(frame_id)
@@ -656,45 +721,47 @@ class Receiver:
             self.rejected = "unknown_id"
             self.counts.unknown_id += 1
             return None
-        length, fd = self.wire[frame_id]
+        name, length, fd, secured, data_ids, accept, pm = self._plan[frame_id]
         if is_fd != fd:
             self._reject(spec, "fd", bad=False)
             return None
         if len(data) != length:
             self._reject(spec, "dlc", bad=False)
             return None
-        name = spec.name
         raw = bytes(data)
-        if raw == self.last_frame.get(name):  # a re-send: this node has it already
+        last_frame = self.last_frame
+        if raw == last_frame.get(name):  # a re-send: this node has it already
             self.rejected = "repeat"
             self.counts.repeat += 1
-            self.per_message[name].repeat += 1
+            pm.repeat += 1
             return None
-        pdu = raw
-        sec = spec.secoc
-        if sec is not None and self.secoc is not None:
-            why = self.secoc.verify(name, raw, sec.payload_length)
+        if secured and (sec := self.secoc) is not None:  # (``secured`` is only ever set with a SecOC layer)
+            why = sec.verify(name, raw, secured)
             if why is not None:
                 self._reject(spec, why, bad=False)  # not the sender's frame (or no freshness yet): no failure of it
                 return None
-            pdu = raw[:sec.payload_length]
+            pdu = raw[:secured]
+        else:
+            pdu = raw
         lost = 0
         memo = self._decoded.get(frame_id)
         known = memo is not None and memo[0] == pdu  # another receiver in this process checked this very PDU
-        if spec.data_id is not None:
+        if data_ids is not None:
             counter = pdu[1] & 0xF
-            if not known and pdu[0] != profile2_crc(pdu, spec.data_ids[counter]):  # a known PDU passed it
+            # a PDU another receiver passed, or the one this codec encoded last (the sender's, in one process): right
+            if not known and pdu != self._encoded.get(frame_id) and pdu[0] != profile2_crc(pdu, data_ids[counter]):
                 self._reject(spec, "crc")
                 return None
-            last = self.last_counter.get(name)
-            self.last_counter[name] = counter
+            last_counter = self.last_counter
+            last = last_counter.get(name)
+            last_counter[name] = counter
             if last is not None:
                 delta = (counter - last) & 0xF
                 if delta == 0 or delta > self.max_delta:
                     self._reject(spec, "counter")
                     return None
                 lost = delta - 1
-        if known:  # decoding is a pure function of (id, PDU): decoded once for every receiver of the codec
+        if memo is not None and known:  # decoding is a pure function of (id, PDU): decoded once for every receiver of the codec
             decoded, in_range = memo[1], memo[2]
         else:
             try:
@@ -705,7 +772,7 @@ class Receiver:
                 self._reject(spec, "undecodable")
                 return None
             in_range = True
-            for sig, lo, hi in spec.accept:
+            for sig, lo, hi in accept:
                 if not lo <= decoded[sig] <= hi:  # also False for NaN; an infinity is out of any range
                     in_range = False
                     break
@@ -713,18 +780,15 @@ class Receiver:
         if not in_range:
             self._reject(spec, "range")
             return None
-        values = dict(decoded)  # each receiver its own dict
-        counts = self.counts
-        counts.ok += 1
-        pm = self.per_message[name]
+        self.counts.ok += 1
         pm.ok += 1
         if lost:
-            counts.lost += lost
+            self.counts.lost += lost
             pm.lost += lost
         self.last_ok_t[name] = t
-        self.last_frame[name] = raw
+        last_frame[name] = raw
         self.consecutive_bad[name] = 0
-        return name, values
+        return name, dict(decoded)  # each receiver its own dict
 
 
 # -- the DBC as the one list: what other packages build their names from ----------------------------

@@ -27,7 +27,7 @@ import os
 import stat
 import tomllib
 from pathlib import Path
-from typing import Any, TypeVar, get_type_hints
+from typing import TYPE_CHECKING, Any, TypeVar, get_type_hints
 
 __all__ = ["ConfigError", "MissingFile", "MAX_FILE_BYTES", "param", "text", "read_text", "read_toml", "load_section",
            "load_sigmas", "shown"]
@@ -36,7 +36,10 @@ __all__ = ["ConfigError", "MissingFile", "MAX_FILE_BYTES", "param", "text", "rea
 #: until memory runs out
 MAX_FILE_BYTES = 1 << 20
 
-T = TypeVar("T")
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+T = TypeVar("T", bound="DataclassInstance")
 
 
 class ConfigError(ValueError):
@@ -179,7 +182,7 @@ def load_section(cls: type[T], table: Any, where: str) -> T:
     if not isinstance(table, dict):
         raise ConfigError(f"{where}: expected a table, got {type(table).__name__}")
     hints = get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(table) - set(fields))
     if unknown:
         raise ConfigError(f"{where}: unknown key {unknown[0]!r} (expected one of {', '.join(fields)})")

@@ -6,7 +6,9 @@ the bus monitor) that is five deep copies and five locked queue operations a fra
 was 35 % of the in-process lockstep loop (``benchmarks/bench_loop.py``). This interface copies a
 frame once, when it is sent (the sender may reuse its message; the copy's fields are set directly,
 not through ``can.Message``'s constructor), and puts that one copy in every other bus's
-``collections.deque``; a receiver's acceptance filters are worked out once per id. Receivers must treat
+``collections.deque``; which buses get a frame of an id is worked out once per sender and id (its route,
+worked out again when a bus opens, closes or sets its filters). :meth:`InProcessBus.send_frame` takes the
+frame's fields and makes that one copy directly (the nodes' transmit path: no message built to be copied). Receivers must treat
 received messages as read-only: every receiver on the channel holds the same object (the nodes of this project only read them).
 
 Otherwise it behaves like ``virtual``: buses opened with the same ``channel`` in one process see
@@ -62,8 +64,18 @@ _channels: dict[Any, list["InProcessBus"]] = {}
 _channels_lock = threading.Lock()
 
 
+def _reroute(peers: list["InProcessBus"]) -> None:
+    """Forget every bus's routes on a channel whose buses or filters changed (:meth:`InProcessBus._route`)."""
+    for bus in peers:
+        bus._routes = {}
+
+
 class InProcessBus(BusABC):
     """A bus on an in-process channel: frames shared (one copy per send), delivered in order.
+
+    Who receives a frame of an (id, extended) from this bus is worked out once, for the channel's buses and
+    their acceptance filters as they are (:meth:`_route`): opening or shutting down a bus on the channel, or
+    setting one's filters (``set_filters``), makes every bus on it work its routes out again.
 
     :param channel: any hashable; buses with the same channel see each other's frames.
     :param receive_own_messages: also deliver this bus's own frames to itself.
@@ -72,46 +84,70 @@ class InProcessBus(BusABC):
 
     def __init__(self, channel: Any = "channel-0", receive_own_messages: bool = False,
                  preserve_timestamps: bool = False, **kwargs: Any) -> None:
+        #: (id, extended) -> the buses a frame of it goes to, in the channel's order
+        self._routes: dict[tuple[int, bool], tuple[InProcessBus, ...]] = {}
+        self._peers: list[InProcessBus] = []
         super().__init__(channel=channel, **kwargs)
         self.channel_id = channel
         self.channel_info = f"in-process bus channel {channel!r}"
         self.receive_own_messages = receive_own_messages
         self.preserve_timestamps = preserve_timestamps
         self._queue: deque[can.Message] = deque()
-        #: (id, extended) -> the acceptance filters' verdict, for the filters object it was worked out for
-        self._accepts: dict[tuple[int, bool], bool] = {}
-        self._accepts_for: object = None
         self._cond = threading.Condition()
         self._waiting = False
         self._open = True
         with _channels_lock:
             self._peers = _channels.setdefault(channel, [])
             self._peers.append(self)
+            _reroute(self._peers)
+
+    def _apply_filters(self, filters: Any) -> None:
+        """New acceptance filters (``set_filters``): the channel's routes are worked out again."""
+        _reroute(self._peers)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if not self._open:
             raise can.CanOperationError("Cannot operate on a closed bus")
-        shared = _copy(msg, msg.timestamp if self.preserve_timestamps else time.time(), self.channel_id)
+        self._deliver(_copy(msg, msg.timestamp if self.preserve_timestamps else time.time(), self.channel_id))
+
+    def send_frame(self, arbitration_id: int, data: bytes, is_fd: bool, bitrate_switch: bool,
+                   timestamp: float) -> None:
+        """``send(can.Message(arbitration_id=..., data=data, is_extended_id=False, is_fd=..., bitrate_switch=...,
+        timestamp=...))`` without the message the sender would build only to have it copied: the received copy
+        is made from these fields at once, the same fields :meth:`send` gives it (the nodes' transmit path,
+        :meth:`dbc.node.BusNode._put`)."""
+        if _copy is not _copy_fields:  # another python-can's Message: through its constructor
+            self.send(can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False, is_fd=is_fd,
+                                  bitrate_switch=bitrate_switch, timestamp=timestamp))
+            return
+        if not self._open:
+            raise can.CanOperationError("Cannot operate on a closed bus")
+        m = _new(can.Message)
+        m.timestamp = timestamp if self.preserve_timestamps else time.time()
+        m.arbitration_id, m.is_extended_id, m.is_remote_frame, m.is_error_frame = arbitration_id, False, False, False
+        m.channel, m.data = self.channel_id, bytearray(data)
+        m.dlc, m.is_fd, m.is_rx, m.bitrate_switch, m.error_state_indicator = len(m.data), is_fd, True, bitrate_switch, False
+        self._deliver(m)
+
+    def _deliver(self, shared: can.Message) -> None:
+        """Put the one copy ``shared`` in the queue of every bus its route has (:meth:`_route`), waking a waiting one."""
         key = (shared.arbitration_id, shared.is_extended_id)
-        for bus in self._peers:
-            if bus is self and not self.receive_own_messages:
-                continue
-            if bus._filters is not None and not bus._accepts_frame(key, shared):
-                continue  # the receiver's acceptance filter, as a CAN controller applies it
+        route = self._routes.get(key)
+        if route is None:
+            route = self._routes[key] = self._route(shared)
+        for bus in route:
             bus._queue.append(shared)
             if bus._waiting:
                 with bus._cond:
                     bus._cond.notify()
 
-    def _accepts_frame(self, key: tuple[int, bool], msg: can.Message) -> bool:
-        """python-can's ``_matches_filters(msg)``, worked out once per (id, extended) for the current filters
-        (a pure function of those, and ``set_filters`` replaces the filters object)."""
-        if self._accepts_for is not self._filters:
-            self._accepts, self._accepts_for = {}, self._filters
-        ok = self._accepts.get(key)
-        if ok is None:
-            ok = self._accepts[key] = self._matches_filters(msg)
-        return ok
+    def _route(self, msg: can.Message) -> tuple["InProcessBus", ...]:
+        """The buses a frame of ``msg``'s (id, extended) goes to: every other bus on the channel (this one too with
+        ``receive_own_messages``) whose acceptance filters pass it (python-can's ``_matches_filters``, a pure
+        function of the id and the filters), as a CAN controller applies them."""
+        return tuple(bus for bus in self._peers
+                     if (bus is not self or self.receive_own_messages)
+                     and (bus._filters is None or bus._matches_filters(msg)))
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         """The next frame, or ``None`` after ``timeout`` s (``None``: wait for ever).
@@ -155,5 +191,6 @@ class InProcessBus(BusABC):
                 self._cond.notify_all()
             with _channels_lock:
                 self._peers.remove(self)
+                _reroute(self._peers)
                 if not self._peers:
                     _channels.pop(self.channel_id, None)

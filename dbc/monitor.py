@@ -8,12 +8,13 @@ listen-only it never asks for freshness, it takes the first authentic sync of ea
 """
 from __future__ import annotations
 
+import time
 from typing import Callable, Iterable
 
 import can
 
 from .codec import Codec, Receiver
-from .node import drain, frame_fault
+from .node import dispatch_waiting, frame_fault
 from .recording import ColumnRecorder
 from .secoc import KeyRing, SecOC
 from .summary import Frame
@@ -29,16 +30,18 @@ TRACE_CHANNEL = "can0"
 class CanTrace:
     """A CAN trace by python-can's own writer for the file's extension (``can.Logger``).
 
-    :param epoch: ``None`` keeps each frame's own timestamp (real time: when it arrived); a number
-        stamps each frame ``epoch + t`` with ``t`` the simulated time it was heard at (lockstep and
-        in-process runs, on any interface), so replaying the trace takes the simulated time and the
-        file's start time (MF4's header, BLF's) is the run's wall-clock start.
+    :param simulated_time: ``False`` keeps each frame's own timestamp (real time: when it arrived);
+        ``True`` stamps each frame ``epoch + t`` with ``t`` the simulated time it was heard at (lockstep
+        and in-process runs, on any interface) and :attr:`epoch` the wall clock once the writer is open,
+        so replaying the trace takes the simulated time and the file's start time (MF4's header, which
+        python-can's writer takes from the clock as it opens; BLF's, from the first frame) is at or
+        before the first frame.
     """
 
-    def __init__(self, path: str, epoch: float | None = None) -> None:
+    def __init__(self, path: str, simulated_time: bool = False) -> None:
         self.writer = can.Logger(path)
         self.path = path
-        self.epoch = epoch
+        self.epoch: float | None = time.time() if simulated_time else None
 
     def write(self, msg: can.Message, t: float) -> None:
         """Write one frame heard at simulated time ``t`` (s); ``msg`` is not changed (it may be shared)."""
@@ -115,8 +118,4 @@ class BusMonitor:
                 self.recorder.signals(t, checked[0], checked[1])
 
     def poll(self) -> int:
-        n = 0
-        for msg in drain(self.bus, self.rx.counts):
-            self.on_frame(msg)
-            n += 1
-        return n
+        return dispatch_waiting(self.bus, self.rx.counts, self.on_frame)

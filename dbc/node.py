@@ -12,16 +12,18 @@ authenticator. A node never raises on what it receives: every frame is counted.
 """
 from __future__ import annotations
 
-from typing import Iterable, Iterator, Mapping
+from typing import Callable, Iterable, Iterator, Mapping, Protocol
 
 import can
 from can.interfaces.udp_multicast import UdpMulticastBus
 from can.interfaces.virtual import VirtualBus
+from can.typechecking import CanFilter
 
 from .codec import MAX_COUNTER_DELTA, Codec, Receiver, RxCounters, Transmitter, profile2_crc
+from .inproc import InProcessBus
 from .secoc import KeyRing, SecOC
 
-__all__ = ["BusNode", "frame_fault", "receive", "drain", "acceptance_filters", "SECURITY_EVENTS",
+__all__ = ["BusNode", "frame_fault", "receive", "drain", "dispatch_waiting", "acceptance_filters", "SECURITY_EVENTS",
            "SOFTWARE_FILTERED"]
 
 #: frames a node keeps of each id it sends, to recognise their echoes on a bus that hears itself
@@ -43,7 +45,7 @@ SOFTWARE_FILTERED = frozenset({"virtual", "udp_multicast"})
 _SOFTWARE_FILTERED_BUSES = (VirtualBus, UdpMulticastBus)
 
 
-def acceptance_filters(codec: Codec, rx_names: Iterable[str], tx_names: Iterable[str]) -> list[dict]:
+def acceptance_filters(codec: Codec, rx_names: Iterable[str], tx_names: Iterable[str]) -> list[CanFilter]:
     """python-can ``can_filters`` that pass exactly what a node must see, as its CAN controller's
     acceptance filter: the messages it receives, its own ids (a frame there it did not send is a
     masquerade) and every SecOC management frame (the freshness challenge and syncs); not the matrix's
@@ -105,6 +107,45 @@ def drain(bus: can.BusABC, counts: RxCounters) -> Iterator[can.Message]:
         yield msg
 
 
+def dispatch_waiting(bus: can.BusABC, counts: RxCounters, on_frame: Callable[[can.Message], object]) -> int:
+    """``on_frame`` of every frame already waiting on ``bus`` (:func:`drain`); how many there were. On an open
+    ``inproc`` bus straight from its queue (what its ``recv(0)`` pops, which never raises there): no generator
+    step and no ``recv`` call a frame, the same frames in the same order."""
+    n = 0
+    if type(bus) is InProcessBus:
+        q = bus._queue
+        while q and bus._open:
+            on_frame(q.popleft())
+            n += 1
+        if bus._open:
+            return n
+    for msg in drain(bus, counts):  # any other interface, and a closed inproc bus (recv's errors counted)
+        on_frame(msg)
+        n += 1
+    return n
+
+
+class FaultInjection(Protocol):
+    """A transmit-side fault injector a node may carry (:attr:`BusNode.faults`: the emulators' test harness,
+    :class:`ecu_emulators.faults.FaultInjector`)."""
+
+    def frames(self, tx: Transmitter, name: str, values: Mapping[str, float], t: float) -> list[tuple[int, bytes]]:
+        """What goes on the bus for one transmission of ``name`` at time ``t``: 0, 1 or more frames."""
+        ...
+
+    def dead(self, t: float) -> bool:
+        """The node is dead at ``t``: it neither computes nor sends."""
+        ...
+
+    def silenced(self, message: str, t: float) -> bool:
+        """``message`` will not be taken at ``t`` (dropped, delayed, corrupted or its sender dead)."""
+        ...
+
+    def sent_values(self, name: str, values: Mapping[str, float], t: float) -> Mapping[str, float]:
+        """The signals of ``name`` as they went out at ``t`` (``values`` as the active faults changed them)."""
+        ...
+
+
 class BusNode:
     """One ECU's view of the bus: what it receives (checked) and what it sends (protected).
 
@@ -157,7 +198,7 @@ class BusNode:
         #: ticks between two frames of each message it sends (:meth:`dbc.codec.Codec.every`)
         self._every = {n: codec.every(n) for n in tx}
         #: optional transmit-side fault injector: ``frames(tx, name, values, now) -> [(id, data)]``
-        self.faults = None
+        self.faults: FaultInjection | None = None
         #: when a list, every frame put on the bus is also appended to it, ``(id, data)`` (a re-send is the same bytes)
         self.outbox: list[tuple[int, bytes]] | None = None
         #: the latest valid signals of each received message (stale once it times out)
@@ -255,7 +296,7 @@ class BusNode:
     def _own_id(self, fid: int, name: str, data: bytes, is_fd: bool) -> None:
         sent = self._sent.get(fid)
         copies = sent.get(data) if sent else None
-        if copies:  # our own echo (udp_multicast hears itself): each frame sent excuses one copy of itself
+        if sent and copies:  # our own echo (udp_multicast hears itself): each frame sent excuses one copy of itself
             if copies == 1:
                 del sent[data]
             else:
@@ -281,6 +322,7 @@ class BusNode:
         spec = self.codec.by_name[name]
         secoc = self.secoc
         if spec.management == "FvSync":  # only with SecOC: ours are the only management ids we own
+            assert secoc is not None
             outcome = secoc.on_sync(fid, data)
             return "masquerade" if outcome == "rival" else outcome if outcome in ("auth", "replay") else "auth"
         length, fd = spec.wire(secoc is not None)
@@ -298,12 +340,14 @@ class BusNode:
         return "masquerade"
 
     def _management_frame(self, fid: int, role: str, data: bytes) -> None:
+        secoc = self.secoc
+        assert secoc is not None  # management frames are handled with SecOC on only
         if role == "Challenge":
-            outcome, frames = self.secoc.on_challenge(data)
+            outcome, frames = secoc.on_challenge(data)
             for frame in frames:
                 self._put(*frame)
         else:
-            outcome = self.secoc.on_sync(fid, data)
+            outcome = secoc.on_sync(fid, data)
         if outcome in ("auth", "replay"):
             setattr(self.rx.counts, outcome, getattr(self.rx.counts, outcome) + 1)
             self._event(fid, outcome)
@@ -311,12 +355,14 @@ class BusNode:
             self.rx.counts.secoc += 1
 
     def filter_bus(self) -> None:
-        """Set the bus's acceptance filter to :func:`acceptance_filters` of this node, where the interface
+        """Set the bus's acceptance filter to :func:`acceptance_filters` of this node (and its diagnostic
+        requests, physical and functional, for a node that answers a tester), where the interface
         filters before the node (inproc on delivery, socketcan in the kernel, a vendor's CAN controller):
         the frames for other nodes (on the default bench two in three of a node's frames) are not copied
         to it at all. Not on :data:`SOFTWARE_FILTERED` interfaces."""
         if not isinstance(self.bus, _SOFTWARE_FILTERED_BUSES):
-            self.bus.set_filters(acceptance_filters(self.codec, [s.name for s in self.rx.specs.values()],
+            diag = [s.name for role, s in self.codec.diagnostics(self.name).items() if role != "Response"]
+            self.bus.set_filters(acceptance_filters(self.codec, [*(s.name for s in self.rx.specs.values()), *diag],
                                                     list(self._own.values())))
 
     def recv(self, timeout: float | None) -> can.Message | None:
@@ -325,12 +371,7 @@ class BusNode:
 
     def poll(self) -> int:
         """Handle every frame already waiting on the bus; return how many there were."""
-        n = 0
-        on_frame = self.on_frame
-        for msg in drain(self.bus, self.rx.counts):
-            on_frame(msg)
-            n += 1
-        return n
+        return dispatch_waiting(self.bus, self.rx.counts, self.on_frame)
 
     # -- transmit ----------------------------------------------------------------------------
     def due(self, name: str) -> bool:
@@ -368,10 +409,21 @@ class BusNode:
         for frame in self.secoc.sync_frames(0) + self.secoc.challenge(paced=False) + self.secoc.ask_receivers():
             self._put(*frame)
 
+    def send_message(self, msg: can.Message) -> None:
+        """Put a frame built outside the matrix on the bus (a diagnostic response: ISO-TP, no E2E, no SecOC),
+        stamped with the node's time."""
+        msg.timestamp = self.now
+        self.bus.send(msg)
+
     def _put(self, fid: int, data: bytes) -> None:
         fd, brs = self._format[fid]
-        self.bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=fd,
-                                  bitrate_switch=fd and brs, timestamp=self.now))
+        bus = self.bus
+        send_frame = getattr(bus, "send_frame", None)
+        if send_frame is not None:  # inproc: the received copy made from the fields, no message built to be copied
+            send_frame(fid, data, fd, fd and brs, self.now)
+        else:
+            bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=fd,
+                                 bitrate_switch=fd and brs, timestamp=self.now))
         sent = self._sent.get(fid)
         if sent is not None:
             sent[data] = sent.pop(data, 0) + 1  # the same bytes again (a re-send): one more copy excused

@@ -21,16 +21,28 @@ from typing import Mapping
 import numpy as np
 import rerun as rr
 
-__all__ = ["APP_ID", "TIMELINE", "bus_path", "ColumnRecorder", "RecordingError", "open_recording", "close_recording",
-           "add_recording_arguments", "record_rx_counts", "viewer_address"]
+__all__ = ["APP_ID", "TIMELINE", "bus_path", "run_prefix", "ColumnRecorder", "RecordingError", "open_recording",
+           "close_recording", "add_recording_arguments", "record_rx_counts", "viewer_address"]
 
 APP_ID = "mhev_launch_hil"
 TIMELINE = "sim_time"
 
 
+def run_prefix(scenario: str, mode: str, controller: str = "mpc") -> str:
+    """Recording prefix of one run: ``/<scenario>/<mode>`` for the MPC (the blueprint's panels,
+    :mod:`dbc.blueprint`), ``/<scenario>/<mode>-<controller>`` for another law. Separate processes
+    (``python -m ecu_emulators``, ``tcu``) record under ``/<scenario>/<mode>`` whatever the law: one
+    run, one controller."""
+    return f"/{scenario}/{mode}" if controller == "mpc" else f"/{scenario}/{mode}-{controller}"
+
+
 def bus_path(message: str, signal: str) -> str:
     """Entity path of a decoded signal: ``/bus/<Message>/<Signal>``."""
     return f"/bus/{message}/{signal}"
+
+
+#: one entity's buffered samples: (path, sim times s, values)
+Column = tuple[str, "list[float] | np.ndarray", "list[float] | np.ndarray"]
 
 
 class ColumnRecorder:
@@ -50,8 +62,8 @@ class ColumnRecorder:
         self.prefix = prefix.rstrip("/")
         self._t: dict[str, list[float]] = {}
         self._v: dict[str, list[float]] = {}
-        #: paths tuple -> the (times, values) buffers of each of its paths (:meth:`row`), until the next flush
-        self._rows: dict[tuple[str, ...], list[tuple[list[float], list[float]]]] = {}
+        #: paths tuple -> (its sample times, one tuple of values per sample) (:meth:`row`), until the next flush
+        self._rows: dict[tuple[str, ...], tuple[list[float], list[tuple]]] = {}
         #: message -> (its signal names in frame order, frame times, one tuple of values per frame)
         self._frames: dict[str, tuple[tuple[str, ...], list[float], list[tuple]]] = {}
         self.sent = 0
@@ -67,20 +79,22 @@ class ColumnRecorder:
         ts.append(t)
         self._v[path].append(value)
 
-    def _buffers(self, path: str) -> tuple[list[float], list[float]]:
-        if path not in self._t:
-            self._t[path], self._v[path] = [], []
-        return self._t[path], self._v[path]
-
     def row(self, t: float, paths: tuple[str, ...], values) -> None:
         """Record ``values[i]`` under ``paths[i]`` at sim time ``t`` (s), for every i: :meth:`scalar` for each,
-        with ``paths`` a tuple built once (its buffers are found once per flush, not per sample)."""
-        bufs = self._rows.get(paths)
-        if bufs is None:
-            bufs = self._rows[paths] = [self._buffers(p) for p in paths]
-        for (ts, vs), v in zip(bufs, values, strict=True):
-            ts.append(t)
-            vs.append(v)
+        with ``paths`` a tuple built once. Buffered as one tuple a sample (split into the paths' columns at
+        :meth:`flush`, as :meth:`signals`' frames); a path that also gets :meth:`scalar` samples is sent as two
+        columns, the same samples.
+
+        :raises ValueError: not one value per path.
+        """
+        values = tuple(values)
+        if len(values) != len(paths):
+            raise ValueError(f"row: expected {len(paths)} values for the paths {paths[:3]}..., got {len(values)}")
+        entry = self._rows.get(paths)
+        if entry is None:
+            entry = self._rows[paths] = ([], [])
+        entry[0].append(t)
+        entry[1].append(values)
 
     def signals(self, t: float, message: str, values: Mapping[str, float]) -> None:
         """Record every signal of one decoded frame under ``/bus/<Message>/<Signal>``."""
@@ -98,9 +112,14 @@ class ColumnRecorder:
         for sig, v in values.items():  # not the message's usual signals: each on its own
             self.scalar(bus_path(message, sig), t, v)
 
-    def _columns(self) -> list[tuple[str, list[float] | np.ndarray, list[float] | np.ndarray]]:
+    def _columns(self) -> list[Column]:
         """Everything buffered as (path, times, values), and the buffers emptied."""
-        batch = [(p, ts, self._v[p]) for p, ts in self._t.items() if ts]
+        batch: list[Column] = [(p, ts, self._v[p]) for p, ts in self._t.items() if ts]
+        for paths, (ts, rows) in self._rows.items():
+            if ts:
+                cols = np.array(rows, dtype=np.float64).reshape(len(ts), len(paths))
+                times = np.asarray(ts, dtype=np.float64)
+                batch += [(p, times, cols[:, i]) for i, p in enumerate(paths)]
         for message, (names, ts, rows) in self._frames.items():
             if ts:
                 cols = np.array(rows, dtype=np.float64).reshape(len(ts), len(names))
@@ -129,9 +148,11 @@ class ColumnRecorder:
         if self._pool is not None:
             self._pool.shutdown(wait=True)
 
-    def _send(self, batch: list[tuple[str, list[float], list[float]]]) -> None:
+    def _send(self, batch: list[Column]) -> None:
+        rec = self.rec
+        assert rec is not None  # flush() sends nothing without a stream
         for path, ts, vs in batch:
-            self.rec.send_columns(
+            rec.send_columns(
                 self.prefix + path,
                 indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(ts, dtype=np.float64))],
                 columns=rr.Scalars.columns(scalars=np.asarray(vs, dtype=np.float64)),
@@ -139,7 +160,7 @@ class ColumnRecorder:
             self.sent += len(ts)
         # start Rerun's own batcher-to-sink flush now (not waited for: its writer is not ours), rather
         # than when its batcher's thresholds next fire
-        self.rec.flush(timeout_sec=0.0)
+        rec.flush(timeout_sec=0.0)
 
 
 #: recording id shared by default by every process of one bench run, so their streams and
@@ -247,11 +268,19 @@ def close_recording(rec: rr.RecordingStream | None, timeout_s: float = 10.0) -> 
     rec.disconnect()
 
 
+#: the ``/rx/<node>/<kind>`` paths of each node and its counters' kinds (:func:`record_rx_counts`)
+_RX_PATHS: dict[tuple[str, tuple[str, ...]], tuple[str, ...]] = {}
+
+
 def record_rx_counts(rec: ColumnRecorder, t: float, node: str, counts, events=None) -> None:
     """The frames one node has received so far, by outcome, under ``/rx/<node>/<kind>``, and its security
     events by message and kind (``events``: :meth:`dbc.node.BusNode.security_events`) under
     ``/rx/<node>/events/<message>/<kind>``."""
-    for kind, n in counts.as_dict().items():
-        rec.scalar(f"/rx/{node}/{kind}", t, float(n))
+    values = counts.as_dict()
+    kinds = tuple(values)
+    paths = _RX_PATHS.get((node, kinds))
+    if paths is None:
+        paths = _RX_PATHS[node, kinds] = tuple(f"/rx/{node}/{kind}" for kind in kinds)
+    rec.row(t, paths, tuple(float(n) for n in values.values()))
     for (message, kind), n in (events or {}).items():
         rec.scalar(f"/rx/{node}/events/{message}/{kind}", t, float(n))

@@ -218,7 +218,7 @@ class KeyRing:
 
         :raises ConfigError: naming the file, the entry and what was expected.
         """
-        path = Path(DEMO_KEY_FILE if path is None else path)
+        path = Path(str(DEMO_KEY_FILE) if path is None else path)
         doc = read_toml(path)
         unknown = sorted(set(doc) - {"demo", "keys"})
         if unknown:
@@ -336,18 +336,22 @@ class SecOC:
         start = clock_us()
         self.tx_specs = {s.name: s for s in tx if s.secoc is not None}
         self.rx_specs = {s.name: s for s in rx if s.secoc is not None}
+        #: the SecOC parameters of each of those messages
+        self._sec: dict[str, SecOCSpec] = {n: s.secoc for n, s in {**self.tx_specs, **self.rx_specs}.items()
+                                           if s.secoc is not None}
         #: FV of the last frame sent of each secured message (start − 1: none yet)
         self.tx_fv: dict[str, int] = {n: start - 1 for n in self.tx_specs}
         #: FV of the last frame accepted of each secured message received; ``None``: not synced
         self.rx_fv: dict[str, int | None] = dict.fromkeys(self.rx_specs)
-        self._mac = {n: keys.mac(n, s.secoc.key_id) for n, s in {**self.tx_specs, **self.rx_specs}.items()}
+        self._mac = {n: keys.mac(n, sec.key_id) for n, sec in self._sec.items()}
         for s in {**self.tx_specs, **self.rx_specs}.values():
-            if (s.secoc.fv_tx_bits, s.secoc.fv_bits, s.secoc.trailer_length + s.secoc.payload_length) != (8, 64, s.length):
+            sec = self._sec[s.name]
+            if (sec.fv_tx_bits, sec.fv_bits, sec.trailer_length + sec.payload_length) != (8, 64, s.length):
                 raise ValueError(f"{s.name}: this layer handles profile 1's 8 of 64 freshness bits, trailer last")
         #: ``auth_data(pdu, fv)``: the CMAC's input, SecOCDataID (16 bits), the PDU, the FV (64 bits), big-endian
-        self._auth_data = {n: functools.partial(struct.Struct(f">H{s.secoc.payload_length}sQ").pack, s.secoc.data_id)
-                           for n, s in {**self.tx_specs, **self.rx_specs}.items()}
-        self._auth_len = {n: s.secoc.auth_tx_bits // 8 for n, s in self.tx_specs.items()}
+        self._auth_data = {n: functools.partial(struct.Struct(f">H{sec.payload_length}sQ").pack, sec.data_id)
+                           for n, sec in self._sec.items()}
+        self._auth_len = {n: self._sec[n].auth_tx_bits // 8 for n in self.tx_specs}
         self.challenge_spec = next(s for s in codec.by_name.values() if s.management == "Challenge")
         syncs = [s for s in codec.by_name.values() if s.management == "FvSync"]
         self.own_sync = next((s for s in syncs if s.sender == node), None)
@@ -418,7 +422,7 @@ class SecOC:
         receivers would take: authentic, with a freshness value above the node's own last one (within the
         256 its 8 bits reach)? Then it is another holder of the key's (:attr:`rival`). Otherwise it is forged,
         or a replay of the node's own frames, which no receiver that has them takes."""
-        spec = self.tx_specs[name].secoc
+        spec = self._sec[name]
         n = spec.payload_length
         if len(frame) != n + spec.trailer_length:
             return False
@@ -530,8 +534,8 @@ class SecOC:
         now, window = self.now_us(), int(self.CHALLENGE_WINDOW_S * 1e6)
         if abs(at - now) > window:
             return "replay", []
-        asker = self.rx_specs[name].sender if name in self.rx_specs else None
-        if name not in self.tx_specs and who != self._node_value.get(asker):  # to another sender (of a message
+        asker = self._node_value.get(self.rx_specs[name].sender) if name in self.rx_specs else None
+        if name not in self.tx_specs and who != asker:  # to another sender (of a message
             return "ignored", self.challenge() if not self.synced and not self.trust_first_sync else []  # we receive)
         last = self._asked_at.get(who)
         if (nonce, name) in self._answered or (last is not None and at < last <= now + window):  # (beyond: clock went back)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import Iterable, Mapping, NamedTuple
+from typing import Iterable, Mapping, NamedTuple, Sequence
 
 from dbc.codec import signal_choices
 
@@ -90,7 +90,7 @@ def _smooth(x: list[float], n: int = _FILTER_N) -> list[float]:
 
 
 def comfort(t: list[float], v_kmh: list[float], t_lock: float | None, t_launch: float | None,
-            slip: list[tuple[float, float]] = (), omega_c: list[float] = ()) -> dict:
+            slip: Sequence[tuple[float, float]] = (), omega_c: Sequence[float] = ()) -> dict[str, float | None]:
     """The comfort figures of a launch from the vehicle speed the plant reports (``VEH_Speeds.VehicleSpeed``).
 
     The vehicle acceleration a is the first difference of v (m/s) over 10 ms, then a centred 50 ms
@@ -107,7 +107,7 @@ def comfort(t: list[float], v_kmh: list[float], t_lock: float | None, t_launch: 
         ``jerk_max_slip_m_s3`` (peak |jerk| from the launch to 0.1 s before lock-up); None where
         there was no launch or no lock-up.
     """
-    out = {"lockup_jerk_m_s3": None, "lurch_m_s2": None, "jerk_max_slip_m_s3": None}
+    out: dict[str, float | None] = {"lockup_jerk_m_s3": None, "lurch_m_s2": None, "jerk_max_slip_m_s3": None}
     if t_launch is None or len(t) < 3:
         return out
     v = [x / 3.6 for x in v_kmh]
@@ -125,6 +125,38 @@ def comfort(t: list[float], v_kmh: list[float], t_lock: float | None, t_launch: 
         if len(s0) >= 2 and k:
             out["lurch_m_s2"] = round(abs(s0[0] - s0[-1]) / window * (sum(k) / len(k)), 3)
     return out
+
+
+class PackEnergy:
+    """The energy the inverter takes from the 48 V pack, from the frames as they cross the bus: each
+    ``INV_Status.DcCurrent`` (10 ms) at the pack voltage the BMS reported at an earlier tick (``BMS_Status``,
+    100 ms): the last one of an earlier tick, whatever the order of one tick's frames on the bus (in lockstep
+    across processes the BMS's status and the inverter's may come either way round).
+
+    :attr:`net_J`: drawn, net (> 0 discharging), J; :attr:`regen_J`: put back (the charging part alone, > 0), J;
+    :attr:`drawn_J`: taken out (the discharging part alone, > 0: the assist and the inverter's own losses), J.
+    """
+
+    def __init__(self) -> None:
+        self._last, self._before = (-math.inf, math.nan), math.nan
+        self.net_J = self.regen_J = self.drawn_J = 0.0
+
+    def bms(self, t: float, v_pack: float) -> None:
+        """A ``BMS_Status`` at ``t`` with its ``PackVoltage``, V."""
+        if t > self._last[0]:
+            self._before = self._last[1]
+        self._last = (t, v_pack)
+
+    def inverter(self, t: float, v: Mapping[str, float]) -> None:
+        """An ``INV_Status`` at ``t``: its DC current over its 10 ms."""
+        v_pack = self._last[1] if self._last[0] < t - 1e-9 else self._before
+        if math.isfinite(v_pack):
+            e = v_pack * v.get("DcCurrent", 0.0) * _DT_S
+            self.net_J += e
+            if e < 0.0:
+                self.regen_J -= e
+            else:
+                self.drawn_J += e
 
 
 def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constraints: Iterable[Constraint],
@@ -151,12 +183,8 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
     t_safe = None
     safe_cause = None
     soc: list[float] = []  # BMS_Status.StateOfCharge, %
-    # the pack voltage of the BMS's last status (its time, V) and of the one before, V: an INV_Status frame takes the
-    # last one of an earlier tick, whatever the order of one tick's frames on the bus (in lockstep across processes
-    # the BMS's status and the inverter's may come either way round)
-    bms_last, v_before = (-math.inf, math.nan), math.nan
+    pack = PackEnergy()
     v_min = i_max = w_peak = None
-    e_bat_J = 0.0
     limited = 0  # TCU_Status frames with EmAssistLimited
     safe_state = signal_choices("TCU_EngineRequest", "LaunchPhase")["SafeState"]
     qp_not_solved = _qp_not_solved()
@@ -193,17 +221,13 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
         elif name == "BMS_Status":
             soc.append(v["StateOfCharge"])
             v_pack = v["PackVoltage"]
-            if t > bms_last[0]:
-                v_before = bms_last[1]
-            bms_last = (t, v_pack)
+            pack.bms(t, v_pack)
             v_min = v_pack if v_min is None else min(v_min, v_pack)
             i_max = v["PackCurrent"] if i_max is None else max(i_max, v["PackCurrent"])
         elif name == "INV_Thermal":
             w_peak = v["WindingTemp"] if w_peak is None else max(w_peak, v["WindingTemp"])
         elif name == "INV_Status":
-            v_pack = bms_last[1] if bms_last[0] < t - 1e-9 else v_before
-            if math.isfinite(v_pack):  # the DC current at the pack voltage the BMS last reported, over its 10 ms
-                e_bat_J += v_pack * v.get("DcCurrent", 0.0) * _DT_S
+            pack.inverter(t, v)
             em_max = max(em_max, v["MotorTorqueActual"])
             if em_on is None and t_launch is not None and v["MotorTorqueActual"] > em_on_nm:
                 em_on = t - t_launch
@@ -214,7 +238,8 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
     lockup_s = None if lockup is None else round(lockup, 3)
     t_end = max(t_v) - t_launch if t_v and t_launch is not None else None
     causes, phases = _names("SafeStateCause"), _names("LaunchPhase")
-    safe_name = None if t_safe is None else causes.get(safe_cause, "unknown" if safe_cause is None else str(safe_cause))
+    safe_name = None if t_safe is None else "unknown" if safe_cause is None else causes.get(safe_cause, str(safe_cause))
+    t_lock = None if lockup is None or t_launch is None else lockup + t_launch  # lock-up, on the frames' clock
     return {
         "scenario": scenario,
         "mode": mode,
@@ -229,9 +254,8 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
         "constraint_violations": violations,
         "em_torque_max_Nm": round(em_max, 2),
         # from the first clutch contact to lock-up, s
-        "engagement_time_s": (None if lockup is None or t_contact is None
-                              else round(lockup + t_launch - t_contact, 3)),
-        **comfort(t_v, v_kmh, None if lockup is None else lockup + t_launch, t_launch, slip_t, w_c),
+        "engagement_time_s": None if t_lock is None or t_contact is None else round(t_lock - t_contact, 3),
+        **comfort(t_v, v_kmh, t_lock, t_launch, slip_t, w_c),
         # the TCU's first SafeState after the launch request, s, and why (TCU_EngineRequest.SafeStateCause)
         # steps whose QP the MPC did not solve (TCU_Status.MpcStatus MaxIterReached or Failed: its iteration
         # limit, or the solver's failure; the TCU then falls back), 0 under the PI law
@@ -245,7 +269,7 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
         # (INV_Thermal); the time the TCU reported its assist cut by a battery or EM limit (TCU_Status)
         "soc_initial_pct": round(soc[0], 2) if soc else None,
         "soc_final_pct": round(soc[-1], 2) if soc else None,
-        "battery_energy_Wh": round(e_bat_J / 3600.0, 3) if soc else None,
+        "battery_energy_Wh": round(pack.net_J / 3600.0, 3) if soc else None,
         "pack_voltage_min_V": None if v_min is None else round(v_min, 2),
         "pack_current_max_A": None if i_max is None else round(i_max, 2),
         "em_winding_peak_C": None if w_peak is None else round(w_peak, 2),
@@ -307,3 +331,107 @@ def compare(runs: list[dict]) -> list[dict]:
             "no_comparison": why,
         })
     return out
+
+
+#: each launch of a stop-and-go cycle (issue 22): its JSON key and the :func:`summarize` key it is read from
+LAUNCH_KEYS = {"theta_cm_peak_C": "theta_cm_peak_C", "theta_cm_rise_C": "theta_cm_rise_C",
+               "lockup_time_s": "lockup_time_s", "slip_energy_kJ": "slip_energy_kJ", "soc_end_pct": "soc_final_pct",
+               "em_winding_peak_C": "em_winding_peak_C", "lockup_jerk_m_s3": "lockup_jerk_m_s3",
+               "lurch_m_s2": "lurch_m_s2", "jerk_max_slip_m_s3": "jerk_max_slip_m_s3"}
+
+
+def split_launches(frames: Iterable[Frame]) -> list[tuple[list[Frame], bool]]:
+    """The frames of each launch of a run: from a rise of ``DRV_Request.LaunchRequest`` to the next rise (the
+    launch, its drive, its stop and the standstill after it), and whether it is finished (its request fell
+    again: the car stopped; a run stopped mid-launch leaves its last one unfinished). Frames before the first
+    rise belong to none."""
+    out: list[tuple[list[Frame], bool]] = []
+    req = False
+    for f in frames:
+        t, name, v = f
+        if name == "DRV_Request":
+            now = v["LaunchRequest"] >= 0.5
+            if now and not req:
+                out.append(([], False))
+            elif req and not now:
+                out[-1] = (out[-1][0], True)
+            req = now
+        if out:
+            out[-1][0].append(f)
+    return out
+
+
+def _launch_start(seg: list[Frame]) -> tuple[float, bool]:
+    """How a launch began: how long its request waited with ``TCU_EngineRequest.LaunchInhibited`` set before the TCU
+    began the launch (``TCU_EngineRequest.LaunchPhase`` Slipping), s, and whether ``FadeWarning`` was set in the
+    frame that began it (a launch warned from its start: shifted, ``[fade]`` of the TCU)."""
+    slipping = signal_choices("TCU_EngineRequest", "LaunchPhase")["Slipping"]
+    n = 0
+    for _, name, v in seg:
+        if name != "TCU_EngineRequest":
+            continue
+        if int(v["LaunchPhase"]) == slipping:
+            return round(n * _DT_S, 2), v.get("FadeWarning", 0.0) >= 0.5
+        if v.get("LaunchInhibited", 0.0) >= 0.5:
+            n += 1
+    return round(n * _DT_S, 2), False
+
+
+def cycle_summary(frames: Iterable[Frame], scenario: str, mode: str | None, constraints: Iterable[Constraint],
+                  n_launches: int) -> dict:
+    """A stop-and-go cycle's row of the summary: :func:`summarize` of the whole run (its launch figures those
+    of the first launch), and
+
+    * ``launches``: each finished launch (:func:`split_launches`) summarized on its own frames, the keys of
+      :data:`LAUNCH_KEYS` with its number (``launch``), the time of its request (``t_request_s``) and its
+      ``failure``; θ_cm's rise is from the launch's request to its peak;
+    * ``regen_energy_Wh``: what the EM put back into the pack (the charging part of :class:`PackEnergy`);
+    * ``overheat_warning_launch``: the first launch during which the TCU raised ``TCU_EngineRequest.FadeWarning``
+      (fade protection), or None; each launch's ``fade_warning``, ``fade_warning_at_start`` (set already in the
+      step that began it) and ``launch_inhibited_s`` (how long its request waited with
+      ``TCU_EngineRequest.LaunchInhibited`` set before the launch began);
+    * ``duration_s``: the simulated time of the run (its last ``VEH_Speeds``);
+    * the cycle in one row (a ``hil-sweep`` campaign's columns): ``theta_cm_last_peak_C`` (the last finished
+      launch's peak; the whole run's ``theta_cm_peak_C`` is the cycle's largest), ``theta_cm_rise_mean_C`` (the
+      finished launches' mean rise), ``launches_finished``, ``launches_locked_up``, ``launches_warned`` (how many
+      raised the fade warning) and ``assist_energy_Wh`` (what the inverter took from the pack: the discharging
+      part of :class:`PackEnergy`; the run's ``battery_energy_Wh`` is this less ``regen_energy_Wh``);
+    * ``failure``: the first launch that failed (``launch 3: SafeState at ...``), or fewer than ``n_launches``
+      finished.
+    """
+    frames = list(frames)
+    constraints = tuple(constraints)
+    row = summarize(frames, scenario, mode, constraints)
+    launches = []
+    for i, (seg, finished) in enumerate(split_launches(frames), 1):
+        if not finished:
+            continue
+        r = summarize(seg, scenario, mode, constraints)
+        warned = any(n == "TCU_EngineRequest" and v.get("FadeWarning", 0.0) >= 0.5 for _, n, v in seg)
+        inhibited, warned_at_start = _launch_start(seg)
+        launches.append({"launch": i, "t_request_s": round(seg[0][0], 3),
+                         **{k: r[src] for k, src in LAUNCH_KEYS.items()}, "fade_warning": warned,
+                         "fade_warning_at_start": warned_at_start,
+                         "launch_inhibited_s": inhibited, "failure": r["failure"]})
+    pack = PackEnergy()
+    t_end = 0.0
+    for t, name, v in frames:
+        if name == "BMS_Status":
+            pack.bms(t, v["PackVoltage"])
+        elif name == "INV_Status":
+            pack.inverter(t, v)
+        elif name == "VEH_Speeds":
+            t_end = t
+    failed = next((f"launch {r['launch']}: {r['failure']}" for r in launches if r["failure"]), None)
+    if failed is None and len(launches) < n_launches:
+        failed = f"{len(launches)} of {n_launches} launches finished"
+    first_warned = next((r["launch"] for r in launches if r["fade_warning"]), None)
+    rises = [r["theta_cm_rise_C"] for r in launches if r["theta_cm_rise_C"] is not None]
+    return {**row, "launches": launches, "regen_energy_Wh": round(pack.regen_J / 3600.0, 3),
+            "overheat_warning_launch": first_warned, "duration_s": round(t_end, 2), "failure": failed,
+            "theta_cm_last_peak_C": launches[-1]["theta_cm_peak_C"] if launches else None,
+            "theta_cm_rise_mean_C": round(sum(rises) / len(rises), 2) if rises else None,
+            "launches_finished": len(launches),
+            "launches_locked_up": sum(r["lockup_time_s"] is not None for r in launches),
+            "launches_warned": sum(bool(r["fade_warning"]) for r in launches),
+            "assist_energy_Wh": round(pack.drawn_J / 3600.0, 3)}

@@ -6,34 +6,41 @@ time master or in real time.
 """
 from __future__ import annotations
 
+import sys
+
+if __name__ == "__main__":  # ``python -m ecu_emulators``: a SocketCAN device that is not there said before the imports below
+    from dbc.busprobe import said_missing_socketcan  # (python-can's and this package's: seconds on a small machine)
+
+    if said_missing_socketcan("ecu_emulators"):
+        sys.exit(2)  # dbc.cli.EXIT_USAGE
+
 import argparse
 import json
 import os
-import signal
-import sys
 import time
 from pathlib import Path
 
 import can
 
+from dbc.blueprint import launch_blueprint, log_series_styles
 from dbc.bus import BusOpenError, add_bus_arguments, bus_config, check_log_path, open_bus
 from dbc.cli import (EXIT_FAILED, EXIT_USAGE, add_version, exit_status, plain, positive_seconds, raise_if_stopped,
-                     stop_on_signals)
+                     stop_on_signals, default_signals)
 from dbc.codec import Codec
 from dbc.config import ConfigError
 from dbc.monitor import BusMonitor, CanTrace
 from dbc.realtime import RtStats
 from dbc.recording import (DEFAULT_RECORDING_ID, ColumnRecorder, RecordingError, add_recording_arguments,
-                            close_recording, open_recording, record_rx_counts, viewer_address)
+                            close_recording, open_recording, record_rx_counts, run_prefix, viewer_address)
 from dbc.secoc import add_secoc_arguments, banner as secoc_banner, keys_from_args
-from dbc.summary import VERDICT_MESSAGES, paper_constraints, run_failed, summarize
+from dbc.summary import VERDICT_MESSAGES, cycle_summary, paper_constraints, run_failed, summarize
 
 from .faults import __doc__ as _FAULTS_DOC, check_within_run, parse_faults
 from .lockstep import LockstepError
 from .params import DEFAULT_VEHICLE, VehicleParams, load_vehicle
 from .recording import record_plant
 from .registry import NODE_NAMES, NODES
-from .runner import build_nodes, run_lockstep, run_realtime
+from .runner import build_nodes, plant_node, run_lockstep, run_realtime
 from .scenario import DEFAULT_SCENARIOS, load_scenarios
 
 #: ticks between flushes of the recording and the trace: 0.2 s of simulated time
@@ -69,6 +76,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default="paper-2",
                    help="launch scenario from the scenario file: paper-1 (clutch at 190 degC, 10 deg slope), "
                         "paper-2 (210 degC, 10 deg), flat (40 degC, 0 deg); default paper-2")
+    p.add_argument("--mode", choices=("hev", "ice"), default=None,
+                   help="the TCU's mode on this bus (tcu --mode), to name this run by: the --json summary's mode "
+                        "(null without it: the emulators run the same either way) and the recording's paths "
+                        "/<scenario>/<mode>/ (hev without it, the TCU's default)")
     p.add_argument("--scenarios", default=str(DEFAULT_SCENARIOS), metavar="FILE",
                    help="scenario file (TOML, every value with unit and source); default: the shipped one")
     p.add_argument("--params", default=str(DEFAULT_VEHICLE), metavar="FILE",
@@ -155,13 +166,15 @@ def main(argv: list[str] | None = None) -> int:
     why: str | None = None  # why the status is 1, in the JSON
     faulted = bool(faults or scenario.faults)
     t0 = time.monotonic()
-    constraints = emulator_constraints(vehicle, codec)
+    constraints = emulator_constraints(vehicle, codec, scenario.cycle)
 
     def launch() -> dict | None:
         """The launch as its frames crossed the bus so far (the plant's monitor), or ``None`` without the plant."""
         if monitor is None or plant is None or not monitor.frames:
             return None
-        return summarize(monitor.frames, scenario.name, None, constraints)
+        if scenario.cycle:  # a stop-and-go cycle: each launch (dbc.summary.cycle_summary)
+            return cycle_summary(monitor.frames, scenario.name, args.mode, constraints, int(scenario.n_launches))
+        return summarize(monitor.frames, scenario.name, args.mode, constraints)
 
     def write_json(run: dict | None, complete: bool, final: bool = False) -> None:
         """The summary so far (every second of simulated time, so a killed run leaves one) and at the end
@@ -176,16 +189,20 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         nodes = build_nodes(names, vehicle, scenario, lambda _n: open_bus(cfg), codec, faults, keys)
-        rec = open_recording(args, args.recording_id or DEFAULT_RECORDING_ID, prog="ecu_emulators")
+        mode = args.mode or "hev"
+        rec = open_recording(args, args.recording_id or DEFAULT_RECORDING_ID, launch_blueprint([(scenario.name, mode)]),
+                             prog="ecu_emulators")
+        log_series_styles(rec, run_prefix(scenario.name, mode), mode)
         # lockstep has no deadline: hand each batch over in the loop, so a SIGKILL loses at most the last
         # 0.2 s; real time keeps the 10 ms task free of it (a worker thread)
-        recorder = ColumnRecorder(rec, background=not args.lockstep) if rec is not None else None
-        plant = nodes.get("plant")
+        recorder = (ColumnRecorder(rec, run_prefix(scenario.name, mode), background=not args.lockstep)
+                    if rec is not None else None)
+        plant = plant_node(nodes)
         full = args.log or args.json or recorder is not None
         if full or plant is not None:  # with the plant at least the launch's verdict: the messages it is judged on
             extra_buses.append(open_bus(cfg))
             # lockstep: frames on the simulated time (from the run's wall-clock start); real time: as they came
-            trace = CanTrace(args.log, epoch=time.time() if args.lockstep else None) if args.log else None
+            trace = CanTrace(args.log, simulated_time=args.lockstep) if args.log else None
             clock = (lambda: plant.tick * plant.dt) if plant is not None else (lambda: max(n.now for n in nodes.values()))
             monitor = BusMonitor(extra_buses[-1], codec, clock, recorder, trace, keep=plant is not None, keys=keys,
                                  messages=None if full else VERDICT_MESSAGES)
@@ -224,11 +241,14 @@ def main(argv: list[str] | None = None) -> int:
         def on_wait(text: str) -> None:  # nothing heard: say what for, where
             print(f"ecu_emulators: {text}, on {cfg['interface']} channel {cfg.get('channel')}", file=sys.stderr)
 
+        driver = plant.model.driver if plant is not None else None  # a cycle ends when its driver is done
+        until = None if driver is None else (lambda: driver.done)
         if args.lockstep:
             ticks = run_lockstep(nodes, duration, extra=extra, on_tick=on_tick, on_wait=on_wait,
-                                 join_timeout_s=args.join_timeout, timeout_s=args.tick_timeout)
+                                 join_timeout_s=args.join_timeout, timeout_s=args.tick_timeout, until=until)
         else:
-            ticks = run_realtime(nodes, duration, extra=extra, on_tick=on_tick, stats=stats, on_wait=on_wait)
+            ticks = run_realtime(nodes, duration, extra=extra, on_tick=on_tick, stats=stats, on_wait=on_wait,
+                                 until=until)
     except BusOpenError as exc:
         print(f"ecu_emulators: error: {exc}", file=sys.stderr)
         status = EXIT_USAGE
@@ -239,8 +259,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"interrupted ({exc}): stopping cleanly", file=sys.stderr)
         status = exit_status(exc)
     finally:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        default_signals()
         if monitor is not None:
             monitor.poll()
         _summary(nodes, ticks, time.monotonic() - t0, stats)
@@ -259,13 +278,15 @@ def main(argv: list[str] | None = None) -> int:
     return status
 
 
-def emulator_constraints(vehicle: VehicleParams, codec: Codec):
+def emulator_constraints(vehicle: VehicleParams, codec: Codec, cycle: bool = False):
     """Constraints (7)-(11) of [P19] as the emulators know them: the engine's and the EM's torque
     range and the engine's speed range from the vehicle file, the clutch torque request's range
-    from the DBC (the clutch actuator takes a position; its torque limit is the matrix's)."""
+    from the DBC (the clutch actuator takes a position; its torque limit is the matrix's). The EM's lowest
+    torque is 0 in a launch ((9) of [P19]); in a stop-and-go ``cycle`` the inverter's, a generator's (issue 22)."""
     e, inv = vehicle.engine, vehicle.inverter
     T_fc = codec.by_name["TCU_ClutchRequest"].limits["ClutchTorqueRef"]
-    return paper_constraints((e.T_min, e.T_max), T_fc, (inv.T_m_min, inv.T_m_max), (e.omega_min, e.omega_max), 0.0)
+    T_m_min = inv.T_m_min if cycle else max(inv.T_m_min, 0.0)
+    return paper_constraints((e.T_min, e.T_max), T_fc, (T_m_min, inv.T_m_max), (e.omega_min, e.omega_max), 0.0)
 
 
 def _progress(nodes, duration):

@@ -14,6 +14,12 @@ ignored. The master's re-send of a tick is the same frame, dropped as a repeat b
 (:class:`dbc.codec.Receiver`); the node answers it again with the same frames, in case its answer
 was what got lost. Real time: ``HIL_Sync`` is not read at all (:meth:`enter_realtime`), the node's
 clock is its own: a spoofed sync can neither step it nor keep its inputs from timing out.
+
+Diagnostics: a node with diagnostic ids in the DBC answers a tester (:class:`ecu_emulators.diag.EmulatorDiag`;
+as the TCU's, :attr:`EmulatorNode.diag` its ISO-TP link, :attr:`~EmulatorNode.uds` its UDS server and
+:attr:`~EmulatorNode.dtcs` its fault memory): its requests are taken before the matrix's checks (ISO-TP, no
+E2E, no SecOC), its ISO-TP link runs on each poll while a transfer is under way, and each frame it sends with
+a fault bit is a report to its fault memory.
 """
 from __future__ import annotations
 
@@ -22,8 +28,13 @@ from typing import Mapping
 import can
 
 from dbc.codec import Codec
+from dbc.diag.dtc import FaultMemory
+from dbc.diag.link import DiagLink
+from dbc.diag.uds import UdsServer
 from dbc.node import BusNode
 from dbc.secoc import KeyRing
+
+from .diag import EmulatorDiag
 
 #: the lockstep tick of the time master
 SYNC = "HIL_Sync"
@@ -45,6 +56,31 @@ class EmulatorNode(BusNode):
         self.last_tick: int | None = None
         #: the frames of the last answer to a tick (re-sent, the same bytes, on a re-sent tick)
         self._answer: list[tuple[int, bytes]] = []
+        #: its diagnostics (fault memory, UDS server, ISO-TP link), None for a node the DBC gives no diagnostic ids
+        self.diagnostics = EmulatorDiag(codec, self.NODE, self.send_message, lambda: self.now) if codec.diagnostics(
+            self.NODE) else None
+        d = self.diagnostics
+        #: as the TCU's (:class:`tcu.bus_io.TcuNode`): the ISO-TP link, the UDS server, the fault memory
+        self.diag: DiagLink | None = d.link if d is not None else None
+        self.uds: UdsServer | None = d.uds if d is not None else None
+        self.dtcs: FaultMemory | None = d.memory if d is not None else None
+        self._fault_bits = d.bits if d is not None else {}
+
+    def on_frame(self, msg: can.Message) -> None:
+        if self.diag is not None and self.diag.take(msg):  # a tester's request or flow control
+            return
+        super().on_frame(msg)
+
+    def poll(self) -> int:
+        n = super().poll()
+        if self.diag is not None and self.diag.busy:
+            self.diag.process()
+        return n
+
+    def send(self, name: str, values: Mapping[str, float]) -> None:
+        super().send(name, values)
+        if name in self._fault_bits and self.diagnostics is not None and self.due(name):  # its fault bits as sent
+            self.diagnostics.sent(name, values if self.faults is None else self.faults.sent_values(name, values, self.now))
 
     def enter_realtime(self) -> None:
         """Real time: from now on ``HIL_Sync`` is not read (a frame of the matrix for other nodes)."""
@@ -68,6 +104,8 @@ class EmulatorNode(BusNode):
         self.outbox = []
         self.publish()
         self._answer, self.outbox = self.outbox, None
+        if self._fault_bits and self.diagnostics is not None:
+            self.diagnostics.end_of_tick()
 
     def on_repeat(self, name: str) -> None:
         if name == SYNC:
@@ -82,6 +120,8 @@ class EmulatorNode(BusNode):
             return
         self.step(dt)
         self.publish()
+        if self._fault_bits and self.diagnostics is not None:
+            self.diagnostics.end_of_tick()
 
     def step(self, dt: float) -> None:  # pragma: no cover - abstract
         raise NotImplementedError

@@ -195,6 +195,14 @@ class FaultInjector:
         self._rng = {f: random.Random(int(f.params.get("seed", 0))) for f in self.faults}
         self._delayed: list[tuple[float, int, bytes]] = []
         self.injected = 0
+        #: the values of each message as the faults made them at its last faulty transmission, with its time
+        self._sent: dict[str, tuple[float, Mapping[str, float]]] = {}
+
+    def sent_values(self, name: str, values: Mapping[str, float], t: float) -> Mapping[str, float]:
+        """The signals of ``name`` as they went out at ``t``: ``values`` as the active faults changed them
+        (a stuck fault bit: the node's own diagnosis failing, which sets its DTC), else ``values``."""
+        last = self._sent.get(name)
+        return last[1] if last is not None and last[0] == t else values
 
     def dead(self, t: float) -> bool:
         return any(f.active(t) for f in self._dies)
@@ -228,12 +236,16 @@ class FaultInjector:
         self.injected += 1
         values = dict(values)
         for f in active:
+            sig = f.signal
+            if sig is None:  # a fault of the whole frame (drop, delay, E2E): below
+                continue
             if f.kind == "stuck":
-                values[f.signal] = self._stuck.setdefault(f, f.params.get("value", values[f.signal]))
+                values[sig] = self._stuck.setdefault(f, f.params.get("value", values[sig]))
             elif f.kind == "noise":
-                values[f.signal] = values[f.signal] + self._rng[f].gauss(0.0, f.params.get("sigma", 1.0))
+                values[sig] = values[sig] + self._rng[f].gauss(0.0, f.params.get("sigma", 1.0))
             elif f.kind == "offset":
-                values[f.signal] = values[f.signal] + f.offset_at(t)
+                values[sig] = values[sig] + f.offset_at(t)
+        self._sent[name] = (t, values)
         if any(f.kind == "drop" for f in active):
             tx.encode(name, values)  # the counter (and freshness) still advance: a lost frame, not a paused sender
             return out

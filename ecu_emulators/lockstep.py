@@ -53,7 +53,8 @@ def phase_answers(codec: Codec) -> tuple[dict[str, str], dict[str, str]]:
     """
     master = codec.by_name[SYNC].sender
     stepping = stepping_nodes(codec)
-    matrix = [s for s in codec.by_name.values() if s.management is None]  # not SecOC's own messages
+    # not SecOC's own messages, not a tester's requests and the ECUs' answers (event-triggered, no part of a tick)
+    matrix = [s for s in codec.by_name.values() if s.management is None and s.diag is None]
     a = {s.name: s.sender for s in matrix if s.sender in stepping}
     b = {s.name: s.sender for s in matrix if s.receivers & stepping and s.sender != master and s.sender not in stepping}
     return a, b
@@ -120,7 +121,12 @@ class Lockstep:
     def tick(self) -> None:
         """Run one full tick: both phases, then the plant's integration."""
         p = self.plant
-        self._phase(0, lambda: (p.publish_harness(), p.publish_sync()))
+
+        def harness_then_sync() -> None:
+            p.publish_harness()
+            p.publish_sync()
+
+        self._phase(0, harness_then_sync)
         self._phase(1, p.publish_car)
         p.integrate()
 

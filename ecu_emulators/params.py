@@ -6,8 +6,9 @@ Its sections are those the nodes of :data:`ecu_emulators.registry.NODES` declare
 """
 from __future__ import annotations
 
-from dataclasses import make_dataclass
+from dataclasses import dataclass, make_dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from dbc.config import ConfigError, load_sigmas as _section_sigmas, read_toml
 
@@ -17,12 +18,31 @@ from .registry import NODES
 __all__ = ["DEFAULT_VEHICLE", "VehicleParams", "load_vehicle", "vehicle_from_doc", "load_sigmas", "sigmas_from_doc"]
 
 
-#: Every emulator's parameters, one field per node of the registry (``NodeSpec.params_field``, its type
-#: ``NodeSpec.params_type``): ``plant``, ``engine``, ``clutch_actuator``, ``inverter``, ...
-VehicleParams = make_dataclass(
-    "VehicleParams", [(n.params_field, n.params_type) for n in NODES], frozen=True)
-VehicleParams.__module__ = __name__  # pickled by name (campaign workers)
-VehicleParams.__doc__ = "Every emulator's parameters, one field per node of the registry (``NodeSpec.params_field``)."
+if TYPE_CHECKING:
+    from .bms.model import BmsParams
+    from .clutch_actuator.model import ClutchActuatorParams
+    from .ecm.model import EngineParams
+    from .inverter.model import InverterParams
+    from .plant.params import PlantParams
+
+    @dataclass(frozen=True)
+    class VehicleParams:
+        """What a type checker knows of the class made below from the registry, which it cannot follow
+        (``tests/test_layering.py`` checks that these fields are the registry's, in its order)."""
+
+        plant: PlantParams
+        engine: EngineParams
+        clutch_actuator: ClutchActuatorParams
+        inverter: InverterParams
+        bms: BmsParams
+else:
+    #: Every emulator's parameters, one field per node of the registry (``NodeSpec.params_field``, its type
+    #: ``NodeSpec.params_type``): ``plant``, ``engine``, ``clutch_actuator``, ``inverter``, ...
+    VehicleParams = make_dataclass(
+        "VehicleParams", [(n.params_field, n.params_type) for n in NODES], frozen=True)
+    VehicleParams.__module__ = __name__  # pickled by name (campaign workers)
+    VehicleParams.__doc__ = ("Every emulator's parameters, one field per node of the registry "
+                             "(``NodeSpec.params_field``).")
 
 
 def load_vehicle(path: str | Path = DEFAULT_VEHICLE) -> VehicleParams:
@@ -43,7 +63,9 @@ def vehicle_from_doc(doc: dict, path: str | Path) -> VehicleParams:
     unknown = sorted(set(doc) - set(known))
     if unknown:
         raise ConfigError(f"{path}: unknown section [{unknown[0]}] (expected {', '.join(f'[{s}]' for s in known)})")
-    return VehicleParams(**{node.params_field: node.load_params(doc, str(path)) for node in NODES})
+    # each node's loader gives its NodeSpec.params_type, which the registry's types cannot say
+    params: dict[str, Any] = {node.params_field: node.load_params(doc, str(path)) for node in NODES}
+    return VehicleParams(**params)
 
 
 def load_sigmas(path: str | Path = DEFAULT_VEHICLE) -> dict[str, dict[str, float]]:

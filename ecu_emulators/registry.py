@@ -15,7 +15,6 @@ import can
 
 from dbc.codec import Codec
 from dbc.config import ConfigError, load_section
-from dbc.node import BusNode
 
 from .bms.adapter import BmsNode
 from .bms.model import Battery, BmsParams, bms_params
@@ -25,6 +24,7 @@ from .ecm.adapter import EcmNode
 from .ecm.model import EngineEcu, EngineParams, engine_params
 from .inverter.adapter import InverterNode
 from .inverter.model import Inverter, InverterParams, inverter_params
+from .emulator import EmulatorNode
 from .plant.adapter import PlantNode
 from .plant.model import VehiclePlant
 from .plant.params import PLANT_SECTIONS, PlantParams, plant_params
@@ -62,7 +62,7 @@ class NodeSpec:
     params_field: str
     params_type: type
     sections: Mapping[str, type]
-    build: Callable[[can.BusABC, Codec, "VehicleParams", "Scenario", "KeyRing | None"], BusNode]
+    build: Callable[[can.BusABC, Codec, "VehicleParams", "Scenario", "KeyRing | None"], EmulatorNode | PlantNode]
     task_offset_s: float
     description: str
     load: Callable[[dict, str], object] | None = None

@@ -6,7 +6,7 @@ Each node gets its own bus object (one ECU, one CAN controller), opened by the c
 from __future__ import annotations
 
 import time
-from typing import Callable, Iterable, Sequence
+from typing import Callable, Iterable, Mapping, Sequence
 
 import can
 
@@ -15,16 +15,29 @@ from dbc.node import BusNode
 from dbc.realtime import RealtimeGc, RtStats, sleep_until
 from dbc.secoc import KeyRing
 
+from .emulator import EmulatorNode
 from .faults import Babbler, Fault, FaultInjector, parse_faults
 from .lockstep import SYNC, WAIT_REPORT_S, Lockstep, Pollable
 from .params import VehicleParams
+from .plant.adapter import PlantNode
 from .registry import NODE_NAMES, NODES, task_offset
 from .scenario import Scenario
 
 
+#: a node the runners run: an emulator of the registry or the babbler (each has ``task``, its real-time step)
+Emulator = EmulatorNode | PlantNode | Babbler
+
+
+def plant_node(nodes: Mapping[str, Emulator]) -> PlantNode | None:
+    """The plant among ``nodes`` (the lockstep time master), or None when it runs elsewhere."""
+    plant = nodes.get("plant")
+    assert plant is None or isinstance(plant, PlantNode)  # the registry's "plant" builds a PlantNode
+    return plant
+
+
 def build_nodes(names: Iterable[str], vehicle: VehicleParams, scenario: Scenario,
                 open_bus: Callable[[str], can.BusABC], codec: Codec | None = None,
-                faults: Sequence[Fault] = (), keys: KeyRing | None = None) -> dict[str, BusNode]:
+                faults: Sequence[Fault] = (), keys: KeyRing | None = None) -> dict[str, Emulator]:
     """Create the requested emulated nodes, each on its own bus, keyed by command-line name.
 
     ``keys``: the SecOC key ring (``None``: a bus without SecOC).
@@ -38,37 +51,40 @@ def build_nodes(names: Iterable[str], vehicle: VehicleParams, scenario: Scenario
     unknown = [n for n in wanted if n not in NODE_NAMES]
     if unknown:
         raise ValueError(f"unknown node {unknown[0]!r} (expected some of {', '.join(NODE_NAMES)})")
-    nodes: dict[str, BusNode] = {}
-    for node in NODES:
-        if node.name in wanted:
-            nodes[node.name] = node.build(open_bus(node.name), codec, vehicle, scenario, keys)
-            nodes[node.name].filter_bus()  # its acceptance filter, where the interface has one
+    nodes: dict[str, Emulator] = {}
+    for spec in NODES:
+        if spec.name in wanted:
+            nodes[spec.name] = spec.build(open_bus(spec.name), codec, vehicle, scenario, keys)
+            nodes[spec.name].filter_bus()  # its acceptance filter, where the interface has one
     for node in nodes.values():
         injector = FaultInjector(node.name, faults, codec)
         node.faults = injector if injector.faults else None
     if any(f.kind == "babble" for f in faults):
-        plant = nodes.get("plant")
+        plant = plant_node(nodes)
         clock = (lambda: plant.model.outputs.t) if plant is not None else (lambda: max(n.now for n in nodes.values()))
         nodes["babbler"] = Babbler(open_bus("babbler"), codec, faults, clock)
     return nodes
 
 
-def tick_s(nodes: dict[str, BusNode]) -> float:
+def tick_s(nodes: Mapping[str, BusNode]) -> float:
     """The bench's tick, s, from the nodes' matrix (:attr:`dbc.codec.Codec.tick_s`): not any one node's period
     (a 100 ms node steps on the 10 ms tick and sends when its message is due)."""
     return next(iter(nodes.values())).codec.tick_s
 
 
-def silencer(nodes: dict[str, BusNode]) -> Callable[[str, float], bool]:
+def silencer(nodes: Mapping[str, BusNode]) -> Callable[[str, float], bool]:
     """``silenced(message, t)``: an injected fault keeps ``message`` off the bus at sim time ``t``."""
-    injectors = [n.faults for n in nodes.values() if getattr(n, "faults", None) is not None]
+    injectors = [n.faults for n in nodes.values() if n.faults is not None]
     return lambda message, t: any(i.silenced(message, t) for i in injectors)
 
 
-def run_lockstep(nodes: dict[str, BusNode], duration_s: float, extra: Sequence[Pollable] = (),
+def run_lockstep(nodes: dict[str, Emulator], duration_s: float, extra: Sequence[Pollable] = (),
                  on_tick: Callable[[int], None] | None = None, on_wait: Callable[[str], None] | None = None,
-                 **lockstep_kw) -> int:
+                 until: Callable[[], bool] | None = None, **lockstep_kw) -> int:
     """Run ``duration_s`` of simulated time; return the number of ticks.
+
+    :param until: with the plant local, the run also ends after the first tick this returns True (a
+        stop-and-go cycle whose driver is done).
 
     With the plant local, it is the time master (:class:`Lockstep`). Without it, the
     local nodes just answer the remote plant's ticks until ``duration_s`` of sim time
@@ -78,8 +94,8 @@ def run_lockstep(nodes: dict[str, BusNode], duration_s: float, extra: Sequence[P
         is waited for (the plant for the other nodes' answers, or the local nodes for the remote
         plant's tick).
     """
-    others = [n for k, n in nodes.items() if k != "plant"] + list(extra)
-    plant = nodes.get("plant")
+    others: list[Pollable] = [n for k, n in nodes.items() if k != "plant"] + list(extra)
+    plant = plant_node(nodes)
     dt = tick_s(nodes)
     if plant is not None:
         ls = Lockstep(plant, others, silenced=silencer(nodes), on_wait=on_wait, **lockstep_kw)
@@ -90,6 +106,8 @@ def run_lockstep(nodes: dict[str, BusNode], duration_s: float, extra: Sequence[P
             if on_tick:
                 on_tick(k)
             k += 1
+            if until is not None and until():
+                break
         return k
     for n in others:  # SecOC: each local node announces its freshness and asks for what it receives
         announce = getattr(n, "announce", None)
@@ -113,7 +131,7 @@ def run_lockstep(nodes: dict[str, BusNode], duration_s: float, extra: Sequence[P
             time.sleep(0.0005)
 
 
-def silent_inputs(nodes: dict[str, BusNode]) -> list[str]:
+def silent_inputs(nodes: Mapping[str, BusNode]) -> list[str]:
     """What the local nodes wait for in real time: ``'<node>: no <message> from <sender> (<since>)'`` for
     each message a node receives that has no valid frame within its timeout (of what it reads in real
     time: ``HIL_Sync`` is out of its receive set, :meth:`~ecu_emulators.emulator.EmulatorNode.enter_realtime`)."""
@@ -130,9 +148,9 @@ def silent_inputs(nodes: dict[str, BusNode]) -> list[str]:
     return out
 
 
-def run_realtime(nodes: dict[str, BusNode], duration_s: float, dt: float | None = None, extra: Sequence[Pollable] = (),
+def run_realtime(nodes: dict[str, Emulator], duration_s: float, dt: float | None = None, extra: Sequence[Pollable] = (),
                  on_tick: Callable[[int], None] | None = None, stats: dict[str, RtStats] | None = None,
-                 on_wait: Callable[[str], None] | None = None) -> int:
+                 on_wait: Callable[[str], None] | None = None, until: Callable[[], bool] | None = None) -> int:
     """Run every local node's task once a tick (:func:`tick_s`, 10 ms) on absolute wall-clock deadlines (no drift);
     each node sends each message on its own cycle time (:meth:`dbc.node.BusNode.due`).
 
@@ -142,7 +160,8 @@ def run_realtime(nodes: dict[str, BusNode], duration_s: float, dt: float | None 
     runs them all, so a task that starts on its own deadline does not start when the one before
     it happens to end. ``stats`` (filled per node) gets each task's timing. ``on_wait`` is told every
     :data:`~ecu_emulators.lockstep.WAIT_REPORT_S` what the nodes wait for (:func:`silent_inputs`), if
-    anything. Returns the number of periods run.
+    anything. ``until``: the run also ends after the first period this returns True (a stop-and-go cycle
+    whose driver is done, as :func:`run_lockstep`). Returns the number of periods run.
     """
     dt = dt or tick_s(nodes)  # the bench's tick: every node's task runs once a tick, sends what is due
     order = sorted((task_offset(name), name, n) for name, n in nodes.items())
@@ -177,4 +196,6 @@ def run_realtime(nodes: dict[str, BusNode], duration_s: float, dt: float | None 
             if on_wait is not None and k % report_every == 0 and (silent := silent_inputs(nodes)):
                 on_wait("; ".join(silent))
             gc_rt.after_task()
+            if until is not None and until():
+                break
     return k

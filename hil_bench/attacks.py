@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import random
 from dataclasses import dataclass
-from typing import Callable, Mapping
+from typing import Any, Callable, Mapping
 
 import can
 
@@ -53,9 +53,15 @@ class Attacker:
     def active(self) -> bool:
         return self.start_s - 1e-9 <= self.t_s < self.stop_s - 1e-9
 
+    def _bus(self) -> can.BusABC:
+        if self.bus is None:
+            raise RuntimeError(f"{type(self).__name__}: not attached to a bus (attach() first)")
+        return self.bus
+
     def poll(self) -> int:
         n = 0
-        while (msg := self.bus.recv(0.0)) is not None:
+        bus = self._bus()
+        while (msg := bus.recv(0.0)) is not None:
             n += 1
             if msg.arbitration_id == self._sync and len(msg.data) >= 6:
                 tick = int.from_bytes(bytes(msg.data[2:6]), "little")  # SimTick: in clear, bits 16..47
@@ -82,7 +88,7 @@ class Attacker:
         spec = self.codec.by_id.get(fid)
         if fd is None:
             fd = spec is not None and spec.is_fd
-        self.bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=kw.pop("is_extended_id", False),
+        self._bus().send(can.Message(arbitration_id=fid, data=data, is_extended_id=kw.pop("is_extended_id", False),
                                   is_fd=fd, bitrate_switch=kw.pop("bitrate_switch", fd), check=False, **kw))
         self.sent += 1
 
@@ -210,6 +216,7 @@ class SyncReplayer(Attacker):
         earlier = SecOC(codec, keys, plant, codec.sent_by(plant), [])  # made before this run's plant: behind it
         self.recorded = list(earlier.sync_frames(0))
         self.per_tick = per_tick
+        assert earlier.own_sync is not None, f"{plant}: no FvSync message of its own in the DBC"
         self._sync_id = earlier.own_sync.frame_id
 
     def observe(self, msg: can.Message) -> None:
@@ -259,18 +266,19 @@ class SecondMaster(Attacker):
 
     def __init__(self, codec: Codec, keys: KeyRing, earlier: bool = False, **kw) -> None:
         super().__init__(codec, **kw)
-        self._make = lambda: Transmitter(codec, ["HIL_Sync"], SecOC(codec, keys, spec.sender, [spec], []))
         spec = codec.by_name["HIL_Sync"]
+        self._make = lambda: Transmitter(codec, ["HIL_Sync"], SecOC(codec, keys, spec.sender, [spec], []))
         self.tx = self._make() if earlier else None
         self.announced = False
 
     def on_tick(self) -> None:
+        tx = self.tx = self.tx or self._make()  # made at the first tick unless made earlier
         if not self.announced:
-            self.tx = self.tx or self._make()
-            for fid, data in self.tx.secoc.sync_frames(0):
+            assert tx.secoc is not None  # _make gives it its SecOC layer
+            for fid, data in tx.secoc.sync_frames(0):
                 self.put(fid, data)
             self.announced = True
-        self.put(*self.tx.encode("HIL_Sync", {"SimTick": self.tick + 1}))
+        self.put(*tx.encode("HIL_Sync", {"SimTick": self.tick + 1}))
 
 
 class WrongKey(Attacker):
@@ -391,7 +399,7 @@ def run_attack(case: AttackCase, vehicle=None, tcu_params=None) -> dict:
     scenario = get_scenario("paper-2")
     if case.launch_s is not None:
         scenario = dataclasses.replace(scenario, launch_time_s=case.launch_s)
-    kw = {} if case.secoc else {"keys": None}
+    kw: dict[str, Any] = {} if case.secoc else {"keys": None}  # LaunchRun's own default keys, or none
     run = LaunchRun(scenario, case.mode, vehicle or load_vehicle(), tcu_params or load_tcu_params(),
                     extra_nodes=(attacker.attach,), **kw)
     row: dict = {"attack": case.name, "expected": case.expected, "mode": case.mode, "secoc": case.secoc}

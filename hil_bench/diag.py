@@ -1,6 +1,8 @@
 """A diagnostic tester on the bench's bus: ``udsoncan``'s client over ``can-isotp`` (issue 25).
 
-:func:`open_tester` opens a UDS client to the TCU (physical ids of the DBC, its ISO-TP parameters: classic frames
+:func:`open_tester` opens a UDS client to the TCU, or to an emulated ECU (``node="EM_INV"``: each answers the
+identification DIDs F187, F189, F18C, which the TCU's codecs decode too) (physical ids of the DBC, its ISO-TP
+parameters: classic frames
 padded with 0xCC, BS 0, STmin 0) with the DID codecs of :data:`tcu.diag.uds.DIDS`, so that
 ``client.read_data_by_identifier(0xD101)`` gives °C and a DTC's snapshot its physical values. ``udsoncan`` is the
 ``diag`` extra (``pip install mhev-launch-hil[diag]``); the TCU itself needs only ``can-isotp``.
@@ -15,10 +17,11 @@ import can
 import isotp
 
 from dbc.codec import Codec
-from tcu.diag.link import isotp_params
+from dbc.diag.dtc import format_dtc
+from dbc.diag.link import isotp_params
 from tcu.diag.uds import DIDS, decode_did
 
-__all__ = ["open_tester", "client_config", "read_dtcs", "LockstepTester", "dtcs_of", "read_dtcs_after_run",
+__all__ = ["open_tester", "client_config", "read_dtcs", "LockstepTester", "dtcs_of", "read_dtcs_after_run", "dtc_cell",
            "FAILED_MASK", "UDSONCAN_MISSING", "udsoncan_available"]
 
 UDSONCAN_MISSING = "udsoncan is not installed: pip install 'mhev-launch-hil[diag]' (the UDS tester)"
@@ -179,19 +182,29 @@ def dtcs_of(payload: bytes) -> list[dict]:
     return [{"code": f"0x{d.id:06X}", "status": d.status.get_byte_as_int()} for d in resp.service_data.dtcs]
 
 
-def read_dtcs_after_run(new_bus, tcu, codec: Codec | None = None, mask: int = FAILED_MASK) -> list[dict]:
-    """At the end of a lockstep run: a tester on a bus of its own (``new_bus(**kw)``) asks the TCU for its DTCs
-    whose status has a bit of ``mask`` (ReadDTCInformation 0x02) and waits for the answer, the TCU pumped by its
-    own ``poll``.
+def dtc_cell(run: dict) -> str:
+    """The DTCs a tester read at the end of ``run``: the TCU's (``dtcs``), then each emulated ECU's that has one
+    (``ecu_dtcs``) as ``NODE:CODE``, SAE J2012 form; "" for none."""
+    tcu = [format_dtc(int(d["code"], 16)) for d in run.get("dtcs") or ()]
+    ecus = [f"{node}:{format_dtc(int(d['code'], 16))}" for node, found in (run.get("ecu_dtcs") or {}).items()
+            for d in found]
+    return " ".join(tcu + ecus)
+
+
+def read_dtcs_after_run(new_bus, tcu, codec: Codec | None = None, mask: int = FAILED_MASK,
+                        node: str = "TCU") -> list[dict]:
+    """At the end of a lockstep run: a tester on a bus of its own (``new_bus(**kw)``) asks DBC node ``node`` (the
+    TCU, or an emulated ECU: ``tcu`` is then that emulator's bus node) for its DTCs whose status has a bit of
+    ``mask`` (ReadDTCInformation 0x02) and waits for the answer, the node pumped by its own ``poll``.
 
     :raises ImportError: udsoncan is not installed (:data:`UDSONCAN_MISSING`).
-    :raises RuntimeError: the TCU did not answer.
+    :raises RuntimeError: the node did not answer.
     """
     _udsoncan()
     codec = codec or Codec()
-    resp_id = codec.diagnostics("TCU")["Response"].frame_id
+    resp_id = codec.diagnostics(node)["Response"].frame_id
     bus = new_bus(can_filters=[{"can_id": resp_id, "can_mask": 0x7FF, "extended": False}])
-    payload = LockstepTester(bus, codec).exchange(bytes((0x19, 0x02, mask)), tcu.poll)
+    payload = LockstepTester(bus, codec, node=node).exchange(bytes((0x19, 0x02, mask)), tcu.poll)
     if payload is None:
-        raise RuntimeError("the TCU did not answer ReadDTCInformation")
+        raise RuntimeError(f"the {node} did not answer ReadDTCInformation")
     return dtcs_of(payload)

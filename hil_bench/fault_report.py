@@ -20,16 +20,17 @@ import sys
 from dataclasses import dataclass, replace
 
 from dbc.codec import Codec
+from ecu_emulators.diag import emulator_dtc_table
 from ecu_emulators.faults import parse_fault
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
 from tcu.interface import Controller, LaunchPhase, TcuCommand, TcuMeasurement
 from tcu.params import load_tcu_params
 
-from tcu.diag.dtc import TFSLC, format_dtc
+from tcu.diag.dtc import TFSLC
 
 from .attacks import ATTACKS, run_attack
-from .diag import udsoncan_available
+from .diag import dtc_cell, udsoncan_available
 from .launch import LaunchRun
 
 FAULT_AT_S = 1.0
@@ -76,6 +77,19 @@ class FaultCase:
         """The monitors whose DTC the fault is documented to set (one of them at least); none for a tolerated one."""
         return self.sets + tuple(f"plausibility:{b}" for b in self.by)
 
+    @property
+    def ecu_dtc_monitors(self) -> tuple[str, ...]:
+        """The emulated ECU's monitors (``ecu_emulators/data/dtcs.toml``) whose DTC the fault sets: a fault bit
+        stuck set (the ECU's own diagnosis failing); none for every other fault."""
+        fault = parse_fault(self.spec, Codec())
+        monitor = f"fault_bit:{fault.target}"
+        if fault.kind == "stuck" and fault.params.get("value", 0.0) >= 0.5 and monitor in _ECU_MONITORS:
+            return (monitor,)
+        return ()
+
+
+#: the emulated ECUs' DTC monitors (their fault bits)
+_ECU_MONITORS = frozenset(d.monitor for d in emulator_dtc_table(Codec()).dtcs)
 
 F = FAULT_AT_S
 CASES = (
@@ -239,6 +253,8 @@ def run_case(case: FaultCase, vehicle=None, tcu_params=None, scenario: str = "pa
         "omega_e_min_rad_s": summary["omega_e_min_rad_s"],
         # the DTCs a tester read through UDS at the run's end (None without udsoncan), and the snapshot of each
         "dtcs": summary.get("dtcs"),
+        # and each emulated ECU's (its fault bits' DTCs), by DBC node
+        "ecu_dtcs": summary.get("ecu_dtcs"),
         "dtc_snapshots": {f"0x{c:06X}": run.tcu.dtcs.records[c].snapshot for c, _ in run.tcu.dtcs.matching(TFSLC)},
         "tcu_rx_dropped": run.tcu.rx.counts.invalid,
         "tcu_unknown_id": run.tcu.rx.counts.unknown_id,
@@ -257,7 +273,7 @@ def markdown(rows: list[dict]) -> str:
            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         by = ", ".join(r["detected_by"]) or ("bus (E2E/timeout)" if r["detected"] else "-")
-        dtcs = "not read" if r["dtcs"] is None else " ".join(format_dtc(int(d["code"], 16)) for d in r["dtcs"]) or "-"
+        dtcs = "not read" if r["dtcs"] is None else dtc_cell(r) or "-"
         out.append(f"| `{r['fault']}` | {r['expected']} | {by} | {f(r['reaction_after_ms'])} ms | "
                    f"{f(r['em_zero_after_ms'])} ms | {f(r['recovered_after_fault_end_ms'])} ms | "
                    f"{f(r['lockup_time_s'])} s | {f(r['tcu_lockup_slip_rad_s'])} rad/s | "
@@ -291,9 +307,9 @@ def main(argv: list[str] | None = None) -> int:
     for i, case in enumerate(CASES, 1):
         print(f"[{i}/{len(CASES) + len(ATTACKS)}] {case.spec} ...", file=sys.stderr, flush=True)
         rows.append(table_row(run_case(case)))
-    for i, case in enumerate(ATTACKS, len(CASES) + 1):
-        print(f"[{i}/{len(CASES) + len(ATTACKS)}] {case.name} ...", file=sys.stderr, flush=True)
-        r = run_attack(case)
+    for i, attack in enumerate(ATTACKS, len(CASES) + 1):
+        print(f"[{i}/{len(CASES) + len(ATTACKS)}] {attack.name} ...", file=sys.stderr, flush=True)
+        r = run_attack(attack)
         r.pop("summary", None)
         attacks.append(r)
     if args.markdown:

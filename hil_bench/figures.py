@@ -11,6 +11,10 @@ EM torque black):
 * clutch material temperature (Figs. 6/9): the truth (``HIL_ClutchThermal``) and the TCU's estimate
   (``TCU_Status.ClutchTempEstimate``, dashed).
 
+A stop-and-go cycle (issue 22, :func:`write_cycle_figures`) gets one figure over the whole cycle, ICE and HEV
+overlaid: θ_cm (truth and the TCU's estimate), the pack's SOC (``BMS_Status.StateOfCharge``) and the EM winding
+(``INV_Thermal.WindingTemp``), in seconds from the start of the run.
+
 Times are seconds after the driver's launch request. matplotlib is an optional dependency
 (``pip install -e '.[figures]'``): :func:`missing` says whether it is there before a run starts.
 """
@@ -24,7 +28,7 @@ import numpy as np
 from tcu.control.setpoints import setpoints
 from tcu.params import SetpointParams
 
-__all__ = ["missing", "write_figures", "FIGURES", "HEV_COLOUR", "ICE_COLOUR", "BLACK"]
+__all__ = ["missing", "write_figures", "write_cycle_figures", "FIGURES", "HEV_COLOUR", "ICE_COLOUR", "BLACK"]
 
 #: [P19]'s colours: HEV red, ICE blue, set points (and the EM torque) black
 HEV_COLOUR, ICE_COLOUR, BLACK = "#d62828", "#1d4ed8", "#111111"
@@ -134,3 +138,45 @@ def _figure(plt, path: Path, lines, ylabel: str, title: str) -> Path:
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def write_cycle_figures(runs: Mapping[tuple[str, str], Iterable], out_dir: str | Path) -> list[Path]:
+    """One PNG per stop-and-go scenario, ``<scenario>-cycle.png`` in ``out_dir`` (created if missing): θ_cm, SOC and
+    the winding over the cycle, ICE and HEV overlaid; return the paths.
+
+    :param runs: ``{(scenario, mode): frames}`` of cycles (:attr:`hil_bench.launch.LaunchRun.frames`).
+    :raises ImportError: matplotlib is missing (check :func:`missing` first).
+    """
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    panels = ((("HIL_ClutchThermal", "ClutchMaterialTemp", "-", "truth"),
+               ("TCU_Status", "ClutchTempEstimate", "--", "TCU estimate")), "θ_cm [°C]"), \
+        ((("BMS_Status", "StateOfCharge", "-", ""),), "SOC [%]"), \
+        ((("INV_Thermal", "WindingTemp", "-", ""),), "EM winding [°C]")
+    for scenario in dict.fromkeys(s for s, _ in runs):
+        fig, axes = plt.subplots(3, 1, figsize=(8.0, 7.5), dpi=110, sharex=True)
+        for ax, (signals, ylabel) in zip(axes, panels):
+            for m in ("ice", "hev"):
+                if (scenario, m) not in runs:
+                    continue
+                for message, signal, style, what in signals:
+                    t, x = _series(runs[(scenario, m)], message, signal, 0.0)
+                    ax.plot(t, x, color=COLOURS[m], ls=style, lw=1.0 if style == "-" else 0.8,
+                            label=f"{m.upper()} {what}".strip())
+            ax.set_ylabel(ylabel)
+            ax.grid(True, lw=0.4, alpha=0.5)
+            ax.legend(fontsize=7, loc="best", ncol=2)
+        axes[0].axhline(200.0, color=BLACK, ls=":", lw=0.8)
+        axes[-1].set_xlabel("time from the start of the cycle [s]")
+        axes[0].set_title(f"{scenario}: clutch, battery and EM over the cycle", fontsize=10)
+        fig.tight_layout()
+        path = out / f"{scenario}-cycle.png"
+        fig.savefig(path)
+        plt.close(fig)
+        written.append(path)
+    return written

@@ -11,18 +11,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 import time
 import uuid
+from typing import Sequence
 from pathlib import Path
 
 from dbc.bus import BusOpenError, add_bus_arguments, bus_config, check_log_path, open_bus
 from dbc.cli import (EXIT_FAILED, EXIT_USAGE, add_version, exit_status, plain, positive_seconds,
-                     raise_if_stopped, stop_on_signals)
+                     raise_if_stopped, stop_on_signals, default_signals)
 from dbc.codec import Codec
 from dbc.config import ConfigError
-from dbc.recording import ColumnRecorder, RecordingError, add_recording_arguments, close_recording, open_recording
+from dbc.recording import (ColumnRecorder, RecordingError, add_recording_arguments, close_recording, open_recording,
+                           run_prefix)
 from dbc.secoc import add_secoc_arguments, banner as secoc_banner, keys_from_args
 from dbc.summary import compare, run_failed
 from ecu_emulators.faults import check_within_run, parse_faults
@@ -32,11 +33,11 @@ from tcu.control import CONTROLLERS, make_controller
 from tcu.params import DEFAULT_TCU_PARAMS, load_tcu_params
 from tcu.state import load_state, save_state
 
-from tcu.diag.dtc import FaultMemory, format_dtc, load_dtc_table
+from tcu.diag.dtc import FaultMemory, load_dtc_table
 
 from . import figures
-from .blueprint import launch_blueprint, series_styles
-from .diag import UDSONCAN_MISSING, udsoncan_available
+from dbc.blueprint import launch_blueprint, log_series_styles
+from .diag import UDSONCAN_MISSING, dtc_cell, udsoncan_available
 from .launch import LaunchRun
 
 PAPER_SCENARIOS = ("paper-1", "paper-2")
@@ -54,12 +55,6 @@ def _run_paths(path: str | None, scenario: str, mode: str, several: bool, contro
     return str(p.with_name(f"{p.stem}-{scenario}-{mode}{tag}{''.join(p.suffixes)}"))
 
 
-def _prefix(scenario: str, mode: str, controller: str) -> str:
-    """Recording prefix of one run: ``/<scenario>/<mode>`` for the MPC (the blueprint's panels),
-    ``/<scenario>/<mode>-<controller>`` for another law."""
-    return f"/{scenario}/{mode}" if controller == "mpc" else f"/{scenario}/{mode}-{controller}"
-
-
 def compare_controllers(runs: list[dict]) -> list[dict]:
     """MPC against each other law per scenario and mode: the MPC's figure minus the other's."""
     by = {(r["scenario"], r["mode"], r.get("controller", "mpc")): r for r in runs}
@@ -75,7 +70,7 @@ def compare_controllers(runs: list[dict]) -> list[dict]:
     return out
 
 
-def format_table(runs: list[dict], comparisons: list[dict], controllers: list[dict] = ()) -> str:
+def format_table(runs: list[dict], comparisons: list[dict], controllers: Sequence[dict] = ()) -> str:
     head = (f"{'scenario':9s} {'ctl':3s} {'mode':4s} {'theta0':>7s} {'peak':>7s} {'rise':>6s} {'EM on':>6s} "
             f"{'EM max':>6s} {'lock-up':>7s} {'t_eng':>5s} {'E_slip':>7s} {'we_min':>7s} {'viol':>4s} "
             f"{'j_lock':>6s} {'lurch':>5s} {'j_slip':>6s}")
@@ -93,7 +88,7 @@ def format_table(runs: list[dict], comparisons: list[dict], controllers: list[di
     if any("dtcs" in r for r in runs):  # the DTCs each run's TCU set, as a tester read them (SAE J2012 form)
         lines[0] += "  DTCs (read through UDS)"
         for i, r in enumerate(runs):
-            lines[2 + i] += "  " + (" ".join(format_dtc(int(d["code"], 16)) for d in r.get("dtcs", ())) or "none")
+            lines[2 + i] += "  " + (dtc_cell(r) or "none")
     for r in runs:
         if r.get("failure"):
             lines.append(f"{r['scenario']} {r.get('controller', 'mpc')} {r['mode']}: {r['failure']}")
@@ -115,7 +110,41 @@ def format_table(runs: list[dict], comparisons: list[dict], controllers: list[di
     hev = [r for r in runs if r["mode"] == "hev"]
     if hev:
         lines += ["", battery_table(hev)]
+    for r in runs:
+        if "launches" in r:
+            lines += ["", launch_table(r)]
     return "\n".join(lines)
+
+
+#: the columns of a stop-and-go cycle's per-launch table: (JSON key, heading, unit, format)
+LAUNCH_COLUMNS = (("t_request_s", "t_req", "s", "7.1f"), ("theta_cm_peak_C", "peak", "degC", "7.1f"),
+                  ("theta_cm_rise_C", "rise", "K", "6.1f"), ("lockup_time_s", "lock-up", "s", "7.2f"),
+                  ("slip_energy_kJ", "E_slip", "kJ", "7.1f"), ("soc_end_pct", "SOC end", "%", "7.1f"),
+                  ("em_winding_peak_C", "theta_w", "degC", "7.1f"), ("lockup_jerk_m_s3", "j_lock", "m/s^3", "6.1f"),
+                  ("lurch_m_s2", "lurch", "m/s^2", "5.2f"), ("jerk_max_slip_m_s3", "j_slip", "m/s^3", "6.1f"))
+
+
+def launch_table(run: dict) -> str:
+    """A stop-and-go cycle's launches (issue 22), one row each: the time of its request, the clutch's peak and
+    rise, lock-up, slip energy, SOC at its end, the winding's peak, the jerk at lock-up, the lurch and the jerk
+    while slipping (a launch warned of fade from its start is shifted, ``[fade]``); then the cycle's regenerated energy and its
+    simulated duration."""
+    fmt = lambda x, spec: "-" if x is None else format(x, spec)  # noqa: E731
+    w = lambda spec: int(spec.split(".")[0])  # noqa: E731
+    title = f"{run['scenario']} {run.get('controller', 'mpc')} {run['mode']}"
+    head = f"{'launch':>6s} " + " ".join(f"{h:>{w(f)}s}" for _, h, _, f in LAUNCH_COLUMNS)
+    units = f"{'':6s} " + " ".join(f"{u:>{w(f)}s}" for _, _, u, f in LAUNCH_COLUMNS)
+    rows = [f"{r['launch']:6d} " + " ".join(f"{fmt(r.get(k), f):>{w(f)}s}" for k, _, _, f in LAUNCH_COLUMNS)
+            + ("  fade warning" + (" from its start" if r.get("fade_warning_at_start") else "")
+               if r.get("fade_warning") else "")
+            + (f"  waited {r['launch_inhibited_s']:.1f} s to cool" if r.get("launch_inhibited_s") else "")
+            + (f"  {r['failure']}" if r.get("failure") else "") for r in run["launches"]]
+    warned = run.get("overheat_warning_launch")
+    tail = (f"{title}: {len(run['launches'])} launches in {run['duration_s']:.1f} s simulated, "
+            f"regenerated {run['regen_energy_Wh']:.2f} Wh, fade warning "
+            + ("never" if warned is None else f"from launch {warned}")
+            + (" (interrupted)" if run.get("interrupted") else ""))
+    return "\n".join([f"{title}: per launch", head, units, *rows, tail])
 
 
 #: the battery & EM columns of the HEV runs: (JSON key, heading, unit, format)
@@ -153,7 +182,9 @@ def _parser() -> argparse.ArgumentParser:
     add_version(p)
     p.add_argument("--scenario", default="all", metavar="NAME[,NAME...]|all",
                    help="comma-separated scenarios from the scenario file, or 'all' for the paper's (paper-1, "
-                        "paper-2); default all")
+                        "paper-2); default all. A stop-and-go cycle (stop-and-go: 20 uphill launches) prints a "
+                        "table per launch and its JSON run gains launches, regen_energy_Wh, "
+                        "overheat_warning_launch, duration_s")
     p.add_argument("--modes", default="ice,hev", help="comma-separated: ice (s = 0, no EM), hev (s = 1); default both")
     p.add_argument("--controllers", default="mpc", metavar="LIST",
                    help=f"comma-separated TCU Slipping-phase laws ({', '.join(CONTROLLERS)}); each runs every "
@@ -167,14 +198,16 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help="inject a fault in the emulators, repeatable (syntax: python -m ecu_emulators --help)")
     p.add_argument("--dtcs", action="store_true",
-                   help="read the TCU's DTCs through UDS at the end of every run (a tester on the bus: "
+                   help="read the TCU's DTCs (and each emulated ECU's, JSON ecu_dtcs) through UDS at the end of "
+                        "every run (a tester on the bus: "
                         "ReadDTCInformation by status mask 0xAF, the DTCs that failed since the last clear), also "
                         "without a fault: the table's DTC column and each JSON run's dtcs; with --fault (or a "
                         "scenario's faults) they are read anyway. Needs udsoncan (pip install -e '.[diag]')")
     p.add_argument("--figures", metavar="DIR", help="write the paper's Figs. 4-9 as PNG files into DIR (created if "
                    "missing; its parent must exist): per scenario the speeds with their set points, the torques "
                    "reduced to the engine shaft and the clutch temperature, ICE and HEV overlaid, of the first "
-                   "controller; needs matplotlib (pip install -e '.[figures]')")
+                   "controller (a stop-and-go cycle: one figure of theta_cm, SOC and the EM winding over the cycle, ICE "
+                   "and HEV overlaid); needs matplotlib (pip install -e '.[figures]')")
     p.add_argument("--tcu-state", metavar="FILE", help="what the TCU learnt of the car (tcu --state's file: the "
                    "engine's torque build-up, the clutch's friction level and kiss point) and its fault memory "
                    "(each run an operation cycle of the DTCs): read before the first run if it exists, carried "
@@ -262,13 +295,14 @@ def main(argv: list[str] | None = None) -> int:
     stop_on_signals()
     runs: list[dict] = []
     drawn: dict[tuple[str, str], list] = {}  # (scenario, mode) -> frames of the first controller's runs
+    cycles: dict[tuple[str, str], list] = {}  # the same of the stop-and-go cycles
     status = 0
+    run = None
     try:
         for i, (s, m, c) in enumerate(plan, 1):
             raise_if_stopped()
-            prefix = _prefix(s, m, c)
-            for path, style in series_styles(prefix, m) if rec is not None else ():
-                rec.log(path, style, static=True)
+            prefix = run_prefix(s, m, c)
+            log_series_styles(rec, prefix, m)
             tag = "" if len(controllers) == 1 else f" {c}"
             print(f"[{i}/{len(plan)}] {s} {m}{tag}: running ...", end="", file=sys.stderr, flush=True)
             t0 = time.monotonic()
@@ -280,18 +314,22 @@ def main(argv: list[str] | None = None) -> int:
             raise_if_stopped()  # a signal whose exception the run swallowed: this run is not a finished one
             if args.tcu_state:
                 learnt = run.learnt
-                save_state(args.tcu_state, run.tcu.controller.observer.state, time.time(), learnt,
+                save_state(args.tcu_state, run.tcu_controller.observer.state, time.time(), learnt,
                            run.tcu.dtcs.as_dict())
             runs.append(summary)
             if args.figures and c == controllers[0]:
-                drawn[(s, m)] = run.frames
+                (cycles if scenarios[s].cycle else drawn)[(s, m)] = run.frames
             t_lock, why = summary["lockup_time_s"], summary["failure"]
             print(f" done in {time.monotonic() - t0:.1f} s: rise {fmt_rise(summary['theta_cm_rise_C'])}, "
                   + (why if why else f"lock-up {t_lock} s"), file=sys.stderr)
             if run_failed(summary, bool(faults or scenarios[s].faults)):
                 status = EXIT_FAILED  # a healthy car that did not launch: the run failed (--duration too short too)
     except KeyboardInterrupt as exc:
-        print(f" interrupted ({exc}): keeping the {len(runs)} finished run(s)", file=sys.stderr)
+        kept = ""
+        if run is not None and run.summary is not None and run.summary.get("interrupted"):
+            runs.append({**run.summary, "controller": run.controller})  # a cycle: its finished launches
+            kept = f" and the {len(run.summary['launches'])} finished launch(es) of the cycle under way"
+        print(f" interrupted ({exc}): keeping the {len(runs) - bool(kept)} finished run(s){kept}", file=sys.stderr)
         status = exit_status(exc)
     except BusOpenError as exc:
         print(f"\nhil-launch: error: {exc}", file=sys.stderr)
@@ -300,8 +338,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\nhil-launch: error: run failed: {type(exc).__name__}: {exc}", file=sys.stderr)
         status = EXIT_FAILED
     finally:
-        signal.signal(signal.SIGINT, signal.default_int_handler)  # a second Ctrl-C while closing still stops
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        default_signals()  # a second Ctrl-C while closing still stops
         close_recording(rec)
     comparisons = [{**cmp, "controller": c} for c in controllers
                    for cmp in compare([r for r in runs if r["controller"] == c])]
@@ -313,9 +350,10 @@ def main(argv: list[str] | None = None) -> int:
         Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
     if args.save:
         print(f"recording: {args.save} (open it with: rerun {args.save})", file=sys.stderr)
-    if drawn:
+    if drawn or cycles:
         d = vehicle.plant.driveline
-        paths = figures.write_figures(drawn, args.figures, tcu_params.setpoints, d.r_2 / d.r_1)
+        paths = figures.write_figures(drawn, args.figures, tcu_params.setpoints, d.r_2 / d.r_1) if drawn else []
+        paths += figures.write_cycle_figures(cycles, args.figures) if cycles else []
         print(f"figures: {', '.join(str(p) for p in paths)}", file=sys.stderr)
     return status
 

@@ -5,7 +5,6 @@ module-level state), so runs go in parallel in worker processes unchanged.
 """
 from __future__ import annotations
 
-import time
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,11 +18,12 @@ from dbc.codec import Codec
 from dbc.monitor import BusMonitor, CanTrace
 from dbc.recording import ColumnRecorder, record_rx_counts
 from dbc.secoc import KeyRing
-from dbc.summary import paper_constraints, summarize
+from dbc.summary import cycle_summary, paper_constraints, summarize
 from ecu_emulators.params import VehicleParams
 from ecu_emulators.recording import record_plant
 from ecu_emulators.registry import NODE_NAMES
-from ecu_emulators.runner import build_nodes, run_lockstep
+from ecu_emulators.lockstep import Pollable
+from ecu_emulators.runner import build_nodes, plant_node, run_lockstep
 from ecu_emulators.scenario import Scenario
 from tcu.bus_io import TcuNode, bus_filter_kwargs
 from tcu.control import make_controller
@@ -44,10 +44,12 @@ FLUSH_TICKS = 500
 TRACE_FLUSH_TICKS = 20
 
 
-def tcu_constraints(tcu_params: TcuParams):
-    """Constraints (7)-(11) of [P19] with the limits of the TCU's parameter file."""
+def tcu_constraints(tcu_params: TcuParams, cycle: bool = False):
+    """Constraints (7)-(11) of [P19] with the limits of the TCU's parameter file; ``cycle``: a stop-and-go cycle,
+    whose EM also brakes (T_m down to -[regen].T_regen_max, issue 22)."""
     lim = tcu_params.limits
-    return paper_constraints((lim.T_e_min, lim.T_e_max), (lim.T_fc_min, lim.T_fc_max), (lim.T_m_min, lim.T_m_max),
+    T_m_min = -tcu_params.regen.T_regen_max if cycle else lim.T_m_min
+    return paper_constraints((lim.T_e_min, lim.T_e_max), (lim.T_fc_min, lim.T_fc_max), (T_m_min, lim.T_m_max),
                              (lim.omega_e_min, lim.omega_e_max), lim.omega_c_min)
 
 
@@ -60,6 +62,10 @@ class LaunchRun:
         twice as fast: it shares each frame among the receivers instead of deep-copying it).
     :param suppress: plant frames not to send (e.g. the HIL truth frames), for tests.
     :param keys: the SecOC keys of every node (default: the bench's demo keys); ``None``: no SecOC.
+
+    A stop-and-go cycle (``scenario.n_launches`` >= 1) ends when its driver is done (or at the duration) and is
+    summarized launch by launch; stopped by a signal, its :attr:`summary` still holds the finished launches
+    (``interrupted``: True) before the interrupt goes on.
     """
 
     scenario: Scenario
@@ -86,11 +92,20 @@ class LaunchRun:
     tcu_learnt: Learnt | None = None
     #: the TCU's fault memory to run with (a new operation cycle; :mod:`tcu.diag.dtc`); None: a new one
     tcu_dtcs: FaultMemory | None = None
-    #: at the end of the run a tester reads the TCU's DTCs through UDS: the summary's ``dtcs``
-    #: (:func:`hil_bench.diag.read_dtcs_after_run`; needs udsoncan, the ``diag`` extra)
+    #: at the end of the run a tester reads the TCU's DTCs through UDS: the summary's ``dtcs``, and each emulated
+    #: ECU's: ``ecu_dtcs`` by DBC node (:func:`hil_bench.diag.read_dtcs_after_run`; needs udsoncan, the ``diag`` extra)
     read_dtcs: bool = False
     summary: dict | None = None
     commands: list = field(default_factory=list)
+
+    def _summarize(self, frames: list) -> dict:
+        """The run's summary: :func:`dbc.summary.summarize`, or for a stop-and-go cycle
+        :func:`dbc.summary.cycle_summary` (each finished launch, the regenerated energy, the duration)."""
+        sc = self.scenario
+        constraints = tcu_constraints(self.tcu_params, sc.cycle)
+        if sc.cycle:
+            return cycle_summary(frames, sc.name, self.mode, constraints, int(sc.n_launches))
+        return summarize(frames, sc.name, self.mode, constraints)
 
     def run(self) -> dict:
         cfg = self.bus or {"interface": "inproc", "channel": f"hil-{uuid.uuid4().hex}", "preserve_timestamps": True}
@@ -102,26 +117,30 @@ class LaunchRun:
             return buses[-1]
 
         # simulated time on a wall-clock base from the run's start, whatever the interface stamps
-        trace = CanTrace(str(self.trace_path), epoch=time.time()) if self.trace_path else None
+        trace = CanTrace(str(self.trace_path), simulated_time=True) if self.trace_path else None
         try:
             nodes = build_nodes(NODE_NAMES, self.vehicle, self.scenario,
                                 lambda _n: new_bus(), codec, self.faults, self.keys)
-            plant = nodes["plant"]
+            plant = plant_node(nodes)
+            assert plant is not None  # NODE_NAMES builds it
             if self.suppress:
                 send = plant.send
-                plant.send = lambda name, values: None if name in self.suppress else send(name, values)
-            controller = make_controller(self.controller, self.tcu_params, self.mode, self.scenario.theta_0_C,
-                                         self.tcu_learnt)
-            if self.wrap_controller is not None:
-                controller = self.wrap_controller(controller)
+                # the instance's own send, filtered (the node is built by the registry, not subclassed here)
+                plant.send = lambda name, values: None if name in self.suppress else send(name, values)  # type: ignore[method-assign]
+            tcu_controller = make_controller(self.controller, self.tcu_params, self.mode, self.scenario.theta_0_C,
+                                             self.tcu_learnt)
+            controller: Controller = (tcu_controller if self.wrap_controller is None
+                                      else self.wrap_controller(tcu_controller))
             tcu = TcuNode(new_bus(**bus_filter_kwargs(cfg["interface"], codec)), codec, controller, keys=self.keys,
                           dtcs=self.tcu_dtcs)
             monitor = BusMonitor(new_bus(), codec, lambda: plant.tick * plant.dt, self.recorder, trace, keys=self.keys)
             rec = self.recorder
 
             def on_tick(k: int) -> None:
-                self.commands.append(tcu.last_command)
-                record_command(rec, k * plant.dt, tcu.last_command, plant.dt)
+                cmd = tcu.last_command  # None until the TCU's first step (a plant dead from the start: never)
+                self.commands.append(cmd)
+                if cmd is not None:
+                    record_command(rec, k * plant.dt, cmd, plant.dt)
                 record_plant(rec, plant)
                 if k % 10 == 9:
                     raise_if_stopped()  # a signal whose exception was swallowed somewhere in the tick
@@ -133,15 +152,27 @@ class LaunchRun:
                     trace.flush()
 
             duration = self.scenario.duration_s if self.duration_s is None else self.duration_s
-            extra = [tcu, monitor, *(make(new_bus()) for make in self.extra_nodes)]
-            run_lockstep(nodes, duration, extra=extra, on_tick=on_tick)
+            extra: list[Pollable] = [tcu, monitor, *(make(new_bus()) for make in self.extra_nodes)]
+            driver = plant.model.driver
+            try:
+                run_lockstep(nodes, duration, extra=extra, on_tick=on_tick, until=lambda: driver.done)
+            except KeyboardInterrupt:
+                if self.scenario.cycle:  # a cycle stopped mid-way keeps its finished launches
+                    monitor.poll()
+                    self.frames = monitor.frames
+                    self.summary = {**self._summarize(monitor.frames), "interrupted": True}
+                raise
             monitor.poll()
-            self.summary = summarize(monitor.frames, self.scenario.name, self.mode, tcu_constraints(self.tcu_params))
+            self.summary = self._summarize(monitor.frames)
             if self.read_dtcs:
                 self.summary["dtcs"] = read_dtcs_after_run(new_bus, tcu, codec)
+                # and every emulated ECU's that answers a tester (its fault bits' DTCs), by DBC node
+                self.summary["ecu_dtcs"] = {n.name: read_dtcs_after_run(new_bus, n, codec, node=n.name)
+                                            for n in nodes.values() if getattr(n, "diag", None) is not None}
             self.frames = monitor.frames
             self.tcu = tcu
-            self.learnt = controller.learnt
+            self.tcu_controller = tcu_controller  # the TCU's own, under any wrap_controller
+            self.learnt = tcu_controller.learnt
             self.nodes = nodes
             self.monitor = monitor
             return self.summary

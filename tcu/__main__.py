@@ -14,14 +14,23 @@ TCU_DiagResponse 0x7E9, DIAG_Functional 0x7DF; docs/diagnostics.md).
 """
 from __future__ import annotations
 
-import argparse
-import signal
 import sys
+
+if __name__ == "__main__":  # ``python -m tcu``: a SocketCAN device that is not there said before the imports below
+    from dbc.busprobe import said_missing_socketcan  # (python-can's and this package's: seconds on a small machine)
+
+    if said_missing_socketcan("tcu"):
+        sys.exit(2)  # dbc.cli.EXIT_USAGE
+
+import argparse
+import re
+import signal
 import time
 from typing import Callable
 
 import can
 
+from dbc.blueprint import launch_blueprint, log_series_styles
 from dbc.bus import BusOpenError, add_bus_arguments, bus_config, open_bus
 from dbc.cli import EXIT_OK, EXIT_USAGE, add_version, bounded, plain
 from dbc.codec import Codec
@@ -29,7 +38,7 @@ from dbc.config import ConfigError
 from dbc.node import drain, receive
 from dbc.realtime import RealtimeGc, RtStats
 from dbc.recording import (DEFAULT_RECORDING_ID, ColumnRecorder, RecordingError, add_recording_arguments,
-                            close_recording, open_recording, record_rx_counts, viewer_address)
+                            close_recording, open_recording, record_rx_counts, run_prefix, viewer_address)
 from dbc.secoc import add_secoc_arguments, banner as secoc_banner, keys_from_args
 
 from .budget import check_step_budget
@@ -150,6 +159,13 @@ def serve(node: TcuNode, bus: can.BusABC, should_stop: Callable[[], bool],
     return watchdog
 
 
+def _run_name(text: str) -> str:
+    """A scenario's name as a recording path takes it: letters, digits, ``-``, ``_``, ``.``."""
+    if not re.fullmatch(r"[A-Za-z0-9_.-]+", text):
+        raise argparse.ArgumentTypeError(f"expected a scenario name of letters, digits, '-', '_', '.', got {text!r}")
+    return text
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="tcu", description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -169,6 +185,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="Slipping-phase control law: mpc, the paper's MPC (default); pi, the conventional "
                         "PI launch control (engine-speed and slip-speed loops with feed-forward), same limits, "
                         "state machine and SafeState")
+    p.add_argument("--scenario", type=_run_name, default="paper-2", metavar="NAME",
+                   help="the scenario the emulators run (python -m ecu_emulators --scenario), to name this run's "
+                        "recording by: its paths /<scenario>/<mode>/ and blueprint tab, as the emulators' (the TCU "
+                        "reads nothing of it: it knows only the bus); default paper-2")
     p.add_argument("--params", default=str(DEFAULT_TCU_PARAMS), metavar="FILE",
                    help="TCU parameter file (TOML, every value with unit and source); default: the shipped one")
     p.add_argument("--theta-0", type=bounded(-40.0, 400.0, "degC"), default=None, metavar="DEGC",
@@ -248,8 +268,10 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
-    rec = open_recording(args, args.recording_id or DEFAULT_RECORDING_ID, prog="tcu")
-    recorder = ColumnRecorder(rec, background=True) if rec is not None else None
+    rec = open_recording(args, args.recording_id or DEFAULT_RECORDING_ID, launch_blueprint([(args.scenario, args.mode)]),
+                         prog="tcu")
+    log_series_styles(rec, run_prefix(args.scenario, args.mode), args.mode)
+    recorder = ColumnRecorder(rec, run_prefix(args.scenario, args.mode), background=True) if rec is not None else None
     stats = RtStats("tcu", node.period_s)
     print(f"tcu: {args.controller} controller, {args.mode} mode on {cfg['interface']} {cfg.get('channel')}; "
           f"initial clutch estimate {origin}",
@@ -270,13 +292,14 @@ def main(argv: list[str] | None = None) -> int:
     def _on_step(msg: can.Message | None, t_start: float) -> None:
         # a control step ran: from the speed frame's arrival (or the watchdog) to the command frames sent
         t_done = time.monotonic()
+        meas, cmd = node.last_measurement, node.last_command
+        assert meas is not None and cmd is not None  # the step that calls back has set both
         if node.lockstep and not said_lockstep[0]:
             said_lockstep[0] = True
             print(f"tcu: lockstep: an authentic HIL_Sync after {node.lockstep_since} steps; the inputs age in the "
                   f"master's ticks, no watchdog step", file=sys.stderr)
-        phase = node.last_command.phase
+        phase = cmd.phase
         if phase is LaunchPhase.SafeState and last_phase[0] is not LaunchPhase.SafeState:
-            meas, cmd = node.last_measurement, node.last_command
             why = ", ".join([f"lost {n}" for n in meas.lost_inputs]
                             + [f"masquerade of {n}" if n in node.masquerade_t else f"E2E-bad {n}" for n in meas.bad_inputs]
                             + [f"awaited {n}" for n in meas.awaiting_inputs]
@@ -292,13 +315,12 @@ def main(argv: list[str] | None = None) -> int:
             stats.add_latency(max(0.0, queued) + (t_done - t_start))
         if recorder is not None:
             t = (node.steps - 1) * node.period_s
-            record_command(recorder, t, node.last_command, node.period_s)
+            record_command(recorder, t, cmd, node.period_s)
             if stats.latency and msg is not None:
                 recorder.scalar("/rt/tcu/latency_us", t, stats.latency[-1] * 1e6)
             if stats.jitter:
                 recorder.scalar("/rt/tcu/period_jitter_us", t, stats.jitter[-1] * 1e6)
             recorder.scalar("/rt/tcu/watchdog_step", t, float(msg is None))
-            meas = node.last_measurement
             for name in node.required:  # why SafeState: 0 ok, 1 awaited, 2 lost, 3 E2E bad
                 code = (3 if name in meas.bad_inputs else 2 if name in meas.lost_inputs
                         else 1 if name in meas.awaiting_inputs else 0)

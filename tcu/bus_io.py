@@ -22,20 +22,22 @@ control law, a backlog of frames) sees its inputs time out and goes to SafeState
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
-from importlib.metadata import PackageNotFoundError, version
 from typing import Callable, Mapping
 
 import can
+from can.typechecking import CanFilter
 
 from dbc.codec import Codec, signal_choices
 from dbc.config import ConfigError
-from dbc.node import SOFTWARE_FILTERED, BusNode, acceptance_filters, frame_fault
+from dbc.diag.link import DiagLink
+from dbc.diag.uds import software_version
+from dbc.node import SOFTWARE_FILTERED, BusNode, acceptance_filters
 from dbc.secoc import KeyRing
 
 from .diag.dtc import FaultMemory, load_dtc_table
-from .diag.link import DiagLink
 from .diag.monitors import Monitors
 from .diag.uds import UdsServer
 from .interface import Controller, LaunchPhase, TcuCommand, TcuMeasurement
@@ -72,7 +74,7 @@ def required_inputs(mode: str) -> tuple[str, ...]:
     return tuple(m for m in RX_MESSAGES if m in need)
 
 
-def rx_filters(codec: Codec) -> list[dict]:
+def rx_filters(codec: Codec) -> list[CanFilter]:
     """python-can ``can_filters`` that pass exactly what the TCU must see (:func:`dbc.node.acceptance_filters`):
     :data:`RX_MESSAGES`, its own ids (:data:`TX_MESSAGES`: a frame there it did not send is a masquerade),
     SecOC's freshness challenge and syncs and a tester's diagnostic requests; never ``HIL_*``."""
@@ -92,6 +94,11 @@ SAFE_VALUES = {s.name: dict(s.safe) for s in Codec().received_by(NODE)}
 _NONE: Mapping[str, float] = {}  # a message not received: every signal its default
 
 
+#: the fields of :class:`TcuMeasurement`, for :func:`measurement`'s construction
+MEASUREMENT_FIELDS = frozenset(f.name for f in dataclasses.fields(TcuMeasurement))
+_new = object.__new__
+
+
 def measurement(latest: Mapping[str, Mapping[str, float]], t: float, lost: tuple[str, ...] = (),
                 bad: tuple[str, ...] = (), awaiting: tuple[str, ...] | None = None, degraded: tuple[str, ...] = (),
                 safe: Mapping[str, Mapping[str, float]] = SAFE_VALUES) -> TcuMeasurement:
@@ -102,20 +109,29 @@ def measurement(latest: Mapping[str, Mapping[str, float]], t: float, lost: tuple
         missing from ``latest``. ``valid`` is True only when all three are empty.
     :param degraded: the inputs of :data:`LIMITS_HEV` that are lost, bad or never received: their signals
         are their ``safe`` values (the DBC's ``SafeValue``, :data:`SAFE_VALUES`) where they have one.
+
+    The measurement is ``TcuMeasurement(**fields)`` with every field given, made without the frozen
+    dataclass's ``__init__`` (an ``object.__setattr__`` a field, 30 a step): its ``__dict__`` is filled at once.
     """
     if awaiting is None:
         awaiting = tuple(m for m in REQUIRED if m not in latest)
-
-    def message(name: str) -> Mapping[str, float]:  # its latest signals, the safe values over them while degraded
-        v = latest.get(name)
-        if name in degraded:
-            return {**(v or {}), **safe.get(name, {})}
-        return _NONE if v is None else v
+    get = latest.get
+    if degraded:
+        def message(name: str) -> Mapping[str, float]:  # its latest signals, the safe values over them while degraded
+            v = get(name)
+            if name in degraded:
+                return {**(v or {}), **safe.get(name, {})}
+            return _NONE if v is None else v
+    else:
+        def message(name: str) -> Mapping[str, float]:
+            v = get(name)
+            return _NONE if v is None else v
 
     ecm, speeds, road, drv = message("ECM_Status"), message("VEH_Speeds"), message("VEH_RoadLoad"), message("DRV_Request")
     clu, inv, thermal, bms = message("CLU_Status"), message("INV_Status"), message("INV_Thermal"), message("BMS_Status")
     nan, inf = math.nan, math.inf
-    return TcuMeasurement(
+    m = _new(TcuMeasurement)
+    m.__dict__.update(
         t=t,
         omega_e=ecm.get("EngineSpeed", 0.0),
         omega_c=speeds.get("ClutchSpeed", 0.0),
@@ -123,6 +139,8 @@ def measurement(latest: Mapping[str, Mapping[str, float]], t: float, lost: tuple
         T_w=road.get("RoadLoadTorque", 0.0),
         slope_deg=road.get("RoadSlope", 0.0),
         launch_request=drv.get("LaunchRequest", 0.0) >= 0.5,
+        driver_pedal_pct=drv.get("DriverPedal", nan),
+        brake_pedal_pct=drv.get("BrakePedal", nan),
         T_e_actual=ecm.get("EngineTorqueActual", 0.0),
         x_to_actual_mm=clu.get("ThrowoutPosActual", nan),
         T_m_actual=inv.get("MotorTorqueActual", 0.0),
@@ -140,9 +158,11 @@ def measurement(latest: Mapping[str, Mapping[str, float]], t: float, lost: tuple
         I_pack=bms.get("PackCurrent", nan),
         theta_bat=bms.get("PackTemp", nan),
         I_dis_max=bms.get("DischargeCurrentLimit", inf),
+        I_chg_max=bms.get("ChargeCurrentLimit", 0.0),
         bms_fault=bms.get("BmsFault", 0.0) >= 0.5,
         degraded_inputs=tuple(degraded),
     )
+    return m
 
 
 #: ``TCU_Status.SecEventKind`` (the DBC's ``VAL_`` table) of each security event kind (:data:`dbc.node.SECURITY_EVENTS`)
@@ -160,7 +180,8 @@ def command_frames(cmd: TcuCommand, events: tuple[str, int] = ("", 0)) -> list[t
     return [
         ("TCU_EngineRequest", {"AccelPedalRequest": cmd.accel_pedal_pct, "EngineTorqueRef": cmd.T_e_ref,
                                "LaunchPhase": int(cmd.phase),
-                               "SafeStateCause": SAFE_STATE_CAUSES.get(cmd.safe_state_cause, 0)}),
+                               "SafeStateCause": SAFE_STATE_CAUSES.get(cmd.safe_state_cause, 0),
+                               "FadeWarning": int(cmd.fade_warning), "LaunchInhibited": int(cmd.launch_inhibited)}),
         ("TCU_ClutchRequest", {"ThrowoutPosRequest": cmd.x_to_ref_mm, "ClutchTorqueRef": cmd.T_fc_ref}),
         ("TCU_MotorRequest", {"MotorTorqueRequest": cmd.T_m_ref, "MotorEnable": int(cmd.motor_enable)}),
         ("TCU_Status", {"ClutchTempEstimate": cmd.theta_cm_hat, "EmAssistActive": int(cmd.em_assist_active),
@@ -195,7 +216,7 @@ class TcuNode(BusNode):
 
     Diagnostics: the monitors report to :attr:`dtcs` every step (:class:`tcu.diag.monitors.Monitors`); a tester's
     UDS requests on the DBC's diagnostic ids are answered by :attr:`uds` over ISO-TP (:attr:`diag`,
-    :class:`tcu.diag.link.DiagLink`), from :meth:`on_frame`, :meth:`poll` and each step, never a thread.
+    :class:`dbc.diag.link.DiagLink`), from :meth:`on_frame`, :meth:`poll` and each step, never a thread.
     """
 
     def __init__(self, bus: can.BusABC, codec: Codec, controller: Controller,
@@ -247,10 +268,7 @@ class TcuNode(BusNode):
         self._monitors = Monitors(self.dtcs, tuple(m for m in RX_MESSAGES if m != LOCKSTEP_TICK), self.required,
                                   SEC_EVENT_CLASS)
         self.uds = UdsServer(self.dtcs, self._did, lambda: self.phase is LaunchPhase.Slipping)
-        roles = codec.diagnostics(NODE)
-        self.diag = DiagLink(self.uds, self._send_diag, lambda: self.steps * self.period_s,
-                             roles["Request"].frame_id, roles["Response"].frame_id, roles["Functional"].frame_id)
-        self._diag_ids = frozenset(self.diag.ids)
+        self.diag = DiagLink.for_node(codec, NODE, self.uds, self.send_message, lambda: self.steps * self.period_s)
         #: CPU time of the last control step, s
         self.step_cpu_s = 0.0
 
@@ -259,10 +277,6 @@ class TcuNode(BusNode):
         """The launch phase of the last step (Standby before the first)."""
         return self.last_command.phase if self.last_command is not None else LaunchPhase.Standby
 
-    def _send_diag(self, msg: can.Message) -> None:
-        msg.timestamp = self.now
-        self.bus.send(msg)
-
     def _did(self, did: int) -> object:
         """The value of a data identifier of :data:`tcu.diag.uds.DIDS` now."""
         c, cmd, meas = self.controller, self.last_command, self.last_measurement
@@ -270,10 +284,7 @@ class TcuNode(BusNode):
         if did == 0xF187:
             return PART_NUMBER
         if did == 0xF189:
-            try:
-                return "mhev-launch-hil " + version("mhev-launch-hil")
-            except PackageNotFoundError:
-                return "mhev-launch-hil"
+            return software_version()
         if did == 0xF18C:
             return SERIAL_NUMBER
         if did == 0xF190:
@@ -311,8 +322,7 @@ class TcuNode(BusNode):
         return n
 
     def on_frame(self, msg: can.Message) -> None:
-        if msg.arbitration_id in self._diag_ids and not msg.is_extended_id and frame_fault(msg) is None:
-            self.diag.on_frame(msg)  # a tester's request or flow control: ISO-TP, no E2E, no SecOC
+        if self.diag.take(msg):  # a tester's request or flow control: ISO-TP, no E2E, no SecOC
             return
         if self._clock is not None:
             now = self._clock()
@@ -364,13 +374,13 @@ class TcuNode(BusNode):
         # real time: every input is older by the time the trigger frame waited, as far as the step clock is
         # behind the wall clock (a watchdog step has no trigger: its own deadline says it is late)
         late = 0.0
-        if self._arrived is not None and not self.lockstep:
+        if self._arrived is not None and self._clock is not None and not self.lockstep:
             now = self._clock()
             if self._origin is None:
                 self._origin = self._arrived - t
             late = max(0.0, min(now - self._arrived, now - self._origin - t))
         self.lateness_s = late
-        degraded = ()
+        degraded: tuple[str, ...] = ()
         if self.limits:
             degraded = tuple(dict.fromkeys(sum(self.input_status(t + late, self.limits), ())))
         meas = measurement(self.latest, t, *self.input_status(t + late), degraded=degraded, safe=self._safe)

@@ -1,12 +1,12 @@
 """The ``tcu`` console script: :func:`tcu.__main__.main` imported behind :func:`dbc.cli.guarded`
 (the TCU's modules read the DBC as they are imported: a missing or corrupt one is exit status 2).
 A SocketCAN device that is not there is said first, before python-can and the TCU are imported
-(:func:`dbc.busprobe.missing_socketcan`: a fraction of a second instead of their seconds)."""
+(:func:`dbc.busprobe.said_missing_socketcan`: a fraction of a second instead of their seconds)."""
 from __future__ import annotations
 
 import sys
 
-from dbc.busprobe import missing_socketcan
+from dbc.busprobe import said_missing_socketcan
 from dbc.cli import EXIT_USAGE, guarded
 
 
@@ -17,8 +17,6 @@ def _load():
 
 
 def main(argv: list[str] | None = None) -> int:
-    missing = missing_socketcan(sys.argv[1:] if argv is None else argv)
-    if missing is not None:
-        print(f"tcu: error: {missing}", file=sys.stderr)
+    if said_missing_socketcan("tcu", sys.argv[1:] if argv is None else argv):
         return EXIT_USAGE
     return guarded("tcu", _load, argv)

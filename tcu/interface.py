@@ -49,6 +49,8 @@ class TcuMeasurement:
         T_w: road load torque at the wheels, eq (3) (``VEH_RoadLoad.RoadLoadTorque``), N·m.
         slope_deg: road slope (``VEH_RoadLoad.RoadSlope``), degrees.
         launch_request: the driver asks for a launch (``DRV_Request.LaunchRequest``).
+        driver_pedal_pct, brake_pedal_pct: the driver's accelerator and brake pedals (``DRV_Request.DriverPedal``,
+            ``BrakePedal``), %; NaN when not measured.
         T_e_actual: engine torque reported by the ECM, N·m.
         x_to_actual_mm: throwout-bearing travel from rest reported by the actuator, mm (NaN until
             ``CLU_Status`` has been received).
@@ -71,6 +73,8 @@ class TcuMeasurement:
         soc_pct, V_pack, I_pack, theta_bat: the pack's state of charge (%), terminal voltage (V), current (A,
             > 0 discharging) and temperature (°C) as the BMS reports them (``BMS_Status``).
         I_dis_max: the discharge current the BMS allows now (``BMS_Status.DischargeCurrentLimit``), A.
+        I_chg_max: the charge current the BMS allows now (``BMS_Status.ChargeCurrentLimit``), A; 0 when not
+            reported (no regeneration).
         bms_fault: the BMS reports a fault (``BMS_Status.BmsFault``).
         degraded_inputs: the inputs of the EM's limits (``INV_Thermal``, ``BMS_Status``: HEV mode) that are lost,
             bad or awaited, judged as the required ones; they do not make the measurement invalid (without them
@@ -89,6 +93,8 @@ class TcuMeasurement:
     T_w: float
     slope_deg: float = 0.0
     launch_request: bool = False
+    driver_pedal_pct: float = math.nan
+    brake_pedal_pct: float = math.nan
     T_e_actual: float = 0.0
     x_to_actual_mm: float = math.nan
     T_m_actual: float = 0.0
@@ -108,6 +114,7 @@ class TcuMeasurement:
     I_pack: float = math.nan
     theta_bat: float = math.nan
     I_dis_max: float = math.inf
+    I_chg_max: float = 0.0
     bms_fault: bool = False
     degraded_inputs: tuple[str, ...] = ()
 
@@ -155,6 +162,9 @@ class TcuCommand:
         safe_state_cause: why the TCU is in SafeState, held from the step it entered it until it leaves
             ("" outside SafeState): a name of ``TCU_EngineRequest.SafeStateCause``'s ``VAL_`` table (the
             plausibility check, ``<input>_lost``/``_bad``/``_missing``, ``measurement_nonfinite``).
+        fade_warning: the estimate is at or above ``[fade].theta_warn`` (``TCU_EngineRequest.FadeWarning``).
+        launch_inhibited: the estimate reached ``[fade].theta_crit`` and has not cooled below
+            ``theta_resume`` yet: no launch starts (``TCU_EngineRequest.LaunchInhibited``).
     """
 
     phase: LaunchPhase
@@ -182,6 +192,8 @@ class TcuCommand:
     em_inhibited: bool = False
     safe_state_cause: str = ""
     adaptation: tuple[tuple[str, float], ...] = ()
+    fade_warning: bool = False
+    launch_inhibited: bool = False
 
 
 class Controller(Protocol):

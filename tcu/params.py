@@ -13,8 +13,9 @@ naming the file, the key and what was expected.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 from dbc.codec import Codec
 from dbc.config import ConfigError, load_section, param, read_toml, text
@@ -199,6 +200,10 @@ class LaunchParams:
     jerk_max: float = param("m/s^3", 0.1, 100.0, "or slower: the car's jerk while it fades stays under this")
     theta_on: float = param("degC", -40.0, 600.0, "EM assist threshold on the estimate (both control laws)")
     theta_hyst: float = param("K", 0.0, 100.0, "switch-off hysteresis of the EM assist")
+    omega_open: float = param(_RADS, 0.0, 1000.0, "Locked, off the accelerator: the clutch opens at this engine speed")
+    pedal_off: float = param("%", 0.0, 100.0, "the driver counts as off the accelerator below this pedal")
+    pedal_handover: float = param("%", 0.0, 100.0, "Locked: the driver takes the engine back by moving the pedal this "
+                                  "far from where it was at lock-up (or by braking)")
 
 
 @dataclass(frozen=True)
@@ -367,6 +372,34 @@ class EnvelopeParams:
 
 
 @dataclass(frozen=True)
+class RegenParams:
+    """Regenerative braking (issue 22; :meth:`tcu.control.em_limits.EmLimits.regen`): outside a launch, while the
+    driver brakes, the EM brakes the car as a generator inside the BMS's charge current limit; the car's brake
+    system blends the friction brakes in for the rest."""
+
+    T_regen_max: float = param(_NM, 0.0, 1000.0, "the largest generating torque the TCU asks of the EM")
+    brake_gain: float = param("N*m/%", 0.0, 1000.0, "the brake system's torque at the wheels per % of brake pedal")
+    v_regen_off: float = param("km/h", 0.0, 100.0, "below this vehicle speed no regeneration")
+    v_regen_full: float = param("km/h", 0.0, 100.0, "above this vehicle speed the whole regeneration")
+
+
+@dataclass(frozen=True)
+class FadeParams:
+    """Fade protection (issue 22): thresholds on the thermal observer's estimate θ̂_cm."""
+
+    theta_warn: float = param("degC", -40.0, 400.0, "at and above: TCU_EngineRequest.FadeWarning")
+    theta_crit: float = param("degC", -40.0, 400.0, "at and above: no launch starts (TCU_EngineRequest.LaunchInhibited)")
+    theta_resume: float = param("degC", -40.0, 400.0, "a launch inhibited by theta_crit is allowed again below this")
+    shift: int = param("-", 0, 1, "1: a launch that starts warned is shifted towards the EM and engaged sooner; 0: not")
+    t_lock_factor: float = param("-", 0.05, 1.0, "a launch that starts warned plans its lock-up at t_lock x this")
+
+    def setpoints(self, sp: SetpointParams) -> SetpointParams:
+        """The set points of a launch that starts warned: ``sp`` with ``t_lock`` x ``t_lock_factor`` (with
+        ``shift`` 0: ``sp`` itself)."""
+        return replace(sp, t_lock=sp.t_lock * self.t_lock_factor) if self.shift else sp
+
+
+@dataclass(frozen=True)
 class TcuParams:
     """All TCU parameters, one field per TOML section."""
 
@@ -383,17 +416,21 @@ class TcuParams:
     plausibility: PlausibilityParams
     battery: BatteryParams
     envelope: EnvelopeParams
+    regen: RegenParams
+    fade: FadeParams
     path: str = ""
 
 
-_SECTIONS = {
+#: section -> its parameter dataclass (each a different class: the loaded section is typed where it is used)
+_SECTIONS: dict[str, type[Any]] = {
     "model": ModelParams, "limits": LimitParams, "mpc": MpcParams, "observer": ThermalParams,
     "engine_map": EngineMapParams, "clutch_model": ClutchModelParams, "setpoints": SetpointParams,
     "launch": LaunchParams, "safe_state": SafeStateParams, "pi": PiParams, "plausibility": PlausibilityParams,
-    "battery": BatteryParams, "envelope": EnvelopeParams,
+    "battery": BatteryParams, "envelope": EnvelopeParams, "regen": RegenParams,
+    "fade": FadeParams,
 }
 _INTEGERS = {"mpc": ("p", "m", "max_iter", "check_termination", "polish", "scaling", "adaptive_rho_interval"),
-             "safe_state": ("max_bad",), "battery": ("n_s",)}
+             "safe_state": ("max_bad",), "battery": ("n_s",), "fade": ("shift",)}
 
 
 def check_horizons(p: int, m: int, tau_c: float, tau_m: float, Ts: float, where: str = "MPC horizons") -> None:
@@ -415,28 +452,42 @@ def _check(cond: bool, where: str, expectation: str) -> None:
 
 def _check_semantics(prm: dict, path: Path) -> None:
     """Values each in its range that together make nonsense (issue 12, item 6)."""
-    mpc: MpcParams = prm["mpc"]
-    sp: SetpointParams = prm["setpoints"]
-    eps = prm["launch"].eps_lock
-    _check(mpc.p * mpc.Ts <= sp.t_lock + 1e-9, f"{path}: [mpc].p",
+    fd: FadeParams = prm["fade"]
+    _check_setpoints(prm["setpoints"], prm["mpc"], prm["launch"].eps_lock, path, "")
+    # a launch that starts warned runs on set points of its own: the same conditions, named by its factor's key
+    _check_setpoints(fd.setpoints(prm["setpoints"]), prm["mpc"], prm["launch"].eps_lock, path, "[fade].t_lock_factor")
+    lim: LimitParams = prm["limits"]
+    eng: EngineMapParams = prm["engine_map"]
+    _check_envelope(prm, path)
+    _check_battery(prm["battery"], path)
+    _check(fd.theta_warn <= fd.theta_resume < fd.theta_crit, f"{path}: [fade].theta_resume",
+           f"theta_warn = {fd.theta_warn:g} <= theta_resume < theta_crit = {fd.theta_crit:g} degC, got "
+           f"{fd.theta_resume:g} degC")
+    rg: RegenParams = prm["regen"]
+    _check(rg.v_regen_off < rg.v_regen_full, f"{path}: [regen].v_regen_off",
+           f"a speed below v_regen_full = {rg.v_regen_full:g} km/h (the regeneration fades in between), got "
+           f"{rg.v_regen_off:g} km/h")
+    _check(max(eng.T_fl) >= lim.T_e_max, f"{path}: [engine_map].T_fl",
+           f"a full-load curve that reaches the engine torque limit [limits].T_e_max = {lim.T_e_max:g} N*m (eq. "
+           f"(7) of [P19]: the limits are the engine map's extremes; below it the MPC plans torque the engine "
+           f"cannot give), got a maximum of {max(eng.T_fl):g} N*m")
+
+
+def _check_setpoints(sp: SetpointParams, mpc: MpcParams, eps: float, path: Path, key: str) -> None:
+    """The set points ``sp`` against the horizon and the lock-up threshold; ``key``: the key an error names
+    instead of ``[mpc].p`` and ``[launch].eps_lock`` (the warned launch's ``[fade].t_lock_factor``), empty for
+    those."""
+    _check(mpc.p * mpc.Ts <= sp.t_lock + 1e-9, f"{path}: {key or '[mpc].p'}",
            f"a prediction horizon p Ts within the planned slipping phase t_lock = {sp.t_lock:g} s (eq. (6) of "
            f"[P19] is the slipping-phase model: past lock-up it predicts a slip the clutch no longer has), "
            f"got p Ts = {mpc.p} x {mpc.Ts:g} s = {mpc.p * mpc.Ts:g} s")
     t_early = LOCK_EARLIEST_FRACTION * sp.t_lock
     w_e, w_c = setpoints(t_early, sp)
     slip_early = float(w_e - w_c)
-    _check(eps < slip_early, f"{path}: [launch].eps_lock",
+    _check(eps < slip_early, f"{path}: {key or '[launch].eps_lock'}",
            f"a lock-up threshold below the set points' slip at {LOCK_EARLIEST_FRACTION:g} t_lock "
            f"({slip_early:.3g} rad/s; a larger one declares lock-up before the speeds are synchronised, "
            f"at the start when above omega_idle = {sp.omega_idle:g} rad/s), got {eps:g} rad/s")
-    lim: LimitParams = prm["limits"]
-    eng: EngineMapParams = prm["engine_map"]
-    _check_envelope(prm, path)
-    _check_battery(prm["battery"], path)
-    _check(max(eng.T_fl) >= lim.T_e_max, f"{path}: [engine_map].T_fl",
-           f"a full-load curve that reaches the engine torque limit [limits].T_e_max = {lim.T_e_max:g} N*m (eq. "
-           f"(7) of [P19]: the limits are the engine map's extremes; below it the MPC plans torque the engine "
-           f"cannot give), got a maximum of {max(eng.T_fl):g} N*m")
 
 
 def _check_battery(b: BatteryParams, path: Path) -> None:
@@ -456,10 +507,10 @@ def _check_envelope(prm: dict, path: Path) -> None:
     """The envelope's ranges in order, the nominal models inside them, its fade table a table."""
     env: EnvelopeParams = prm["envelope"]
     where = f"{path}: [envelope]"
-    for lo, hi in (("T_NA_min", "T_NA_max"), ("tau_tb_min", "tau_tb_max"), ("mu_min", "mu_max"), ("m_min", "m_max"),
-                   ("slope_min_deg", "slope_max_deg"), ("theta_0_min_C", "theta_0_max_C")):
-        _check(getattr(env, lo) <= getattr(env, hi), f"{where}.{lo}",
-               f"{lo} <= {hi} = {getattr(env, hi):g}, got {getattr(env, lo):g}")
+    for lo_key, hi_key in (("T_NA_min", "T_NA_max"), ("tau_tb_min", "tau_tb_max"), ("mu_min", "mu_max"),
+                           ("m_min", "m_max"), ("slope_min_deg", "slope_max_deg"), ("theta_0_min_C", "theta_0_max_C")):
+        _check(getattr(env, lo_key) <= getattr(env, hi_key), f"{where}.{lo_key}",
+               f"{lo_key} <= {hi_key} = {getattr(env, hi_key):g}, got {getattr(env, lo_key):g}")
     eng: EngineMapParams = prm["engine_map"]
     cl: ClutchModelParams = prm["clutch_model"]
     for key, v, lo, hi in (("T_NA", eng.T_NA, env.T_NA_min, env.T_NA_max),

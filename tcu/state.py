@@ -67,7 +67,7 @@ def load_state(path: str | Path) -> SavedEstimate | None:
     try:
         if doc["version"] not in (1, 2, _VERSION):
             raise ValueError(f"version {doc['version']!r}, expected 1 to {_VERSION}")
-        theta = tuple(float(doc[k]) for k in ("theta_b_C", "theta_cm_C", "theta_fs_C"))
+        theta = (float(doc["theta_b_C"]), float(doc["theta_cm_C"]), float(doc["theta_fs_C"]))
         saved_at = float(doc["saved_at_unix_s"])
         lo, hi = _THETA_RANGE
         if not all(math.isfinite(x) and lo <= x <= hi for x in theta) or not math.isfinite(saved_at):
@@ -78,13 +78,14 @@ def load_state(path: str | Path) -> SavedEstimate | None:
             values = [float(got[k]) for k in _LEARNT]
             if not all(map(math.isfinite, values)):
                 raise ValueError("learnt values must be finite")
-            learnt = Learnt(*values[:4], launches=int(values[4]))
+            T_NA, tau_tb, clutch_scale, kiss_shift_mm, launches = values
+            learnt = Learnt(T_NA, tau_tb, clutch_scale, kiss_shift_mm, launches=int(launches))
         dtcs = _dtcs(doc["dtcs"]) if doc["version"] >= 3 and "dtcs" in doc else None
     except (KeyError, TypeError, ValueError) as exc:
         raise ConfigError(f"{path}: not a TCU state file ({exc}); expected keys version, theta_b_C, theta_cm_C, "
                           f"theta_fs_C, saved_at_unix_s, (version 2) learnt with {', '.join(_LEARNT)} and (version 3) "
                           f"dtcs, by code, with {', '.join(_DTC_INTS)}, snapshot") from None
-    return SavedEstimate(theta, saved_at, learnt, dtcs)  # type: ignore[arg-type]
+    return SavedEstimate(theta, saved_at, learnt, dtcs)
 
 
 def _dtcs(got: dict) -> dict[str, dict]:

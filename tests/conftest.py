@@ -10,13 +10,14 @@ from hypothesis import HealthCheck, settings
 
 os.environ.setdefault("RERUN_TELEMETRY_ENABLED", "false")
 
-# Hypothesis: random seeds locally (each run explores new examples); in CI (HYPOTHESIS_PROFILE=ci,
-# set by .ci/run) derandomized, so a red CI is a bug that reproduces, never an unlucky draw. A
-# failure found either way is kept in the test as an explicit @example.
+# Hypothesis: derandomized by default (the README's command and .ci/run), so the suite's verdict is the
+# same every run: a red run is a bug that reproduces, never an unlucky draw. HYPOTHESIS_PROFILE=explore
+# draws new examples each run: a failure found that way is kept in the test as an explicit @example
+# (tests/test_envelope.py has two).
 settings.register_profile("ci", derandomize=True, database=None, print_blob=True,
                           suppress_health_check=[HealthCheck.too_slow])
-settings.register_profile("dev", print_blob=True)
-settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "dev"))
+settings.register_profile("explore", print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 _ids = itertools.count()
 

@@ -13,10 +13,17 @@ import sys
 import pytest
 
 GROUP = "239.74.163.2"
+#: a command that fails (``set -e``) names itself, its line and its status on stderr, with every ``*.err`` file
+#: of the script's directory, so a failure says which step it was; at its exit (failed or not) whatever it left
+#: running in the background is killed (a TCU left behind held the script's stdout: a failure became a 240 s
+#: timeout); a script's own EXIT trap replaces this one;
 #: ``stop PID ERRFILE``: SIGTERM, then up to 10 s for it to exit; still running, its Python stacks (faulthandler,
 #: on SIGABRT) are appended to the script's stderr with ERRFILE, so a hang is a failure that says where, not a
 #: subprocess timeout minutes later
-SETUP = ("set -e; ip link set lo up; ip route add 224.0.0.0/4 dev lo; export RERUN_TELEMETRY_ENABLED=false "
+SETUP = ("set -e; trap 'rc=$?; echo \"netns script: line $LINENO: $BASH_COMMAND: status $rc\" >&2; "
+         "for f in *.err; do test -s \"$f\" && { echo \"--- $f\"; cat \"$f\"; }; done >&2 2> /dev/null' ERR; "
+         "trap 'kill $(jobs -p) 2> /dev/null || true' EXIT; "
+         "ip link set lo up; ip route add 224.0.0.0/4 dev lo; export RERUN_TELEMETRY_ENABLED=false "
          "PYTHONFAULTHANDLER=1; "
          "stop() { kill -TERM $1 2> /dev/null || true; "
          "for _ in $(seq 100); do kill -0 $1 2> /dev/null || return 0; sleep 0.1; done; "

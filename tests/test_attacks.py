@@ -113,6 +113,7 @@ def test_fd_flagged_pdu_is_rejected_with_secoc():
     assert max(v["MotorTorqueActual"] for _, n, v in run.frames if n == "INV_Status") == 0.0
 
 
+@pytest.mark.slow
 def test_spoofed_syncs_leave_the_lockstep_result_unchanged(clean):
     r = attack("HIL_Sync")
     assert r["attacker_sent"] == 20 * TICKS
@@ -208,6 +209,7 @@ BABBLE_IDS = ("0x200", "0x201", "0x202", "0x100", "0x101", "0x102")  # the statu
 
 
 @pytest.mark.parametrize("fid", BABBLE_IDS)
+@pytest.mark.slow
 def test_babble_at_300_frames_a_second_on_a_status_or_request_id_leaves_a_clean_lock_up(clean, fid):
     """Issue 24's done-criterion, as ``hil-launch --scenario paper-2 --modes hev --fault babble:ID@0.5+6,rate=300``:
     before, no lock-up, ω_e down to 63.8 rad/s and 69 constraint violations on 0x200. The babbler's frames are
@@ -227,6 +229,7 @@ def test_babble_at_300_frames_a_second_on_a_status_or_request_id_leaves_a_clean_
     assert status[-1]["SecEventCount"] == run.tcu.event_count % 256 == 1050 % 256
 
 
+@pytest.mark.slow
 def test_security_events_are_recorded_by_node_message_and_kind(tmp_path):
     rrd = tmp_path / "b.rrd"
     r = subprocess.run([sys.executable, "-m", "hil_bench.hil_launch", "--scenario", "paper-2", "--modes", "hev",

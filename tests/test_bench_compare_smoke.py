@@ -20,7 +20,8 @@ def _git_ok() -> bool:
     return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True).returncode == 0
 
 
-pytestmark = pytest.mark.skipif(not _git_ok(), reason="needs git and a git checkout")
+pytestmark = [pytest.mark.skipif(not _git_ok(), reason="needs git and a git checkout"),
+              pytest.mark.slow]  # a benchmark run: pyproject.toml's markers
 
 
 @pytest.fixture(scope="module")

@@ -14,6 +14,8 @@ from ecu_emulators.registry import NODE_NAMES
 
 from netns import netns_available
 
+pytestmark = pytest.mark.slow  # whole programs, campaigns or benchmarks: pyproject.toml's markers
+
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 NODES = (*NODE_NAMES, "tcu")
 GROUPS = (*NODES, "monitor_recording", "scheduler")
@@ -127,3 +129,20 @@ def test_realtime_json_keys(realtime):
     assert "tcu_ticks_without_step" in r["frames"] and "cpu_steal_s_during_run" in r
     assert set(r["targets"]) == {"jitter_p99_le_1ms", "no_overruns", "no_lost_frames"}
     assert r["launch"]["scenario"] == "paper-2"
+
+
+def test_cycle_json_keys_and_figures():
+    """bench_cycle.py on a one-launch stop-and-go cycle, ICE, without the Rerun stream: the keys, the launch
+    finished, the simulated time the ticks run and the real-time factors consistent with it (no timed assertion)."""
+    r, err = _run("bench_cycle.py", "--modes", "ice", "--launches", "1", "--no-logging", timeout=600)
+    assert "rtf" in err and "stop-and-go in process" in err
+    assert r["benchmark"] == "bench_cycle" and r["config"]["launches"] == 1 and r["config"]["secoc"] is True
+    assert Path(r["imports_from"]) == BENCH.parent  # this tree's packages
+    f = r["by_mode"]["ice"]
+    assert f["launches_done"] == 1 and len(f["launches"]) == 1 and f["launches"][0]["failure"] is None
+    assert f["summary_identical_in_every_run"] is True
+    # one launch, its drive, its stop and the 2 s hold at the end: far shorter than the scenario's 1200 s bound
+    assert 10.0 < f["simulated_s"] < 60.0
+    assert f["wall_s"] >= f["loop_s"] > 0.0 and f["cpu_s"] > 0.0
+    assert f["rtf"] == pytest.approx(f["simulated_s"] / f["wall_s"], rel=0.02)
+    assert f["rtf_loop"] >= f["rtf"]

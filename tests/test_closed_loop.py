@@ -103,7 +103,7 @@ def test_tcu_node_drops_every_hil_frame_before_decoding(paper2):
     # of the matrix for other nodes) reach the node and are dropped unread, before any decoding
     virtual = launch("paper-2", "hev", bus={"interface": "virtual", "channel": "hil-drop-test",
                                             "preserve_timestamps": True})
-    others = [s.name for s in codec.by_name.values() if s.management is None and "TCU" not in s.receivers
+    others = [s.name for s in codec.by_name.values() if s.management is None and s.diag is None and "TCU" not in s.receivers
               and s.sender != "TCU"]
     expected = sum(math.ceil(ticks / codec.every(m)) for m in others)
     # plus, on a loaded machine, phase A of the first tick re-sent while the nodes join (the same frames again)

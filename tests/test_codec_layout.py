@@ -113,3 +113,12 @@ def test_a_nodes_frame_is_the_rules_then_cantools_then_the_crc(data):
     if spec.data_id is not None:
         raw = bytes((profile2_crc(raw, spec.data_ids[counter & 0xF]),)) + raw[1:]
     assert CODEC.encode(spec.name, values, counter, strict=False) == raw
+
+
+def test_a_message_without_signals_decodes_as_cantools_does():
+    import cantools
+    empty = cantools.database.can.Message(frame_id=0x700, name="Empty", length=2, signals=[])
+    layout = _Layout.of(empty)
+    assert layout is not None
+    assert layout.decode(b"\x00\x00") == empty.decode_simple(b"\x00\x00", decode_choices=False, scaling=True) == {}
+    assert layout.encode_frame({}, 0) == empty.encode({}, scaling=True, strict=False)

@@ -64,3 +64,20 @@ def test_nothing_is_sent_without_a_stream_and_rx_counts_are_rows():
     r.flush()
     assert r.got["/run/rx/ECM/ok"] == [(0.1, 3.0)] and r.got["/run/rx/ECM/crc"] == [(0.1, 1.0)]
     assert len([p for p in r.got if p.startswith("/run/rx/ECM/")]) == len(c.as_dict())
+
+
+def test_a_row_path_that_also_gets_scalars_keeps_every_sample_and_a_short_row_is_refused():
+    import pytest
+
+    r = Captured()
+    paths = ("/x/a", "/x/b")
+    r.row(0.0, paths, (1, 2.0))
+    r.scalar("/x/a", 0.005, 9.0)
+    r.row(0.01, paths, [3.0, 4])  # any sequence: kept as it was when recorded
+    r.flush()
+    assert sorted(r.got["/run/x/a"]) == [(0.0, 1.0), (0.005, 9.0), (0.01, 3.0)]
+    assert r.got["/run/x/b"] == [(0.0, 2.0), (0.01, 4.0)] and r.sent == 5
+    with pytest.raises(ValueError, match="expected 2 values"):
+        r.row(0.02, paths, (1.0,))
+    r.flush()
+    assert r.sent == 5  # the refused row recorded nothing

@@ -14,7 +14,8 @@ from ecu_emulators.lockstep import stepping_nodes
 
 # DESIGN.md section 3: the contract outside tools rely on
 MATRIX = {
-    0x100: ("TCU_EngineRequest", "TCU", {"AccelPedalRequest", "EngineTorqueRef", "LaunchPhase", "SafeStateCause"}),
+    0x100: ("TCU_EngineRequest", "TCU", {"AccelPedalRequest", "EngineTorqueRef", "LaunchPhase", "SafeStateCause",
+                                         "FadeWarning", "LaunchInhibited"}),
     0x101: ("TCU_ClutchRequest", "TCU", {"ThrowoutPosRequest", "ClutchTorqueRef"}),
     0x102: ("TCU_MotorRequest", "TCU", {"MotorTorqueRequest", "MotorEnable"}),
     0x103: ("TCU_Status", "TCU", {"ClutchTempEstimate", "EmAssistActive", "EmAssistLimited", "MpcSolveTime", "MpcStatus",
@@ -45,9 +46,16 @@ MANAGEMENT = {0x6F0: ("SEC_FvChallenge", "Challenge"), 0x6F1: ("TCU_FvSync", "Fv
               0x6F3: ("CLU_FvSync", "FvSync"), 0x6F4: ("INV_FvSync", "FvSync"), 0x6F5: ("VEH_FvSync", "FvSync"),
               0x6F6: ("BMS_FvSync", "FvSync")}
 
-#: UDS on ISO-TP (issue 25): OBD's functional id and the transmission's physical pair, classic 8-byte frames
+#: UDS on ISO-TP (issue 25): OBD's functional id and the transmission's physical pair, classic 8-byte frames; the
+#: emulated ECUs' pairs beside it (OBD's engine pair 0x7E0/0x7E8 for the ECM), each response its request + 8
 DIAG = {0x7DF: ("DIAG_Functional", "Functional"), 0x7E1: ("TCU_DiagRequest", "Request"),
-        0x7E9: ("TCU_DiagResponse", "Response")}
+        0x7E9: ("TCU_DiagResponse", "Response"), 0x7E0: ("ECM_DiagRequest", "Request"),
+        0x7E8: ("ECM_DiagResponse", "Response"), 0x7E2: ("INV_DiagRequest", "Request"),
+        0x7EA: ("INV_DiagResponse", "Response"), 0x7E3: ("BMS_DiagRequest", "Request"),
+        0x7EB: ("BMS_DiagResponse", "Response"), 0x7E4: ("CLU_DiagRequest", "Request"),
+        0x7EC: ("CLU_DiagResponse", "Response")}
+#: the node each diagnostic pair belongs to
+DIAG_NODES = {"TCU": "TCU", "ECM": "ECM", "INV": "EM_INV", "BMS": "BMS", "CLU": "CLUTCH_ACT"}
 
 
 def test_matrix_is_design_section_4():
@@ -100,9 +108,14 @@ def test_hil_frames_never_addressed_to_the_tcu():
     sync = codec.db.get_message_by_name("HIL_Sync")
     assert "TCU" not in sync.get_signal_by_name("SimTick").receivers
     assert "TCU" not in stepping_nodes(codec) and stepping_nodes(codec) < codec.by_name["HIL_Sync"].receivers
-    # its diagnostics apart from the application's messages, and answered by no other node
-    assert {r: s.name for r, s in codec.diagnostics("TCU").items()} == {r: n for n, r in DIAG.values()}
-    assert all(codec.diagnostics(n) == {} for n in ("ECM", "CLUTCH_ACT", "EM_INV", "PLANT", "BMS"))
+    # its diagnostics apart from the application's messages; each ECU its own pair and the functional id, the
+    # plant (no ECU of the car) none
+    for prefix, node in DIAG_NODES.items():
+        assert {r: s.name for r, s in codec.diagnostics(node).items()} == {
+            r: n for n, r in DIAG.values() if n.startswith(prefix + "_") or r == "Functional"}
+        roles = codec.diagnostics(node)
+        assert roles["Response"].frame_id == roles["Request"].frame_id + 8 and roles["Response"].sender == node
+    assert codec.diagnostics("PLANT") == {}
 
 
 def test_canmatrix_reads_the_same_matrix():
@@ -163,3 +176,20 @@ def test_bus_load_under_40_percent_at_500_kbit():
     assert bus_load(codec, secoc=True, data_bps=500_000) > 0.40
     # a tester's ISO-TP frames are classic 8-byte frames, with SecOC too: 30 a second of 135 bits
     assert bus_load(codec, secoc=True, diag_frames_per_s=30.0) - on == pytest.approx(30 * 135 / 500e3)
+
+
+def test_busload_counts_a_tester_polling_every_ecu_that_answers(capsys):
+    """``python -m dbc.busload``: the tester's rows, for the TCU alone and for each ECU the DBC gives a diagnostic
+    response (the TCU and the four emulated ECUs), 30 classic frames a second each."""
+    from dbc.busload import TESTER_FRAMES_PER_S, main
+
+    codec = Codec()
+    assert main([]) == 0
+    out = capsys.readouterr().out
+    ecus = sorted(s.sender for s in codec.by_name.values() if s.diag == "Response")
+    assert ecus == ["BMS", "CLUTCH_ACT", "ECM", "EM_INV", "TCU"]
+    n, d = bitrates(codec)
+    for label, k in (("a tester polling at 10 Hz", 1), (f"polling each of the {len(ecus)} ECUs that answer", len(ecus))):
+        worst = bus_load(codec, True, False, True, n, d, diag_frames_per_s=TESTER_FRAMES_PER_S * k)
+        (line,) = [ln for ln in out.splitlines() if label in ln]
+        assert f"{100 * worst:5.1f} %" in line

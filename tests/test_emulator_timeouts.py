@@ -95,7 +95,8 @@ def test_engine_falls_back_to_idle_when_its_request_is_lost(rig):
     for k in range(1, 200):
         tester.send(crank(150.0))
         tick(ecm, tester, k, ("TCU_EngineRequest", {"AccelPedalRequest": 60.0, "EngineTorqueRef": 150.0,
-                                                    "LaunchPhase": 1, "SafeStateCause": 0}), tx)
+                                                    "LaunchPhase": 1, "SafeStateCause": 0, "FadeWarning": 0,
+                                                    "LaunchInhibited": 0}), tx)
     assert ecm.model.out.pedal_pct == pytest.approx(60.0)
     for k in range(200, 210):
         tester.send(crank(150.0))

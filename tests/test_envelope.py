@@ -108,16 +108,37 @@ _PI_FLAT_HOT = {'offset.CLU_Status.ThrowoutPosActual': 0.186, 'thermal.alpha_4':
                 'offset.VEH_Speeds.WheelSpeed': 0.05, 'offset.VEH_RoadLoad.RoadLoadTorque': 0.003}
 
 
+#: a heavy car (1838 kg) on 13.7 deg with the clutch at 225 degC, ICE, under the PI law: it locks up 4.41 s
+#: after the launch request, comfortably, inside the constraints (the MPC: 2.67 s); found by a random draw
+#: when the PI law had the MPC's 4.5 s run
+_PI_HEAVY_STEEP_HOT = {
+    'offset.VEH_Speeds.WheelSpeed': 0.0307, 'offset.ECM_Status.EngineTorqueActual': 0.001, 'thermal.alpha_7': 0.2,
+    'thermal.alpha_6': 0.308, 'offset.ECM_Status.EngineSpeed': 0.0076, 'road.m': 0.7686,
+    'offset.CLU_Status.ThrowoutPosActual': 0.763, 'thermal.alpha_4': 0.3333, 'inverter.tau_m': 0.1715,
+    'engine.tau_tb': 0.9257, 'thermal.alpha_1': 0.532, 'theta_0_C': 0.9317, 'full_load_scale': 0.9393,
+    'thermal.alpha_5': 0.384, 'thermal.alpha_8': 0.1775, 'thermal.alpha_9': 0.0307, 'kiss_shift_mm': 0.2256,
+    'offset.VEH_Speeds.ClutchSpeed': 0.4283, 'thermal.alpha_2': 0.565, 'thermal.alpha_3': 0.28,
+    'offset.VEH_RoadLoad.RoadLoadTorque': 0.004, 'clutch_actuator.tau_c': 0.9516, 'clutch.F_max': 0.3548,
+    'offset.INV_Status.MotorTorqueActual': 0.588, 'friction_scale': 0.4306, 'engine.T_NA': 0.5902,
+    'slope_deg': 0.913, 'driveline.J_ef': 0.5796}
+#: each law's run, s (the launch request at 0.2 s): the envelope campaign's lock-up after the request is at
+#: most 3.00 s under the MPC and 6.56 s under the conventional PI law, slower in the heavy, steep, hot
+#: corner (docs/campaigns/envelope.md)
+RUN_S = {"mpc": 4.5, "pi": 7.0}
+
+
 @settings(max_examples=10, deadline=None)
 @example(u=_PI_FLAT_HOT, mode="ice", controller="pi")
+@example(u=_PI_HEAVY_STEEP_HOT, mode="ice", controller="pi")
 @given(u=st.fixed_dictionaries({n: st.floats(0.001, 0.999) for n in VARY}), mode=st.sampled_from(["ice", "hev"]),
        controller=st.sampled_from(["mpc", "pi"]))
+@pytest.mark.slow
 def test_a_healthy_car_anywhere_in_the_envelope_trips_no_check_and_locks_up_comfortably(u, mode, controller):
     """Any car of the envelope (every range at once: engine, clutch, actuators, mass, slope, the clutch's
     temperature, the thermal alphas, the sensors' biases): no plausibility check trips, the launch locks up
     without stalling, inside (7)-(11), with the comfort of item 4 (jerk <= 10 m/s^3, lurch <= 0.1 m/s^2)."""
     values = {n: d.ppf(u[n], INPUTS.variables[n].nominal(INPUTS, INPUTS.scenario("paper-2"))) for n, d in VARY.items()}
-    launch = build_launch(_task(values, mode, controller))
+    launch = build_launch(_task(values, mode, controller, duration_s=RUN_S[controller]))
     s = launch.run()
     assert not [c.plausibility_faults for c in launch.commands if c is not None and c.plausibility_faults]
     assert s["failure"] is None and s["lockup_time_s"] is not None, s["failure"]

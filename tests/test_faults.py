@@ -8,6 +8,7 @@ from cantools.autosar.end_to_end import compute_profile2_crc
 from dbc.codec import Codec
 from dbc.config import ConfigError
 from hil_bench.fault_report import CASES, EM_OFF, SAFE_STATE, run_case, table_row
+from ecu_emulators.diag import emulator_dtc_table
 from tcu.diag.dtc import TFSLC, load_dtc_table
 from ecu_emulators.faults import parse_fault
 from hil_bench.launch import LaunchRun
@@ -88,6 +89,11 @@ def test_fault_reaction(case):
         # (delay:ECM_Status 20 ms: the late frames fail SecOC's freshness window, counted as auth events)
         assert all(m.startswith("security:") for m in failed), (failed, summary)
         assert not failed or summary["tcu_rx_dropped"] > 0, (failed, summary)
+    # the emulated ECUs' memories: a fault bit stuck set sets that ECU's documented DTC (its own diagnosis), and
+    # nothing else sets any
+    ecu_monitors = {f"0x{d.code:06X}": d.monitor for d in emulator_dtc_table(Codec()).dtcs}
+    ecu_failed = {ecu_monitors[d["code"]] for found in r["ecu_dtcs"].values() for d in found if d["status"] & TFSLC}
+    assert ecu_failed == set(case.ecu_dtc_monitors), (ecu_failed, summary)
     if case.spec.startswith("babble"):
         # every foreign frame was on the bus; the TCU's acceptance filter (inproc applies it on delivery,
         # as a CAN controller does) kept them all out of its receive path
@@ -189,6 +195,7 @@ def test_an_offset_ramped_in_at_a_slew_rate_moves_the_signal_no_faster():
 
 @pytest.mark.parametrize("scenario", ["paper-1", "paper-2"])
 @pytest.mark.parametrize("kind", ["drop", "corrupt-crc"])
+@pytest.mark.slow
 def test_safe_state_never_lets_the_engine_below_no_kill_for_want_of_its_speed(scenario, kind):
     """Issue 24: with ECM_Status lost or bad mid-launch, SafeState took the pedal to 0 and held (uphill) or opened
     (flat) the clutch: the clutch dragged the idling engine down, to 63 rad/s under the PI law (12 of 80 such runs
@@ -207,3 +214,13 @@ def test_safe_state_never_lets_the_engine_below_no_kill_for_want_of_its_speed(sc
                 worst.append((s["omega_e_min_rad_s"], mode, law, t0))
     assert min(worst)[0] >= no_kill, min(worst)
     print(f"\n{scenario} {kind}:ECM_Status: omega_e min {min(worst)}")
+
+
+def test_a_plant_dead_from_the_start_is_a_run_without_a_launch_not_a_crash():
+    """The TCU never steps (no VEH_Speeds, no DRV_Request): the run records no command and ends, not launched."""
+    run = LaunchRun(get_scenario("paper-2"), "hev", VEHICLE, TCU, faults=(parse_fault("die:plant", Codec()),),
+                    duration_s=0.5)
+    summary = run.run()
+    assert run.commands and all(c is None for c in run.commands)
+    assert summary["lockup_time_s"] is None
+    assert not any(n.startswith("TCU_") for _, n, _ in run.frames)

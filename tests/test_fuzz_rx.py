@@ -67,7 +67,7 @@ def test_arbitrary_frames_never_raise_and_are_all_counted(kind, secoc, batch):
             sent += 1
         node.poll()
         c = node.rx.counts
-        # the TCU's diagnostic frames (a tester's ISO-TP on its request ids) are counted by its diagnostics
+        # a diagnostic frame (a tester's ISO-TP on the node's request ids) is counted by its diagnostics (TCU, ECUs)
         diag = getattr(getattr(node, "diag", None), "frames_in", 0)
         assert c.ok + c.invalid + c.repeat + c.secoc + node.ignored + diag == sent
         if c.ok == 0:  # nothing valid arrived: nothing may have changed

@@ -41,6 +41,20 @@ def read_scalars(rrd, entity):
     return sorted(out)
 
 
+def blueprint_views(rrd) -> dict[str, list[str]]:
+    """The blueprint of a .rrd file, via Rerun's own reader: each view's name and the entities it shows."""
+    reader = RrdReader(rrd)
+    (store,) = reader.blueprints()
+    names, queries = {}, {}
+    for chunk in reader.stream(store=store):
+        rb = chunk.to_record_batch()
+        if "ViewBlueprint:display_name" in rb.schema.names:
+            names[chunk.entity_path] = rb.column("ViewBlueprint:display_name").to_pylist()[-1][0]
+        if "ViewContents:query" in rb.schema.names:
+            queries[chunk.entity_path.rsplit("/", 1)[0]] = rb.column("ViewContents:query").to_pylist()[-1]
+    return {name: queries.get(view, []) for view, name in names.items()}
+
+
 @pytest.fixture(scope="module")
 def cli_run(tmp_path_factory):
     d = tmp_path_factory.mktemp("hil")
@@ -143,7 +157,7 @@ def test_the_battery_and_em_fields_come_off_the_bus_and_the_table_and_its_tab_sh
                                         f"{hev['battery_energy_Wh']:.2f}", f"{hev['pack_voltage_min_V']:.1f}",
                                         f"{hev['pack_current_max_A']:.0f}", f"{hev['em_winding_peak_C']:.1f}", "0.00"]
     # the blueprint's battery & EM tab: entities the recording holds
-    from hil_bench.blueprint import launch_blueprint
+    from dbc.blueprint import launch_blueprint
 
     (tab,) = [t for t in launch_blueprint([("paper-2", "ice"), ("paper-2", "hev")]).root_container.contents
               if t.name == "battery & EM"]
@@ -187,6 +201,7 @@ def test_paper1_em_switch_on_and_lower_peak():
         assert run["omega_e_min_rad_s"] >= 80.0 and run["lockup_time_s"] is not None
 
 
+@pytest.mark.slow
 def test_figures_writes_the_papers_six_figures(tmp_path):
     """``--figures DIR``: Figs. 4-9 of [P19] as six non-empty PNG files, listed on stderr."""
     env = {**os.environ, "RERUN_TELEMETRY_ENABLED": "false"}
@@ -235,6 +250,7 @@ def test_a_launch_that_does_not_lock_up_within_its_scenario_fails_and_says_why(t
     assert all(run["failure"].startswith("no lock-up") and run["final_phase"] == "Slipping" for run in doc["runs"])
 
 
+@pytest.mark.slow
 def test_a_run_too_short_to_lock_up_fails_and_says_why(tmp_path):
     """--duration 1.0 is too short for paper-2 to lock up: the run failed (status 1), with the reason,
     and no percentage."""
@@ -244,6 +260,7 @@ def test_a_run_too_short_to_lock_up_fails_and_says_why(tmp_path):
     assert "paper-2: no comparison: the ICE and the HEV runs did not lock up   [P19]" in r.stdout  # no % of ours
 
 
+@pytest.mark.slow
 def test_no_save_writes_no_recording_and_scenarios_go_comma_separated(tmp_path):
     """Issue 23: every hil-launch overwrote launch.rrd, and --scenario took one name or all (hil-sweep a list)."""
     env = {**os.environ, "RERUN_TELEMETRY_ENABLED": "false"}
@@ -262,6 +279,7 @@ def test_no_save_writes_no_recording_and_scenarios_go_comma_separated(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.json"]
 
 
+@pytest.mark.slow
 def test_the_steps_whose_qp_was_not_solved_are_counted_from_the_bus(tmp_path):
     """mpc_not_solved counts the TCU_Status frames with MpcStatus MaxIterReached or Failed: none in a default
     launch; an engine speed reported above its 500 rad/s limit makes one QP infeasible before SafeState."""
@@ -288,6 +306,7 @@ def test_a_fault_that_takes_the_tcu_to_safe_state_is_reported_with_its_cause_and
     assert f"paper-2 mpc hev: SafeState at {run['safe_state_time_s']:.2f} s: gear_speeds" in r.stdout
 
 
+@pytest.mark.slow
 def test_a_fault_on_a_battery_signal_switches_the_em_off_and_the_launch_goes_on(tmp_path):
     """--fault targets the BMS's and the inverter's new signals: a state of charge 10 % high at 1.0 s is seen
     against the integrated current, the EM goes off for the launch, which locks up as ICE would (exit 0)."""

@@ -82,6 +82,13 @@ TCU_CASES = [
     ("an all-zero torque map", zeros(TCU_TEXT, "engine_map", "T_fl"), r"\[engine_map\]\.T_fl"),
     ("a limit the DBC cannot carry", set_value(TCU_TEXT, "limits", "T_m_max", "150.0"), r"\[limits\]\.T_m_max"),
     ("nan", set_value(TCU_TEXT, "observer", "alpha_1", "nan"), r"\[observer\]\.alpha_1"),
+    # a warned launch's set points (t_lock x t_lock_factor) shorter than the MPC's horizon p Ts = 0.25 s
+    ("a warned lock-up before the horizon", set_value(TCU_TEXT, "fade", "t_lock_factor", "0.06"),
+     r"\[fade\]\.t_lock_factor"),
+    ("t_lock_factor = 0", set_value(TCU_TEXT, "fade", "t_lock_factor", "0.0"), r"\[fade\]\.t_lock_factor"),
+    ("t_lock_factor = 1.5", set_value(TCU_TEXT, "fade", "t_lock_factor", "1.5"), r"\[fade\]\.t_lock_factor"),
+    ("shift = 0.5", set_value(TCU_TEXT, "fade", "shift", "0.5"), r"\[fade\]\.shift"),
+    ("shift = 2", set_value(TCU_TEXT, "fade", "shift", "2"), r"\[fade\]\.shift"),
 ]
 VEHICLE_CASES = [
     ("an unsorted engine map", swap_first_two(VEHICLE_TEXT, "engine", "omega_map"), r"\[engine\]\.omega_map"),
@@ -171,9 +178,11 @@ def test_theta_0_nan_is_refused(capsys):
 
 
 def test_a_horizon_that_cannot_fit_the_period_is_refused_at_start_up(tmp_path, capsys):
-    # p = 250, m = 100 passes the file's checks (eq. (12), p Ts <= t_lock) but its QP takes ~25 ms a step
+    # p = 250, m = 100 passes the file's checks (eq. (12), p Ts <= t_lock; with the warned launch's t_lock_factor 1,
+    # the 1.95 s of the shipped 0.75 being shorter than the 2.5 s horizon) but its QP takes ~25 ms a step
     path = tmp_path / "tcu.toml"
-    path.write_text(set_value(set_value(TCU_TEXT, "mpc", "p", "250"), "mpc", "m", "100"))
+    path.write_text(set_value(set_value(set_value(TCU_TEXT, "mpc", "p", "250"), "mpc", "m", "100"),
+                              "fade", "t_lock_factor", "1.0"))
     load_tcu_params(path)  # accepted by the loader
     status, err = _run(tcu_main, ["--params", str(path)], capsys)
     _refused(status, err, path, r"\[mpc\]\.p, \[mpc\]\.m: expected a control step that fits the 10 ms period")
@@ -225,6 +234,7 @@ DBC_CASES = [("tcu", d) for d in BAD_DBC] + [(p, d) for p in ("python -m ecu_emu
 
 
 @pytest.mark.parametrize("prog,dbc", DBC_CASES)
+@pytest.mark.slow
 def test_a_missing_or_corrupt_dbc_is_refused_by_every_program(tmp_path, prog, dbc):
     """The installed DBC replaced (each program reads it at import or at start): status 2, the file named."""
     path = tmp_path / "launch_hil.dbc"
@@ -437,6 +447,7 @@ def _one_line_refusal(r: subprocess.CompletedProcess, path, what: str) -> None:
 
 
 @pytest.mark.parametrize("prog,option,text", FILE_OPTIONS, ids=[f"{p} {o or 'SPEC'}" for p, o, _ in FILE_OPTIONS])
+@pytest.mark.slow
 def test_a_file_that_is_not_utf8_is_refused_in_one_line_naming_it(tmp_path, prog, option, text):
     """A byte that is not UTF-8 (a Latin-1 'é' in a comment) in a file that is otherwise the shipped one: a
     UnicodeDecodeError traceback, status 1, before; now one line with the file and the byte, status 2."""
@@ -455,6 +466,7 @@ def test_dev_zero_as_the_key_file_is_refused_at_once(tmp_path, prog):
 
 
 @pytest.mark.parametrize("prog,option", [(p, o) for p, o, _ in FILE_OPTIONS if o is not None] + [("hil-sweep", None)])
+@pytest.mark.slow
 def test_a_fifo_is_refused_at_once_not_waited_on(tmp_path, prog, option):
     """A FIFO with no writer blocked the program in open() for ever, silently."""
     fifo = tmp_path / "pipe.toml"
@@ -463,6 +475,7 @@ def test_a_fifo_is_refused_at_once_not_waited_on(tmp_path, prog, option):
     _one_line_refusal(r, fifo, "a FIFO, expected a regular file")
 
 
+@pytest.mark.slow
 def test_a_fifo_or_a_device_as_the_dbc_is_refused(tmp_path):
     fifo = tmp_path / "launch_hil.dbc"
     os.mkfifo(fifo)

@@ -174,3 +174,32 @@ def test_the_launch_on_inproc_is_the_launch_on_virtual_frame_for_frame():
     # the TCU's acceptance filter keeps HIL_* out of its queue on inproc; on virtual it drops them itself
     assert i.tcu.ignored == 0 < v.tcu.ignored
     assert i.tcu.rx.counts == v.tcu.rx.counts
+
+
+def test_who_gets_a_frame_follows_the_buses_and_filters_of_the_moment(buses):
+    """A sender's receivers of an id are worked out once (its route): a bus opened later, new filters and a bus
+    shut down must each change who gets the next frame of that id (a stale route fails here)."""
+    a, b = buses(), buses()
+    a.send(_msg(0x123, 1))
+    assert b.recv(0).data == bytearray([1])
+    b.set_filters([{"can_id": 0x200, "can_mask": 0x7FF, "extended": False}])  # 0x123 no longer passes at b
+    a.send(_msg(0x123, 2))
+    assert b.recv(0) is None
+    c = buses()  # opened after the route was worked out
+    b.set_filters(None)
+    a.send(_msg(0x123, 4))
+    assert b.recv(0).data == bytearray([4]) and c.recv(0).data == bytearray([4])
+    c.shutdown()
+    a.send(_msg(0x123, 3))
+    assert b.recv(0).data == bytearray([3]) and not c._queue  # nothing queued for a bus that is gone
+
+
+def test_send_frame_delivers_what_send_of_the_same_message_does(buses):
+    a, b = buses(preserve_timestamps=True), buses()
+    a.send(can.Message(arbitration_id=0x6F0, data=bytes(range(12)), is_extended_id=False, is_fd=True,
+                       bitrate_switch=True, timestamp=1.5))
+    a.send_frame(0x6F0, bytes(range(12)), True, True, 1.5)
+    sent, framed = b.recv(0), b.recv(0)
+    fields = [f for f in can.Message.__slots__ if f != "__weakref__"]
+    assert {f: getattr(framed, f) for f in fields} == {f: getattr(sent, f) for f in fields}
+    assert type(framed.data) is bytearray and framed is not sent

@@ -97,6 +97,17 @@ def test_registry_matches_the_vehicle_file_and_its_dataclass():
     assert {n.params_field for n in NODES} == {f.name for f in dataclasses.fields(VehicleParams)}
 
 
+def test_the_type_checkers_vehicle_params_are_the_registrys():
+    """ecu_emulators/params.py declares VehicleParams for mypy (under TYPE_CHECKING), which cannot follow
+    make_dataclass: its fields and their types are the registry's, in order."""
+    tree = ast.parse((ROOT / "ecu_emulators" / "params.py").read_text())
+    declared = next(n for n in ast.walk(tree) if isinstance(n, ast.ClassDef) and n.name == "VehicleParams")
+    fields = [(a.target.id, ast.unparse(a.annotation)) for a in declared.body
+              if isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name)]
+    assert fields == [(n.params_field, n.params_type.__name__) for n in NODES]
+    assert [f.name for f in dataclasses.fields(VehicleParams)] == [n.params_field for n in NODES]
+
+
 # --- every message and signal name an emulator adapter uses is the DBC's --------------------------
 
 def adapter_uses(path: Path) -> tuple[str | None, list[tuple[str, str, tuple[str, ...]]]]:

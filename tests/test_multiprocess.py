@@ -20,6 +20,8 @@ from tcu.params import load_tcu_params
 from netns import run_in_netns
 from test_hil_launch import read_scalars
 
+pytestmark = pytest.mark.slow  # whole programs, campaigns or benchmarks: pyproject.toml's markers
+
 TCU = "$PY -m tcu $BUS --mode hev --theta-0 210"
 EMU = "$PY -m ecu_emulators $BUS --scenario paper-2"
 
@@ -96,6 +98,34 @@ def check_real_time_run(tmp_path, r):
     assert n > sum(350 / codec.every(m) for m in periodic)  # 3.5 s of every message on its cycle time
 
 
+@pytest.mark.realtime
+def test_real_time_emulators_end_a_stop_and_go_cycle_when_its_driver_is_done(tmp_path):
+    """``python -m ecu_emulators --realtime`` with a stop-and-go scenario (two launches, 3 s gaps, ~19 s) and the
+    TCU beside it: the emulators end the run 2 s after the last stop, not at the 60 s of --duration."""
+    from test_stop_and_go import _short_cycle
+
+    short = _short_cycle(tmp_path, 2)
+
+    def check(d, r):
+        doc = json.loads((d / "emu.json").read_text())
+        (run,) = doc["runs"]
+        assert doc["complete"] is True and doc["status"] == 0, r.stderr
+        assert [x["launch"] for x in run["launches"]] == [1, 2] and run["failure"] is None, run["launches"]
+        assert all(x["lockup_time_s"] is not None for x in run["launches"])
+        assert 12.0 < run["duration_s"] < 30.0, run["duration_s"]  # the cycle's end, not the duration's
+        steps = [float(m.group(1)) for m in re.finditer(r"t=\s*([\d.]+)/60 s", r.stderr)]
+        assert steps and max(steps) < 30.0, r.stderr
+
+    real_time(tmp_path, f"""
+        $PY -m tcu $BUS --mode hev --theta-0 120 --scenario stop-and-go 2> tcu.err & T=$!
+        sleep 1
+        $PY -m ecu_emulators $BUS --scenarios {short} --scenario stop-and-go --mode hev --realtime --duration 60 \\
+            --json emu.json 2> emu.err || echo $? > emu.rc
+        stop $T tcu.err; wait $T || test $? -eq 143
+        cat emu.err tcu.err >&2
+    """, check, run_end_s=17.0)
+
+
 def test_lockstep_across_processes_gives_the_in_process_summary_under_spoofed_syncs(tmp_path):
     """The issue's lockstep attack: after every HIL_Sync, five forged ones with the next SimTick (E2E valid,
     authenticator guessed). Every emulator rejects them: the result is the in-process one to the last digit."""
@@ -138,9 +168,9 @@ def test_sigterm_mid_launch_leaves_a_complete_recording_and_trace(tmp_path):
 def check_sigterm_run(tmp_path, r):
     assert "interrupted (SIGTERM): stopping cleanly" in r.stderr
     assert "emulators exited with 143" in r.stderr  # the one convention of dbc/cli.py: 128 + SIGTERM
-    theta = read_scalars(str(tmp_path / "emu.rrd"), "/plant/theta_cm")
+    theta = read_scalars(str(tmp_path / "emu.rrd"), "/paper-2/hev/plant/theta_cm")
     assert len(theta) > 100 and 1.0 < theta[-1][0] < 30.0
-    est = read_scalars(str(tmp_path / "tcu.rrd"), "/tcu/theta_cm_hat")
+    est = read_scalars(str(tmp_path / "tcu.rrd"), "/paper-2/hev/tcu/theta_cm_hat")
     assert len(est) > 100
     frames = list(can.LogReader(str(tmp_path / "trace.blf")))
     assert frames and frames[-1].timestamp - frames[0].timestamp > 1.5

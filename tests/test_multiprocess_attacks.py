@@ -20,6 +20,8 @@ from tcu.params import load_tcu_params
 from netns import run_in_netns
 from test_multiprocess import ATTEMPTS, EMU, TCU, RetriedOnPlatformStall, figures, real_time
 
+pytestmark = pytest.mark.slow  # whole programs, campaigns or benchmarks: pyproject.toml's markers
+
 ATTACKER = f"$PY {Path(__file__).with_name('udp_attacker.py')}"
 CHALLENGE_ID = Codec().by_name["SEC_FvChallenge"].frame_id
 

@@ -48,7 +48,8 @@ class OpenLoopTester:
         x = 9.5 if not launched else max(0.0, X_START_MM * (1 - (t - self.launch_time_s) / RAMP_S))
         for name, values in (
             ("TCU_EngineRequest", {"AccelPedalRequest": PEDAL_PCT if launched else 0.0, "EngineTorqueRef": 0.0,
-                                   "LaunchPhase": 1 if launched else 0, "SafeStateCause": 0}),
+                                   "LaunchPhase": 1 if launched else 0, "SafeStateCause": 0,
+                                   "FadeWarning": 0, "LaunchInhibited": 0}),
             ("TCU_ClutchRequest", {"ThrowoutPosRequest": x, "ClutchTorqueRef": 0.0}),
             ("TCU_MotorRequest", {"MotorTorqueRequest": 0.0, "MotorEnable": 0}),
         ):

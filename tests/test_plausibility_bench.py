@@ -21,7 +21,8 @@ from tcu.params import load_tcu_params
 from test_faults import LOCKED_SLIP_BOUND_TICKS, OMEGA_STALL, locked_with_slip_ticks
 
 VEHICLE, TCU = load_vehicle(), load_tcu_params()
-SCENARIOS = load_scenarios()
+#: the single launches (a stop-and-go cycle of ``n_launches`` is its own test, tests/test_stop_and_go.py)
+SCENARIOS = {n: s for n, s in load_scenarios().items() if not s.cycle}
 EPS_LOCK = TCU.launch.eps_lock
 FROZEN_S = TCU.plausibility.frozen_window
 #: the clutch actuator's top speed, mm/s: its lag on a full-stroke step starts at x_max / tau_c
@@ -53,6 +54,7 @@ def test_no_check_trips_on_a_healthy_launch(scenario, mode, controller, skew):
 @pytest.mark.parametrize("controller", ["mpc", "pi"])
 @pytest.mark.parametrize("battery", [dict(soc_0_pct=40.0), dict(soc_0_pct=30.0), dict(soc_0_pct=25.0),
                                      dict(theta_w_0_C=150.0), dict(theta_w_0_C=165.0)], ids=str)
+@pytest.mark.slow
 def test_no_battery_check_trips_at_a_low_soc_or_a_hot_winding(battery, controller):
     """The trade-off's launches (issue 21): the assist cut by the SOC reserve or the winding's derating, the pack
     at a lower voltage; no check trips, the EM is never switched off."""
@@ -114,6 +116,7 @@ def stall_beyond_any_clutch_reaction(spec: str, scenario: str, mode: str, contro
 @example(spec="offset:CLU_Status.ThrowoutPosActual@1.0,offset=-2.000", scenario="paper-1", mode="ice", controller="pi")
 @example(spec="offset:CLU_Status.ThrowoutPosActual@0.9,offset=-3.0,slew=95", scenario="paper-1", mode="ice",
          controller="pi")  # a stall no clutch reaction saves (the test below)
+@pytest.mark.slow
 def test_a_random_sensor_or_actuator_fault_never_locks_up_with_slip_nor_stalls(spec, scenario, mode, controller):
     r = run_case(FaultCase(spec, "", "x"), VEHICLE, TCU, scenario, mode, controller)
     summary = {k: v for k, v in r.items() if k not in ("phases", "slip", "omega_e", "x_to")}

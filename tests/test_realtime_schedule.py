@@ -54,3 +54,13 @@ def test_each_task_starts_on_its_own_deadline_actuators_first():
     for n, st in stats.items():
         assert st.ticks == periods and min(st.lateness) >= 0.0, n  # never started before its deadline
     assert task_offset("ecm") < task_offset("clutch") < task_offset("inverter") < task_offset("plant")
+
+
+def test_the_loop_ends_after_the_period_its_until_turns_true():
+    """A stop-and-go cycle whose driver is done ends the real-time run (python -m ecu_emulators --realtime), not its
+    duration: the run stops after the period ``until`` first says True."""
+    log: list = []
+    nodes = {n: _Node(n, log) for n in NODE_NAMES}
+    per = len(NODE_NAMES)
+    periods = run_realtime(nodes, 10.0, dt=0.01, until=lambda: len(log) >= 3 * per)
+    assert periods == 3 and len(log) == 3 * per

@@ -146,3 +146,23 @@ def test_a_missing_or_corrupt_dbc_is_a_config_error_naming_the_file(tmp_path, co
     with pytest.raises(DbcError, match=match) as exc:
         load_database(str(path))
     assert str(path) in str(exc.value)
+
+
+def test_a_signal_without_a_range_is_a_dbc_error_naming_it(tmp_path):
+    bad = tmp_path / "bad.dbc"
+    line = ' SG_ ThrowoutPosRequest : 16|16@1+ (0.001,0) [0|9.5] "mm" CLUTCH_ACT'
+    text = DBC_PATH.read_text()
+    assert line in text
+    bad.write_text(text.replace(line, line.replace("[0|9.5]", "[0|0]")))  # cantools: no minimum, no maximum
+    with pytest.raises(DbcError, match=r"bad\.dbc: TCU_ClutchRequest\.ThrowoutPosRequest: expected a range"):
+        Codec(str(bad))
+
+
+def test_a_timeout_attribute_without_a_default_means_three_cycles(tmp_path):
+    text = DBC_PATH.read_text()
+    default = 'BA_DEF_DEF_ "RxTimeoutCycles" 3;\n'
+    assert default in text
+    path = tmp_path / "nodefault.dbc"
+    path.write_text(text.replace(default, ""))
+    assert {n: s.timeout_s for n, s in Codec(str(path)).by_name.items()} == {
+        n: s.timeout_s for n, s in Codec().by_name.items()}

@@ -419,14 +419,16 @@ def test_a_key_file_must_cover_the_messages_and_name_only_the_dbc_s(tmp_path):
 
 
 @pytest.mark.parametrize("prog", [["-m", "tcu"], ["-m", "hil_bench.hil_launch"]])
+@pytest.mark.slow
 def test_programs_refuse_a_bad_key_file_with_status_2(tmp_path, prog):
     f = tmp_path / "keys.toml"
     f.write_text("[keys]\nTCU = \"00112233445566778899aabbccddeeff\"\n")
     r = subprocess.run([sys.executable, *prog, "-i", "virtual", "--secoc-keys", str(f)], capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 2 and f"{f}: no key for" in r.stderr and "Traceback" not in r.stderr
-    r = subprocess.run([sys.executable, *prog, "--secoc-keys", str(f), "--no-secoc"], capture_output=True, text=True,
-                       timeout=60)
+    # on a bus that opens (a missing SocketCAN device is said first: dbc.busprobe.said_missing_socketcan)
+    r = subprocess.run([sys.executable, *prog, "-i", "virtual", "--secoc-keys", str(f), "--no-secoc"],
+                       capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "not allowed with argument" in r.stderr
 
 

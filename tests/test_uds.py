@@ -2,7 +2,6 @@
 negative responses, the fault memory as a tester reads it, the frames no other node counts as invalid."""
 from __future__ import annotations
 
-import threading
 import time
 import uuid
 
@@ -12,6 +11,7 @@ import udsoncan
 from udsoncan.exceptions import NegativeResponseException
 
 from dbc.codec import Codec
+from diag_harness import Served
 from hil_bench.diag import open_tester, read_dtcs
 from tcu.bus_io import BENCH_VIN, PART_NUMBER, TcuNode, bus_filter_kwargs
 from tcu.control.controller import TcuController
@@ -25,44 +25,22 @@ PARAMS = load_tcu_params()
 STEPS = 110
 
 
-class Driven:
+class Driven(Served):
     """A TCU alone on an inproc bus, its loop (frames, ISO-TP) run by a thread as ``tcu``'s own loop runs it."""
 
     def __init__(self, steps: int = STEPS, theta: float = 215.0, interface: str = "inproc") -> None:
         self.channel = f"uds-{uuid.uuid4().hex}"
-        self.bus = can.Bus(interface=interface, channel=self.channel, **bus_filter_kwargs(interface, CODEC))
-        self.node = TcuNode(self.bus, CODEC, TcuController(PARAMS, "hev", theta))
+        bus = can.Bus(interface=interface, channel=self.channel, **bus_filter_kwargs(interface, CODEC))
+        node = TcuNode(bus, CODEC, TcuController(PARAMS, "hev", theta))
         for _ in range(steps):
-            self.node.control_step()
-        self._stop = threading.Event()
-        self._lock = threading.Lock()
-        self.errors: list[BaseException] = []
-        self._th = threading.Thread(target=self._run, daemon=True)
-        self._th.start()
-
-    def _run(self) -> None:
-        try:
-            while not self._stop.is_set():
-                msg = self.bus.recv(0.001)
-                with self._lock:
-                    if msg is not None:
-                        self.node.on_frame(msg)
-                    if self.node.diag.busy:
-                        self.node.diag.process()
-        except BaseException as exc:  # the test fails on it
-            self.errors.append(exc)
+            node.control_step()
+        super().__init__(bus, node, node.diag)
 
     def steps(self, n: int) -> None:
         """``n`` control steps, between two frames of the loop (as a trigger frame would run them)."""
-        with self._lock:
+        with self.lock:
             for _ in range(n):
                 self.node.control_step()
-
-    def close(self) -> None:
-        self._stop.set()
-        self._th.join(5)
-        self.bus.shutdown()
-        assert not self.errors, self.errors
 
 
 @pytest.fixture

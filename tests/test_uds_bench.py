@@ -97,6 +97,7 @@ def test_a_healthy_launch_sets_no_dtc():
     assert summary["lockup_time_s"] is not None
 
 
+@pytest.mark.slow
 def test_hil_launch_reads_the_dtcs_and_two_runs_are_two_operation_cycles(tmp_path):
     """``hil-launch --fault``: the table's DTC column and each JSON run's ``dtcs`` as a tester read them at the run's
     end; with ``--tcu-state`` the fault memory goes from run to run, each an operation cycle: the gear check's DTC
@@ -124,6 +125,7 @@ def test_hil_launch_reads_the_dtcs_and_two_runs_are_two_operation_cycles(tmp_pat
 SESSION = Path(__file__).resolve().parent.parent / "docs" / "diagnostics_session.py"
 
 
+@pytest.mark.slow
 def test_a_tester_in_another_process_reads_the_tcu_across_processes(tmp_path):
     """udp_multicast in a private network namespace: the TCU and the emulators as processes (lockstep, the stuck
     wheel speed at 1.0 s), then the user's udsoncan session of docs/diagnostics.md in a third process."""

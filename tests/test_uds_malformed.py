@@ -11,6 +11,7 @@ import threading
 import uuid
 
 import can
+import pytest
 
 import tcu.__main__ as tcu_main
 from dbc.bus import open_bus
@@ -92,6 +93,7 @@ class Attacker:
             s(RESP, b"\x02\x7e\x00\xcc\xcc\xcc\xcc\xcc")
 
 
+@pytest.mark.slow
 def test_malformed_isotp_never_crashes_or_delays_the_tcu(capfd, tmp_path):
     results = {}
     for attacked in (False, True):

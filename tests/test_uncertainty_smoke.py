@@ -7,11 +7,15 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from dbc.summary import compare
 from ecu_emulators.params import load_sigmas, load_vehicle
 from ecu_emulators.scenario import get_scenario
 from hil_bench.launch import LaunchRun
 from tcu.params import load_tcu_params
+
+pytestmark = pytest.mark.slow  # whole programs, campaigns or benchmarks: pyproject.toml's markers
 
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "uncertainty.py"
 

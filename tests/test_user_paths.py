@@ -21,7 +21,7 @@ from hil_bench.launch import LaunchRun
 from tcu.params import load_tcu_params
 
 from netns import run_in_netns
-from test_hil_launch import read_scalars
+from test_hil_launch import blueprint_views, read_scalars
 
 VEHICLE, TCU = load_vehicle(), load_tcu_params()
 ENV = {**os.environ, "RERUN_TELEMETRY_ENABLED": "false"}
@@ -50,6 +50,7 @@ def verify_rrd(path) -> None:
 # --- traces -----------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("ext", FORMATS)
+@pytest.mark.slow
 def test_every_trace_format_reads_back_whole_with_a_channel_that_does_not_depend_on_the_run(tmp_path, ext):
     """20 short runs each (the channel of an in-process run used to come from a random channel name,
     which overflowed BLF's and MF4's channel fields about one run in four)."""
@@ -83,6 +84,9 @@ def test_an_in_process_trace_carries_simulated_time_from_the_run_start(tmp_path,
     span = frames[-1].timestamp - frames[0].timestamp
     assert span == pytest.approx(0.99, abs=1e-6)
     assert t0 - 1.0 <= frames[0].timestamp <= time.time()
+    asammdf = pytest.importorskip("asammdf")
+    start = asammdf.MDF(str(path)).header.start_time.timestamp()
+    assert start - 1e-6 <= frames[0].timestamp <= start + 0.1  # issue 23: it was 4.9 ms before the start
 
 
 def test_mf4_without_asammdf_is_refused_before_the_run(tmp_path):
@@ -130,6 +134,7 @@ def gone(pgid: int, within_s: float = 10.0) -> bool:
     return False
 
 
+@pytest.mark.slow
 def test_connect_streams_to_a_running_headless_viewer(tmp_path):
     port = free_port()
     # `rerun` is a Python script that runs the viewer binary as its child: stopping the script alone left the
@@ -175,6 +180,7 @@ def test_a_connect_url_that_is_not_one_is_a_usage_error(tmp_path, prog):
 # --- signals ----------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.slow
 def test_hil_launch_stopped_by_a_signal_keeps_what_finished(tmp_path, signum):
     """Long runs (30 s simulated each): stop during the second; the first's row, the table, the JSON,
     a recording Rerun verifies and complete traces stay; the status is 128 + the signal."""
@@ -201,6 +207,7 @@ def test_hil_launch_stopped_by_a_signal_keeps_what_finished(tmp_path, signum):
         == frames_in(3000)
 
 
+@pytest.mark.slow
 def test_emulators_killed_mid_run_leave_a_recording_trace_and_summary_up_to_the_last_flush(tmp_path):
     """SIGKILL runs nothing: what survives is what was flushed, every 0.2 s (recording, trace) and
     every 1 s (the --json summary) of simulated time. Lockstep against a TCU, across processes."""
@@ -219,7 +226,7 @@ def test_emulators_killed_mid_run_leave_a_recording_trace_and_summary_up_to_the_
     assert doc["complete"] is False and doc["runs"][0]["lockup_time_s"] is not None
     frames = list(can.LogReader(str(tmp_path / "trace.log")))
     assert frames[-1].timestamp - frames[0].timestamp >= 2.8  # the last 0.2 s flush before t = 3.0
-    theta = read_scalars(str(tmp_path / "emu.rrd"), "/plant/theta_cm")
+    theta = read_scalars(str(tmp_path / "emu.rrd"), "/paper-2/hev/plant/theta_cm")
     assert theta and theta[-1][0] >= 2.8  # the same flush: handed over in the loop, written by Rerun
 
 
@@ -264,6 +271,23 @@ def test_tcu_without_its_can_device_says_so_before_importing_python_can_or_itsel
     assert "ip link add dev vcan0 type vcan" in r.stderr and "Traceback" not in r.stderr
 
 
+@NO_VCAN0
+@pytest.mark.parametrize("prog", ["tcu", "ecu_emulators"])
+def test_python_m_without_the_can_device_says_so_before_importing_python_can(prog):
+    """The same for ``python -m tcu`` and ``python -m ecu_emulators`` (the README's way to start the
+    emulators): their ``__main__`` probes the device before its imports. ``-X importtime`` lists every
+    module imported: neither python-can nor the package's own modules are among them."""
+    env = {k: v for k, v in ENV.items() if k not in ("CAN_INTERFACE", "CAN_CHANNEL")}
+    r = subprocess.run([sys.executable, "-X", "importtime", "-m", prog, "--channel", "vcan0"],
+                       capture_output=True, text=True, timeout=60, env=env)
+    imported = {line.rsplit("|", 1)[-1].strip() for line in r.stderr.splitlines() if line.startswith("import time:")}
+    said = [line for line in r.stderr.splitlines() if not line.startswith("import time:")]
+    assert r.returncode == 2, r.stderr
+    assert said[0].startswith(f"{prog}: error: cannot open CAN interface 'socketcan' channel 'vcan0': "), said
+    assert "Traceback" not in r.stderr
+    assert "dbc.busprobe" in imported and not {"can", f"{prog}.params", "dbc.codec"} & imported, sorted(imported)
+
+
 def test_the_device_probe_leaves_every_other_bus_to_python_can(monkeypatch):
     from dbc.busprobe import missing_socketcan
     monkeypatch.delenv("CAN_INTERFACE", raising=False)
@@ -281,6 +305,7 @@ def test_the_device_probe_leaves_every_other_bus_to_python_can(monkeypatch):
 
 
 @pytest.mark.parametrize("prog", [["-m", "hil_bench.hil_launch"], ["-m", "tcu"], ["-m", "ecu_emulators"]])
+@pytest.mark.slow
 def test_version_and_help_without_markup(prog):
     v = subprocess.run([sys.executable, *prog, "--version"], capture_output=True, text=True, timeout=60, env=ENV)
     assert v.returncode == 0 and "mhev-launch-hil" in v.stdout
@@ -288,6 +313,7 @@ def test_version_and_help_without_markup(prog):
     assert h.returncode == 0 and "``" not in h.stdout and ":mod:" not in h.stdout and "exit status" in h.stdout
 
 
+@pytest.mark.slow
 def test_virtual_interface_still_runs_the_same_launch(tmp_path):
     a = hil_launch("--scenario", "paper-2", "--modes", "hev", "--json", "a.json", "--save", "", cwd=tmp_path)
     b = hil_launch("--scenario", "paper-2", "--modes", "hev", "--json", "b.json", "--save", "", "-i", "virtual",
@@ -296,6 +322,7 @@ def test_virtual_interface_still_runs_the_same_launch(tmp_path):
     assert json.loads((tmp_path / "a.json").read_text()) == json.loads((tmp_path / "b.json").read_text())
 
 
+@pytest.mark.slow
 def test_tcu_and_emulators_stopped_by_sigint_leave_complete_recordings(tmp_path):
     """Ctrl-C of each program of a lockstep run across processes: status 130, recordings Rerun
     verifies, the trace with its end block, the TCU's safe last word on the bus."""
@@ -312,6 +339,14 @@ def test_tcu_and_emulators_stopped_by_sigint_leave_complete_recordings(tmp_path)
     assert "tcu exited with 130" in r.stderr and "emulators exited with 130" in r.stderr, r.stderr
     for f in ("tcu.rrd", "emu.rrd"):
         verify_rrd(tmp_path / f)
+    # issue 23: separate processes record under the run's prefix, with the paper's blueprint, as hil-launch
+    # does: the emulators the bus and the plant, the TCU its internals, one figure across the two files
+    views = blueprint_views(str(tmp_path / "emu.rrd"))
+    assert views == blueprint_views(str(tmp_path / "tcu.rrd"))
+    figure = views["paper-2: clutch material temperature (Fig. 9)"]
+    assert figure == ["/paper-2/hev/plant/theta_cm", "/paper-2/hev/tcu/theta_cm_hat"]
+    assert read_scalars(str(tmp_path / "emu.rrd"), figure[0]) and read_scalars(str(tmp_path / "tcu.rrd"), figure[1])
+    assert read_scalars(str(tmp_path / "emu.rrd"), "/paper-2/hev/bus/ECM_Status/EngineSpeed")
     assert (tmp_path / "trace.asc").read_text().rstrip().endswith("End TriggerBlock")
     db = Codec().db
     motor = db.get_message_by_name("TCU_MotorRequest")

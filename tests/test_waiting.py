@@ -105,6 +105,7 @@ def test_real_time_emulators_say_which_inputs_they_miss(monkeypatch, open_virtua
      "ecu_emulators: lockstep tick 0 waits 2 s: TCU sent no TCU_ClutchRequest, TCU_EngineRequest, TCU_MotorRequest "
      "yet (gives up after 3 s), on virtual channel lonely"),
 ])
+@pytest.mark.slow
 def test_the_programs_alone_on_a_bus_say_what_they_wait_for(prog, argv, expect):
     p = subprocess.Popen([sys.executable, *argv], stderr=subprocess.PIPE, text=True)
     try:

@@ -89,7 +89,8 @@ def hill_holder(T_drive: float, omega_w: float, brake_hold: bool, c: DrivelineCo
 
 
 def slipping_rates(
-    omega_e: float, omega_w: float, T_e: float, T_fc: float, T_m: float, brake_hold: bool, c: DrivelineConstants
+    omega_e: float, omega_w: float, T_e: float, T_fc: float, T_m: float, brake_hold: bool, c: DrivelineConstants,
+    T_fb: float = 0.0,
 ) -> tuple[float, float, float]:
     """Slipping phase, eqs (1)-(2) of [P19] with eq (3) as T_w.
 
@@ -97,6 +98,8 @@ def slipping_rates(
     (2) J_v d omega_w/dt = r1 rd T_fc + r2 rd T_m - [b_g (r1 rd)^2 + b_m (r2 rd)^2] omega_w - T_w
 
     :param T_fc: transmitted clutch torque, signed (= capacity * sign(omega_sl)), N*m.
+    :param T_fb: friction brake torque at the wheels while the car moves (>= 0, opposes the motion; a term of
+        eq (3)'s T_brake), N*m; at rest the hill holder takes over.
     :returns: (d omega_e/dt, d omega_w/dt in rad/s^2, T_brake in N*m). A stalled engine
         (omega_e <= 0 with a negative net torque) stays at 0 rad/s.
     """
@@ -107,18 +110,19 @@ def slipping_rates(
     held, T_brake = hill_holder(T_drive, omega_w, brake_hold, c)
     if held:
         return dwe, 0.0, T_brake  # exactly zero: a rounding residue must not release the brake
-    T_w = c.T_grade_roll + c.k_aero * omega_w * omega_w
-    return dwe, (T_drive - c.B_slip * omega_w - T_w) / c.J_v, 0.0
+    T_w = c.T_grade_roll + c.k_aero * omega_w * omega_w + T_fb
+    return dwe, (T_drive - c.B_slip * omega_w - T_w) / c.J_v, T_fb
 
 
 def locked_rates(
-    omega_w: float, T_e: float, T_m: float, brake_hold: bool, c: DrivelineConstants
+    omega_w: float, T_e: float, T_m: float, brake_hold: bool, c: DrivelineConstants, T_fb: float = 0.0
 ) -> tuple[float, float, float]:
     """Locked phase: eqs (1)-(2) of [P19] reduced to the wheel shaft, omega_e = omega_c = r1 rd omega_w.
 
     (J_ef (r1 rd)^2 + J_v) d omega_w/dt = r1 rd T_e + r2 rd T_m - [(b_e + b_g)(r1 rd)^2 + b_m (r2 rd)^2] omega_w - T_w
     internal clutch torque (from eq (1)): T_fc = T_e - b_e omega_e - J_ef d omega_e/dt
 
+    :param T_fb: friction brake torque at the wheels while the car moves, N*m (as :func:`slipping_rates`).
     :returns: (d omega_w/dt in rad/s^2, T_brake in N*m, T_fc needed to stay locked in N*m).
     """
     omega_e = c.r1rd * omega_w
@@ -127,7 +131,8 @@ def locked_rates(
     if held:
         dww = 0.0  # exactly zero: a rounding residue must not release the brake
     else:
-        dww = (T_drive - c.B_lock * omega_w - c.T_grade_roll - c.k_aero * omega_w * omega_w) / c.J_lock
+        T_brake = T_fb
+        dww = (T_drive - c.B_lock * omega_w - c.T_grade_roll - c.k_aero * omega_w * omega_w - T_fb) / c.J_lock
     T_fc = T_e - c.b_e * omega_e - c.J_ef * c.r1rd * dww
     return dww, T_brake, T_fc
 

@@ -9,9 +9,14 @@ split there); at that instant the speeds are merged by conservation of momentum 
 locks if the torque needed to stay locked is within the static capacity n mu(0, p, theta_cm)
 R_m F_fc, otherwise the slip reverses. A locked clutch breaks away when the needed torque
 exceeds the static capacity. The slip energy E_sl and the thermal input of eq (5) use the same
-trapezoidal samples of P = T_fc omega_sl, so heat and work balance exactly. The driver is a script: brake
-held and no launch request until ``scenario.launch_time_s``, then brake released, launch requested, pedal at
-``scenario.driver_pedal_pct``.
+trapezoidal samples of P = T_fc omega_sl, so heat and work balance exactly.
+
+The driver (:mod:`ecu_emulators.plant.driver`) is [P19]'s script (brake held and no launch request until
+``scenario.launch_time_s``, then brake released, launch requested, pedal at ``scenario.driver_pedal_pct``), or,
+for a scenario with ``n_launches`` >= 1, the stop-and-go driver of that many launches. It acts once a step, at
+the step's start, on the speed the plant has then. Its brake pedal sets the service brakes' torque while the
+car moves, T_fb = (brake / 100) T_fb_max + r_2 r_d min(T_m, 0) (>= 0: the EM's regenerative torque blended in),
+a term of eq (3)'s T_brake; at rest the hill holder holds the car while the pedal is pressed.
 """
 from __future__ import annotations
 
@@ -21,6 +26,7 @@ from dataclasses import dataclass
 from ecu_emulators.scenario import Scenario
 from .clutch import speed_factor, torque_base, torque_capacity
 from .driveline import driveline_constants, locked_rates, merge_speeds, slipping_rates
+from .driver import CycleDriver, ScriptedDriver
 from .params import PlantParams
 from .thermal import thermal_derivatives
 
@@ -28,6 +34,8 @@ __all__ = ["PlantInputs", "PlantOutputs", "VehiclePlant", "MAX_SUBSTEP_S"]
 
 MAX_SUBSTEP_S = 1e-3
 """Longest internal integration substep, s."""
+#: the integrated state (omega_e, omega_w, theta_b, theta_cm, theta_fs, E_sl): rad/s, rad/s, degC x3, J
+_State = tuple[float, float, float, float, float, float]
 
 _MS_TO_KMH = 3.6
 
@@ -119,14 +127,16 @@ class VehiclePlant:
         self.locked = False
         self._dir = 1.0  # direction of slip used for sign(omega_sl) when omega_sl == 0
         self._inputs = PlantInputs()
+        self.driver = make_driver(params, scenario)
+        self._drv = (False, 0.0, 100.0)  # the driver's (launch_request, pedal %, brake %) since the last output
         self._outputs = self._make_outputs()
 
-    # ---------------------------------------------------------------- driver
-    def driver(self, t: float) -> tuple[bool, float, float]:
-        """Scripted driver at time t: (launch_request, driver_pedal_pct, brake_pedal_pct)."""
-        if t >= self.scenario.launch_time_s - 1e-9:
-            return True, self.scenario.driver_pedal_pct, 0.0
-        return False, 0.0, 100.0
+    def brake_torque(self, brake_pct: float, T_m: float) -> float:
+        """The service brakes' friction torque at the wheels while the car moves, N*m (>= 0): the pedal's demand
+        less the EM's regenerative torque at the wheels (series blending)."""
+        if brake_pct <= 0.0:
+            return 0.0
+        return max(0.0, brake_pct * 0.01 * self.params.brakes.T_fb_max + self._c.r2rd * min(T_m, 0.0))
 
     @property
     def outputs(self) -> PlantOutputs:
@@ -145,8 +155,9 @@ class VehiclePlant:
         self._inputs = inputs
         n_sub = max(1, math.ceil(dt / MAX_SUBSTEP_S - 1e-9))
         h = dt / n_sub
-        brake_hold = self.driver(self.t)[2] > 0.0
+        brake_hold = self._drv[2] > 0.0
         T_e, x_to, T_m = inputs.T_e, inputs.x_to_mm, inputs.T_m
+        T_fb = self.brake_torque(self._drv[2], T_m)
         c, cp = self._c, self.params.clutch
         r1rd = c.r1rd
         x = (self.omega_e, self.omega_w, self.theta_b, self.theta_cm, self.theta_fs, self.E_sl)
@@ -160,23 +171,23 @@ class VehiclePlant:
                 beta = 1.0 if F > 0.0 else 0.0
                 T_static = base * speed_factor(0.0, cp)
                 if locked:
-                    T_need = locked_rates(x[1], T_e, T_m, brake_hold, c)[2]
+                    T_need = locked_rates(x[1], T_e, T_m, brake_hold, c, T_fb)[2]
                     if F > 0.0 and abs(T_need) <= T_static:
-                        x = self._locked_heun(x, left, T_e, T_m, brake_hold)
+                        x = self._locked_heun(x, left, T_e, T_m, brake_hold, T_fb)
                         break
                     locked = False  # break-away: the needed torque exceeds the static capacity
                     sdir = 1.0 if T_need >= 0.0 else -1.0
                 sl0 = x[0] - r1rd * x[1]
                 if sl0 == 0.0:
                     # no slip: stick (lock) if the static capacity holds the driveline, else slip the torque's way
-                    T_need = locked_rates(x[1], T_e, T_m, brake_hold, c)[2]
+                    T_need = locked_rates(x[1], T_e, T_m, brake_hold, c, T_fb)[2]
                     if F > 0.0 and abs(T_need) <= T_static:
                         locked = True
                         continue
                     sdir = 1.0 if T_need >= 0.0 else -1.0
                 elif sdir * sl0 < 0.0:
                     sdir = -sdir
-                x1 = self._slip_heun(x, left, T_e, T_m, brake_hold, base, beta, sdir)
+                x1 = self._slip_heun(x, left, T_e, T_m, brake_hold, base, beta, sdir, T_fb)
                 sl = x1[0] - r1rd * x1[1]
                 if sdir * sl > 0.0 or sl0 == 0.0 or events >= 3:
                     x = x1
@@ -186,13 +197,13 @@ class VehiclePlant:
                 events += 1
                 frac = sl0 / (sl0 - sl)
                 if frac < 1.0:
-                    x1 = self._slip_heun(x, left * frac, T_e, T_m, brake_hold, base, beta, sdir)
+                    x1 = self._slip_heun(x, left * frac, T_e, T_m, brake_hold, base, beta, sdir, T_fb)
                 wm = merge_speeds(x1[0], x1[1], c)
                 x = (r1rd * wm, wm) + x1[2:]
                 left -= left * frac
                 if left <= 1e-9 * h:
                     # crossing at the end of the substep: decide now, the next substep starts from it
-                    T_need = locked_rates(wm, T_e, T_m, brake_hold, c)[2]
+                    T_need = locked_rates(wm, T_e, T_m, brake_hold, c, T_fb)[2]
                     if F > 0.0 and abs(T_need) <= T_static:
                         locked = True
                     else:
@@ -204,13 +215,13 @@ class VehiclePlant:
         self._outputs = self._make_outputs()
         return self._outputs
 
-    def _locked_heun(self, x: tuple, h: float, T_e: float, T_m: float, brake_hold: bool) -> tuple:
+    def _locked_heun(self, x: _State, h: float, T_e: float, T_m: float, brake_hold: bool, T_fb: float = 0.0) -> _State:
         """One Heun step of the locked phase (wheel-shaft form) and of eq (5) with beta = 1, P = 0."""
         c, tp, th = self._c, self.params.thermal, self._theta_h
         we, ww, tb, tc, tf, E = x
-        dww1 = locked_rates(ww, T_e, T_m, brake_hold, c)[0]
+        dww1 = locked_rates(ww, T_e, T_m, brake_hold, c, T_fb)[0]
         w1 = max(0.0, ww + h * dww1)
-        dww2 = locked_rates(w1, T_e, T_m, brake_hold, c)[0]
+        dww2 = locked_rates(w1, T_e, T_m, brake_hold, c, T_fb)[0]
         ww = max(0.0, ww + 0.5 * h * (dww1 + dww2))
         k1 = thermal_derivatives(tb, tc, tf, 0.0, 1.0, th, tp)
         k2 = thermal_derivatives(tb + h * k1[0], tc + h * k1[1], tf + h * k1[2], 0.0, 1.0, th, tp)
@@ -218,8 +229,9 @@ class VehiclePlant:
         return (c.r1rd * ww, ww, tb + hh * (k1[0] + k2[0]), tc + hh * (k1[1] + k2[1]), tf + hh * (k1[2] + k2[2]), E)
 
     def _slip_heun(
-        self, x: tuple, h: float, T_e: float, T_m: float, brake_hold: bool, base: float, beta: float, sdir: float
-    ) -> tuple:
+        self, x: _State, h: float, T_e: float, T_m: float, brake_hold: bool, base: float, beta: float, sdir: float,
+        T_fb: float = 0.0,
+    ) -> _State:
         """One Heun step of the slipping phase, eqs (1)-(2), with eq (5) and the slip energy.
 
         T_fc = sdir * base * speed_factor(R_m omega_sl): the slip direction is held over the step.
@@ -229,14 +241,14 @@ class VehiclePlant:
         we, ww, tb, tc, tf, E = x
         sl0 = we - r1rd * ww
         T1 = sdir * base * speed_factor(R_m * sl0, cp)
-        dwe1, dww1, _ = slipping_rates(we, ww, T_e, T1, T_m, brake_hold, c)
+        dwe1, dww1, _ = slipping_rates(we, ww, T_e, T1, T_m, brake_hold, c, T_fb)
         P1 = T1 * sl0
         k1 = thermal_derivatives(tb, tc, tf, P1, beta, th, tp)
         we1 = max(0.0, we + h * dwe1)
         ww1 = max(0.0, ww + h * dww1)
         sl1 = we1 - r1rd * ww1
         T2 = sdir * base * speed_factor(R_m * sl1, cp)
-        dwe2, dww2, _ = slipping_rates(we1, ww1, T_e, T2, T_m, brake_hold, c)
+        dwe2, dww2, _ = slipping_rates(we1, ww1, T_e, T2, T_m, brake_hold, c, T_fb)
         P2 = T2 * sl1
         k2 = thermal_derivatives(tb + h * k1[0], tc + h * k1[1], tf + h * k1[2], P2, beta, th, tp)
         hh = 0.5 * h
@@ -252,16 +264,17 @@ class VehiclePlant:
     # ---------------------------------------------------------------- outputs
     def _make_outputs(self) -> PlantOutputs:
         c, cp = self._c, self.params.clutch
-        launch, pedal, brake = self.driver(self.t)
-        u = self._inputs
         we, ww = self.omega_e, self.omega_w
+        self._drv = launch, pedal, brake = self.driver.update(self.t, c.R_w * ww * _MS_TO_KMH, ww <= 0.0)
+        u = self._inputs
+        T_fb = self.brake_torque(brake, u.T_m)
         sl = 0.0 if self.locked else we - c.r1rd * ww
         cap = torque_capacity(sl, u.x_to_mm, self.theta_cm, self.theta_fs, cp)
         if self.locked:
-            _, T_brake, T_fc = locked_rates(ww, u.T_e, u.T_m, brake > 0.0, c)
+            _, T_brake, T_fc = locked_rates(ww, u.T_e, u.T_m, brake > 0.0, c, T_fb)
         else:
             T_fc = (1.0 if sl > 0.0 else -1.0 if sl < 0.0 else self._dir) * cap
-            T_brake = slipping_rates(we, ww, u.T_e, T_fc, u.T_m, brake > 0.0, c)[2]
+            T_brake = slipping_rates(we, ww, u.T_e, T_fc, u.T_m, brake > 0.0, c, T_fb)[2]
         T_w = c.T_grade_roll + c.k_aero * ww * ww + T_brake
         return PlantOutputs(
             t=self.t,
@@ -285,3 +298,12 @@ class VehiclePlant:
             driver_pedal_pct=pedal,
             brake_pedal_pct=brake,
         )
+
+
+def make_driver(params: PlantParams, scenario: Scenario) -> ScriptedDriver | CycleDriver:
+    """The scenario's driver: [P19]'s scripted launch, or the stop-and-go driver of ``n_launches`` >= 1."""
+    sc = scenario
+    if sc.n_launches < 1:
+        return ScriptedDriver(sc.launch_time_s, sc.driver_pedal_pct)
+    return CycleDriver(params.driver, int(sc.n_launches), sc.launch_time_s, sc.driver_pedal_pct, sc.v_cruise_kmh,
+                       sc.cruise_s, sc.brake_pedal_pct, sc.gap_s, sc.gap_jitter_s, int(sc.driver_seed))

@@ -5,7 +5,8 @@ and ``reference/parameters.md``; every field declares its unit and a physical ra
 (:func:`dbc.config.param`). Derived quantities (J_v, R_m, A_f, the thermal network's
 conductances) are properties computed here, never stored in the file.
 
-Only the sections listed in :data:`PLANT_SECTIONS` are read, so the same file may hold
+Only the sections listed in :data:`PLANT_SECTIONS` are read ([brakes] and [driver]: the service brakes and
+the stop-and-go driver), so the same file may hold
 the sections of other emulators (engine, clutch actuator, inverter).
 """
 from __future__ import annotations
@@ -13,8 +14,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from dbc.config import ConfigError, load_section, param, read_toml
+
+from .driver import DriverParams
 
 __all__ = [
     "DEFAULT_VEHICLE",
@@ -23,6 +27,8 @@ __all__ = [
     "RoadParams",
     "ClutchParams",
     "ThermalParams",
+    "BrakeParams",
+    "DriverParams",
     "PlantParams",
     "load_plant_params",
     "plant_params",
@@ -140,6 +146,18 @@ class ThermalParams:
 
 
 @dataclass(frozen=True)
+class BrakeParams:
+    """The service brakes of eq (3)'s T_brake while the car moves (:mod:`ecu_emulators.plant.driveline`).
+
+    Friction brake torque at the wheels T_fb = (brake pedal / 100) T_fb_max - T_regen: the brake system blends
+    the EM's regenerative torque in (series blending: the friction brakes give what the EM's negative torque
+    does not, never less than 0).
+    """
+
+    T_fb_max: float = param("N*m", 0.0, 1e5, "friction brake torque at the wheels at full brake pedal")
+
+
+@dataclass(frozen=True)
 class PlantParams:
     """Everything the vehicle plant needs, one field per TOML section."""
 
@@ -147,6 +165,8 @@ class PlantParams:
     road: RoadParams
     clutch: ClutchParams
     thermal: ThermalParams
+    brakes: BrakeParams
+    driver: DriverParams
 
     @property
     def J_w(self) -> float:
@@ -161,7 +181,8 @@ class PlantParams:
         return self.J_w + d.J_d + d.J_g2 * d.r_d**2 + (d.J_g1 + d.J_c) * r1rd**2 + (d.J_g3 + d.J_m) * r2rd**2
 
 
-PLANT_SECTIONS = {"driveline": DrivelineParams, "road": RoadParams, "clutch": ClutchParams, "thermal": ThermalParams}
+PLANT_SECTIONS = {"driveline": DrivelineParams, "road": RoadParams, "clutch": ClutchParams, "thermal": ThermalParams,
+                  "brakes": BrakeParams, "driver": DriverParams}
 
 
 def load_plant_params(path: str | Path = DEFAULT_VEHICLE) -> PlantParams:
@@ -176,7 +197,7 @@ def load_plant_params(path: str | Path = DEFAULT_VEHICLE) -> PlantParams:
 
 def plant_params(doc: dict, path: str | Path) -> PlantParams:
     """The plant's sections of an already read vehicle file ``doc`` (see :func:`load_plant_params`)."""
-    sections = {}
+    sections: dict[str, Any] = {}  # each section its own dataclass (PLANT_SECTIONS)
     for name, cls in PLANT_SECTIONS.items():
         if name not in doc:
             raise ConfigError(f"{path}: missing section [{name}]")

@@ -23,6 +23,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 from dbc.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE, Stopped, add_version, exit_status, plain, positive_seconds
 from dbc.config import ConfigError
@@ -264,10 +265,10 @@ def main(argv: list[str] | None = None) -> int:
     rows = store.ordered(order)
     summary = campaign_summary(rows, list(spec.grid))
     text = markdown(summary, f"Campaign {out.name}: {len(rows)} runs")
-    doc = {"campaign": store.campaign, "runs": len(rows), "groups": summary}
+    doc: dict[str, Any] = {"campaign": store.campaign, "runs": len(rows), "groups": summary}
     if spec.envelope and rows:  # the envelope campaign's own tables (issue 20)
-        doc["envelope"] = envelope_summary(rows)
-        text += envelope_markdown(doc["envelope"])
+        envelope = doc["envelope"] = envelope_summary(rows)
+        text += envelope_markdown(envelope)
     out.with_suffix(".md").write_text(text)
     out.with_suffix(".summary.json").write_text(json.dumps(doc, indent=2) + "\n")
     if not args.no_plots and rows:

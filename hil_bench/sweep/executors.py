@@ -91,6 +91,7 @@ class PoolBackend:
             self._pool = ProcessPoolExecutor(self.workers, mp_context=self._ctx, initializer=_worker_init)
 
     def submit(self, fn: Callable[[RunTask], RunResult], task: RunTask, done: Callable[[Any], None]) -> Any:
+        assert self._pool is not None  # start() first
         fut = self._pool.submit(fn, task)
         fut.add_done_callback(done)
         return fut
@@ -107,6 +108,7 @@ class PoolBackend:
             return _error_row(task, exc)
 
     def restart(self) -> None:
+        assert self._pool is not None  # start() first
         self._pool.shutdown(wait=True, cancel_futures=True)
         self._pool = None
         self.start()
@@ -144,8 +146,8 @@ class DaskBackend:
                               "(or pip install 'dask[distributed]')") from None
         self._distributed = distributed
         self.address, self.workers, self.in_flight = address, workers, in_flight
-        self._cluster = None
-        self.client = None
+        self._cluster: Any = None  # dask.distributed's LocalCluster and Client once started (dask: no type information)
+        self.client: Any = None
         self.window = 0
 
     def start(self) -> None:
@@ -236,7 +238,7 @@ def execute(tasks: Sequence[RunTask], backend: PoolBackend | DaskBackend, stop: 
                 continue
             task = inflight.pop(fut)
             out = backend.outcome(fut, task)
-            if out == "broken":
+            if isinstance(out, str):  # "broken", the one string outcome() gives
                 if isolate and not broken and not inflight:  # alone in the pool, and it died
                     isolate -= 1
                     lost_in_a_row += 1

@@ -5,7 +5,8 @@ Groups are a scenario, a controller (the TCU's Slipping-phase law) and a point o
 Statistics: mean, σ (sample standard deviation, n - 1), the 5th, 50th and 95th percentiles (linear
 interpolation between order statistics), min and max. The reduction is paired by sample: the ICE
 and the HEV run of one sample (same draws, same grid point, same controller) give
-``100 (rise_ICE - rise_HEV) / rise_ICE``, for every sample where both launched.
+``100 (rise_ICE - rise_HEV) / rise_ICE``, for every sample where both launched. A group of stop-and-go cycles
+(issue 22) also gets the cycle's figures and the HEV's advantage, ICE - HEV of the same sample (:func:`hev_advantage`).
 """
 from __future__ import annotations
 
@@ -16,12 +17,22 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-__all__ = ["stats", "paired_reductions", "campaign_summary", "markdown", "plot", "FIGURES", "envelope_summary",
+__all__ = ["stats", "paired", "paired_reductions", "hev_advantage", "campaign_summary", "CYCLE_FIGURES",
+           "CYCLE_ADVANTAGE", "markdown", "plot", "FIGURES", "envelope_summary",
            "envelope_markdown", "envelope_plot"]
 
 #: the distributions reported per group and mode: (row column, label, unit)
 FIGURES = (("theta_cm_rise_C", "rise", "K"), ("lockup_time_s", "lock-up", "s"),
            ("observer_error_max_K", "observer error max", "K"))
+#: a stop-and-go cycle's figures (issue 22, :func:`dbc.summary.cycle_summary`), per group and mode: (row column,
+#: label, unit); a group of cycles reports them and the HEV's advantage of :data:`CYCLE_ADVANTAGE`
+CYCLE_FIGURES = (("theta_cm_last_peak_C", "last peak", "°C"), ("theta_cm_peak_C", "max peak", "°C"),
+                 ("theta_cm_rise_mean_C", "mean rise", "K"), ("launches_warned", "launches warned", "-"),
+                 ("overheat_warning_launch", "first warned", "-"), ("soc_final_pct", "SOC end", "%"),
+                 ("regen_energy_Wh", "regen", "Wh"), ("assist_energy_Wh", "assist", "Wh"),
+                 ("em_winding_peak_C", "winding peak", "°C"), ("duration_s", "duration", "s"))
+#: the cycle figures whose ICE - HEV difference (:func:`hev_advantage`) a group of cycles reports, K
+CYCLE_ADVANTAGE = ("theta_cm_last_peak_C", "theta_cm_peak_C", "theta_cm_rise_mean_C")
 
 
 def stats(values: Iterable[float | None]) -> dict[str, float | int | None]:
@@ -39,15 +50,26 @@ def _launched(row: dict) -> bool:
     return row["status"] not in ("error", "worker_lost")
 
 
+def paired(rows: Iterable[dict], column: str) -> list[tuple[float, float]]:
+    """(ICE, HEV) of ``column`` for every sample among ``rows`` (one group: the same point of the grid and
+    controller) where both modes launched and have it, in sample order."""
+    by_sample: dict = {}
+    for r in rows:
+        if _launched(r) and r.get(column) is not None:
+            by_sample.setdefault(r["sample"], {})[r["mode"]] = r[column]
+    return [(m["ice"], m["hev"]) for m in by_sample.values() if "ice" in m and "hev" in m]
+
+
 def paired_reductions(rows: Iterable[dict]) -> list[float]:
     """The HEV-vs-ICE reduction of the rise, %, of every sample among ``rows`` (one group) where both
     modes launched, in sample order."""
-    by_sample: dict = {}
-    for r in rows:
-        if _launched(r) and r.get("theta_cm_rise_C") is not None:
-            by_sample.setdefault(r["sample"], {})[r["mode"]] = r["theta_cm_rise_C"]
-    return [100.0 * (m["ice"] - m["hev"]) / m["ice"] for m in by_sample.values()
-            if "ice" in m and "hev" in m and m["ice"] > 0]
+    return [100.0 * (ice - hev) / ice for ice, hev in paired(rows, "theta_cm_rise_C") if ice > 0]
+
+
+def hev_advantage(rows: Iterable[dict], column: str) -> list[float]:
+    """What the HEV saves of ``column``, ICE minus HEV of the same sample, for every sample among ``rows``
+    (one group) where both modes launched (K for a temperature: how much cooler the HEV's clutch is)."""
+    return [round(ice - hev, 4) for ice, hev in paired(rows, column)]
 
 
 def _group(row: dict, grid: Sequence[str]) -> tuple:
@@ -56,21 +78,29 @@ def _group(row: dict, grid: Sequence[str]) -> tuple:
 
 def campaign_summary(rows: Sequence[dict], grid: Sequence[str] = ()) -> list[dict]:
     """One entry per scenario, controller and grid point: per mode the figures' statistics and the failures by
-    status, and the paired HEV-vs-ICE reduction of the rise (``rise_reduction_pct``)."""
+    status, and the paired HEV-vs-ICE reduction of the rise (``rise_reduction_pct``). A group of stop-and-go
+    cycles adds per mode ``cycle`` (the statistics of :data:`CYCLE_FIGURES`) and ``hev_advantage_K`` (of each of
+    :data:`CYCLE_ADVANTAGE`, ICE - HEV paired by sample)."""
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
         groups.setdefault(_group(r, grid), []).append(r)
     out = []
     for g, members in groups.items():
         entry: dict = {"scenario": g[0], "controller": g[1], "grid": dict(zip(grid, g[2:])), "modes": {}}
+        # stop-and-go cycles (a file of several scenarios gives every row every column: None where not a cycle)
+        cycles = any(r.get("launches_finished") is not None for r in members)
         for mode in dict.fromkeys(r["mode"] for r in members):
             mine = [r for r in members if r["mode"] == mode]
             ran = [r for r in mine if _launched(r)]
             statuses = dict(sorted(Counter(r["status"] for r in mine).items()))
             entry["modes"][mode] = {"runs": len(mine), "statuses": statuses,
                                     **{col: stats(r.get(col) for r in ran) for col, _, _ in FIGURES}}
+            if cycles:
+                entry["modes"][mode]["cycle"] = {col: stats(r.get(col) for r in ran) for col, _, _ in CYCLE_FIGURES}
         if "ice" in entry["modes"] and "hev" in entry["modes"]:
             entry["rise_reduction_pct"] = stats(paired_reductions(members))
+            if cycles:
+                entry["hev_advantage_K"] = {col: stats(hev_advantage(members, col)) for col in CYCLE_ADVANTAGE}
         out.append(entry)
     return out
 
@@ -111,7 +141,42 @@ def markdown(summary: Sequence[dict], title: str = "Campaign summary") -> str:
             s = e["rise_reduction_pct"]
             out.append(f"| {_name(e)} | {s['n']} | {_f(s.get('mean'))} | {_f(s.get('std'))} | {_f(s.get('p5'))} | "
                        f"{_f(s.get('p50'))} | {_f(s.get('p95'))} | {_f(s.get('min'))} | {_f(s.get('max'))} |")
+    cycles = [e for e in summary if any("cycle" in m for m in e["modes"].values())]
+    if cycles:
+        out += ["", cycle_markdown(cycles)]
     return "\n".join(out) + "\n"
+
+
+def cycle_markdown(summary: Sequence[dict]) -> str:
+    """The stop-and-go cycles of a campaign (issue 22) as one Markdown table, a row per group: each figure of
+    :data:`CYCLE_FIGURES` ICE / HEV (the mean over the group's samples) and after each of :data:`CYCLE_ADVANTAGE`
+    the HEV's advantage, ICE - HEV paired by sample."""
+    def cell(e: dict, col: str, spec: str) -> str:
+        means = [e["modes"].get(m, {}).get("cycle", {}).get(col, {}).get("mean") for m in ("ice", "hev")]
+        never = col == "overheat_warning_launch"  # None: no launch warned
+        return " / ".join(("never" if never else "-") if x is None else format(x, spec) for x in means)
+
+    spec = {"launches_warned": ".0f", "overheat_warning_launch": ".0f"}
+    head = ["scenario, controller", "runs", "statuses"]
+    for col, label, unit in CYCLE_FIGURES:
+        head.append(f"{label} ICE / HEV{'' if unit == '-' else ' ' + unit}")
+        if col in CYCLE_ADVANTAGE:
+            head.append("ICE - HEV K")
+    out = ["Stop-and-go cycles: each run's figures (cycle_summary), ICE / HEV, the mean over the group's samples; "
+           "ICE - HEV: the HEV's advantage, paired by sample (mean).", "",
+           "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for e in summary:
+        runs = " / ".join(str(e["modes"].get(m, {}).get("runs", 0)) for m in ("ice", "hev"))
+        statuses = "; ".join(f"{m} " + ", ".join(f"{k} {v}" for k, v in mm["statuses"].items())
+                             for m, mm in e["modes"].items())
+        cells = [_name(e), runs, statuses]
+        for col, _, _ in CYCLE_FIGURES:
+            cells.append(cell(e, col, spec.get(col, ".1f" if col != "regen_energy_Wh" else ".2f")))
+            if col in CYCLE_ADVANTAGE:
+                adv = e.get("hev_advantage_K", {}).get(col, {}).get("mean")
+                cells.append(_f(None if adv is None else round(adv, 1) + 0.0, ".1f"))  # no "-0.0"
+        out.append("| " + " | ".join(cells) + " |")
+    return "\n".join(out)
 
 
 def plot(rows: Sequence[dict], summary: Sequence[dict], path: str | Path, grid: Sequence[str] = ()) -> None:
@@ -124,7 +189,7 @@ def plot(rows: Sequence[dict], summary: Sequence[dict], path: str | Path, grid: 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..blueprint import MODE_COLOURS
+    from dbc.blueprint import MODE_COLOURS
 
     n = len(summary)
     paired = any("rise_reduction_pct" in e for e in summary)

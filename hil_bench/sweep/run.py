@@ -20,13 +20,13 @@ from typing import Any, Iterable
 
 from dbc.codec import Codec
 from dbc.config import ConfigError
-from dbc.recording import ColumnRecorder, open_recording
+from dbc.recording import ColumnRecorder, open_recording, run_prefix
 from dbc.summary import Frame
 from ecu_emulators.faults import parse_faults
 from ecu_emulators.params import vehicle_from_doc
 from ecu_emulators.scenario import Scenario, scenarios_from_doc
 
-from ..blueprint import launch_blueprint, series_styles
+from dbc.blueprint import launch_blueprint, log_series_styles
 from ..launch import LaunchRun
 from .spec import FRICTION_SCALE, FULL_LOAD_SCALE, KISS_SHIFT, OFFSET_PREFIX, RunTask
 
@@ -46,7 +46,8 @@ class RunResult:
     files: dict[str, bytes] = field(default_factory=dict)
 
 
-def _overlay(doc: dict, section: str, key: str, value: float) -> None:
+def _overlay(doc: dict, section: str, key: str, value: Any) -> None:
+    """Set ``[section].key``'s value (a number, or a table's list) in the read file ``doc``, copying what it changes."""
     doc[section] = dict(doc[section])
     doc[section][key] = {**doc[section][key], "value": value}
 
@@ -73,7 +74,8 @@ def build_launch(task: RunTask, **kw: Any) -> LaunchRun:
         elif name.startswith(OFFSET_PREFIX):
             offsets.append(f"offset:{name[len(OFFSET_PREFIX):]}@0,offset={value!r}")
         elif "." in name:
-            _overlay(vdoc, *name.split(".", 1), value)
+            section, key = name.split(".", 1)
+            _overlay(vdoc, section, key, value)
     vehicle = vehicle_from_doc(vdoc, where)
     table = dict(inputs.scenario_doc[task.scenario])
     units = {f.name: f.metadata.get("unit") for f in dataclasses.fields(Scenario)}
@@ -113,9 +115,12 @@ def observer_error(frames: Iterable[Frame]) -> dict[str, float | None]:
             "observer_error_end_K": round(err[-1], 3)}
 
 
-def status_of(summary: dict) -> str:
-    """ok, or why the launch failed: no lock-up first, then a constraint violated."""
+def status_of(summary: dict, n_launches: int = 0) -> str:
+    """ok, or why the launch failed: no lock-up first, then a constraint violated. A stop-and-go cycle of
+    ``n_launches`` (>= 1, :func:`dbc.summary.cycle_summary`) did not lock up unless all its launches did."""
     if summary.get("lockup_time_s") is None:
+        return "no_lockup"
+    if n_launches >= 1 and summary.get("launches_locked_up", 0) < n_launches:
         return "no_lockup"
     if summary.get("constraint_violations"):
         return "constraint_violated"
@@ -134,9 +139,9 @@ def _record(task: RunTask) -> tuple[dict[str, bytes], dict]:
         rrd, trace = Path(tmp) / "run.rrd", Path(tmp) / f"run{TRACE_SUFFIX}"
         rec = open_recording(types.SimpleNamespace(save=str(rrd)), f"hil-sweep-{task.key}",
                              launch_blueprint([(task.scenario, task.mode)]))
-        prefix = f"/{task.scenario}/{task.mode}"
-        for path, style in series_styles(prefix, task.mode):
-            rec.log(path, style, static=True)
+        assert rec is not None  # a save path always opens one
+        prefix = run_prefix(task.scenario, task.mode)
+        log_series_styles(rec, prefix, task.mode)
         try:
             summary = build_launch(task, recorder=ColumnRecorder(rec, prefix), trace_path=trace,
                                    tcu_learnt=learnt).run()
@@ -158,12 +163,13 @@ def run_one(task: RunTask) -> RunResult:
             launch = build_launch(task, tcu_learnt=learnt)
             summary = launch.run()
             learnt = launch.learnt
-            statuses.append(status_of(summary))
+            statuses.append(status_of(summary, int(task.scenario_values.get("n_launches", 0))))
             if i == 0 and task.launches > 1:  # before adaptation: the first launch's figures
                 row.update({f"first.{k}": v for k, v in {**summary, **observer_error(launch.frames)}.items()
                             if k not in ("scenario", "mode")})
         row.update({k: v for k, v in summary.items() if k not in ("scenario", "mode")})
         row.update(observer_error(launch.frames))
+        assert learnt is not None  # a task has at least one launch
         row.update({f"adapt.{k}": v for k, v in dataclasses.asdict(learnt).items()})
         row["status"], row["error"] = next((st for st in statuses if st != "ok"), "ok"), None
     except ConfigError as exc:  # a value that makes a model invalid: the message names it

@@ -104,15 +104,18 @@ class Distribution:
             return float((nominal if self.a is None else self.a) + self.b * rng.standard_normal())
         if self.kind == "truncnormal":
             return self.ppf(float(rng.random()), nominal)
+        assert self.a is not None  # uniform: a is its low end
         return float(self.a + (self.b - self.a) * rng.random())
 
     def ppf(self, u: float, nominal: float) -> float:
         """The value at the cumulative probability ``u`` in (0, 1) (a Latin hypercube's draw)."""
         if self.kind == "uniform":
+            assert self.a is not None  # its low end
             return float(self.a + (self.b - self.a) * u)
         mean = nominal if self.a is None else self.a
         if self.kind == "normal":
             return float(mean + self.b * ndtri(u))
+        assert self.k is not None  # truncnormal: its cut, standard deviations
         lo = ndtr(-self.k)
         return float(mean + self.b * ndtri(lo + u * (1.0 - 2.0 * lo)))
 
@@ -328,9 +331,9 @@ def _distribution(where: str, table: Any, var: Variable) -> Distribution:
         normal = _distribution(where, {kk: v for kk, v in table.items() if kk != "n_sigma"} | {"dist": "normal"}, var)
         return Distribution(kind, normal.a, normal.b, k)
     if kind == "uniform":
-        for k in ("low", "high"):
-            if k not in table:
-                raise ConfigError(f"{where}.{k}: missing (a uniform distribution needs low and high, in {var.unit})")
+        for end in ("low", "high"):
+            if end not in table:
+                raise ConfigError(f"{where}.{end}: missing (a uniform distribution needs low and high, in {var.unit})")
         low, high = _number(f"{where}.low", table["low"]), _number(f"{where}.high", table["high"])
         if low > high:
             raise ConfigError(f"{where}: expected low <= high, got low = {low:g}, high = {high:g}")
@@ -394,9 +397,10 @@ def _spec_from_doc(doc: dict, where: str, inputs: Inputs, labels: dict[str, str]
         raise ConfigError(f"{where}: [monte_carlo]: unknown key {extra[0]!r} (expected samples, vary)")
     samples, vary = 0, {}
     if mc:
-        samples = mc.get("samples")
-        if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
-            raise ConfigError(f"{where}: [monte_carlo].samples: expected an integer >= 1, got {samples!r}")
+        got = mc.get("samples")
+        if isinstance(got, bool) or not isinstance(got, int) or got < 1:
+            raise ConfigError(f"{where}: [monte_carlo].samples: expected an integer >= 1, got {got!r}")
+        samples = got
         vary_doc = mc.get("vary")
         if not isinstance(vary_doc, dict) or not vary_doc:
             raise ConfigError(f"{where}: [monte_carlo.vary]: expected a table of variable = {{ dist = ..., ... }}, "
@@ -420,9 +424,10 @@ def _spec_from_doc(doc: dict, where: str, inputs: Inputs, labels: dict[str, str]
         if not isinstance(env, dict) or sorted(set(env) - {"samples", "design"}):
             raise ConfigError(f"{key}: expected a table of samples = N and design = "
                               f"{' or '.join(map(json.dumps, DESIGNS))}, got {env!r}")
-        samples = env.get("samples")
-        if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
-            raise ConfigError(f"{key}.samples: expected an integer >= 1, got {samples!r}")
+        got = env.get("samples")
+        if isinstance(got, bool) or not isinstance(got, int) or got < 1:
+            raise ConfigError(f"{key}.samples: expected an integer >= 1, got {got!r}")
+        samples = got
         design = env.get("design", "lhs")
         if design not in DESIGNS:
             raise ConfigError(f"{key}.design: expected one of {', '.join(DESIGNS)}, got {design!r}")
@@ -558,6 +563,7 @@ def plan(spec: Spec, inputs: Inputs, interface: str = "inproc", record: bool = F
                     if strata:
                         values[var] = dist.ppf(float(strata[var][sample]), nominal)
                     else:
+                        assert sample_seed is not None  # variables are drawn only in a campaign with samples
                         values[var] = dist.draw(np.random.default_rng([sample_seed, _crc(var)]), nominal)
                 scenario_values = {f.name: float(values.get(f.name, getattr(sc, f.name)))
                                    for f in dataclasses.fields(Scenario) if f.metadata.get("unit")}

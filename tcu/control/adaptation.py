@@ -228,16 +228,19 @@ class ClutchCharacteristic:
         if self._last[0] == self.samples:
             return self._last[1]  # nothing learnt since the last fit
         sxy, sxx = self._sxy, self._sxx
-        ok = sxx > 1e-9
-        if not ok.any():
+        if not sxx.max() > 1e-9:
             return self.prior
         # the least-squares scale of each shift, bounded (where sxx is 0 the shift explains nothing: its
         # residual is infinite, whatever its scale); numpy's methods and operators, not its functions
-        # (np.clip and np.argmin cost their Python wrappers: this runs every step of a launch)
+        # (np.clip, np.argmin, np.where and ndarray.any cost their Python wrappers: this runs every step of a
+        # launch)
         lo, hi = self._scale_range
         scale = np.minimum(np.maximum(sxy / np.maximum(sxx, 1e-9), lo), hi)
         mse = (self._syy - 2.0 * scale * sxy + scale * scale * sxx) / self._n
-        i = int(np.where(ok, mse + self._prior_cost, np.inf).argmin())
+        cost = mse + self._prior_cost
+        if not sxx.min() > 1e-9:
+            cost[~(sxx > 1e-9)] = np.inf
+        i = int(cost.argmin())
         self._last = (self.samples, (float(scale[i]), float(self.shifts[i])))
         return self._last[1]
 

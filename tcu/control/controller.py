@@ -33,7 +33,7 @@ from tcu.control.launch import LaunchInputs, next_phase
 from tcu.control.laws import LAWS, SlipLaw, make_law
 from tcu.control.plausibility import CHECKS, OPEN_CLUTCH, SAFE_STATE, Plausibility, Verdict
 from tcu.control.thermal_observer import ThermalObserver
-from tcu.interface import Controller, LaunchPhase, MpcStatus, TcuCommand, TcuMeasurement
+from tcu.interface import LaunchPhase, MpcStatus, TcuCommand, TcuMeasurement
 from tcu.params import TcuParams
 
 __all__ = ["TcuController", "make_controller", "CONTROLLERS"]
@@ -78,13 +78,21 @@ class TcuController:
         self.learnt = (learnt or Learnt.nominal(params)).bounded(params)
         self.clutch_fit = ClutchCharacteristic(self.clutch, params)
         self.buildup_fit = BuildUpFit(self.engine, params.envelope, params.mpc.Ts, params.engine_map.T_limit_tol)
-        #: the end of every launch's slip, whatever the law (tcu.control.final_approach)
-        self.final = FinalApproach(params)
+        #: the end of every launch's slip, whatever the law (tcu.control.final_approach): of a launch, and of a launch
+        #: that starts warned of fade (its own set points, ``[fade].t_lock_factor``)
+        warned_sp = params.fade.setpoints(params.setpoints)
+        self._finals = (FinalApproach(params),) * 2 if warned_sp == params.setpoints else (
+            FinalApproach(params), FinalApproach(params, warned_sp))
+        self.final = self._finals[0]
+        #: this (or the last) launch started warned of fade and is shifted towards the EM and engaged sooner
+        self.launch_warned = False
         #: the EM torque bound of each step inside the EM's and the battery's limits (tcu.control.em_limits)
         self.em_limits = EmLimits(params, mode)
         self._T_m_bound = params.limits.T_m_min  # this step's bound, N·m
         # (t, ω_e, ω̇_c, the locked model's miss of the last request, N·m) at lock-up, while Locked
         self._lock: tuple[float, float, float, float] | None = None
+        self._pedal_lock = math.nan  # the driver's pedal at lock-up, %
+        self._handed = False  # Locked: the driver has taken the engine back
         self._prev_meas: TcuMeasurement | None = None  # the last step's measurement, when trusted
         self.phase = LaunchPhase.Standby
         self.nonfinite_count = 0  #: command fields replaced by the NaN/inf guard, cumulative
@@ -106,6 +114,7 @@ class TcuController:
         self._t_first: float | None = None  # time of the first step (start-up window), s
         self._ever_valid = False
         self._armed = True  # a launch request may start a launch (cleared by a SafeState)
+        self._inhibited = False  # fade protection: θ̂_cm reached [fade].theta_crit, not yet below theta_resume
         self.checks = Plausibility(params, mode) if plausibility else None
         self.last_verdict = Verdict()
         self._last_cmd: TcuCommand | None = None
@@ -157,7 +166,7 @@ class TcuController:
         elif phase is LaunchPhase.SafeState:
             out = self._safe_state(meas.t)
         else:
-            out = self._standby()
+            out = self._standby(meas)
         out["theta_cm_hat"] = theta
         self._guard(out)
         obs_we, obs_wc = out.pop("_obs_speeds", (meas.omega_e, meas.omega_c))
@@ -171,14 +180,16 @@ class TcuController:
         self._last_cmd = TcuCommand(phase=phase, invalid_inputs=meas.invalid_inputs,
                                     plausibility_faults=self.last_verdict.faults, em_inhibited=self._em_off,
                                     safe_state_cause=self._safe_cause, adaptation=self._adaptation(),
-                                    T_m_bound=bound, em_limited=limited, **out)
+                                    T_m_bound=bound, em_limited=limited,
+                                    fade_warning=theta >= self.params.fade.theta_warn,
+                                    launch_inhibited=self._inhibited, **out)
         return self._last_cmd
 
     def _advance_observer(self, t: float) -> tuple[float, float]:
         """Advance the thermal observer over the elapsed interval with what was commanded over it;
         return ``(dt, θ̂_cm)``."""
         first = self._t_prev is None
-        dt = self._Ts if first or not math.isfinite(t) else min(max(t - self._t_prev, 0.0), _MAX_DT_S)
+        dt = self._Ts if self._t_prev is None or not math.isfinite(t) else min(max(t - self._t_prev, 0.0), _MAX_DT_S)
         if math.isfinite(t):
             self._t_prev = t
         if not first and dt > 0.0:
@@ -266,8 +277,19 @@ class TcuController:
         prev = self.phase
         if not meas.launch_request:
             self._armed = True
+        lp = self.params.launch
+        # a stop in Locked: off the accelerator, the engine down to the opening speed (NaN pedal: not stopping)
+        stopping = prev is LaunchPhase.Locked and meas.driver_pedal_pct < lp.pedal_off and meas.omega_e <= lp.omega_open
+        fd, theta = self.params.fade, self.observer.theta_cm
+        if theta >= fd.theta_crit:
+            self._inhibited = True
+        elif theta < fd.theta_resume:
+            self._inhibited = False
+        # an inhibited launch is not started (a launch under way goes on: aborting it on a hill is worse)
         phase = next_phase(prev, LaunchInputs(valid, bool(meas.launch_request), slip_locked, settled, starting,
-                                              self._armed, plausible))
+                                              self._armed and not self._inhibited, plausible, stopping))
+        if stopping and phase is LaunchPhase.Standby:
+            self._armed = False  # the request still held rolls the car to its stop: the next launch is a new press
         if phase is LaunchPhase.SafeState:
             self._armed = False  # a request held through the fault must be released first
             if prev is not LaunchPhase.SafeState:
@@ -301,7 +323,12 @@ class TcuController:
         if starting:  # the set points' time base is the Standby → Slipping transition
             self._t_launch = meas.t
             u_prev = (meas.T_e_actual if math.isfinite(meas.T_e_actual) else 0.0, 0.0, 0.0)
-            self.law.start(meas)
+            # fade protection: a launch that starts warned is shifted for its whole length; one that becomes warned
+            # on its way is not changed (docs/tcu.md, "Fade protection")
+            fd = self.params.fade
+            self.launch_warned = warned = bool(fd.shift) and theta >= fd.theta_warn
+            self.law.start(meas, warned)
+            self.final = self._finals[warned]
             self.final.reset()
         em_on = not self._em_off
         ts = meas.t - self._t_launch
@@ -359,12 +386,16 @@ class TcuController:
         we, u_prev = meas.omega_e, self._u_prev
         T_m = (min(max(0.0, u_prev[2] - prm.launch.em_rampout_rate * dt), self._T_m_bound)
                if self._s and not self._em_off else 0.0)
+        T_regen = self._regen(meas)
+        if T_regen < 0.0:  # the driver brakes: the EM's assist is over, it regenerates
+            T_m = T_regen
         locked = lambda a, w_ref: (self._J_lock * a + meas.T_w / self._r1rd + (mdl.b_e + mdl.b_g) * we  # noqa: E731
                                    - self._s * self._r2_r1 * T_m + prm.launch.K_hold * (w_ref - we))
         if self._lock is None:  # the first Locked step: the acceleration and speed at lock-up, and what the
             a_L = self.final.clutch_acceleration()  # model of the locked driveline misses of the last request
             T_off = u_prev[0] - locked(a_L, we) if math.isfinite(u_prev[0]) else 0.0
             self._lock = (meas.t, we, a_L, T_off)
+            self._pedal_lock, self._handed = meas.driver_pedal_pct, False
         t_L, w_L, a_L, T_off = self._lock
         # no faster than the jerk limit: the vehicle's acceleration a_L R_w/(r_1 r_d) fades within T_a
         T_a = max(prm.launch.T_accel, abs(a_L) * prm.plausibility.R_w / self._r1rd / prm.launch.jerk_max)
@@ -372,9 +403,36 @@ class TcuController:
         w_ref = w_L + a_L * T_a * (1.0 - fade)
         T_e = locked(a_L * fade, w_ref) + T_off * fade  # the model's miss fades with the acceleration: no step
         T_e = min(max(T_e, lim.T_e_min), lim.T_e_max)
-        return dict(self._idle_fields(), accel_pedal_pct=self.engine_offset.pedal(T_e, we), T_e_ref=T_e, x_to_ref_mm=0.0,
-                    T_fc_ref=lim.T_fc_max, T_m_ref=T_m, motor_enable=T_m > 0.0, omega_e_ref=w_ref, omega_c_ref=w_ref,
+        handover = self._handover(meas, dt)
+        if handover is not None:
+            T_e, pedal = handover
+        else:
+            pedal = self.engine_offset.pedal(T_e, we)
+        return dict(self._idle_fields(), accel_pedal_pct=pedal, T_e_ref=T_e, x_to_ref_mm=0.0,
+                    T_fc_ref=lim.T_fc_max, T_m_ref=T_m, motor_enable=T_m != 0.0, omega_e_ref=w_ref, omega_c_ref=w_ref,
                     _clamped=True)
+
+    def _handover(self, meas: TcuMeasurement, dt: float) -> tuple[float, float] | None:
+        """Locked, the engine back to the driver (issue 22): once the driver's pedal has moved
+        ``[launch].pedal_handover`` from where it was at lock-up, or the driver brakes, the engine torque goes
+        to the driver's (the forward engine map at the driver's pedal, the motoring torque with the foot off) no
+        faster than ``jerk_max`` allows, Ṫ_e ≤ jerk_max r₁ r_d J_lock / R_w (the car's jerk R_w ω̈_e /(r₁ r_d),
+        with J_lock ω̈_e = Ṫ_e); ``(T_e^ref, pedal %)``, or None while the TCU keeps the engine (a single
+        launch's driver holds the pedal: always)."""
+        prm, drv = self.params, meas.driver_pedal_pct
+        if not self._handed:
+            brake = meas.brake_pedal_pct > 0.0
+            self._handed = math.isfinite(drv) and (brake or abs(drv - self._pedal_lock) > prm.launch.pedal_handover)
+            if not self._handed:
+                return None
+        drv = drv if math.isfinite(drv) else 0.0
+        T_drv = self.engine.torque(drv, meas.omega_e)
+        rate = prm.launch.jerk_max * self._r1rd * self._J_lock / prm.plausibility.R_w * dt
+        T_prev = self._u_prev[0] if math.isfinite(self._u_prev[0]) else T_drv
+        T_e = min(max(T_drv, T_prev - rate, self.limits.T_e_min), T_prev + rate, self.limits.T_e_max)
+        if drv < prm.launch.pedal_off and T_e <= T_drv + 1e-9:
+            return T_e, 0.0  # the foot off, the torque down to the motoring: pedal 0 (the ECM's own motoring)
+        return T_e, self.engine_offset.pedal(T_e, meas.omega_e)
 
     def _safe_state(self, t: float) -> dict[str, Any]:
         """EM off, engine to idle, clutch held or opened by the SafeState rule; a held clutch keeps
@@ -397,13 +455,21 @@ class TcuController:
             # anti-stall: while the clutch drags the engine towards no-kill, the engine keeps the torque it
             # was asked for (pedal 0 would take it away for the ECM's idle governor to give back later)
             out.update(accel_pedal_pct=last.accel_pedal_pct, T_e_ref=last.T_e_ref)
-        if held:
+        if held and self._last_valid is not None:  # held only from a valid measurement
             out["_obs_speeds"] = (self._last_valid.omega_e, self._last_valid.omega_c)
         return out
 
-    def _standby(self) -> dict[str, Any]:
-        """Clutch open, engine idling (pedal 0 %), EM off."""
-        return dict(self._idle_fields(), _clamped=False)
+    def _standby(self, meas: TcuMeasurement) -> dict[str, Any]:
+        """Clutch open, engine idling (pedal 0 %), EM off, or braking the car as a generator while the driver
+        brakes (:meth:`tcu.control.em_limits.EmLimits.regen`)."""
+        T_regen = self._regen(meas)
+        return dict(self._idle_fields(), T_m_ref=T_regen, motor_enable=T_regen < 0.0, _clamped=False)
+
+    def _regen(self, meas: TcuMeasurement) -> float:
+        """This step's regenerative braking torque, N·m (<= 0): none with the EM off or the measurement invalid."""
+        if self._s == 0 or self._em_off or not meas.valid:
+            return 0.0
+        return self.em_limits.regen(meas)
 
     def _idle_fields(self) -> dict[str, Any]:
         return dict(accel_pedal_pct=0.0, T_e_ref=0.0, x_to_ref_mm=self.clutch.x_open_mm, T_fc_ref=0.0, T_m_ref=0.0,
@@ -448,8 +514,8 @@ _PRED = ("omega_e_pred", "omega_c_pred")
 _TOGETHER = {f: g for g in (_ENGINE, _CLUTCH, _EM, _PRED) for f in g}
 
 
-def make_controller(name: str, params: TcuParams, mode: str = "hev", theta_0: float = 40.0,
-                    learnt: Learnt | None = None) -> Controller:
+def make_controller(name: str, params: TcuParams, mode: str = "hev",
+                    theta_0: float | tuple[float, float, float] = 40.0, learnt: Learnt | None = None) -> TcuController:
     """The TCU controller with the Slipping-phase law ``name`` (one of :data:`CONTROLLERS`), starting from
     what an earlier TCU learnt of the car (``learnt``; default: nothing).
 

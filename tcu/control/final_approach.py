@@ -37,7 +37,7 @@ import numpy as np
 
 from tcu.control.setpoints import setpoints
 from tcu.interface import TcuMeasurement
-from tcu.params import TcuParams
+from tcu.params import SetpointParams, TcuParams
 
 __all__ = ["FinalApproach"]
 
@@ -54,10 +54,12 @@ class FinalApproach:
     """When the final approach starts (:meth:`update`) and the engine torque that follows it (:meth:`engine_torque`).
 
     :param params: the TCU's parameters (``[setpoints]``, ε_lock, the model's J_ef and b_e, the period).
+    :param sp: the launch's set points, if not ``[setpoints]`` (a launch that starts warned of fade:
+        :meth:`tcu.params.FadeParams.setpoints`).
     """
 
-    def __init__(self, params: TcuParams):
-        sp, self._Ts = params.setpoints, params.mpc.Ts
+    def __init__(self, params: TcuParams, sp: SetpointParams | None = None):
+        sp, self._Ts = sp or params.setpoints, params.mpc.Ts
         self._eps = params.launch.eps_lock
         self._T_min, self._T_max = sp.T_sync, max(sp.T_sync, sp.T_sync_max)
         self._J_ef, self._b_e = params.model.J_ef, params.model.b_e

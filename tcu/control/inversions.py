@@ -36,6 +36,8 @@ class EngineMapInverse:
     def __init__(self, prm: EngineMapParams):
         self._w_list, self._t_list = list(prm.omega_fl), list(prm.T_fl)
         self._c0, self._c2 = prm.T0_c0, prm.T0_c2
+        #: (ω_e, T_fl(ω_e)) of the last :meth:`full_load`: a TCU step asks it ~8 times at one measured ω_e
+        self._fl_last = (math.nan, math.nan)
 
     def motoring(self, omega_e: float) -> float:
         """Motoring (closed-throttle) torque T_0(ω_e) = −(c0 + c2 ω_e²), N·m."""
@@ -43,13 +45,19 @@ class EngineMapInverse:
 
     def full_load(self, omega_e: float) -> float:
         """Full-load torque T_fl(ω_e), linear in the table, held constant outside it, N·m."""
+        last = self._fl_last
+        if omega_e == last[0]:  # (never for NaN)
+            return last[1]
         w, t = self._w_list, self._t_list
         if omega_e <= w[0]:
-            return t[0]
-        if omega_e >= w[-1]:
-            return t[-1]
-        i = bisect.bisect_left(w, omega_e) - 1  # np.searchsorted on a scalar costs ~3 µs, bisect 0.2
-        return t[i] + (t[i + 1] - t[i]) * (omega_e - w[i]) / (w[i + 1] - w[i])
+            T = t[0]
+        elif omega_e >= w[-1]:
+            T = t[-1]
+        else:
+            i = bisect.bisect_left(w, omega_e) - 1  # np.searchsorted on a scalar costs ~3 µs, bisect 0.2
+            T = t[i] + (t[i + 1] - t[i]) * (omega_e - w[i]) / (w[i + 1] - w[i])
+        self._fl_last = (omega_e, T)
+        return T
 
     def torque(self, pedal_pct: float, omega_e: float) -> float:
         """Forward map: engine torque at pedal % and speed rad/s, N·m."""

@@ -7,7 +7,10 @@ Phases (:class:`tcu.interface.LaunchPhase`):
   (parameters.md §1.2, [P19] "the difference ... lower than the threshold at which the clutch is
   considered locked-up"); → ``Standby`` if the driver drops the request (aborted launch).
 * ``Locked``: actuator driven to its rest position (0 mm, fully engaged), MPC off, EM torque
-  ramped out; → ``Standby`` when the launch request drops.
+  ramped out; → ``Standby`` when the launch request drops, or when the car slows to a stop (issue 22:
+  the driver off the accelerator and the engine speed down to ``[launch].omega_open``): the clutch opens
+  before the engine reaches its no-kill speed, and the request still held is disarmed (the car rolls to
+  its stop in Standby; the next launch needs a new press).
 * ``SafeState``: entered from any phase when the measurement is invalid; → ``Standby`` once the
   inputs have been valid again for the settle interval (``[safe_state].t_settle``, 0.5 s: an
   intermittent fault must not toggle SafeState and Standby). A request still held through the
@@ -53,6 +56,8 @@ class LaunchInputs:
             never received, and the start-up window is still open.
         armed: the launch request has been released since the last SafeState (or there was none).
         plausible: no plausibility fault whose reaction is SafeState.
+        stopping: Locked, the car slows towards a stop: the driver is off the accelerator and the engine
+            speed has come down to the opening threshold (the clutch must open before no-kill).
     """
 
     valid: bool
@@ -62,6 +67,7 @@ class LaunchInputs:
     starting: bool = False
     armed: bool = True
     plausible: bool = True
+    stopping: bool = False
 
 
 def next_phase(phase: LaunchPhase, inputs: LaunchInputs) -> LaunchPhase:
@@ -81,13 +87,14 @@ def next_phase(phase: LaunchPhase, inputs: LaunchInputs) -> LaunchPhase:
             return LaunchPhase.Standby
         return LaunchPhase.Locked if inputs.slip_locked else LaunchPhase.Slipping
     if phase is LaunchPhase.Locked:
-        return LaunchPhase.Locked if inputs.launch_request else LaunchPhase.Standby
+        return LaunchPhase.Locked if inputs.launch_request and not inputs.stopping else LaunchPhase.Standby
     return LaunchPhase.SafeState  # unknown phase value: fail safe
 
 
 class EmSwitch:
     """The EM-assist switch of [P19] on the thermal estimate, with hysteresis: on at θ̂_cm ≥ θ_on
-    (HEV only), off again below θ_on − θ_hyst. Both control laws use it.
+    (HEV only), off again below θ_on − θ_hyst. Both control laws use it. A launch that starts warned of
+    fade (issue 22, ``[fade]``) has it on from its first step whatever the estimate (:meth:`reset`).
 
     :param theta_on: threshold, °C ([P19]: 200 °C).
     :param theta_hyst: switch-off hysteresis, K.
@@ -97,10 +104,14 @@ class EmSwitch:
     def __init__(self, theta_on: float, theta_hyst: float, hev: bool):
         self.theta_on, self.theta_hyst, self.hev = theta_on, theta_hyst, hev
         self.on = False
+        self._on_at = theta_on  # this launch's switch-on temperature, °C
 
-    def reset(self) -> None:
-        """A new slipping phase starts with the switch off (it turns on at its first update if hot)."""
+    def reset(self, warned: bool = False) -> None:
+        """A new slipping phase starts with the switch off (it turns on at its first update if hot);
+        ``warned``: a launch that starts warned of fade, its switch on from its first update whatever the
+        estimate and never off again in it (the EM available)."""
         self.on = False
+        self._on_at = -math.inf if warned else self.theta_on
 
     def __call__(self, theta_cm_hat: float) -> bool:
         """The switch state for this estimate, without changing it."""
@@ -108,7 +119,7 @@ class EmSwitch:
             return False
         if not math.isfinite(theta_cm_hat):
             return self.on
-        return theta_cm_hat >= (self.theta_on - self.theta_hyst if self.on else self.theta_on)
+        return theta_cm_hat >= (self._on_at - self.theta_hyst if self.on else self._on_at)
 
     def update(self, theta_cm_hat: float, available: bool = True) -> bool:
         """Advance the switch with this step's estimate and return its state; ``available`` False while

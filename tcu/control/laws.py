@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Callable, Protocol
 
 from dbc.config import ConfigError
 from tcu.control.engine_torque import EngineTorqueModel
@@ -54,8 +54,10 @@ class SlipLaw(Protocol):
 
     name: str
 
-    def start(self, meas: TcuMeasurement) -> None:
-        """A new slipping phase starts with this measurement (reset integrators, warm starts)."""
+    def start(self, meas: TcuMeasurement, warned: bool = False) -> None:
+        """A new slipping phase starts with this measurement (reset integrators, warm starts); ``warned``: a launch
+        that starts warned of fade (``[fade]``, issue 22): the EM assist from its first step, the set points of
+        ``[fade].t_lock_factor`` (:meth:`tcu.params.FadeParams.setpoints`)."""
         ...
 
     def step(self, meas: TcuMeasurement, ts: float, theta_cm_hat: float, u_prev: tuple[float, float, float],
@@ -80,14 +82,17 @@ class MpcLaw:
 
     def __init__(self, params: TcuParams, mode: str):
         self.mpc = LaunchMpc(params, mode)
-        self._sp = SetpointTable(params.setpoints, params.mpc.Ts, self.mpc.p)
+        #: the set points of a launch and of a launch that starts warned of fade
+        self._tables = _setpoint_tables(params, self.mpc.p)
+        self._sp = self._tables[0]
         self._lim = params.limits
         self.engine = EngineTorqueModel(params.engine_map, params.mpc.Ts)
         #: the last solve's full result (prediction, disturbance estimate, raw move)
         self.last: MpcResult | None = None
 
-    def start(self, meas: TcuMeasurement) -> None:
-        self.mpc.reset(0.0, 0.0)
+    def start(self, meas: TcuMeasurement, warned: bool = False) -> None:
+        self.mpc.reset(0.0, 0.0, warned)
+        self._sp = self._tables[warned]
         self.engine.reset()
 
     def adapt(self, engine_map: EngineMapParams) -> None:
@@ -137,7 +142,8 @@ class PiLaw:
     def __init__(self, params: TcuParams, mode: str):
         self._pi, self._lim, self._mdl = params.pi, params.limits, params.model
         self._Ts = params.mpc.Ts
-        self._sp = SetpointTable(params.setpoints, self._Ts, 1)
+        self._tables = _setpoint_tables(params, 1)
+        self._sp = self._tables[0]
         self.em = EmSwitch(params.launch.theta_on, params.launch.theta_hyst, mode == "hev")
         self._i_e = self._i_s = 0.0
         s = 1 if mode == "hev" else 0
@@ -148,9 +154,10 @@ class PiLaw:
         self._a_rho = 1.0 - math.exp(-self._Ts / self._pi.tau_rho)
         self.start(None)
 
-    def start(self, meas: TcuMeasurement | None) -> None:
+    def start(self, meas: TcuMeasurement | None, warned: bool = False) -> None:
         self._i_e = self._i_s = 0.0
-        self.em.reset()
+        self.em.reset(warned)
+        self._sp = self._tables[warned]
         #: the commanded clutch torque through the actuator's lag, N·m; the last engine speed, rad/s
         self._T_fc_lag, self._we_prev = 0.0, math.nan
         #: the clutch's torque as the engine feels it over the commanded one (eq. (1) inverted), low-passed
@@ -200,8 +207,17 @@ class PiLaw:
         return SlipOutput(T_e, T_fc, T_m, re0, rc0, on, solve_time_us=(time.perf_counter() - t0) * 1e6)
 
 
+def _setpoint_tables(params: TcuParams, n: int) -> tuple[SetpointTable, SetpointTable]:
+    """The set points of a launch and of a launch that starts warned of fade (``[fade]``), each a
+    :class:`SetpointTable` of ``n`` samples ahead (the same table twice with ``[fade].shift`` 0)."""
+    sp, Ts = params.setpoints, params.mpc.Ts
+    warned = params.fade.setpoints(sp)
+    table = SetpointTable(sp, Ts, n)
+    return table, (SetpointTable(warned, Ts, n) if warned != sp else table)
+
+
 #: the laws :func:`make_law` builds, by name
-LAWS = {"mpc": MpcLaw, "pi": PiLaw}
+LAWS: dict[str, Callable[[TcuParams, str], SlipLaw]] = {"mpc": MpcLaw, "pi": PiLaw}
 
 
 def make_law(name: str, params: TcuParams, mode: str) -> SlipLaw:

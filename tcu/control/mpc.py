@@ -23,7 +23,8 @@ disturbances w = [T_w, d_e, d_w] (N·m)::
   d ← d + L e with L = g · diag(E_d[ω_e, d_e], E_d[ω_w, d_w])⁻¹, i.e. a fraction g (0.3 [A])
   of the speed error is explained by a torque step. d is held constant over the horizon.
 * **Hill-holder** (eq. (3), T_brake): while |ω_w| ≤ ω_w,hold the brake reacts the road load, so the
-  prediction uses T_w,eff = min(T_w, r₁r_d T_fc,a + s r₂r_d T_m,a) and the wheel-side disturbance
+  prediction uses T_w,eff = min(T_w, r₁r_d T_fc,a + s r₂r_d T_m,a), starts the wheel at max(ω_w, 0) (the
+  held wheel does not roll back: a speed below 0 is the sensor's offset) and the wheel-side disturbance
   is frozen (the held wheel carries no information about it). If the bus already reports T_w with
   the brake reaction (eq. (3) with T_brake), this changes nothing.
 
@@ -56,6 +57,7 @@ switch: both P's are precomputed with the same (dense upper-triangle) pattern an
 from __future__ import annotations
 
 import math
+import signal
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -78,6 +80,8 @@ _STATUS = {
     osqp.SolverStatus.OSQP_MAX_ITER_REACHED: MpcStatus.MaxIterReached,
 }
 _INF = float(osqp.constant("OSQP_INFTY"))
+#: a solve that OSQP's interrupt listener ended on a SIGINT (see :meth:`_OsqpQp.solve`)
+_OSQP_SIGINT = osqp.SolverStatus.OSQP_SIGINT
 #: the engine cap binds (second solve) when the first solution asks for more than this above it, N·m
 _CAP_TOL_NM = 0.5
 
@@ -142,6 +146,7 @@ class LaunchMpc:
         #: the W_u switch (θ_on with hysteresis)
         self.em = EmSwitch(params.launch.theta_on, params.launch.theta_hyst, self.s == 1)
         self._params = params
+        self._omega_w_hold = mp.omega_w_hold
         self._r1rd = mdl.r_1 * mdl.r_d
         self._r2rd = mdl.r_2 * mdl.r_d * self.s
         self._build_model()
@@ -187,9 +192,10 @@ class LaunchMpc:
             Gam[:, 2::3] = 0.0
         self.Psi, self.Gamma, self.Theta = Psi, Gam, The
         # disturbance observer gain: speed error -> torque, per shaft
-        self._L = self._params.mpc.dist_gain / np.array([self.Ed[0, 1], self.Ed[1, 2]])
+        # (Python floats: the observer's update runs on them every step)
+        self._L = tuple((self._params.mpc.dist_gain / np.array([self.Ed[0, 1], self.Ed[1, 2]])).tolist())
         lim, r1rd = self._params.limits, self._r1rd
-        self._d_max = np.array([lim.T_e_max - lim.T_e_min, r1rd * lim.T_fc_max + abs(self._r2rd) * lim.T_m_max])
+        self._d_max = (lim.T_e_max - lim.T_e_min, r1rd * lim.T_fc_max + abs(self._r2rd) * lim.T_m_max)
 
     def predict(self, z0: np.ndarray, U: np.ndarray, w: np.ndarray) -> np.ndarray:
         """Condensed prediction: (p, 2) outputs [ω_e, ω_c] at k+1..k+p.
@@ -328,14 +334,15 @@ class LaunchMpc:
         self._y0[nu:nu + ns] = -mp.slack_lin
 
     # ------------------------------------------------------------------ runtime
-    def reset(self, T_fc_act: float = 0.0, T_m_act: float = 0.0) -> None:
-        """Start a new slipping phase: actuator-lag states, disturbance estimate, warm start."""
+    def reset(self, T_fc_act: float = 0.0, T_m_act: float = 0.0, warned: bool = False) -> None:
+        """Start a new slipping phase: actuator-lag states, disturbance estimate, warm start; ``warned``: a launch
+        that starts warned of fade, the W_u switch on from its first step (:meth:`EmSwitch.reset`)."""
         self._lag0 = (float(T_fc_act), float(T_m_act) if self.s else 0.0)
         self._lag = self._lag0
         self._d = (0.0, 0.0)
         self._have_prev = False
         self._T_e_applied: float | None = None  # engine torque over the last sample, as the ECM reported it
-        self.em.reset()
+        self.em.reset(warned)
         self._reset_warm_start(np.zeros(3))
 
     def _reset_warm_start(self, u: np.ndarray) -> None:
@@ -393,7 +400,7 @@ class LaunchMpc:
         up0, up1, up2 = float(u_prev[0]), float(u_prev[1]), float(u_prev[2])
         if not (math.isfinite(up0) and math.isfinite(up1) and math.isfinite(up2)):
             up0 = up1 = up2 = 0.0
-        held = abs(ww) <= self._params.mpc.omega_w_hold
+        held = abs(ww) <= self._omega_w_hold
         T_e_act = float(T_e_actual)
         measured = math.isfinite(T_e_act)
         # --- actuator lags and disturbance observer from the one-step prediction error
@@ -410,6 +417,11 @@ class LaunchMpc:
                 d_w = min(max(d_w + L[1] * e_w, -dm[1]), dm[1])
         if held:  # hill-holder: the brake reacts what the drive does not carry
             T_w = min(T_w, self._r1rd * lag_c + self._r2rd * lag_m)
+            # and the held wheel does not roll back: a speed below 0 is the sensor's offset. From it, (11)'s
+            # ω_c,1 ≥ 0 (which the first move barely reaches through τ_c) was met by the slack alone, its
+            # multiplier ~1e4: 250-400 ADMM iterations a step at the launch's start (the iteration cap in 10
+            # envelope cars)
+            ww = max(ww, 0.0)
         v = self._v
         v[0], v[1], v[2], v[3], v[4], v[5], v[6] = we, ww, lag_c, lag_m, T_w, d_e, d_w
         v[7], v[8], v[9] = up0, up1, up2
@@ -454,7 +466,7 @@ class LaunchMpc:
                     u[0:nu:3] = max(cap, self._u_lo[0])  # rewritten from the tiled bounds every step
                     s2, it2, us2, x = self._qp_capped(float(u[0]), q, l, u)
                     status, iters, solve_us, capped = s2, iters + it2, solve_us + us2, True
-        if status is MpcStatus.Solved or status is MpcStatus.SolvedInaccurate:
+        if x is not None and (status is MpcStatus.Solved or status is MpcStatus.SolvedInaccurate):
             u_raw = x[:3]
             U = np.minimum(np.maximum(x[:nu], self._lo_tiled), u[:nu])
             slack = max(float(x[nu]), 0.0) if status is MpcStatus.Solved else -1.0
@@ -555,16 +567,29 @@ class _OsqpQp:
         self.prob.warm_start(x=x, y=y)
 
     def solve(self, q: np.ndarray, l: np.ndarray, u: np.ndarray) -> tuple[MpcStatus, int, float, np.ndarray]:
-        """One solve with these vectors: ``(status, iterations, solve time µs, x)`` (x a copy)."""
+        """One solve with these vectors: ``(status, iterations, solve time µs, x)`` (x a copy).
+
+        OSQP's wheels are built with its interrupt listener: during ``solve()`` its own C handler replaces the
+        process's SIGINT handler, and a SIGINT arriving then only ends the solve (status ``OSQP_SIGINT``), never
+        reaching Python's. Measured: a ``hil-launch`` sent SIGINT mid-run finished and exited 0 in about 1 run in
+        5, the solves being about a fifth of its tick. So the signal is raised again here, with Python's handler
+        back in place (whatever it does: raise, or set a flag and let the step finish), and the QP solved again.
+        """
         slv = self.fast
         if slv is not None:
             slv.update_data_vec(q, l, u)
-            slv.solve()
-            info, x = slv.info, slv.solution.x
         else:
             self.prob.update(q=q, l=l, u=u)
-            res = self.prob.solve(raise_error=False)
-            info, x = res.info, res.x
+        while True:
+            if slv is not None:
+                slv.solve()
+                info, x = slv.info, slv.solution.x
+            else:
+                res = self.prob.solve(raise_error=False)
+                info, x = res.info, res.x
+            if info.status_val != _OSQP_SIGINT:
+                break
+            signal.raise_signal(signal.SIGINT)  # Python's handler runs now; if it returns, solve again
         status = _STATUS.get(info.status_val, MpcStatus.Failed)
         x = np.array(x, dtype=float)
         if status <= MpcStatus.SolvedInaccurate and not math.isfinite(_add(x)):

@@ -233,8 +233,8 @@ class EngineBand:
         """Advance one step; return ``(low, high)`` of the engine torque, N·m."""
         e = self.engine
         t0, fl = e.motoring(omega_e), e.full_load(omega_e)
-        a_hi, a_lo = (min(max(x, 0.0), 100.0) / 100.0 for x in (max(pedal_last, pedal_before),
-                                                                 min(pedal_last, pedal_before)))
+        a_hi = min(max(max(pedal_last, pedal_before), 0.0), 100.0) / 100.0
+        a_lo = min(max(min(pedal_last, pedal_before), 0.0), 100.0) / 100.0
         fl_lo, fl_hi = self.k_lo * fl, self.k_hi * fl
         t_hi, t_lo = t0 + a_hi * (fl_hi - t0), t0 + a_lo * (fl_lo - t0)
         return (self._lagged(t_lo, fl_lo, self.T_NA_lo, "z_slow", self.a_slow),
@@ -287,6 +287,7 @@ class Plausibility:
     def __init__(self, params: TcuParams, mode: str) -> None:
         pl, mdl, lim = params.plausibility, params.model, params.limits
         self.p, self.mdl, self.lim = pl, mdl, lim
+        self.T_m_regen = -params.regen.T_regen_max  # the lowest EM request: regenerative braking, N·m
         self.Ts = Ts = params.mpc.Ts
         self.hev = mode == "hev"
         self.eps_lock = params.launch.eps_lock
@@ -317,6 +318,7 @@ class Plausibility:
         #: the true clutch torque against the nominal model's, at most and at least (before the fade)
         self.T_fc_ratio = (env.mu_min / mu * env.clamp_lo, env.mu_max / mu * env.clamp_hi)
         self.theta_hat = math.nan  # the thermal estimate the fade is read at, °C (set by the controller)
+        self._fade_at = (math.nan, math.nan)  # (theta_hat, the lowest clutch ratio faded at it) of the last band
         #: the clutch model as learnt of this car (:mod:`tcu.control.adaptation`), once learnt; None: not yet
         self.adapted: ClutchModelInverse | None = None
         c = self.clutch
@@ -342,6 +344,8 @@ class Plausibility:
             "bms_fault": Debounce(1), "dc_current": Debounce(n(pl.I_dc_debounce)),
             "state_of_charge": Debounce(n(pl.soc_debounce)), "pack_voltage": Debounce(n(pl.V_pack_debounce)),
         }
+        #: (name, its debounce, its reaction) of every check, in CHECKS order
+        self._checks = tuple((name, self._deb[name], CHECKS[name].reaction) for name in CHECKS)
         self.battery = params.battery
         #: % of SOC per A·s of the nominal pack
         self.soc_per_As = 100.0 / (3600.0 * params.battery.Q_Ah)
@@ -437,12 +441,24 @@ class Plausibility:
                 and abs(m.omega_e - self.r1rd * m.omega_w) < self.eps_lock_wheel)
 
     def _verdict(self, out: dict[str, bool], lock_ok: bool) -> Verdict:
-        faults = tuple(name for name in CHECKS if self._deb[name].update(out.get(name, False)))
-        suspects = tuple(name for name in CHECKS if out.get(name, False))
-        lock_ok = lock_ok and all(CHECKS[s].reaction == EM_OFF for s in suspects)
-        reactions = {CHECKS[f].reaction for f in faults}
-        return Verdict(faults, suspects, bool(reactions & {SAFE_STATE, OPEN_CLUTCH}), OPEN_CLUTCH in reactions,
-                       EM_OFF in reactions, lock_ok)
+        # one pass over the checks in CHECKS order (this runs every step): each debounced, its reaction noted
+        faults: list[str] = []
+        suspects: list[str] = []
+        reactions = set()
+        get = out.get
+        for name, deb, reaction in self._checks:
+            if get(name, False):
+                suspects.append(name)
+                if reaction != EM_OFF:
+                    lock_ok = False
+                deb.count += 1  # Debounce.update, inline (17 checks a step): held one step more
+                if deb.count >= deb.n:
+                    faults.append(name)
+                    reactions.add(reaction)
+            else:
+                deb.count = 0  # not held: the count starts again (and n >= 1: no fault)
+        return Verdict(tuple(faults), tuple(suspects), SAFE_STATE in reactions or OPEN_CLUTCH in reactions,
+                       OPEN_CLUTCH in reactions, EM_OFF in reactions, lock_ok)
 
     def _engine_limits_only(self, meas: TcuMeasurement) -> Verdict:
         """An invalid measurement: the over-speed and no-kill checks where their inputs are valid."""
@@ -509,7 +525,9 @@ class Plausibility:
         torque at the more closed position with the kiss point ``kiss_mm`` + ``kiss_hot_mm`` earlier,
         times the highest (``mu_max``, ``clamp_hi``), + ``T_fc_tol``."""
         p, env, (r_lo, r_hi) = self.p, self.env, self.T_fc_ratio
-        lo = r_lo * env.fade_at(self.theta_hat) * self.clutch.torque_nominal(x_open_mm + env.kiss_mm) - p.T_fc_tol
+        if self.theta_hat != self._fade_at[0]:  # the faded factor once per estimate (twice a step otherwise)
+            self._fade_at = (self.theta_hat, r_lo * env.fade_at(self.theta_hat))
+        lo = self._fade_at[1] * self.clutch.torque_nominal(x_open_mm + env.kiss_mm) - p.T_fc_tol
         return max(0.0, lo), r_hi * self.clutch.torque_nominal(x_closed_mm - env.kiss_mm - env.kiss_hot_mm) + p.T_fc_tol
 
     # ------------------------------------------------------------------ actuators
@@ -518,7 +536,7 @@ class Plausibility:
         p, bands = self.p, self.bands
         out["actuator_fault"] = bool(m.actuator_fault)
         out["inverter_fault"] = self.hev and bool(m.inverter_fault)
-        if prev is None or c1 is None:
+        if prev is None or c1 is None or c2 is None:  # c2 is c1 when there was no command before it
             self.x_band.reset(m.x_to_actual_mm)
             self.m_band.reset(m.T_m_actual)
             self.e_band.reset()
@@ -528,7 +546,7 @@ class Plausibility:
         bands["clutch_position"] = (lo - p.x_to_tol, hi + p.x_to_tol)
         out["clutch_position"] = not lo - p.x_to_tol <= m.x_to_actual_mm <= hi + p.x_to_tol
         if self.hev:
-            em = lambda c: min(max(c.T_m_ref, 0.0), self.lim.T_m_max) if c.motor_enable else 0.0  # noqa: E731
+            em = lambda c: min(max(c.T_m_ref, self.T_m_regen), self.lim.T_m_max) if c.motor_enable else 0.0  # noqa: E731
             lo, hi = self.m_band.step(em(c1), em(c2))
             bands["motor_torque"] = (lo - p.T_m_tol, hi + p.T_m_tol)
             out["motor_torque"] = not lo - p.T_m_tol <= m.T_m_actual <= hi + p.T_m_tol

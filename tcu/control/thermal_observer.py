@@ -59,7 +59,7 @@ class ThermalObserver:
         th = np.broadcast_to(np.asarray(theta_0, dtype=float), (3,)).copy()
         if not np.all(np.isfinite(th)):
             raise ValueError(f"theta_0 must be finite, got {theta_0!r}")
-        self._theta = tuple(float(v) for v in th)  # (θ_b, θ_cm, θ_fs), °C
+        self._theta: tuple[float, float, float] = (float(th[0]), float(th[1]), float(th[2]))  # (θ_b, θ_cm, θ_fs), °C
         #: (β, dt in ns) -> (Φ's rows, Γ's P column, Γ's constant column), floats
         self._cache: dict[tuple[int, int], tuple[tuple[tuple[float, float, float], ...], tuple[float, ...],
                                                  tuple[float, ...]]] = {}
@@ -92,7 +92,7 @@ class ThermalObserver:
         M = np.zeros((5, 5))
         M[:3, :3], M[:3, 3:] = A, B
         E = expm(M * (dt_ns * 1e-9))
-        hit = (tuple(tuple(float(v) for v in row) for row in E[:3, :3]), tuple(float(v) for v in E[:3, 3]),
+        hit = (tuple((float(row[0]), float(row[1]), float(row[2])) for row in E[:3, :3]), tuple(float(v) for v in E[:3, 3]),
                tuple(float(v) for v in E[:3, 4]))
         if len(self._cache) >= _CACHE_MAX:
             self._cache.pop(next(iter(self._cache)))
@@ -123,8 +123,8 @@ class ThermalObserver:
             P = 0.0
         Phi, g_P, g_1 = self._zoh(beta, int(round(dt * 1e9)))
         b, cm, fs = self._theta
-        self._theta = tuple(r0 * b + r1 * cm + r2 * fs + gp * P + g1
-                            for (r0, r1, r2), gp, g1 in zip(Phi, g_P, g_1))
+        b1, cm1, fs1 = (r0 * b + r1 * cm + r2 * fs + gp * P + g1 for (r0, r1, r2), gp, g1 in zip(Phi, g_P, g_1))
+        self._theta = (b1, cm1, fs1)
         return self._theta[1]
 
     @property

@@ -40,6 +40,9 @@ class Monitors:
         self._events_seen = 0
         self._by_class = dict.fromkeys(self._classes, 0)
         self._timeouts: dict[str, float] | None = None
+        #: the monitors that ran, by what decides them (a valid measurement, which messages have been received):
+        #: the same tuple for the same state, built once (a fault memory with a test never run asks every step)
+        self._ran: dict[tuple[bool, ...], tuple[str, ...]] = {}
 
     def step(self, meas: TcuMeasurement, cmd: TcuCommand, rx: Receiver, now: float,
              events: Mapping[tuple[int, str], int], event_count: int, soc: float | None,
@@ -77,15 +80,11 @@ class Monitors:
         if not failing and self.memory.quiet:
             return  # the healthy step: nothing failing, nothing failed before, every test completed
 
-        def ran() -> list[str]:
-            out = [f"security:{c}" for c in self._classes] + ["nonfinite"]
-            if meas.valid:
-                out.extend(_PLAUSIBILITY)
-            for m in self.rx_messages:
-                if m in last_ok:
-                    out.append(f"timeout:{m}")
-                    if m in self.required:
-                        out += [f"e2e_bad:{m}", f"missing:{m}"]
+        def ran() -> tuple[str, ...]:
+            key = (meas.valid, *map(last_ok.__contains__, self.rx_messages))
+            out = self._ran.get(key)
+            if out is None:
+                out = self._ran[key] = self._ran_monitors(key)
             return out
 
         def snapshot() -> dict:
@@ -93,3 +92,17 @@ class Monitors:
                                soc if soc is not None and math.isfinite(soc) else None)
 
         self.memory.report(failing, ran, snapshot)
+
+    def _ran_monitors(self, key: tuple[bool, ...]) -> tuple[str, ...]:
+        """The monitors that ran in a step of ``key`` = (the measurement valid, each of :attr:`rx_messages` received
+        at least once): the security classes and the non-finite check always, the plausibility checks on a valid
+        measurement, the timeout of each message received once (and its E2E-bad and missing monitors if required)."""
+        out = [f"security:{c}" for c in self._classes] + ["nonfinite"]
+        if key[0]:
+            out.extend(_PLAUSIBILITY)
+        for m, received in zip(self.rx_messages, key[1:]):
+            if received:
+                out.append(f"timeout:{m}")
+                if m in self.required:
+                    out += [f"e2e_bad:{m}", f"missing:{m}"]
+        return tuple(out)

@@ -7,6 +7,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.slow  # whole programs, campaigns or benchmarks: pyproject.toml's markers
+
 BENCH = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_sweep.py"
 
 

@@ -21,6 +21,8 @@ from hil_bench.sweep.executors import PoolBackend, execute
 from hil_bench.sweep.run import run_one
 from hil_bench.sweep.spec import load_spec, plan
 
+pytestmark = pytest.mark.slow  # whole programs, campaigns or benchmarks: pyproject.toml's markers
+
 # 2 grid points x 2 samples x 2 modes; R_i = 0.13 m >= R_o = 0.12 m: an invalid clutch, each such run raises.
 # 3 s: the launch locks up (2.4 s after the request at 0.2 s), so every figure of the summary is there
 SPEC = """\

@@ -54,6 +54,7 @@ def test_a_bad_spec_is_refused_with_file_key_and_expectation(tmp_path, capsys, t
 
 
 @pytest.mark.parametrize("text, expected", [BAD[0], BAD[4]])
+@pytest.mark.slow
 def test_the_console_script_refuses_a_bad_spec_in_one_line(tmp_path, text, expected):
     """Through the installed entry point (dbc.cli.guarded around the CLI), in a process of its own."""
     spec = tmp_path / "bad.toml"
@@ -165,6 +166,7 @@ def test_an_envelope_campaign_draws_every_range_of_the_tcus_envelope_as_a_latin_
     assert launch.vehicle.plant.road.m == tasks[0].values["road.m"]
 
 
+@pytest.mark.slow
 def test_a_run_of_several_launches_carries_what_the_tcu_learnt_and_reports_both(tmp_path):
     from hil_bench.sweep.run import run_one
 
@@ -201,6 +203,7 @@ def test_controllers_multiply_the_runs_and_share_the_draws(tmp_path):
     assert all(len(v) == 1 for v in by.values())
 
 
+@pytest.mark.slow
 def test_version_and_help_follow_the_programs_conventions():
     env = {**os.environ, "RERUN_TELEMETRY_ENABLED": "false"}
     v = subprocess.run([sys.executable, "-m", "hil_bench.sweep", "--version"], capture_output=True, text=True, env=env)

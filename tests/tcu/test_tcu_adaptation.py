@@ -64,6 +64,22 @@ def test_a_clutch_seen_from_its_kiss_point_on_is_learnt_where_it_was_seen(scale,
     assert 0.25 * abs(shift) <= abs(learnt) <= abs(shift) + 1e-9 and learnt * shift > 0.0
 
 
+def test_a_shift_that_saw_no_torque_is_never_the_estimate():
+    """The fit's rule for a shift at which no seen position is inside the cushion spring (Σ t_nom² = 0): it
+    explains nothing, its residual is infinite whatever its scale, so it is never the estimate, not even
+    the prior's own shift. A clutch that touches 0.3 mm later than the nominal one, as learnt before, seen
+    only where it carries nothing: the estimate moves to a shift at which some seen position carries torque."""
+    truth = _truth(1.0, -0.3)
+    nominal = ClutchModelInverse(PRM.clutch_model)
+    fit = ClutchCharacteristic(nominal, PRM)
+    fit.reset(1.0, -0.3)
+    xs = [nominal.x_kiss_mm - 0.05 - 0.2 * (k % 10) / 10.0 for k in range(100)]
+    assert all(truth.torque(x) == 0.0 for x in xs)
+    _feed(fit, truth, xs)
+    shift = fit.estimate()[1]
+    assert max(nominal.torque_nominal(x - shift) for x in xs) > 0.0
+
+
 def _engine(dT_true: float, boost):
     """An engine that gives the nominal map + ``dT_true``, limited by ``boost(k)`` N·m at step k."""
     m = EngineMapInverse(PRM.engine_map)

@@ -60,8 +60,9 @@ def test_constraints_hold_or_slack_says_by_how_much(mode, we, wc_frac, T_w, ts, 
         assert np.all(res.u_raw >= LO - TOL_U) and np.all(res.u_raw <= hi + TOL_U)
     # y_pred is the model's prediction for the applied move (first solve after reset: lags 0, d = 0)
     ww = wc / R1RD
-    T_w_eff = min(T_w, 0.0) if abs(ww) <= MP.omega_w_hold else T_w
-    expected = mpc.predict([we, ww, 0.0, 0.0], np.tile(res.u, (mpc.m, 1)), [T_w_eff, 0.0, 0.0])
+    held = abs(ww) <= MP.omega_w_hold  # the hill holder: the wheel takes no road load and does not roll back
+    T_w_eff, ww_eff = (min(T_w, 0.0), max(ww, 0.0)) if held else (T_w, ww)
+    expected = mpc.predict([we, ww_eff, 0.0, 0.0], np.tile(res.u, (mpc.m, 1)), [T_w_eff, 0.0, 0.0])
     np.testing.assert_allclose(res.y_pred, expected, rtol=0, atol=1e-9)
     assert res.y_pred.shape == (MP.p, 2)
     # (10)-(11) soft: any violation of the prediction is covered by the slack, and the slack is tight
@@ -87,6 +88,27 @@ def test_typical_cases_are_solved_within_the_iteration_limit(mode, ts, de, dc, T
     assert res.status is MpcStatus.Solved
     assert res.iterations < MP.max_iter
     assert res.slack < 1e-2
+
+
+@pytest.mark.parametrize("mode", ["hev", "ice"])
+def test_a_held_wheel_shown_rolling_back_costs_no_iterations(mode):
+    """The first steps of an envelope car's launch (sample 0 of docs/campaigns/envelope.toml: its wheel speed
+    sensor 0.005 rad/s low, the hill holder holding the car on 5°): the held wheel does not roll back, so the
+    prediction starts it at rest, as with a sensor without offset. From −0.005 rad/s, constraint (11) at the
+    first predicted step was met by the slack alone: 265, 120 and 400 (the cap) ADMM iterations."""
+    steps = [(84.03, 3.5), (84.09, 17.8), (84.91, 20.2), (85.87, 20.3)]  # (ω_e rad/s, EngineTorqueActual N·m)
+    runs = {}
+    for ww in (-0.005, 0.0):
+        mpc = LaunchMpc(PRM, mode)
+        u_prev, out = np.array([3.5, 0.0, 0.0]), []
+        for k, (we, T_e_act) in enumerate(steps):
+            r_e, r_c = _refs(k * MP.Ts)
+            res = mpc.solve([we, ww], u_prev, 18.2, r_e, r_c, 31.4, T_e_act)
+            assert res.status is MpcStatus.Solved and res.iterations <= 50, (ww, k, res.status, res.iterations)
+            out.append(res.u.copy())
+            u_prev = res.u
+        runs[ww] = out
+    np.testing.assert_array_equal(runs[-0.005], runs[0.0])
 
 
 # ---------------------------------------------------------------- prediction model with lags
@@ -393,3 +415,38 @@ def test_daqp_iteration_limit_falls_back_like_osqp():
     res = mpc.solve([100.0, 0.1], [320.0, 380.0, 130.0], 1400.0, r_e, r_c, 190.0)
     assert res.status is MpcStatus.MaxIterReached
     np.testing.assert_array_equal(res.u, [320.0, 380.0, 0.0])  # EM bound 0 below theta_on
+
+
+# ---------------------------------------------------------------- SIGINT during a solve
+@pytest.mark.parametrize("path", ["fast", "public"])
+def test_a_sigint_during_an_osqp_solve_reaches_pythons_handler_and_the_qp_is_still_solved(path):
+    """OSQP's wheels swap in their own SIGINT handler for the length of ``solve()``: a Ctrl-C then only ended the
+    solve, and ``hil-launch`` finished its runs and exited 0. Here one long solve (check_termination 0: every
+    one of its 300 000 iterations runs, 40 ms here) is interrupted 20 ms in: Python's handler runs once, and the QP
+    is solved again, all its iterations, not returned as a failure."""
+    import os
+    import signal
+    import threading
+    import types
+
+    from tcu.control.mpc import _OsqpQp
+
+    P = np.array([[4.0, 1.0], [1.0, 2.0]])
+    A, q, lo, hi = np.eye(2), np.array([1.0, 1.0]), np.zeros(2), np.full(2, 0.7)
+    mp = types.SimpleNamespace(eps_abs=1e-12, eps_rel=1e-12, max_iter=300_000, check_termination=0, scaling=10,
+                               rho=0.1, adaptive_rho_interval=25, polish=False)
+    qp = _OsqpQp(P, P, A, q, lo, hi, mp)
+    if path == "public":
+        qp.fast = None
+    heard: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: heard.append(signum))
+    try:
+        timer = threading.Timer(0.02, os.kill, (os.getpid(), signal.SIGINT))
+        timer.start()
+        status, iterations, _, x = qp.solve(q, lo, hi)
+        timer.join()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert heard == [signal.SIGINT]
+    assert status is MpcStatus.Solved and iterations == mp.max_iter
+    np.testing.assert_allclose(x, [0.0, 0.0], atol=1e-9)  # the constrained minimum of this QP

@@ -11,7 +11,7 @@ from tcu_simple_plant import R1RD, R2RD, SimplePlant
 
 from tcu.control import TcuController
 from tcu.control.launch import LaunchInputs, next_phase
-from tcu.control.plausibility import CHECKS, EM_OFF, OPEN_CLUTCH, SAFE_STATE, Debounce, EngineBand, LagBand, Window
+from tcu.control.plausibility import CHECKS, EM_OFF, OPEN_CLUTCH, SAFE_STATE, Debounce, EngineBand, LagBand, Plausibility, Window
 from tcu.control.inversions import EngineMapInverse
 from tcu.interface import LaunchPhase as P
 from tcu.interface import TcuMeasurement
@@ -51,6 +51,22 @@ def test_an_actuator_with_the_nominal_lag_stays_in_its_band_and_a_twice_slower_o
             out.append(not lo - PL.x_to_tol <= x <= hi + PL.x_to_tol)
             prev = r
         assert (not any(out)) is inside
+
+
+def test_the_clutch_band_follows_the_thermal_estimate_it_is_read_at():
+    """The lowest clutch torque fades with the estimate (the fade table): one checker whose estimate moves
+    through the table gives at each estimate the band of a fresh checker there, and the band narrows as the
+    clutch heats."""
+    chk, x = Plausibility(PRM, "hev"), 3.0
+    lows = []
+    for theta in (150.0, 260.0, 320.0, math.nan, 260.0):
+        chk.theta_hat = theta
+        fresh = Plausibility(PRM, "hev")
+        fresh.theta_hat = theta
+        assert chk._clutch_band(x, x) == fresh._clutch_band(x, x)
+        lows.append(chk._clutch_band(x, x)[0])
+    assert lows[0] > lows[1] > lows[2] > lows[3] > 0.0  # no estimate: the hottest row's factor
+    assert lows[4] == lows[1]
 
 
 def test_engine_band_builds_the_torque_above_the_na_level_between_the_two_turbo_lags():

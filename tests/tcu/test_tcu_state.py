@@ -71,6 +71,7 @@ def test_tcu_refuses_a_corrupt_state_file_with_status_2(tmp_path):
     assert r.returncode == 2 and f"{f}: not a TCU state file" in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.slow
 def test_a_second_tcu_starts_from_the_estimate_the_first_left(tmp_path):
     """Two key cycles against the paper-2 emulators: the first TCU has no state (ambient estimate),
     launches and saves; the second starts from that estimate, cooled, and says so."""

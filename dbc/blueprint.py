@@ -1,5 +1,8 @@
 """The Rerun layout of the paper's figures 4-9, per scenario, ICE and HEV overlaid.
 
+Shared by every program that records a launch: ``hil-launch``, ``hil-sweep``, and the separate
+processes ``python -m ecu_emulators`` and ``tcu`` (each with the one run it records).
+
 Per scenario one tab with: speeds and their set points (Figs. 4/7), the engine, clutch
 and EM torques reduced to the engine shaft (Figs. 5/8), the clutch material temperature,
 truth and the TCU's estimate (Figs. 6/9), and the MPC solve time. Colours follow the
@@ -54,6 +57,14 @@ def series_styles(prefix: str, mode: str) -> list[tuple[str, rr.SeriesLines]]:
         out.append((prefix + path, rr.SeriesLines(colors=[list(SETPOINT_COLOUR)], names=[f"{label} {mode.upper()}"],
                                                  widths=[1.0])))
     return out
+
+
+def log_series_styles(rec: rr.RecordingStream | None, prefix: str, mode: str) -> None:
+    """Log :func:`series_styles` of one run into ``rec`` (statically, once per run); nothing without one."""
+    if rec is None:
+        return
+    for path, style in series_styles(prefix, mode):
+        rec.log(path, style, static=True)
 
 
 def launch_blueprint(runs: list[tuple[str, str]]) -> rrb.Blueprint:
