@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import Iterable, Mapping, NamedTuple, Sequence
+from typing import Generator, Iterable, Mapping, NamedTuple, Sequence
 
 from dbc.codec import signal_choices
 
@@ -159,14 +159,42 @@ class PackEnergy:
                 self.drawn_J += e
 
 
+#: how long after the first lock-up the comfort figures' series are kept, s: their widest window (±0.1 s, the
+#: 50 ms averages twice) and margin; later samples change none of them, and a long run's summary so far costs
+#: its new frames, not all of them again
+SERIES_TAIL_S = 0.5
+
+
 def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constraints: Iterable[Constraint],
               em_on_nm: float = EM_ON_NM) -> dict:
-    """One run's row of the summary (keys as in the JSON's ``runs``).
+    """One run's row of the summary (keys as in the JSON's ``runs``): :class:`RunSummary` of all the frames.
 
     :param constraints: the limits whose violations are counted (:func:`paper_constraints`).
     """
+    return RunSummary(scenario, mode, constraints, em_on_nm).update(frames)
+
+
+class RunSummary:
+    """:func:`summarize` as a fold: :meth:`update` takes the frames that crossed the bus since the last call (in
+    bus order, any batches) and returns the row of all of them so far, at the cost of the new frames alone (the
+    real-time emulators write their summary so far every second: summing all the frames again took 70 ms at 18 s
+    of a stop-and-go cycle, a stall of every node the TCU's watchdog took for a lost plant)."""
+
+    def __init__(self, scenario: str, mode: str | None, constraints: Iterable[Constraint],
+                 em_on_nm: float = EM_ON_NM) -> None:
+        self._fold = _summary_fold(scenario, mode, tuple(constraints), em_on_nm)
+        next(self._fold)
+
+    def update(self, frames: Iterable[Frame]) -> dict:
+        """The row after ``frames`` too."""
+        return self._fold.send(frames)
+
+
+def _summary_fold(scenario: str, mode: str | None, constraints: tuple[Constraint, ...],
+                  em_on_nm: float) -> Generator[dict, Iterable[Frame], None]:
+    """:class:`RunSummary`'s state, in a generator's locals: sent a batch of frames, it yields the row so far."""
     t_launch = None
-    theta = []
+    theta_0 = theta_max = None
     slip_energy_kJ = 0.0
     omega_e_min = math.inf
     em_on = None
@@ -178,11 +206,13 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
     v_kmh: list[float] = []
     w_c: list[float] = []
     slip_t: list[tuple[float, float]] = []
+    t_v_max = None  # the last VEH_Speeds's time: the run's end
+    series_end = math.inf  # the comfort series' last time kept: SERIES_TAIL_S after the first lock-up
     phase_end = None
     qp_short = 0  # TCU_Status frames with MpcStatus MaxIterReached or Failed
     t_safe = None
     safe_cause = None
-    soc: list[float] = []  # BMS_Status.StateOfCharge, %
+    soc_0 = soc_last = None  # BMS_Status.StateOfCharge, %
     pack = PackEnergy()
     v_min = i_max = w_peak = None
     limited = 0  # TCU_Status frames with EmAssistLimited
@@ -191,92 +221,107 @@ def summarize(frames: Iterable[Frame], scenario: str, mode: str | None, constrai
     limits: dict[str, list[Constraint]] = {}
     for c in constraints:
         limits.setdefault(c.message, []).append(c)
-    for t, name, v in frames:
-        if name == "DRV_Request" and t_launch is None and v["LaunchRequest"] >= 0.5:
-            t_launch = t
-        elif name == "HIL_ClutchThermal":
-            theta.append(v["ClutchMaterialTemp"])
-        elif name == "VEH_Speeds":
-            t_v.append(t)
-            v_kmh.append(v["VehicleSpeed"])
-            w_c.append(v["ClutchSpeed"])
-        elif name == "HIL_ClutchTorque":
-            slip_energy_kJ += v["SlipPower"] * 0.01
-            slip_t.append((t, v["SlipSpeed"]))
-            if t_launch is not None and t_contact is None and v["ClutchTorqueTrue"] > CONTACT_NM:
-                t_contact = t
-            if t_launch is not None and lockup is None and abs(v["SlipSpeed"]) <= LOCK_SLIP_RAD_S and t > t_launch:
-                lockup = t - t_launch
-        elif name == "HIL_EngineShaft":
-            omega_e_min = min(omega_e_min, v["CrankSpeed"])
-        elif name == "TCU_EngineRequest":
-            phase_end = int(v["LaunchPhase"])
-            if t_safe is None and t_launch is not None and phase_end == safe_state:
-                t_safe = t - t_launch
-                safe_cause = int(v.get("SafeStateCause", 0)) or None
-        elif name == "TCU_Status":
-            if int(v["MpcStatus"]) in qp_not_solved:
-                qp_short += 1
-            limited += int(v.get("EmAssistLimited", 0))
-        elif name == "BMS_Status":
-            soc.append(v["StateOfCharge"])
-            v_pack = v["PackVoltage"]
-            pack.bms(t, v_pack)
-            v_min = v_pack if v_min is None else min(v_min, v_pack)
-            i_max = v["PackCurrent"] if i_max is None else max(i_max, v["PackCurrent"])
-        elif name == "INV_Thermal":
-            w_peak = v["WindingTemp"] if w_peak is None else max(w_peak, v["WindingTemp"])
-        elif name == "INV_Status":
-            pack.inverter(t, v)
-            em_max = max(em_max, v["MotorTorqueActual"])
-            if em_on is None and t_launch is not None and v["MotorTorqueActual"] > em_on_nm:
-                em_on = t - t_launch
-        for c in limits.get(name, ()):
-            tol = 1e-6 + c.tol
-            if not (c.low - tol <= v[c.signal] <= c.high + tol):
-                violations += 1
-    lockup_s = None if lockup is None else round(lockup, 3)
-    t_end = max(t_v) - t_launch if t_v and t_launch is not None else None
     causes, phases = _names("SafeStateCause"), _names("LaunchPhase")
-    safe_name = None if t_safe is None else "unknown" if safe_cause is None else causes.get(safe_cause, str(safe_cause))
-    t_lock = None if lockup is None or t_launch is None else lockup + t_launch  # lock-up, on the frames' clock
-    return {
-        "scenario": scenario,
-        "mode": mode,
-        # None when no truth frame crossed the bus (a run with the HIL frames suppressed)
-        "theta_cm_initial_C": round(theta[0], 2) if theta else None,
-        "theta_cm_peak_C": round(max(theta), 2) if theta else None,
-        "theta_cm_rise_C": round(max(theta) - theta[0], 2) if theta else None,
-        "em_on_time_s": None if em_on is None else round(em_on, 3),
-        "lockup_time_s": lockup_s,
-        "slip_energy_kJ": round(slip_energy_kJ, 3),
-        "omega_e_min_rad_s": round(omega_e_min, 2),
-        "constraint_violations": violations,
-        "em_torque_max_Nm": round(em_max, 2),
-        # from the first clutch contact to lock-up, s
-        "engagement_time_s": None if t_lock is None or t_contact is None else round(t_lock - t_contact, 3),
-        **comfort(t_v, v_kmh, t_lock, t_launch, slip_t, w_c),
-        # the TCU's first SafeState after the launch request, s, and why (TCU_EngineRequest.SafeStateCause)
-        # steps whose QP the MPC did not solve (TCU_Status.MpcStatus MaxIterReached or Failed: its iteration
-        # limit, or the solver's failure; the TCU then falls back), 0 under the PI law
-        "mpc_not_solved": qp_short,
-        "safe_state_time_s": None if t_safe is None else round(t_safe, 3),
-        "safe_state_cause": safe_name,
-        "final_phase": None if phase_end is None else phases.get(phase_end, str(phase_end)),
-        # the 48 V pack and the EM (issue 21): the BMS's first and last state of charge, its lowest pack voltage
-        # and largest current (BMS_Status, every 100 ms); the energy drawn from the pack, net, the inverter's DC
-        # current (INV_Status, 10 ms) at the pack voltage the BMS reported at an earlier tick; the winding's peak
-        # (INV_Thermal); the time the TCU reported its assist cut by a battery or EM limit (TCU_Status)
-        "soc_initial_pct": round(soc[0], 2) if soc else None,
-        "soc_final_pct": round(soc[-1], 2) if soc else None,
-        "battery_energy_Wh": round(pack.net_J / 3600.0, 3) if soc else None,
-        "pack_voltage_min_V": None if v_min is None else round(v_min, 2),
-        "pack_current_max_A": None if i_max is None else round(i_max, 2),
-        "em_winding_peak_C": None if w_peak is None else round(w_peak, 2),
-        "em_assist_limited_s": round(limited * _DT_S, 3),
-        "failure": failure(lockup_s, None if t_safe is None else round(t_safe, 3), safe_name,
-                           phases.get(phase_end) if phase_end is not None else None, t_end, t_launch is not None),
-    }
+    frames = yield {}
+    while True:
+        for t, name, v in frames:
+            if name == "DRV_Request" and t_launch is None and v["LaunchRequest"] >= 0.5:
+                t_launch = t
+            elif name == "HIL_ClutchThermal":
+                th = v["ClutchMaterialTemp"]
+                if theta_0 is None:
+                    theta_0 = theta_max = th
+                elif th > theta_max:
+                    theta_max = th
+            elif name == "VEH_Speeds":
+                t_v_max = t if t_v_max is None else max(t_v_max, t)
+                if t <= series_end:
+                    t_v.append(t)
+                    v_kmh.append(v["VehicleSpeed"])
+                    w_c.append(v["ClutchSpeed"])
+            elif name == "HIL_ClutchTorque":
+                slip_energy_kJ += v["SlipPower"] * 0.01
+                if t <= series_end:
+                    slip_t.append((t, v["SlipSpeed"]))
+                if t_launch is not None and t_contact is None and v["ClutchTorqueTrue"] > CONTACT_NM:
+                    t_contact = t
+                if t_launch is not None and lockup is None and abs(v["SlipSpeed"]) <= LOCK_SLIP_RAD_S and t > t_launch:
+                    lockup = t - t_launch
+                    series_end = t + SERIES_TAIL_S
+            elif name == "HIL_EngineShaft":
+                omega_e_min = min(omega_e_min, v["CrankSpeed"])
+            elif name == "TCU_EngineRequest":
+                phase_end = int(v["LaunchPhase"])
+                if t_safe is None and t_launch is not None and phase_end == safe_state:
+                    t_safe = t - t_launch
+                    safe_cause = int(v.get("SafeStateCause", 0)) or None
+            elif name == "TCU_Status":
+                if int(v["MpcStatus"]) in qp_not_solved:
+                    qp_short += 1
+                limited += int(v.get("EmAssistLimited", 0))
+            elif name == "BMS_Status":
+                soc_last = v["StateOfCharge"]
+                if soc_0 is None:
+                    soc_0 = soc_last
+                v_pack = v["PackVoltage"]
+                pack.bms(t, v_pack)
+                v_min = v_pack if v_min is None else min(v_min, v_pack)
+                i_max = v["PackCurrent"] if i_max is None else max(i_max, v["PackCurrent"])
+            elif name == "INV_Thermal":
+                w_peak = v["WindingTemp"] if w_peak is None else max(w_peak, v["WindingTemp"])
+            elif name == "INV_Status":
+                pack.inverter(t, v)
+                em_max = max(em_max, v["MotorTorqueActual"])
+                if em_on is None and t_launch is not None and v["MotorTorqueActual"] > em_on_nm:
+                    em_on = t - t_launch
+            for c in limits.get(name, ()):
+                tol = 1e-6 + c.tol
+                if not (c.low - tol <= v[c.signal] <= c.high + tol):
+                    violations += 1
+        lockup_s = None if lockup is None else round(lockup, 3)
+        t_end = t_v_max - t_launch if t_v_max is not None and t_launch is not None else None
+        safe_name = (None if t_safe is None else "unknown" if safe_cause is None
+                     else causes.get(safe_cause, str(safe_cause)))
+        t_lock = None if lockup is None or t_launch is None else lockup + t_launch  # lock-up, on the frames' clock
+        has_soc = soc_0 is not None
+        frames = yield {
+            "scenario": scenario,
+            "mode": mode,
+            # None when no truth frame crossed the bus (a run with the HIL frames suppressed)
+            "theta_cm_initial_C": None if theta_0 is None else round(theta_0, 2),
+            "theta_cm_peak_C": None if theta_max is None else round(theta_max, 2),
+            "theta_cm_rise_C": None if theta_0 is None or theta_max is None else round(theta_max - theta_0, 2),
+            "em_on_time_s": None if em_on is None else round(em_on, 3),
+            "lockup_time_s": lockup_s,
+            "slip_energy_kJ": round(slip_energy_kJ, 3),
+            "omega_e_min_rad_s": round(omega_e_min, 2),
+            "constraint_violations": violations,
+            "em_torque_max_Nm": round(em_max, 2),
+            # from the first clutch contact to lock-up, s
+            "engagement_time_s": None if t_lock is None or t_contact is None else round(t_lock - t_contact, 3),
+            **comfort(t_v, v_kmh, t_lock, t_launch, slip_t, w_c),
+            # the TCU's first SafeState after the launch request, s, and why (TCU_EngineRequest.SafeStateCause)
+            # steps whose QP the MPC did not solve (TCU_Status.MpcStatus MaxIterReached or Failed: its iteration
+            # limit, or the solver's failure; the TCU then falls back), 0 under the PI law
+            "mpc_not_solved": qp_short,
+            "safe_state_time_s": None if t_safe is None else round(t_safe, 3),
+            "safe_state_cause": safe_name,
+            "final_phase": None if phase_end is None else phases.get(phase_end, str(phase_end)),
+            # the 48 V pack and the EM (issue 21): the BMS's first and last state of charge, its lowest pack
+            # voltage and largest current (BMS_Status, every 100 ms); the energy drawn from the pack, net, the
+            # inverter's DC current (INV_Status, 10 ms) at the pack voltage the BMS reported at an earlier tick;
+            # the winding's peak (INV_Thermal); the time the TCU reported its assist cut by a battery or EM limit
+            # (TCU_Status)
+            "soc_initial_pct": round(soc_0, 2) if soc_0 is not None else None,
+            "soc_final_pct": round(soc_last, 2) if soc_last is not None else None,
+            "battery_energy_Wh": round(pack.net_J / 3600.0, 3) if has_soc else None,
+            "pack_voltage_min_V": None if v_min is None else round(v_min, 2),
+            "pack_current_max_A": None if i_max is None else round(i_max, 2),
+            "em_winding_peak_C": None if w_peak is None else round(w_peak, 2),
+            "em_assist_limited_s": round(limited * _DT_S, 3),
+            "failure": failure(lockup_s, None if t_safe is None else round(t_safe, 3), safe_name,
+                               phases.get(phase_end) if phase_end is not None else None, t_end, t_launch is not None),
+        }
 
 
 def failure(lockup_s: float | None, safe_s: float | None, cause: str | None, final_phase: str | None,
@@ -340,49 +385,15 @@ LAUNCH_KEYS = {"theta_cm_peak_C": "theta_cm_peak_C", "theta_cm_rise_C": "theta_c
                "lurch_m_s2": "lurch_m_s2", "jerk_max_slip_m_s3": "jerk_max_slip_m_s3"}
 
 
-def split_launches(frames: Iterable[Frame]) -> list[tuple[list[Frame], bool]]:
-    """The frames of each launch of a run: from a rise of ``DRV_Request.LaunchRequest`` to the next rise (the
-    launch, its drive, its stop and the standstill after it), and whether it is finished (its request fell
-    again: the car stopped; a run stopped mid-launch leaves its last one unfinished). Frames before the first
-    rise belong to none."""
-    out: list[tuple[list[Frame], bool]] = []
-    req = False
-    for f in frames:
-        t, name, v = f
-        if name == "DRV_Request":
-            now = v["LaunchRequest"] >= 0.5
-            if now and not req:
-                out.append(([], False))
-            elif req and not now:
-                out[-1] = (out[-1][0], True)
-            req = now
-        if out:
-            out[-1][0].append(f)
-    return out
-
-
-def _launch_start(seg: list[Frame]) -> tuple[float, bool]:
-    """How a launch began: how long its request waited with ``TCU_EngineRequest.LaunchInhibited`` set before the TCU
-    began the launch (``TCU_EngineRequest.LaunchPhase`` Slipping), s, and whether ``FadeWarning`` was set in the
-    frame that began it (a launch warned from its start: shifted, ``[fade]`` of the TCU)."""
-    slipping = signal_choices("TCU_EngineRequest", "LaunchPhase")["Slipping"]
-    n = 0
-    for _, name, v in seg:
-        if name != "TCU_EngineRequest":
-            continue
-        if int(v["LaunchPhase"]) == slipping:
-            return round(n * _DT_S, 2), v.get("FadeWarning", 0.0) >= 0.5
-        if v.get("LaunchInhibited", 0.0) >= 0.5:
-            n += 1
-    return round(n * _DT_S, 2), False
-
-
 def cycle_summary(frames: Iterable[Frame], scenario: str, mode: str | None, constraints: Iterable[Constraint],
                   n_launches: int) -> dict:
-    """A stop-and-go cycle's row of the summary: :func:`summarize` of the whole run (its launch figures those
-    of the first launch), and
+    """A stop-and-go cycle's row of the summary (:class:`CycleSummary` of all the frames): :func:`summarize` of the
+    whole run (its launch figures those of the first launch), and
 
-    * ``launches``: each finished launch (:func:`split_launches`) summarized on its own frames, the keys of
+    * ``launches``: each finished launch summarized on its own frames (from a rise of ``DRV_Request.LaunchRequest``
+      to the next rise: the launch, its drive, its stop and the standstill after it; finished once its request
+      fell again, so a run stopped mid-launch leaves its last one out; frames before the first rise belong to
+      none), the keys of
       :data:`LAUNCH_KEYS` with its number (``launch``), the time of its request (``t_request_s``) and its
       ``failure``; θ_cm's rise is from the launch's request to its peak;
     * ``regen_energy_Wh``: what the EM put back into the pack (the charging part of :class:`PackEnergy`);
@@ -399,39 +410,97 @@ def cycle_summary(frames: Iterable[Frame], scenario: str, mode: str | None, cons
     * ``failure``: the first launch that failed (``launch 3: SafeState at ...``), or fewer than ``n_launches``
       finished.
     """
-    frames = list(frames)
-    constraints = tuple(constraints)
-    row = summarize(frames, scenario, mode, constraints)
-    launches = []
-    for i, (seg, finished) in enumerate(split_launches(frames), 1):
-        if not finished:
-            continue
-        r = summarize(seg, scenario, mode, constraints)
-        warned = any(n == "TCU_EngineRequest" and v.get("FadeWarning", 0.0) >= 0.5 for _, n, v in seg)
-        inhibited, warned_at_start = _launch_start(seg)
-        launches.append({"launch": i, "t_request_s": round(seg[0][0], 3),
-                         **{k: r[src] for k, src in LAUNCH_KEYS.items()}, "fade_warning": warned,
-                         "fade_warning_at_start": warned_at_start,
-                         "launch_inhibited_s": inhibited, "failure": r["failure"]})
-    pack = PackEnergy()
-    t_end = 0.0
-    for t, name, v in frames:
-        if name == "BMS_Status":
-            pack.bms(t, v["PackVoltage"])
-        elif name == "INV_Status":
-            pack.inverter(t, v)
-        elif name == "VEH_Speeds":
-            t_end = t
-    failed = next((f"launch {r['launch']}: {r['failure']}" for r in launches if r["failure"]), None)
-    if failed is None and len(launches) < n_launches:
-        failed = f"{len(launches)} of {n_launches} launches finished"
-    first_warned = next((r["launch"] for r in launches if r["fade_warning"]), None)
-    rises = [r["theta_cm_rise_C"] for r in launches if r["theta_cm_rise_C"] is not None]
-    return {**row, "launches": launches, "regen_energy_Wh": round(pack.regen_J / 3600.0, 3),
-            "overheat_warning_launch": first_warned, "duration_s": round(t_end, 2), "failure": failed,
-            "theta_cm_last_peak_C": launches[-1]["theta_cm_peak_C"] if launches else None,
-            "theta_cm_rise_mean_C": round(sum(rises) / len(rises), 2) if rises else None,
-            "launches_finished": len(launches),
-            "launches_locked_up": sum(r["lockup_time_s"] is not None for r in launches),
-            "launches_warned": sum(bool(r["fade_warning"]) for r in launches),
-            "assist_energy_Wh": round(pack.drawn_J / 3600.0, 3)}
+    return CycleSummary(scenario, mode, constraints, n_launches).update(frames)
+
+
+class _Launch:
+    """One launch of a cycle as its frames come (its segment, :func:`cycle_summary`): its :class:`RunSummary`, fed
+    at each row; how long its request waited with ``TCU_EngineRequest.LaunchInhibited`` set before the TCU began it
+    (``LaunchPhase`` Slipping) and whether ``FadeWarning`` was set in the frame that began it (a launch warned from
+    its start: shifted, ``[fade]`` of the TCU); whether the TCU warned in it at all."""
+
+    def __init__(self, number: int, t_request: float, summary: RunSummary) -> None:
+        self.number, self.t_request, self.summary = number, t_request, summary
+        self.pending: list[Frame] = []
+        self.finished = False
+        self.row: dict | None = None
+        self.inhibited = 0  # TCU_EngineRequest frames with LaunchInhibited before the first Slipping one
+        self.began = False
+        self.warned_at_start = self.warned = False
+
+    def take(self, f: Frame, slipping: int) -> None:
+        self.pending.append(f)
+        _, name, v = f
+        if name == "TCU_EngineRequest":
+            warning = v.get("FadeWarning", 0.0) >= 0.5
+            self.warned = self.warned or warning
+            if not self.began:
+                if int(v["LaunchPhase"]) == slipping:
+                    self.began, self.warned_at_start = True, warning
+                elif v.get("LaunchInhibited", 0.0) >= 0.5:
+                    self.inhibited += 1
+
+    def result(self) -> dict:
+        """Its row in ``launches`` with every frame it took so far."""
+        if self.pending or self.row is None:
+            r = self.summary.update(self.pending)
+            self.pending = []
+            self.row = {"launch": self.number, "t_request_s": round(self.t_request, 3),
+                        **{k: r[src] for k, src in LAUNCH_KEYS.items()}, "fade_warning": self.warned,
+                        "fade_warning_at_start": self.warned_at_start,
+                        "launch_inhibited_s": round(self.inhibited * _DT_S, 2), "failure": r["failure"]}
+        return self.row
+
+
+class CycleSummary:
+    """:func:`cycle_summary` as a fold, as :class:`RunSummary`: :meth:`update` takes the frames since the last
+    call and returns the row of all of them; a launch that ended (the next one's request rose) is not summed
+    again."""
+
+    def __init__(self, scenario: str, mode: str | None, constraints: Iterable[Constraint], n_launches: int) -> None:
+        self.scenario, self.mode, self.n_launches = scenario, mode, n_launches
+        self.constraints = tuple(constraints)
+        self.whole = RunSummary(scenario, mode, self.constraints)
+        self.launches: list[_Launch] = []
+        self._req = False
+        self._pack = PackEnergy()
+        self._t_end = 0.0
+        self._slipping = signal_choices("TCU_EngineRequest", "LaunchPhase")["Slipping"]
+
+    def update(self, frames: Iterable[Frame]) -> dict:
+        """The row after ``frames`` too."""
+        frames = list(frames)
+        row = self.whole.update(frames)
+        pack, slipping, launches = self._pack, self._slipping, self.launches
+        for f in frames:
+            t, name, v = f
+            if name == "DRV_Request":
+                now = v["LaunchRequest"] >= 0.5
+                if now and not self._req:
+                    launches.append(_Launch(len(launches) + 1, t,
+                                            RunSummary(self.scenario, self.mode, self.constraints)))
+                elif self._req and not now:
+                    launches[-1].finished = True
+                self._req = now
+            elif name == "BMS_Status":
+                pack.bms(t, v["PackVoltage"])
+            elif name == "INV_Status":
+                pack.inverter(t, v)
+            elif name == "VEH_Speeds":
+                self._t_end = t
+            if launches:
+                launches[-1].take(f, slipping)
+        done = [x.result() for x in launches if x.finished]
+        failed = next((f"launch {r['launch']}: {r['failure']}" for r in done if r["failure"]), None)
+        if failed is None and len(done) < self.n_launches:
+            failed = f"{len(done)} of {self.n_launches} launches finished"
+        first_warned = next((r["launch"] for r in done if r["fade_warning"]), None)
+        rises = [r["theta_cm_rise_C"] for r in done if r["theta_cm_rise_C"] is not None]
+        return {**row, "launches": done, "regen_energy_Wh": round(pack.regen_J / 3600.0, 3),
+                "overheat_warning_launch": first_warned, "duration_s": round(self._t_end, 2), "failure": failed,
+                "theta_cm_last_peak_C": done[-1]["theta_cm_peak_C"] if done else None,
+                "theta_cm_rise_mean_C": round(sum(rises) / len(rises), 2) if rises else None,
+                "launches_finished": len(done),
+                "launches_locked_up": sum(r["lockup_time_s"] is not None for r in done),
+                "launches_warned": sum(bool(r["fade_warning"]) for r in done),
+                "assist_energy_Wh": round(pack.drawn_J / 3600.0, 3)}

@@ -33,7 +33,7 @@ from dbc.realtime import RtStats
 from dbc.recording import (DEFAULT_RECORDING_ID, ColumnRecorder, RecordingError, add_recording_arguments,
                             close_recording, open_recording, record_rx_counts, run_prefix, viewer_address)
 from dbc.secoc import add_secoc_arguments, banner as secoc_banner, keys_from_args
-from dbc.summary import VERDICT_MESSAGES, cycle_summary, paper_constraints, run_failed, summarize
+from dbc.summary import VERDICT_MESSAGES, CycleSummary, RunSummary, paper_constraints, run_failed
 
 from .faults import __doc__ as _FAULTS_DOC, check_within_run, parse_faults
 from .lockstep import LockstepError
@@ -168,13 +168,21 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.monotonic()
     constraints = emulator_constraints(vehicle, codec, scenario.cycle)
 
+    fold: list = []  # the summary's fold and how many of the monitor's frames it took
+
     def launch() -> dict | None:
-        """The launch as its frames crossed the bus so far (the plant's monitor), or ``None`` without the plant."""
+        """The launch as its frames crossed the bus so far (the plant's monitor), or ``None`` without the plant;
+        a fold (dbc.summary): each call sums the frames since the last, so the summary so far written every second
+        costs no more at the end of a long real-time run than at its start."""
         if monitor is None or plant is None or not monitor.frames:
             return None
-        if scenario.cycle:  # a stop-and-go cycle: each launch (dbc.summary.cycle_summary)
-            return cycle_summary(monitor.frames, scenario.name, args.mode, constraints, int(scenario.n_launches))
-        return summarize(monitor.frames, scenario.name, args.mode, constraints)
+        if not fold:  # a stop-and-go cycle: each launch too (dbc.summary.cycle_summary)
+            fold[:] = [CycleSummary(scenario.name, args.mode, constraints, int(scenario.n_launches)) if scenario.cycle
+                       else RunSummary(scenario.name, args.mode, constraints), 0]
+        n = len(monitor.frames)
+        row = fold[0].update(monitor.frames[fold[1]:n])
+        fold[1] = n
+        return row
 
     def write_json(run: dict | None, complete: bool, final: bool = False) -> None:
         """The summary so far (every second of simulated time, so a killed run leaves one) and at the end

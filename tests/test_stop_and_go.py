@@ -13,7 +13,7 @@ import pytest
 
 import hil_bench.launch as launch_mod
 from dbc.cli import raise_if_stopped
-from dbc.summary import cycle_summary, split_launches
+from dbc.summary import cycle_summary
 from ecu_emulators.inverter.model import Inverter, regen_torque
 from ecu_emulators.params import load_vehicle
 from ecu_emulators.plant.driveline import driveline_constants, slipping_rates
@@ -277,16 +277,50 @@ def test_a_cycle_started_hot_warns_from_its_first_launch(tmp_path, capsys):
     print(captured.out[-600:], status)
 
 
-def test_split_launches_cuts_at_each_request_and_marks_the_unfinished_one():
+def test_a_cycle_is_cut_at_each_request_and_its_unfinished_launch_left_out():
     f = lambda t, r: (t, "DRV_Request", {"LaunchRequest": r})  # noqa: E731
     speeds = (1.5, "VEH_Speeds", {"VehicleSpeed": 1.0, "ClutchSpeed": 10.0, "WheelSpeed": 0.7})
     frames = [f(0.0, 0), f(1.0, 1), speeds, f(2.0, 0), f(3.0, 1), f(4.0, 1)]
-    segs = split_launches(frames)
-    assert [(s[0][0], s[-1][0], done) for s, done in segs] == [(1.0, 2.0, True), (3.0, 4.0, False)]
     cs = cycle_summary(frames, "x", "ice", (), 2)
-    assert [r["launch"] for r in cs["launches"]] == [1] and cs["failure"].startswith("launch 1: no lock-up")
+    assert [(r["launch"], r["t_request_s"]) for r in cs["launches"]] == [(1, 1.0)]
+    assert cs["failure"].startswith("launch 1: no lock-up")
     assert cs["duration_s"] == 1.5
 
+
+def test_the_summary_as_a_fold_gives_the_one_pass_row_and_stops_keeping_series_after_lock_up(tmp_path, monkeypatch):
+    """RunSummary and CycleSummary fed a short cycle's frames in uneven batches (as the real-time emulators feed
+    their summary so far every second) give the row of one pass over them; the comfort figures' series stop
+    SERIES_TAIL_S after the first lock-up (a summary so far costs the new frames, not the whole run again)."""
+    import random
+
+    import dbc.summary as summary_mod
+
+    got: list = []
+    capture = launch_mod.cycle_summary
+
+    def cycle_summary_spy(frames, *a):
+        got.append((list(frames), a))
+        return capture(frames, *a)
+
+    monkeypatch.setattr(launch_mod, "cycle_summary", cycle_summary_spy)
+    LaunchRun(load_scenarios(_short_cycle(tmp_path, 2))["stop-and-go"], "hev", VEHICLE, TCU).run()
+    (frames, args), = got
+    one_pass = cycle_summary(frames, *args)
+    assert [r["lockup_time_s"] is not None for r in one_pass["launches"]] == [True, True], one_pass["launches"]
+    lengths: list[int] = []
+    comfort = summary_mod.comfort
+    monkeypatch.setattr(summary_mod, "comfort", lambda t, *a: lengths.append(len(t)) or comfort(t, *a))
+    rng = random.Random(3)
+    fold, whole, i = summary_mod.CycleSummary(*args), summary_mod.RunSummary(*args[:3]), 0
+    while i < len(frames):
+        j = i + rng.randint(1, 2500)
+        row, whole_row = fold.update(frames[i:j]), whole.update(frames[i:j])
+        i = j
+    assert row == one_pass and whole_row == summary_mod.summarize(frames, *args[:3])
+    assert whole_row["lockup_time_s"] is not None and one_pass["duration_s"] > 15.0
+    t_request = one_pass["launches"][0]["t_request_s"]
+    bound = round((t_request + whole_row["lockup_time_s"] + summary_mod.SERIES_TAIL_S) / 0.01) + 2
+    assert max(lengths) <= bound < one_pass["duration_s"] / 0.01 / 2, (max(lengths), bound)
 
 # ----------------------------------------------------------------------------------------------- hil-launch
 def _set(text: str, section: str, key: str, value: str) -> str:
