@@ -186,11 +186,13 @@ def main(argv: list[str] | None = None) -> int:
 
     def write_json(run: dict | None, complete: bool, final: bool = False) -> None:
         """The summary so far (every second of simulated time, so a killed run leaves one) and at the end
-        (``final``: with the exit status, and in ``failure`` why it is 1)."""
+        (``final``: with the exit status, in ``failure`` why it is 1, and the real-time figures in ``rt``: their
+        percentiles cost every sample of the run, 5 nodes x 4 figures, tens of ms at the end of a ten-minute cycle,
+        which the summary so far must not take from the 10 ms loop every second; null before)."""
         if not args.json or run is None:
             return
         doc = {"complete": complete, "status": status if final else None, "failure": why if final else None,
-               "runs": [run], "rt": [s.report() for s in stats.values()]}
+               "runs": [run], "rt": [s.report() for s in stats.values()] if final else None}
         tmp = Path(args.json).with_name(Path(args.json).name + ".tmp")
         tmp.write_text(json.dumps(doc, indent=2) + "\n")
         os.replace(tmp, args.json)
