@@ -194,7 +194,8 @@ def _summary_fold(scenario: str, mode: str | None, constraints: tuple[Constraint
                   em_on_nm: float) -> Generator[dict, Iterable[Frame], None]:
     """:class:`RunSummary`'s state, in a generator's locals: sent a batch of frames, it yields the row so far."""
     t_launch = None
-    theta_0 = theta_max = None
+    theta_0: float | None = None  # HIL_ClutchThermal's first ClutchMaterialTemp, degC, and its largest
+    theta_max = -math.inf
     slip_energy_kJ = 0.0
     omega_e_min = math.inf
     em_on = None
@@ -230,8 +231,8 @@ def _summary_fold(scenario: str, mode: str | None, constraints: tuple[Constraint
             elif name == "HIL_ClutchThermal":
                 th = v["ClutchMaterialTemp"]
                 if theta_0 is None:
-                    theta_0 = theta_max = th
-                elif th > theta_max:
+                    theta_0 = th
+                if th > theta_max:
                     theta_max = th
             elif name == "VEH_Speeds":
                 t_v_max = t if t_v_max is None else max(t_v_max, t)
@@ -289,8 +290,8 @@ def _summary_fold(scenario: str, mode: str | None, constraints: tuple[Constraint
             "mode": mode,
             # None when no truth frame crossed the bus (a run with the HIL frames suppressed)
             "theta_cm_initial_C": None if theta_0 is None else round(theta_0, 2),
-            "theta_cm_peak_C": None if theta_max is None else round(theta_max, 2),
-            "theta_cm_rise_C": None if theta_0 is None or theta_max is None else round(theta_max - theta_0, 2),
+            "theta_cm_peak_C": None if theta_0 is None else round(theta_max, 2),
+            "theta_cm_rise_C": None if theta_0 is None else round(theta_max - theta_0, 2),
             "em_on_time_s": None if em_on is None else round(em_on, 3),
             "lockup_time_s": lockup_s,
             "slip_energy_kJ": round(slip_energy_kJ, 3),
