@@ -54,6 +54,9 @@ class EmulatorNode(BusNode):
         #: real time: tasks run so far (its step count :attr:`k`, its own clock)
         self.tasks = 0
         self.last_tick: int | None = None
+        #: frame ids taken from its bus since the lockstep master's last phase began, valid or not: a tick ends
+        #: once every local node has the answers it receives (:mod:`ecu_emulators.lockstep`)
+        self.seen: set[int] = set()
         #: the frames of the last answer to a tick (re-sent, the same bytes, on a re-sent tick)
         self._answer: list[tuple[int, bytes]] = []
         #: its diagnostics (fault memory, UDS server, ISO-TP link), None for a node the DBC gives no diagnostic ids
@@ -69,6 +72,7 @@ class EmulatorNode(BusNode):
     def on_frame(self, msg: can.Message) -> None:
         if self.diag is not None and self.diag.take(msg):  # a tester's request or flow control
             return
+        self.seen.add(msg.arbitration_id)
         super().on_frame(msg)
 
     def poll(self) -> int:

@@ -12,7 +12,11 @@ due on its own cycle time, and a phase waits only for the answers due at that ti
 then the plant integrates the tick. Local nodes (same process) are polled in this fixed
 order; remote ones answer over the bus. CAN delivers frames in order, so each node sees
 the same sequence in every run: two runs of one scenario give identical results, in one
-process or across processes. A node that stays silent is named in a
+process or across processes. A phase ends once the plant has every answer *and* every local node
+the answers it receives: across processes each node reads its own socket, which may get a frame
+later than the plant's (the kernel hands a datagram to each in turn; a VM's vCPU descheduled between
+them), and an actuator that took the next ``HIL_Sync`` before the TCU's request would step on the old
+one (tests/test_lockstep_late_delivery.py). A node that stays silent is named in a
 :class:`LockstepError`. While the first tick waits for late starters its frames are sent
 again every ``resend_s``, and later every ``rejoin_resend_s``, so that a node that
 restarts mid-run gets its trigger again and rejoins. A re-send is the very frames of the
@@ -31,7 +35,7 @@ from typing import Callable, Protocol, Sequence
 
 from dbc.codec import Codec
 
-from .emulator import SYNC
+from .emulator import SYNC, EmulatorNode
 from .plant.adapter import PlantNode
 
 #: while a tick waits for an answer, what it waits for is said this often, s
@@ -99,6 +103,8 @@ class Lockstep:
         self._sync: list[tuple[int, bytes]] = []  # this tick's HIL_Sync frame, as phase A sent it
         self._acks = [{codec.by_name[m].frame_id: (m, node, codec.every(m)) for m, node in phase.items()}
                       for phase in phase_answers(codec)]
+        #: the local nodes that receive answers (an actuator the TCU's requests), each with the ids it receives
+        self._receivers = [(n, frozenset(n.rx.specs)) for n in self.others if isinstance(n, EmulatorNode)]
 
     def start(self) -> None:
         """Before the first tick: every local node announces its freshness values and asks for those
@@ -137,12 +143,24 @@ class Lockstep:
         return {fid: (m, node) for fid, (m, node, every) in self._acks[phase].items() if tick % every == 0}
 
     def _missing(self, acks: dict[int, tuple[str, str]]) -> str:
-        """``'<node> sent no <messages>; ...'`` for the answers of ``acks`` not seen yet."""
+        """``'<node> sent no <messages>; ...'`` for the answers of ``acks`` not seen yet, then
+        ``'<node> has not received <messages>'`` for a local node still without an answer it receives."""
         missing: dict[str, list[str]] = {}
         for fid, (m, node) in acks.items():
             if fid not in self.plant.seen:
                 missing.setdefault(node, []).append(m)
-        return "; ".join(f"{node} sent no {', '.join(sorted(ms))}" for node, ms in sorted(missing.items()))
+        late = [(n.name, sorted(acks[f][0] for f in waits)) for n, waits in self._waiting(acks)]
+        return "; ".join([f"{node} sent no {', '.join(sorted(ms))}" for node, ms in sorted(missing.items())]
+                         + [f"{name} has not received {', '.join(ms)}" for name, ms in late])
+
+    def _waiting(self, acks: dict[int, tuple[str, str]]) -> list[tuple[EmulatorNode, set[int]]]:
+        """The local nodes that have not yet taken an answer of ``acks`` they receive, with those answers' ids."""
+        out = []
+        for n, ids in self._receivers:
+            waits = {fid for fid in acks if fid in ids and fid not in n.seen}
+            if waits:
+                out.append((n, waits))
+        return out
 
     def _phase(self, phase: int, publish) -> None:
         p = self.plant
@@ -154,6 +172,8 @@ class Lockstep:
             else:
                 acks = {fid: a for fid, a in acks.items() if not self.silenced(a[0], t)}
         p.seen.clear()
+        for r, _ in self._receivers:
+            r.seen.clear()
         p.outbox = []
         publish()
         frames, p.outbox = p.outbox, None
@@ -169,7 +189,7 @@ class Lockstep:
                 progressed += n.poll()
             p.poll()
             self._check_rival()
-            if acks.keys() <= p.seen:
+            if acks.keys() <= p.seen and not (self._receivers and self._waiting(acks)):
                 return
             if progressed:
                 continue
