@@ -9,6 +9,7 @@ import functools
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -17,9 +18,12 @@ GROUP = "239.74.163.2"
 #: of the script's directory, so a failure says which step it was; at its exit (failed or not) whatever it left
 #: running in the background is killed (a TCU left behind held the script's stdout: a failure became a 240 s
 #: timeout); a script's own EXIT trap replaces this one;
+#: ``watch_stalls``: a witness of the machine's stalls (:mod:`stall_watch`) until the script ends, to ``stalls.txt``;
 #: ``stop PID ERRFILE``: SIGTERM, then up to 10 s for it to exit; still running, its Python stacks (faulthandler,
 #: on SIGABRT) are appended to the script's stderr with ERRFILE, so a hang is a failure that says where, not a
 #: subprocess timeout minutes later
+#: ``watch_stalls``: :mod:`stall_watch` in the background, its lines to ``stalls.txt`` (:func:`stalls`)
+STALL_WATCH = Path(__file__).with_name("stall_watch.py")
 SETUP = ("set -e; trap 'rc=$?; echo \"netns script: line $LINENO: $BASH_COMMAND: status $rc\" >&2; "
          "for f in *.err; do test -s \"$f\" && { echo \"--- $f\"; cat \"$f\"; }; done >&2 2> /dev/null' ERR; "
          "trap 'kill $(jobs -p) 2> /dev/null || true' EXIT; "
@@ -28,7 +32,8 @@ SETUP = ("set -e; trap 'rc=$?; echo \"netns script: line $LINENO: $BASH_COMMAND:
          "stop() { kill -TERM $1 2> /dev/null || true; "
          "for _ in $(seq 100); do kill -0 $1 2> /dev/null || return 0; sleep 0.1; done; "
          "echo \"pid $1 still running 10 s after SIGTERM; its stacks:\" >&2; "
-         "kill -ABRT $1; sleep 1; cat $2 >&2; return 1; }; ")
+         "kill -ABRT $1; sleep 1; cat $2 >&2; return 1; }; "
+         f"watch_stalls() {{ $PY {STALL_WATCH} > stalls.txt 2> /dev/null & }}; ")
 
 
 @functools.cache
@@ -47,3 +52,11 @@ def run_in_netns(script: str, cwd, timeout: float = 240.0) -> subprocess.Complet
         pytest.skip(reason)
     return subprocess.run(["unshare", "-n", "bash", "-c", SETUP + f"PY={sys.executable}; BUS='-i udp_multicast -c {GROUP}'; "
                            + script], capture_output=True, text=True, timeout=timeout, cwd=cwd)
+
+
+def stalls(directory) -> list[float]:
+    """The stalls ``watch_stalls`` saw in a script run in ``directory``, ms each (none: an empty list)."""
+    path = Path(directory) / "stalls.txt"
+    if not path.exists():
+        return []
+    return [float(line.split()[1]) for line in path.read_text().splitlines() if len(line.split()) == 2]

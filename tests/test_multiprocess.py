@@ -17,7 +17,7 @@ from ecu_emulators.params import load_vehicle
 from ecu_emulators.scenario import get_scenario
 from tcu.params import load_tcu_params
 
-from netns import run_in_netns
+from netns import run_in_netns, stalls
 from test_hil_launch import read_scalars
 
 pytestmark = pytest.mark.slow  # whole programs, campaigns or benchmarks: pyproject.toml's markers
@@ -33,23 +33,46 @@ def figures(pattern: str, text: str) -> tuple[float, float, float]:
 
 
 #: This machine is a VM whose vCPUs are sometimes descheduled for 40-140 ms (benchmarks/
-#: bench_realtime.py measures it with a sleep-only baseline). A stall of the emulators' process
-#: longer than 3 cycles is, to the TCU, a lost plant: it rightly goes to SafeState and the launch
-#: is over (without a fault injected the emulators then exit with status 1, the launch failed; the
-#: scripts write a status other than 0 to ``emu.rc``). A real-time test run that shows exactly that
-#: (the TCU says which inputs it lost) is repeated, up to ATTEMPTS times; any other failure fails at once.
+#: bench_realtime.py measures it with a sleep-only baseline; ``vmstat`` shows 10-40 % steal time at times). A stall
+#: of the emulators' process longer than 3 cycles is, to the TCU, a lost plant: it rightly goes to SafeState and
+#: the launch is over (without a fault injected the emulators then exit with status 1, the launch failed; the
+#: scripts write a status other than 0 to ``emu.rc``). A real-time run that shows exactly that (the TCU says which
+#: inputs it lost) while a witness beside it (``watch_stalls``, tests/stall_watch.py: a process that only sleeps)
+#: woke up :data:`STALL_MS` or more late is repeated, up to ATTEMPTS times, and when every attempt was cut so the
+#: test is skipped, saying so: the machine gave no real time to test. A cut the witness saw no stall for is the
+#: bench's own (one node's stall: the emulators' summary once summed the whole run every second) and fails at once.
 ATTEMPTS = 3
+#: a witness's wake-up this late excuses a cut run, ms
+STALL_MS = 10.0
 
 
 class RetriedOnPlatformStall(UserWarning):
     """A real-time run was cut by a stall of the VM and repeated."""
 
 
+def platform_stall(d: Path, what: str) -> str:
+    """Why the cut run in ``d`` (``what``) is the platform's: the witness's stalls; else the test fails here."""
+    seen = stalls(d)
+    worst = max(seen, default=0.0)
+    if worst < STALL_MS:
+        pytest.fail(f"{what}, and the stall witness beside it saw no stall of {STALL_MS:g} ms or more (its "
+                    f"worst {worst:.0f} ms): the bench stalled itself", pytrace=False)
+    return f"{what}; the witness saw {len(seen)} stalls of 8 ms or more, the worst {worst:.0f} ms"
+
+
+def repeated_or_skipped(attempt: int, why: str) -> None:
+    """After a cut ``attempt`` excused by :func:`platform_stall`: said in the test report's warnings summary (a
+    retry is news), and after the last one the test skipped."""
+    warnings.warn(f"real-time attempt {attempt} of {ATTEMPTS} repeated: {why}", RetriedOnPlatformStall)
+    if attempt == ATTEMPTS:
+        pytest.skip(f"every one of {ATTEMPTS} real-time runs was cut by a platform stall (the last: {why})")
+
+
 def real_time(tmp_path, script: str, check, run_end_s: float, safe_state_matters: bool = True) -> None:
     for attempt in range(1, ATTEMPTS + 1):
         d = tmp_path / f"attempt{attempt}"
         d.mkdir()
-        r = run_in_netns(script, d)
+        r = run_in_netns("watch_stalls; " + script, d)
         assert r.returncode == 0, r.stderr
         # SafeState while the plant still ran (after its end the TCU rightly sees it gone)
         cut = [l for l in r.stderr.splitlines()
@@ -58,10 +81,7 @@ def real_time(tmp_path, script: str, check, run_end_s: float, safe_state_matters
             assert not (d / "emu.rc").exists(), r.stderr  # the emulators' status: 0
             check(d, r)
             return
-        # said in the test report's warnings summary, not only in captured output: a retry is news
-        warnings.warn(f"real-time attempt {attempt} of {ATTEMPTS} repeated: the TCU went to SafeState on a "
-                      f"platform stall: {cut[0]}", RetriedOnPlatformStall)
-    pytest.fail(f"every one of {ATTEMPTS} real-time runs was cut by a SafeState")
+        repeated_or_skipped(attempt, platform_stall(d, f"the TCU went to SafeState: {cut[0]}"))
 
 
 @pytest.mark.realtime
