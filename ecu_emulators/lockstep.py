@@ -144,12 +144,13 @@ class Lockstep:
 
     def _missing(self, acks: dict[int, tuple[str, str]]) -> str:
         """``'<node> sent no <messages>; ...'`` for the answers of ``acks`` not seen yet, then
-        ``'<node> has not received <messages>'`` for a local node still without an answer it receives."""
+        ``'<node> has not received <messages>'`` for a local node still without an answer the plant has."""
         missing: dict[str, list[str]] = {}
         for fid, (m, node) in acks.items():
             if fid not in self.plant.seen:
                 missing.setdefault(node, []).append(m)
-        late = [(n.name, sorted(acks[f][0] for f in waits)) for n, waits in self._waiting(acks)]
+        late = [(n.name, sorted(acks[f][0] for f in waits & self.plant.seen)) for n, waits in self._waiting(acks)
+                if waits & self.plant.seen]  # an answer not sent at all is said once, above
         return "; ".join([f"{node} sent no {', '.join(sorted(ms))}" for node, ms in sorted(missing.items())]
                          + [f"{name} has not received {', '.join(ms)}" for name, ms in late])
 

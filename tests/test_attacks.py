@@ -60,7 +60,7 @@ def test_malformed_frames_kill_no_node_and_are_counted_by_kind(clean):
 def test_spoofed_motor_request_never_moves_the_em_and_the_tcu_counts_it_without_stopping(clean):
     r = attack("TCU_MotorRequest 140")
     assert r["attacker_sent"] >= 340
-    assert r["rejected"] == {"auth": r["attacker_sent"] - 1}  # all but the last one, sent after the run's end
+    assert r["rejected"] == {"auth": r["attacker_sent"]}  # each within its tick, the last one too
     assert r["em_max_nm"] == 0.0  # ICE mode: the real TCU never asks for torque, and no forged frame got in
     # its own id from a node without the key: no receiver takes the frames, so no masquerade; before issue 24 it
     # was SafeState for as long as it lasted, a launch lost to a keyless node
@@ -89,17 +89,18 @@ def test_replayed_motor_requests_are_rejected_by_their_stale_freshness():
     run.run()
     assert len(attacker.recorded) == 16 and attacker.sent >= 140  # a counter-aligned frame for every tick
     inv = run.nodes["inverter"].rx.per_message["TCU_MotorRequest"]
-    assert inv.auth == attacker.sent - 1 and inv.ok == run.tcu.steps - 1  # every real frame but the last, no replay
+    # every real frame and every replay, each within its tick (a tick ends once its receivers have its answers)
+    assert inv.auth == attacker.sent and inv.ok == run.tcu.steps
     # the TCU sees copies of its own frames it did not send (on a bus that does not hear itself): stale, so no
     # receiver takes them, counted (auth), no masquerade and no SafeState
     fid = CODEC_.by_name["TCU_MotorRequest"].frame_id
-    assert run.tcu.events == {(fid, "auth"): attacker.sent - 1} and not run.tcu.masquerades
+    assert run.tcu.events == {(fid, "auth"): attacker.sent} and not run.tcu.masquerades
     assert all(c.phase != 3 for c in run.commands) and run.summary["lockup_time_s"] is not None
 
 
 def test_fd_flagged_classic_frame_is_rejected_without_secoc():
     r = attack("8-byte TCU_MotorRequest")
-    assert not r["secoc"] and r["rejected"] == {"fd": r["attacker_sent"] - 1} and r["em_max_nm"] == 0.0
+    assert not r["secoc"] and r["rejected"] == {"fd": r["attacker_sent"]} and r["em_max_nm"] == 0.0
 
 
 def test_fd_flagged_pdu_is_rejected_with_secoc():
@@ -109,7 +110,7 @@ def test_fd_flagged_pdu_is_rejected_with_secoc():
     run = LaunchRun(get_scenario("paper-2"), "ice", VEHICLE, TCU, extra_nodes=(attacker.attach,))
     run.run()
     inv = run.nodes["inverter"].rx.per_message["TCU_MotorRequest"]
-    assert inv.dlc == attacker.sent - 1 and inv.ok == run.tcu.steps - 1
+    assert inv.dlc == attacker.sent and inv.ok == run.tcu.steps
     assert max(v["MotorTorqueActual"] for _, n, v in run.frames if n == "INV_Status") == 0.0
 
 
