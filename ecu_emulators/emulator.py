@@ -40,7 +40,21 @@ from .diag import EmulatorDiag
 SYNC = "HIL_Sync"
 
 
-class EmulatorNode(BusNode):
+class SeenFrames(BusNode):
+    """A node on a lockstep tick: :attr:`seen`, the ids of the frames it took from its bus since the master's
+    phase began, valid or not; the master clears it at each phase and ends the phase once the plant and every
+    local node have the answers they receive (:mod:`ecu_emulators.lockstep`)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.seen: set[int] = set()
+
+    def on_frame(self, msg: can.Message) -> None:
+        self.seen.add(msg.arbitration_id)
+        super().on_frame(msg)
+
+
+class EmulatorNode(SeenFrames):
     """Base of the ECM, CLUTCH_ACT and EM_INV adapters."""
 
     NODE = ""
@@ -54,9 +68,6 @@ class EmulatorNode(BusNode):
         #: real time: tasks run so far (its step count :attr:`k`, its own clock)
         self.tasks = 0
         self.last_tick: int | None = None
-        #: frame ids taken from its bus since the lockstep master's last phase began, valid or not: a tick ends
-        #: once every local node has the answers it receives (:mod:`ecu_emulators.lockstep`)
-        self.seen: set[int] = set()
         #: the frames of the last answer to a tick (re-sent, the same bytes, on a re-sent tick)
         self._answer: list[tuple[int, bytes]] = []
         #: its diagnostics (fault memory, UDS server, ISO-TP link), None for a node the DBC gives no diagnostic ids
@@ -72,7 +83,6 @@ class EmulatorNode(BusNode):
     def on_frame(self, msg: can.Message) -> None:
         if self.diag is not None and self.diag.take(msg):  # a tester's request or flow control
             return
-        self.seen.add(msg.arbitration_id)
         super().on_frame(msg)
 
     def poll(self) -> int:

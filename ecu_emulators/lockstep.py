@@ -149,10 +149,11 @@ class Lockstep:
         for fid, (m, node) in acks.items():
             if fid not in self.plant.seen:
                 missing.setdefault(node, []).append(m)
-        late = [(n.name, sorted(acks[f][0] for f in waits & self.plant.seen)) for n, waits in self._waiting(acks)
-                if waits & self.plant.seen]  # an answer not sent at all is said once, above
-        return "; ".join([f"{node} sent no {', '.join(sorted(ms))}" for node, ms in sorted(missing.items())]
-                         + [f"{name} has not received {', '.join(ms)}" for name, ms in late])
+        out = [f"{node} sent no {', '.join(sorted(ms))}" for node, ms in sorted(missing.items())]
+        for n, waits in self._waiting(acks):
+            if sent := waits & self.plant.seen:  # an answer not sent at all is said once, above
+                out.append(f"{n.name} has not received {', '.join(sorted(acks[f][0] for f in sent))}")
+        return "; ".join(out)
 
     def _waiting(self, acks: dict[int, tuple[str, str]]) -> list[tuple[EmulatorNode, set[int]]]:
         """The local nodes that have not yet taken an answer of ``acks`` they receive, with those answers' ids."""

@@ -13,13 +13,13 @@ from typing import Mapping
 import can
 
 from dbc.codec import Codec
-from dbc.node import BusNode
 from dbc.secoc import KeyRing
 
+from ..emulator import SeenFrames
 from .model import PlantInputs, VehiclePlant
 
 
-class PlantNode(BusNode):
+class PlantNode(SeenFrames):
     NODE = "PLANT"
     #: phase B, in the order sent: the TCU's trigger (``VEH_Speeds``) last
     CAR_FRAMES = ("VEH_RoadLoad", "DRV_Request", "VEH_Speeds")
@@ -31,8 +31,6 @@ class PlantNode(BusNode):
         #: time, at the ticks it is due (:meth:`dbc.node.BusNode.due`)
         self.dt = codec.tick_s
         self.tick = self.k = 0
-        #: frame ids seen since the last :meth:`clear_seen`, valid or not (lockstep answers)
-        self.seen: set[int] = set()
 
     @property
     def rival(self) -> str | None:
@@ -49,10 +47,6 @@ class PlantNode(BusNode):
     def filter_bus(self) -> None:
         """No acceptance filter: the time master hears every answer of a lockstep tick, the TCU's requests
         to the ECUs too (:mod:`ecu_emulators.lockstep`), which it does not receive."""
-
-    def on_frame(self, msg: can.Message) -> None:
-        self.seen.add(msg.arbitration_id)
-        super().on_frame(msg)
 
     def on_message(self, name: str, values: Mapping[str, float], t: float) -> None:
         self.latest[name] = values
