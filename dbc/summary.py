@@ -182,7 +182,9 @@ class RunSummary:
 
     def __init__(self, scenario: str, mode: str | None, constraints: Iterable[Constraint],
                  em_on_nm: float = EM_ON_NM) -> None:
-        self._fold = _summary_fold(scenario, mode, tuple(constraints), em_on_nm)
+        #: the pack's energy over the frames so far (its net part is the row's ``battery_energy_Wh``)
+        self.pack = PackEnergy()
+        self._fold = _summary_fold(scenario, mode, tuple(constraints), em_on_nm, self.pack)
         next(self._fold)
 
     def update(self, frames: Iterable[Frame]) -> dict:
@@ -191,7 +193,7 @@ class RunSummary:
 
 
 def _summary_fold(scenario: str, mode: str | None, constraints: tuple[Constraint, ...],
-                  em_on_nm: float) -> Generator[dict, Iterable[Frame], None]:
+                  em_on_nm: float, pack: PackEnergy) -> Generator[dict, Iterable[Frame], None]:
     """:class:`RunSummary`'s state, in a generator's locals: sent a batch of frames, it yields the row so far."""
     t_launch = None
     theta_0: float | None = None  # HIL_ClutchThermal's first ClutchMaterialTemp, degC, and its largest
@@ -214,7 +216,6 @@ def _summary_fold(scenario: str, mode: str | None, constraints: tuple[Constraint
     t_safe = None
     safe_cause = None
     soc_0 = soc_last = None  # BMS_Status.StateOfCharge, %
-    pack = PackEnergy()
     v_min = i_max = w_peak = None
     limited = 0  # TCU_Status frames with EmAssistLimited
     safe_state = signal_choices("TCU_EngineRequest", "LaunchPhase")["SafeState"]
@@ -464,7 +465,6 @@ class CycleSummary:
         self.whole = RunSummary(scenario, mode, self.constraints)
         self.launches: list[_Launch] = []
         self._req = False
-        self._pack = PackEnergy()
         self._t_end = 0.0
         self._slipping = signal_choices("TCU_EngineRequest", "LaunchPhase")["Slipping"]
 
@@ -472,7 +472,7 @@ class CycleSummary:
         """The row after ``frames`` too."""
         frames = list(frames)
         row = self.whole.update(frames)
-        pack, slipping, launches = self._pack, self._slipping, self.launches
+        pack, slipping, launches = self.whole.pack, self._slipping, self.launches
         for f in frames:
             t, name, v = f
             if name == "DRV_Request":
@@ -483,10 +483,6 @@ class CycleSummary:
                 elif self._req and not now:
                     launches[-1].finished = True
                 self._req = now
-            elif name == "BMS_Status":
-                pack.bms(t, v["PackVoltage"])
-            elif name == "INV_Status":
-                pack.inverter(t, v)
             elif name == "VEH_Speeds":
                 self._t_end = t
             if launches:

@@ -168,20 +168,21 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.monotonic()
     constraints = emulator_constraints(vehicle, codec, scenario.cycle)
 
-    fold: list = []  # the summary's fold and how many of the monitor's frames it took
+    # the summary as a fold (dbc.summary): each launch() sums the frames since the last, so the summary so far
+    # written every second costs no more at the end of a long real-time run than at its start; a stop-and-go
+    # cycle's, each launch too (dbc.summary.cycle_summary)
+    fold = (CycleSummary(scenario.name, args.mode, constraints, int(scenario.n_launches)) if scenario.cycle
+            else RunSummary(scenario.name, args.mode, constraints))
+    taken = 0  # the monitor's frames the fold has
 
     def launch() -> dict | None:
-        """The launch as its frames crossed the bus so far (the plant's monitor), or ``None`` without the plant;
-        a fold (dbc.summary): each call sums the frames since the last, so the summary so far written every second
-        costs no more at the end of a long real-time run than at its start."""
+        """The launch as its frames crossed the bus so far (the plant's monitor), or ``None`` without the plant."""
+        nonlocal taken
         if monitor is None or plant is None or not monitor.frames:
             return None
-        if not fold:  # a stop-and-go cycle: each launch too (dbc.summary.cycle_summary)
-            fold[:] = [CycleSummary(scenario.name, args.mode, constraints, int(scenario.n_launches)) if scenario.cycle
-                       else RunSummary(scenario.name, args.mode, constraints), 0]
         n = len(monitor.frames)
-        row = fold[0].update(monitor.frames[fold[1]:n])
-        fold[1] = n
+        row = fold.update(monitor.frames[taken:n])
+        taken = n
         return row
 
     def write_json(run: dict | None, complete: bool, final: bool = False) -> None:
