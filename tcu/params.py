@@ -391,12 +391,18 @@ class FadeParams:
     theta_crit: float = param("degC", -40.0, 400.0, "at and above: no launch starts (TCU_EngineRequest.LaunchInhibited)")
     theta_resume: float = param("degC", -40.0, 400.0, "a launch inhibited by theta_crit is allowed again below this")
     shift: int = param("-", 0, 1, "1: a launch that starts warned is shifted towards the EM and engaged sooner; 0: not")
-    t_lock_factor: float = param("-", 0.05, 1.0, "a launch that starts warned plans its lock-up at t_lock x this")
+    t_lock_factor: float = param("-", 0.05, 1.0, "a launch that starts warned plans its lock-up at t_lock x this (ICE)")
+    t_lock_factor_hev: float = param("-", 0.05, 1.0, "the same in HEV mode (the EM carries the road load's part)")
 
-    def setpoints(self, sp: SetpointParams) -> SetpointParams:
-        """The set points of a launch that starts warned: ``sp`` with ``t_lock`` x ``t_lock_factor`` (with
-        ``shift`` 0: ``sp`` itself)."""
-        return replace(sp, t_lock=sp.t_lock * self.t_lock_factor) if self.shift else sp
+    def factor(self, mode: str) -> float:
+        """The warned launch's lock-up factor of ``mode`` (``'ice'`` or ``'hev'``)."""
+        return self.t_lock_factor_hev if mode == "hev" else self.t_lock_factor
+
+    def setpoints(self, sp: SetpointParams, mode: str) -> SetpointParams:
+        """The set points of a launch that starts warned in ``mode``: ``sp`` with ``t_lock`` x its factor
+        (:meth:`factor`; with ``shift`` 0, or a factor of 1: ``sp`` itself)."""
+        f = self.factor(mode)
+        return replace(sp, t_lock=sp.t_lock * f) if self.shift and f != 1.0 else sp
 
 
 @dataclass(frozen=True)
@@ -455,7 +461,8 @@ def _check_semantics(prm: dict, path: Path) -> None:
     fd: FadeParams = prm["fade"]
     _check_setpoints(prm["setpoints"], prm["mpc"], prm["launch"].eps_lock, path, "")
     # a launch that starts warned runs on set points of its own: the same conditions, named by its factor's key
-    _check_setpoints(fd.setpoints(prm["setpoints"]), prm["mpc"], prm["launch"].eps_lock, path, "[fade].t_lock_factor")
+    for mode, key in (("ice", "t_lock_factor"), ("hev", "t_lock_factor_hev")):
+        _check_setpoints(fd.setpoints(prm["setpoints"], mode), prm["mpc"], prm["launch"].eps_lock, path, f"[fade].{key}")
     lim: LimitParams = prm["limits"]
     eng: EngineMapParams = prm["engine_map"]
     _check_envelope(prm, path)

@@ -1,6 +1,7 @@
 """Fade protection's shift (issue 22, item 3): a launch that STARTS warned of fade (the estimate at or above
 ``[fade].theta_warn`` at the launch request) has the EM assist from its first step (HEV) and plans its lock-up at
-``t_lock x [fade].t_lock_factor``; a launch that becomes warned on its way, and the paper's launches, are unchanged.
+``t_lock x [fade].t_lock_factor`` in ICE (``t_lock_factor_hev``, 1 by default, in HEV); a launch that becomes warned
+on its way, and the paper's launches, are unchanged.
 Each launch in process on the bus (lockstep), against the same launch with ``[fade].shift`` 0."""
 from __future__ import annotations
 
@@ -22,6 +23,9 @@ VEHICLE: Any = load_vehicle()
 TCU = load_tcu_params()
 #: the same TCU with the shift off: a warned launch launched as any other
 UNSHIFTED = dataclasses.replace(TCU, fade=dataclasses.replace(TCU.fade, shift=0))
+#: the TCU with the HEV's warned launch engaged sooner too (t_lock_factor_hev as the ICE's 0.75, its value until
+#: the per-mode factor)
+HEV_SHORT = dataclasses.replace(TCU, fade=dataclasses.replace(TCU.fade, t_lock_factor_hev=TCU.fade.t_lock_factor))
 #: the paper's scenario 2 (10 deg uphill) with the clutch at 240 degC: warned from the request on
 HOT = dataclasses.replace(get_scenario("paper-2"), theta_0_C=240.0)
 
@@ -58,9 +62,10 @@ def launch(scenario, mode: str, tcu=TCU, law: str = "mpc") -> Launch:
 @pytest.fixture(scope="module", params=[("ice", "mpc"), ("hev", "mpc"), ("ice", "pi"), ("hev", "pi")],
                 ids=lambda p: "-".join(p))
 def hot(request) -> tuple[Launch, Launch]:
-    """The hot launch with the shift and without it, under each law."""
+    """The hot launch with the shift and without it, under each law (in HEV with the shorter engagement of
+    ``HEV_SHORT``: the default's HEV keeps t_lock, test below)."""
     mode, law = request.param
-    return launch(HOT, mode, law=law), launch(HOT, mode, UNSHIFTED, law)
+    return launch(HOT, mode, HEV_SHORT, law=law), launch(HOT, mode, UNSHIFTED, law)
 
 
 def test_a_warned_launch_locks_up_sooner_and_puts_less_slip_energy_in(hot):
@@ -81,6 +86,24 @@ def test_a_warned_launch_locks_up_sooner_and_puts_less_slip_energy_in(hot):
     ref = [c.omega_c_ref for _, c in shifted.slipping()]
     ref_u = [c.omega_c_ref for _, c in unshifted.slipping()]
     assert ref[100] > ref_u[100] * 1.3
+
+
+@pytest.mark.parametrize("law", ["mpc", "pi"])
+def test_a_warned_hev_launch_keeps_its_lock_up_time_by_default(law):
+    """``t_lock_factor_hev`` 1: the warned HEV launch has the set points of any launch; with the default theta_on
+    (200 degC, below the warning) its EM assists from the first step anyway, so it is the unshifted launch figure
+    for figure; the same launch with the ICE's factor locks up sooner (the parameter acts)."""
+    assert TCU.fade.t_lock_factor_hev == 1.0 and TCU.fade.t_lock_factor < 1.0
+    shifted, unshifted = launch(HOT, "hev", law=law), launch(HOT, "hev", UNSHIFTED, law)
+    short = launch(HOT, "hev", HEV_SHORT, law)
+    print(f"\nhev {law} 240 degC: peak {shifted.summary['theta_cm_peak_C']} degC, lock-up {shifted.summary['lockup_time_s']} s;"
+          f" with t_lock_factor_hev {TCU.fade.t_lock_factor}: {short.summary['theta_cm_peak_C']} degC, "
+          f"{short.summary['lockup_time_s']} s, jerk at lock-up {short.summary['lockup_jerk_m_s3']} / "
+          f"{shifted.summary['lockup_jerk_m_s3']} m/s^3")
+    assert shifted.warned and short.warned and not unshifted.warned
+    assert [c.omega_c_ref for _, c in shifted.slipping()] == [c.omega_c_ref for _, c in unshifted.slipping()]
+    assert shifted.summary == unshifted.summary
+    assert short.summary["lockup_time_s"] < shifted.summary["lockup_time_s"] - 0.3
 
 
 def test_a_warned_hev_launch_assists_from_its_first_step_inside_the_em_and_battery_limits():

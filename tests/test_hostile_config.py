@@ -87,6 +87,9 @@ TCU_CASES = [
      r"\[fade\]\.t_lock_factor"),
     ("t_lock_factor = 0", set_value(TCU_TEXT, "fade", "t_lock_factor", "0.0"), r"\[fade\]\.t_lock_factor"),
     ("t_lock_factor = 1.5", set_value(TCU_TEXT, "fade", "t_lock_factor", "1.5"), r"\[fade\]\.t_lock_factor"),
+    ("a warned HEV lock-up before the horizon", set_value(TCU_TEXT, "fade", "t_lock_factor_hev", "0.06"),
+     r"\[fade\]\.t_lock_factor_hev"),
+    ("t_lock_factor_hev = 1.5", set_value(TCU_TEXT, "fade", "t_lock_factor_hev", "1.5"), r"\[fade\]\.t_lock_factor_hev"),
     ("shift = 0.5", set_value(TCU_TEXT, "fade", "shift", "0.5"), r"\[fade\]\.shift"),
     ("shift = 2", set_value(TCU_TEXT, "fade", "shift", "2"), r"\[fade\]\.shift"),
 ]

@@ -80,7 +80,7 @@ class TcuController:
         self.buildup_fit = BuildUpFit(self.engine, params.envelope, params.mpc.Ts, params.engine_map.T_limit_tol)
         #: the end of every launch's slip, whatever the law (tcu.control.final_approach): of a launch, and of a launch
         #: that starts warned of fade (its own set points, ``[fade].t_lock_factor``)
-        warned_sp = params.fade.setpoints(params.setpoints)
+        warned_sp = params.fade.setpoints(params.setpoints, mode)
         self._finals = (FinalApproach(params),) * 2 if warned_sp == params.setpoints else (
             FinalApproach(params), FinalApproach(params, warned_sp))
         self.final = self._finals[0]

@@ -57,7 +57,7 @@ class SlipLaw(Protocol):
     def start(self, meas: TcuMeasurement, warned: bool = False) -> None:
         """A new slipping phase starts with this measurement (reset integrators, warm starts); ``warned``: a launch
         that starts warned of fade (``[fade]``, issue 22): the EM assist from its first step, the set points of
-        ``[fade].t_lock_factor`` (:meth:`tcu.params.FadeParams.setpoints`)."""
+        ``[fade].t_lock_factor`` or ``t_lock_factor_hev`` (:meth:`tcu.params.FadeParams.setpoints`)."""
         ...
 
     def step(self, meas: TcuMeasurement, ts: float, theta_cm_hat: float, u_prev: tuple[float, float, float],
@@ -83,7 +83,7 @@ class MpcLaw:
     def __init__(self, params: TcuParams, mode: str):
         self.mpc = LaunchMpc(params, mode)
         #: the set points of a launch and of a launch that starts warned of fade
-        self._tables = _setpoint_tables(params, self.mpc.p)
+        self._tables = _setpoint_tables(params, mode, self.mpc.p)
         self._sp = self._tables[0]
         self._lim = params.limits
         self.engine = EngineTorqueModel(params.engine_map, params.mpc.Ts)
@@ -142,7 +142,7 @@ class PiLaw:
     def __init__(self, params: TcuParams, mode: str):
         self._pi, self._lim, self._mdl = params.pi, params.limits, params.model
         self._Ts = params.mpc.Ts
-        self._tables = _setpoint_tables(params, 1)
+        self._tables = _setpoint_tables(params, mode, 1)
         self._sp = self._tables[0]
         self.em = EmSwitch(params.launch.theta_on, params.launch.theta_hyst, mode == "hev")
         self._i_e = self._i_s = 0.0
@@ -207,11 +207,11 @@ class PiLaw:
         return SlipOutput(T_e, T_fc, T_m, re0, rc0, on, solve_time_us=(time.perf_counter() - t0) * 1e6)
 
 
-def _setpoint_tables(params: TcuParams, n: int) -> tuple[SetpointTable, SetpointTable]:
-    """The set points of a launch and of a launch that starts warned of fade (``[fade]``), each a
-    :class:`SetpointTable` of ``n`` samples ahead (the same table twice with ``[fade].shift`` 0)."""
+def _setpoint_tables(params: TcuParams, mode: str, n: int) -> tuple[SetpointTable, SetpointTable]:
+    """The set points of a launch and of a launch that starts warned of fade (``[fade]``) in ``mode``, each a
+    :class:`SetpointTable` of ``n`` samples ahead (the same table twice with ``[fade].shift`` 0 or a factor of 1)."""
     sp, Ts = params.setpoints, params.mpc.Ts
-    warned = params.fade.setpoints(sp)
+    warned = params.fade.setpoints(sp, mode)
     table = SetpointTable(sp, Ts, n)
     return table, (SetpointTable(warned, Ts, n) if warned != sp else table)
 
