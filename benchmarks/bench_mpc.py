@@ -31,6 +31,18 @@
    For each: median, p99 and max of the timed call (µs), the ratio to ours, and the largest
    |u0_peer − u0_ours| over the steps (the applied first move [T_e, T_fc, T_m], N·m, after the
    clip to (7)-(9)), checked against ``U0_TOL_NM``.
+5. **split** (``tcu_step_split_us``): the same replay once more with the TCU's parts wrapped in timers
+   (class attributes, restored afterwards) that account *exclusive* time, so the parts add up to the
+   step: ``observer`` (the thermal observer, eq. (5)), ``plausibility`` (the checks of
+   :mod:`tcu.control.plausibility`), ``adaptation`` (the clutch characteristic, the engine's offset
+   and build-up fits), ``em_limits`` (the bound (9') and its flag), ``final_approach``, ``law`` (the
+   MPC law's own part: set points, the engine-torque model), ``mpc`` (``LaunchMpc.solve`` without the
+   solver: the disturbance observer, q/l/u, the cap's reduced vectors, the clip, the prediction),
+   ``solver`` (the QP backend's ``solve``, both solves of a capped step, with its wrapper) and
+   ``controller`` (the rest of ``TcuController.step``: state machine, inversions, NaN guard, the
+   command). Mean µs per timed Slipping step; ``overhead_us`` is the instrumented mean step minus
+   the uninstrumented one (about 0.5 µs a wrapped call). What each capability costs, and what is left
+   when one is taken away.
 
 Run: ``python benchmarks/bench_mpc.py [--steps N] [--warmup N] [--peers LIST] [--table]``; prints one
 JSON object on stdout (the table, with ``--table``, on stderr).
@@ -184,6 +196,78 @@ def run_ours(rec: RecordedLaunch, params: TcuParams, total: int, warmup: int) ->
             if k >= total:
                 break
     return out
+
+
+#: the parts of the TCU step the split times: (name, class, method); exclusive time, so they add up to the step
+def _split_parts() -> tuple[tuple[str, type, str], ...]:
+    from tcu.control.em_limits import EmLimits
+    from tcu.control.final_approach import FinalApproach
+    from tcu.control.laws import MpcLaw
+    from tcu.control.mpc import _BACKENDS
+    from tcu.control.plausibility import Plausibility
+    return (("controller", TcuController, "step"), ("observer", TcuController, "_advance_observer"),
+            ("plausibility", Plausibility, "update"), ("adaptation", TcuController, "_learn"),
+            ("em_limits", EmLimits, "bound"), ("em_limits", EmLimits, "limited"),
+            ("final_approach", FinalApproach, "update"), ("law", MpcLaw, "step"), ("mpc", LaunchMpc, "solve"),
+            *(("solver", cls, "solve") for cls in _BACKENDS.values()))
+
+
+def run_split(rec: RecordedLaunch, params: TcuParams, total: int, warmup: int, plain_mean_us: float) -> dict:
+    """The replay of :func:`run_ours` with the parts of :func:`_split_parts` timed (exclusive time), over its
+    timed Slipping steps only: mean µs per step by part, their sum, and the timers' overhead."""
+    acc: dict[str, int] = {}
+    stack = [0]
+    on = [False]
+    saved = []
+    for key, cls, name in _split_parts():
+        f = cls.__dict__[name]
+        saved.append((cls, name, f))
+
+        def timed(*a, _f=f, _key=key, **k):
+            if not on[0]:
+                return _f(*a, **k)
+            stack.append(0)
+            t0 = time.perf_counter_ns()
+            try:
+                return _f(*a, **k)
+            finally:
+                dt = time.perf_counter_ns() - t0
+                acc[_key] = acc.get(_key, 0) + dt - stack.pop()
+                stack[-1] += dt
+        setattr(cls, name, timed)
+    slip = rec.slipping
+    first, last = slip[0], slip[-1]
+    k = n = 0
+    wall = 0
+    try:
+        gc.collect()
+        while k < total:
+            ctl = TcuController(params, rec.mode, rec.theta_0_C)
+            for meas, _ in rec.steps[:first]:
+                ctl.step(meas)
+            for i in range(first, last + 1):
+                timing = k >= warmup
+                on[0] = timing
+                t0 = time.perf_counter_ns()
+                c = ctl.step(rec.steps[i][0])
+                if timing:
+                    wall += time.perf_counter_ns() - t0
+                    n += 1
+                on[0] = False
+                if c.phase is not LaunchPhase.Slipping:
+                    break
+                k += 1
+                if k >= total:
+                    break
+    finally:
+        for cls, name, f in saved:
+            setattr(cls, name, f)
+    parts = {key: round(acc.get(key, 0) / n / 1e3, 2) for key in dict.fromkeys(k for k, _, _ in _split_parts())}
+    mean = wall / n / 1e3
+    return {"parts_mean_us": parts, "sum_us": round(sum(parts.values()), 2), "instrumented_step_mean_us": round(mean, 2),
+            "overhead_us": round(mean - plain_mean_us, 2), "steps": n,
+            "note": "exclusive time of each part, mean per timed Slipping step; the parts add up to the instrumented "
+                    "step (sum_us); overhead_us: instrumented minus uninstrumented mean step"}
 
 
 def _cmd_diff(a, b) -> float:
@@ -682,6 +766,8 @@ def main(argv: list[str] | None = None) -> int:
     ours = run_ours(rec, params, args.warmup + args.steps, args.warmup)
     qp = run_qp_alone(ours, params, mode, args.warmup)
     st = summary(ours.step_us)
+    log("split of the TCU step ...")
+    split = run_split(rec, params, args.warmup + args.steps, args.warmup, st["mean"])
     ref = {"step_median_us": st["median"], "qp_median_us": qp["osqp_solve_wall_us"]["median"]}
     mpc = LaunchMpc(params, mode)
     s0 = ours.snaps[0]
@@ -704,6 +790,7 @@ def main(argv: list[str] | None = None) -> int:
             "free": summary(t for t, c in zip(ours.step_us, ours.capped) if not c),
             "note": "capped: the QP's engine torque exceeded what the engine delivers, solved again with T_e "
                     "fixed at that cap (LaunchMpc.solve engine_cap)"},
+        "tcu_step_split_us": split,
         "tcu_iterations": summary(ours.iterations, 0),
         "tcu_osqp_info_solve_time_us": summary(ours.osqp_solve_us),
         "tcu_mpc_status": status_counts,
@@ -803,6 +890,9 @@ def _table(r: dict) -> str:
              "launches of each timed in turn (paired_median_us); its first move against ours",
              f"TCU step median with the engine cap (a second solve) {cap['capped'].get('median')} us on "
              f"{cap['capped']['n']} steps, without {cap['free'].get('median')} us on {cap['free']['n']}",
+             "TCU step by part (mean us, exclusive): " + ", ".join(
+                 f"{k} {v:.1f}" for k, v in r["tcu_step_split_us"]["parts_mean_us"].items())
+             + f" (sum {r['tcu_step_split_us']['sum_us']:.1f}, timers' overhead {r['tcu_step_split_us']['overhead_us']:.1f})",
              *_failures(r["peers"]),
              f"load average (1 min) before/after: {r['machine']['loadavg_1min_before_after']}"]
     return format_table(head, rows, decimals=(1, 1, 1, 1, 2, 3)) + "\n" + "\n".join(notes)

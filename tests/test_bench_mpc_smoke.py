@@ -43,6 +43,19 @@ def test_json_keys(result):
     assert set(result["peers"]) == set(PEER_MODULES)
 
 
+def test_the_split_names_every_part_and_adds_up_to_the_step(result):
+    split = result["tcu_step_split_us"]
+    parts = split["parts_mean_us"]
+    assert set(parts) == {"controller", "observer", "plausibility", "adaptation", "em_limits", "final_approach", "law",
+                          "mpc", "solver"}
+    assert split["steps"] == 20
+    # every part ran in the timed Slipping steps (a renamed method fails the script: its class attribute is looked up)
+    assert all(v > 0.0 for v in parts.values()), parts
+    # exclusive times: they add up to the instrumented step, less only the outermost timer's own call
+    assert split["sum_us"] <= split["instrumented_step_mean_us"] + 0.01
+    assert split["sum_us"] >= 0.8 * split["instrumented_step_mean_us"], split
+
+
 def test_replay_and_qp_mirror_are_ours(result):
     assert result["recording"]["slipping_steps"] > 0
     assert result["recording"]["replay_max_abs_diff_vs_recording"] == 0.0
