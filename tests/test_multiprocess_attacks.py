@@ -114,10 +114,12 @@ def test_no_datagram_kills_a_node_spoofed_syncs_are_not_read_in_real_time_and_gr
     idle = [w for t, w in after("ECM_Status", "EngineSpeed", 1.0)]
     assert idle and all(abs(w - load_vehicle().engine.omega_idle) < 10.0 for w in idle), idle[:5]
     # the clutch actuator holds where it was for hold_s after the timeout, then opens, no faster than open_rate
-    # (its timeout is judged on its own task clock, which stamps a frame up to a task before it came: 0.1 s margin)
+    # (its timeout is judged on its own task clock, which stamps a frame up to a task before it came: 0.1 s margin at
+    # either end; until its timeout it still follows the last request through its lag, and a stall of its task
+    # delays that timeout: once, under the host's steal, 0.05 mm of travel inside a window that began at 0.05 s)
     act = load_vehicle().clutch_actuator
     position = after("CLU_Status", "ThrowoutPosActual", 0.05)
-    held = [x for t, x in position if t < act.hold_s - 0.1]
+    held = [x for t, x in position if 0.03 + 0.1 < t < act.hold_s - 0.1]
     assert held and max(held) - min(held) < 0.01
     opening = [(t, x) for t, x in position if t > 0.03 + act.hold_s + 0.05]
     assert all(x >= held[-1] - 0.01 for _, x in opening)
