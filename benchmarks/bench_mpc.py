@@ -154,8 +154,12 @@ class OursRun:
     replay_max_diff: float = 0.0
 
 
-def run_ours(rec: RecordedLaunch, params: TcuParams, total: int, warmup: int) -> OursRun:
-    """Replay the launch, cycling, until ``total`` Slipping steps ran; time the last ``total − warmup``."""
+def run_ours(rec: RecordedLaunch, params: TcuParams, total: int, warmup: int, probe: "_SplitProbe | None" = None
+             ) -> OursRun:
+    """Replay the launch, cycling, until ``total`` Slipping steps ran; time the last ``total − warmup``.
+
+    :param probe: told of each Slipping step around its ``ctl.step`` (:meth:`_SplitProbe.start` whether it is timed,
+        :meth:`_SplitProbe.stop` whether it counted: a step that left Slipping does not); :func:`run_split`'s."""
     slip = rec.slipping
     if not slip:
         raise SystemExit("bench_mpc: the recorded launch has no Slipping step")
@@ -173,11 +177,15 @@ def run_ours(rec: RecordedLaunch, params: TcuParams, total: int, warmup: int) ->
                 out.replay_max_diff = max(out.replay_max_diff, _cmd_diff(c, cmd))
         for i in range(first, last + 1):
             meas, cmd = rec.steps[i]
+            if probe is not None:
+                probe.start(k >= warmup)
             c0 = cpu()
             t0 = clock()
             c = ctl.step(meas)
             t1 = clock()
             c1 = cpu()
+            if probe is not None:
+                probe.stop(c.phase is LaunchPhase.Slipping)
             if out.cycles == 1:
                 out.replay_max_diff = max(out.replay_max_diff, _cmd_diff(c, cmd))
             if c.phase is not LaunchPhase.Slipping:
@@ -212,58 +220,62 @@ def _split_parts() -> tuple[tuple[str, type, str], ...]:
             *(("solver", cls, "solve") for cls in _BACKENDS.values()))
 
 
-def run_split(rec: RecordedLaunch, params: TcuParams, total: int, warmup: int, plain_mean_us: float) -> dict:
-    """The replay of :func:`run_ours` with the parts of :func:`_split_parts` timed (exclusive time), over its
-    timed Slipping steps only: mean µs per step by part, their sum, and the timers' overhead."""
-    acc: dict[str, int] = {}
-    stack = [0]
-    on = [False]
-    saved = []
-    for key, cls, name in _split_parts():
-        f = cls.__dict__[name]
-        saved.append((cls, name, f))
+class _SplitProbe:
+    """The exclusive time of each part of :func:`_split_parts` in the steps :func:`run_ours` times: its parts' methods
+    wrapped (class attributes, :meth:`restore` puts them back), their time kept only for a timed step that counted."""
 
-        def timed(*a, _f=f, _key=key, **k):
-            if not on[0]:
-                return _f(*a, **k)
-            stack.append(0)
+    def __init__(self) -> None:
+        self.parts = _split_parts()
+        self.acc: dict[str, int] = dict.fromkeys((key for key, _, _ in self.parts), 0)
+        self._step: dict[str, int] = {}  # this step's, until it counts
+        self._stack = [0]
+        self._on = False
+        self._saved = []
+        for key, cls, name in self.parts:
+            f = cls.__dict__[name]
+            self._saved.append((cls, name, f))
+            setattr(cls, name, self._timed(f, key))
+
+    def _timed(self, f, key: str):
+        def timed(*a, **k):
+            if not self._on:
+                return f(*a, **k)
+            self._stack.append(0)
             t0 = time.perf_counter_ns()
             try:
-                return _f(*a, **k)
+                return f(*a, **k)
             finally:
                 dt = time.perf_counter_ns() - t0
-                acc[_key] = acc.get(_key, 0) + dt - stack.pop()
-                stack[-1] += dt
-        setattr(cls, name, timed)
-    slip = rec.slipping
-    first, last = slip[0], slip[-1]
-    k = n = 0
-    wall = 0
-    try:
-        gc.collect()
-        while k < total:
-            ctl = TcuController(params, rec.mode, rec.theta_0_C)
-            for meas, _ in rec.steps[:first]:
-                ctl.step(meas)
-            for i in range(first, last + 1):
-                timing = k >= warmup
-                on[0] = timing
-                t0 = time.perf_counter_ns()
-                c = ctl.step(rec.steps[i][0])
-                if timing:
-                    wall += time.perf_counter_ns() - t0
-                    n += 1
-                on[0] = False
-                if c.phase is not LaunchPhase.Slipping:
-                    break
-                k += 1
-                if k >= total:
-                    break
-    finally:
-        for cls, name, f in saved:
+                self._step[key] = self._step.get(key, 0) + dt - self._stack.pop()
+                self._stack[-1] += dt
+        return timed
+
+    def start(self, timed: bool) -> None:
+        self._on, self._step = timed, {}
+
+    def stop(self, counted: bool) -> None:
+        if self._on and counted:
+            for key, t in self._step.items():
+                self.acc[key] += t
+        self._on = False
+
+    def restore(self) -> None:
+        for cls, name, f in self._saved:
             setattr(cls, name, f)
-    parts = {key: round(acc.get(key, 0) / n / 1e3, 2) for key in dict.fromkeys(k for k, _, _ in _split_parts())}
-    mean = wall / n / 1e3
+
+
+def run_split(rec: RecordedLaunch, params: TcuParams, total: int, warmup: int, plain_mean_us: float) -> dict:
+    """:func:`run_ours` once more with the parts of :func:`_split_parts` timed (exclusive time), over its timed
+    Slipping steps: mean µs per step by part, their sum, and the timers' overhead (``plain_mean_us``: the mean step of
+    the uninstrumented replay)."""
+    probe = _SplitProbe()
+    try:
+        step_us = run_ours(rec, params, total, warmup, probe).step_us
+    finally:
+        probe.restore()
+    n = len(step_us)
+    parts = {key: round(t / n / 1e3, 2) for key, t in probe.acc.items()}
+    mean = sum(step_us) / n
     return {"parts_mean_us": parts, "sum_us": round(sum(parts.values()), 2), "instrumented_step_mean_us": round(mean, 2),
             "overhead_us": round(mean - plain_mean_us, 2), "steps": n,
             "note": "exclusive time of each part, mean per timed Slipping step; the parts add up to the instrumented "

@@ -22,7 +22,7 @@ GROUP = "239.74.163.2"
 #: ``stop PID ERRFILE``: SIGTERM, then up to 10 s for it to exit; still running, its Python stacks (faulthandler,
 #: on SIGABRT) are appended to the script's stderr with ERRFILE, so a hang is a failure that says where, not a
 #: subprocess timeout minutes later
-#: ``watch_stalls``: :mod:`stall_watch` in the background, its lines to ``stalls.txt`` (:func:`stalls`)
+#: the script ``watch_stalls`` starts (its lines read back by :func:`stalls`)
 STALL_WATCH = Path(__file__).with_name("stall_watch.py")
 SETUP = ("set -e; trap 'rc=$?; echo \"netns script: line $LINENO: $BASH_COMMAND: status $rc\" >&2; "
          "for f in *.err; do test -s \"$f\" && { echo \"--- $f\"; cat \"$f\"; }; done >&2 2> /dev/null' ERR; "
