@@ -400,9 +400,8 @@ class FadeParams:
 
     def setpoints(self, sp: SetpointParams, mode: str) -> SetpointParams:
         """The set points of a launch that starts warned in ``mode``: ``sp`` with ``t_lock`` x its factor
-        (:meth:`factor`; with ``shift`` 0, or a factor of 1: ``sp`` itself)."""
-        f = self.factor(mode)
-        return replace(sp, t_lock=sp.t_lock * f) if self.shift and f != 1.0 else sp
+        (:meth:`factor`; with ``shift`` 0: ``sp`` itself; a factor of 1 gives set points equal to ``sp``)."""
+        return replace(sp, t_lock=sp.t_lock * self.factor(mode)) if self.shift else sp
 
 
 @dataclass(frozen=True)
