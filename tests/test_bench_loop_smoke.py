@@ -134,8 +134,8 @@ def test_realtime_json_keys(realtime):
 def test_cycle_json_keys_and_figures():
     """bench_cycle.py on a one-launch stop-and-go cycle, ICE, without the Rerun stream: the keys, the launch
     finished, the simulated time the ticks run and the real-time factors consistent with it (no timed assertion)."""
-    r, err = _run("bench_cycle.py", "--modes", "ice", "--launches", "1", "--no-logging", timeout=600)
-    assert "rtf" in err and "stop-and-go in process" in err
+    r, err = _run("bench_cycle.py", "--modes", "ice", "--launches", "1", "--no-logging", "--bus-only", timeout=600)
+    assert "rtf" in err and "stop-and-go in process" in err and "the bus alone" in err
     assert r["benchmark"] == "bench_cycle" and r["config"]["launches"] == 1 and r["config"]["secoc"] is True
     assert Path(r["imports_from"]) == BENCH.parent  # this tree's packages
     f = r["by_mode"]["ice"]
@@ -146,3 +146,8 @@ def test_cycle_json_keys_and_figures():
     assert f["wall_s"] >= f["loop_s"] > 0.0 and f["cpu_s"] > 0.0
     assert f["rtf"] == pytest.approx(f["simulated_s"] / f["wall_s"], rel=0.02)
     assert f["rtf_loop"] >= f["rtf"]
+    # the bus alone: as many ticks, the models and the controller frozen (the car never launched)
+    bus = f["bus_only"]
+    assert bus["ticks"] == round(f["simulated_s"] / 0.01) and bus["launches_done"] == 0
+    assert bus["rtf_loop"] >= bus["rtf"] > 0.0 and bus["tick_median_us"] > 0.0
+    assert f["bus_share_pct"] == pytest.approx(100 * bus["tick_median_us"] / f["tick_median_us"], abs=0.2)
