@@ -101,6 +101,7 @@ def main(argv: list[str] | None = None) -> int:
                                "logging": "ColumnRecorder(None)" if args.no_logging else
                                "rerun RecordingStream + FileSink to a temporary .rrd (open_recording)"},
                     "imports_from": str(Path(dbc.__file__).resolve().parent.parent), "by_mode": {}}
+    dt = Codec().tick_s  # the bench's tick, s (one TCU command a tick)
     with tempfile.TemporaryDirectory(prefix="bench_cycle-") as tmp:
         benches = {}
         for m in modes:
@@ -121,18 +122,13 @@ def main(argv: list[str] | None = None) -> int:
         if args.bus_only:
             for i in range(args.runs):
                 for m in modes:
-                    b = benches[m]
+                    b = benches[m]  # its cycle runs are done: from here on it runs the same ticks, the bus alone
                     log(f"run {i + 1}/{args.runs}: {m}, the bus alone ({runs[m][i]['ticks']} ticks) ...")
-                    b.duration_s, upper = runs[m][i]["ticks"] * Codec().tick_s, b.duration_s
-                    try:
-                        bus_only[m].append(b.run(not args.no_logging, patches=[(c, "step", _first_result)
-                                                                                for c in FREE_STEPS],
-                                                 secoc=not args.no_secoc))
-                    finally:
-                        b.duration_s = upper
+                    b.duration_s = runs[m][i]["ticks"] * dt
+                    bus_only[m].append(b.run(not args.no_logging, patches=[(c, "step", _first_result) for c in FREE_STEPS],
+                                             secoc=not args.no_secoc))
     for m in modes:
         rs = runs[m]
-        dt = Codec().tick_s  # the bench's tick, s (one TCU command a tick)
         sim = [r["ticks"] * dt for r in rs]
         med = lambda xs: statistics.median(xs)
         result["by_mode"][m] = {
@@ -181,6 +177,7 @@ def _table(r: dict) -> str:
     return (out + f"\nstop-and-go in process (inproc), SecOC {'on' if r['config']['secoc'] else 'off'}"
             f", logging: {r['config']['logging']}; imported from {r['imports_from']}; load average before/after: "
             f"{r['machine']['loadavg_before_after']}")
+
 
 if __name__ == "__main__":
     sys.exit(main())
